@@ -1,0 +1,111 @@
+"""Fuel branches: the closed-form structure shared by every pulse-train command.
+
+Every command here accelerates with ``2**F`` equal pulses of width ``w * U`` whose start times
+are the subset sums of F delays, then decelerates with the same train mirrored and shifted by
+``t9 = 2 x_d / (alpha U)`` (Eq. (13): the trains are symmetric about their centroids, so the
+distance is the peak velocity alpha U / 2 times the centroid spacing t9). With ``c`` the sum of
+the delays, the acceleration phase ends at ``t8 = c + w U``, and
+
+    duration(U) = t9 + t8 = 2 x_d / (alpha U) + c + w U
+    feasible    <=> t9 >= t8 <=> w U^2 + c U - 2 x_d / alpha <= 0
+    U_feasible  = (-c + sqrt(c^2 + 8 w x_d / alpha)) / (2 w)
+
+Delays are chosen per fuel U (the odd multiples), so ``c`` is piecewise constant in U: a
+*branch* is a fuel interval [low, high) with one choice of multiples. Within a branch
+d duration / dU = w - 2 x_d / (alpha U^2) <= 0 wherever the move is feasible
+(feasibility gives w U^2 <= 2 x_d / alpha - c U), so the fastest command with fuel at most a
+cap lies at the top of some branch, at that branch's feasibility limit, or at the cap itself.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Branch:
+    """One fuel interval [low, high) over which the delays (sum ``c``) stay the same.
+
+    ``key`` identifies the choice of multiples (e.g. ``(m, n)``) for the builder.
+    ``width`` is the pulse width per unit fuel (1/8 for the two-mode command).
+    """
+
+    low: float
+    high: float
+    c: float
+    width: float
+    key: tuple[int, ...]
+
+
+def coast_start(fuel: float, alpha: float, distance: float) -> float:
+    """t9 = 2 x_d / (alpha U), Eq. (13); ``distance`` is the magnitude of the move."""
+    return 2.0 * distance / (alpha * fuel)
+
+
+def duration(branch: Branch, fuel: float, alpha: float, distance: float) -> float:
+    """Move duration t9 + t8 for ``fuel`` on ``branch``."""
+    return coast_start(fuel, alpha, distance) + branch.c + branch.width * fuel
+
+
+def feasible_fuel_limit(branch: Branch, alpha: float, distance: float) -> float:
+    """Largest U on this branch's structure with t9 >= t8 (closed form; see module doc)."""
+    c, w = branch.c, branch.width
+    return (-c + math.sqrt(c * c + 8.0 * w * distance / alpha)) / (2.0 * w)
+
+
+@dataclass(frozen=True)
+class FuelChoice:
+    """A fuel on a branch, and whether it sits exactly at the branch's open upper end
+    (pulses touching; the limit of the branch rather than a point inside it)."""
+
+    fuel: float
+    branch: Branch
+    at_branch_top: bool
+
+
+def largest_feasible(
+    branches: Iterator[Branch], alpha: float, distance: float
+) -> FuelChoice | None:
+    """The largest fuel that moves ``distance`` on any branch (branches in ascending order).
+
+    Feasibility limits shrink as the delays grow, so the walk stops at the first branch whose
+    low end is already infeasible.
+    """
+    best: FuelChoice | None = None
+    for branch in branches:
+        limit = feasible_fuel_limit(branch, alpha, distance)
+        if limit < branch.low:
+            break
+        if limit < branch.high:
+            best = FuelChoice(limit, branch, at_branch_top=False)
+        else:
+            best = FuelChoice(branch.high, branch, at_branch_top=True)
+    return best
+
+
+def fastest_within(
+    branches: Iterator[Branch], cap: float, alpha: float, distance: float
+) -> FuelChoice | None:
+    """The fuel U <= cap giving the shortest feasible move, over branches in ascending order.
+
+    Candidates per branch: min(cap, branch top, feasibility limit). A branch top is a valid
+    command (two pulses touch and merge), the limit of the branch from below.
+    """
+    best: FuelChoice | None = None
+    best_time = math.inf
+    for branch in branches:
+        if branch.low > cap:
+            break
+        limit = feasible_fuel_limit(branch, alpha, distance)
+        if limit < branch.low:
+            break
+        fuel = min(cap, branch.high, limit)
+        if fuel <= 0.0:
+            continue
+        choice = FuelChoice(fuel, branch, at_branch_top=fuel == branch.high and fuel < limit)
+        t = duration(branch, fuel, alpha, distance)
+        if t < best_time:
+            best, best_time = choice, t
+    return best

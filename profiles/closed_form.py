@@ -1,0 +1,200 @@
+"""The paper's closed-form on-off commands: two modes (Eqs. (3)-(5), (8), (9), (13), (14)) and
+the one-mode special case.
+
+Two modes, w1 < w2, periods T1 > T2, fuel U (s of on-time), tau = U/8 the pulse width:
+
+    t1 = 0        t2 = tau       t3 = (2m+1) T2/2   t4 = t3 + tau          # Eqs. (3), (8)
+    t5 = (2n+1) T1/2             t6 = t5 + tau      t7 = t5 + t3  t8 = t7 + tau   # (4), (5)
+    t9 = 2 x_d / (alpha U)       t(8+i) = t9 + t(i)                          # Eqs. (13), (14)
+
+m and n are the smallest integers with no pulse overlap, Eq. (6) and t6 < t7, strictly:
+tau < t3 and t3 + tau < t5. Solving those for U gives the admissible fuel of branch (m, n):
+
+    max(4(2m-1) T2, 4(2n-1) T1 - 4(2m+1) T2)  <=  U  <  min(4(2m+1) T2, 4(2n+1) T1 - 4(2m+1) T2)
+
+(the lower terms only for m >= 1, n >= 1: minimality). The paper prints this as Eq. (7),
+U < 4(2n+1) T1 + 4(2m+1) T2, which does not follow from (6): it has the wrong sign on the T2
+term and drops the bound from tau < t3. We use the derived range.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from profiles.branches import Branch, FuelChoice, coast_start, fastest_within, largest_feasible
+from profiles.errors import PlanError
+from profiles.onoff import OnOffCommand
+from profiles.validate import nonzero, positive, sorted_modes
+
+#: Pulse width per unit fuel: two modes use 8 pulses (4 accelerating), one mode 4 (2).
+TWO_MODE_WIDTH = 1.0 / 8.0
+ONE_MODE_WIDTH = 1.0 / 4.0
+
+
+@dataclass(frozen=True)
+class ClosedFormCommand:
+    """A closed-form command with the choices behind it.
+
+    ``multiples`` are the odd-multiple indices: (m, n) for two modes (t3 = (2m+1) T2/2,
+    t5 = (2n+1) T1/2), (n,) for one mode. ``modes`` are the design modes (rad/s, ascending).
+    """
+
+    command: OnOffCommand
+    fuel: float
+    multiples: tuple[int, ...]
+    modes: tuple[float, ...]
+    delays: tuple[float, ...]
+
+
+def _smallest_odd_multiple_above(half_period: float, bound: float) -> int:
+    """Smallest k >= 0 with (2k+1) * half_period > bound (strictly)."""
+    return max(0, math.floor(bound / (2.0 * half_period) - 0.5) + 1)
+
+
+def two_mode_multiples(w1: float, w2: float, fuel: float) -> tuple[int, int]:
+    """(m, n) of Eqs. (3), (4): the smallest satisfying Eq. (6) and t6 < t7 strictly."""
+    half1, half2 = math.pi / w1, math.pi / w2
+    tau = fuel * TWO_MODE_WIDTH
+    m = _smallest_odd_multiple_above(half2, tau)
+    n = _smallest_odd_multiple_above(half1, (2 * m + 1) * half2 + tau)
+    return m, n
+
+
+def two_mode_fuel_range(w1: float, w2: float, m: int, n: int) -> tuple[float, float]:
+    """Admissible fuel [low, high) of branch (m, n), derived from Eq. (6) (see module doc).
+
+    The interval is empty (low >= high) when no fuel leads to this (m, n).
+    """
+    T1, T2 = 2.0 * math.pi / w1, 2.0 * math.pi / w2
+    high = min(4 * (2 * m + 1) * T2, 4 * (2 * n + 1) * T1 - 4 * (2 * m + 1) * T2)
+    low = 0.0
+    if m >= 1:
+        low = max(low, 4 * (2 * m - 1) * T2)
+    if n >= 1:
+        low = max(low, 4 * (2 * n - 1) * T1 - 4 * (2 * m + 1) * T2)
+    return low, high
+
+
+def _two_mode_delays(w1: float, w2: float, m: int, n: int) -> tuple[float, float]:
+    return (2 * m + 1) * math.pi / w2, (2 * n + 1) * math.pi / w1  # t3, t5
+
+
+def two_mode_branches(w1: float, w2: float) -> Iterator[Branch]:
+    """The branches (m, n) in ascending fuel order, starting at U = 0 (unbounded iterator)."""
+    fuel = 0.0
+    while True:
+        m, n = two_mode_multiples(w1, w2, fuel)
+        low, high = two_mode_fuel_range(w1, w2, m, n)
+        yield Branch(max(low, fuel), high, sum(_two_mode_delays(w1, w2, m, n)),
+                     TWO_MODE_WIDTH, (m, n))
+        fuel = high
+
+
+def _assemble(delays: tuple[float, ...], width: float, fuel: float, alpha: float,
+              distance: float) -> OnOffCommand:
+    """Pulse train: accelerating pulses at the subset sums of ``delays`` (width ``width*U``),
+    decelerating pulses the same train shifted by t9 (Eqs. (8), (14))."""
+    starts = [0.0]
+    for d in delays:
+        starts = starts + [s + d for s in starts]
+    t9 = coast_start(fuel, alpha, abs(distance))
+    tau = width * fuel
+    all_starts = starts + [t9 + s for s in starts]
+    signs = [1] * len(starts) + [-1] * len(starts)
+    command = OnOffCommand.from_pulses(all_starts, [tau] * len(all_starts), signs, alpha)
+    return command if distance > 0 else command.mirrored()
+
+
+def _infeasible(fuel: float, distance: float, best: FuelChoice | None) -> PlanError:
+    if best is None:
+        return PlanError("fuel", f"no fuel moves a distance of {abs(distance):g}")
+    limit = f"just under {best.fuel:.6g} s" if best.at_branch_top else f"{best.fuel:.6g} s"
+    return PlanError(
+        "fuel",
+        f"{fuel:g} s is too much for a move of {abs(distance):g} (t9 < t8: the deceleration "
+        f"would start before the acceleration ends); the largest fuel that works is {limit}",
+    )
+
+
+def closed_form_two_mode(
+    w1: float, w2: float, fuel: float, alpha: float, distance: float
+) -> ClosedFormCommand:
+    """The seed's two-mode zero-vibration command using exactly ``fuel`` seconds of on-time.
+
+    Modes are sorted; ``distance < 0`` gives the mirrored move.
+
+    >>> cf = closed_form_two_mode(math.sqrt(2), 4.4 * math.sqrt(2), 5.0, 0.5, 20.0)
+    >>> cf.multiples, round(cf.command.duration, 2)
+    ((1, 0), 20.36)
+    """
+    w1, w2 = sorted_modes([w1, w2])
+    fuel, alpha = positive("fuel", fuel), positive("alpha", alpha)
+    distance = nonzero("distance", distance)
+    m, n = two_mode_multiples(w1, w2, fuel)
+    delays = _two_mode_delays(w1, w2, m, n)
+    t8 = sum(delays) + TWO_MODE_WIDTH * fuel
+    if coast_start(fuel, alpha, abs(distance)) < t8:
+        best = largest_feasible(two_mode_branches(w1, w2), alpha, abs(distance))
+        raise _infeasible(fuel, distance, best)
+    command = _assemble(delays, TWO_MODE_WIDTH, fuel, alpha, distance)
+    return ClosedFormCommand(command, fuel, (m, n), (w1, w2), delays)
+
+
+def fastest_two_mode(
+    w1: float, w2: float, fuel_cap: float, alpha: float, distance: float
+) -> ClosedFormCommand:
+    """The fastest two-mode command with fuel U' <= ``fuel_cap`` (the ``budget`` policy).
+
+    Within a branch the duration falls with U, so the optimum is the cap, a branch top below
+    it, or a branch's feasibility limit (profiles.branches). At a branch top two pulses touch.
+    """
+    w1, w2 = sorted_modes([w1, w2])
+    fuel_cap, alpha = positive("fuel", fuel_cap), positive("alpha", alpha)
+    distance = nonzero("distance", distance)
+    best = fastest_within(two_mode_branches(w1, w2), fuel_cap, alpha, abs(distance))
+    if best is None:
+        raise PlanError("fuel", f"no fuel up to {fuel_cap:g} s moves {abs(distance):g}")
+    m, n = best.branch.key
+    delays = _two_mode_delays(w1, w2, m, n)
+    command = _assemble(delays, TWO_MODE_WIDTH, best.fuel, alpha, distance)
+    return ClosedFormCommand(command, best.fuel, (m, n), (w1, w2), delays)
+
+
+# -- one mode ---------------------------------------------------------------------------------
+
+
+def single_mode_branches(w: float) -> Iterator[Branch]:
+    """Branches n of the one-mode command: (2n-1) T/2 <= U/4 < (2n+1) T/2."""
+    period = 2.0 * math.pi / w
+    n = 0
+    while True:
+        low = 0.0 if n == 0 else 2 * (2 * n - 1) * period
+        yield Branch(low, 2 * (2 * n + 1) * period, (2 * n + 1) * period / 2, ONE_MODE_WIDTH, (n,))
+        n += 1
+
+
+def closed_form_single_mode(
+    w: float, fuel: float, alpha: float, distance: float, *, budget: bool = False
+) -> ClosedFormCommand:
+    """One mode: two accelerating pulses of width U/4, the second at (2n+1) T/2, n smallest
+    with no overlap; the same mirrored for deceleration. ``budget`` picks the fastest U' <= U.
+    """
+    (w,) = sorted_modes([w])
+    fuel, alpha = positive("fuel", fuel), positive("alpha", alpha)
+    distance = nonzero("distance", distance)
+    if budget:
+        best = fastest_within(single_mode_branches(w), fuel, alpha, abs(distance))
+        if best is None:
+            raise PlanError("fuel", f"no fuel up to {fuel:g} s moves {abs(distance):g}")
+        fuel, (n,) = best.fuel, best.branch.key
+    else:
+        n = _smallest_odd_multiple_above(math.pi / w, fuel * ONE_MODE_WIDTH)
+        delay = (2 * n + 1) * math.pi / w
+        if coast_start(fuel, alpha, abs(distance)) < delay + ONE_MODE_WIDTH * fuel:
+            best = largest_feasible(single_mode_branches(w), alpha, abs(distance))
+            raise _infeasible(fuel, distance, best)
+    delays = ((2 * n + 1) * math.pi / w,)
+    command = _assemble(delays, ONE_MODE_WIDTH, fuel, alpha, distance)
+    return ClosedFormCommand(command, fuel, (n,), (w,), delays)

@@ -1,0 +1,169 @@
+"""The on-off command type and its exact (closed-form) evaluation.
+
+An on-off command is piecewise-constant acceleration: level ``levels[i]`` in {-1, 0, +1} times
+``alpha`` holds from ``switch_times[i]`` to ``switch_times[i+1]``; the last level is 0 (rest).
+Velocity is piecewise linear and position piecewise quadratic, so everything here is evaluated
+exactly from segment start values; nothing is integrated numerically.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from profiles.errors import PlanError
+
+#: Two switch times closer than this (relative to the command's duration) are one switch.
+#: Merging them removes zero-length segments that appear when two pulses exactly touch.
+MERGE_TOLERANCE = 1e-12
+
+
+@dataclass(frozen=True)
+class OnOffCommand:
+    """Rest-to-rest on-off acceleration command.
+
+    Parameters
+    ----------
+    switch_times : tuple of float
+        Times (s) at which the acceleration level changes; ascending, the first is 0.
+    levels : tuple of int
+        Acceleration level after each switch: -1, 0 or +1. The last is 0.
+    alpha : float
+        Acceleration magnitude (m/s^2, or force-to-mass ratio) of an "on" level.
+
+    Examples
+    --------
+    >>> c = OnOffCommand((0.0, 1.0, 3.0, 4.0), (1, 0, -1, 0), 0.5)
+    >>> c.duration, c.fuel, c.peak_velocity, c.distance
+    (4.0, 2.0, 0.5, 1.5)
+    """
+
+    switch_times: tuple[float, ...]
+    levels: tuple[int, ...]
+    alpha: float
+    _segments: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.switch_times, dtype=float)
+        if len(self.switch_times) != len(self.levels) or len(t) < 2:
+            raise PlanError("command", "needs matching switch times and levels (at least 2)")
+        if t[0] != 0.0 or np.any(np.diff(t) <= 0.0) or not np.all(np.isfinite(t)):
+            raise PlanError("command", "switch times must be finite, strictly ascending from 0")
+        if any(level not in (-1, 0, 1) for level in self.levels) or self.levels[-1] != 0:
+            raise PlanError("command", "levels must be -1, 0 or +1 and end at 0")
+        if not (np.isfinite(self.alpha) and self.alpha > 0):
+            raise PlanError("alpha", "must be a positive finite number")
+        a = self.alpha * np.asarray(self.levels, dtype=float)
+        dt = np.diff(t)
+        v0 = np.concatenate(([0.0], np.cumsum(a[:-1] * dt)))
+        x0 = np.concatenate(([0.0], np.cumsum(v0[:-1] * dt + 0.5 * a[:-1] * dt * dt)))
+        object.__setattr__(self, "_segments", (t, a, v0, x0))
+
+    # -- construction -------------------------------------------------------------------------
+
+    @classmethod
+    def from_pulses(
+        cls, starts: np.ndarray, widths: np.ndarray, signs: np.ndarray, alpha: float
+    ) -> OnOffCommand:
+        """Build a command from rectangular pulses (start, width, sign +1/-1).
+
+        Pulses may touch (one ends where the next starts: the switches merge) but must not
+        overlap: an on-off actuator has one level at a time.
+        """
+        starts = np.asarray(starts, dtype=float)
+        order = np.argsort(starts, kind="stable")
+        starts, widths, signs = starts[order], np.asarray(widths)[order], np.asarray(signs)[order]
+        ends = starts + widths
+        scale = max(float(ends.max()), 1.0)
+        tol = MERGE_TOLERANCE * scale
+        if np.any(starts[1:] < ends[:-1] - tol):
+            raise PlanError("command", "pulses overlap")
+        times: list[float] = [0.0]
+        levels: list[int] = [0]
+        for start, end, sign in zip(starts, ends, signs, strict=True):
+            if start - times[-1] <= tol:  # touches the previous switch: merge
+                levels[-1] = int(sign)
+            else:
+                times.append(float(start))
+                levels.append(int(sign))
+            times.append(float(end))
+            levels.append(0)
+        # Collapse consecutive equal levels (a +1 pulse touching a +1 pulse is one pulse).
+        merged_t, merged_l = [times[0]], [levels[0]]
+        for t, level in zip(times[1:], levels[1:], strict=True):
+            if level != merged_l[-1]:
+                merged_t.append(t)
+                merged_l.append(level)
+        if merged_l[0] == 0 and len(merged_l) > 1:  # a command starting with a coast: impossible
+            raise PlanError("command", "first pulse must start at t = 0")
+        return cls(tuple(merged_t), tuple(merged_l), float(alpha))
+
+    def mirrored(self) -> OnOffCommand:
+        """The same command with every level negated (the move in the other direction)."""
+        return OnOffCommand(self.switch_times, tuple(-lv for lv in self.levels), self.alpha)
+
+    # -- scalar properties --------------------------------------------------------------------
+
+    @property
+    def duration(self) -> float:
+        """Time of the last switch (s): the command is at rest from then on."""
+        return float(self.switch_times[-1])
+
+    @property
+    def fuel(self) -> float:
+        """Total on-time (s): the time spent at a non-zero level."""
+        t, a, _, _ = self._segments
+        return float(np.sum(np.diff(t)[np.asarray(self.levels[:-1]) != 0]))
+
+    @cached_property
+    def peak_velocity(self) -> float:
+        """Largest |velocity| (m/s); attained at a switch, velocity being piecewise linear."""
+        return float(np.max(np.abs(self._segments[2])))
+
+    @property
+    def final_velocity(self) -> float:
+        """Velocity at the end of the command (0 up to rounding for a rest-to-rest command)."""
+        return float(self._segments[2][-1])
+
+    @property
+    def distance(self) -> float:
+        """Position at the end of the command (m)."""
+        return float(self._segments[3][-1])
+
+    def steps(self) -> tuple[np.ndarray, np.ndarray]:
+        """The equivalent sequence of acceleration steps: amplitudes A_i (level changes) and
+        times t_i, so that a(t) = alpha * sum_i A_i H(t - t_i). Zero-amplitude steps are dropped.
+        """
+        levels = np.asarray(self.levels, dtype=float)
+        amplitudes = np.diff(np.concatenate(([0.0], levels)))
+        keep = amplitudes != 0
+        return amplitudes[keep], np.asarray(self.switch_times, dtype=float)[keep]
+
+    # -- evaluation over arrays of t ---------------------------------------------------------
+
+    def _locate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        times = self._segments[0]
+        tc = np.clip(np.asarray(t, dtype=float), 0.0, times[-1])
+        seg = np.clip(np.searchsorted(times, tc, side="right") - 1, 0, len(times) - 1)
+        return seg, tc - times[seg]
+
+    def acceleration(self, t: np.ndarray | float) -> np.ndarray:
+        """Acceleration at times t (0 before the start and after the end)."""
+        t = np.asarray(t, dtype=float)
+        seg, _ = self._locate(t)
+        a = self._segments[1][seg]
+        return np.where((t < 0.0) | (t >= self.duration), 0.0, a)
+
+    def velocity(self, t: np.ndarray | float) -> np.ndarray:
+        """Velocity at times t, exact (piecewise linear)."""
+        seg, tau = self._locate(t)
+        _, a, v0, _ = self._segments
+        return v0[seg] + a[seg] * tau
+
+    def position(self, t: np.ndarray | float) -> np.ndarray:
+        """Position at times t, exact (piecewise quadratic); 0 before the start."""
+        seg, tau = self._locate(t)
+        _, a, v0, x0 = self._segments
+        return x0[seg] + v0[seg] * tau + 0.5 * a[seg] * tau * tau
