@@ -114,7 +114,7 @@ class OnOffCommand:
     @property
     def fuel(self) -> float:
         """Total on-time (s): the time spent at a non-zero level."""
-        t, a, _, _ = self._segments
+        t = self._segments[0]
         return float(np.sum(np.diff(t)[np.asarray(self.levels[:-1]) != 0]))
 
     @cached_property

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -29,7 +30,7 @@ def sorted_modes(modes: Sequence[float], name: str = "modes") -> tuple[float, ..
     if len(modes) == 0:
         raise PlanError(name, "at least one mode is needed")
     values = sorted(positive(name, w) for w in modes)
-    for low, high in zip(values, values[1:], strict=False):
+    for low, high in itertools.pairwise(values):
         if math.isclose(low, high, rel_tol=1e-9):
             raise PlanError(name, f"modes must be distinct, got {low:g} twice")
     return tuple(values)

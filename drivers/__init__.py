@@ -1,0 +1,1 @@
+"""Drives: the small Drive interface, a registry by name, and its implementations."""
