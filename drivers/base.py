@@ -68,6 +68,10 @@ class Drive(ABC):
     def fault(self) -> str | None:
         """A description of the drive's active fault, or None."""
 
+    def record_traffic(self, path: str) -> None:
+        """Record the drive's bus traffic to ``path`` (``--log-can``); only bus drives can."""
+        raise ConfigError("--log-can", f"the {self.kind or 'selected'} drive has no bus to record")
+
     def close(self) -> None:
         """Release the drive's resources (bus, threads). Default: disable."""
         self.disable()

@@ -22,6 +22,8 @@ def add_command_arguments(parser: argparse.ArgumentParser) -> None:
                         help="command profile (default: closed-form)")
     parser.add_argument("--fuel-policy", choices=POLICIES,
                         help="exact: use U; budget: fastest with U' <= U")
+    parser.add_argument("--robust", type=float, nargs="+", metavar="W", default=(),
+                        help="design modes (rad/s, among --modes) to make robust (ZVD-like)")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -41,7 +43,7 @@ def request_from_args(args: argparse.Namespace) -> MoveRequest:
         raise PlanError("--fuel", "give --fuel U or --velocity-limit V")
     return MoveRequest(distance=args.distance, alpha=args.accel, modes=tuple(args.modes or ()),
                        fuel=args.fuel, velocity_limit=args.velocity_limit,
-                       policy=args.fuel_policy)
+                       policy=args.fuel_policy, robust_modes=tuple(args.robust))
 
 
 def format_plan(p: Plan) -> str:
