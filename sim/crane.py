@@ -1,0 +1,102 @@
+"""The crane: a trolley whose acceleration drives a double pendulum (hook, then payload).
+
+Coordinates: trolley position x, cable angle theta1 (hook mass m1 on length l1), rigging angle
+theta2 (payload m2 on length l2), both from the vertical. With M = m1 + m2 and the trolley
+acceleration a as the input, Lagrange's equations are (derived in the module's tests' terms:
+T = kinetic energy of both masses, V = -M g l1 cos(theta1) - m2 g l2 cos(theta2))
+
+    M l1^2 th1'' + m2 l1 l2 cos(th1-th2) th2'' + m2 l1 l2 sin(th1-th2) th2'^2
+        + M g l1 sin(th1) = -M l1 cos(th1) a
+    m2 l2^2 th2'' + m2 l1 l2 cos(th1-th2) th1'' - m2 l1 l2 sin(th1-th2) th1'^2
+        + m2 g l2 sin(th2) = -m2 l2 cos(th2) a
+
+Linearized, Ms q'' + K q = f a with Ms = [[M l1^2, m2 l1 l2], [m2 l1 l2, m2 l2^2]],
+K = diag(M g l1, m2 g l2), f = -(M l1, m2 l2). det(K - w^2 Ms) = 0 reduces to
+
+    m1 l1 l2 w^4 - M g (l1 + l2) w^2 + M g^2 = 0,
+
+whose roots are the closed-form modes. The deflection is the hook's horizontal offset from the
+trolley, l1 sin(theta1): what the paper's overhead camera measured.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import eigh
+
+from profiles.errors import ModelError
+from sim.modal import ModalModel
+
+
+@dataclass(frozen=True)
+class CraneParams:
+    """Geometry and masses of the double pendulum under the trolley (SI units)."""
+
+    cable_length: float = 3.8  # l1, trolley pivot to hook (m)
+    rigging_length: float = 2.3  # l2, hook to payload (m)
+    hook_mass: float = 50.0  # m1 (kg)
+    payload_mass: float = 15.0  # m2 (kg)
+    gravity: float = 9.81
+    damping_ratio: float = 0.0  # optional modal damping (both modes)
+
+    def __post_init__(self) -> None:
+        for name in ("cable_length", "rigging_length", "hook_mass", "payload_mass", "gravity"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ModelError(name, f"must be a positive finite number, got {value!r}")
+        if not (math.isfinite(self.damping_ratio) and 0.0 <= self.damping_ratio < 1.0):
+            raise ModelError("damping_ratio", f"must be in [0, 1), got {self.damping_ratio!r}")
+
+
+def crane_modes(params: CraneParams) -> tuple[float, float]:
+    """The two pendulum frequencies (rad/s, ascending), closed form from the geometry.
+
+    Roots of m1 l1 l2 w^4 - M g (l1 + l2) w^2 + M g^2 = 0 (module docstring).
+
+    >>> [round(w, 4) for w in crane_modes(CraneParams())]
+    [1.4515, 2.6065]
+    """
+    l1, l2, g = params.cable_length, params.rigging_length, params.gravity
+    m1, total = params.hook_mass, params.hook_mass + params.payload_mass
+    b = total * g * (l1 + l2)
+    disc = math.sqrt(b * b - 4.0 * m1 * l1 * l2 * total * g * g)
+    # The smaller root as c / q avoids cancellation (q = (b + disc) / 2).
+    q = 0.5 * (b + disc)
+    low, high = total * g * g / q, q / (m1 * l1 * l2)
+    return math.sqrt(low), math.sqrt(high)
+
+
+def crane_matrices(params: CraneParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Ms, K, f) of the linearized pendulum Ms q'' + K q = f a, q = (theta1, theta2)."""
+    l1, l2, g = params.cable_length, params.rigging_length, params.gravity
+    m2, total = params.payload_mass, params.hook_mass + params.payload_mass
+    mass = np.array([[total * l1 * l1, m2 * l1 * l2], [m2 * l1 * l2, m2 * l2 * l2]])
+    stiffness = np.diag([total * g * l1, m2 * g * l2])
+    return mass, stiffness, -np.array([total * l1, m2 * l2])
+
+
+def crane_mode_shapes(params: CraneParams) -> tuple[np.ndarray, np.ndarray]:
+    """(w, S): frequencies and the matrix S with q = S eta, eta in unit-input-gain modes."""
+    mass, stiffness, force = crane_matrices(params)
+    lam, phi = eigh(stiffness, mass)  # phi^T Ms phi = I
+    gains = phi.T @ force
+    return np.sqrt(lam), phi * gains  # column j scaled so that mode j has input gain 1
+
+
+def crane_linear_model(params: CraneParams) -> ModalModel:
+    """The linearized crane in modal form; deflection and observed output = l1 theta1."""
+    w, shapes = crane_mode_shapes(params)
+    hook = tuple(float(g) for g in params.cable_length * shapes[0])
+    return ModalModel(tuple(float(x) for x in w), params.damping_ratio, hook, hook)
+
+
+def crane_damping_matrix(params: CraneParams) -> np.ndarray:
+    """C with Ms q'' + C q' + K q = f a giving modal damping ratio zeta in both modes:
+    C = Ms phi diag(2 zeta w) phi^T Ms (phi mass-normalized)."""
+    mass, stiffness, _ = crane_matrices(params)
+    lam, phi = eigh(stiffness, mass)
+    left = mass @ phi
+    return left @ np.diag(2.0 * params.damping_ratio * np.sqrt(lam)) @ left.T

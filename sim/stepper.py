@@ -1,0 +1,103 @@
+"""The crane behind the drive model, advanced one held velocity setpoint at a time: what the
+streamer's in-process plant driver calls once per period.
+
+Linear model: the modal closed form of sim.modal (exact for any step, split where the drive
+switches); the rotation exp(lambda dt) of a full step is cached per dt. Nonlinear model: RK4
+of sim.nonlinear on each drive segment.
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+
+import numpy as np
+
+from sim.crane import CraneParams, crane_linear_model, crane_mode_shapes
+from sim.drive_model import DriveLoop, DriveModel
+from sim.modal import advance_mode, oscillation_amplitude
+from sim.nonlinear import CraneDynamics
+
+
+class CraneStepper:
+    """The crane behind the drive model, advanced one held setpoint at a time."""
+
+    def __init__(self, params: CraneParams, drive: DriveModel, *, nonlinear: bool = False,
+                 position: float = 0.0) -> None:
+        self.params = params
+        self.drive = drive
+        self.nonlinear = nonlinear
+        self._loop = DriveLoop(drive, position=position)
+        self._model = crane_linear_model(params)
+        self._modes = tuple(zip(self._model.frequencies, self._model.poles, strict=True))
+        self._eta = [0.0] * len(self._modes)
+        self._deta = [0.0] * len(self._modes)
+        self._rotations: dict[float, tuple[complex, ...]] = {}
+        self._dynamics = CraneDynamics(params) if nonlinear else None
+        self._angles: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    # -- read-only state ------------------------------------------------------------------------
+
+    @property
+    def position(self) -> float:
+        """Trolley position (m)."""
+        return self._loop.position
+
+    @property
+    def velocity(self) -> float:
+        """Trolley velocity (m/s)."""
+        return self._loop.velocity
+
+    @property
+    def time(self) -> float:
+        """Seconds since construction."""
+        return self._loop.time
+
+    @property
+    def deflection(self) -> float:
+        """The hook's horizontal offset from the trolley (m)."""
+        if self._dynamics is not None:
+            return self.params.cable_length * math.sin(self._angles[0])
+        return sum(g * e for g, e in zip(self._model.deflection_gains, self._eta, strict=True))
+
+    def modal_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(eta, eta') of the linear modes; for the nonlinear model, the angles and rates
+        projected onto them (the small-swing modal content)."""
+        if self._dynamics is None:
+            return np.array(self._eta), np.array(self._deta)
+        _, shapes = crane_mode_shapes(self.params)
+        th1, th2, w1, w2 = self._angles
+        inverse = np.linalg.inv(shapes)
+        return inverse @ np.array([th1, th2]), inverse @ np.array([w1, w2])
+
+    def residual_sway(self) -> float:
+        """Amplitude (m) of the hook's free oscillation left if the trolley stays at rest from
+        now: sim.modal.oscillation_amplitude of the modal state (the largest hook offset the
+        free swing reaches; it decays if the model is damped)."""
+        eta, deta = self.modal_state()
+        return float(oscillation_amplitude(self._model, eta, deta, self._model.deflection_gains))
+
+    # -- stepping -------------------------------------------------------------------------------
+
+    def advance(self, velocity_setpoint: float, dt: float) -> None:
+        """Hold ``velocity_setpoint`` (m/s) for ``dt`` s through the drive model."""
+        segments = self._loop.advance(velocity_setpoint, dt)
+        if self._dynamics is not None:
+            lag = self.drive.lag
+            for seg in segments:
+                self._angles = self._dynamics.integrate(self._angles, seg.duration, seg.accel,
+                                                        seg.decay_accel, lag)
+            return
+        rate = self.drive.decay_rate
+        eta, deta = self._eta, self._deta
+        for seg in segments:
+            rotations = self._rotations.get(seg.duration) if seg.duration == dt else None
+            if rotations is None and seg.duration == dt:
+                rotations = self._rotations[dt] = tuple(cmath.exp(p * dt) for _, p in self._modes)
+                if len(self._rotations) > 8:
+                    self._rotations.pop(next(iter(self._rotations)))
+            for j, (w, pole) in enumerate(self._modes):
+                eta[j], deta[j] = advance_mode(
+                    eta[j], deta[j], seg.duration, seg.accel, seg.decay_accel, rate, w,
+                    self._model.damping_ratio, pole,
+                    rotation=None if rotations is None else rotations[j])
