@@ -3,13 +3,28 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
+from profiles.errors import ConfigError, PlanError
 from profiles.planner import POLICIES, PROFILES, MoveRequest, Plan, plan
+from streamer.config import DEFAULT_CONFIG, Config, load_config
+from streamer.jobs import DEFAULT_PROFILE, Job, Move, load_job
 
 
 def add_command_arguments(parser: argparse.ArgumentParser) -> None:
-    """The flags that describe a command; shared by plan, simulate and run."""
+    """The arguments that describe a move; shared by plan, simulate and run.
+
+    A JOB file (validated against the config) supplies the move; flags override its values.
+    Without a JOB or --config the flags alone describe the move.
+    """
+    parser.add_argument("job", nargs="?", metavar="JOB.yaml",
+                        help="move job file; the flags below override its values")
+    parser.add_argument("--config", metavar="FILE",
+                        help=f"configuration (default: ./{DEFAULT_CONFIG} when a JOB is given)")
+    parser.add_argument("--axis", metavar="NAME",
+                        help="the axis the flags apply to (a job moving several axes, or the "
+                             "config's axis without a job)")
     parser.add_argument("--modes", type=float, nargs="+", metavar="W",
                         help="design mode frequencies in rad/s")
     fuel = parser.add_mutually_exclusive_group()
@@ -18,8 +33,8 @@ def add_command_arguments(parser: argparse.ArgumentParser) -> None:
                       help="velocity cap in m/s, U <= 2V/accel (default: budget)")
     parser.add_argument("--accel", type=float, metavar="A", help="acceleration level, m/s^2")
     parser.add_argument("--distance", type=float, metavar="D", help="move distance, m")
-    parser.add_argument("--profile", default="closed-form", choices=sorted(PROFILES),
-                        help="command profile (default: closed-form)")
+    parser.add_argument("--profile", choices=sorted(PROFILES),
+                        help=f"command profile (default: the job's, else {DEFAULT_PROFILE})")
     parser.add_argument("--fuel-policy", choices=POLICIES,
                         help="exact: use U; budget: fastest with U' <= U")
     parser.add_argument("--robust", type=float, nargs="+", metavar="W", default=(),
@@ -31,19 +46,117 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
-def request_from_args(args: argparse.Namespace) -> MoveRequest:
-    """A MoveRequest from command-line flags alone."""
-    from profiles.errors import PlanError
+def config_from_args(args: argparse.Namespace) -> Config | None:
+    """The configuration named by --config (./config.yaml when a JOB is given), else None."""
+    path = args.config or (DEFAULT_CONFIG if args.job else None)
+    return load_config(path) if path else None
 
+
+def job_from_args(args: argparse.Namespace) -> tuple[Config, Job]:
+    """The config and the JOB with the flags applied to its selected move (for ``run``)."""
+    if not args.job:
+        raise ConfigError("JOB", "is required")
+    config = config_from_args(args)
+    assert config is not None  # a JOB always brings a config
+    job = load_job(args.job, config)
+    if not _overrides(args):
+        return config, job
+    chosen = _select(job, args.axis)
+    moves = tuple(_apply(move, args) if move is chosen else move for move in job.moves)
+    return config, dataclasses.replace(job, moves=moves)
+
+
+def move_from_args(args: argparse.Namespace) -> Move:
+    """The one move that plan and simulate work on: job, else config axis, else flags alone.
+
+    Flags override the job's values, the job the axis defaults. A job's ``target`` is taken
+    as a distance from 0 here (the axis is assumed at 0; ``run`` reads the drive's position).
+    """
+    config = config_from_args(args)
+    if config is None:
+        return _apply(_move_from_flags(args), args)
+    if args.job:
+        return _apply(_select(load_job(args.job, config), args.axis), args)
+    name = args.axis or next(iter(config.axes))
+    if name not in config.axes:
+        raise ConfigError("--axis", f"unknown axis {name!r}; configured: {', '.join(config.axes)}")
+    if args.axis is None and len(config.axes) > 1:
+        raise ConfigError("--axis", f"the config has {len(config.axes)} axes; name one")
+    if args.distance is None:
+        raise PlanError("--distance", "is required")
+    axis = config.axes[name]
+    base = Move(axis=name, profile=DEFAULT_PROFILE, accel=axis.a_max, modes=axis.modes,
+                distance=args.distance, velocity_limit=axis.v_max)
+    return _apply(base, args)
+
+
+def request_from_args(args: argparse.Namespace) -> MoveRequest:
+    """The MoveRequest of :func:`move_from_args`.
+
+    Also resolves ``args.profile`` (flag, else the job's, else closed-form) so that callers
+    may pass ``args.profile`` on to :func:`profiles.planner.plan`.
+    """
+    move = move_from_args(args)
+    args.profile = move.profile
+    return move.request()
+
+
+def plan_from_args(args: argparse.Namespace) -> Plan:
+    """The plan of :func:`move_from_args` with its resolved profile."""
+    move = move_from_args(args)
+    return plan(move.profile, move.request())
+
+
+def _move_from_flags(args: argparse.Namespace) -> Move:
     for name in ("distance", "accel", "modes"):
         if getattr(args, name) is None and not (name == "modes"
                                                 and args.profile == "bang-coast-bang"):
             raise PlanError(f"--{name}", "is required")
     if args.fuel is None and args.velocity_limit is None:
         raise PlanError("--fuel", "give --fuel U or --velocity-limit V")
-    return MoveRequest(distance=args.distance, alpha=args.accel, modes=tuple(args.modes or ()),
-                       fuel=args.fuel, velocity_limit=args.velocity_limit,
-                       policy=args.fuel_policy, robust_modes=tuple(args.robust))
+    return Move(axis="", profile=DEFAULT_PROFILE, accel=args.accel, modes=(),
+                distance=args.distance)
+
+
+def _select(job: Job, axis: str | None) -> Move:
+    if axis is not None:
+        try:
+            return job.move_for(axis)
+        except KeyError:
+            raise ConfigError("--axis", f"the job does not move {axis!r}; it moves "
+                                        f"{', '.join(m.axis for m in job.moves)}") from None
+    if len(job.moves) > 1:
+        raise ConfigError("--axis", f"the job moves {len(job.moves)} axes "
+                                    f"({', '.join(m.axis for m in job.moves)}); name one")
+    return job.moves[0]
+
+
+_OVERRIDE_FLAGS = ("distance", "accel", "modes", "fuel", "velocity_limit", "fuel_policy",
+                   "robust", "profile")
+
+
+def _overrides(args: argparse.Namespace) -> bool:
+    return any(getattr(args, name) not in (None, ()) for name in _OVERRIDE_FLAGS)
+
+
+def _apply(move: Move, args: argparse.Namespace) -> Move:
+    """``move`` with every value given on the command line replaced."""
+    changes: dict = {}
+    if args.distance is not None:
+        changes.update(distance=args.distance, target=None)
+    if args.fuel is not None:
+        changes.update(fuel=args.fuel, velocity_limit=None)
+    if args.velocity_limit is not None:
+        changes.update(velocity_limit=args.velocity_limit, fuel=None)
+    for flag, field_name in (("accel", "accel"), ("fuel_policy", "policy"),
+                             ("profile", "profile")):
+        if getattr(args, flag) is not None:
+            changes[field_name] = getattr(args, flag)
+    if args.modes:
+        changes["modes"] = tuple(args.modes)
+    if args.robust:
+        changes["robust_modes"] = tuple(args.robust)
+    return dataclasses.replace(move, **changes)
 
 
 def format_plan(p: Plan) -> str:
@@ -72,6 +185,6 @@ def format_plan(p: Plan) -> str:
 
 
 def execute(args: argparse.Namespace) -> int:
-    result = plan(args.profile, request_from_args(args))
+    result = plan_from_args(args)
     print(json.dumps(result.summary(), indent=2) if args.json else format_plan(result))
     return 0

@@ -1,0 +1,35 @@
+# cfstream default configuration: the crane of Sung & Singhose's experiments (Sec. V).
+# One trolley axis on the in-process crane plant (drivers/plant.py); see README "Config".
+
+period: 0.035            # s: the paper's 35 ms sampling time
+
+realtime:                # all off by default; each one logs a warning if the OS refuses
+  sched_fifo: false      # SCHED_FIFO while streaming (needs CAP_SYS_NICE or an rtprio limit)
+  priority: 50
+  cpu_affinity: []       # e.g. [1] to pin the streaming thread to CPU 1
+  mlockall: false        # lock memory: no page faults in the loop (needs a memlock limit)
+  hold_gc: false         # freeze and disable Python's garbage collector during a move
+
+watchdog:
+  missed_limit: 5        # trip when more than 5 deadlines are missed ...
+  missed_window: 50      # ... within the last 50 ticks
+  feedback_timeout: 3    # trip after 3 ticks in a row without drive feedback
+
+axes:
+  trolley:
+    limits:
+      v_max: 0.339           # m/s, the paper's velocity limit
+      a_max: 0.678           # m/s^2, the paper's acceleration
+      following_error: 0.05  # m, |position - commanded position| that trips the watchdog
+    modes:
+      crane: &paper_crane    # derived: 1.4515 and 2.6065 rad/s (the paper: 1.45, 2.61)
+        cable_length: 3.8    # m, trolley to hook
+        rigging_length: 2.3  # m, hook to payload
+        hook_mass: 50.0      # kg
+        payload_mass: 15.0   # kg
+    drive:
+      kind: plant            # the crane simulated in-process, advanced Ts per setpoint
+      crane: *paper_crane
+      accel_limit: 0.678     # m/s^2, the drive's velocity loop (sim.drive_model.DriveModel)
+      lag: 0.0               # s, velocity-loop time constant
+      dead_time: 0.0         # s

@@ -1,0 +1,227 @@
+"""Reading YAML config and job files safely, and validating them key by key.
+
+Every error names the dotted key path at fault (``axes.trolley.limits.v_max: must be > 0``) and
+the file it came from. Files are size-limited, parsed with PyYAML's safe loader only, and the
+parsed tree is size-limited too (anchors and aliases could otherwise expand a small file into a
+huge tree). A :class:`Section` records which keys were read; ``done()`` rejects the rest, so a
+typo is an error rather than a silently ignored option (Klipper's ``check_unused``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from profiles.errors import ConfigError
+
+#: Largest config or job file accepted (bytes). A job is a few lines; a config a few dozen.
+MAX_FILE_BYTES = 64 * 1024
+#: Largest parsed tree accepted (scalars + containers, aliases counted at every use).
+MAX_NODES = 20_000
+
+_REQUIRED = object()
+
+
+def join(path: str, key: str | int) -> str:
+    """The key path of ``key`` inside ``path``: ``a.b`` for names, ``a[0]`` for indices."""
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def read_text(path: str | Path, what: str) -> str:
+    """The text of a config or job file, at most MAX_FILE_BYTES, UTF-8."""
+    try:
+        with open(path, "rb") as stream:
+            data = stream.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot read the {what}: {exc.strerror or exc}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ConfigError(str(path), f"{what} is larger than {MAX_FILE_BYTES} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(path), f"{what} is not UTF-8 text (byte {exc.start})") from None
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    """Parse YAML text with the safe loader, refusing oversized text or trees."""
+    if len(text.encode("utf-8")) > MAX_FILE_BYTES:
+        raise ConfigError(source, f"larger than {MAX_FILE_BYTES} bytes")
+    try:
+        tree = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise ConfigError(source, f"{problem}{where}") from None
+    if _tree_size(tree, {}) > MAX_NODES:
+        raise ConfigError(source, f"expands to more than {MAX_NODES} YAML nodes")
+    return tree
+
+
+def _tree_size(node: Any, seen: dict[int, int]) -> int:
+    """Nodes in the fully expanded tree; memoized by identity, so aliases cost nothing here."""
+    if not isinstance(node, dict | list):
+        return 1
+    if id(node) in seen:
+        return seen[id(node)]
+    seen[id(node)] = MAX_NODES + 1  # a cycle (recursive alias) counts as too large
+    children = node.values() if isinstance(node, dict) else node
+    size = 1
+    for child in children:
+        size += _tree_size(child, seen)
+        if size > MAX_NODES:
+            break
+    seen[id(node)] = size
+    return size
+
+
+class Section:
+    """One mapping of a config or job file under validation.
+
+    Parameters
+    ----------
+    value : Any
+        The parsed YAML value expected to be a mapping with string keys.
+    path : str
+        Its dotted key path ("" for the top level).
+    source : str
+        The file (or other origin) it came from, quoted in every error.
+    """
+
+    def __init__(self, value: Any, path: str, source: str) -> None:
+        self.path, self.source = path, source
+        if value is None:
+            value = {}
+        if not isinstance(value, Mapping):
+            raise self._error(path, f"must be a mapping, got {_kind(value)}")
+        for name in value:
+            if not isinstance(name, str):
+                raise self._error(join(path, str(name)), "keys must be text")
+        self._items: dict[str, Any] = dict(value)
+        self._used: set[str] = set()
+
+    def _error(self, key: str, message: str) -> ConfigError:
+        return ConfigError(key or self.source, f"{message} ({self.source})" if key else message)
+
+    def error(self, name: str, message: str) -> ConfigError:
+        """A ConfigError naming the key ``name`` of this section."""
+        return self._error(join(self.path, name), message)
+
+    def has(self, name: str) -> bool:
+        return name in self._items
+
+    def names(self) -> list[str]:
+        """The keys present, in file order (for mappings keyed by user names, like axes)."""
+        return list(self._items)
+
+    def raw(self, name: str, default: Any = _REQUIRED) -> Any:
+        """The value of ``name`` unchecked (marks it read); ``default`` when absent."""
+        self._used.add(name)
+        if name in self._items:
+            return self._items[name]
+        if default is _REQUIRED:
+            raise self.error(name, "is required")
+        return default
+
+    def number(self, name: str, default: Any = _REQUIRED, *, above: float | None = None,
+               at_least: float | None = None, at_most: float | None = None,
+               nonzero: bool = False) -> float:
+        """A finite real number with optional bounds."""
+        value = self.raw(name, default)
+        if value is default and name not in self._items:
+            return value
+        return check_number(value, join(self.path, name), self.source, above=above,
+                            at_least=at_least, at_most=at_most, nonzero=nonzero)
+
+    def integer(self, name: str, default: Any = _REQUIRED, *, at_least: int | None = None,
+                at_most: int | None = None) -> int:
+        """A whole number with optional bounds."""
+        value = self.raw(name, default)
+        if value is default and name not in self._items:
+            return value
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(name, f"must be a whole number, got {_kind(value)}")
+        if at_least is not None and value < at_least:
+            raise self.error(name, f"must be >= {at_least}, got {value}")
+        if at_most is not None and value > at_most:
+            raise self.error(name, f"must be <= {at_most}, got {value}")
+        return value
+
+    def flag(self, name: str, default: bool) -> bool:
+        """A YAML boolean (true/false)."""
+        value = self.raw(name, default)
+        if not isinstance(value, bool):
+            raise self.error(name, f"must be true or false, got {_kind(value)}")
+        return value
+
+    def text(self, name: str, default: Any = _REQUIRED,
+             choices: Sequence[str] | None = None) -> str:
+        """A string, optionally one of ``choices``."""
+        value = self.raw(name, default)
+        if value is default and name not in self._items:
+            return value
+        if not isinstance(value, str) or not value:
+            raise self.error(name, f"must be non-empty text, got {_kind(value)}")
+        if choices is not None and value not in choices:
+            raise self.error(name, f"must be one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def section(self, name: str, required: bool = False) -> Section:
+        """The nested mapping ``name`` (empty when absent and not required)."""
+        return Section(self.raw(name, _REQUIRED if required else None), join(self.path, name),
+                       self.source)
+
+    def items_list(self, name: str) -> list[Any]:
+        """The YAML sequence ``name`` (required, non-empty)."""
+        value = self.raw(name)
+        if not isinstance(value, list) or not value:
+            raise self.error(name, f"must be a non-empty list, got {_kind(value)}")
+        return value
+
+    def done(self) -> None:
+        """Reject every key that was never read: unknown keys are errors."""
+        unknown = [name for name in self._items if name not in self._used]
+        if unknown:
+            known = ", ".join(sorted(self._used)) or "none"
+            raise self.error(unknown[0], f"unknown key (known here: {known})")
+
+
+def check_number(value: Any, key: str, source: str, *, above: float | None = None,
+                 at_least: float | None = None, at_most: float | None = None,
+                 nonzero: bool = False) -> float:
+    """``value`` as a float if it is a finite number inside the bounds, else ConfigError."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(key, f"must be a number, got {_kind(value)} ({source})")
+    number = float(value)
+    if not math.isfinite(number):
+        problem = "must be finite"
+    elif above is not None and not number > above:
+        problem = f"must be > {above:g}"
+    elif at_least is not None and number < at_least:
+        problem = f"must be >= {at_least:g}"
+    elif at_most is not None and number > at_most:
+        problem = f"must be <= {at_most:g}"
+    elif nonzero and number == 0.0:
+        problem = "must not be zero"
+    else:
+        return number
+    raise ConfigError(key, f"{problem}, got {value!r} ({source})")
+
+
+def _kind(value: Any) -> str:
+    """A short description of a parsed YAML value for error messages."""
+    if value is None:
+        return "nothing"
+    if isinstance(value, bool):
+        return f"boolean {value}"
+    if isinstance(value, str):
+        return f"text {value[:40]!r}"
+    if isinstance(value, dict | list):
+        return {dict: "a mapping", list: "a list"}[type(value)]
+    return repr(value)[:40]
