@@ -1,0 +1,177 @@
+"""The daemon's journal: append-only JSON lines, each one on disk before the daemon goes on.
+
+One record per state change of a job (``accepted``, ``started``, ``progress`` checkpoints with
+the axis positions, then exactly one terminal event: ``done``, ``tripped``, ``cancelled``,
+``aborted``, ``rejected`` or ``failed``) and of the queue (``held``, ``released``). Each record
+is written with a single ``write`` and ``fsync``'d, so after a crash the file holds every state
+change that was reported to anyone, plus at most one torn last line (power loss mid-write).
+A torn line is skipped when read, and the next append starts on a fresh line.
+
+``replay`` turns the records into what a restarting daemon needs: the jobs still unfinished
+(a job left ``started`` was interrupted and is recorded ``aborted``, never resumed), the last
+known axis positions, whether the queue is held, and the next job id.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import logging
+import os
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from streamer.durable import fsync_directory, write_all
+
+log = logging.getLogger(__name__)
+
+#: events that end a job; each job gets exactly one
+TERMINAL_EVENTS = frozenset({"done", "tripped", "cancelled", "aborted", "rejected", "failed"})
+#: events that mean the job's move had begun
+MOVING_EVENTS = frozenset({"started", "progress"})
+
+
+def _timestamp() -> str:
+    """UTC wall-clock time for people reading the journal (ordering is by line, not by this)."""
+    return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+class Journal:
+    """An open journal file; ``append`` returns only once the record is on disk."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        created = not os.path.exists(path)
+        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC, 0o640)
+        if created:  # make the new directory entry durable too
+            fsync_directory(os.path.dirname(os.path.abspath(path)))
+        size = os.fstat(self._fd).st_size
+        self._torn_tail = size > 0 and _last_byte(path) != b"\n"
+        if self._torn_tail:
+            log.warning("journal %s: last line is incomplete (power loss?); it is skipped", path)
+
+    def append(self, event: str, **fields: Any) -> dict[str, Any]:
+        """Write one record ``{"ts", "event", **fields}``, flushed and fsync'd; return it."""
+        record = {"ts": _timestamp(), "event": event, **fields}
+        line = json.dumps(record, separators=(",", ":"), allow_nan=False) + "\n"
+        data = (b"\n" if self._torn_tail else b"") + line.encode()
+        write_all(self._fd, data)
+        os.fsync(self._fd)
+        self._torn_tail = False
+        return record
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> Journal:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def _last_byte(path: str) -> bytes:
+    with open(path, "rb") as handle:
+        handle.seek(-1, os.SEEK_END)
+        return handle.read(1)
+
+
+def read_records(path: str) -> tuple[list[dict[str, Any]], int]:
+    """All well-formed records of the journal at ``path`` and the number of lines skipped.
+
+    A missing file is an empty journal. A line that is not a JSON object with an ``event``
+    (a torn write, zero bytes left by a power loss) is skipped and counted.
+    """
+    try:
+        with open(path, "rb") as handle:
+            raw_lines = handle.read().split(b"\n")
+    except FileNotFoundError:
+        return [], 0
+    records, skipped = [], 0
+    for raw in raw_lines:
+        if not raw.strip():
+            continue
+        record = _parse_line(raw)
+        if record is None:
+            skipped += 1
+        else:
+            records.append(record)
+    return records, skipped
+
+
+def _parse_line(raw: bytes) -> dict[str, Any] | None:
+    try:
+        record = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        return None
+    if not isinstance(record, dict) or not isinstance(record.get("event"), str):
+        return None
+    return record
+
+
+@dataclass
+class JobHistory:
+    """What the journal says about one job: its latest event and the record that set it."""
+
+    job: str
+    name: str
+    file: str | None
+    state: str
+    record: Mapping[str, Any]
+
+    @property
+    def finished(self) -> bool:
+        return self.state in TERMINAL_EVENTS
+
+
+@dataclass
+class Replay:
+    """The daemon state a journal leads to.
+
+    ``jobs`` in order of first appearance; ``positions`` the last axis positions recorded;
+    ``held`` the reason the queue is held, or None; ``next_id`` the first unused job id.
+    """
+
+    jobs: dict[str, JobHistory] = field(default_factory=dict)
+    positions: dict[str, float] = field(default_factory=dict)
+    held: str | None = None
+    next_id: int = 1
+    skipped_lines: int = 0
+
+    def unfinished(self) -> list[JobHistory]:
+        """Jobs without a terminal event, in order of arrival."""
+        return [history for history in self.jobs.values() if not history.finished]
+
+    def results(self) -> Iterator[JobHistory]:
+        """Finished jobs, in order of arrival."""
+        return (history for history in self.jobs.values() if history.finished)
+
+
+def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
+    """Fold journal records into the state a restarting daemon resumes from (pure)."""
+    state = Replay()
+    for record in records:
+        event = record["event"]
+        positions = record.get("positions")
+        if isinstance(positions, dict):
+            state.positions.update({str(axis): float(x) for axis, x in positions.items()})
+        if event == "held":
+            state.held = str(record.get("reason", "held"))
+        elif event == "released":
+            state.held = None
+        job = record.get("job")
+        if not isinstance(job, str):
+            continue
+        known = state.jobs.get(job)
+        if known is None:
+            known = state.jobs[job] = JobHistory(job, str(record.get("name", job)),
+                                                 record.get("file"), event, record)
+        elif not known.finished:  # a terminal event is final; anything after it is ignored
+            known.state, known.record = event, record
+            known.file = record.get("file", known.file)
+        if job.isdigit():
+            state.next_id = max(state.next_id, int(job) + 1)
+    return state

@@ -1,0 +1,110 @@
+"""The notify protocol: addresses, datagrams on a real socket, and the watchdog's pacing."""
+
+from __future__ import annotations
+
+import os
+import socket
+
+import pytest
+
+from streamer.notify import Notifier, WatchdogPinger, notify_address, watchdog_period_ns
+
+
+@pytest.mark.parametrize(("value", "address"), [
+    ("/run/systemd/notify", "/run/systemd/notify"),
+    ("@cfstream/notify", b"\0cfstream/notify"),
+    ("vsock:2:1234", None),
+    ("", None),
+    (None, None),
+])
+def test_notify_address_forms(value, address):
+    assert notify_address(value) == address
+
+
+@pytest.mark.parametrize(("environ", "expected"), [
+    ({"WATCHDOG_USEC": "2000000"}, 2_000_000_000),
+    ({"WATCHDOG_USEC": "2000000", "WATCHDOG_PID": "4242"}, 2_000_000_000),
+    ({"WATCHDOG_USEC": "2000000", "WATCHDOG_PID": "1"}, None),
+    ({"WATCHDOG_USEC": "0"}, None),
+    ({"WATCHDOG_USEC": "soon"}, None),
+    ({}, None),
+])
+def test_watchdog_period_honours_usec_and_pid(environ, expected):
+    assert watchdog_period_ns(environ, pid=4242) == expected
+
+
+def _listener(address):
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(address)
+    sock.settimeout(2.0)
+    return sock
+
+
+def test_messages_reach_a_path_socket(tmp_path):
+    path = str(tmp_path / "notify")
+    with _listener(path) as listener:
+        notifier = Notifier.from_environment({"NOTIFY_SOCKET": path})
+        notifier.ready("idle")
+        notifier.status("running trolley-4m 42 %")
+        notifier.stopping("stopping")
+        received = [listener.recv(4096).decode() for _ in range(3)]
+    assert received == ["READY=1\nSTATUS=idle", "STATUS=running trolley-4m 42 %",
+                        "STOPPING=1\nSTATUS=stopping"]
+
+
+def test_messages_reach_an_abstract_socket():
+    name = f"@cfstream-test-{os.getpid()}"
+    with _listener(notify_address(name)) as listener:
+        assert Notifier.from_environment({"NOTIFY_SOCKET": name}).send("READY=1")
+        assert listener.recv(4096) == b"READY=1"
+
+
+def test_a_missing_manager_is_harmless(tmp_path):
+    assert not Notifier.from_environment({}).send("READY=1")
+    gone = Notifier(str(tmp_path / "nobody-listens"))
+    assert gone.enabled and not gone.send("READY=1")
+
+
+class _Clock:
+    def __init__(self):
+        self.now_ns = 0
+
+    def __call__(self):
+        return self.now_ns
+
+
+class _Recorder(Notifier):
+    def __init__(self):
+        super().__init__(None)
+        self.sent = []
+
+    @property
+    def enabled(self):
+        return True
+
+    def send(self, *assignments):
+        self.sent.append(assignments)
+        return True
+
+
+def test_pinger_sends_at_half_the_period_and_only_while_the_supervisor_lives():
+    clock, notifier = _Clock(), _Recorder()
+    pinger = WatchdogPinger(notifier, period_ns=1_000, clock_ns=clock)
+    assert pinger.interval_ns == 500
+    for now_ns in range(0, 5_000, 10):  # the loop kicks every 10 ns; the supervisor lives
+        clock.now_ns = now_ns
+        pinger.heartbeat()
+        pinger.kick()
+    assert len(notifier.sent) == 10  # t = 0, 500, ..., 4500
+    assert all(sent == ("WATCHDOG=1",) for sent in notifier.sent)
+    for now_ns in range(5_000, 10_000, 10):  # supervisor hung: no more pings
+        clock.now_ns = now_ns
+        pinger.kick()
+    assert len(notifier.sent) == 11  # the one due at 5000, within the half period
+
+
+def test_pinger_is_silent_without_a_watchdog_request():
+    notifier = _Recorder()
+    pinger = WatchdogPinger(notifier, period_ns=None)
+    pinger.kick()
+    assert pinger.interval_s is None and notifier.sent == []
