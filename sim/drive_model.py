@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from profiles.errors import ModelError
@@ -48,11 +49,27 @@ class DriveModel:
 
 @dataclass(frozen=True)
 class Segment:
-    """A stretch of trolley acceleration a(tau) = accel + decay_accel * exp(-tau / lag)."""
+    """A stretch of trolley acceleration a(tau) = accel + decay_accel * exp(-tau / lag),
+    starting at time ``start`` from trolley ``position`` and ``velocity``."""
 
     duration: float
     accel: float
-    decay_accel: float = 0.0
+    decay_accel: float
+    start: float
+    position: float
+    velocity: float
+
+
+def rigid_motion(x, v, h, accel, decay_accel, lag: float, expm1: Callable = math.expm1):
+    """Trolley (x, v) after h s of a(tau) = accel + decay_accel exp(-tau/lag), closed form;
+    elementwise on floats or (with ``expm1=np.expm1``) arrays."""
+    x_new = x + v * h + 0.5 * accel * h * h
+    v_new = v + accel * h
+    if lag > 0.0:
+        gained = -lag * expm1(-h / lag)  # integral of exp(-tau/lag) over [0, h]
+        x_new = x_new + decay_accel * lag * (h - gained)
+        v_new = v_new + decay_accel * gained
+    return x_new, v_new
 
 
 class DriveLoop:
@@ -64,6 +81,7 @@ class DriveLoop:
         self.position = float(position)
         self.velocity = 0.0
         self.time = 0.0
+        self._clock = 0.0  # start of the next segment while following
         self._active = 0.0  # the setpoint the loop is following now (after the dead time)
         self._pending: deque[tuple[float, float]] = deque()  # (arrival time, setpoint)
 
@@ -75,6 +93,13 @@ class DriveLoop:
         if self.model.lag > 0.0:
             return max(-limit, min(limit, error / self.model.lag))
         return 0.0 if error == 0.0 else math.copysign(limit, error)
+
+    @property
+    def settled(self) -> bool:
+        """No delayed setpoint pending and the loop out of saturation: from now on, holding the
+        setpoint, the acceleration is 0 (ideal follower) or a pure exponential decay."""
+        error = abs(self._active - self.velocity)
+        return not self._pending and error <= self.model.accel_limit * self.model.lag
 
     def advance(self, setpoint: float, dt: float) -> list[Segment]:
         """Hold ``setpoint`` for ``dt`` seconds; return the segments applied, in order."""
@@ -88,6 +113,7 @@ class DriveLoop:
             arrival = self._pending[0][0] if self._pending else math.inf
             stop = min(arrival, end)
             if stop - self.time > SWITCH_TOLERANCE * dt:
+                self._clock = self.time
                 self._follow(stop - self.time, segments)
             self.time = stop
             if arrival > end:
@@ -101,16 +127,16 @@ class DriveLoop:
         while h > 0.0:
             error = self._active - self.velocity
             if error == 0.0:
-                self._apply(Segment(h, 0.0), out)
+                self._apply(h, 0.0, 0.0, out)
                 return
             # Saturated until |error| falls to limit * lag (to zero for the ideal follower).
             saturated_time = (abs(error) - limit * lag) / limit
             if saturated_time > SWITCH_TOLERANCE * h:
                 accel = math.copysign(limit, error)
                 if saturated_time >= h * (1.0 - SWITCH_TOLERANCE):
-                    self._apply(Segment(h, accel), out)
+                    self._apply(h, accel, 0.0, out)
                     return
-                self._apply(Segment(saturated_time, accel), out)
+                self._apply(saturated_time, accel, 0.0, out)
                 h -= saturated_time
                 if lag == 0.0:
                     self.velocity = self._active  # reached exactly (no rounding residue)
@@ -118,18 +144,11 @@ class DriveLoop:
             if lag == 0.0:
                 self.velocity = self._active
                 continue
-            self._apply(Segment(h, 0.0, error / lag), out)
+            self._apply(h, 0.0, error / lag, out)
             return
 
-    def _apply(self, segment: Segment, out: list[Segment]) -> None:
-        h, a, b = segment.duration, segment.accel, segment.decay_accel
-        v0 = self.velocity
-        if b:
-            lag = self.model.lag
-            gained = lag * -math.expm1(-h / lag)  # integral of exp(-tau/lag) over [0, h]
-            self.position += v0 * h + 0.5 * a * h * h + b * lag * (h - gained)
-            self.velocity = v0 + a * h + b * gained
-        else:
-            self.position += v0 * h + 0.5 * a * h * h
-            self.velocity = v0 + a * h
-        out.append(segment)
+    def _apply(self, h: float, accel: float, decay_accel: float, out: list[Segment]) -> None:
+        out.append(Segment(h, accel, decay_accel, self._clock, self.position, self.velocity))
+        self.position, self.velocity = rigid_motion(self.position, self.velocity, h, accel,
+                                                    decay_accel, self.model.lag)
+        self._clock += h

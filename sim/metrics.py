@@ -1,0 +1,144 @@
+"""Evaluation of a move, one function per measure; each works on a batch (arrays of shape
+(B,)) from sim.simulate's inputs and models.
+
+- move_duration:         when the rigid coordinate comes to rest
+- max_deflection:        largest |deflection| while moving (the transient)
+- residual_vibration:    amplitude of the free oscillation left after the move, from the
+                         modal state (sim.modal.oscillation_amplitude), not from a window
+- final_position_error:  rest position minus the target
+- insensitivity_per_mode: 5 % insensitivity of each mode, from profiles' analytic V(w)
+- normalized_residual:   V(w) measured by simulation (the cross-check of the analytic one)
+- sampling_effect:       residual of sampled setpoints through the drive model vs the
+                         continuous command
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from profiles.onoff import OnOffCommand
+from profiles.residual import TOLERANCE, insensitivity
+from sim.drive_model import DriveModel
+from sim.modal import ModalModel
+from sim.sampling import sampled_setpoints
+from sim.simulate import (
+    ModeArrays,
+    PiecewiseInput,
+    command_input,
+    final_free_phasors,
+    setpoint_input,
+    simulate,
+    stack_models,
+)
+
+#: A lagging drive never stops exactly; it has arrived when its remaining travel is below this.
+SETTLE_DISTANCE = 1e-4  # m
+#: Grid points per period of the fastest mode for max_deflection: the sampled maximum of a
+#: sinusoid is within (pi / 200)^2 / 2 = 1.2e-4 (relative) of the true one.
+POINTS_PER_PERIOD = 200
+
+
+def _modes(model: ModalModel | Sequence[ModalModel] | ModeArrays) -> ModeArrays:
+    return model if isinstance(model, ModeArrays) else stack_models(model)
+
+
+def move_duration(inputs: PiecewiseInput) -> np.ndarray:
+    """Time (s) at which the rigid coordinate comes to rest: the start of the final rest
+    segment; behind a lagging drive, when the exponential tail's remaining travel falls below
+    SETTLE_DISTANCE."""
+    end = inputs.end.copy()
+    if inputs.lag > 0.0:
+        travel = np.abs(inputs.velocity[:, -1]) * inputs.lag  # remaining travel at the tail start
+        end = end + inputs.lag * np.log(np.maximum(travel / SETTLE_DISTANCE, 1.0))
+    return end
+
+
+def max_deflection(model: ModalModel | Sequence[ModalModel] | ModeArrays,
+                   inputs: PiecewiseInput) -> np.ndarray:
+    """Largest |deflection| (m) during the move, t in [0, move_duration], sampled at
+    POINTS_PER_PERIOD points per period of the fastest mode."""
+    modes = _modes(model)
+    duration = move_duration(inputs)
+    step = 2.0 * math.pi / float(modes.frequencies.max()) / POINTS_PER_PERIOD
+    t = np.arange(0.0, float(duration.max()) + step, step)
+    deflection = simulate(modes, inputs, t).deflection
+    return np.max(np.where(t[None, :] <= duration[:, None], np.abs(deflection), 0.0), axis=1)
+
+
+def residual_vibration(model: ModalModel | Sequence[ModalModel] | ModeArrays,
+                       inputs: PiecewiseInput) -> np.ndarray:
+    """Amplitude (m) of the deflection's free oscillation once the input has ended: the sum
+    over modes of |deflection gain| * |modal amplitude| at the start of the final segment.
+    Undamped, the deflection comes arbitrarily close to it and never exceeds it."""
+    modes = _modes(model)
+    phasors = np.abs(final_free_phasors(modes, inputs))
+    return np.sum(np.abs(modes.deflection_gains) * phasors, axis=-1)
+
+
+def final_position_error(inputs: PiecewiseInput, target: float | np.ndarray) -> np.ndarray:
+    """Rest position of the rigid coordinate minus ``target`` (m). Behind a lagging drive the
+    rest position includes the tail's remaining travel v * lag."""
+    rest = inputs.position[:, -1] + inputs.velocity[:, -1] * inputs.lag
+    return rest - np.asarray(target, dtype=float)
+
+
+def insensitivity_per_mode(command: OnOffCommand, modes: Sequence[float],
+                           level: float = TOLERANCE) -> tuple[float, ...]:
+    """The ``level`` (5 %) insensitivity of each mode: the width, relative to w, of the band
+    around w where V <= level (profiles.residual.insensitivity)."""
+    return tuple(insensitivity(command, float(w), level) for w in modes)
+
+
+def normalized_residual(command: OnOffCommand, w: float | Sequence[float]) -> np.ndarray:
+    """V(w) by simulation: the residual amplitude of a unit-gain mode at w, driven by the
+    command, divided by a step's (alpha / w^2). Cross-checks profiles.residual.residual."""
+    w = np.atleast_1d(np.asarray(w, dtype=float))
+    probe = ModalModel(tuple(w), 0.0, tuple(np.ones_like(w)), tuple(np.ones_like(w)))
+    phasors = np.abs(final_free_phasors(stack_models(probe), command_input(command)))[0]
+    return phasors * w * w / command.alpha
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The four measures of DESIGN.md's simulate contract, per batch row."""
+
+    duration: np.ndarray
+    max_deflection: np.ndarray
+    residual_vibration: np.ndarray
+    final_position_error: np.ndarray
+
+
+def evaluate(model: ModalModel | Sequence[ModalModel] | ModeArrays, inputs: PiecewiseInput,
+             target: float | np.ndarray) -> Evaluation:
+    """All four measures of a (batch of) move(s) towards ``target``."""
+    modes = _modes(model)
+    return Evaluation(move_duration(inputs), max_deflection(modes, inputs),
+                      residual_vibration(modes, inputs), final_position_error(inputs, target))
+
+
+@dataclass(frozen=True)
+class SamplingEffect:
+    """Residual vibration (m) of the command applied continuously, and of its setpoints
+    sampled by each rule through the drive model; with their final position errors (m)."""
+
+    continuous: float
+    sampled: dict[str, float]
+    position_error: dict[str, float]
+
+
+def sampling_effect(model: ModalModel, drive: DriveModel, command: OnOffCommand,
+                    period: float, rules: Sequence[str] = ("start", "end", "mean")
+                    ) -> SamplingEffect:
+    """What sampling at ``period`` costs: the residual of the continuous command against the
+    residual of the setpoints held for ``period`` through ``drive``, per sampling rule."""
+    continuous = float(residual_vibration(model, command_input(command))[0])
+    inputs = setpoint_input([sampled_setpoints(command, period, r) for r in rules], period,
+                            drive)
+    residuals = residual_vibration(model, inputs)
+    errors = final_position_error(inputs, command.distance)
+    return SamplingEffect(continuous, dict(zip(rules, map(float, residuals), strict=True)),
+                          dict(zip(rules, map(float, errors), strict=True)))
