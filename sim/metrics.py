@@ -15,7 +15,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +24,6 @@ from profiles.onoff import OnOffCommand
 from profiles.residual import TOLERANCE, insensitivity
 from sim.drive_model import DriveModel
 from sim.modal import ModalModel
-from sim.sampling import sampled_setpoints
 from sim.simulate import (
     ModeArrays,
     PiecewiseInput,
@@ -120,6 +119,11 @@ def evaluate(model: ModalModel | Sequence[ModalModel] | ModeArrays, inputs: Piec
                       residual_vibration(modes, inputs), final_position_error(inputs, target))
 
 
+#: A sampler: (command, period, rule) -> setpoints v_k held for ``period`` from t_k = k period
+#: (the streamer's is streamer.sampler.setpoints; sim cannot import it, so it is passed in).
+Sampler = Callable[[OnOffCommand, float, str], np.ndarray]
+
+
 @dataclass(frozen=True)
 class SamplingEffect:
     """Residual vibration (m) of the command applied continuously, and of its setpoints
@@ -131,13 +135,11 @@ class SamplingEffect:
 
 
 def sampling_effect(model: ModalModel, drive: DriveModel, command: OnOffCommand,
-                    period: float, rules: Sequence[str] = ("start", "end", "mean")
-                    ) -> SamplingEffect:
+                    period: float, sampler: Sampler, rules: Sequence[str]) -> SamplingEffect:
     """What sampling at ``period`` costs: the residual of the continuous command against the
     residual of the setpoints held for ``period`` through ``drive``, per sampling rule."""
     continuous = float(residual_vibration(model, command_input(command))[0])
-    inputs = setpoint_input([sampled_setpoints(command, period, r) for r in rules], period,
-                            drive)
+    inputs = setpoint_input([sampler(command, period, r) for r in rules], period, drive)
     residuals = residual_vibration(model, inputs)
     errors = final_position_error(inputs, command.distance)
     return SamplingEffect(continuous, dict(zip(rules, map(float, residuals), strict=True)),
