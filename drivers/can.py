@@ -1,0 +1,457 @@
+"""The ``can`` drive: a CiA 402 velocity drive on a CAN bus, through python-can and canopen.
+
+Enable (each step bounded by a timeout, each failure a DriveError that names it; nothing moves
+before the last step): NMT PRE-OPERATIONAL, SDO producer heartbeat time (0x1017; the first
+SDO, so a missing drive is reported here), wait for a heartbeat, SDO modes of operation (0x6060),
+communication cycle period (0x1006), target velocity 0 and the PDO mappings, NMT OPERATIONAL,
+then controlword / statusword by SDO through shutdown, switch on, enable operation (a drive in
+FAULT is reset first only when ``fault_reset`` is set).
+
+Every tick, :meth:`CanDrive.write` sends exactly one RPDO (controlword + target velocity) and
+then one SYNC; the drive answers with two TPDOs (statusword + velocity actual, position actual
+[+ hook deflection]) which :meth:`CanDrive.read` waits for, at most ``feedback_wait``. A fault
+(:attr:`CanDrive.fault`, latched until the next enable) is: no heartbeat for
+``heartbeat_timeout``, a heartbeat reporting the node out of NMT OPERATIONAL, no TPDO for
+``feedback_timeout``, an EMCY (its code is logged), the statusword's fault bit or the drive
+leaving OPERATION ENABLED, or ``tx_drop_limit`` ticks in a row whose frames could not be queued
+(ENOBUFS: each send is retried for ``tx_retry_time`` first; dropped ticks are counted).
+
+Settings: see :mod:`drivers.can_config`. Frames and timing are checked by tests/test_can_*.py
+over python-can's virtual bus and by tests/vcan/ over SocketCAN.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import can
+import canopen
+from canopen.emcy import EmcyError
+from canopen.network import MessageListener
+from canopen.nmt import NmtError
+from canopen.pdo import PdoMap
+from canopen.sdo import SdoAbortedError, SdoCommunicationError
+
+from drivers.base import Drive, Feedback
+from drivers.can_config import CanSettings, parse_can_settings
+from drivers.cia402 import (
+    COMMUNICATION_CYCLE_PERIOD,
+    CONTROLWORD,
+    DEFLECTION_UNITS_PER_METRE,
+    DISABLE_OPERATION,
+    FAULT_BIT,
+    MODES_OF_OPERATION,
+    PRODUCER_HEARTBEAT_TIME,
+    RPDO_BASE,
+    RPDO_COMMAND,
+    STATUSWORD,
+    SYNC_COB_ID,
+    TARGET_VELOCITY,
+    TPDO_BASE,
+    Command,
+    PdoLayout,
+    State,
+    UnknownStatus,
+    decode_state,
+    saturate_i32,
+    step_towards_enabled,
+    tpdo_layouts,
+)
+from drivers.emulator import DriveEmulator, emulator_for, plant_stepper
+from profiles.errors import ConfigError, DriveError
+from sim.stepper import CraneStepper
+
+logger = logging.getLogger(__name__)
+
+#: receive poll interval of the bus reader thread (s): bounds how long close() waits for it
+_NOTIFIER_CYCLE = 0.05
+#: pause between statusword polls while waiting for a state change (s)
+_POLL_INTERVAL = 0.002
+#: pause between send retries while the transmit queue is full (s)
+_RETRY_INTERVAL = 0.0002
+#: most state-machine steps an enable may take (FAULT -> ... -> OPERATION ENABLED is 4)
+_MAX_STEPS = 8
+_STATUS_PART, _POSITION_PART = 1, 2
+_ALL_PARTS = _STATUS_PART | _POSITION_PART
+
+
+class _ReceivedOnly(can.Listener):
+    """Pass only frames from other nodes to canopen (our own come back when recording)."""
+
+    def __init__(self, listener: can.Listener) -> None:
+        self._listener = listener
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_rx:
+            self._listener.on_message_received(msg)
+
+    def stop(self) -> None:
+        self._listener.stop()
+
+
+class CanDrive(Drive):
+    """A CiA 402 drive in velocity mode (csv or pv) at one node of a CAN bus."""
+
+    kind = "can"
+
+    def __init__(self, settings: CanSettings, emulated_plant: CraneStepper | None = None) -> None:
+        self.settings = settings
+        self._emulated_plant = emulated_plant
+        self.tx_dropped = 0  # ticks whose RPDO or SYNC could not be queued
+        self._recorder: can.Listener | None = None
+        self._network: canopen.Network | None = None
+        self._node: canopen.RemoteNode | None = None
+        self._emulator: DriveEmulator | None = None
+        self._rpdo: PdoMap | None = None
+        self._enabled = False
+        self._fault: str | None = None
+        self._drops_in_a_row = 0
+        self._missing_in_a_row = 0
+        self._operational_seen = False
+        self._last_heartbeat = 0.0
+        self._last_setpoint = 0
+        self._feedback = threading.Condition()
+        self._parts = 0
+        self._status = 0
+        self._velocity = 0
+        self._position = 0
+        self._deflection: int | None = None
+
+    @classmethod
+    def from_settings(cls, settings: Mapping[str, Any], *, period: float, key: str) -> CanDrive:
+        can_settings = parse_can_settings(settings, period=period, key=key)
+        emulator = can_settings.emulator
+        plant = None
+        if emulator is not None and emulator.in_process:
+            plant = plant_stepper(emulator.plant, period=period, key=f"{key}.emulator.plant")
+        return cls(can_settings, plant)
+
+    @property
+    def emulator(self) -> DriveEmulator | None:
+        """The in-process emulator (``emulator: {in_process: true}``) once enabled."""
+        return self._emulator
+
+    def record_traffic(self, path: str) -> None:
+        """Record every frame on the bus to ``path`` with python-can's logger for its suffix
+        (.asc, .blf, .log = candump, ...). Call before :meth:`enable`."""
+        if self._network is not None:
+            raise DriveError("record_traffic must be called before enable")
+        try:
+            self._recorder = can.Logger(path)
+        except ValueError as exc:
+            raise ConfigError("--log-can", f"{exc} (use .asc, .blf or .log)") from None
+        except OSError as exc:
+            raise ConfigError("--log-can", f"cannot write {path}: {exc.strerror}") from None
+
+    # -- enable ---------------------------------------------------------------------------------
+
+    def enable(self) -> None:
+        if self._network is None:
+            self._connect()
+        self._fault = None
+        self._drops_in_a_row = self._missing_in_a_row = 0
+        self._operational_seen = False
+        self._configure()
+        self._node.nmt.state = "OPERATIONAL"
+        try:
+            self._power_up()
+        except DriveError:
+            self._node.nmt.state = "STOPPED"  # the drive answered SDO: it hears this too
+            raise
+        self._last_heartbeat = time.monotonic()
+        self._enabled = True
+
+    def _connect(self) -> None:
+        s = self.settings
+        if self._emulated_plant is not None:
+            self._emulator = emulator_for(s, self._emulated_plant)
+            self._emulator.start()
+        try:
+            bus = can.Bus(interface=s.interface, channel=s.channel, bitrate=s.bitrate,
+                          receive_own_messages=self._recorder is not None)
+        except (can.CanError, OSError, ValueError) as exc:
+            raise DriveError(f"{s.describe()}: cannot open the bus: {exc}") from None
+        network = canopen.Network(bus)
+        network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
+        network.listeners = [_ReceivedOnly(MessageListener(network))]
+        if self._recorder is not None:
+            network.listeners.append(self._recorder)
+        node = canopen.RemoteNode(s.node_id, s.eds)
+        node.sdo.RESPONSE_TIMEOUT = s.sdo_timeout
+        network.add_node(node)
+        network.connect()
+        node.nmt.add_heartbeat_callback(self._on_heartbeat)
+        node.emcy.add_callback(self._on_emcy)
+        self._network, self._node = network, node
+
+    def _configure(self) -> None:
+        """Pre-operational: heartbeat, presence, mode, cycle period, PDO mappings."""
+        s, node = self.settings, self._node
+        node.nmt.state = "PRE-OPERATIONAL"
+        try:
+            node.sdo[PRODUCER_HEARTBEAT_TIME].raw = s.heartbeat_ms
+        except SdoCommunicationError:
+            heard = "a heartbeat was seen earlier" if node.nmt.timestamp else "no heartbeat"
+            raise DriveError(f"{s.describe()}: no drive answers at this node id (no SDO "
+                             f"response within {s.sdo_timeout:g} s, {heard})") from None
+        except SdoAbortedError as exc:
+            raise DriveError(f"{s.describe()}: heartbeat producer time (0x1017) refused: "
+                             f"{exc}") from None
+        try:
+            node.nmt.wait_for_heartbeat(s.heartbeat_timeout)
+        except NmtError:
+            raise DriveError(f"{s.describe()}: no heartbeat within {s.heartbeat_timeout:g} s "
+                             f"after setting 0x1017 to {s.heartbeat_ms} ms") from None
+        self._sdo_write(MODES_OF_OPERATION, s.mode, "modes of operation")
+        self._sdo_write(COMMUNICATION_CYCLE_PERIOD, s.cycle_period_us, "cycle period")
+        self._sdo_write(TARGET_VELOCITY, 0, "target velocity")
+        try:
+            self._rpdo = self._map_pdo(node.rpdo, RPDO_COMMAND, RPDO_BASE)
+            status, position = tpdo_layouts(s.sway_sensor)
+            self._map_pdo(node.tpdo, status, TPDO_BASE).add_callback(self._on_status)
+            self._map_pdo(node.tpdo, position, TPDO_BASE).add_callback(self._on_position)
+        except (SdoCommunicationError, SdoAbortedError, KeyError) as exc:
+            raise DriveError(f"{s.describe()}: PDO mapping failed: {exc}") from None
+
+    def _map_pdo(self, pdos: canopen.pdo.PdoBase, layout: PdoLayout,
+                 base: tuple[int, ...]) -> PdoMap:
+        """Write one PDO's communication and mapping parameters by SDO (canopen's PdoMap)."""
+        pdo = pdos.map[layout.number]
+        pdo.clear()
+        pdo.callbacks.clear()
+        for entry in layout.entries:
+            pdo.add_variable(entry.index, entry.subindex, entry.bits)
+        pdo.cob_id = layout.cob_id(base, self.settings.node_id)
+        pdo.trans_type = layout.transmission_type
+        pdo.enabled = True
+        pdo.save()
+        return pdo
+
+    def _power_up(self) -> None:
+        """Controlword steps to OPERATION ENABLED, each awaited in the statusword."""
+        s = self.settings
+        state = self._read_state()
+        for _ in range(_MAX_STEPS):
+            if state is State.OPERATION_ENABLED:
+                return
+            if state is State.FAULT:
+                if not s.fault_reset:
+                    raise DriveError(f"{s.describe()}: drive is in FAULT (statusword "
+                                     f"0x{self._status:04X}); set fault_reset: true to reset "
+                                     f"it at enable")
+                self._sdo_write(CONTROLWORD, 0, "controlword")  # bit 7 must rise
+                state = self._command(Command.FAULT_RESET, "fault reset", state)
+                continue
+            step = step_towards_enabled(state)
+            if step is None:  # NOT READY or FAULT REACTION: the drive moves on by itself
+                state = self._await_change(state, "power-up")
+                continue
+            state = self._command(step[0], step[1], state)
+        raise DriveError(f"{s.describe()}: no OPERATION ENABLED after {_MAX_STEPS} steps "
+                         f"(now {state.value})")
+
+    def _command(self, command: Command, name: str, state: State) -> State:
+        self._sdo_write(CONTROLWORD, int(command), f"controlword ({name})")
+        return self._await_change(state, name)
+
+    def _await_change(self, state: State, name: str) -> State:
+        deadline = time.monotonic() + self.settings.state_timeout
+        while time.monotonic() < deadline:
+            new_state = self._read_state()
+            if new_state is not state:
+                return new_state
+            time.sleep(_POLL_INTERVAL)
+        raise DriveError(f"{self.settings.describe()}: {name}: drive stayed in {state.value} "
+                         f"(statusword 0x{self._status:04X}) for "
+                         f"{self.settings.state_timeout:g} s")
+
+    def _read_state(self) -> State:
+        try:
+            self._status = self._node.sdo[STATUSWORD].raw
+            return decode_state(self._status)
+        except (SdoCommunicationError, SdoAbortedError, UnknownStatus) as exc:
+            raise DriveError(f"{self.settings.describe()}: statusword: {exc}") from None
+
+    def _sdo_write(self, index: int, value: int, what: str) -> None:
+        try:
+            self._node.sdo[index].raw = value
+        except (SdoCommunicationError, SdoAbortedError) as exc:
+            raise DriveError(f"{self.settings.describe()}: SDO write of {what} "
+                             f"(0x{index:04X} = {value}) failed: {exc}") from None
+
+    # -- every tick -----------------------------------------------------------------------------
+
+    def write(self, velocity: float) -> None:
+        """One RPDO (enable operation + target velocity), then one SYNC."""
+        if not self._enabled:
+            raise DriveError(f"{self.settings.describe()}: setpoint written while disabled")
+        units = saturate_i32(velocity * self.settings.scale.velocity_per_mps)
+        self._tick(Command.ENABLE_OPERATION, units)
+
+    def _tick(self, controlword: int, units: int) -> None:
+        rpdo = self._rpdo
+        rpdo.data[:] = RPDO_COMMAND.payload.pack(controlword, units)
+        self._last_setpoint = units
+        with self._feedback:
+            self._parts = 0
+        if self._send(rpdo.cob_id, rpdo.data) and self._send(SYNC_COB_ID, b""):
+            self._drops_in_a_row = 0
+            return
+        self.tx_dropped += 1
+        self._drops_in_a_row += 1
+        logger.warning("%s: tick dropped, transmit queue full (%d in a row)",
+                       self.settings.describe(), self._drops_in_a_row)
+        if self._drops_in_a_row >= self.settings.tx_drop_limit:
+            self._set_fault(f"transmit queue full: {self._drops_in_a_row} ticks in a row "
+                            f"could not be sent")
+
+    def _send(self, cob_id: int, data: bytes | bytearray) -> bool:
+        """Queue one frame, retrying a full queue (ENOBUFS) for ``tx_retry_time``."""
+        deadline = time.monotonic() + self.settings.tx_retry_time
+        while True:
+            try:
+                self._network.send_message(cob_id, data)
+                return True
+            except can.CanOperationError:
+                if time.monotonic() >= deadline:
+                    return False
+                time.sleep(_RETRY_INTERVAL)
+
+    def read(self) -> Feedback | None:
+        """This tick's feedback, or None if both TPDOs did not arrive within feedback_wait."""
+        s = self.settings
+        with self._feedback:
+            arrived = self._feedback.wait_for(lambda: self._parts == _ALL_PARTS,
+                                              s.feedback_wait)
+            status, velocity, position = self._status, self._velocity, self._position
+            deflection = self._deflection
+        if not arrived:
+            self._missing_in_a_row += 1
+            if self._enabled and self._missing_in_a_row * s.period >= s.feedback_timeout:
+                self._set_fault(f"no TPDO for {self._missing_in_a_row} ticks "
+                                f"(feedback_timeout {s.feedback_timeout:g} s)")
+            return None
+        self._missing_in_a_row = 0
+        return Feedback(
+            position=position / s.scale.counts_per_metre,
+            velocity=velocity / s.scale.velocity_per_mps,
+            deflection=None if deflection is None else deflection / DEFLECTION_UNITS_PER_METRE,
+            status=status,
+        )
+
+    @property
+    def fault(self) -> str | None:
+        if self._fault is None and self._enabled:
+            silent = time.monotonic() - self._last_heartbeat
+            if silent > self.settings.heartbeat_timeout:
+                self._set_fault(f"no heartbeat for {silent:.3f} s (heartbeat_timeout "
+                                f"{self.settings.heartbeat_timeout:g} s)")
+        return self._fault
+
+    def _set_fault(self, reason: str) -> None:
+        if self._fault is None:
+            self._fault = f"{self.settings.describe()}: {reason}"
+            logger.error("%s", self._fault)
+
+    # -- callbacks from the bus reader thread ---------------------------------------------------
+
+    def _on_heartbeat(self, nmt_state: int) -> None:
+        self._last_heartbeat = time.monotonic()
+        if nmt_state == 5:
+            self._operational_seen = True
+        elif self._enabled and self._operational_seen:
+            name = canopen.nmt.NMT_STATES.get(nmt_state, str(nmt_state))
+            self._set_fault(f"node left NMT OPERATIONAL (heartbeat reports {name})")
+
+    def _on_emcy(self, entry: EmcyError) -> None:
+        if entry.code & 0xFF00 == 0:  # error reset / no error
+            return
+        logger.error("%s: EMCY 0x%04X (%s), error register 0x%02X", self.settings.describe(),
+                     entry.code, entry.get_desc(), entry.register)
+        self._set_fault(f"EMCY 0x{entry.code:04X} ({entry.get_desc()}), error register "
+                        f"0x{entry.register:02X}")
+
+    def _on_status(self, pdo: PdoMap) -> None:
+        status, velocity = self._unpack(pdo, 0)
+        with self._feedback:
+            self._status, self._velocity = status, velocity
+            self._parts |= _STATUS_PART
+            self._feedback.notify_all()
+        if not self._enabled:
+            return
+        if status & FAULT_BIT:
+            self._set_fault(f"drive fault (statusword 0x{status:04X})")
+            return
+        try:
+            state = decode_state(status)
+        except UnknownStatus as exc:
+            self._set_fault(str(exc))
+            return
+        if state is not State.OPERATION_ENABLED:
+            self._set_fault(f"drive left OPERATION ENABLED: {state.value} "
+                            f"(statusword 0x{status:04X})")
+
+    def _on_position(self, pdo: PdoMap) -> None:
+        values = self._unpack(pdo, 1)
+        with self._feedback:
+            self._position = values[0]
+            self._deflection = values[1] if len(values) > 1 else None
+            self._parts |= _POSITION_PART
+            self._feedback.notify_all()
+
+    def _unpack(self, pdo: PdoMap, which: int) -> tuple[int, ...]:
+        layout = tpdo_layouts(self.settings.sway_sensor)[which]
+        return layout.payload.unpack_from(pdo.data)
+
+    # -- disable --------------------------------------------------------------------------------
+
+    def disable(self) -> None:
+        """Quick stop if still moving (keeping SYNC going while the drive ramps down), else
+        disable operation; then NMT STOPPED. Best effort and idempotent: a drive that does
+        not answer is logged, not raised, so a controlled stop always completes."""
+        was_enabled, self._enabled = self._enabled, False
+        if self._network is None or not was_enabled:
+            return
+        try:
+            if self._fault is None or "heartbeat" not in self._fault:
+                self._stop_motion()
+        except DriveError as exc:
+            logger.warning("%s", exc)
+        try:
+            self._node.nmt.state = "STOPPED"
+        except can.CanError as exc:
+            logger.warning("%s: NMT stop not sent: %s", self.settings.describe(), exc)
+
+    def _stop_motion(self) -> None:
+        state = self._read_state()
+        if state is not State.OPERATION_ENABLED:
+            return
+        if self._last_setpoint == 0 and abs(self._velocity) <= 1:
+            self._command(DISABLE_OPERATION, "disable operation", state)
+            return
+        deadline = time.monotonic() + self.settings.state_timeout
+        while time.monotonic() < deadline:
+            self._tick(Command.QUICK_STOP, 0)
+            feedback = self.read()
+            if feedback is not None and decode_state(feedback.status) not in (
+                    State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
+                return
+            time.sleep(self.settings.period)
+        raise DriveError(f"{self.settings.describe()}: quick stop did not complete within "
+                         f"{self.settings.state_timeout:g} s")
+
+    def close(self) -> None:
+        """Disable, stop the bus reader (closing the traffic log), shut the bus down."""
+        try:
+            self.disable()
+        finally:
+            if self._network is not None:
+                self._network.disconnect()
+                self._network = None
+            if self._emulator is not None:
+                self._emulator.stop()
+                self._emulator = None

@@ -1,0 +1,230 @@
+"""Settings of a CAN drive (the ``drive:`` mapping of an axis with ``kind: can``), validated.
+
+One parser for the CAN driver and the drive emulator, so both ends of the bus read the same
+node id, scale and bus from one config. Every error names its key path (``axes.x.drive.scale``)
+and unknown keys are rejected, so a typo never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+
+from drivers.cia402 import MODES
+from profiles.errors import ConfigError
+
+#: the EDS shipped with the package: the emulator's object dictionary, and the master's view
+#: of any drive that implements the CiA 402 objects it maps (override with ``eds:``)
+SHIPPED_EDS = "cia402_drive.eds"
+
+_KEYS = ("interface", "channel", "bitrate", "protocol", "node_id", "mode", "scale",
+         "heartbeat_period", "heartbeat_timeout", "feedback_wait", "feedback_timeout",
+         "sdo_timeout", "state_timeout", "tx_retry_time", "tx_drop_limit", "fault_reset",
+         "sway_sensor", "eds", "emulator")
+_SCALE_KEYS = ("counts_per_metre", "gear_ratio", "wheel_diameter", "counts_per_rev")
+_EMULATOR_KEYS = ("in_process", "plant")
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Conversion between SI (m, m/s) and the drive's integer units.
+
+    ``velocity_per_mps``: drive velocity units (0x60FF, 0x606C) per m/s;
+    ``counts_per_metre``: position actual (0x6064) counts per metre; ``velocity_unit`` names the
+    velocity unit for messages ("counts/s" or "rpm").
+    """
+
+    velocity_per_mps: float
+    counts_per_metre: float
+    velocity_unit: str
+
+    @staticmethod
+    def from_settings(settings: object, key: str) -> Scale:
+        """Either ``counts_per_metre`` alone (velocity in counts/s), or ``gear_ratio`` (motor
+        revolutions per wheel revolution) + ``wheel_diameter`` (m) + ``counts_per_rev``
+        (encoder counts per motor revolution), velocity in motor rpm:
+        rpm per m/s = 60 gear_ratio / (pi wheel_diameter)."""
+        if not isinstance(settings, Mapping):
+            raise ConfigError(key, "is required: give counts_per_metre, or gear_ratio, "
+                                   "wheel_diameter and counts_per_rev")
+        _reject_unknown(settings, _SCALE_KEYS, key)
+        gear_keys = ("gear_ratio", "wheel_diameter", "counts_per_rev")
+        if "counts_per_metre" in settings:
+            extra = [name for name in gear_keys if name in settings]
+            if extra:
+                raise ConfigError(f"{key}.{extra[0]}", "give either counts_per_metre or "
+                                                       "gear_ratio/wheel_diameter/counts_per_rev")
+            counts = _positive(settings, "counts_per_metre", key)
+            return Scale(counts, counts, "counts/s")
+        missing = [name for name in gear_keys if name not in settings]
+        if missing:
+            raise ConfigError(f"{key}.{missing[0]}", "is required (or give counts_per_metre)")
+        ratio, diameter, per_rev = (_positive(settings, name, key) for name in gear_keys)
+        wheel_revs_per_metre = 1.0 / (math.pi * diameter)
+        return Scale(60.0 * ratio * wheel_revs_per_metre,
+                     per_rev * ratio * wheel_revs_per_metre, "rpm")
+
+
+@dataclass(frozen=True)
+class EmulatorSettings:
+    """Where the CiA 402 drive emulator for this axis runs, and the plant behind it.
+
+    ``in_process``: the CAN driver starts the emulator itself on its own bus connection
+    (python-can's virtual bus); otherwise ``cfstream emulate`` runs it as a separate process.
+    ``plant``: the crane plant, same keys as the plant drive's settings.
+    """
+
+    in_process: bool
+    plant: Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class CanSettings:
+    """A validated CAN drive section (SI units; times in s)."""
+
+    interface: str
+    channel: str | int
+    bitrate: int
+    node_id: int
+    mode: int
+    scale: Scale
+    heartbeat_period: float
+    heartbeat_timeout: float
+    feedback_wait: float
+    feedback_timeout: float
+    sdo_timeout: float
+    state_timeout: float
+    tx_retry_time: float
+    tx_drop_limit: int
+    fault_reset: bool
+    sway_sensor: bool
+    eds: str
+    emulator: EmulatorSettings | None
+    period: float
+
+    @property
+    def heartbeat_ms(self) -> int:
+        """Producer heartbeat time for 0x1017 (ms)."""
+        return round(self.heartbeat_period * 1000.0)
+
+    @property
+    def cycle_period_us(self) -> int:
+        """Communication cycle period for 0x1006 (us)."""
+        return round(self.period * 1e6)
+
+    def describe(self) -> str:
+        """``node 5 on virtual:demo`` for messages."""
+        return f"CAN node {self.node_id} on {self.interface}:{self.channel}"
+
+
+def parse_can_settings(settings: Mapping[str, Any], *, period: float, key: str) -> CanSettings:
+    """Validate a ``kind: can`` drive section; ``period`` is the streamer's tick (s)."""
+    _reject_unknown(settings, _KEYS, key)
+    interface = settings.get("interface")
+    if interface not in can.interfaces.VALID_INTERFACES:
+        raise ConfigError(f"{key}.interface",
+                          f"unknown python-can interface {interface!r}; known: "
+                          f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
+    channel = settings.get("channel")
+    if not isinstance(channel, str | int) or isinstance(channel, bool) or channel == "":
+        raise ConfigError(f"{key}.channel", "is required (e.g. vcan0, or a virtual bus name)")
+    protocol = settings.get("protocol", "cia402")
+    if protocol != "cia402":
+        raise ConfigError(f"{key}.protocol", f"unknown protocol {protocol!r}; known: cia402")
+    mode_name = settings.get("mode", "csv")
+    if mode_name not in MODES:
+        raise ConfigError(f"{key}.mode", f"must be one of {', '.join(MODES)}, got {mode_name!r}")
+    if "node_id" not in settings:
+        raise ConfigError(f"{key}.node_id", "is required (1-127)")
+    node_id = _integer(settings, "node_id", key, 1, 127)
+    heartbeat_period = _positive(settings, "heartbeat_period", key, 0.1)
+    heartbeat_timeout = _positive(settings, "heartbeat_timeout", key, 3.0 * heartbeat_period)
+    if heartbeat_timeout <= heartbeat_period:
+        raise ConfigError(f"{key}.heartbeat_timeout",
+                          f"must exceed heartbeat_period ({heartbeat_period:g} s)")
+    if not 0.001 <= heartbeat_period <= 65.535:
+        raise ConfigError(f"{key}.heartbeat_period", "must be 0.001-65.535 s (0x1017 in ms)")
+    feedback_wait = _positive(settings, "feedback_wait", key, 0.5 * period)
+    if feedback_wait >= period:
+        raise ConfigError(f"{key}.feedback_wait", f"must be shorter than the period ({period:g} s)")
+    feedback_timeout = _positive(settings, "feedback_timeout", key, 5.0 * period)
+    if feedback_timeout < period:
+        raise ConfigError(f"{key}.feedback_timeout", f"must be at least the period ({period:g} s)")
+    return CanSettings(
+        interface=interface,
+        channel=channel,
+        bitrate=_integer(settings, "bitrate", key, 10_000, 8_000_000, 1_000_000),
+        node_id=node_id,
+        mode=MODES[mode_name],
+        scale=Scale.from_settings(settings.get("scale"), f"{key}.scale"),
+        heartbeat_period=heartbeat_period,
+        heartbeat_timeout=heartbeat_timeout,
+        feedback_wait=feedback_wait,
+        feedback_timeout=feedback_timeout,
+        sdo_timeout=_positive(settings, "sdo_timeout", key, 0.3),
+        state_timeout=_positive(settings, "state_timeout", key, 0.5),
+        tx_retry_time=_positive(settings, "tx_retry_time", key, 0.25 * period),
+        tx_drop_limit=_integer(settings, "tx_drop_limit", key, 1, 1000, 3),
+        fault_reset=_boolean(settings, "fault_reset", key, False),
+        sway_sensor=_boolean(settings, "sway_sensor", key, False),
+        eds=_eds_path(settings, key),
+        emulator=_emulator(settings.get("emulator"), f"{key}.emulator"),
+        period=period,
+    )
+
+
+def _emulator(settings: object, key: str) -> EmulatorSettings | None:
+    if settings is None:
+        return None
+    if not isinstance(settings, Mapping):
+        raise ConfigError(key, "must be a mapping (in_process, plant)")
+    _reject_unknown(settings, _EMULATOR_KEYS, key)
+    plant = settings.get("plant", {})
+    if not isinstance(plant, Mapping):
+        raise ConfigError(f"{key}.plant", "must be a mapping (the plant drive's keys)")
+    return EmulatorSettings(_boolean(settings, "in_process", key, False), dict(plant))
+
+
+def _eds_path(settings: Mapping[str, Any], key: str) -> str:
+    if "eds" not in settings:
+        return str(Path(__file__).with_name(SHIPPED_EDS))
+    path = settings["eds"]
+    if not isinstance(path, str) or not path:
+        raise ConfigError(f"{key}.eds", "must be the path of the drive's EDS file")
+    return path
+
+
+def _reject_unknown(settings: Mapping[str, Any], known: tuple[str, ...], key: str) -> None:
+    for name in settings:
+        if name not in known:
+            raise ConfigError(f"{key}.{name}", f"unknown key; known: {', '.join(known)}")
+
+
+def _positive(settings: Mapping[str, Any], name: str, key: str,
+              default: float | None = None) -> float:
+    value = settings.get(name, default)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{key}.{name}", f"must be a positive number, got {value!r}")
+    if not math.isfinite(value) or value <= 0.0:
+        raise ConfigError(f"{key}.{name}", f"must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _integer(settings: Mapping[str, Any], name: str, key: str, low: int, high: int,
+             default: int | None = None) -> int:
+    value = settings.get(name, default)
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ConfigError(f"{key}.{name}", f"must be an integer in {low}-{high}, got {value!r}")
+    return value
+
+
+def _boolean(settings: Mapping[str, Any], name: str, key: str, default: bool) -> bool:
+    value = settings.get(name, default)
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key}.{name}", f"must be true or false, got {value!r}")
+    return value

@@ -1,0 +1,294 @@
+"""A CiA 402 velocity drive emulated on a CAN bus, with the crane of sim/ behind it.
+
+A canopen ``LocalNode`` with the shipped EDS answers SDO, follows NMT and produces heartbeats;
+this class adds what a drive does: the CiA 402 state machine on every controlword (by SDO or
+RPDO), and at each SYNC in NMT OPERATIONAL it applies the RPDO received since the last SYNC,
+holds the target velocity for exactly one communication cycle period (0x1006, written by the
+master) through the crane plant, and sends the TPDOs the master mapped, filled from its object
+dictionary. The plant's clock is the SYNC count, not the wall clock, so a run is reproducible
+and matches the in-process plant driver tick for tick (up to the integer velocity units).
+
+The target velocity moves the trolley only in OPERATION ENABLED; in QUICK STOP ACTIVE the drive
+ramps to zero through the drive model's acceleration limit and then goes to SWITCH ON DISABLED
+(quick stop option code 2); in every other state it brakes to zero the same way. Both velocity
+modes (csv, pv) follow the target through the drive model: the emulator has no profile ramp of
+its own beyond that limit.
+
+Faults are injected on request (:meth:`DriveEmulator.inject`, or ``after_syncs`` counted in
+NMT OPERATIONAL) and take effect at the next SYNC, so each is exercised on its own:
+``heartbeat`` stops the heartbeat, ``emcy`` sends one EMCY (0x4310, drive over-temperature)
+and sets the error register, ``fault-bit`` takes the drive to FAULT, ``tpdo`` stops the TPDOs.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import threading
+from collections.abc import Mapping
+from typing import Any
+
+import can
+import canopen
+from canopen.sdo import SdoAbortedError
+
+from drivers.can_config import CanSettings, Scale
+from drivers.cia402 import (
+    COMMUNICATION_CYCLE_PERIOD,
+    CONTROLWORD,
+    DEFLECTION_UNITS_PER_METRE,
+    ERROR_CODE,
+    ERROR_REGISTER,
+    HOOK_DEFLECTION,
+    MODES,
+    MODES_OF_OPERATION,
+    MODES_OF_OPERATION_DISPLAY,
+    POSITION_ACTUAL,
+    STATUSWORD,
+    SYNC_COB_ID,
+    TARGET_VELOCITY,
+    VELOCITY_ACTUAL,
+    State,
+    encode_status,
+    next_state,
+    saturate_i32,
+)
+from sim.stepper import CraneStepper
+
+logger = logging.getLogger(__name__)
+
+#: EMCY sent by the ``emcy`` fault: 0x4310 excess temperature (drive); error register bits
+#: 0 (generic) and 3 (temperature)
+INJECTED_EMCY_CODE = 0x4310
+INJECTED_ERROR_REGISTER = 0x09
+#: error code (0x603F) reported in FAULT after the ``fault-bit`` fault: 0x5530 hardware
+INJECTED_FAULT_CODE = 0x5530
+#: abort code of an SDO write with a value outside the allowed range
+_ABORT_VALUE_RANGE = 0x06090030
+#: receive poll interval of the emulator's bus reader thread (s): bounds the time to stop
+_NOTIFIER_CYCLE = 0.05
+#: |velocity| below which a quick stop counts as complete (m/s)
+_STOPPED = 1e-9
+
+
+class Fault(enum.Enum):
+    """Faults the emulator can inject."""
+
+    HEARTBEAT = "heartbeat"
+    EMCY = "emcy"
+    FAULT_BIT = "fault-bit"
+    TPDO = "tpdo"
+
+
+class DriveEmulator:
+    """A CiA 402 slave on ``bus`` at ``node_id``, the crane plant ``stepper`` behind it.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The emulator's own connection to the bus (closed by :meth:`stop`).
+    node_id : int
+        CANopen node id (1-127).
+    scale : Scale
+        SI <-> drive units, the same as the master's.
+    stepper : CraneStepper
+        The plant, advanced one communication cycle per SYNC.
+    eds : str
+        The object dictionary (EDS file).
+    """
+
+    def __init__(self, bus: can.BusABC, node_id: int, scale: Scale, stepper: CraneStepper,
+                 eds: str) -> None:
+        self.scale = scale
+        self.stepper = stepper
+        self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
+        self.node = canopen.LocalNode(node_id, eds)
+        self.network.add_node(self.node)
+        self.node.add_read_callback(self._on_read)
+        self.node.add_write_callback(self._on_write)
+        self.network.subscribe(SYNC_COB_ID, self._on_sync)
+        self.network.subscribe(0, self._on_nmt)  # after the node's own NMT handler
+        self.state = State.NOT_READY_TO_SWITCH_ON
+        self.syncs = 0  # SYNCs handled in NMT OPERATIONAL
+        self._lock = threading.Lock()
+        self._controlword = 0
+        self._target = 0  # drive velocity units
+        self._error_code = 0
+        self._error_register = 0
+        self._pending: list[Fault] = []
+        self._scheduled: dict[int, Fault] = {}
+        self._tpdos_dropped = False
+        self._heartbeat_stopped = False
+        self._pdos_active = False
+
+    # -- life cycle -----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Connect, boot (boot-up message), enter PRE-OPERATIONAL (heartbeat starts)."""
+        self.network.connect()
+        self._boot()
+
+    def stop(self) -> None:
+        """Stop heartbeats and the bus reader, and close the bus."""
+        self.node.nmt.stop_heartbeat()
+        self.network.disconnect()
+
+    def __enter__(self) -> DriveEmulator:
+        self.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()
+
+    # -- fault injection ------------------------------------------------------------------------
+
+    def inject(self, fault: Fault) -> None:
+        """Inject ``fault`` at the next SYNC."""
+        with self._lock:
+            self._pending.append(fault)
+
+    def schedule(self, fault: Fault, after_syncs: int) -> None:
+        """Inject ``fault`` at the SYNC numbered ``after_syncs`` (counted in OPERATIONAL)."""
+        with self._lock:
+            self._scheduled[after_syncs] = fault
+
+    # -- NMT ------------------------------------------------------------------------------------
+
+    def _boot(self) -> None:
+        self.node.data_store.clear()
+        self._pdos_active = False
+        self.state = State.SWITCH_ON_DISABLED  # transitions 0 and 1: self-test passed
+        self._controlword = self._target = 0
+        self.node.nmt.state = "INITIALISING"  # sends the boot-up message
+        self.node.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat (0x1017)
+
+    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        nmt_state = self.node.nmt.state
+        if nmt_state == "INITIALISING":  # reset node / reset communication
+            self._boot()
+        elif nmt_state == "OPERATIONAL" and not self._pdos_active:
+            self.node.rpdo.read()  # the mappings the master wrote by SDO
+            self.node.tpdo.read()
+            self._pdos_active = True
+        elif nmt_state != "OPERATIONAL":
+            self._pdos_active = False
+            if self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
+                self.state = State.SWITCH_ON_DISABLED  # lost the master: power off the motor
+        if self._heartbeat_stopped:
+            self.node.nmt.stop_heartbeat()
+
+    # -- object dictionary ----------------------------------------------------------------------
+
+    def _on_read(self, index: int, subindex: int, od: Any) -> int | None:
+        values = {
+            STATUSWORD: lambda: encode_status(self.state),
+            MODES_OF_OPERATION_DISPLAY: lambda: self._mode(),
+            VELOCITY_ACTUAL: lambda: saturate_i32(self.stepper.velocity
+                                                  * self.scale.velocity_per_mps),
+            POSITION_ACTUAL: lambda: saturate_i32(self.stepper.position
+                                                  * self.scale.counts_per_metre),
+            HOOK_DEFLECTION: lambda: saturate_i32(self.stepper.deflection
+                                                  * DEFLECTION_UNITS_PER_METRE),
+            ERROR_CODE: lambda: self._error_code,
+            ERROR_REGISTER: lambda: self._error_register,
+            TARGET_VELOCITY: lambda: self._target,
+        }
+        value = values.get(index)
+        return None if value is None else value()
+
+    def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        if index == MODES_OF_OPERATION:
+            mode = od.decode_raw(data)
+            if mode not in MODES.values():
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+        elif index == CONTROLWORD:
+            self._apply_controlword(od.decode_raw(data))
+        elif index == TARGET_VELOCITY:
+            self._target = od.decode_raw(data)
+
+    def _mode(self) -> int:
+        stored = self.node.data_store.get(MODES_OF_OPERATION, {}).get(0)
+        return self.node.object_dictionary[MODES_OF_OPERATION].decode_raw(stored) if stored else 0
+
+    def _apply_controlword(self, controlword: int) -> None:
+        new_state = next_state(self.state, controlword, self._controlword)
+        if new_state is not self.state:
+            logger.debug("node %d: %s -> %s (controlword 0x%04X)", self.node.id,
+                         self.state.value, new_state.value, controlword)
+            if self.state is State.FAULT:
+                self._error_code = self._error_register = 0
+        self.state = new_state
+        self._controlword = controlword
+
+    # -- the cycle ------------------------------------------------------------------------------
+
+    def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if not self._pdos_active:
+            return
+        self.syncs += 1
+        self._apply_faults()
+        for rpdo in self.node.rpdo.map.values():
+            if rpdo.enabled and rpdo.is_received:  # takes effect at this SYNC
+                rpdo.is_received = False
+                for variable in rpdo.map:
+                    self.node.set_data(variable.index, variable.subindex, variable.get_data())
+        self._advance_plant()
+        if self._tpdos_dropped:
+            return
+        for tpdo in self.node.tpdo.map.values():
+            if tpdo.enabled and tpdo.trans_type is not None and tpdo.trans_type <= 240:
+                for variable in tpdo.map:
+                    variable.set_data(self.node.get_data(variable.index, variable.subindex))
+                tpdo.transmit()
+
+    def _advance_plant(self) -> None:
+        cycle_us = self.node.sdo[COMMUNICATION_CYCLE_PERIOD].raw
+        if cycle_us == 0:
+            logger.warning("node %d: SYNC without a communication cycle period (0x1006 = 0): "
+                           "the plant does not move", self.node.id)
+            return
+        following = self.state is State.OPERATION_ENABLED and self._mode() in MODES.values()
+        setpoint = self._target / self.scale.velocity_per_mps if following else 0.0
+        self.stepper.advance(setpoint, cycle_us * 1e-6)
+        if self.state is State.QUICK_STOP_ACTIVE and abs(self.stepper.velocity) <= _STOPPED:
+            self.state = State.SWITCH_ON_DISABLED  # transition 12 (quick stop option code 2)
+        elif self.state is State.FAULT_REACTION_ACTIVE:
+            self.state = State.FAULT  # transition 14
+
+    def _apply_faults(self) -> None:
+        with self._lock:
+            faults, self._pending = self._pending, []
+            scheduled = self._scheduled.pop(self.syncs, None)
+        if scheduled is not None:
+            faults.append(scheduled)
+        for fault in faults:
+            logger.info("node %d: injecting fault %s at SYNC %d", self.node.id, fault.value,
+                        self.syncs)
+            if fault is Fault.HEARTBEAT:
+                self._heartbeat_stopped = True
+                self.node.nmt.stop_heartbeat()
+            elif fault is Fault.EMCY:
+                self._error_register = INJECTED_ERROR_REGISTER
+                self.node.emcy.send(INJECTED_EMCY_CODE, INJECTED_ERROR_REGISTER)
+            elif fault is Fault.FAULT_BIT:
+                self._error_code = INJECTED_FAULT_CODE
+                self.state = State.FAULT_REACTION_ACTIVE  # transition 13
+            else:
+                self._tpdos_dropped = True
+
+
+def plant_stepper(plant: Mapping[str, Any], *, period: float, key: str) -> CraneStepper:
+    """The crane plant described by ``plant`` (the plant drive's keys: crane, accel_limit, ...),
+    validated by the plant drive itself so that both drivers build the same plant from the
+    same words; errors name ``key``."""
+    from drivers.plant import PlantDrive
+
+    return PlantDrive.from_settings(plant, period=period, key=key).stepper
+
+
+def emulator_for(settings: CanSettings, stepper: CraneStepper) -> DriveEmulator:
+    """An emulator for the drive ``settings`` describe, on its own connection to that bus."""
+    bus = can.Bus(interface=settings.interface, channel=settings.channel,
+                  bitrate=settings.bitrate)
+    return DriveEmulator(bus, settings.node_id, settings.scale, stepper, settings.eds)
