@@ -18,6 +18,7 @@ EXIT_OK, EXIT_INVALID, EXIT_TRIPPED = 0, 2, 3
 #: subcommand -> module providing ``configure(parser)`` and ``execute(args) -> int``.
 COMMANDS: dict[str, str] = {
     "plan": "streamer.cmd_plan",
+    "simulate": "streamer.cmd_simulate",
 }
 
 

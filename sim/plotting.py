@@ -1,0 +1,47 @@
+"""matplotlib for the figures (the ``[plot]`` extra), loaded only when a figure is drawn, and
+the one figure both ``simulate --plot`` and the report draw: a move's response."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from profiles.errors import InputError
+
+INSTALL_HINT = "pip install 'cfstream[plot]'"
+
+
+def pyplot() -> Any:
+    """matplotlib.pyplot on the non-interactive Agg backend; InputError (exit 2) naming the
+    install command when matplotlib is missing."""
+    try:
+        import matplotlib
+    except ImportError:
+        raise InputError("matplotlib", f"is not installed; install it with: {INSTALL_HINT}"
+                         ) from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_response(path: str, t: np.ndarray, rows: dict[str, np.ndarray], title: str,
+                  setpoints: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+    """Stacked panels sharing the time axis, one per entry of ``rows`` (label -> values);
+    ``setpoints`` (t_k, v_k) are drawn as held steps on the panel whose label starts with
+    'velocity'."""
+    plt = pyplot()
+    fig, axes = plt.subplots(len(rows), 1, sharex=True, figsize=(8, 2.0 * len(rows) + 0.6))
+    for ax, (label, values) in zip(np.atleast_1d(axes), rows.items(), strict=True):
+        ax.plot(t, values, lw=1.2)
+        if setpoints is not None and label.startswith("velocity"):
+            ax.step(*setpoints, where="post", lw=0.8, color="0.5", label="setpoints")
+            ax.legend(loc="upper right", fontsize=8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[-1].set_xlabel("t (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,190 @@
+"""Simulate a move on a plant model: duration, max deflection, residual vibration, final error.
+
+The crane (default) takes its geometry and drive model from the config's axis (the ``plant``
+drive's settings) and, unless ``--continuous``, is driven by the streamer's sampled setpoints
+at the config period (35 ms without a config) through the drive model; the residual of the
+continuous command is reported beside it. The three-mass benchmark is driven by the on-off
+force directly (``--period`` to sample it instead); its springs are solved for the modes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Mapping
+
+import numpy as np
+
+from drivers.plant import PlantDrive
+from profiles.errors import ModelError, PlanError
+from profiles.planner import Plan, plan
+from sim.crane import CraneParams, crane_linear_model
+from sim.drive_model import DriveModel
+from sim.metrics import evaluate, residual_vibration
+from sim.modal import ModalModel
+from sim.simulate import PiecewiseInput, command_input, setpoint_input, simulate
+from sim.three_mass import ThreeMassParams, three_mass_linear_model
+from streamer.cmd_plan import add_command_arguments, config_from_args, move_from_args
+from streamer.config import Config
+from streamer.sampler import RULES, SAMPLER_RULE, setpoints
+
+PLANTS = ("crane", "three-mass")
+#: The paper's sampling time, used for the crane when no config gives a period.
+PAPER_PERIOD = 0.035
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_command_arguments(parser)
+    parser.add_argument("--plant", choices=PLANTS, default="crane",
+                        help="plant model (default: crane)")
+    sampling = parser.add_mutually_exclusive_group()
+    sampling.add_argument("--period", type=float, metavar="TS",
+                          help="sample the command at TS s through the drive model "
+                               "(crane default: the config period)")
+    sampling.add_argument("--continuous", action="store_true",
+                          help="apply the command's acceleration directly (no sampling)")
+    parser.add_argument("--sampler", choices=RULES, default=SAMPLER_RULE,
+                        help=f"sampling rule (default: the streamer's, {SAMPLER_RULE})")
+    parser.add_argument("--payload-mass", type=float, metavar="KG",
+                        help="crane: the true payload mass (robustness: plan for the "
+                             "configured one, simulate this one)")
+    parser.add_argument("--plant-modes", type=float, nargs=2, metavar="W",
+                        help="three-mass: the true modes in rad/s (default: the design modes)")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument("--plot", metavar="FILE.png",
+                        help="also draw command, velocity, position and deflection")
+
+
+def execute(args: argparse.Namespace) -> int:
+    move = move_from_args(args)
+    config = config_from_args(args)
+    result = plan(move.profile, move.request())
+    if args.plant == "crane":
+        model, drive, period = _crane(args, config, move.axis, result.command.alpha)
+    else:
+        model, drive, period = _three_mass(args, result), None, args.period
+    continuous = command_input(result.command)
+    if period is None:
+        inputs, held = continuous, None
+    else:
+        drive = drive or DriveModel(accel_limit=result.command.alpha)
+        held = setpoints(result.command, _positive("--period", period), args.sampler)
+        inputs = setpoint_input(held, period, drive)
+    summary = _summary(args, result, model, inputs, continuous, period, drive)
+    if args.plot:
+        _plot(args.plot, args.plant, model, inputs, result, held, period)
+    print(json.dumps(summary, indent=2) if args.json else _table(summary))
+    return 0
+
+
+def _crane(args: argparse.Namespace, config: Config | None, axis: str,
+           alpha: float) -> tuple[ModalModel, DriveModel, float | None]:
+    """The crane and drive model of the axis (the paper's without a config)."""
+    params, drive = CraneParams(), DriveModel(accel_limit=alpha)
+    period = PAPER_PERIOD
+    if config is not None:
+        period = config.period
+        settings = config.axes[axis].drive
+        plant_settings = _plant_settings(settings)
+        if plant_settings is not None:
+            key = f"{config.axes[axis].key}.drive"
+            stepper = PlantDrive.from_settings(plant_settings, period=period, key=key).stepper
+            params, drive = stepper.params, stepper.drive
+        else:
+            drive = DriveModel(accel_limit=config.axes[axis].a_max)
+    if args.payload_mass is not None:
+        try:
+            params = CraneParams(**{**params.__dict__, "payload_mass": args.payload_mass})
+        except ModelError as exc:
+            raise ModelError("--payload-mass", exc.reason) from None
+    if args.continuous:
+        period = None
+    elif args.period is not None:
+        period = args.period
+    return crane_linear_model(params), drive, period
+
+
+def _plant_settings(settings: Mapping) -> Mapping | None:
+    """The plant drive's settings of an axis: its drive section when ``kind: plant``, or the
+    ``plant`` section of a drive emulating one; None for a real drive."""
+    if settings.get("kind") == "plant":
+        return {k: v for k, v in settings.items() if k != "kind"}
+    nested = settings.get("plant")
+    return nested if isinstance(nested, Mapping) else None
+
+
+def _three_mass(args: argparse.Namespace, result: Plan) -> ModalModel:
+    """The benchmark with equal unit masses and springs solved for the (true) modes."""
+    modes = tuple(args.plant_modes) if args.plant_modes else result.modes
+    if len(modes) != 2:
+        raise PlanError("--modes", "the three-mass plant has two modes; give two "
+                                   "(or --plant-modes W1 W2)")
+    w1, w2 = sorted(_positive("--plant-modes", w) for w in modes)
+    return three_mass_linear_model(ThreeMassParams.from_modes(w1, w2 / w1))
+
+
+def _positive(name: str, value: float) -> float:
+    if not (np.isfinite(value) and value > 0.0):
+        raise PlanError(name, f"must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _summary(args: argparse.Namespace, result: Plan, model: ModalModel, inputs: PiecewiseInput,
+             continuous: PiecewiseInput, period: float | None,
+             drive: DriveModel | None) -> dict:
+    ev = evaluate(model, inputs, result.command.distance)
+    summary = {
+        "plant": args.plant,
+        "profile": result.profile,
+        "plant_modes": list(model.frequencies),
+        "design_modes": list(result.modes),
+        "command_duration": result.command.duration,
+        "duration": float(ev.duration[0]),
+        "max_deflection": float(ev.max_deflection[0]),
+        "residual_vibration": float(ev.residual_vibration[0]),
+        "final_position_error": float(ev.final_position_error[0]),
+        "sampling": None,
+    }
+    if period is not None and drive is not None:
+        summary["sampling"] = {"period": period, "rule": args.sampler,
+                               "accel_limit": drive.accel_limit, "lag": drive.lag,
+                               "dead_time": drive.dead_time}
+        summary["residual_vibration_continuous"] = float(
+            residual_vibration(model, continuous)[0])
+    return summary
+
+
+def _table(summary: dict) -> str:
+    lines = [
+        f"plant                 {summary['plant']} "
+        f"(modes {', '.join(f'{w:.5g}' for w in summary['plant_modes'])} rad/s)",
+        f"profile               {summary['profile']}",
+        f"duration              {summary['duration']:.4f} s "
+        f"(command {summary['command_duration']:.4f} s)",
+        f"max deflection        {summary['max_deflection'] * 1e3:.3f} mm",
+        f"residual vibration    {summary['residual_vibration'] * 1e3:.4f} mm",
+        f"final position error  {summary['final_position_error'] * 1e3:.4f} mm",
+    ]
+    if summary["sampling"]:
+        s = summary["sampling"]
+        lines.append(f"sampling              {s['period'] * 1e3:g} ms, rule {s['rule']}, drive "
+                     f"accel {s['accel_limit']:g}, lag {s['lag']:g} s, dead {s['dead_time']:g} s")
+        lines.append(f"residual, continuous  "
+                     f"{summary['residual_vibration_continuous'] * 1e3:.4f} mm")
+    return "\n".join(lines)
+
+
+def _plot(path: str, plant: str, model: ModalModel, inputs: PiecewiseInput, result: Plan,
+          held: np.ndarray | None, period: float | None) -> None:
+    from sim.plotting import plot_response
+
+    end = float(inputs.end[0])
+    t = np.linspace(0.0, end + 0.5 * (end + 1.0), 3000)
+    r = simulate(model, inputs, t)
+    steps = None if held is None else (np.arange(len(held)) * period, held)
+    plot_response(path, t, {
+        "accel (m/s²)": r.acceleration[0],
+        "velocity (m/s)": r.velocity[0],
+        "position (m)": r.position[0],
+        "deflection (m)": r.deflection[0],
+    }, f"{result.profile}: a {result.command.distance:g} move on the {plant}", setpoints=steps)
