@@ -1,0 +1,133 @@
+"""The ``plant`` drive: the crane of sim/ behind its drive model, simulated in-process.
+
+Each written setpoint is held for exactly one period Ts (the plant's clock is the count of
+setpoints, not the wall clock), and the feedback is the trolley's position and velocity and
+the hook's deflection at the end of that period. Two small fault hooks let tests exercise the
+watchdog: :meth:`PlantDrive.inject_fault` (a reported fault; the simulated drive keeps following
+setpoints, so the controlled stop stays observable) and :meth:`PlantDrive.drop_feedback`.
+
+Settings (the ``drive:`` section of an axis, ``kind: plant``)::
+
+    crane: {cable_length: 3.8, ...}   # any sim.crane.CraneParams field; defaults: the paper's
+    accel_limit: 0.678                # m/s^2, sim.drive_model.DriveModel (required)
+    lag: 0.0                          # s
+    dead_time: 0.0                    # s
+    nonlinear: false                  # true: the full nonlinear pendulum (RK4), slower
+    position: 0.0                     # m, where the trolley starts
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from drivers.base import Drive, Feedback
+from profiles.errors import ConfigError, DriveError, ModelError
+from sim.crane import CraneParams
+from sim.drive_model import DriveModel
+from sim.stepper import CraneStepper
+
+_MODEL_KEYS = ("accel_limit", "lag", "dead_time")
+
+
+class PlantDrive(Drive):
+    """A simulated trolley drive carrying the paper's double-pendulum crane."""
+
+    kind = "plant"
+
+    def __init__(self, stepper: CraneStepper, period: float) -> None:
+        self.stepper = stepper
+        self.period = float(period)
+        self._enabled = False
+        self._fault: str | None = None
+        self._feedback_dropped = False
+
+    @classmethod
+    def from_settings(cls, settings: Mapping[str, Any], *, period: float,
+                      key: str) -> PlantDrive:
+        known = ("crane", *_MODEL_KEYS, "nonlinear", "position")
+        for name in settings:
+            if name not in known:
+                raise ConfigError(f"{key}.{name}", f"unknown key (known here: "
+                                                   f"{', '.join(known)})")
+        crane_settings = settings.get("crane", {})
+        if not isinstance(crane_settings, Mapping):
+            raise ConfigError(f"{key}.crane", "must be a mapping of CraneParams fields")
+        fields = {f.name for f in dataclasses.fields(CraneParams)}
+        for name in crane_settings:
+            if name not in fields:
+                raise ConfigError(f"{key}.crane.{name}",
+                                  f"unknown key (known here: {', '.join(sorted(fields))})")
+        if "accel_limit" not in settings:
+            raise ConfigError(f"{key}.accel_limit", "is required")
+        crane = {name: _number(value, f"{key}.crane.{name}")
+                 for name, value in crane_settings.items()}
+        model = {name: _number(settings[name], f"{key}.{name}")
+                 for name in _MODEL_KEYS if name in settings}
+        nonlinear = settings.get("nonlinear", False)
+        if not isinstance(nonlinear, bool):
+            raise ConfigError(f"{key}.nonlinear", "must be true or false")
+        position = _number(settings.get("position", 0.0), f"{key}.position")
+        try:
+            params = CraneParams(**crane)
+        except ModelError as exc:
+            raise ConfigError(f"{key}.crane.{exc.key}", exc.reason) from None
+        try:
+            drive_model = DriveModel(**model)
+        except ModelError as exc:
+            raise ConfigError(f"{key}.{exc.key}", exc.reason) from None
+        return cls(CraneStepper(params, drive_model, nonlinear=nonlinear, position=position),
+                   period)
+
+    # -- the Drive interface ------------------------------------------------------------------
+
+    def enable(self) -> None:
+        if self._fault is not None:
+            raise DriveError(f"plant drive cannot enable: {self._fault}")
+        self._enabled = True
+
+    def disable(self) -> None:
+        self._enabled = False
+
+    def write(self, velocity: float) -> None:
+        """Hold ``velocity`` for one period through the drive model and the crane."""
+        if not self._enabled:
+            raise DriveError("plant drive: setpoint written while disabled")
+        self.stepper.advance(velocity, self.period)
+
+    def read(self) -> Feedback | None:
+        if self._feedback_dropped:
+            return None
+        s = self.stepper
+        return Feedback(position=s.position, velocity=s.velocity, deflection=s.deflection)
+
+    @property
+    def fault(self) -> str | None:
+        return self._fault
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the drive follows setpoints."""
+        return self._enabled
+
+    def residual_sway(self) -> float:
+        """Amplitude (m) of the hook's swing left if the trolley stays at rest from now."""
+        return self.stepper.residual_sway()
+
+    # -- fault hooks for tests ----------------------------------------------------------------
+
+    def inject_fault(self, reason: str | None) -> None:
+        """Raise (``reason``) or clear (None) a drive fault."""
+        self._fault = reason
+
+    def drop_feedback(self, dropped: bool = True) -> None:
+        """Make :meth:`read` return None (feedback lost) until called with False."""
+        self._feedback_dropped = dropped
+
+
+def _number(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(key, f"must be a finite number, got {value!r}")
+    return float(value)

@@ -1,0 +1,36 @@
+"""Opening the configured axes' drives: built from their config sections, enabled, and
+disabled again on the way out, whatever happens in between."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Sequence
+
+from drivers.base import Drive, create_drive
+from streamer.config import Config
+
+
+@contextlib.contextmanager
+def open_drives(config: Config, axes: Sequence[str] | None = None, *,
+                traffic_log: str | None = None) -> Iterator[dict[str, Drive]]:
+    """Yield ``{axis: Drive}`` for ``axes`` (default: all configured), enabled.
+
+    Each drive validates its own settings here (ConfigError naming the key path, before
+    anything is enabled). ``traffic_log`` (``--log-can``) is passed to every drive's
+    ``record_traffic`` before enabling; with several axes each gets ``<log>.<axis>`` unless
+    there is only one. On exit every drive is disabled and closed.
+    """
+    names = list(config.axes) if axes is None else list(axes)
+    with contextlib.ExitStack() as stack:
+        drives: dict[str, Drive] = {}
+        for name in names:
+            axis = config.axes[name]
+            drive = create_drive(axis.drive, period=config.period, key=f"{axis.key}.drive")
+            drives[name] = stack.enter_context(drive)
+        for name, drive in drives.items():
+            if traffic_log is not None:
+                drive.record_traffic(traffic_log if len(drives) == 1
+                                     else f"{traffic_log}.{name}")
+        for drive in drives.values():
+            drive.enable()
+        yield drives

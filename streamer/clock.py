@@ -1,0 +1,59 @@
+"""The streamer's clocks: CLOCK_MONOTONIC for real time, a virtual clock for ``--speed fast``.
+
+The scheduler asks a clock two things, the time now and to sleep until an absolute deadline,
+both in monotonic nanoseconds (``now_ns``, ``deadline_ns``). Swapping the clock is the only
+difference between real time and fast mode: the schedule, the loop and the watchdog are the same.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+
+class Clock(Protocol):
+    """What the scheduler needs of a clock (monotonic nanoseconds)."""
+
+    def now_ns(self) -> int:
+        """The time now."""
+        ...
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        """Return at or after ``deadline_ns`` (at once if it has passed)."""
+        ...
+
+
+class MonotonicClock:
+    """The OS monotonic clock; sleeps through ``time.sleep`` (clock_nanosleep in CPython).
+
+    The remaining time is recomputed just before sleeping, so an early wake-up is impossible
+    only up to the OS's timer resolution; the scheduler measures the lateness either way.
+    """
+
+    def now_ns(self) -> int:
+        return time.monotonic_ns()
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        remaining = deadline_ns - time.monotonic_ns()
+        if remaining > 0:
+            time.sleep(remaining * 1e-9)
+
+
+class VirtualClock:
+    """Virtual time: sleeping jumps straight to the deadline, nothing waits.
+
+    ``advance`` moves time on by itself: a test's way to make one cycle take too long.
+    """
+
+    def __init__(self, start_ns: int = 0) -> None:
+        self._now_ns = int(start_ns)
+
+    def now_ns(self) -> int:
+        return self._now_ns
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        self._now_ns = max(self._now_ns, int(deadline_ns))
+
+    def advance(self, duration_ns: int) -> None:
+        """Let ``duration_ns`` pass (a stalled cycle)."""
+        self._now_ns += int(duration_ns)

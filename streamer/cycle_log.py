@@ -1,0 +1,93 @@
+"""What happened in every cycle of a move, recorded in place, and its CSV log.
+
+The arrays are allocated before the move; the loop only stores numbers into them. Row c is
+executed cycle c: its tick k, the deadline (planned send time) and the wake-up (actual send
+time, the setpoint follows within microseconds), the feedback read at the start of the cycle
+(the state after the previous setpoint was held) and the setpoint sent in it (empty in the
+final cycle, which only reads the feedback at rest).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from drivers.base import Feedback
+from streamer.scheduler import Schedule
+
+_FIELDS = ("v_cmd", "position", "velocity", "deflection")
+
+
+class CycleRecord:
+    """Per-cycle setpoints and feedback of every axis of one move."""
+
+    def __init__(self, axes: Sequence[str], capacity: int, schedule: Schedule) -> None:
+        self.axes = tuple(axes)
+        self.schedule = schedule
+        shape = (capacity, len(self.axes))
+        self.v_cmd = np.full(shape, np.nan)
+        self.position = np.full(shape, np.nan)
+        self.velocity = np.full(shape, np.nan)
+        self.deflection = np.full(shape, np.nan)
+
+    def feedback(self, c: int, i: int, feedback: Feedback | None) -> None:
+        """Store axis i's feedback of cycle c (left NaN when none arrived)."""
+        if feedback is not None:
+            self.position[c, i] = feedback.position
+            self.velocity[c, i] = feedback.velocity
+            if feedback.deflection is not None:
+                self.deflection[c, i] = feedback.deflection
+
+    def command(self, c: int, i: int, velocity: float) -> None:
+        """Store the setpoint axis i was sent in cycle c."""
+        self.v_cmd[c, i] = velocity
+
+    def state(self, c: int, i: int) -> tuple[float, float, float | None]:
+        """(position, velocity, deflection or None) of axis i in cycle c."""
+        deflection = float(self.deflection[c, i])
+        return (float(self.position[c, i]), float(self.velocity[c, i]),
+                None if math.isnan(deflection) else deflection)
+
+    @property
+    def cycles(self) -> int:
+        return self.schedule.cycles
+
+    def last_position(self, i: int) -> float:
+        """The last position axis i reported (NaN if it never reported one)."""
+        known = self.position[: self.cycles, i]
+        known = known[~np.isnan(known)]
+        return float(known[-1]) if known.size else math.nan
+
+    def max_deflection(self, i: int) -> float | None:
+        """The largest |deflection| axis i reported, None without a sway sensor."""
+        values = self.deflection[: self.cycles, i]
+        values = values[~np.isnan(values)]
+        return float(np.abs(values).max()) if values.size else None
+
+
+def write_cycle_log(path: str, record: CycleRecord) -> None:
+    """Write ``record`` as CSV: k, t, planned_send, actual_send (s from the start) and per
+    axis v_cmd, position, velocity, deflection (prefixed ``axis.`` when there are several)."""
+    schedule = record.schedule
+    n = record.cycles
+    period_s = schedule.period_ns / 1e9
+    names = [field if len(record.axes) == 1 else f"{axis}.{field}"
+             for axis in record.axes for field in _FIELDS]
+    columns = [getattr(record, field) for field in _FIELDS]
+    with open(path, "w", newline="", encoding="utf-8") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(["k", "t", "planned_send", "actual_send", *names])
+        for c in range(n):
+            k = int(schedule.tick[c])
+            row = [k, repr(k * period_s), repr(k * schedule.period_ns / 1e9),
+                   repr((int(schedule.wake_ns[c]) - schedule.t0_ns) / 1e9)]
+            for i in range(len(record.axes)):
+                row += [_cell(column[c, i]) for column in columns]
+            writer.writerow(row)
+
+
+def _cell(value: float) -> str:
+    return "" if math.isnan(value) else repr(float(value))

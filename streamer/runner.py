@@ -1,0 +1,325 @@
+"""Running a job: plan, sample, check, then stream the setpoints on the tick schedule.
+
+:func:`prepare` turns a validated job into setpoint sequences that passed the watchdog's
+plan-time check (a PlanError there means nothing moved). :func:`run_job` streams them to
+enabled drives, one loop on one clock: per cycle it waits for the tick, reads feedback, lets
+the watchdog judge, and writes one setpoint per axis, recording everything into arrays
+allocated before the move. Nothing in the loop logs or does file I/O; the CSV log
+(:mod:`streamer.cycle_log`) is written after the move.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from drivers.base import Drive
+from profiles.errors import DriveError
+from profiles.planner import Plan, plan
+from streamer.clock import Clock, MonotonicClock, VirtualClock
+from streamer.config import Config
+from streamer.cycle_log import CycleRecord, write_cycle_log
+from streamer.jobs import Job
+from streamer.sampler import align, setpoints
+from streamer.scheduler import Schedule, realtime_section
+from streamer.watchdog import AxisLimits, Watchdog
+
+SPEEDS = ("realtime", "fast")
+#: Command time between two progress reports (s); the callback runs inside the loop.
+PROGRESS_INTERVAL = 0.1
+
+
+@dataclass(frozen=True)
+class PreparedAxis:
+    """One axis of a prepared job: its plan and its checked setpoints."""
+
+    name: str
+    plan: Plan
+    start: float
+    target: float
+    setpoints: np.ndarray
+
+
+@dataclass(frozen=True)
+class PreparedJob:
+    """A job ready to stream: every axis's setpoints, padded to one tick count."""
+
+    job: Job
+    period: float
+    axes: tuple[PreparedAxis, ...]
+
+    @property
+    def ticks(self) -> int:
+        """Setpoints per axis (the last is 0.0)."""
+        return len(self.axes[0].setpoints)
+
+    @property
+    def planned_duration(self) -> float:
+        """The longest command's duration (s)."""
+        return max(a.plan.command.duration for a in self.axes)
+
+
+@dataclass(frozen=True)
+class AxisState:
+    """One axis in a progress report (m, m/s; deflection None without a sway sensor)."""
+
+    position: float
+    velocity: float
+    deflection: float | None
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where a running move is: ``fraction`` of the planned ticks, command time ``t`` (s)."""
+
+    fraction: float
+    t: float
+    duration: float
+    axes: Mapping[str, AxisState]
+
+
+@dataclass(frozen=True)
+class AxisResult:
+    """How one axis ended."""
+
+    start: float
+    target: float
+    position: float | None
+    final_position_error: float | None
+    max_deflection: float | None
+    residual_vibration: float | None
+
+
+@dataclass(frozen=True)
+class JobResult:
+    """The outcome of a run: status ``done``, ``tripped`` or ``cancelled``, and the figures."""
+
+    job: str
+    status: str
+    reason: str | None
+    speed: str
+    planned_duration: float
+    duration: float
+    final_position_error: float | None
+    max_deflection: float | None
+    residual_vibration: float | None
+    timing: Mapping[str, float | int]
+    axes: Mapping[str, AxisResult]
+    warnings: tuple[str, ...] = ()
+    record: CycleRecord | None = field(default=None, repr=False, compare=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (keys fixed by DESIGN.md's run contract, plus per-axis detail)."""
+        return {
+            "job": self.job,
+            "status": self.status,
+            "reason": self.reason,
+            "speed": self.speed,
+            "planned_duration": self.planned_duration,
+            "duration": self.duration,
+            "final_position_error": self.final_position_error,
+            "max_deflection": self.max_deflection,
+            "residual_vibration": self.residual_vibration,
+            "timing": dict(self.timing),
+            "axes": {name: vars(a).copy() for name, a in self.axes.items()},
+            "warnings": list(self.warnings),
+        }
+
+    def to_json(self) -> str:
+        """:meth:`to_dict` as JSON text."""
+        return json.dumps(self.to_dict(), indent=2)
+
+
+def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None) -> PreparedJob:
+    """Plan and sample every move of ``job`` and check it against the limits.
+
+    ``starts`` gives each axis's position (m) for target moves (default 0). Raises PlanError
+    (exit 2) when a move cannot be planned or its setpoints would break a limit.
+    """
+    watchdog = Watchdog([AxisLimits.of(config.axes[m.axis]) for m in job.moves],
+                        config.watchdog, config.period)
+    planned = []
+    for move in job.moves:
+        start = float((starts or {}).get(move.axis, 0.0))
+        p = plan(move.profile, move.request(start))
+        planned.append((move.axis, p, start, start + p.command.distance,
+                        setpoints(p.command, config.period)))
+    padded = align([entry[4] for entry in planned])
+    for i, sequence in enumerate(padded):
+        watchdog.check_plan(i, sequence)
+    axes = tuple(PreparedAxis(name, p, start, target, seq)
+                 for (name, p, start, target, _), seq in zip(planned, padded, strict=True))
+    return PreparedJob(job=job, period=config.period, axes=axes)
+
+
+def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str = "realtime",
+            progress: Callable[[Progress], None] | None = None,
+            cancel: threading.Event | None = None, log_path: str | None = None,
+            on_cycle: Callable[[], None] | None = None,
+            clock: Clock | None = None) -> JobResult:
+    """Plan, check and stream ``job`` to the enabled ``drives`` (one per job axis).
+
+    Parameters
+    ----------
+    speed : {"realtime", "fast"}
+        ``fast`` runs the identical schedule on a virtual clock (no sleeping).
+    progress : callable, optional
+        Receives a :class:`Progress` about every PROGRESS_INTERVAL s of command time, from
+        inside the loop: it must be cheap (store it; print from another thread).
+    cancel : threading.Event, optional
+        Once set, the move ends in a controlled stop and the status is ``cancelled``.
+    log_path : str, optional
+        Write every cycle as CSV there after the move.
+    on_cycle : callable, optional
+        Called once per tick from the loop (e.g. a systemd watchdog ping); must be cheap.
+    clock : Clock, optional
+        Overrides the clock ``speed`` selects (tests inject a VirtualClock).
+
+    After a trip the drives are disabled; after ``done`` or ``cancelled`` they stay enabled.
+    """
+    if speed not in SPEEDS:
+        raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
+    missing = [m.axis for m in job.moves if m.axis not in drives]
+    if missing:
+        raise DriveError(f"no drive for axis {', '.join(missing)}")
+    starts = {}
+    for move in job.moves:
+        feedback = drives[move.axis].read()
+        if feedback is None:
+            raise DriveError(f"axis {move.axis}: no feedback before the move")
+        starts[move.axis] = feedback.position
+    prepared = prepare(job, config, starts)
+    clock = clock or (MonotonicClock() if speed == "realtime" else VirtualClock())
+    stream = _Stream(prepared, config, [drives[a.name] for a in prepared.axes], clock)
+    section = (realtime_section(config.realtime) if speed == "realtime"
+               else contextlib.nullcontext([]))
+    with section as warnings:
+        stream.run(progress, cancel, on_cycle)
+    result = stream.result(speed, tuple(warnings))
+    if log_path is not None:
+        write_cycle_log(log_path, stream.record)
+    return result
+
+
+class _Stream:
+    """The loop's state for one move: schedule, watchdog, records."""
+
+    def __init__(self, prepared: PreparedJob, config: Config, drives: list[Drive],
+                 clock: Clock) -> None:
+        self.prepared = prepared
+        self.drives = drives
+        self.period = prepared.period
+        limits = [AxisLimits.of(config.axes[a.name]) for a in prepared.axes]
+        self.watchdog = Watchdog(limits, config.watchdog, self.period)
+        stop_ticks = max(math.ceil(a.v_max / (a.a_max * self.period)) for a in limits)
+        capacity = prepared.ticks + stop_ticks + 2
+        self.schedule = Schedule(clock, self.period, capacity)
+        self.record = CycleRecord([a.name for a in prepared.axes], capacity, self.schedule)
+        self.status, self.reason = "done", None
+
+    def run(self, progress: Callable[[Progress], None] | None,
+            cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
+        """Stream until the last setpoint has been held, or a stop has come to rest."""
+        sequences = [a.setpoints.tolist() for a in self.prepared.axes]
+        ticks = self.prepared.ticks
+        axes = range(len(self.drives))
+        drives, watchdog, record, schedule = self.drives, self.watchdog, self.record, self.schedule
+        period = self.period
+        commanded = [a.start for a in self.prepared.axes]
+        last_v = [0.0] * len(self.drives)
+        last_k = -1
+        every = max(1, round(PROGRESS_INTERVAL / period))
+        stopping = False
+        pending: str | None = None  # a trip found while writing, acted on next cycle
+        schedule.start()
+        while True:
+            k, skipped = schedule.wait()
+            c = schedule.cycles - 1
+            if on_cycle is not None:
+                on_cycle()
+            trip = pending or (None if stopping else watchdog.check_ticks(k, skipped))
+            for i in axes:
+                feedback = drives[i].read()
+                record.feedback(c, i, feedback)
+                if trip is None and not stopping:
+                    trip = watchdog.check_feedback(i, feedback, drives[i].fault, commanded[i])
+            if not stopping and trip is None:
+                if cancel is not None and cancel.is_set():
+                    stopping, self.status, self.reason = True, "cancelled", "cancelled"
+                elif k >= ticks:
+                    if not any(last_v):
+                        break  # the final 0.0 has been held for a period: done
+                    trip = "ticks skipped past the end of the move"
+            values = last_v
+            if not stopping and trip is None:
+                values = [sequences[i][k] for i in axes]
+                for i in axes:
+                    trip = trip or watchdog.check_setpoint(i, values[i], last_v[i], k - last_k)
+            if trip is not None and not stopping:
+                stopping, self.status, self.reason = True, "tripped", trip
+            if stopping:
+                if not any(last_v):
+                    break  # at rest, and held for a period
+                values = [watchdog.stop_setpoint(i, last_v[i]) for i in axes]
+            pending = None
+            for i in axes:
+                try:
+                    drives[i].write(values[i])
+                except DriveError as exc:
+                    pending = pending or f"axis {self.prepared.axes[i].name}: {exc}"
+                commanded[i] += values[i] * period
+                record.command(c, i, values[i])
+            if stopping:
+                pending = None
+            last_v, last_k = values, k
+            if progress is not None and c % every == 0:
+                progress(self._progress(k, c))
+        if self.status == "tripped":
+            for drive in drives:
+                with contextlib.suppress(DriveError):
+                    drive.disable()
+
+    def _progress(self, k: int, c: int) -> Progress:
+        states = {name: AxisState(*self.record.state(c, i))
+                  for i, name in enumerate(self.record.axes)}
+        return Progress(fraction=min(1.0, k / self.prepared.ticks), t=k * self.period,
+                        duration=self.prepared.planned_duration,
+                        axes=MappingProxyType(states))
+
+    def result(self, speed: str, warnings: tuple[str, ...]) -> JobResult:
+        """The figures of the finished move."""
+        axes = {}
+        for i, prepared in enumerate(self.prepared.axes):
+            position = self.record.last_position(i)
+            known = not math.isnan(position)
+            drive = self.drives[i]
+            sway = getattr(drive, "residual_sway", None)
+            axes[prepared.name] = AxisResult(
+                start=prepared.start, target=prepared.target,
+                position=position if known else None,
+                final_position_error=abs(position - prepared.target) if known else None,
+                max_deflection=self.record.max_deflection(i),
+                residual_vibration=float(sway()) if callable(sway) else None)
+        schedule = self.schedule
+        duration = (schedule.wake_ns[schedule.cycles - 1] - schedule.t0_ns) / 1e9
+        return JobResult(
+            job=self.prepared.job.name, status=self.status, reason=self.reason, speed=speed,
+            planned_duration=self.prepared.planned_duration, duration=duration,
+            final_position_error=_max_or_none(a.final_position_error for a in axes.values()),
+            max_deflection=_max_or_none(a.max_deflection for a in axes.values()),
+            residual_vibration=_max_or_none(a.residual_vibration for a in axes.values()),
+            timing=MappingProxyType(schedule.timing()), axes=MappingProxyType(axes),
+            warnings=warnings, record=self.record)
+
+
+def _max_or_none(values) -> float | None:
+    known = [v for v in values if v is not None]
+    return max(known) if known else None
