@@ -68,6 +68,14 @@ class Drive(ABC):
     def fault(self) -> str | None:
         """A description of the drive's active fault, or None."""
 
+    def restore_position(self, position: float) -> None:
+        """The axis's last known position (m), from the daemon's journal after a restart.
+
+        A real drive measures its own position and ignores this (the default); a simulated
+        one, which starts from scratch in each process, continues from there, at rest.
+        """
+        del position  # measured by the drive itself
+
     def record_traffic(self, path: str) -> None:
         """Record the drive's bus traffic to ``path`` (``--log-can``); only bus drives can."""
         raise ConfigError("--log-can", f"the {self.kind or 'selected'} drive has no bus to record")
