@@ -107,6 +107,13 @@ class PlantDrive(Drive):
     def fault(self) -> str | None:
         return self._fault
 
+    def restore_position(self, position: float) -> None:
+        """Continue from ``position`` (m), at rest: the simulated crane restarts with the
+        daemon, the journal remembers where the trolley was."""
+        s = self.stepper
+        self.stepper = CraneStepper(s.params, s.drive, nonlinear=s.nonlinear,
+                                    position=position)
+
     @property
     def enabled(self) -> bool:
         """Whether the drive follows setpoints."""
