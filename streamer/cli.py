@@ -19,6 +19,12 @@ EXIT_OK, EXIT_INVALID, EXIT_TRIPPED = 0, 2, 3
 COMMANDS: dict[str, str] = {
     "plan": "streamer.cmd_plan",
     "simulate": "streamer.cmd_simulate",
+    "daemon": "streamer.cmd_daemon",
+    "submit": "streamer.cmd_submit",
+    "status": "streamer.cmd_status",
+    "cancel": "streamer.cmd_cancel",
+    "stop": "streamer.cmd_stop",
+    "resume": "streamer.cmd_resume",
 }
 
 

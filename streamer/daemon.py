@@ -1,0 +1,610 @@
+"""The cfstream daemon's supervisor: intake, queue, journal, signals, control socket.
+
+Two threads. The supervisor (this module, the main thread) owns every piece of state and all
+I/O: it scans ``incoming/``, serves the control socket, writes the journal, handles signals
+and reports to systemd. The motion thread (:mod:`streamer.motion`) runs one job at a time and
+feeds the systemd watchdog from the control loop. They meet at three points only: a job
+handed over, a cancel event, and an outcome (plus a read-only progress snapshot).
+
+Safety rules, which the journal makes survive a restart:
+
+- A job is validated when it arrives; an invalid one is rejected into ``failed/`` and never
+  reaches the drives.
+- Jobs run one at a time in arrival order, and the queue goes on only after a job ended
+  ``done``. Any other end (tripped, cancelled, stopped, shut down, failed, or aborted by a
+  crash) holds the queue, because the load is not where the next job expects it; a person
+  releases it with ``cfstream resume``.
+- A job found ``started`` in the journal at start-up was interrupted by a crash: it is
+  recorded ``aborted``, moved to ``failed/``, and never resumed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import fcntl
+import hashlib
+import logging
+import os
+import selectors
+import signal
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+from profiles.errors import CfstreamError, InputError
+from streamer import control
+from streamer.config import Config, load_config
+from streamer.jobs import Job, parse_job_text
+from streamer.journal import MOVING_EVENTS, TERMINAL_EVENTS, Journal, read_records, replay
+from streamer.motion import MotionWorker, Outcome
+from streamer.notify import Notifier, WatchdogPinger, watchdog_period_ns
+from streamer.runner import Progress, prepare
+from streamer.spool import Spool
+
+log = logging.getLogger("cfstream.daemon")
+
+JOURNAL_NAME = "journal.jsonl"
+LOCK_NAME = "daemon.lock"
+#: how often incoming/ is scanned (s)
+SPOOL_POLL_S = 0.2
+#: how often a running job's position is checkpointed into the journal (s)
+CHECKPOINT_S = 0.5
+#: finished jobs kept for ``status``
+LAST_RESULTS = 10
+_WAKE = b"\0"  # a byte on the wake pipe that is not a signal number
+
+
+@dataclasses.dataclass
+class QueuedJob:
+    """A validated job waiting in (or running from) ``queue/``."""
+
+    job_id: str
+    job: Job
+    path: str
+
+    @property
+    def name(self) -> str:
+        return self.job.name
+
+    def label(self) -> str:
+        return f"{self.job_id} {self.name}"
+
+
+class Daemon:
+    """One daemon serving one state directory (an exclusive lock keeps it that way).
+
+    Parameters
+    ----------
+    config_path
+        The configuration file; re-read on SIGHUP.
+    state_dir
+        Holds the spool, the control socket and the journal.
+    speed
+        ``realtime`` or ``fast`` (virtual time), passed to the runner.
+    open_drives, run_job
+        The streamer's drive opener and runner (injected so the supervisor stays small).
+    environ
+        Where ``NOTIFY_SOCKET`` and ``WATCHDOG_USEC`` are read.
+    """
+
+    def __init__(self, config_path: str, state_dir: str, speed: str, *,
+                 open_drives: Callable[[Config], contextlib.AbstractContextManager[Any]],
+                 run_job: Callable[..., Any], environ: Mapping[str, str]) -> None:
+        self.config_path = config_path
+        self.state_dir = state_dir
+        self.speed = speed
+        self._open_drives = open_drives
+        self.notifier = Notifier.from_environment(environ)
+        self.pinger = WatchdogPinger(self.notifier, watchdog_period_ns(environ, os.getpid()))
+        self.selector = selectors.DefaultSelector()
+        self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
+        self.worker = MotionWorker(run_job, self.pinger, self._wake, speed)
+        self.config: Config
+        self.config_digest = ""
+        self.drives: Mapping[str, Any] = {}
+        self._drives_cm: contextlib.AbstractContextManager[Any] | None = None
+        self.queue: list[QueuedJob] = []
+        self.current: QueuedJob | None = None
+        self.cancel_reason: str | None = None
+        self.held: str | None = None
+        self.positions: dict[str, float] = {}
+        self.positions_restored = False
+        self.last_results: deque[dict[str, Any]] = deque(maxlen=LAST_RESULTS)
+        self.next_id = 1
+        self.stopping = False
+        self.reload_pending = False
+        self._status_sent = ""
+        self._next_scan = 0.0
+        self._next_checkpoint = 0.0
+
+    # -- life cycle ---------------------------------------------------------------------------
+
+    def run(self) -> int:
+        """Serve until SIGTERM/SIGINT; 0 after a clean, controlled shutdown."""
+        self.config, self.config_digest = self._load_config()
+        os.makedirs(self.state_dir, mode=0o750, exist_ok=True)
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(self._exclusive_lock())
+            self.spool = Spool(self.state_dir)
+            self.journal = stack.enter_context(
+                Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
+            self._recover()
+            stack.callback(self._close_drives)
+            self._open_and_restore(self.config)
+            self.server = control.ControlServer(control.socket_path(self.state_dir),
+                                                self._handle_request, self.selector)
+            stack.callback(self.server.close)
+            self.selector.register(self._wake_r, selectors.EVENT_READ, self._on_wake)
+            self._install_signals()
+            self.worker.start()
+            stack.callback(self.worker.shutdown)
+            self._admit_arrivals()
+            log.info("ready: %s, state in %s, config %s (%s speed)%s", self._status_text(),
+                     self.state_dir, self.config_path, self.speed,
+                     f", watchdog ping every {self.pinger.interval_s:.3g} s"
+                     if self.pinger.interval_s else "")
+            self.notifier.ready(self._status_text())
+            self._status_sent = self._status_text()
+            self._serve()
+        log.info("stopped: drives disabled")
+        return 0
+
+    def _serve(self) -> None:
+        while not (self.stopping and self.current is None):
+            self.pinger.heartbeat()
+            for key, mask in self.selector.select(self._select_timeout()):
+                key.data(mask)
+            self.server.expire()
+            outcome = self.worker.take_outcome()
+            if outcome is not None:
+                self._finish_current(outcome)
+            now = time.monotonic()
+            if now >= self._next_scan and not self.stopping:
+                self._next_scan = now + SPOOL_POLL_S
+                self._admit_arrivals()
+            if self.current is not None and now >= self._next_checkpoint:
+                self._next_checkpoint = now + CHECKPOINT_S
+                self._checkpoint()
+            if self.reload_pending and self.current is None and not self.stopping:
+                self._reload()
+            self._start_next()
+            self._report_status()
+
+    def _select_timeout(self) -> float:
+        timeout = SPOOL_POLL_S
+        if self.pinger.interval_s is not None:
+            timeout = min(timeout, self.pinger.interval_s / 2)
+        return timeout
+
+    @contextlib.contextmanager
+    def _exclusive_lock(self) -> Iterator[None]:
+        fd = os.open(os.path.join(self.state_dir, LOCK_NAME),
+                     os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o640)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise CfstreamError(f"another daemon already serves {self.state_dir}") from None
+            yield
+        finally:
+            os.close(fd)
+
+    # -- configuration and drives -------------------------------------------------------------
+
+    def _load_config(self) -> tuple[Config, str]:
+        config = load_config(self.config_path)
+        with open(self.config_path, "rb") as handle:
+            digest = hashlib.sha256(handle.read()).hexdigest()
+        return config, digest
+
+    def _open_and_restore(self, config: Config) -> None:
+        """Open (and enable) the drives of ``config``, giving them the last known positions."""
+        cm = self._open_drives(config)
+        self.drives = cm.__enter__()
+        self._drives_cm = cm
+        for axis, drive in self.drives.items():
+            restore = getattr(drive, "restore_position", None)
+            if axis in self.positions and restore is not None:
+                restore(self.positions[axis])
+        self._read_positions()
+
+    def _close_drives(self) -> None:
+        cm, self._drives_cm, self.drives = self._drives_cm, None, {}
+        if cm is not None:
+            cm.__exit__(None, None, None)
+
+    def _read_positions(self) -> None:
+        for axis, drive in self.drives.items():
+            feedback = drive.read()
+            if feedback is not None:
+                self.positions[axis] = float(feedback.position)
+
+    def _reload(self) -> None:
+        """SIGHUP: adopt the new config between jobs; an invalid one is refused, the old kept."""
+        self.reload_pending = False
+        try:
+            config, digest = self._load_config()
+        except (InputError, OSError) as exc:
+            log.error("reload refused, keeping the old configuration: %s", exc)
+            return
+        old = self.config
+        self._close_drives()
+        try:
+            self._open_and_restore(config)
+        except CfstreamError as exc:
+            log.error("reload refused, keeping the old configuration: %s", exc)
+            self._open_and_restore(old)
+            return
+        self.config, self.config_digest = config, digest
+        log.info("configuration reloaded from %s (sha256 %s)", self.config_path, digest[:12])
+        for item in list(self.queue):  # jobs accepted under the old config must still fit
+            try:
+                self.queue[self.queue.index(item)] = dataclasses.replace(
+                    item, job=self._parse(self._read(item.path), item.path))
+            except InputError as exc:
+                self.queue.remove(item)
+                self._reject(item.job_id, item.name, item.path,
+                             f"invalid under the reloaded configuration: {exc}")
+
+    # -- start-up recovery --------------------------------------------------------------------
+
+    def _recover(self) -> None:
+        """Rebuild the state from the journal; an interrupted job is aborted, never resumed."""
+        records, skipped = read_records(self.journal.path)
+        if skipped:
+            log.warning("journal: skipped %d unreadable line(s) (torn by a power loss?)",
+                        skipped)
+        state = replay(records)
+        self.next_id, self.held = state.next_id, state.held
+        self.positions = dict(state.positions)
+        self.positions_restored = bool(self.positions)
+        self.last_results.extend(dict(h.record) for h in state.results())
+        for history in state.unfinished():
+            path = os.path.join(self.state_dir, history.file or "")
+            if history.state in MOVING_EVENTS:
+                reason = ("the daemon stopped during the move (crash or power loss); "
+                          "not resumed")
+                self._terminal("aborted", history.job, history.name, path, reason)
+                self._hold(f"aborted: job {history.job} {history.name} was interrupted; "
+                           "check the machine")
+            elif history.file and os.path.exists(path):
+                self._requeue(history.job, path)
+            else:
+                self._terminal("failed", history.job, history.name, path,
+                               "its spool file is missing")
+        known = {history.file for history in state.jobs.values()}
+        for name in sorted(os.listdir(self.spool.queue)):  # queued before the journal said so
+            path = os.path.join(self.spool.queue, name)
+            if not name.startswith(".") and self._relative(path) not in known:
+                job_id = name.partition("-")[0]
+                if not job_id.isdigit() or job_id in state.jobs:
+                    job_id = self._new_id()
+                self.next_id = max(self.next_id, int(job_id) + 1)
+                self._admit(path, name, job_id=job_id)
+        if self.positions_restored:
+            log.info("last known positions from the journal: %s", _format_positions(
+                self.positions))
+
+    def _requeue(self, job_id: str, path: str) -> None:
+        try:
+            job = self._parse(self._read(path), path)
+        except InputError as exc:
+            self._reject(job_id, os.path.basename(path), path,
+                         f"invalid under the current configuration: {exc}")
+            return
+        self.queue.append(QueuedJob(job_id, job, path))
+        log.info("job %s %s still queued from before the restart", job_id, job.name)
+
+    # -- intake ---------------------------------------------------------------------------------
+
+    def _admit_arrivals(self) -> None:
+        for arrival in self.spool.arrivals():
+            path = self.spool.enqueue(arrival.path, job_id := self._new_id())
+            self._admit(path, arrival.name, job_id=job_id)
+
+    def _new_id(self) -> str:
+        job_id, self.next_id = f"{self.next_id:06d}", self.next_id + 1
+        return job_id
+
+    def _read(self, path: str) -> str:
+        return self.spool.read(path)
+
+    def _parse(self, text: str, path: str) -> Job:
+        """Validate a job and check its plan against the limits (from the known positions)."""
+        job = parse_job_text(text, self.config, _job_source(path))
+        prepare(job, self.config, self.positions)
+        return job
+
+    def _admit(self, path: str, name: str, *, job_id: str) -> None:
+        """Validate a file in ``queue/`` and queue its job, or reject it into ``failed/``."""
+        try:
+            job = self._parse(self._read(path), path)
+        except InputError as exc:
+            self._reject(job_id, name, path, str(exc))
+            return
+        self._accept(QueuedJob(job_id, job, path), via="spool")
+
+    def _accept(self, item: QueuedJob, via: str) -> QueuedJob:
+        self.journal.append("accepted", job=item.job_id, name=item.name,
+                            file=self._relative(item.path), via=via)
+        self.queue.append(item)
+        log.info("job %s accepted (%s), %d in queue", item.label(), via, len(self.queue))
+        return item
+
+    def _reject(self, job_id: str, name: str, path: str, reason: str) -> None:
+        self.spool.finish(path, done=False, note=f"rejected: {reason}", job_id=job_id)
+        self.journal.append("rejected", job=job_id, name=name, reason=reason)
+        log.warning("job %s %s rejected: %s", job_id, name, reason)
+
+    def _relative(self, path: str) -> str:
+        return os.path.relpath(path, self.state_dir)
+
+    # -- running jobs ---------------------------------------------------------------------------
+
+    def _start_next(self) -> None:
+        if (self.current is not None or not self.queue or self.held is not None
+                or self.stopping or self.reload_pending):
+            return
+        item = self.current = self.queue.pop(0)
+        self.cancel_reason = None
+        self._read_positions()
+        self.journal.append("started", job=item.job_id, name=item.name,
+                            positions=self.positions)
+        log.info("job %s started at %s", item.label(), _format_positions(self.positions))
+        self._next_checkpoint = time.monotonic() + CHECKPOINT_S
+        self.worker.start_job(item.job, self.config, self.drives)
+
+    def _checkpoint(self) -> None:
+        progress = self.worker.progress
+        if progress is None or self.current is None:
+            return
+        self.positions.update(_progress_positions(progress))
+        self.journal.append("progress", job=self.current.job_id,
+                            fraction=round(progress.fraction, 4), positions=self.positions)
+
+    def _finish_current(self, outcome: Outcome) -> None:
+        item, self.current = self.current, None
+        if item is None:
+            return
+        if outcome.error is not None:
+            self._finish_with_error(item, outcome.error)
+            return
+        result = outcome.result
+        summary = result.to_dict()
+        self.positions.update(_result_positions(summary))
+        status = str(summary.get("status", "failed"))
+        if status not in TERMINAL_EVENTS:
+            status = "failed"
+        reason = self.cancel_reason if status == "cancelled" and self.cancel_reason else (
+            summary.get("reason") or "")
+        self._terminal(status, item.job_id, item.name, item.path, reason, summary)
+        if status != "done":
+            self._hold(f"{status}: {reason} (job {item.label()})")
+
+    def _finish_with_error(self, item: QueuedJob, error: BaseException) -> None:
+        if isinstance(error, InputError):  # refused at plan time: nothing moved, no hold
+            self._terminal("rejected", item.job_id, item.name, item.path,
+                           f"refused before motion: {error}")
+            return
+        if not isinstance(error, CfstreamError):
+            log.error("job %s: unexpected error", item.label(), exc_info=error)
+        self._read_positions()
+        self._terminal("failed", item.job_id, item.name, item.path, str(error))
+        self._hold(f"failed: {error} (job {item.label()})")
+
+    def _terminal(self, status: str, job_id: str, name: str, path: str, reason: str,
+                  summary: Mapping[str, Any] | None = None) -> None:
+        """Record a job's one terminal state and file it into ``done/`` or ``failed/``."""
+        done = status == "done"
+        self.spool.finish(path, done=done, note=None if done else f"{status}: {reason}",
+                          result=summary, job_id=job_id)
+        fields: dict[str, Any] = {"job": job_id, "name": name, "positions": self.positions}
+        if reason:
+            fields["reason"] = reason
+        for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
+            if summary is not None and key in summary:
+                fields[key] = summary[key]
+        self.last_results.append(self.journal.append(status, **fields))
+        level = logging.INFO if done else logging.WARNING
+        log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
+
+    # -- holding the queue ----------------------------------------------------------------------
+
+    def _hold(self, reason: str) -> None:
+        self.held = reason
+        self.journal.append("held", reason=reason)
+        log.warning("queue held: %s (release with `cfstream resume`)", reason)
+
+    def _release(self) -> None:
+        self.held = None
+        self.journal.append("released")
+        log.info("queue released")
+
+    # -- signals --------------------------------------------------------------------------------
+
+    def _install_signals(self) -> None:
+        signal.set_wakeup_fd(self._wake_w, warn_on_full_buffer=False)
+        for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(signum, _ignore)  # the wakeup fd carries the signal to the loop
+
+    def _wake(self) -> None:
+        with contextlib.suppress(BlockingIOError):
+            os.write(self._wake_w, _WAKE)
+
+    def _on_wake(self, _mask: int) -> None:
+        try:
+            data = os.read(self._wake_r, 512)
+        except BlockingIOError:
+            return
+        for signum in data:
+            if signum in (signal.SIGTERM, signal.SIGINT):
+                self._shutdown(signal.Signals(signum).name)
+            elif signum == signal.SIGHUP:
+                log.info("SIGHUP: reloading the configuration %s",
+                         "after the current job" if self.current else "now")
+                self.reload_pending = True
+
+    def _shutdown(self, why: str) -> None:
+        if self.stopping:
+            log.info("%s: already stopping", why)
+            return
+        self.stopping = True
+        self.notifier.stopping("stopping")
+        if self.current is not None:
+            log.info("%s: controlled stop of job %s, then shutdown", why, self.current.label())
+            self._cancel_current(f"daemon shutdown ({why})")
+        else:
+            log.info("%s: shutting down", why)
+
+    def _cancel_current(self, reason: str) -> None:
+        self.cancel_reason = reason
+        self.worker.cancel.set()
+
+    # -- status ---------------------------------------------------------------------------------
+
+    def state(self) -> str:
+        if self.stopping:
+            return "stopping"
+        if self.current is not None:
+            return "running"
+        return "held" if self.held is not None else "idle"
+
+    def _status_text(self) -> str:
+        """The STATUS= line: idle, running <job> 42 %, tripped: <reason>, ..."""
+        state = self.state()
+        if state == "running" and self.current is not None:
+            progress = self.worker.progress
+            percent = 0 if progress is None else int(100 * progress.fraction)
+            return f"running {self.current.name} {percent} %"
+        if state == "held":
+            return f"{self.held}; queue held"
+        return state
+
+    def _report_status(self) -> None:
+        text = self._status_text()
+        if text != self._status_sent:
+            self._status_sent = text
+            self.notifier.status(text)
+
+    def snapshot(self) -> dict[str, Any]:
+        """What ``cfstream status`` shows."""
+        current = None
+        if self.current is not None:
+            progress = self.worker.progress
+            current = {"job": self.current.job_id, "name": self.current.name,
+                       "progress": 0.0 if progress is None else round(progress.fraction, 4)}
+            if progress is not None:
+                self.positions.update(_progress_positions(progress))
+        elif not self.stopping:
+            self._read_positions()
+        return {
+            "ok": True, "state": self.state(), "status": self._status_text(),
+            "held": self.held, "current": current,
+            "queue": [{"job": q.job_id, "name": q.name} for q in self.queue],
+            "last_results": list(self.last_results),
+            "positions": dict(self.positions), "positions_restored": self.positions_restored,
+            "config": {"path": self.config_path, "sha256": self.config_digest},
+            "speed": self.speed, "pid": os.getpid(),
+        }
+
+    # -- control requests -----------------------------------------------------------------------
+
+    def _handle_request(self, request: dict[str, Any]) -> dict[str, Any]:
+        op = request["op"]
+        handler = self._requests().get(op)
+        if handler is None:
+            return control.refusal(f"unknown op {op!r}; known: {', '.join(self._requests())}",
+                                   key="op")
+        return handler(request)
+
+    def _requests(self) -> dict[str, Callable[[dict[str, Any]], dict[str, Any]]]:
+        return {"status": lambda _r: self.snapshot(), "submit": self._submit,
+                "cancel": self._cancel, "stop": self._stop, "resume": self._resume}
+
+    def _submit(self, request: dict[str, Any]) -> dict[str, Any]:
+        text, name = request.get("text"), request.get("name", "job.yaml")
+        if not isinstance(text, str) or not isinstance(name, str):
+            return control.refusal("submit needs 'text' and 'name' strings", key="text")
+        if self.stopping:
+            return control.refusal("the daemon is stopping; submit again after it restarts")
+        job_id = self._new_id()
+        path = self.spool.write_submitted(text, name, job_id)
+        try:
+            job = self._parse(text, path)
+        except InputError as exc:
+            self._reject(job_id, name, path, str(exc))
+            return control.refusal(f"job {job_id} rejected: {exc.reason}", key=exc.key)
+        item = self._accept(QueuedJob(job_id, job, path), via="socket")
+        return {"ok": True, "job": item.job_id, "name": item.name,
+                "position": len(self.queue), "held": self.held}
+
+    def _cancel(self, request: dict[str, Any]) -> dict[str, Any]:
+        wanted = request.get("job")
+        if wanted is not None and not isinstance(wanted, str):
+            return control.refusal("'job' must be a job id or name", key="JOB")
+        current = self.current
+        if current is not None and wanted in (None, current.job_id, current.name):
+            self._cancel_current("cancelled by request")
+            log.info("job %s: cancel requested, controlled stop", current.label())
+            return {"ok": True, "job": current.job_id, "name": current.name,
+                    "action": "stopping"}
+        if wanted is None:
+            return control.refusal("no job is running", key="JOB")
+        for item in self.queue:
+            if wanted in (item.job_id, item.name):
+                self.queue.remove(item)
+                self._terminal("cancelled", item.job_id, item.name, item.path,
+                               "dropped from the queue by request")
+                return {"ok": True, "job": item.job_id, "name": item.name,
+                        "action": "dropped"}
+        return control.refusal(f"no job {wanted!r} is running or queued", key="JOB")
+
+    def _stop(self, _request: dict[str, Any]) -> dict[str, Any]:
+        current = self.current
+        if current is not None:  # its end (cancelled) holds the queue
+            log.info("stop requested: controlled stop of job %s", current.label())
+            self._cancel_current("stopped by request")
+        elif self.held is None:
+            self._hold("stopped by request")
+        return {"ok": True, "stopping": None if current is None else current.job_id,
+                "held": self.held}
+
+    def _resume(self, _request: dict[str, Any]) -> dict[str, Any]:
+        if self.stopping:
+            return control.refusal("the daemon is stopping")
+        if self.held is None:
+            return {"ok": True, "released": False, "queue": len(self.queue)}
+        if self.current is not None:
+            return control.refusal(f"job {self.current.label()} is still stopping; try again")
+        try:  # a trip disabled them; a person has now looked at the machine
+            for drive in self.drives.values():
+                drive.enable()
+        except CfstreamError as exc:
+            return control.refusal(f"cannot enable the drives, queue still held: {exc}")
+        self._release()
+        return {"ok": True, "released": True, "queue": len(self.queue)}
+
+
+def _ignore(_signum: int, _frame: object) -> None:
+    """Signal handler that does nothing: the wakeup fd has already told the loop."""
+
+
+def _job_source(path: str) -> str:
+    """The source a job is validated under: its spool name without the ``<id>-`` prefix."""
+    name = os.path.basename(path)
+    head, _, rest = name.partition("-")
+    return rest if head.isdigit() and rest else name
+
+
+def _result_positions(summary: Mapping[str, Any]) -> dict[str, float]:
+    return {str(axis): float(a["position"]) for axis, a in summary.get("axes", {}).items()}
+
+
+def _progress_positions(progress: Progress) -> dict[str, float]:
+    return {axis: state.position for axis, state in progress.axes.items()}
+
+
+def _format_positions(positions: Mapping[str, float]) -> str:
+    return ", ".join(f"{axis} {x:.4f} m" for axis, x in positions.items()) or "no axes"
