@@ -1,0 +1,86 @@
+"""Shared pieces of the CAN tests: drive settings, a bus sniffer, frame filters.
+
+Each test gets its own virtual channel, so tests never hear each other's frames.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import can
+
+#: the tick period of the CAN tests (s): short, the I/O on the virtual bus is real-time
+PERIOD = 0.01
+NODE_ID = 5
+COUNTS_PER_METRE = 100_000
+PLANT = {"accel_limit": 0.678}
+
+
+def unique_channel() -> str:
+    return f"cfstream-test-{uuid.uuid4().hex[:8]}"
+
+
+def can_settings(channel: str, **overrides: Any) -> dict[str, Any]:
+    """A ``kind: can`` drive section with the emulator in-process on ``channel``."""
+    settings: dict[str, Any] = {
+        "interface": "virtual",
+        "channel": channel,
+        "node_id": NODE_ID,
+        "scale": {"counts_per_metre": COUNTS_PER_METRE},
+        "heartbeat_period": 0.02,
+        "sway_sensor": True,
+        "emulator": {"in_process": True, "plant": dict(PLANT)},
+    }
+    settings.update(overrides)
+    return settings
+
+
+class Capture(can.Listener):
+    """Every frame seen on the bus, in order of arrival."""
+
+    def __init__(self) -> None:
+        self.frames: list[can.Message] = []
+        self._lock = threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self._lock:
+            self.frames.append(msg)
+
+    def snapshot(self) -> list[can.Message]:
+        with self._lock:
+            return list(self.frames)
+
+    def until(self, can_id: int, data: bytes | None = None, timeout: float = 2.0
+              ) -> list[can.Message]:
+        """The frames once one with ``can_id`` (and ``data``) has arrived: the sniffer hears
+        the bus a little after the sender returns."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            frames = self.snapshot()
+            if any(f.arbitration_id == can_id and (data is None or bytes(f.data) == data)
+                   for f in frames):
+                return frames
+            time.sleep(0.002)
+        raise AssertionError(f"no frame 0x{can_id:03X} {data!r} within {timeout} s")
+
+
+@contextmanager
+def sniffer(channel: str) -> Iterator[Capture]:
+    """A third virtual bus on ``channel`` that only listens."""
+    bus = can.Bus(interface="virtual", channel=channel)
+    capture = Capture()
+    notifier = can.Notifier(bus, [capture], timeout=0.02)
+    try:
+        yield capture
+    finally:
+        notifier.stop()
+        bus.shutdown()
+
+
+def ids(frames: list[can.Message]) -> list[int]:
+    return [f.arbitration_id for f in frames]
