@@ -1,10 +1,12 @@
 """The ``plant`` drive: the crane of sim/ behind its drive model, simulated in-process.
 
 Each written setpoint is held for exactly one period Ts (the plant's clock is the count of
-setpoints, not the wall clock), and the feedback is the trolley's position and velocity and
-the hook's deflection at the end of that period. Two small fault hooks let tests exercise the
-watchdog: :meth:`PlantDrive.inject_fault` (a reported fault; the simulated drive keeps following
-setpoints, so the controlled stop stays observable) and :meth:`PlantDrive.drop_feedback`.
+setpoints, not the wall clock; when the streamer skips overrun ticks it calls :meth:`hold`,
+so the last setpoint is held through them as a real drive would), and the feedback is the
+trolley's position and velocity and the hook's deflection at the end of that period. Two
+small fault hooks let tests exercise the watchdog: :meth:`PlantDrive.inject_fault` (a reported
+fault; the simulated drive keeps following setpoints, so the controlled stop stays observable)
+and :meth:`PlantDrive.drop_feedback`.
 
 Settings (the ``drive:`` section of an axis, ``kind: plant``)::
 
@@ -43,6 +45,7 @@ class PlantDrive(Drive):
         self._enabled = False
         self._fault: str | None = None
         self._feedback_dropped = False
+        self._setpoint = 0.0
 
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any], *, period: float,
@@ -95,7 +98,13 @@ class PlantDrive(Drive):
         """Hold ``velocity`` for one period through the drive model and the crane."""
         if not self._enabled:
             raise DriveError("plant drive: setpoint written while disabled")
-        self.stepper.advance(velocity, self.period)
+        self._setpoint = float(velocity)
+        self.stepper.advance(self._setpoint, self.period)
+
+    def hold(self, ticks: int) -> None:
+        """Keep the last setpoint for ``ticks`` more periods: ticks the streamer skipped."""
+        if self._enabled and ticks > 0:
+            self.stepper.advance(self._setpoint, ticks * self.period)
 
     def read(self) -> Feedback | None:
         if self._feedback_dropped:

@@ -19,6 +19,7 @@ EXIT_OK, EXIT_INVALID, EXIT_TRIPPED = 0, 2, 3
 COMMANDS: dict[str, str] = {
     "plan": "streamer.cmd_plan",
     "simulate": "streamer.cmd_simulate",
+    "run": "streamer.cmd_run",
     "daemon": "streamer.cmd_daemon",
     "submit": "streamer.cmd_submit",
     "status": "streamer.cmd_status",

@@ -185,8 +185,6 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
 
     After a trip the drives are disabled; after ``done`` or ``cancelled`` they stay enabled.
     """
-    if speed not in SPEEDS:
-        raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
     missing = [m.axis for m in job.moves if m.axis not in drives]
     if missing:
         raise DriveError(f"no drive for axis {', '.join(missing)}")
@@ -196,7 +194,23 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
         if feedback is None:
             raise DriveError(f"axis {move.axis}: no feedback before the move")
         starts[move.axis] = feedback.position
-    prepared = prepare(job, config, starts)
+    return run_prepared(prepare(job, config, starts), config, drives, speed=speed,
+                        progress=progress, cancel=cancel, log_path=log_path,
+                        on_cycle=on_cycle, clock=clock)
+
+
+def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Drive], *,
+                 speed: str = "realtime", progress: Callable[[Progress], None] | None = None,
+                 cancel: threading.Event | None = None, log_path: str | None = None,
+                 on_cycle: Callable[[], None] | None = None,
+                 clock: Clock | None = None) -> JobResult:
+    """Stream an already prepared (and checked) job; the arguments are :func:`run_job`'s.
+
+    The setpoints are trusted to have passed :func:`prepare`; the watchdog still checks each
+    one before it leaves.
+    """
+    if speed not in SPEEDS:
+        raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
     clock = clock or (MonotonicClock() if speed == "realtime" else VirtualClock())
     stream = _Stream(prepared, config, [drives[a.name] for a in prepared.axes], clock)
     section = (realtime_section(config.realtime) if speed == "realtime"
@@ -245,6 +259,8 @@ class _Stream:
             c = schedule.cycles - 1
             if on_cycle is not None:
                 on_cycle()
+            if skipped:
+                self._hold(skipped, last_v, commanded)
             trip = pending or (None if stopping else watchdog.check_ticks(k, skipped))
             for i in axes:
                 feedback = drives[i].read()
@@ -286,6 +302,15 @@ class _Stream:
             for drive in drives:
                 with contextlib.suppress(DriveError):
                     drive.disable()
+
+    def _hold(self, skipped: int, last_v: list[float], commanded: list[float]) -> None:
+        """Skipped ticks: every drive kept its last setpoint through them; so does the
+        commanded position, and a simulated drive (``hold``) is told to do the same."""
+        for i, drive in enumerate(self.drives):
+            commanded[i] += last_v[i] * self.period * skipped
+            hold = getattr(drive, "hold", None)
+            if hold is not None:
+                hold(skipped)
 
     def _progress(self, k: int, c: int) -> Progress:
         states = {name: AxisState(*self.record.state(c, i))

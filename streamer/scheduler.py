@@ -92,9 +92,14 @@ class Schedule:
         return k, skipped
 
     def lateness_ns(self) -> np.ndarray:
-        """Wake-up minus deadline of every executed cycle (ns)."""
+        """Wake-up minus the deadline each executed cycle waited for (ns).
+
+        That is the deadline of the tick after the previous cycle's, so a cycle that skipped
+        ticks shows its whole overrun, not only its lateness within the tick it jumped to.
+        """
         n = self.cycles
-        return self.wake_ns[:n] - (self.t0_ns + self.tick[:n] * self.period_ns)
+        awaited = np.concatenate(([0], self.tick[: n - 1] + 1)) if n else self.tick[:0]
+        return self.wake_ns[:n] - (self.t0_ns + awaited * self.period_ns)
 
     def timing(self) -> dict[str, float | int]:
         """Lateness percentiles (us) and the count of skipped (missed) ticks."""

@@ -1,0 +1,125 @@
+"""Run a move job on the configured drives, in real time (or fast, on virtual time).
+
+Exit codes: 0 done, 2 invalid input (nothing moved), 3 tripped (controlled stop carried out),
+130 cancelled with Ctrl-C (controlled stop carried out). The live progress line goes to stderr
+when it is a terminal, printed by its own thread a few times a second: the control loop only
+hands it the latest state.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+from typing import TextIO
+
+from streamer.axes import open_drives
+from streamer.cmd_plan import add_command_arguments, job_from_args
+from streamer.runner import SPEEDS, JobResult, Progress, run_job
+
+EXIT_DONE, EXIT_TRIPPED, EXIT_CANCELLED = 0, 3, 130
+#: Seconds between two refreshes of the live progress line.
+PROGRESS_REFRESH = 0.25
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_command_arguments(parser)
+    parser.add_argument("--speed", choices=SPEEDS, default="realtime",
+                        help="realtime (default) or fast: the same schedule on virtual time")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--log", metavar="FILE", help="write every cycle as CSV after the move")
+    parser.add_argument("--log-can", metavar="FILE",
+                        help="record the drives' bus traffic (CAN drives only)")
+
+
+def execute(args: argparse.Namespace) -> int:
+    config, job = job_from_args(args)
+    cancel = threading.Event()
+    live = sys.stderr.isatty() and not args.json
+    with (open_drives(config, [m.axis for m in job.moves], traffic_log=args.log_can) as drives,
+          _ctrl_c_sets(cancel), _progress_line(sys.stderr, live) as progress):
+        result = run_job(job, config, drives, speed=args.speed, progress=progress,
+                         cancel=cancel, log_path=args.log)
+    print(result.to_json() if args.json else format_summary(result))
+    if result.status == "tripped":
+        print(f"cfstream run: tripped: {result.reason}", file=sys.stderr)
+        return EXIT_TRIPPED
+    return EXIT_CANCELLED if result.status == "cancelled" else EXIT_DONE
+
+
+def format_summary(result: JobResult) -> str:
+    """The human-readable end-of-run summary."""
+    t = result.timing
+    lines = [f"{result.job}: {result.status}" + (f" ({result.reason})" if result.reason else ""),
+             f"  duration        {result.duration:.3f} s (planned {result.planned_duration:.3f} s,"
+             f" {result.speed})"]
+    for name, axis in result.axes.items():
+        error = ("-" if axis.final_position_error is None
+                 else f"{axis.final_position_error * 1e3:.3f} mm")
+        position = "-" if axis.position is None else f"{axis.position:.4f} m"
+        lines.append(f"  {name:<15} at {position} (target {axis.target:.4f} m), error {error}")
+    lines.append(f"  max sway        {_cm(result.max_deflection)}")
+    lines.append(f"  residual sway   {_cm(result.residual_vibration)}")
+    lines.append(f"  lateness        p50 {t['late_p50_us']:.0f} us, p99 {t['late_p99_us']:.0f} us,"
+                 f" max {t['late_max_us']:.0f} us")
+    lines.append(f"  missed cycles   {t['missed']} of {t['cycles'] + t['missed']}")
+    lines += [f"  warning: {w}" for w in result.warnings]
+    return "\n".join(lines)
+
+
+def _cm(value: float | None) -> str:
+    return "- (no sway sensor)" if value is None else f"{value * 100:.3f} cm"
+
+
+@contextlib.contextmanager
+def _ctrl_c_sets(event: threading.Event) -> Iterator[None]:
+    """While moving, Ctrl-C (SIGINT) asks for a controlled stop instead of aborting."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, lambda *_: event.set())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def _progress_line(stream: TextIO, enabled: bool) -> Iterator[object]:
+    """Yield the runner's progress callback; a thread prints the latest state on ``stream``."""
+    if not enabled:
+        yield None
+        return
+    latest: list[Progress | None] = [None]
+    done = threading.Event()
+
+    def show() -> None:
+        while not done.wait(PROGRESS_REFRESH):
+            if latest[0] is not None:
+                stream.write("\r" + format_progress(latest[0]) + "\033[K")
+                stream.flush()
+        stream.write("\r\033[K")
+        stream.flush()
+
+    def keep(progress: Progress) -> None:  # called from the control loop: store only
+        latest[0] = progress
+
+    printer = threading.Thread(target=show, name="cfstream-progress", daemon=True)
+    printer.start()
+    try:
+        yield keep
+    finally:
+        done.set()
+        printer.join()
+
+
+def format_progress(p: Progress) -> str:
+    """One line: elapsed / total command time, then each axis's position, velocity, sway."""
+    parts = [f"{p.t:6.2f} / {p.duration:.2f} s"]
+    for name, s in p.axes.items():
+        sway = "" if s.deflection is None else f"  sway {s.deflection * 100:+5.1f} cm"
+        parts.append(f"{name} {s.position:8.4f} m  {s.velocity:+.3f} m/s{sway}")
+    return "   ".join(parts)
