@@ -25,7 +25,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import can
@@ -44,7 +44,9 @@ from drivers.cia402 import (
     DEFLECTION_UNITS_PER_METRE,
     DISABLE_OPERATION,
     FAULT_BIT,
+    HOOK_DEFLECTION,
     MODES_OF_OPERATION,
+    POSITION_ACTUAL,
     PRODUCER_HEARTBEAT_TIME,
     RPDO_BASE,
     RPDO_COMMAND,
@@ -52,6 +54,7 @@ from drivers.cia402 import (
     SYNC_COB_ID,
     TARGET_VELOCITY,
     TPDO_BASE,
+    VELOCITY_ACTUAL,
     Command,
     PdoLayout,
     State,
@@ -135,6 +138,12 @@ class CanDrive(Drive):
         """The in-process emulator (``emulator: {in_process: true}``) once enabled."""
         return self._emulator
 
+    @property
+    def residual_sway(self) -> Callable[[], float] | None:
+        """The emulated plant's residual sway (m) when the emulator runs in-process (its plant
+        is then known to this process), else None: a real drive cannot know it."""
+        return None if self._emulator is None else self._emulator.stepper.residual_sway
+
     def record_traffic(self, path: str) -> None:
         """Record every frame on the bus to ``path`` with python-can's logger for its suffix
         (.asc, .blf, .log = candump, ...). Call before :meth:`enable`."""
@@ -162,6 +171,7 @@ class CanDrive(Drive):
         except DriveError:
             self._node.nmt.state = "STOPPED"  # the drive answered SDO: it hears this too
             raise
+        self._prime_feedback()
         self._last_heartbeat = time.monotonic()
         self._enabled = True
 
@@ -268,6 +278,19 @@ class CanDrive(Drive):
         raise DriveError(f"{self.settings.describe()}: {name}: drive stayed in {state.value} "
                          f"(statusword 0x{self._status:04X}) for "
                          f"{self.settings.state_timeout:g} s")
+
+    def _prime_feedback(self) -> None:
+        """Read the feedback objects once by SDO, so that :meth:`read` has the position at
+        rest before the first tick (the streamer starts the move from it)."""
+        s, sdo = self.settings, self._node.sdo
+        try:
+            velocity, position = sdo[VELOCITY_ACTUAL].raw, sdo[POSITION_ACTUAL].raw
+            deflection = sdo[HOOK_DEFLECTION].raw if s.sway_sensor else None
+        except (SdoCommunicationError, SdoAbortedError) as exc:
+            raise DriveError(f"{s.describe()}: reading the actual values failed: {exc}") from None
+        with self._feedback:
+            self._velocity, self._position, self._deflection = velocity, position, deflection
+            self._parts = _ALL_PARTS
 
     def _read_state(self) -> State:
         try:
