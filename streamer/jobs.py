@@ -35,6 +35,9 @@ from streamer.schema import Section, join, parse_yaml, read_text
 DEFAULT_PROFILE = "closed-form"
 #: A job name is shown in logs and used by the daemon in file names: keep it plain.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+#: The keys of one move (at the top level of a single-axis job, or in each ``moves`` item).
+MOVE_KEYS = ("axis", "distance", "target", "profile", "fuel", "velocity_limit", "fuel_policy",
+             "accel", "modes", "robust")
 
 @dataclass(frozen=True)
 class Move:
@@ -97,6 +100,7 @@ def parse_job_text(text: str, config: Config, source: str) -> Job:
 def parse_job(mapping: Any, config: Config, source: str) -> Job:
     """Validate an already parsed job tree."""
     top = Section(mapping, "", source)
+    top.only("name", *(("moves",) if top.has("moves") else MOVE_KEYS))
     default_name = Path(source).stem if source and not source.startswith("<") else "job"
     name = top.text("name", default_name)
     if not NAME_PATTERN.fullmatch(name):
@@ -119,6 +123,8 @@ def parse_job(mapping: Any, config: Config, source: str) -> Job:
 
 
 def _move(section: Section, config: Config) -> Move:
+    if section.path:
+        section.only(*MOVE_KEYS)
     axis_name = section.text("axis")
     if axis_name not in config.axes:
         raise section.error("axis", f"unknown axis {axis_name!r}; configured: "

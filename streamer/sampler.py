@@ -5,8 +5,9 @@ exact (piecewise-linear) command velocity v(t) and position x(t) were measured, 
 
 - ``start``: v_k = v(t_k), the value when it is sent;
 - ``end``:   v_k = v(t_{k+1}), the value due when the next setpoint comes;
-- ``mean``:  v_k = (x(t_{k+1}) - x(t_k)) / Ts, the command's mean over the interval, from the
-  exact position (so the setpoints integrate to the distance exactly: the sum telescopes).
+- ``mean``:  v_k = (x(t_{k+1}) - x(t_k)) / Ts, the command's mean over the interval (so the
+  setpoints integrate to the distance: the sum telescopes); evaluated exactly from the
+  velocity, see :func:`interval_means`.
 
 Decision: ``mean``. Measured through sim's drive model and crane (the paper's crane, modes
 1.4515 and 2.6065 rad/s; Ts = 35 ms; 4 m at v_max 0.339 m/s, a_max 0.678 m/s^2; drive
@@ -17,10 +18,11 @@ accel_limit 0.678, no lag), hook residual sway after the move and final position
     ======  ======================  ======================
     start   0.179 mm,  -0.041 mm    275.21 mm,  -0.091 mm
     end     0.179 mm,  -0.041 mm    275.21 mm,  -0.091 mm
-    mean    0.006 mm,   0.000 mm    275.06 mm,  +0.006 mm
+    mean    0.0065 mm, -0.0004 mm   275.06 mm,  +0.006 mm
     ======  ======================  ======================
 
-(with a 0.2 s velocity-loop lag: closed-form 0.148 mm for start/end, 0.002 mm for mean).
+(with a 0.2 s velocity-loop lag: closed-form 0.148 mm for start/end, 0.0019 mm for mean;
+the same figures come from sim.metrics.sampling_effect and from stepping sim's CraneStepper).
 ``start`` is ``end`` one tick later, hence identical residuals. Point samples move the part of
 a pulse that falls inside an interval to the interval's start, always in the same direction,
 so the errors of the 16 switch edges add up; the mean is centred on the interval and its
@@ -65,7 +67,7 @@ def setpoints(command: OnOffCommand, period: float, rule: str = SAMPLER_RULE) ->
     n = math.ceil(command.duration / period)
     t = sample_times(n + 2, period)  # t_0 .. t_{n+1}: every interval's two ends
     if rule == "mean":
-        values = np.diff(command.position(t)) / period
+        values = interval_means(command, t)
     elif rule == "start":
         values = command.velocity(t[:-1])
     else:
@@ -73,6 +75,22 @@ def setpoints(command: OnOffCommand, period: float, rule: str = SAMPLER_RULE) ->
     values[-1] = 0.0
     values.flags.writeable = False
     return values
+
+
+def interval_means(command: OnOffCommand, t: np.ndarray) -> np.ndarray:
+    """Mean command velocity over each interval [t_k, t_{k+1}] of the ascending grid ``t``.
+
+    Exact for a piecewise-linear velocity: the trapezoid rule over the grid and the switch
+    times inside it. Working from velocities rather than differences of positions keeps the
+    rounding at a few ulps of v: x(t_{k+1}) - x(t_k) loses digits to x itself (20 m over
+    1 ms leaves errors of 1e-11 m/s, 1e-7 of a_max Ts). Dividing by the interval length as
+    computed (not by Ts) makes a plateau's mean its level exactly.
+    """
+    switches = np.asarray(command.switch_times, dtype=float)
+    points = np.union1d(t, switches[(switches > t[0]) & (switches < t[-1])])
+    v = command.velocity(points)
+    areas = 0.5 * (v[1:] + v[:-1]) * np.diff(points)
+    return np.add.reduceat(areas, np.searchsorted(points, t[:-1])) / np.diff(t)
 
 
 def align(sequences: Sequence[np.ndarray]) -> list[np.ndarray]:

@@ -184,6 +184,13 @@ class Section:
             raise self.error(name, f"must be a non-empty list, got {_kind(value)}")
         return value
 
+    def only(self, *names: str) -> None:
+        """Reject, before reading anything, a key not among ``names`` (a typo is reported as
+        itself, not as the missing key it was meant to be)."""
+        for name in self._items:
+            if name not in names:
+                raise self.error(name, f"unknown key (known here: {', '.join(sorted(names))})")
+
     def done(self) -> None:
         """Reject every key that was never read: unknown keys are errors."""
         unknown = [name for name in self._items if name not in self._used]

@@ -1,0 +1,23 @@
+"""Shared fixtures: the repository's own default configuration and example jobs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from streamer.config import Config, load_config
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    """The repository's top directory (config.yaml, examples/)."""
+    return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def crane_config() -> Config:
+    """The default config.yaml: the paper's crane on the plant drive."""
+    return load_config(REPO_ROOT / "config.yaml")
