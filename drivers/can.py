@@ -32,7 +32,6 @@ import can
 import canopen
 from canopen.emcy import EmcyError
 from canopen.network import MessageListener
-from canopen.nmt import NmtError
 from canopen.pdo import PdoMap
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
@@ -116,6 +115,7 @@ class CanDrive(Drive):
         self._missing_in_a_row = 0
         self._operational_seen = False
         self._last_heartbeat = 0.0
+        self._heartbeat_heard = threading.Event()
         self._last_setpoint = 0
         self._feedback = threading.Condition()
         self._parts = 0
@@ -202,6 +202,7 @@ class CanDrive(Drive):
         """Pre-operational: heartbeat, presence, mode, cycle period, PDO mappings."""
         s, node = self.settings, self._node
         node.nmt.state = "PRE-OPERATIONAL"
+        self._heartbeat_heard.clear()
         try:
             node.sdo[PRODUCER_HEARTBEAT_TIME].raw = s.heartbeat_ms
         except SdoCommunicationError:
@@ -211,11 +212,9 @@ class CanDrive(Drive):
         except SdoAbortedError as exc:
             raise DriveError(f"{s.describe()}: heartbeat producer time (0x1017) refused: "
                              f"{exc}") from None
-        try:
-            node.nmt.wait_for_heartbeat(s.heartbeat_timeout)
-        except NmtError:
+        if not self._heartbeat_heard.wait(s.heartbeat_timeout):
             raise DriveError(f"{s.describe()}: no heartbeat within {s.heartbeat_timeout:g} s "
-                             f"after setting 0x1017 to {s.heartbeat_ms} ms") from None
+                             f"after setting 0x1017 to {s.heartbeat_ms} ms")
         self._sdo_write(MODES_OF_OPERATION, s.mode, "modes of operation")
         self._sdo_write(COMMUNICATION_CYCLE_PERIOD, s.cycle_period_us, "cycle period")
         self._sdo_write(TARGET_VELOCITY, 0, "target velocity")
@@ -384,6 +383,7 @@ class CanDrive(Drive):
 
     def _on_heartbeat(self, nmt_state: int) -> None:
         self._last_heartbeat = time.monotonic()
+        self._heartbeat_heard.set()
         if nmt_state == 5:
             self._operational_seen = True
         elif self._enabled and self._operational_seen:

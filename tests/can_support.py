@@ -10,9 +10,15 @@ import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
+import yaml
+
+from streamer.config import Config, parse_config
+from streamer.runner import JobResult
 
 #: the tick period of the CAN tests (s): short, the I/O on the virtual bus is real-time
 PERIOD = 0.01
@@ -84,3 +90,28 @@ def sniffer(channel: str) -> Iterator[Capture]:
 
 def ids(frames: list[can.Message]) -> list[int]:
     return [f.arbitration_id for f in frames]
+
+
+REPO = Path(__file__).resolve().parents[1]
+CAN_VIRTUAL_CONFIG = REPO / "examples" / "config-can-virtual.yaml"
+TROLLEY_JOB = REPO / "examples" / "jobs" / "trolley-4m.yaml"
+
+
+def can_config(channel: str, **drive_overrides: Any) -> Config:
+    """examples/config-can-virtual.yaml on its own virtual channel, drive keys overridden."""
+    tree = yaml.safe_load(CAN_VIRTUAL_CONFIG.read_text())
+    drive = tree["axes"]["trolley"]["drive"]
+    drive.update(channel=channel, **drive_overrides)
+    return parse_config(tree, str(CAN_VIRTUAL_CONFIG))
+
+
+def assert_controlled_stop(result: JobResult, config: Config) -> None:
+    """The move tripped and ended at rest, every setpoint step within a_max Ts: the watchdog's
+    ramp, not a jump to zero."""
+    assert result.status == "tripped", result.reason
+    axis = config.axes["trolley"]
+    v = result.record.v_cmd[:result.record.cycles, 0]
+    v = v[~np.isnan(v)]  # the last cycle only reads
+    assert v[-1] == 0.0
+    assert np.all(np.abs(np.diff(v, prepend=0.0)) <= axis.a_max * config.period * (1 + 1e-9))
+    assert result.axes["trolley"].position < result.axes["trolley"].target - 0.5

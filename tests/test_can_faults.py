@@ -1,0 +1,116 @@
+"""Each fault the emulator injects mid-move ends in the watchdog's controlled stop; a missing
+drive is a clear error at enable with nothing moved; a full transmit queue is retried, counted,
+then a fault."""
+
+from __future__ import annotations
+
+import logging
+
+import can
+import pytest
+from can_support import (
+    NODE_ID,
+    PERIOD,
+    TROLLEY_JOB,
+    assert_controlled_stop,
+    can_config,
+    can_settings,
+    ids,
+    sniffer,
+    unique_channel,
+)
+
+from drivers.can import CanDrive
+from drivers.cia402 import State
+from drivers.emulator import INJECTED_EMCY_CODE, Fault
+from profiles.errors import DriveError
+from streamer.axes import open_drives
+from streamer.jobs import load_job
+from streamer.runner import run_job
+
+#: the move is 0.0-15.3 s; faults strike at 0.7 s (SYNC 20), at full acceleration
+FAULT_AT_SYNC = 20
+
+
+def run_with_fault(fault: Fault, speed: str, **drive_overrides):
+    config = can_config(unique_channel(), **drive_overrides)
+    job = load_job(TROLLEY_JOB, config)
+    with open_drives(config) as drives:
+        drive = drives["trolley"]
+        drive.emulator.schedule(fault, FAULT_AT_SYNC)
+        result = run_job(job, config, drives, speed=speed)
+        emulator_state = drive.emulator.state
+    return config, result, emulator_state
+
+
+@pytest.mark.parametrize(("fault", "reason"), [
+    (Fault.EMCY, f"EMCY 0x{INJECTED_EMCY_CODE:04X}"),
+    (Fault.FAULT_BIT, "drive fault (statusword 0x"),
+    (Fault.TPDO, "no feedback for 3 ticks"),
+])
+def test_injected_fault_ends_in_a_controlled_stop(fault, reason, caplog):
+    with caplog.at_level(logging.ERROR, logger="drivers.can"):
+        config, result, emulator_state = run_with_fault(fault, "fast")
+    assert_controlled_stop(result, config)
+    assert reason in result.reason
+    assert emulator_state is not State.OPERATION_ENABLED  # disabled after the trip
+    if fault is Fault.EMCY:
+        assert f"EMCY 0x{INJECTED_EMCY_CODE:04X}" in caplog.text  # the code is logged
+
+
+def test_lost_heartbeat_ends_in_a_controlled_stop():
+    # heartbeats are real time: run the move in real time, the fault strikes early
+    config, result, _ = run_with_fault(Fault.HEARTBEAT, "realtime", heartbeat_period=0.02,
+                                       heartbeat_timeout=0.07)
+    assert_controlled_stop(result, config)
+    assert "no heartbeat" in result.reason
+
+
+def test_no_drive_at_the_node_id_is_a_clear_error_and_nothing_moves():
+    channel = unique_channel()
+    settings = can_settings(channel, emulator=None, sdo_timeout=0.05)
+    del settings["emulator"]
+    drive = CanDrive.from_settings(settings, period=PERIOD, key="drive")
+    with sniffer(channel) as capture, pytest.raises(DriveError) as info:
+        try:
+            drive.enable()
+        finally:
+            drive.close()
+    assert f"CAN node {NODE_ID}" in str(info.value)
+    assert "no drive answers at this node id" in str(info.value)
+    assert "no heartbeat" in str(info.value)
+    sent = set(ids(capture.snapshot()))
+    assert not sent & {0x080, 0x200 + NODE_ID}  # no SYNC, no RPDO
+    assert all(f.data[0] != 0x01 for f in capture.snapshot() if f.arbitration_id == 0)  # no start
+
+
+class _FullQueue:
+    """Wrap a bus so that its next ``failures`` sends fail like a full SocketCAN queue."""
+
+    def __init__(self, bus: can.BusABC, failures: int) -> None:
+        self._send, self.failures = bus.send, failures
+        bus.send = self
+
+    def __call__(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.failures > 0:
+            self.failures -= 1
+            raise can.CanOperationError("Failed to transmit: [Errno 105] No buffer space")
+        self._send(msg, timeout)
+
+
+def test_a_full_transmit_queue_is_retried_then_counted_then_a_fault():
+    channel = unique_channel()
+    drive = CanDrive.from_settings(can_settings(channel, tx_retry_time=0.002, tx_drop_limit=2),
+                                   period=PERIOD, key="drive")
+    with drive:
+        drive.enable()
+        full = _FullQueue(drive._network.bus, failures=3)  # shorter than the retry time
+        drive.write(0.01)
+        assert drive.read() is not None and drive.tx_dropped == 0 and drive.fault is None
+        full.failures = 10**6  # the queue stays full
+        drive.write(0.01)
+        assert drive.tx_dropped == 1 and drive.fault is None
+        drive.write(0.01)
+        assert drive.tx_dropped == 2
+        assert "transmit queue full: 2 ticks in a row" in drive.fault
+        full.failures = 0

@@ -1,0 +1,36 @@
+"""``--log-can``: python-can's own loggers by suffix, readable by python-can's own readers."""
+
+from __future__ import annotations
+
+import struct
+
+import can
+import pytest
+from can_support import NODE_ID, PERIOD, can_settings, unique_channel
+
+from drivers.can import CanDrive
+
+SETPOINTS = (0.02, 0.04, 0.04) + (0.0,) * 8  # at rest again after 0.04 / 0.678 s
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".log"])
+def test_recorded_traffic_holds_both_directions(tmp_path, suffix):
+    path = tmp_path / f"traffic{suffix}"
+    with CanDrive.from_settings(can_settings(unique_channel()), period=PERIOD,
+                                key="drive") as drive:
+        drive.record_traffic(str(path))
+        drive.enable()
+        for v in SETPOINTS:
+            drive.write(v)
+            assert drive.read() is not None
+    frames = list(can.LogReader(str(path)))
+    cob_ids = [f.arbitration_id for f in frames]
+    rpdos = [struct.unpack("<Hi", f.data) for f in frames if f.arbitration_id == 0x200 + NODE_ID]
+    assert rpdos[:len(SETPOINTS)] == [(0x0F, round(v * 100_000)) for v in SETPOINTS]
+    assert cob_ids.count(0x080) == len(SETPOINTS)  # the stop needed no SYNC: at rest
+    for answer in (0x180 + NODE_ID, 0x280 + NODE_ID, 0x580 + NODE_ID, 0x700 + NODE_ID):
+        assert answer in cob_ids  # the drive's frames too
+    assert cob_ids[0] == 0x000  # NMT pre-operational opens the log
+    assert [f.data[0] for f in frames if f.arbitration_id == 0][-1] == 0x02  # NMT stop
+    stamps = [f.timestamp for f in frames]
+    assert stamps == sorted(stamps)
