@@ -180,12 +180,7 @@ class CanDrive(Drive):
         if self._emulated_plant is not None:
             self._emulator = emulator_for(s, self._emulated_plant)
             self._emulator.start()
-        try:
-            bus = can.Bus(interface=s.interface, channel=s.channel, bitrate=s.bitrate,
-                          receive_own_messages=self._recorder is not None)
-        except (can.CanError, OSError, ValueError) as exc:
-            raise DriveError(f"{s.describe()}: cannot open the bus: {exc}") from None
-        network = canopen.Network(bus)
+        network = canopen.Network(s.open_bus(receive_own_messages=self._recorder is not None))
         network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
         network.listeners = [_ReceivedOnly(MessageListener(network))]
         if self._recorder is not None:

@@ -16,7 +16,7 @@ from typing import Any
 import can
 
 from drivers.cia402 import MODES
-from profiles.errors import ConfigError
+from profiles.errors import ConfigError, DriveError
 
 #: the EDS shipped with the package: the emulator's object dictionary, and the master's view
 #: of any drive that implements the CiA 402 objects it maps (override with ``eds:``)
@@ -118,8 +118,16 @@ class CanSettings:
         return round(self.period * 1e6)
 
     def describe(self) -> str:
-        """``node 5 on virtual:demo`` for messages."""
+        """``CAN node 5 on virtual:demo`` for messages."""
         return f"CAN node {self.node_id} on {self.interface}:{self.channel}"
+
+    def open_bus(self, *, receive_own_messages: bool = False) -> can.BusABC:
+        """A python-can connection to this drive's bus; DriveError if it cannot be opened."""
+        try:
+            return can.Bus(interface=self.interface, channel=self.channel, bitrate=self.bitrate,
+                           receive_own_messages=receive_own_messages)
+        except (can.CanError, OSError, ValueError) as exc:
+            raise DriveError(f"{self.describe()}: cannot open the bus: {exc}") from None
 
 
 def parse_can_settings(settings: Mapping[str, Any], *, period: float, key: str) -> CanSettings:

@@ -289,6 +289,5 @@ def plant_stepper(plant: Mapping[str, Any], *, period: float, key: str) -> Crane
 
 def emulator_for(settings: CanSettings, stepper: CraneStepper) -> DriveEmulator:
     """An emulator for the drive ``settings`` describe, on its own connection to that bus."""
-    bus = can.Bus(interface=settings.interface, channel=settings.channel,
-                  bitrate=settings.bitrate)
-    return DriveEmulator(bus, settings.node_id, settings.scale, stepper, settings.eds)
+    return DriveEmulator(settings.open_bus(), settings.node_id, settings.scale, stepper,
+                         settings.eds)

@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "plan": "streamer.cmd_plan",
     "simulate": "streamer.cmd_simulate",
     "run": "streamer.cmd_run",
+    "emulate": "streamer.cmd_emulate",
     "daemon": "streamer.cmd_daemon",
     "submit": "streamer.cmd_submit",
     "status": "streamer.cmd_status",

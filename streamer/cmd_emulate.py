@@ -1,0 +1,87 @@
+"""Emulate the config's CAN drives (CiA 402 over the crane plant) until SIGTERM or Ctrl-C.
+
+Every axis whose drive is ``kind: can`` with an ``emulator:`` section that is not
+``in_process`` gets a drive emulator at its node id on its bus (e.g. SocketCAN ``vcan0``), so
+``cfstream run`` in another process, or any CANopen master, can drive it. One line per
+emulator goes to stdout once it is on the bus ("emulating ..."), then it runs until the
+process receives SIGTERM or SIGINT. ``--fault KIND --fault-after N`` injects a fault at the
+N-th SYNC in NMT OPERATIONAL (heartbeat, emcy, fault-bit, tpdo), for loopback tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+
+from drivers.can_config import CanSettings, parse_can_settings
+from drivers.emulator import DriveEmulator, Fault, emulator_for, plant_stepper
+from profiles.errors import ConfigError
+from sim.stepper import CraneStepper
+from streamer.config import DEFAULT_CONFIG, Config, load_config
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default=DEFAULT_CONFIG, metavar="FILE",
+                        help=f"configuration file (default: {DEFAULT_CONFIG})")
+    parser.add_argument("--fault", choices=[f.value for f in Fault],
+                        help="inject this fault into every emulated drive")
+    parser.add_argument("--fault-after", type=int, default=1, metavar="N",
+                        help="at the N-th SYNC in NMT OPERATIONAL (default: 1)")
+
+
+def execute(args: argparse.Namespace) -> int:
+    if args.fault_after < 1:
+        raise ConfigError("--fault-after", f"must be at least 1, got {args.fault_after}")
+    config = load_config(args.config)
+    stop = threading.Event()
+    with _stop_on_signals(stop), _started(config) as emulators:
+        for name, emulator in emulators.items():
+            if args.fault is not None:
+                emulator.schedule(Fault(args.fault), args.fault_after)
+            print(f"emulating axis {name}: CiA 402 node {emulator.node.id} on "
+                  f"{emulator.network.bus.channel_info}", flush=True)
+        stop.wait()
+    return 0
+
+
+def emulators_from(config: Config) -> dict[str, tuple[CanSettings, CraneStepper]]:
+    """(settings, plant) of every axis to emulate out of process, validated."""
+    found = {}
+    for name, axis in config.axes.items():
+        drive = {key: value for key, value in axis.drive.items() if key != "kind"}
+        if axis.drive.get("kind") != "can" or "emulator" not in drive:
+            continue
+        key = f"{axis.key or f'axes.{name}'}.drive"
+        settings = parse_can_settings(drive, period=config.period, key=key)
+        if settings.emulator.in_process:
+            continue  # `cfstream run` starts that one itself
+        found[name] = (settings, plant_stepper(settings.emulator.plant, period=config.period,
+                                               key=f"{key}.emulator.plant"))
+    if not found:
+        raise ConfigError("axes", "no CAN drive with an emulator section (in_process: false) "
+                                  f"in {config.source}")
+    return found
+
+
+@contextlib.contextmanager
+def _started(config: Config) -> Iterator[dict[str, DriveEmulator]]:
+    with contextlib.ExitStack() as stack:
+        emulators = {}
+        for name, (settings, stepper) in emulators_from(config).items():
+            emulators[name] = stack.enter_context(emulator_for(settings, stepper))
+        yield emulators
+
+
+@contextlib.contextmanager
+def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """SIGTERM and SIGINT end the emulation (after the emulators have left the bus)."""
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
