@@ -350,6 +350,7 @@ class Daemon:
         item = self.current = self.queue.pop(0)
         self.cancel_reason = None
         self._read_positions()
+        self.positions_restored = False  # measured from here on
         self.journal.append("started", job=item.job_id, name=item.name,
                             positions=self.positions)
         log.info("job %s started at %s", item.label(), _format_positions(self.positions))

@@ -14,10 +14,12 @@ import queue
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
 
+from drivers.base import Drive
+from streamer.config import Config
+from streamer.jobs import Job
 from streamer.notify import WatchdogPinger
-from streamer.runner import Progress
+from streamer.runner import JobResult, Progress
 
 log = logging.getLogger(__name__)
 
@@ -29,18 +31,18 @@ IDLE_WAIT_S = 1.0
 class Outcome:
     """How a job ended: the runner's result, or the error that ended it before a result."""
 
-    result: Any = None
+    result: JobResult | None = None
     error: BaseException | None = None
 
 
 @dataclass(frozen=True)
 class _Work:
-    job: Any
-    config: Any
-    drives: Mapping[str, Any]
+    job: Job
+    config: Config
+    drives: Mapping[str, Drive]
 
 
-RunJob = Callable[..., Any]
+RunJob = Callable[..., JobResult]
 
 
 class MotionWorker:
@@ -62,7 +64,7 @@ class MotionWorker:
     def start(self) -> None:
         self._thread.start()
 
-    def start_job(self, job: Any, config: Any, drives: Mapping[str, Any]) -> None:
+    def start_job(self, job: Job, config: Config, drives: Mapping[str, Drive]) -> None:
         """Run ``job`` (the thread must be idle: ``busy`` False and the outcome taken)."""
         self.cancel.clear()
         self.progress, self.outcome, self.busy = None, None, True

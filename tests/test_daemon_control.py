@@ -9,6 +9,7 @@ import stat
 import threading
 
 import pytest
+from test_daemon_harness import raw_exchange
 
 from streamer.control import (
     MAX_REQUEST_BYTES,
@@ -48,25 +49,6 @@ def server(tmp_path):
     served.close()
 
 
-def _raw(path, data, shut=True):
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
-        conn.settimeout(5)
-        conn.connect(path)
-        try:
-            conn.sendall(data)
-            if shut:
-                conn.shutdown(socket.SHUT_WR)
-        except (BrokenPipeError, ConnectionResetError):
-            pass
-        reply = b""
-        try:
-            while chunk := conn.recv(65536):
-                reply += chunk
-        except ConnectionResetError:
-            pass
-        return reply
-
-
 def test_round_trip_and_socket_mode(server, tmp_path):
     reply = call(str(tmp_path), {"op": "status", "x": [1, 2]})
     assert reply == {"ok": True, "echo": {"op": "status", "x": [1, 2]}}
@@ -82,13 +64,14 @@ def test_round_trip_and_socket_mode(server, tmp_path):
 ])
 def test_malformed_requests_are_refused_and_the_server_goes_on(server, tmp_path, data,
                                                                 reason):
-    reply = _raw(server.path, data)
+    reply = raw_exchange(server.path, data)
     assert b'"ok":false' in reply and reason.encode() in reply
     assert call(str(tmp_path), {"op": "status"})["ok"]
 
 
 def test_a_large_request_is_refused_without_reading_it_all(server, tmp_path):
-    reply = _raw(server.path, b'{"op": "submit", "text": "' + b"x" * (4 * MAX_REQUEST_BYTES))
+    huge = b'{"op": "submit", "text": "' + b"x" * (4 * MAX_REQUEST_BYTES)
+    reply = raw_exchange(server.path, huge)
     assert b"larger than" in reply
     assert call(str(tmp_path), {"op": "status"})["ok"]
 

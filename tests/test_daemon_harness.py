@@ -7,6 +7,7 @@ Holds no tests itself (the name makes it importable next to them).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -63,6 +64,22 @@ class NotifyListener:
         self._running = False
         self._thread.join()
         self._socket.close()
+
+
+def raw_exchange(path: str, data: bytes) -> bytes:
+    """Send raw bytes to a control socket and return all it answers (a refusal may come
+    before everything is sent, and a reset may follow it)."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
+        conn.settimeout(10)
+        conn.connect(path)
+        with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+            conn.sendall(data)
+            conn.shutdown(socket.SHUT_WR)
+        reply = b""
+        with contextlib.suppress(ConnectionResetError):
+            while chunk := conn.recv(65536):
+                reply += chunk
+        return reply
 
 
 def wait_until(predicate: Callable[[], Any], timeout: float = 20.0, what: str = "") -> Any:

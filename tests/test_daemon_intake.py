@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_daemon_harness import SHORT_JOB, DaemonProcess, wait_until
+from test_daemon_harness import SHORT_JOB, DaemonProcess, raw_exchange, wait_until
 
 from streamer.cli import main
 from streamer.control import MAX_REQUEST_BYTES
@@ -49,7 +49,7 @@ def test_jobs_from_the_spool_and_the_socket_reach_done(daemon, capsys):
     assert "state      idle" in table and "000002 socketed done" in table
 
 
-def test_a_malformed_job_lands_in_failed_with_its_reason_and_never_moves(daemon, capsys):
+def test_malformed_jobs_and_requests_are_refused_and_harm_nothing(daemon, capsys):
     daemon.drop("typo.yaml", "axis: trolley\ndistanse: 1.0\n")
     end = daemon.wait_terminal("000001")
     assert end["event"] == "rejected" and "distanse" in end["reason"]
@@ -65,6 +65,17 @@ def test_a_malformed_job_lands_in_failed_with_its_reason_and_never_moves(daemon,
     assert daemon.events_of("000002") == ["rejected"]
     assert (daemon.state_dir / "failed" / "000002-fast.yaml.error").exists()
     assert not [r for r in daemon.journal() if r["event"] == "started"]
+
+    # malformed or oversized requests on the control socket: refused, nothing harmed
+    sock = str(daemon.state_dir / "control.sock")
+    assert b"larger than" in raw_exchange(sock, b"{" + b" " * (2 * MAX_REQUEST_BYTES))
+    assert b"not JSON" in raw_exchange(sock, b"\x00garbage\n")
+    assert b"unknown op" in raw_exchange(sock, b'{"op": "format-disk"}\n')
+    assert b"'text'" in raw_exchange(sock, b'{"op": "submit", "text": 42}\n')
+    assert b"'job'" in raw_exchange(sock, b'{"op": "cancel", "job": ["x"]}\n')
+    job = daemon.submit(SHORT_JOB.format(distance=0.1))["job"]  # and the daemon goes on
+    assert daemon.wait_terminal(job)["event"] == "done"
+    assert "Traceback" not in daemon.log()
 
 
 def test_200_jobs_at_once_each_reach_exactly_one_terminal_state_in_order(daemon):
@@ -203,33 +214,3 @@ def test_the_control_socket_refuses_a_client_without_permission(tmp_path):
             daemon.close()
     finally:
         shutil.rmtree(world)
-
-
-def test_large_and_malformed_requests_are_refused_without_harm(daemon):
-    sock = str(daemon.state_dir / "control.sock")
-
-    def raw(data: bytes) -> bytes:
-        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
-            conn.settimeout(10)
-            conn.connect(sock)
-            try:
-                conn.sendall(data)
-                conn.shutdown(socket.SHUT_WR)
-            except (BrokenPipeError, ConnectionResetError):
-                pass
-            reply = b""
-            try:
-                while chunk := conn.recv(65536):
-                    reply += chunk
-            except ConnectionResetError:
-                pass
-            return reply
-
-    assert b"larger than" in raw(b"{" + b" " * (2 * MAX_REQUEST_BYTES))
-    assert b"not JSON" in raw(b"\x00garbage\n")
-    assert b"unknown op" in raw(b'{"op": "format-disk"}\n')
-    assert b"'text'" in raw(b'{"op": "submit", "text": 42}\n')
-    assert b"'job'" in raw(b'{"op": "cancel", "job": ["x"]}\n')
-    job = daemon.submit(SHORT_JOB.format(distance=0.1))["job"]
-    assert daemon.wait_terminal(job)["event"] == "done"
-    assert "Traceback" not in daemon.log()

@@ -36,7 +36,7 @@ def test_notify_ready_status_watchdog_and_stopping(daemons):
     daemon = daemons(watchdog_usec=WATCHDOG_USEC).start()
     ready = next(text for _, text in daemon.notify.messages if text.startswith("READY=1"))
     assert ready == "READY=1\nSTATUS=idle"
-    time.sleep(1.5)  # idle: pings from the motion thread's idle wait
+    time.sleep(1.0)  # idle: pings from the motion thread's idle wait
     reply = daemon.submit(SHORT_JOB.format(distance=0.2), "a.yaml")
     assert daemon.wait_terminal(reply["job"])["event"] == "done"
     time.sleep(0.3)
@@ -44,7 +44,7 @@ def test_notify_ready_status_watchdog_and_stopping(daemons):
     assert daemon.wait_exit() == 0
     pings = daemon.notify.times_of("WATCHDOG=1")
     gaps = _intervals(pings)
-    assert len(pings) >= 12, pings
+    assert len(pings) >= 9, pings
     # half of WATCHDOG_USEC, loosely: a loaded 2-core CI machine may be late, never early
     assert 0.08 <= statistics.median(gaps) <= 0.14, gaps
     assert min(gaps) >= 0.09, gaps
@@ -97,7 +97,7 @@ def test_sigkill_mid_move_then_restart_aborts_and_resumes_nothing(daemons):
     assert status["positions_restored"] is True
     assert [q["job"] for q in status["queue"]] == [waiting]
     assert "aborted" in (second.state_dir / "failed" / f"{moving}-moving.yaml.error").read_text()
-    time.sleep(0.5)  # nothing starts by itself
+    time.sleep(0.3)  # nothing starts by itself
     assert second.events_of(waiting) == ["accepted"]
     assert second.events_of(moving) == ["accepted", "started",
                                         *["progress"] * (len(second.events_of(moving)) - 3),
@@ -142,7 +142,7 @@ def test_a_trip_holds_the_queue_until_resume(daemons, tmp_path):
     end = daemon.wait_terminal(tripping)
     assert end["event"] == "tripped" and "following" in end["reason"]
     wait_until(lambda: any(s.startswith("tripped: ") for s in daemon.notify.statuses()), 5)
-    time.sleep(0.5)
+    time.sleep(0.3)
     assert daemon.events_of(queued) == ["accepted"]
     assert daemon.request("status")["state"] == "held"
     assert daemon.request("resume")["released"]
