@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from drivers.base import Drive
-from profiles.errors import DriveError
+from profiles.errors import DriveError, PlanError
 from profiles.planner import Plan, plan
 from streamer.clock import Clock, MonotonicClock, VirtualClock
 from streamer.config import Config
@@ -30,9 +30,12 @@ from streamer.cycle_log import CycleRecord, write_cycle_log
 from streamer.jobs import Job
 from streamer.sampler import align, setpoints
 from streamer.scheduler import Schedule, realtime_section
+from streamer.schema import join
 from streamer.watchdog import AxisLimits, Watchdog
 
 SPEEDS = ("realtime", "fast")
+#: A target move this close to its target (m) needs no motion: the axis stays at rest.
+AT_TARGET = 1e-6
 #: Command time between two progress reports (s); the callback runs inside the loop.
 PROGRESS_INTERVAL = 0.1
 
@@ -42,7 +45,7 @@ class PreparedAxis:
     """One axis of a prepared job: its plan and its checked setpoints."""
 
     name: str
-    plan: Plan
+    plan: Plan | None  # None: a target move already at its target (stays at rest)
     start: float
     target: float
     setpoints: np.ndarray
@@ -64,7 +67,7 @@ class PreparedJob:
     @property
     def planned_duration(self) -> float:
         """The longest command's duration (s)."""
-        return max(a.plan.command.duration for a in self.axes)
+        return max(a.plan.command.duration if a.plan else 0.0 for a in self.axes)
 
 
 @dataclass(frozen=True)
@@ -149,7 +152,15 @@ def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None)
     planned = []
     for move in job.moves:
         start = float((starts or {}).get(move.axis, 0.0))
-        p = plan(move.profile, move.request(start))
+        if move.target is not None and abs(move.target - start) <= AT_TARGET:
+            planned.append((move.axis, None, start, start, np.zeros(1)))
+            continue
+        try:
+            p = plan(move.profile, move.request(start))
+        except PlanError as exc:
+            if not move.key:
+                raise
+            raise PlanError(join(move.key, exc.key), exc.reason) from None
         planned.append((move.axis, p, start, start + p.command.distance,
                         setpoints(p.command, config.period)))
     padded = align([entry[4] for entry in planned])

@@ -1,0 +1,254 @@
+"""Streaming a move: the fast-mode demo, bit-identical repeats, every trip cause ending in a
+controlled stop within a_max, cancellation, plan-time refusal, the CSV log, two axes on one
+tick, and a short real-time run."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import threading
+
+import numpy as np
+import pytest
+import yaml
+
+from streamer.axes import open_drives
+from streamer.cli import main
+from streamer.clock import VirtualClock
+from streamer.config import parse_config
+from streamer.jobs import parse_job_text
+from streamer.runner import prepare, run_job, run_prepared
+from streamer.watchdog import LIMIT_TOLERANCE
+
+TS, A_MAX = 0.035, 0.678
+DEMO = "axis: trolley\ndistance: 4.0\n"
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def config_from(repo_root, **drive):
+    """The default config with some drive settings changed."""
+    tree = yaml.safe_load((repo_root / "config.yaml").read_text())
+    tree["axes"]["trolley"]["drive"].update(drive)
+    return parse_config(tree, "test-config")
+
+
+def assert_controlled_stop(result, drive):
+    """Every setpoint sent moved by at most a_max Ts, the last was 0 and the drive is off."""
+    record = result.record
+    sent = record.v_cmd[: record.cycles, 0]
+    sent = sent[~np.isnan(sent)]
+    steps = np.abs(np.diff(sent, prepend=0.0))
+    assert steps.max() <= A_MAX * TS * (1 + LIMIT_TOLERANCE)
+    assert sent[-1] == 0.0
+    velocity = record.velocity[: record.cycles, 0]
+    velocity = velocity[~np.isnan(velocity)]
+    assert np.abs(np.diff(velocity)).max() <= A_MAX * TS * (1 + 1e-9)  # the trolley itself
+    assert abs(drive.stepper.velocity) < 1e-12
+    assert not drive.enabled
+
+
+@pytest.mark.parametrize(("job", "limit"), [("trolley-4m", "<"), ("trolley-4m-bcb", ">")])
+def test_fast_demo_leaves_no_sway_while_bang_coast_bang_swings(repo_root, capsys, job, limit):
+    code, out, _ = run_cli(capsys, "run", str(repo_root / "examples" / "jobs" / f"{job}.yaml"),
+                           "--config", str(repo_root / "config.yaml"), "--speed", "fast",
+                           "--json")
+    data = json.loads(out)
+    assert code == 0 and data["status"] == "done"
+    assert data["final_position_error"] < 1e-3
+    if limit == "<":
+        assert data["residual_vibration"] < 0.01
+        assert data["max_deflection"] < 0.07  # the paper's CF average: 6 cm
+    else:
+        assert data["residual_vibration"] > 0.10
+    assert set(data["timing"]) >= {"late_p50_us", "late_p99_us", "late_max_us", "missed"}
+    assert data["timing"]["missed"] == 0
+    assert data["duration"] >= data["planned_duration"]
+
+
+def test_two_runs_stream_bit_identical_setpoints(crane_config):
+    job = parse_job_text(DEMO, crane_config, "demo")
+    first, second = prepare(job, crane_config), prepare(job, crane_config)
+    assert first.axes[0].setpoints.tobytes() == second.axes[0].setpoints.tobytes()
+    sent = []
+    for _ in range(2):
+        with open_drives(crane_config) as drives:
+            result = run_job(job, crane_config, drives, speed="fast")
+        sent.append(result.record.v_cmd[: result.record.cycles - 1, 0].tobytes())
+    assert sent[0] == sent[1]
+    assert sent[0] == first.axes[0].setpoints.tobytes()
+
+
+class Inject:
+    """An on_cycle hook that does ``action`` once, at cycle ``at``."""
+
+    def __init__(self, at, action):
+        self.at, self.action, self.cycle = at, action, 0
+
+    def __call__(self):
+        if self.cycle == self.at:
+            self.action()
+        self.cycle += 1
+
+
+@pytest.mark.parametrize("cause", ["setpoint", "stall", "fault", "feedback"])
+def test_each_trip_cause_ends_in_a_controlled_stop(crane_config, cause):
+    job = parse_job_text(DEMO, crane_config, "demo")
+    prepared = prepare(job, crane_config)
+    clock = VirtualClock()
+    with open_drives(crane_config) as drives:
+        drive = drives["trolley"]
+        hook = None
+        if cause == "setpoint":  # memory corruption after the plan-time check
+            bad = prepared.axes[0].setpoints.copy()
+            bad[150] = 5.0
+            prepared = dataclasses.replace(
+                prepared, axes=(dataclasses.replace(prepared.axes[0], setpoints=bad),))
+        elif cause == "stall":
+            hook = Inject(150, lambda: clock.advance(int(8 * TS * 1e9)))
+        elif cause == "fault":
+            hook = Inject(150, lambda: drive.inject_fault("overcurrent"))
+        else:
+            hook = Inject(150, drive.drop_feedback)
+        result = run_prepared(prepared, crane_config, drives, speed="fast", clock=clock,
+                              on_cycle=hook)
+        assert result.status == "tripped"
+        expected = {"setpoint": "v_max", "stall": "deadlines missed",
+                    "fault": "drive fault: overcurrent", "feedback": "no feedback"}[cause]
+        assert expected in result.reason
+        assert_controlled_stop(result, drive)
+        # the stop began at the trip, with the trolley at speed: it took several ticks
+        assert result.record.cycles < prepared.ticks
+        assert result.record.cycles > 150 + 0.3 / (A_MAX * TS)
+
+
+def test_following_error_trips_through_the_cli_with_exit_3(repo_root, tmp_path, capsys):
+    tree = yaml.safe_load((repo_root / "config.yaml").read_text())
+    tree["axes"]["trolley"]["drive"]["accel_limit"] = 0.2  # the drive cannot keep up
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(tree))
+    code, out, err = run_cli(capsys, "run", str(repo_root / "examples/jobs/trolley-4m.yaml"),
+                             "--config", str(tmp_path / "config.yaml"), "--speed", "fast",
+                             "--json", "--log", str(tmp_path / "cycles.csv"))
+    assert code == 3
+    data = json.loads(out)
+    assert data["status"] == "tripped" and "following error" in data["reason"]
+    assert err.strip().startswith("cfstream run: tripped: axis trolley: following error")
+    with open(tmp_path / "cycles.csv") as stream:
+        v = [float(row["v_cmd"]) for row in csv.DictReader(stream) if row["v_cmd"]]
+    assert np.abs(np.diff(v, prepend=0.0)).max() <= A_MAX * TS * (1 + LIMIT_TOLERANCE)
+    assert v[-1] == 0.0
+
+
+def test_cancel_ends_in_a_controlled_stop_with_status_cancelled(crane_config):
+    job = parse_job_text(DEMO, crane_config, "demo")
+    cancel = threading.Event()
+    with open_drives(crane_config) as drives:
+        result = run_job(job, crane_config, drives, speed="fast", cancel=cancel,
+                         on_cycle=Inject(100, cancel.set))
+        assert result.status == "cancelled"
+        assert abs(drives["trolley"].stepper.velocity) < 1e-12
+        assert drives["trolley"].enabled  # an operator's stop, not a fault
+    sent = result.record.v_cmd[: result.record.cycles, 0]
+    sent = sent[~np.isnan(sent)]
+    assert np.abs(np.diff(sent)).max() <= A_MAX * TS * (1 + LIMIT_TOLERANCE)
+    assert 0.5 < result.axes["trolley"].position < 3.5
+
+
+@pytest.mark.parametrize(("flags", "key"), [
+    (("--velocity-limit", "0.5"), "axes.trolley.limits.v_max"),
+    (("--accel", "1.0"), "axes.trolley.limits.a_max"),
+])
+def test_plan_time_refusal_exits_2_and_nothing_moves(repo_root, tmp_path, capsys, flags, key):
+    log = tmp_path / "cycles.csv"
+    code, out, err = run_cli(capsys, "run", str(repo_root / "examples/jobs/trolley-4m.yaml"),
+                             "--config", str(repo_root / "config.yaml"), "--speed", "fast",
+                             "--log", str(log), *flags)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1
+    assert f"cfstream run: {key}:" in err and "nothing moved" in err
+    assert not log.exists()
+
+
+def test_refused_job_never_writes_to_the_drive(crane_config):
+    job = parse_job_text(DEMO + "accel: 1.0\n", crane_config, "demo")
+    with open_drives(crane_config) as drives:
+        with pytest.raises(Exception, match="a_max"):
+            run_job(job, crane_config, drives, speed="fast")
+        assert drives["trolley"].stepper.time == 0.0
+
+
+def test_the_csv_log_has_every_cycle(repo_root, tmp_path, capsys):
+    log = tmp_path / "cycles.csv"
+    code, _, _ = run_cli(capsys, "run", str(repo_root / "examples/jobs/trolley-4m.yaml"),
+                         "--config", str(repo_root / "config.yaml"), "--speed", "fast",
+                         "--log", str(log))
+    assert code == 0
+    with open(log) as stream:
+        rows = list(csv.DictReader(stream))
+    assert list(rows[0]) == ["k", "t", "planned_send", "actual_send", "v_cmd", "position",
+                             "velocity", "deflection"]
+    k = np.array([int(r["k"]) for r in rows])
+    np.testing.assert_array_equal(k, np.arange(len(rows)))
+    np.testing.assert_allclose([float(r["t"]) for r in rows], k * TS, rtol=1e-15)
+    np.testing.assert_allclose([float(r["actual_send"]) for r in rows],
+                               [float(r["planned_send"]) for r in rows])  # virtual time
+    v = np.array([float(r["v_cmd"]) for r in rows[:-1]])
+    assert rows[-1]["v_cmd"] == ""  # the last cycle only reads the feedback at rest
+    np.testing.assert_allclose(v.sum() * TS, 4.0, rtol=1e-12)
+    assert float(rows[0]["position"]) == 0.0
+    assert abs(float(rows[-1]["position"]) - 4.0) < 1e-3
+    # feedback of cycle c is the state after setpoint c-1 was held: velocity follows v_cmd
+    np.testing.assert_allclose([float(r["velocity"]) for r in rows[1:]], v, atol=1e-12)
+    assert max(abs(float(r["deflection"])) for r in rows) < 0.07
+
+
+def test_two_axes_move_on_the_same_tick(repo_root, capsys, tmp_path):
+    log = tmp_path / "cycles.csv"
+    code, out, _ = run_cli(capsys, "run", str(repo_root / "examples/jobs/two-axis.yaml"),
+                           "--config", str(repo_root / "examples/config-two-axis.yaml"),
+                           "--speed", "fast", "--json", "--log", str(log))
+    data = json.loads(out)
+    assert code == 0 and data["status"] == "done"
+    assert data["axes"]["trolley"]["target"] == pytest.approx(3.0)
+    assert data["axes"]["bridge"]["target"] == pytest.approx(-2.0)
+    assert data["final_position_error"] < 1e-3 and data["residual_vibration"] < 0.01
+    with open(log) as stream:
+        header = next(csv.reader(stream))
+    assert "trolley.v_cmd" in header and "bridge.deflection" in header
+
+
+def test_a_target_move_starts_from_the_drives_position(repo_root):
+    config = config_from(repo_root, position=2.5)
+    job = parse_job_text("axis: trolley\ntarget: 0.5\n", config, "home")
+    with open_drives(config) as drives:
+        result = run_job(job, config, drives, speed="fast")
+    axis = result.axes["trolley"]
+    assert (axis.start, axis.target) == (2.5, 0.5)
+    assert abs(axis.position - 0.5) < 1e-3 and result.status == "done"
+
+
+def test_realtime_smoke(crane_config):
+    """A short real move on the wall clock: it takes at least its planned time, ends done.
+
+    The missed-deadline limit is relaxed: a shared CI machine may stall the test for longer
+    than the default watchdog accepts, and this test is about the clock, not the watchdog.
+    """
+    config = dataclasses.replace(crane_config, watchdog=dataclasses.replace(
+        crane_config.watchdog, missed_limit=49, missed_window=50))
+    text = "axis: trolley\ndistance: 0.05\nprofile: bang-coast-bang\nfuel: 0.4\n"
+    job = parse_job_text(text, config, "short")
+    progress = []
+    with open_drives(config) as drives:
+        result = run_job(job, config, drives, speed="realtime", progress=progress.append)
+    assert result.status == "done", result.reason
+    assert result.duration >= result.planned_duration
+    assert result.duration < result.planned_duration + 2.0
+    assert result.final_position_error < 1e-3
+    assert result.timing["cycles"] + result.timing["missed"] >= result.planned_duration / TS
+    assert result.timing["late_max_us"] >= result.timing["late_p99_us"] >= 0.0
+    assert progress and 0.0 <= progress[-1].fraction <= 1.0
