@@ -14,10 +14,13 @@ ramps to zero through the drive model's acceleration limit and then goes to SWIT
 modes (csv, pv) follow the target through the drive model: the emulator has no profile ramp of
 its own beyond that limit.
 
-Faults are injected on request (:meth:`DriveEmulator.inject`, or ``after_syncs`` counted in
-NMT OPERATIONAL) and take effect at the next SYNC, so each is exercised on its own:
+Faults are injected on request and strike at a SYNC, each exercising one detection path:
 ``heartbeat`` stops the heartbeat, ``emcy`` sends one EMCY (0x4310, drive over-temperature)
 and sets the error register, ``fault-bit`` takes the drive to FAULT, ``tpdo`` stops the TPDOs.
+In-process, call :meth:`DriveEmulator.schedule`; over the bus (an emulator in another process),
+write the delay in SYNCs to 0x2002 and the fault's code (:data:`FAULT_CODES`) to 0x2001 by
+SDO. NMT reset node clears injected faults, as a power cycle would (the trolley stays where it
+is: the plant is not reset).
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ from drivers.cia402 import (
     DEFLECTION_UNITS_PER_METRE,
     ERROR_CODE,
     ERROR_REGISTER,
+    FAULT_INJECTION,
+    FAULT_INJECTION_DELAY,
     HOOK_DEFLECTION,
     MODES,
     MODES_OF_OPERATION,
@@ -80,6 +85,11 @@ class Fault(enum.Enum):
     TPDO = "tpdo"
 
 
+#: the value written to 0x2001 (fault injection) for each fault
+FAULT_CODES = {Fault.HEARTBEAT: 1, Fault.EMCY: 2, Fault.FAULT_BIT: 3, Fault.TPDO: 4}
+_FAULTS_BY_CODE = {code: fault for fault, code in FAULT_CODES.items()}
+
+
 class DriveEmulator:
     """A CiA 402 slave on ``bus`` at ``node_id``, the crane plant ``stepper`` behind it.
 
@@ -116,7 +126,6 @@ class DriveEmulator:
         self._target = 0  # drive velocity units
         self._error_code = 0
         self._error_register = 0
-        self._pending: list[Fault] = []
         self._scheduled: dict[int, Fault] = {}
         self._tpdos_dropped = False
         self._heartbeat_stopped = False
@@ -143,20 +152,19 @@ class DriveEmulator:
 
     # -- fault injection ------------------------------------------------------------------------
 
-    def inject(self, fault: Fault) -> None:
-        """Inject ``fault`` at the next SYNC."""
-        with self._lock:
-            self._pending.append(fault)
-
     def schedule(self, fault: Fault, after_syncs: int) -> None:
-        """Inject ``fault`` at the SYNC numbered ``after_syncs`` (counted in OPERATIONAL)."""
+        """Inject ``fault`` at the ``after_syncs``-th SYNC from now (counted in OPERATIONAL)."""
         with self._lock:
-            self._scheduled[after_syncs] = fault
+            self._scheduled[self.syncs + max(1, after_syncs)] = fault
 
     # -- NMT ------------------------------------------------------------------------------------
 
     def _boot(self) -> None:
         self.node.data_store.clear()
+        with self._lock:
+            self._scheduled.clear()
+        self._tpdos_dropped = self._heartbeat_stopped = False
+        self._error_code = self._error_register = 0
         self._pdos_active = False
         self.state = State.SWITCH_ON_DISABLED  # transitions 0 and 1: self-test passed
         self._controlword = self._target = 0
@@ -206,6 +214,11 @@ class DriveEmulator:
             self._apply_controlword(od.decode_raw(data))
         elif index == TARGET_VELOCITY:
             self._target = od.decode_raw(data)
+        elif index == FAULT_INJECTION:
+            fault = _FAULTS_BY_CODE.get(od.decode_raw(data))
+            if fault is None:
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            self.schedule(fault, self.node.sdo[FAULT_INJECTION_DELAY].raw)
 
     def _mode(self) -> int:
         stored = self.node.data_store.get(MODES_OF_OPERATION, {}).get(0)
@@ -258,24 +271,22 @@ class DriveEmulator:
 
     def _apply_faults(self) -> None:
         with self._lock:
-            faults, self._pending = self._pending, []
-            scheduled = self._scheduled.pop(self.syncs, None)
-        if scheduled is not None:
-            faults.append(scheduled)
-        for fault in faults:
-            logger.info("node %d: injecting fault %s at SYNC %d", self.node.id, fault.value,
-                        self.syncs)
-            if fault is Fault.HEARTBEAT:
-                self._heartbeat_stopped = True
-                self.node.nmt.stop_heartbeat()
-            elif fault is Fault.EMCY:
-                self._error_register = INJECTED_ERROR_REGISTER
-                self.node.emcy.send(INJECTED_EMCY_CODE, INJECTED_ERROR_REGISTER)
-            elif fault is Fault.FAULT_BIT:
-                self._error_code = INJECTED_FAULT_CODE
-                self.state = State.FAULT_REACTION_ACTIVE  # transition 13
-            else:
-                self._tpdos_dropped = True
+            fault = self._scheduled.pop(self.syncs, None)
+        if fault is None:
+            return
+        logger.info("node %d: injecting fault %s at SYNC %d", self.node.id, fault.value,
+                    self.syncs)
+        if fault is Fault.HEARTBEAT:
+            self._heartbeat_stopped = True
+            self.node.nmt.stop_heartbeat()
+        elif fault is Fault.EMCY:
+            self._error_register = INJECTED_ERROR_REGISTER
+            self.node.emcy.send(INJECTED_EMCY_CODE, INJECTED_ERROR_REGISTER)
+        elif fault is Fault.FAULT_BIT:
+            self._error_code = INJECTED_FAULT_CODE
+            self.state = State.FAULT_REACTION_ACTIVE  # transition 13
+        else:
+            self._tpdos_dropped = True
 
 
 def plant_stepper(plant: Mapping[str, Any], *, period: float, key: str) -> CraneStepper:

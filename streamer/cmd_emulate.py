@@ -4,8 +4,8 @@ Every axis whose drive is ``kind: can`` with an ``emulator:`` section that is no
 ``in_process`` gets a drive emulator at its node id on its bus (e.g. SocketCAN ``vcan0``), so
 ``cfstream run`` in another process, or any CANopen master, can drive it. One line per
 emulator goes to stdout once it is on the bus ("emulating ..."), then it runs until the
-process receives SIGTERM or SIGINT. ``--fault KIND --fault-after N`` injects a fault at the
-N-th SYNC in NMT OPERATIONAL (heartbeat, emcy, fault-bit, tpdo), for loopback tests.
+process receives SIGTERM or SIGINT. Faults are injected over the bus, by SDO (0x2001/0x2002,
+see :mod:`drivers.emulator`), so one emulator process serves a whole test session.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import threading
 from collections.abc import Iterator
 
 from drivers.can_config import CanSettings, parse_can_settings
-from drivers.emulator import DriveEmulator, Fault, emulator_for, plant_stepper
+from drivers.emulator import DriveEmulator, emulator_for, plant_stepper
 from profiles.errors import ConfigError
 from sim.stepper import CraneStepper
 from streamer.config import DEFAULT_CONFIG, Config, load_config
@@ -26,21 +26,13 @@ from streamer.config import DEFAULT_CONFIG, Config, load_config
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=DEFAULT_CONFIG, metavar="FILE",
                         help=f"configuration file (default: {DEFAULT_CONFIG})")
-    parser.add_argument("--fault", choices=[f.value for f in Fault],
-                        help="inject this fault into every emulated drive")
-    parser.add_argument("--fault-after", type=int, default=1, metavar="N",
-                        help="at the N-th SYNC in NMT OPERATIONAL (default: 1)")
 
 
 def execute(args: argparse.Namespace) -> int:
-    if args.fault_after < 1:
-        raise ConfigError("--fault-after", f"must be at least 1, got {args.fault_after}")
     config = load_config(args.config)
     stop = threading.Event()
     with _stop_on_signals(stop), _started(config) as emulators:
         for name, emulator in emulators.items():
-            if args.fault is not None:
-                emulator.schedule(Fault(args.fault), args.fault_after)
             print(f"emulating axis {name}: CiA 402 node {emulator.node.id} on "
                   f"{emulator.network.bus.channel_info}", flush=True)
         stop.wait()

@@ -14,9 +14,14 @@ from pathlib import Path
 from typing import Any
 
 import can
+import canopen
 import numpy as np
 import yaml
 
+import drivers
+from drivers.can_config import SHIPPED_EDS
+from drivers.cia402 import FAULT_INJECTION, FAULT_INJECTION_DELAY
+from drivers.emulator import FAULT_CODES, Fault
 from streamer.config import Config, parse_config
 from streamer.runner import JobResult
 
@@ -115,3 +120,16 @@ def assert_controlled_stop(result: JobResult, config: Config) -> None:
     assert v[-1] == 0.0
     assert np.all(np.abs(np.diff(v, prepend=0.0)) <= axis.a_max * config.period * (1 + 1e-9))
     assert result.axes["trolley"].position < result.axes["trolley"].target - 0.5
+
+
+def inject_over_bus(bus: can.BusABC, node_id: int, fault: Fault, after_syncs: int) -> None:
+    """Arm ``fault`` in an emulator anywhere on ``bus`` by SDO, as a second master would."""
+    network = canopen.Network(bus)
+    network.NOTIFIER_CYCLE = 0.02
+    node = network.add_node(node_id, str(Path(drivers.__file__).with_name(SHIPPED_EDS)))
+    network.connect()
+    try:
+        node.sdo[FAULT_INJECTION_DELAY].raw = after_syncs
+        node.sdo[FAULT_INJECTION].raw = FAULT_CODES[fault]
+    finally:
+        network.notifier.stop()

@@ -7,6 +7,7 @@ from __future__ import annotations
 import logging
 
 import can
+import numpy as np
 import pytest
 from can_support import (
     NODE_ID,
@@ -16,6 +17,7 @@ from can_support import (
     can_config,
     can_settings,
     ids,
+    inject_over_bus,
     sniffer,
     unique_channel,
 )
@@ -26,7 +28,7 @@ from drivers.emulator import INJECTED_EMCY_CODE, Fault
 from profiles.errors import DriveError
 from streamer.axes import open_drives
 from streamer.jobs import load_job
-from streamer.runner import run_job
+from streamer.runner import prepare, run_job
 
 #: the move is 0.0-15.3 s; faults strike at 0.7 s (SYNC 20), at full acceleration
 FAULT_AT_SYNC = 20
@@ -114,3 +116,20 @@ def test_a_full_transmit_queue_is_retried_then_counted_then_a_fault():
         assert drive.tx_dropped == 2
         assert "transmit queue full: 2 ticks in a row" in drive.fault
         full.failures = 0
+
+
+def test_a_fault_armed_by_sdo_from_another_master_strikes_after_its_delay():
+    config = can_config(unique_channel())
+    channel = config.axes["trolley"].drive["channel"]
+    job = load_job(TROLLEY_JOB, config)
+    with open_drives(config) as drives, can.Bus(interface="virtual", channel=channel) as bus:
+        inject_over_bus(bus, NODE_ID, Fault.FAULT_BIT, FAULT_AT_SYNC)
+        result = run_job(job, config, drives, speed="fast")
+    assert_controlled_stop(result, config)
+    assert "drive fault (statusword 0x" in result.reason
+    # the fault struck at the 20th SYNC; its TPDO is read in the next cycle, which already
+    # sends the first setpoint of the stop ramp instead of the plan's
+    planned = prepare(job, config).axes[0].setpoints
+    sent = result.record.v_cmd[:result.record.cycles, 0]
+    first_change = int(np.flatnonzero(sent[:len(planned)] != planned[:len(sent)])[0])
+    assert first_change == FAULT_AT_SYNC
