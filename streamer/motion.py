@@ -59,26 +59,26 @@ class MotionWorker:
         self.cancel = threading.Event()
         self.progress: Progress | None = None
         self.outcome: Outcome | None = None
-        self.busy = False
 
     def start(self) -> None:
         self._thread.start()
 
     def start_job(self, job: Job, config: Config, drives: Mapping[str, Drive]) -> None:
-        """Run ``job`` (the thread must be idle: ``busy`` False and the outcome taken)."""
+        """Run ``job``; the thread must be idle (the previous outcome taken)."""
         self.cancel.clear()
-        self.progress, self.outcome, self.busy = None, None, True
+        self.progress, self.outcome = None, None
         self._inbox.put_nowait(_Work(job, config, drives))
 
     def take_outcome(self) -> Outcome | None:
         """The finished job's outcome, once; None while it runs or when there is none."""
         outcome = self.outcome
-        if outcome is not None:
-            self.outcome, self.busy = None, False
+        if outcome is not None:  # never clear blindly: the thread may be setting it now
+            self.outcome = None
         return outcome
 
     def shutdown(self) -> None:
-        """End the thread after the current job (the caller has cancelled it if needed)."""
+        """End the thread; a job still running (the supervisor failed) is stopped first."""
+        self.cancel.set()
         self._inbox.put(None)
         self._thread.join()
 
