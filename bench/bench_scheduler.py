@@ -1,0 +1,218 @@
+"""Scheduler benchmark: our tick loop against python-can's periodic sender, same run, same bus.
+
+For each period (1 ms and 35 ms) two senders put one frame per tick on a python-can ``virtual``
+bus for ``--seconds`` (default 30): the streamer's real loop (``run_job`` on the plant drive,
+each setpoint also sent as a frame carrying its tick), and python-can's own
+``bus.send_periodic`` thread task. A receiver on the same channel (a ``can.Notifier``) takes
+every frame's bus timestamp, so both are measured the same way. Reported per sender:
+
+- lateness p50 / p99 / max (us): timestamp minus the frame's deadline t0 + k Ts (ours: the
+  schedule's own t0 and the tick the frame carries; python-can's: its first frame, which its
+  thread sends at its own t0, and the frame index, since it never skips);
+- drift (us): median lateness over the last second minus over the first (a schedule that adds
+  a period to a late wake-up drifts; absolute deadlines do not);
+- bursts: frames late by more than a period and sent within half a period of the previous
+  one (catching up on missed ticks back to back);
+- skipped: ticks our loop skipped after an overrun (python-can never skips; it bursts).
+
+Then the CPU cost per cycle through the plant driver: ``time.process_time`` over a 1 kHz real
+time run of the plant (loop, watchdog, crane model, sleeping) divided by its cycles, and the
+same in fast mode (the computation alone). Targets: at 1 kHz our p99 <= python-can's, zero
+drift, no bursts, <= 50 us of CPU per cycle.
+
+    .venv/bin/python bench/bench_scheduler.py [--seconds 30] [--periods 0.001 0.035]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+from drivers.base import Drive, Feedback
+from drivers.plant import PlantDrive
+from streamer.config import Config, load_config
+from streamer.jobs import Job, parse_job_text
+from streamer.runner import run_job
+
+REPO = Path(__file__).resolve().parent.parent
+CHANNEL = "cfstream-bench"
+
+
+class Stamps(can.Listener):
+    """Collects the bus timestamp and the 4-byte counter of every received frame."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.ticks: list[int] = []
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.times.append(msg.timestamp)
+        self.ticks.append(int.from_bytes(msg.data[:4], "little"))
+
+
+class EchoDrive(Drive):
+    """The plant drive that also sends each setpoint's tick as a frame (for the receiver)."""
+
+    kind = "bench-echo"
+
+    def __init__(self, plant: PlantDrive, bus: can.BusABC) -> None:
+        self.plant, self.bus, self.writes = plant, bus, 0
+
+    @classmethod
+    def from_settings(cls, settings, *, period: float, key: str) -> EchoDrive:
+        """A plant drive from ``settings`` echoing on its own bus to the bench channel."""
+        return cls(PlantDrive.from_settings(settings, period=period, key=key),
+                   can.Bus(interface="virtual", channel=CHANNEL))
+
+    def close(self) -> None:
+        self.plant.close()
+        self.bus.shutdown()
+
+    def enable(self) -> None:
+        self.plant.enable()
+
+    def disable(self) -> None:
+        self.plant.disable()
+
+    def write(self, velocity: float) -> None:
+        self.plant.write(velocity)
+        self.bus.send(can.Message(arbitration_id=0x200, is_extended_id=False,
+                                  data=self.writes.to_bytes(4, "little")))
+        self.writes += 1
+
+    def hold(self, ticks: int) -> None:
+        self.plant.hold(ticks)
+
+    def read(self) -> Feedback | None:
+        return self.plant.read()
+
+    @property
+    def fault(self) -> str | None:
+        return self.plant.fault
+
+
+def bench_config(period: float) -> Config:
+    """The default crane at ``period``, with a watchdog that lets a loaded machine finish."""
+    config = load_config(REPO / "config.yaml")
+    limits = dataclasses.replace(config.watchdog, missed_limit=999, missed_window=1000)
+    return dataclasses.replace(config, period=period, watchdog=limits)
+
+
+def long_job(config: Config, seconds: float) -> Job:
+    """A closed-form trolley move lasting about ``seconds`` (at least)."""
+    from profiles.planner import plan
+
+    v_max = config.axes["trolley"].v_max
+    probe = parse_job_text("axis: trolley\ndistance: 1.0\n", config, "probe")
+    overhead = plan("closed-form", probe.moves[0].request()).command.duration - 1.0 / v_max
+    distance = v_max * max(seconds - overhead, 0.5) + 0.01
+    return parse_job_text(f"name: bench\naxis: trolley\ndistance: {distance!r}\n", config, "b")
+
+
+def figures(times: list[float], deadlines: np.ndarray, period: float) -> dict[str, float]:
+    """Lateness, drift and bursts of one sender's frames (timestamps and deadlines in s)."""
+    ts = np.asarray(times)
+    late = ts - deadlines
+    first, last = ts - ts[0] <= 1.0, ts - ts[-1] >= -1.0
+    catching_up = (late[1:] > period) & (np.diff(ts) < 0.5 * period)
+    return {
+        "frames": len(ts),
+        "p50": float(np.percentile(late, 50) * 1e6),
+        "p99": float(np.percentile(late, 99) * 1e6),
+        "max": float(late.max() * 1e6),
+        "drift": float((np.median(late[last]) - np.median(late[first])) * 1e6),
+        "bursts": int(np.sum(catching_up)),
+    }
+
+
+def run_ours(period: float, seconds: float) -> tuple[dict[str, float], int]:
+    """Our loop on the plant, each setpoint echoed on the bus; returns figures and skips."""
+    config = bench_config(period)
+    job = long_job(config, seconds)
+    stamps = Stamps()
+    settings = {k: v for k, v in config.axes["trolley"].drive.items() if k != "kind"}
+    with can.Bus(interface="virtual", channel=CHANNEL) as rx, \
+            EchoDrive.from_settings(settings, period=period, key="bench") as drive:
+        notifier = can.Notifier(rx, [stamps], timeout=0.1)
+        drive.enable()
+        offset_ns = time.time_ns() - time.monotonic_ns()  # bus timestamps are wall-clock
+        result = run_job(job, config, {"trolley": drive}, speed="realtime")
+        time.sleep(0.2)
+        notifier.stop()
+    schedule = result.record.schedule
+    sent_ticks = schedule.tick[: schedule.cycles - 1]  # the last cycle sends nothing
+    ticks = sent_ticks[np.asarray(stamps.ticks)]  # each frame carries its write count
+    deadlines = (schedule.t0_ns + offset_ns + ticks * schedule.period_ns) / 1e9
+    return figures(stamps.times, deadlines, period), int(result.timing["missed"])
+
+
+def run_python_can(period: float, seconds: float) -> dict[str, float]:
+    """python-can's ThreadBasedCyclicSendTask on the same virtual bus."""
+    stamps = Stamps()
+    with can.Bus(interface="virtual", channel=CHANNEL) as tx, \
+            can.Bus(interface="virtual", channel=CHANNEL) as rx:
+        notifier = can.Notifier(rx, [stamps], timeout=0.1)
+        message = can.Message(arbitration_id=0x200, is_extended_id=False, data=bytes(4))
+        task = tx.send_periodic(message, period, duration=seconds)
+        time.sleep(seconds + 0.2)
+        task.stop()
+        notifier.stop()
+    # its own schedule starts at its first frame: t0 + k Ts from there, k = frame index
+    deadlines = stamps.times[0] + np.arange(len(stamps.times)) * period
+    return figures(stamps.times, deadlines, period)
+
+
+def cpu_per_cycle(seconds: float) -> tuple[float, float]:
+    """CPU (us) per cycle through the plant driver at 1 kHz: real time, then fast mode."""
+    from streamer.axes import open_drives
+
+    config = bench_config(0.001)
+    job = long_job(config, seconds)
+    out = []
+    for speed in ("realtime", "fast"):
+        with open_drives(config) as drives:
+            start = time.process_time()
+            result = run_job(job, config, drives, speed=speed)
+            spent = time.process_time() - start
+        out.append(spent / result.timing["cycles"] * 1e6)
+    return out[0], out[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=30.0, help="per sender and period")
+    parser.add_argument("--periods", type=float, nargs="+", default=[0.001, 0.035])
+    args = parser.parse_args()
+    print(f"{'period':>8} {'sender':<12} {'frames':>7} {'p50 us':>8} {'p99 us':>8} "
+          f"{'max us':>9} {'drift us':>9} {'bursts':>7} {'skipped':>8}")
+    verdicts = []
+    for period in args.periods:
+        ours, skipped = run_ours(period, args.seconds)
+        peer = run_python_can(period, args.seconds)
+        for name, f, skip in (("cfstream", ours, skipped), ("python-can", peer, "-")):
+            print(f"{period * 1e3:6.0f}ms {name:<12} {f['frames']:7d} {f['p50']:8.1f} "
+                  f"{f['p99']:8.1f} {f['max']:9.1f} {f['drift']:9.1f} {f['bursts']:7d} "
+                  f"{skip!s:>8}")
+        if period == 0.001:
+            verdicts.append(("1 kHz p99 <= python-can's", ours["p99"] <= peer["p99"],
+                             f"{ours['p99']:.1f} vs {peer['p99']:.1f} us "
+                             f"(ratio {ours['p99'] / peer['p99']:.2f})"))
+        verdicts.append((f"{period * 1e3:.0f} ms no bursts", ours["bursts"] == 0,
+                         f"{ours['bursts']} (python-can {peer['bursts']})"))
+        verdicts.append((f"{period * 1e3:.0f} ms zero drift", abs(ours["drift"]) < 100.0,
+                         f"{ours['drift']:.1f} us (python-can {peer['drift']:.1f} us)"))
+    realtime_us, fast_us = cpu_per_cycle(max(args.seconds / 3.0, 2.0))
+    verdicts.append(("CPU per cycle <= 50 us", realtime_us <= 50.0,
+                     f"{realtime_us:.1f} us real time, {fast_us:.1f} us fast mode"))
+    print()
+    for what, ok, detail in verdicts:
+        print(f"{'PASS' if ok else 'MISS'}  {what:<28} {detail}")
+
+
+if __name__ == "__main__":
+    main()
