@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from profiles.errors import PlanError
-from profiles.onoff import OnOffCommand
+from profiles.onoff import MERGE_TOLERANCE, OnOffCommand
 from profiles.validate import nonzero, positive
 
 
@@ -22,6 +22,8 @@ def bang_coast_bang(fuel: float, alpha: float, distance: float) -> OnOffCommand:
     distance = nonzero("distance", distance)
     half = fuel / 2.0
     t3 = 2.0 * abs(distance) / (alpha * fuel)  # Eq. (15)
+    if half - t3 <= MERGE_TOLERANCE * half:  # at the limit U = 2 sqrt(x_d/alpha): no coast
+        t3 = max(t3, half)
     if t3 < half:
         u_max = 2.0 * (abs(distance) / alpha) ** 0.5
         raise PlanError(
