@@ -30,6 +30,7 @@ axes:
     drive:
       kind: plant            # the crane simulated in-process, advanced Ts per setpoint
       crane: *paper_crane
-      accel_limit: 0.678     # m/s^2, the drive's velocity loop (sim.drive_model.DriveModel)
+      accel_limit: 1.0       # m/s^2, the drive's own limit (sim.drive_model.DriveModel): above
+                             # a_max, so it catches up on a setpoint step after a skipped tick
       lag: 0.0               # s, velocity-loop time constant
       dead_time: 0.0         # s

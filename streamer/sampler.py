@@ -21,8 +21,9 @@ accel_limit 0.678, no lag), hook residual sway after the move and final position
     mean    0.0065 mm, -0.0004 mm   275.06 mm,  +0.006 mm
     ======  ======================  ======================
 
-(with a 0.2 s velocity-loop lag: closed-form 0.148 mm for start/end, 0.0019 mm for mean;
-the same figures come from sim.metrics.sampling_effect and from stepping sim's CraneStepper).
+(with a 0.2 s velocity-loop lag: closed-form 0.148 mm for start/end, 0.0019 mm for mean; with
+config.yaml's drive accel_limit of 1.0: 0.169 mm and 0.0046 mm. The same figures come from
+sim.metrics.sampling_effect and from stepping sim's CraneStepper.)
 ``start`` is ``end`` one tick later, hence identical residuals. Point samples move the part of
 a pulse that falls inside an interval to the interval's start, always in the same direction,
 so the errors of the 16 switch edges add up; the mean is centred on the interval and its
