@@ -35,6 +35,7 @@ import numpy as np
 
 from drivers.base import Drive, Feedback
 from drivers.plant import PlantDrive
+from streamer.clock import MonotonicClock
 from streamer.config import Config, load_config
 from streamer.jobs import Job, parse_job_text
 from streamer.runner import run_job
@@ -96,11 +97,13 @@ class EchoDrive(Drive):
         return self.plant.fault
 
 
-def bench_config(period: float) -> Config:
-    """The default crane at ``period``, with a watchdog that lets a loaded machine finish."""
+def bench_config(period: float, sched_fifo: bool = False) -> Config:
+    """The default crane at ``period``, with a watchdog that lets a loaded machine finish
+    (and, with ``sched_fifo``, the config's SCHED_FIFO and gc hold switched on)."""
     config = load_config(REPO / "config.yaml")
     limits = dataclasses.replace(config.watchdog, missed_limit=999, missed_window=1000)
-    return dataclasses.replace(config, period=period, watchdog=limits)
+    realtime = dataclasses.replace(config.realtime, sched_fifo=sched_fifo, hold_gc=sched_fifo)
+    return dataclasses.replace(config, period=period, watchdog=limits, realtime=realtime)
 
 
 def long_job(config: Config, seconds: float) -> Job:
@@ -130,9 +133,10 @@ def figures(times: list[float], deadlines: np.ndarray, period: float) -> dict[st
     }
 
 
-def run_ours(period: float, seconds: float) -> tuple[dict[str, float], int]:
+def run_ours(period: float, seconds: float,
+             sched_fifo: bool) -> tuple[dict[str, float], int]:
     """Our loop on the plant, each setpoint echoed on the bus; returns figures and skips."""
-    config = bench_config(period)
+    config = bench_config(period, sched_fifo)
     job = long_job(config, seconds)
     stamps = Stamps()
     settings = {k: v for k, v in config.axes["trolley"].drive.items() if k != "kind"}
@@ -167,32 +171,40 @@ def run_python_can(period: float, seconds: float) -> dict[str, float]:
     return figures(stamps.times, deadlines, period)
 
 
-def cpu_per_cycle(seconds: float) -> tuple[float, float]:
-    """CPU (us) per cycle through the plant driver at 1 kHz: real time, then fast mode."""
+def cpu_per_cycle(seconds: float, sched_fifo: bool) -> dict[str, float]:
+    """CPU (us) per cycle at 1 kHz: through the plant driver in real time and in fast mode,
+    and a bare sleep-until loop doing nothing else (what sleeping alone costs here)."""
     from streamer.axes import open_drives
 
-    config = bench_config(0.001)
+    config = bench_config(0.001, sched_fifo)
     job = long_job(config, seconds)
-    out = []
+    out = {}
     for speed in ("realtime", "fast"):
         with open_drives(config) as drives:
             start = time.process_time()
             result = run_job(job, config, drives, speed=speed)
-            spent = time.process_time() - start
-        out.append(spent / result.timing["cycles"] * 1e6)
-    return out[0], out[1]
+            out[speed] = (time.process_time() - start) / result.timing["cycles"] * 1e6
+    clock, cycles = MonotonicClock(), int(seconds * 1000)
+    start, t0 = time.process_time(), clock.now_ns()
+    for k in range(cycles):
+        clock.sleep_until(t0 + k * 1_000_000)
+    out["bare"] = (time.process_time() - start) / cycles * 1e6
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=30.0, help="per sender and period")
     parser.add_argument("--periods", type=float, nargs="+", default=[0.001, 0.035])
+    parser.add_argument("--sched-fifo", action="store_true",
+                        help="our loop with the config's SCHED_FIFO and gc hold (python-can's "
+                             "thread stays as it is)")
     args = parser.parse_args()
     print(f"{'period':>8} {'sender':<12} {'frames':>7} {'p50 us':>8} {'p99 us':>8} "
           f"{'max us':>9} {'drift us':>9} {'bursts':>7} {'skipped':>8}")
     verdicts = []
     for period in args.periods:
-        ours, skipped = run_ours(period, args.seconds)
+        ours, skipped = run_ours(period, args.seconds, args.sched_fifo)
         peer = run_python_can(period, args.seconds)
         for name, f, skip in (("cfstream", ours, skipped), ("python-can", peer, "-")):
             print(f"{period * 1e3:6.0f}ms {name:<12} {f['frames']:7d} {f['p50']:8.1f} "
@@ -206,9 +218,10 @@ def main() -> None:
                          f"{ours['bursts']} (python-can {peer['bursts']})"))
         verdicts.append((f"{period * 1e3:.0f} ms zero drift", abs(ours["drift"]) < 100.0,
                          f"{ours['drift']:.1f} us (python-can {peer['drift']:.1f} us)"))
-    realtime_us, fast_us = cpu_per_cycle(max(args.seconds / 3.0, 2.0))
-    verdicts.append(("CPU per cycle <= 50 us", realtime_us <= 50.0,
-                     f"{realtime_us:.1f} us real time, {fast_us:.1f} us fast mode"))
+    cpu = cpu_per_cycle(max(args.seconds / 3.0, 2.0), args.sched_fifo)
+    verdicts.append(("CPU per cycle <= 50 us", cpu["realtime"] <= 50.0,
+                     f"{cpu['realtime']:.1f} us real time ({cpu['fast']:.1f} us computing in "
+                     f"fast mode; a bare sleep loop costs {cpu['bare']:.1f} us here)"))
     print()
     for what, ok, detail in verdicts:
         print(f"{'PASS' if ok else 'MISS'}  {what:<28} {detail}")
