@@ -19,6 +19,8 @@ from drivers.base import Feedback
 from streamer.scheduler import Schedule
 
 _FIELDS = ("v_cmd", "position", "velocity", "deflection")
+#: |velocity| (m/s) at or below which an axis counts as at rest at the end of a move.
+REST_VELOCITY = 1e-3
 
 
 class CycleRecord:
@@ -50,6 +52,10 @@ class CycleRecord:
         deflection = float(self.deflection[c, i])
         return (float(self.position[c, i]), float(self.velocity[c, i]),
                 None if math.isnan(deflection) else deflection)
+
+    def at_rest(self, c: int) -> bool:
+        """Whether every axis reported |velocity| <= REST_VELOCITY in cycle c."""
+        return bool(np.all(np.abs(self.velocity[c]) <= REST_VELOCITY))
 
     @property
     def cycles(self) -> int:

@@ -36,6 +36,9 @@ from streamer.watchdog import AxisLimits, Watchdog
 SPEEDS = ("realtime", "fast")
 #: A target move this close to its target (m) needs no motion: the axis stays at rest.
 AT_TARGET = 1e-6
+#: After the last non-zero setpoint, how long zeros are sent until every axis reports rest
+#: (|velocity| <= cycle_log.REST_VELOCITY); a drive with a velocity-loop lag needs a moment.
+SETTLE_TIME = 2.0
 #: Command time between two progress reports (s); the callback runs inside the loop.
 PROGRESS_INTERVAL = 0.1
 
@@ -245,25 +248,27 @@ class _Stream:
         limits = [AxisLimits.of(config.axes[a.name]) for a in prepared.axes]
         self.watchdog = Watchdog(limits, config.watchdog, self.period)
         stop_ticks = max(math.ceil(a.v_max / (a.a_max * self.period)) for a in limits)
-        capacity = prepared.ticks + stop_ticks + 2
+        self.settle_ticks = math.ceil(SETTLE_TIME / self.period)
+        capacity = prepared.ticks + stop_ticks + self.settle_ticks + 3
         self.schedule = Schedule(clock, self.period, capacity)
         self.record = CycleRecord([a.name for a in prepared.axes], capacity, self.schedule)
         self.status, self.reason = "done", None
 
     def run(self, progress: Callable[[Progress], None] | None,
             cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
-        """Stream until the last setpoint has been held, or a stop has come to rest."""
+        """Stream until the last setpoint has been sent, or a stop has reached zero, and the
+        axes report rest (or SETTLE_TIME has passed since the last non-zero setpoint)."""
         sequences = [a.setpoints.tolist() for a in self.prepared.axes]
         ticks = self.prepared.ticks
         axes = range(len(self.drives))
         drives, watchdog, record, schedule = self.drives, self.watchdog, self.record, self.schedule
         period = self.period
         commanded = [a.start for a in self.prepared.axes]
-        last_v = [0.0] * len(self.drives)
-        last_k = -1
+        at_rest = [0.0] * len(self.drives)
+        last_v, last_k, moving_k = at_rest, -1, 0
         every = max(1, round(PROGRESS_INTERVAL / period))
         stopping = False
-        pending: str | None = None  # a trip found while writing, acted on next cycle
+        pending: str | None = None  # a drive error while writing, acted on next cycle
         schedule.start()
         while True:
             k, skipped = schedule.wait()
@@ -278,23 +283,22 @@ class _Stream:
                 record.feedback(c, i, feedback)
                 if trip is None and not stopping:
                     trip = watchdog.check_feedback(i, feedback, drives[i].fault, commanded[i])
+            resting = not any(last_v)
+            if (resting and (stopping or k >= ticks)
+                    and (record.at_rest(c) or k - moving_k > self.settle_ticks)):
+                break
             if not stopping and trip is None:
                 if cancel is not None and cancel.is_set():
                     stopping, self.status, self.reason = True, "cancelled", "cancelled"
-                elif k >= ticks:
-                    if not any(last_v):
-                        break  # the final 0.0 has been held for a period: done
+                elif k >= ticks and not resting:
                     trip = "ticks skipped past the end of the move"
-            values = last_v
             if not stopping and trip is None:
-                values = [sequences[i][k] for i in axes]
+                values = at_rest if k >= ticks else [sequences[i][k] for i in axes]
                 for i in axes:
                     trip = trip or watchdog.check_setpoint(i, values[i], last_v[i], k - last_k)
             if trip is not None and not stopping:
                 stopping, self.status, self.reason = True, "tripped", trip
             if stopping:
-                if not any(last_v):
-                    break  # at rest, and held for a period
                 values = [watchdog.stop_setpoint(i, last_v[i]) for i in axes]
             pending = None
             for i in axes:
@@ -306,6 +310,8 @@ class _Stream:
                 record.command(c, i, values[i])
             if stopping:
                 pending = None
+            if any(values):
+                moving_k = k
             last_v, last_k = values, k
             if progress is not None and c % every == 0:
                 progress(self._progress(k, c))

@@ -96,12 +96,14 @@ class Inject:
         self.cycle += 1
 
 
-@pytest.mark.parametrize("cause", ["setpoint", "stall", "fault", "feedback"])
-def test_each_trip_cause_ends_in_a_controlled_stop(crane_config, cause):
-    job = parse_job_text(DEMO, crane_config, "demo")
-    prepared = prepare(job, crane_config)
+@pytest.mark.parametrize("cause", ["setpoint", "stall", "fault", "feedback", "following"])
+def test_each_trip_cause_ends_in_a_controlled_stop(repo_root, crane_config, cause):
+    # following error: a drive that cannot accelerate as fast as the command asks
+    config = config_from(repo_root, accel_limit=0.2) if cause == "following" else crane_config
+    job = parse_job_text(DEMO, config, "demo")
+    prepared = prepare(job, config)
     clock = VirtualClock()
-    with open_drives(crane_config) as drives:
+    with open_drives(config) as drives:
         drive = drives["trolley"]
         hook = None
         if cause == "setpoint":  # memory corruption after the plan-time check
@@ -113,18 +115,20 @@ def test_each_trip_cause_ends_in_a_controlled_stop(crane_config, cause):
             hook = Inject(150, lambda: clock.advance(int(8 * TS * 1e9)))
         elif cause == "fault":
             hook = Inject(150, lambda: drive.inject_fault("overcurrent"))
-        else:
+        elif cause == "feedback":
             hook = Inject(150, drive.drop_feedback)
-        result = run_prepared(prepared, crane_config, drives, speed="fast", clock=clock,
+        result = run_prepared(prepared, config, drives, speed="fast", clock=clock,
                               on_cycle=hook)
         assert result.status == "tripped"
         expected = {"setpoint": "v_max", "stall": "deadlines missed",
-                    "fault": "drive fault: overcurrent", "feedback": "no feedback"}[cause]
+                    "fault": "drive fault: overcurrent", "feedback": "no feedback",
+                    "following": "following error"}[cause]
         assert expected in result.reason
         assert_controlled_stop(result, drive)
-        # the stop began at the trip, with the trolley at speed: it took several ticks
         assert result.record.cycles < prepared.ticks
-        assert result.record.cycles > 150 + 0.3 / (A_MAX * TS)
+        if cause != "following":  # the stop began at tick 150 at full speed: several ticks
+            sent = result.record.v_cmd[: result.record.cycles, 0]
+            assert np.count_nonzero(sent[151:] > 0) >= 0.3 / (A_MAX * TS)
 
 
 def test_following_error_trips_through_the_cli_with_exit_3(repo_root, tmp_path, capsys):
@@ -248,7 +252,42 @@ def test_realtime_smoke(crane_config):
     assert result.status == "done", result.reason
     assert result.duration >= result.planned_duration
     assert result.duration < result.planned_duration + 2.0
-    assert result.final_position_error < 1e-3
+    # a tick skipped by a loaded machine during an acceleration costs the drive a little
+    # ground (~2 mm at most, measured); 1 mm is kept by the fast-mode tests
+    assert result.final_position_error < 5e-3
     assert result.timing["cycles"] + result.timing["missed"] >= result.planned_duration / TS
     assert result.timing["late_max_us"] >= result.timing["late_p99_us"] >= 0.0
     assert progress and 0.0 <= progress[-1].fraction <= 1.0
+
+
+def test_a_lagging_drive_is_followed_until_it_reports_rest(repo_root):
+    config = config_from(repo_root, lag=0.1)  # following error v_max * lag = 3.4 cm < 5 cm
+    job = parse_job_text(DEMO, config, "demo")
+    with open_drives(config) as drives:
+        result = run_job(job, config, drives, speed="fast")
+        assert abs(drives["trolley"].stepper.velocity) <= 1e-3
+    prepared = prepare(job, config)
+    assert result.timing["cycles"] > prepared.ticks + 1  # zeros sent while the loop settled
+    assert result.status == "done" and result.final_position_error < 1e-3
+
+
+def test_log_can_on_the_plant_is_invalid_input(repo_root, capsys, tmp_path):
+    code, out, err = run_cli(capsys, "run", str(repo_root / "examples/jobs/trolley-4m.yaml"),
+                             "--config", str(repo_root / "config.yaml"), "--speed", "fast",
+                             "--log-can", str(tmp_path / "bus.log"))
+    assert code == 2 and out == "" and "--log-can" in err
+
+
+def test_summary_and_progress_lines(crane_config):
+    from streamer.cmd_run import format_progress, format_summary
+
+    job = parse_job_text(DEMO, crane_config, "demo")
+    seen = []
+    with open_drives(crane_config) as drives:
+        result = run_job(job, crane_config, drives, speed="fast", progress=seen.append)
+    summary = format_summary(result)
+    assert summary.startswith("demo: done")
+    assert "planned 15.294 s" in summary and "missed cycles   0 of" in summary
+    line = format_progress(seen[len(seen) // 2])
+    assert " / 15.29 s" in line and "trolley" in line and "sway" in line
+    assert "\n" not in line
