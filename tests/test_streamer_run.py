@@ -291,3 +291,19 @@ def test_summary_and_progress_lines(crane_config):
     line = format_progress(seen[len(seen) // 2])
     assert " / 15.29 s" in line and "trolley" in line and "sway" in line
     assert "\n" not in line
+
+
+def test_ctrl_c_during_a_move_asks_for_a_controlled_stop(crane_config):
+    import os
+    import signal
+
+    from streamer.cmd_run import _ctrl_c_sets
+
+    cancel = threading.Event()
+    job = parse_job_text(DEMO, crane_config, "demo")
+    interrupt = Inject(100, lambda: os.kill(os.getpid(), signal.SIGINT))
+    with open_drives(crane_config) as drives, _ctrl_c_sets(cancel):
+        result = run_job(job, crane_config, drives, speed="fast", cancel=cancel,
+                         on_cycle=interrupt)
+    assert cancel.is_set() and result.status == "cancelled"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
