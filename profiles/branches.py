@@ -23,6 +23,8 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from profiles.errors import PlanError
+
 
 @dataclass(frozen=True)
 class Branch:
@@ -109,3 +111,26 @@ def fastest_within(
         if t < best_time:
             best, best_time = choice, t
     return best
+
+
+def round_down(value: float, digits: int = 6) -> float:
+    """``value`` truncated (toward zero) to ``digits`` significant digits, so that a printed
+    limit never exceeds the true one."""
+    if value <= 0.0 or not math.isfinite(value):
+        return value
+    quantum = 10.0 ** (math.floor(math.log10(value)) - digits + 1)
+    return math.floor(value / quantum) * quantum
+
+
+def infeasible_fuel_error(fuel: float, distance: float, best: FuelChoice | None) -> PlanError:
+    """The PlanError for a fuel too large for the distance, stating the largest that works
+    (``best``, e.g. from :func:`largest_feasible`), rounded down so the stated fuel works."""
+    if best is None:
+        return PlanError("fuel", f"no fuel moves a distance of {abs(distance):g}")
+    stated = f"{round_down(best.fuel):.6g} s"
+    limit = f"just under {stated}" if best.at_branch_top else stated
+    return PlanError(
+        "fuel",
+        f"{fuel:g} s is too much for a move of {abs(distance):g} (t9 < t8: the deceleration "
+        f"would start before the acceleration ends); the largest fuel that works is {limit}",
+    )

@@ -23,9 +23,16 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from profiles.branches import Branch, FuelChoice, coast_start, fastest_within, largest_feasible
+from profiles.branches import (
+    Branch,
+    coast_start,
+    fastest_within,
+    infeasible_fuel_error,
+    largest_feasible,
+)
 from profiles.errors import PlanError
 from profiles.onoff import OnOffCommand
+from profiles.pulse_train import assemble
 from profiles.validate import nonzero, positive, sorted_modes
 
 #: Pulse width per unit fuel: two modes use 8 pulses (4 accelerating), one mode 4 (2).
@@ -87,35 +94,12 @@ def two_mode_branches(w1: float, w2: float) -> Iterator[Branch]:
     while True:
         m, n = two_mode_multiples(w1, w2, fuel)
         low, high = two_mode_fuel_range(w1, w2, m, n)
+        if high <= fuel:  # the range and the multiples round differently at a boundary
+            fuel = math.nextafter(fuel, math.inf)
+            continue
         yield Branch(max(low, fuel), high, sum(_two_mode_delays(w1, w2, m, n)),
                      TWO_MODE_WIDTH, (m, n))
         fuel = high
-
-
-def _assemble(delays: tuple[float, ...], width: float, fuel: float, alpha: float,
-              distance: float) -> OnOffCommand:
-    """Pulse train: accelerating pulses at the subset sums of ``delays`` (width ``width*U``),
-    decelerating pulses the same train shifted by t9 (Eqs. (8), (14))."""
-    starts = [0.0]
-    for d in delays:
-        starts = starts + [s + d for s in starts]
-    t9 = coast_start(fuel, alpha, abs(distance))
-    tau = width * fuel
-    all_starts = starts + [t9 + s for s in starts]
-    signs = [1] * len(starts) + [-1] * len(starts)
-    command = OnOffCommand.from_pulses(all_starts, [tau] * len(all_starts), signs, alpha)
-    return command if distance > 0 else command.mirrored()
-
-
-def _infeasible(fuel: float, distance: float, best: FuelChoice | None) -> PlanError:
-    if best is None:
-        return PlanError("fuel", f"no fuel moves a distance of {abs(distance):g}")
-    limit = f"just under {best.fuel:.6g} s" if best.at_branch_top else f"{best.fuel:.6g} s"
-    return PlanError(
-        "fuel",
-        f"{fuel:g} s is too much for a move of {abs(distance):g} (t9 < t8: the deceleration "
-        f"would start before the acceleration ends); the largest fuel that works is {limit}",
-    )
 
 
 def closed_form_two_mode(
@@ -137,8 +121,8 @@ def closed_form_two_mode(
     t8 = sum(delays) + TWO_MODE_WIDTH * fuel
     if coast_start(fuel, alpha, abs(distance)) < t8:
         best = largest_feasible(two_mode_branches(w1, w2), alpha, abs(distance))
-        raise _infeasible(fuel, distance, best)
-    command = _assemble(delays, TWO_MODE_WIDTH, fuel, alpha, distance)
+        raise infeasible_fuel_error(fuel, distance, best)
+    command = assemble(delays, TWO_MODE_WIDTH, fuel, alpha, distance)
     return ClosedFormCommand(command, fuel, (m, n), (w1, w2), delays)
 
 
@@ -158,7 +142,7 @@ def fastest_two_mode(
         raise PlanError("fuel", f"no fuel up to {fuel_cap:g} s moves {abs(distance):g}")
     m, n = best.branch.key
     delays = _two_mode_delays(w1, w2, m, n)
-    command = _assemble(delays, TWO_MODE_WIDTH, best.fuel, alpha, distance)
+    command = assemble(delays, TWO_MODE_WIDTH, best.fuel, alpha, distance)
     return ClosedFormCommand(command, best.fuel, (m, n), (w1, w2), delays)
 
 
@@ -194,7 +178,7 @@ def closed_form_single_mode(
         delay = (2 * n + 1) * math.pi / w
         if coast_start(fuel, alpha, abs(distance)) < delay + ONE_MODE_WIDTH * fuel:
             best = largest_feasible(single_mode_branches(w), alpha, abs(distance))
-            raise _infeasible(fuel, distance, best)
+            raise infeasible_fuel_error(fuel, distance, best)
     delays = ((2 * n + 1) * math.pi / w,)
-    command = _assemble(delays, ONE_MODE_WIDTH, fuel, alpha, distance)
+    command = assemble(delays, ONE_MODE_WIDTH, fuel, alpha, distance)
     return ClosedFormCommand(command, fuel, (n,), (w,), delays)

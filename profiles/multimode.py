@@ -1,0 +1,336 @@
+"""N-mode zero-vibration on-off commands, optionally robust per mode (beyond the paper).
+
+The accelerating impulse train is the convolution of two-impulse factors {0, d_j}, one per mode,
+d_j = (2k_j+1) T_j/2 (profiles.pulse_train): 2**F pulses of width U / 2**(F+1) start at the
+subset sums of the F delays, the decelerating train follows at t9 = 2 x_d / (alpha U), and
+
+    duration = t9 + sum(d) + U / 2**(F+1)
+
+The odd multiples k_j are chosen to minimize the duration with no pulse overlap: the sorted
+subset sums must be at least one pulse width apart (strictly for the ``exact`` policy, as in
+the seed's Eq. (6); touching is allowed at a ``budget`` branch top). The paper's two-mode command
+is the special case F = 2 that always puts mode 2's delay inside (t3 < t5); the search also
+tries the other order, which can be much shorter.
+
+Two refinements:
+
+* Shared factors. A delay that is also an odd multiple of another mode's half period cancels
+  that mode too, so fewer factors suffice (e.g. w2 = 3 w1: d = T1/2 = 3 T2/2 cancels both).
+  Fewer factors means wider pulses and a shorter command. A factor counts as cancelling mode w
+  when 2 |cos(w d / 2)| <= SHARED_FACTOR_TOLERANCE; V(w) is that times the other factors
+  (each at most 2 in magnitude), so V stays below 2**(F+1) * 1e-12 < 1e-9.
+* Robust modes. A second factor with a different odd multiple of the same mode makes the
+  transform's zero at that mode double: V and dV/dw both vanish there (ZVD-like), widening the
+  5 % insensitivity at the cost of one more delay.
+
+The search is a branch and bound over the odd multiples, mode by mode (slowest first, whose
+candidates are fewest). Each candidate is closed form; a partial choice is cut as soon as its
+delay sum alone, or its smallest subset-sum gap, rules out beating the best complete choice.
+The same search serves three objectives: the shortest command at fuel U (``exact``), the
+shortest with fuel at most a cap (``budget``), and the largest feasible fuel (the limit stated
+when a fuel is refused). For one choice of delays (sum c, smallest gap g, F factors, pulse width
+w = 1 / 2**(F+1) per unit fuel) the fuel may go up to g / w (pulses touching) and up to the
+feasibility limit of profiles.branches (t9 >= t8); within that the duration falls with U, so
+the budget optimum of a choice is min(cap, g / w, limit) and the budget optimum overall is the
+best choice at its own optimum.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+from profiles.branches import (
+    Branch,
+    FuelChoice,
+    coast_start,
+    duration,
+    feasible_fuel_limit,
+    infeasible_fuel_error,
+)
+from profiles.errors import PlanError
+from profiles.onoff import OnOffCommand
+from profiles.pulse_train import Factor, assemble
+from profiles.validate import nonzero, positive, sorted_modes
+
+#: A factor cancels a mode w when |1 + exp(j w d)| = 2 |cos(w d / 2)| is at most this.
+SHARED_FACTOR_TOLERANCE = 1e-12
+
+#: At most this many factors (2**(F+1) pulses; the search's difference sets grow as 3**F).
+MAX_FACTORS = 6
+
+#: Subset sums closer than this fraction of the longest half period count as colliding.
+_COLLISION = 1e-9
+
+
+@dataclass(frozen=True)
+class MultiModeCommand:
+    """A multi-mode command with the choices behind it.
+
+    ``factors`` are the two-impulse factors (ascending delay); ``modes`` the design modes
+    (rad/s, ascending); ``robust_modes`` those given a second factor.
+    """
+
+    command: OnOffCommand
+    fuel: float
+    modes: tuple[float, ...]
+    factors: tuple[Factor, ...]
+    robust_modes: tuple[float, ...]
+
+
+def pulse_width(factor_count: int) -> float:
+    """Pulse width per unit fuel for F factors: 2**(F+1) pulses share the fuel U."""
+    return 1.0 / 2 ** (factor_count + 1)
+
+
+def cancelled_modes(delay: float, modes: Sequence[float]) -> tuple[int, ...]:
+    """Indices of the modes the factor {0, delay} cancels (see SHARED_FACTOR_TOLERANCE)."""
+    return tuple(i for i, w in enumerate(modes)
+                 if 2.0 * abs(math.cos(0.5 * w * delay)) <= SHARED_FACTOR_TOLERANCE)
+
+
+def _branch(c: float, gap: float, factor_count: int) -> Branch:
+    """The fuel range of one choice of delays: up to the fuel at which pulses touch."""
+    width = pulse_width(factor_count)
+    return Branch(0.0, gap / width, c, width, ())
+
+
+# -- objectives -------------------------------------------------------------------------------
+#
+# Each objective scores a complete choice (delay sum c, smallest subset-sum gap g, F factors)
+# and gives two cuts for a partial one with at most f_max factors once complete: ``bound(c)``,
+# a lower bound on the score of every completion (non-decreasing in c), and ``required_gap``,
+# the smallest gap a completion needs to beat ``best``.
+
+
+@dataclass(frozen=True)
+class _Exact:
+    """Shortest command using exactly ``fuel`` (pulses strictly apart, t9 >= t8)."""
+
+    fuel: float
+    alpha: float
+    distance: float
+
+    def bound(self, c: float, f_max: int) -> float:
+        t9 = coast_start(self.fuel, self.alpha, self.distance)
+        t8 = c + pulse_width(f_max) * self.fuel
+        return math.inf if t8 > t9 else t9 + t8
+
+    def required_gap(self, c: float, f_max: int, best: float) -> float:
+        return pulse_width(f_max) * self.fuel
+
+    def score(self, c: float, gap: float, factor_count: int) -> tuple[float, FuelChoice]:
+        branch = _branch(c, gap, factor_count)
+        choice = FuelChoice(self.fuel, branch, at_branch_top=False)
+        t9 = coast_start(self.fuel, self.alpha, self.distance)
+        if self.fuel >= branch.high or t9 < c + branch.width * self.fuel:  # Eq. (6), t9 >= t8
+            return math.inf, choice
+        return duration(branch, self.fuel, self.alpha, self.distance), choice
+
+
+@dataclass(frozen=True)
+class _Budget:
+    """Shortest command with fuel at most ``cap`` (pulses may touch)."""
+
+    cap: float
+    alpha: float
+    distance: float
+
+    def bound(self, c: float, f_max: int) -> float:
+        return coast_start(self.cap, self.alpha, self.distance) + c
+
+    def required_gap(self, c: float, f_max: int, best: float) -> float:
+        # Beating ``best`` needs t9(U) < best - c, i.e. U > 2 x_d / (alpha (best - c)).
+        return pulse_width(f_max) * 2.0 * self.distance / (self.alpha * (best - c))
+
+    def score(self, c: float, gap: float, factor_count: int) -> tuple[float, FuelChoice]:
+        branch = _branch(c, gap, factor_count)
+        limit = feasible_fuel_limit(branch, self.alpha, self.distance)
+        fuel = min(self.cap, branch.high, limit)
+        choice = FuelChoice(fuel, branch, at_branch_top=fuel == branch.high and fuel < limit)
+        return duration(branch, fuel, self.alpha, self.distance), choice
+
+
+@dataclass(frozen=True)
+class _LargestFuel:
+    """Largest fuel any choice can use for the distance (scores are negated fuels)."""
+
+    alpha: float
+    distance: float
+
+    def bound(self, c: float, f_max: int) -> float:
+        return -feasible_fuel_limit(_branch(c, math.inf, f_max), self.alpha, self.distance)
+
+    def required_gap(self, c: float, f_max: int, best: float) -> float:
+        return pulse_width(f_max) * max(-best, 0.0)
+
+    def score(self, c: float, gap: float, factor_count: int) -> tuple[float, FuelChoice]:
+        branch = _branch(c, gap, factor_count)
+        limit = feasible_fuel_limit(branch, self.alpha, self.distance)
+        choice = FuelChoice(min(branch.high, limit), branch, at_branch_top=branch.high <= limit)
+        return -choice.fuel, choice
+
+
+# -- the search -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Result:
+    score: float
+    choice: FuelChoice
+    factors: tuple[tuple[int, int, float], ...]  # (owner mode index, multiple, delay)
+
+
+def _odd_multiple_at_least(half: float, bound: float, above: int) -> int:
+    """Smallest k > ``above`` with (2k+1) * half >= bound."""
+    return max(above + 1, math.ceil((bound / half - 1.0) / 2.0))
+
+
+def _allowed_delays(
+    half: float, differences: list[float], gap: float, start: int
+) -> Iterator[tuple[int, float, float]]:
+    """Odd multiples (k, d) of ``half``, k >= start, ascending, whose new subset sums stay at
+    least ``gap`` from the old ones: |d - D| >= gap for D = 0 and every positive difference D
+    of the current subset sums. Also yields the distance to the nearest such D."""
+    k = _odd_multiple_at_least(half, gap, start - 1)
+    while True:
+        d = (2 * k + 1) * half
+        j = bisect.bisect_left(differences, d)
+        below = differences[j - 1] if j else 0.0
+        if d - below < gap:
+            k = _odd_multiple_at_least(half, below + gap, k)
+            continue
+        above = differences[j] - d if j < len(differences) else math.inf
+        if above < gap:
+            k = _odd_multiple_at_least(half, differences[j] + gap, k)
+            continue
+        yield k, d, min(d - below, above)
+        k += 1
+
+
+def _with_delay(differences: list[float], d: float) -> list[float]:
+    """Positive differences of the subset sums S | (S + d), given those of S."""
+    signed = [-x for x in differences] + [0.0] + differences
+    return sorted({x for s in signed for x in (s, s + d, s - d) if x > 0.0})
+
+
+def _search(modes: tuple[float, ...], needs: tuple[int, ...], objective) -> _Result | None:
+    """Branch and bound over the odd multiples; ``needs[i]`` factors must cancel mode i."""
+    halves = [math.pi / w for w in modes]
+    order = sorted(range(len(modes)), key=lambda i: -halves[i])
+    collision = _COLLISION * max(halves)
+    best: list[_Result | None] = [None]
+
+    def best_score() -> float:
+        return best[0].score if best[0] is not None else math.inf
+
+    def visit(chosen: tuple[tuple[int, int, float], ...], c: float, gap: float,
+              differences: list[float], cover: tuple[int, ...]) -> None:
+        short = [i for i in order if cover[i] < needs[i]]
+        if not short:
+            score, choice = objective.score(c, gap, len(chosen))
+            if score < best_score():
+                best[0] = _Result(score, choice, chosen)
+            return
+        i = short[0]
+        f_max = len(chosen) + sum(needs[j] - cover[j] for j in short)
+        own = [k for owner, k, _ in chosen if owner == i]
+        start = max(own) + 1 if own else 0  # a robust mode's second multiple: a larger one
+        needed = max(objective.required_gap(c, f_max, best_score()), collision)
+        for k, d, nearest in _allowed_delays(halves[i], differences, needed, start):
+            if objective.bound(c + d, f_max) >= best_score():
+                break
+            new_gap = min(gap, nearest)
+            if new_gap < objective.required_gap(c + d, f_max, best_score()):
+                continue
+            hits = cancelled_modes(d, modes)
+            new_cover = tuple(n + (j in hits) for j, n in enumerate(cover))
+            visit((*chosen, (i, k, d)), c + d, new_gap, _with_delay(differences, d), new_cover)
+
+    visit((), 0.0, math.inf, [], (0,) * len(modes))
+    return best[0]
+
+
+# -- public builder ---------------------------------------------------------------------------
+
+
+def _robust_indices(modes: tuple[float, ...], robust: Sequence[float]) -> set[int]:
+    indices = set()
+    for w in robust:
+        w = positive("--robust", w)
+        matches = [i for i, m in enumerate(modes) if math.isclose(w, m, rel_tol=1e-9)]
+        if not matches:
+            raise PlanError("--robust", f"{w:g} rad/s is not one of the design modes "
+                                        f"({', '.join(f'{m:g}' for m in modes)})")
+        indices.add(matches[0])
+    return indices
+
+
+def _factor_names(modes: tuple[float, ...], picks: tuple[tuple[int, int, float], ...]
+                  ) -> tuple[Factor, ...]:
+    """Factors named k1, k2, ... after their mode's position; a robust second one k1', ..."""
+    factors, seen = [], set()
+    for owner, k, d in sorted(picks, key=lambda p: p[2]):
+        name = f"k{owner + 1}" + ("'" if owner in seen else "")
+        seen.add(owner)
+        cancels = tuple(modes[j] for j in cancelled_modes(d, modes))
+        factors.append(Factor(name, modes[owner], k, d, cancels))
+    return tuple(factors)
+
+
+def multi_mode(
+    modes: Sequence[float], fuel: float, alpha: float, distance: float, *,
+    robust: Sequence[float] = (), budget: bool = False,
+) -> MultiModeCommand:
+    """The shortest zero-vibration on-off command for any number of modes.
+
+    Parameters
+    ----------
+    modes : sequence of float
+        Design modes (rad/s), distinct and positive; sorted here.
+    fuel : float
+        On-time U (s): used exactly, or as a cap when ``budget``.
+    alpha, distance : float
+        Acceleration magnitude and move distance (negative: the mirrored move).
+    robust : sequence of float
+        Design modes to give a second factor (V and dV/dw zero there).
+    budget : bool
+        Return the fastest command with fuel at most ``fuel``.
+
+    Raises
+    ------
+    PlanError
+        Fuel too large for the distance (the message states the largest that works), a robust
+        mode that is not a design mode, or more than MAX_FACTORS factors.
+
+    Examples
+    --------
+    The paper's case at U = 6: the seed takes 22.26 s (mode 2's delay inside); putting mode 1's
+    delay inside instead is shorter.
+
+    >>> mm = multi_mode([math.sqrt(2), 4.4 * math.sqrt(2)], 6.0, 0.5, 20.0)
+    >>> [(f.name, f.multiple) for f in mm.factors], round(mm.command.duration, 2)
+    ([('k1', 0), ('k2', 3)], 19.84)
+    """
+    modes = sorted_modes(modes)
+    fuel, alpha = positive("fuel", fuel), positive("alpha", alpha)
+    distance = nonzero("distance", distance)
+    robust_set = _robust_indices(modes, robust)
+    needs = tuple(2 if i in robust_set else 1 for i in range(len(modes)))
+    if sum(needs) > MAX_FACTORS:
+        raise PlanError("modes", f"multi-mode takes at most {MAX_FACTORS} factors (modes plus "
+                                 f"robust modes), got {sum(needs)}")
+    span = abs(distance)
+    objective = _Budget(fuel, alpha, span) if budget else _Exact(fuel, alpha, span)
+    result = _search(modes, needs, objective)
+    if result is None or not math.isfinite(result.score):
+        largest = _search(modes, needs, _LargestFuel(alpha, span))
+        raise infeasible_fuel_error(fuel, distance, largest and largest.choice)
+    factors = _factor_names(modes, result.factors)
+    delays = tuple(f.delay for f in factors)
+    used = result.choice.fuel
+    command = assemble(delays, pulse_width(len(delays)), used, alpha, distance)
+    return MultiModeCommand(command, used, modes, factors,
+                            tuple(modes[i] for i in sorted(robust_set)))
