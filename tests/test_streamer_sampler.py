@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
@@ -37,9 +37,6 @@ def planned(profile, distance, v_limit, accel):
 @given(moves)
 def test_setpoints_end_at_zero_reach_the_distance_and_keep_the_limits(move):
     profile, distance, v_limit, accel, period = move
-    # Off the triangle limit v = sqrt(a d): there profiles' bang-coast-bang budget rounds
-    # into its own infeasibility check (reported to the profiles engineer).
-    assume(v_limit < 0.95 * math.sqrt(accel * abs(distance)))
     command = planned(profile, distance, v_limit, accel)
     v = setpoints(command, period)
     assert v[-1] == 0.0
