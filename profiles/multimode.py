@@ -38,9 +38,11 @@ best choice at its own optimum.
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 
 from profiles.branches import (
     Branch,
@@ -60,6 +62,9 @@ SHARED_FACTOR_TOLERANCE = 1e-12
 
 #: At most this many factors (2**(F+1) pulses; the search's difference sets grow as 3**F).
 MAX_FACTORS = 6
+
+#: Shared factors are anticipated (for bounding the search) up to this odd multiple.
+SHARE_HORIZON = 999
 
 #: Subset sums closer than this fraction of the longest half period count as colliding.
 _COLLISION = 1e-9
@@ -139,7 +144,11 @@ class _Budget:
     distance: float
 
     def bound(self, c: float, f_max: int) -> float:
-        return coast_start(self.cap, self.alpha, self.distance) + c
+        # Fuel beyond the cap or the feasibility limit is out; below it the duration falls
+        # with U (profiles.branches), so the best completion is no faster than at that fuel.
+        branch = _branch(c, math.inf, f_max)
+        fuel = min(self.cap, feasible_fuel_limit(branch, self.alpha, self.distance))
+        return duration(branch, fuel, self.alpha, self.distance)
 
     def required_gap(self, c: float, f_max: int, best: float) -> float:
         # Beating ``best`` needs t9(U) < best - c, i.e. U > 2 x_d / (alpha (best - c)).
@@ -151,26 +160,6 @@ class _Budget:
         fuel = min(self.cap, branch.high, limit)
         choice = FuelChoice(fuel, branch, at_branch_top=fuel == branch.high and fuel < limit)
         return duration(branch, fuel, self.alpha, self.distance), choice
-
-
-@dataclass(frozen=True)
-class _LargestFuel:
-    """Largest fuel any choice can use for the distance (scores are negated fuels)."""
-
-    alpha: float
-    distance: float
-
-    def bound(self, c: float, f_max: int) -> float:
-        return -feasible_fuel_limit(_branch(c, math.inf, f_max), self.alpha, self.distance)
-
-    def required_gap(self, c: float, f_max: int, best: float) -> float:
-        return pulse_width(f_max) * max(-best, 0.0)
-
-    def score(self, c: float, gap: float, factor_count: int) -> tuple[float, FuelChoice]:
-        branch = _branch(c, gap, factor_count)
-        limit = feasible_fuel_limit(branch, self.alpha, self.distance)
-        choice = FuelChoice(min(branch.high, limit), branch, at_branch_top=branch.high <= limit)
-        return -choice.fuel, choice
 
 
 # -- the search -------------------------------------------------------------------------------
@@ -216,41 +205,108 @@ def _with_delay(differences: list[float], d: float) -> list[float]:
     return sorted({x for s in signed for x in (s, s + d, s - d) if x > 0.0})
 
 
-def _search(modes: tuple[float, ...], needs: tuple[int, ...], objective) -> _Result | None:
-    """Branch and bound over the odd multiples; ``needs[i]`` factors must cancel mode i."""
-    halves = [math.pi / w for w in modes]
-    order = sorted(range(len(modes)), key=lambda i: -halves[i])
-    collision = _COLLISION * max(halves)
-    best: list[_Result | None] = [None]
+def _sharing_groups(modes: tuple[float, ...]) -> list[int]:
+    """A group label per mode: modes that could share a factor with an odd multiple up to
+    SHARE_HORIZON (their ratio is close to odd/odd) are in one group."""
+    group = list(range(len(modes)))
+    for i, j in itertools.combinations(range(len(modes)), 2):
+        for ratio in (modes[j] / modes[i], modes[i] / modes[j]):  # either mode as the owner
+            near = Fraction(ratio).limit_denominator(SHARE_HORIZON)
+            if near.numerator % 2 and near.denominator % 2 and abs(ratio - near) <= 1e-9 * ratio:
+                old, new = group[j], group[i]
+                group = [new if g == old else g for g in group]
+    return group
 
-    def best_score() -> float:
-        return best[0].score if best[0] is not None else math.inf
 
-    def visit(chosen: tuple[tuple[int, int, float], ...], c: float, gap: float,
-              differences: list[float], cover: tuple[int, ...]) -> None:
-        short = [i for i in order if cover[i] < needs[i]]
+class _Search:
+    """Branch and bound over the odd multiples; ``needs[i]`` factors must cancel mode i.
+
+    Modes are visited slowest first. A node is cut when the delay sum so far plus a lower bound
+    on the delays still needed (``_rest``) cannot beat the best complete choice, or when its
+    smallest subset-sum gap is already too small (gaps only shrink as factors are added).
+    """
+
+    def __init__(self, modes: tuple[float, ...], needs: tuple[int, ...], objective) -> None:
+        self.modes, self.needs, self.objective = modes, needs, objective
+        self.halves = [math.pi / w for w in modes]
+        self.order = sorted(range(len(modes)), key=lambda i: -self.halves[i])
+        self.groups = _sharing_groups(modes)
+        self.collision = _COLLISION * max(self.halves)
+        self.best: _Result | None = None
+
+    def run(self) -> _Result | None:
+        self._visit((), 0.0, math.inf, [], (0,) * len(self.modes))
+        return self.best
+
+    def _best_score(self) -> float:
+        return self.best.score if self.best is not None else math.inf
+
+    def _rest(self, cover: tuple[int, ...]) -> float:
+        """Lower bound on the sum of the delays still to add. Mode j short of r_j factors needs
+        r_j new odd multiples of T_j/2, summing to at least r_j**2 T_j/2; one factor serves
+        several modes only within a sharing group, unless its multiple exceeds SHARE_HORIZON."""
+        short = {j: self.needs[j] - n for j, n in enumerate(cover) if n < self.needs[j]}
+        if not short:
+            return 0.0
+        per_mode = {j: r * r * self.halves[j] for j, r in short.items()}
+        per_group: dict[int, float] = {}
+        for j, value in per_mode.items():
+            per_group[self.groups[j]] = max(per_group.get(self.groups[j], 0.0), value)
+        beyond_horizon = SHARE_HORIZON * min(self.halves[j] for j in short)
+        return max(max(per_mode.values()), min(sum(per_group.values()), beyond_horizon))
+
+    def _visit(self, chosen: tuple[tuple[int, int, float], ...], c: float, gap: float,
+               differences: list[float], cover: tuple[int, ...]) -> None:
+        objective = self.objective
+        short = [i for i in self.order if cover[i] < self.needs[i]]
         if not short:
             score, choice = objective.score(c, gap, len(chosen))
-            if score < best_score():
-                best[0] = _Result(score, choice, chosen)
+            if score < self._best_score():
+                self.best = _Result(score, choice, chosen)
             return
         i = short[0]
-        f_max = len(chosen) + sum(needs[j] - cover[j] for j in short)
+        f_max = len(chosen) + sum(self.needs[j] - cover[j] for j in short)
         own = [k for owner, k, _ in chosen if owner == i]
         start = max(own) + 1 if own else 0  # a robust mode's second multiple: a larger one
-        needed = max(objective.required_gap(c, f_max, best_score()), collision)
-        for k, d, nearest in _allowed_delays(halves[i], differences, needed, start):
-            if objective.bound(c + d, f_max) >= best_score():
+        needed = max(objective.required_gap(c, f_max, self._best_score()), self.collision)
+        for k, d, nearest in _allowed_delays(self.halves[i], differences, needed, start):
+            if objective.bound(c + d, f_max) >= self._best_score():
                 break
             new_gap = min(gap, nearest)
-            if new_gap < objective.required_gap(c + d, f_max, best_score()):
+            if new_gap < objective.required_gap(c + d, f_max, self._best_score()):
                 continue
-            hits = cancelled_modes(d, modes)
+            hits = cancelled_modes(d, self.modes)
             new_cover = tuple(n + (j in hits) for j, n in enumerate(cover))
-            visit((*chosen, (i, k, d)), c + d, new_gap, _with_delay(differences, d), new_cover)
+            if objective.bound(c + d + self._rest(new_cover), f_max) >= self._best_score():
+                continue
+            self._visit((*chosen, (i, k, d)), c + d, new_gap, _with_delay(differences, d),
+                        new_cover)
 
-    visit((), 0.0, math.inf, [], (0,) * len(modes))
-    return best[0]
+
+def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float,
+                  distance: float, refused: float) -> FuelChoice:
+    """The largest fuel the exact policy accepts.
+
+    A choice of delays works for every fuel below its own limit min(g / w, feasibility limit),
+    so the fuels that work form one interval (0, L). Starting from a fuel that works, jump to
+    the limit of the choice found there and probe just above it: a command found there has a
+    larger limit; none found means the limit is L (to 1e-12)."""
+    def shortest(fuel: float) -> _Result | None:
+        result = _Search(modes, needs, _Exact(fuel, alpha, distance)).run()
+        return result if result is not None and math.isfinite(result.score) else None
+
+    def limit_of(result: _Result) -> FuelChoice:
+        branch = result.choice.branch
+        limit = feasible_fuel_limit(branch, alpha, distance)
+        return FuelChoice(min(branch.high, limit), branch, at_branch_top=branch.high <= limit)
+
+    # Every command accelerates for U/2 before t9 = 2 x_d / (alpha U): U <= 2 sqrt(x_d / alpha).
+    fuel = min(refused, 2.0 * math.sqrt(distance / alpha))
+    while (found := shortest(fuel)) is None:
+        fuel *= 0.5
+    while (better := shortest(limit_of(found).fuel * (1.0 + 1e-12))) is not None:
+        found = better
+    return limit_of(found)
 
 
 # -- public builder ---------------------------------------------------------------------------
@@ -324,10 +380,9 @@ def multi_mode(
                                  f"robust modes), got {sum(needs)}")
     span = abs(distance)
     objective = _Budget(fuel, alpha, span) if budget else _Exact(fuel, alpha, span)
-    result = _search(modes, needs, objective)
+    result = _Search(modes, needs, objective).run()
     if result is None or not math.isfinite(result.score):
-        largest = _search(modes, needs, _LargestFuel(alpha, span))
-        raise infeasible_fuel_error(fuel, distance, largest and largest.choice)
+        raise infeasible_fuel_error(fuel, distance, _largest_fuel(modes, needs, alpha, span, fuel))
     factors = _factor_names(modes, result.factors)
     delays = tuple(f.delay for f in factors)
     used = result.choice.fuel
