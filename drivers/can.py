@@ -23,6 +23,7 @@ over python-can's virtual bus and by tests/vcan/ over SocketCAN.
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -31,7 +32,6 @@ from typing import Any
 import can
 import canopen
 from canopen.emcy import EmcyError
-from canopen.network import MessageListener
 from canopen.pdo import PdoMap
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
@@ -81,18 +81,29 @@ _STATUS_PART, _POSITION_PART = 1, 2
 _ALL_PARTS = _STATUS_PART | _POSITION_PART
 
 
-class _ReceivedOnly(can.Listener):
-    """Pass only frames from other nodes to canopen (our own come back when recording)."""
+class _Recorder(can.Listener):
+    """A python-can logger fed through a queue by its own thread, so that writing the file
+    (BLF compresses) never delays the TPDOs behind it on the bus reader thread."""
 
-    def __init__(self, listener: can.Listener) -> None:
-        self._listener = listener
+    def __init__(self, path: str) -> None:
+        self._logger = can.Logger(path)
+        self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._write, name="cfstream-can-log",
+                                        daemon=True)
+        self._thread.start()
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.is_rx:
-            self._listener.on_message_received(msg)
+        self._queue.put(msg)
+
+    def _write(self) -> None:
+        while (msg := self._queue.get()) is not None:
+            self._logger.on_message_received(msg)
 
     def stop(self) -> None:
-        self._listener.stop()
+        """Write what is queued, then close the file."""
+        self._queue.put(None)
+        self._thread.join()
+        self._logger.stop()
 
 
 class CanDrive(Drive):
@@ -150,7 +161,7 @@ class CanDrive(Drive):
         if self._network is not None:
             raise DriveError("record_traffic must be called before enable")
         try:
-            self._recorder = can.Logger(path)
+            self._recorder = _Recorder(path)
         except ValueError as exc:
             raise ConfigError("--log-can", f"{exc} (use .asc, .blf or .log)") from None
         except OSError as exc:
@@ -182,8 +193,7 @@ class CanDrive(Drive):
             self._emulator.start()
         network = canopen.Network(s.open_bus(receive_own_messages=self._recorder is not None))
         network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
-        network.listeners = [_ReceivedOnly(MessageListener(network))]
-        if self._recorder is not None:
+        if self._recorder is not None:  # receiving our own frames too: canopen ignores them
             network.listeners.append(self._recorder)
         node = canopen.RemoteNode(s.node_id, s.eds)
         node.sdo.RESPONSE_TIMEOUT = s.sdo_timeout
@@ -310,12 +320,11 @@ class CanDrive(Drive):
         self._tick(Command.ENABLE_OPERATION, units)
 
     def _tick(self, controlword: int, units: int) -> None:
-        rpdo = self._rpdo
-        rpdo.data[:] = RPDO_COMMAND.payload.pack(controlword, units)
+        payload = RPDO_COMMAND.payload.pack(controlword, units)
         self._last_setpoint = units
         with self._feedback:
             self._parts = 0
-        if self._send(rpdo.cob_id, rpdo.data) and self._send(SYNC_COB_ID, b""):
+        if self._send(self._rpdo.cob_id, payload) and self._send(SYNC_COB_ID, b""):
             self._drops_in_a_row = 0
             return
         self.tx_dropped += 1

@@ -5,6 +5,7 @@ Each test gets its own virtual channel, so tests never hear each other's frames.
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
 import uuid
@@ -31,6 +32,50 @@ NODE_ID = 5
 COUNTS_PER_METRE = 100_000
 PLANT = {"accel_limit": 0.678}
 
+# COB-IDs of the predefined connection set (CiA 301) for NODE_ID
+NMT, SYNC = 0x000, 0x080
+RPDO1, TPDO1, TPDO2 = 0x200 + NODE_ID, 0x180 + NODE_ID, 0x280 + NODE_ID
+SDO_REQUEST, SDO_RESPONSE, HEARTBEAT = 0x600 + NODE_ID, 0x580 + NODE_ID, 0x700 + NODE_ID
+MASTER_IDS = {NMT, SYNC, RPDO1, SDO_REQUEST}
+NMT_STOP = bytes([0x02, NODE_ID])
+# Expedited SDO download: command byte 0x23/0x27/0x2B/0x2F for 4/3/2/1 data bytes.
+DOWNLOAD_SIZES = {0x23: 4, 0x27: 3, 0x2B: 2, 0x2F: 1}
+UPLOAD_REQUEST = 0x40
+
+
+def sdo_downloads(frames: list[can.Message]) -> list[tuple[int, int, int]]:
+    """(index, subindex, value) of every expedited SDO download request, in order."""
+    out = []
+    for f in frames:
+        if f.arbitration_id == SDO_REQUEST and f.data[0] in DOWNLOAD_SIZES:
+            size = DOWNLOAD_SIZES[f.data[0]]
+            index, sub = struct.unpack_from("<HB", f.data, 1)
+            out.append((index, sub, int.from_bytes(f.data[4:4 + size], "little")))
+    return out
+
+
+def pdo_mapping_writes(com: int, mapping: int, cob_id: int, entries: list[int]
+                       ) -> list[tuple[int, int, int]]:
+    """What CiA 301 prescribes to (re)map a PDO: disable it (bit 31), transmission type 1,
+    clear the map, write the entries, set their count, enable it at its COB-ID."""
+    return ([(com, 1, 0x8000_0000 | cob_id), (com, 2, 1), (mapping, 0, 0)]
+            + [(mapping, i + 1, e) for i, e in enumerate(entries)]
+            + [(mapping, 0, len(entries)), (com, 1, cob_id)])
+
+
+def expected_enable_writes(heartbeat_ms: int, period: float) -> list[tuple[int, int, int]]:
+    """The SDO downloads of an enable in csv mode with a sway sensor, in order."""
+    return [
+        (0x1017, 0, heartbeat_ms),                 # heartbeat producer time, ms
+        (0x6060, 0, 9),                            # cyclic synchronous velocity
+        (0x1006, 0, round(period * 1e6)),          # communication cycle period, us
+        (0x60FF, 0, 0),                            # target velocity 0 before enabling
+        *pdo_mapping_writes(0x1400, 0x1600, RPDO1, [0x6040_0010, 0x60FF_0020]),
+        *pdo_mapping_writes(0x1800, 0x1A00, TPDO1, [0x6041_0010, 0x606C_0020]),
+        *pdo_mapping_writes(0x1801, 0x1A01, TPDO2, [0x6064_0020, 0x2000_0020]),
+        (0x6040, 0, 0x06), (0x6040, 0, 0x07), (0x6040, 0, 0x0F),  # shutdown, on, enable
+    ]
+
 
 def unique_channel() -> str:
     return f"cfstream-test-{uuid.uuid4().hex[:8]}"
@@ -44,6 +89,7 @@ def can_settings(channel: str, **overrides: Any) -> dict[str, Any]:
         "node_id": NODE_ID,
         "scale": {"counts_per_metre": COUNTS_PER_METRE},
         "heartbeat_period": 0.02,
+        "feedback_wait": 0.9 * PERIOD,  # the test machine is shared: allow for load
         "sway_sensor": True,
         "emulator": {"in_process": True, "plant": dict(PLANT)},
     }

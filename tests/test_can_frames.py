@@ -1,7 +1,8 @@
 """The CAN driver frame by frame, captured by a third node on the virtual bus.
 
-Expected frames are written out from CiA 301/402 (COB-IDs of the predefined connection set,
-expedited SDO download layout, little-endian PDO payloads), not taken from the driver's code.
+Expected frames are written out from CiA 301/402 in can_support (COB-IDs of the predefined
+connection set, expedited SDO download layout, little-endian PDO payloads), not taken from the
+driver's code.
 """
 
 from __future__ import annotations
@@ -12,44 +13,29 @@ import struct
 import pytest
 from can_support import (
     COUNTS_PER_METRE,
+    DOWNLOAD_SIZES,
+    HEARTBEAT,
+    MASTER_IDS,
+    NMT,
+    NMT_STOP,
     NODE_ID,
     PERIOD,
+    RPDO1,
+    SDO_REQUEST,
+    SYNC,
+    TPDO1,
+    TPDO2,
+    UPLOAD_REQUEST,
     can_settings,
+    expected_enable_writes,
     ids,
+    sdo_downloads,
     sniffer,
     unique_channel,
 )
 from numpy.testing import assert_allclose
 
 from drivers.can import CanDrive
-
-NMT, SYNC = 0x000, 0x080
-RPDO1, TPDO1, TPDO2 = 0x200 + NODE_ID, 0x180 + NODE_ID, 0x280 + NODE_ID
-SDO_REQUEST, SDO_RESPONSE, HEARTBEAT = 0x600 + NODE_ID, 0x580 + NODE_ID, 0x700 + NODE_ID
-MASTER_IDS = {NMT, SYNC, RPDO1, SDO_REQUEST}
-NMT_STOP = bytes([0x02, NODE_ID])
-# Expedited download: command byte 0x23/0x27/0x2B/0x2F for 4/3/2/1 data bytes.
-DOWNLOAD_SIZES = {0x23: 4, 0x27: 3, 0x2B: 2, 0x2F: 1}
-UPLOAD_REQUEST = 0x40
-
-
-def sdo_downloads(frames):
-    """(index, subindex, value) of every expedited SDO download request, in order."""
-    out = []
-    for f in frames:
-        if f.arbitration_id == SDO_REQUEST and f.data[0] in DOWNLOAD_SIZES:
-            size = DOWNLOAD_SIZES[f.data[0]]
-            index, sub = struct.unpack_from("<HB", f.data, 1)
-            out.append((index, sub, int.from_bytes(f.data[4:4 + size], "little")))
-    return out
-
-
-def pdo_mapping_writes(com: int, mapping: int, cob_id: int, entries: list[int]):
-    """What CiA 301 prescribes to (re)map a PDO: disable it (bit 31), transmission type 1,
-    clear the map, write the entries, set their count, enable it at its COB-ID."""
-    return ([(com, 1, 0x8000_0000 | cob_id), (com, 2, 1), (mapping, 0, 0)]
-            + [(mapping, i + 1, e) for i, e in enumerate(entries)]
-            + [(mapping, 0, len(entries)), (com, 1, cob_id)])
 
 
 @pytest.fixture
@@ -69,17 +55,7 @@ def test_enable_sequence_in_order(bus):
     frames = capture.until(SDO_REQUEST, bytes([0x2B, 0x40, 0x60, 0, 0x0F, 0, 0, 0]))
     master = [f for f in frames if f.arbitration_id in MASTER_IDS]
     assert master[0].arbitration_id == NMT and bytes(master[0].data) == bytes([0x80, NODE_ID])
-    expected = [
-        (0x1017, 0, 20),                           # heartbeat producer time, ms
-        (0x6060, 0, 9),                            # cyclic synchronous velocity
-        (0x1006, 0, round(PERIOD * 1e6)),          # communication cycle period, us
-        (0x60FF, 0, 0),                            # target velocity 0 before enabling
-        *pdo_mapping_writes(0x1400, 0x1600, RPDO1, [0x6040_0010, 0x60FF_0020]),
-        *pdo_mapping_writes(0x1800, 0x1A00, TPDO1, [0x6041_0010, 0x606C_0020]),
-        *pdo_mapping_writes(0x1801, 0x1A01, TPDO2, [0x6064_0020, 0x2000_0020]),
-        (0x6040, 0, 0x06), (0x6040, 0, 0x07), (0x6040, 0, 0x0F),  # shutdown, on, enable
-    ]
-    assert sdo_downloads(frames) == expected
+    assert sdo_downloads(frames) == expected_enable_writes(heartbeat_ms=20, period=PERIOD)
     # NMT start after the configuration and before the first controlword
     order = [(f.arbitration_id, bytes(f.data[:4])) for f in master]
     start = order.index((NMT, bytes([0x01, NODE_ID])))

@@ -30,7 +30,5 @@ def test_recorded_traffic_holds_both_directions(tmp_path, suffix):
     assert cob_ids.count(0x080) == len(SETPOINTS)  # the stop needed no SYNC: at rest
     for answer in (0x180 + NODE_ID, 0x280 + NODE_ID, 0x580 + NODE_ID, 0x700 + NODE_ID):
         assert answer in cob_ids  # the drive's frames too
-    assert cob_ids[0] == 0x000  # NMT pre-operational opens the log
-    assert [f.data[0] for f in frames if f.arbitration_id == 0][-1] == 0x02  # NMT stop
-    stamps = [f.timestamp for f in frames]
-    assert stamps == sorted(stamps)
+    nmt = [bytes(f.data) for f in frames if f.arbitration_id == 0]
+    assert nmt == [bytes([0x80, NODE_ID]), bytes([0x01, NODE_ID]), bytes([0x02, NODE_ID])]

@@ -1,0 +1,128 @@
+"""The CAN suite over SocketCAN vcan0, the drive emulator in its own process
+(``cfstream emulate``): the full move with its bus capture checked frame by frame, each
+injected fault ending in a controlled stop, and a missing node.
+
+Order matters only for the first test: it compares with the plant run, so it wants the
+emulated trolley at rest (later tests start wherever the trolley stopped).
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+
+import can
+import numpy as np
+import pytest
+from can_support import (
+    COUNTS_PER_METRE,
+    NMT,
+    NODE_ID,
+    RPDO1,
+    SYNC,
+    TPDO1,
+    TPDO2,
+    TROLLEY_JOB,
+    assert_controlled_stop,
+    expected_enable_writes,
+    inject_over_bus,
+    sdo_downloads,
+)
+from vcan_support import CHANNEL, REPO, vcan_config_tree
+
+from drivers.can import CanDrive
+from drivers.emulator import INJECTED_EMCY_CODE, Fault
+from profiles.errors import DriveError
+from streamer.axes import open_drives
+from streamer.config import Config, load_config, parse_config
+from streamer.jobs import load_job
+from streamer.runner import run_job
+
+FAULT_AT_SYNC = 20
+BOOT_UP = bytes([0x00])
+
+
+@pytest.fixture
+def bus(emulator):
+    """A raw socket on vcan0; the emulated node reset (faults cleared) and booted."""
+    with can.Bus(interface="socketcan", channel=CHANNEL) as raw:
+        raw.send(can.Message(arbitration_id=NMT, data=[0x81, NODE_ID], is_extended_id=False))
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            msg = raw.recv(timeout=1.0)
+            if msg is not None and msg.arbitration_id == 0x700 + NODE_ID and bytes(
+                    msg.data) == BOOT_UP:
+                break
+        else:
+            pytest.fail("the emulated node did not boot after NMT reset node")
+        yield raw
+
+
+def config() -> Config:
+    return parse_config(vcan_config_tree(), "tests/vcan config")
+
+
+def test_the_move_over_vcan_matches_the_plant_and_its_capture_frame_by_frame(bus, tmp_path):
+    cfg, log = config(), tmp_path / "capture.log"
+    job = load_job(TROLLEY_JOB, cfg)
+    with open_drives(cfg, traffic_log=str(log)) as drives:
+        result = run_job(job, cfg, drives, speed="fast")
+    plant_cfg = load_config(REPO / "config.yaml")
+    with open_drives(plant_cfg) as drives:
+        plant = run_job(load_job(TROLLEY_JOB, plant_cfg), plant_cfg, drives, speed="fast")
+    assert result.status == "done", result.reason
+    moved = result.axes["trolley"].position - result.axes["trolley"].start
+    assert abs(moved - plant.axes["trolley"].position) <= 1e-3
+    assert abs(result.max_deflection - plant.max_deflection) <= 2e-3
+
+    frames = list(can.LogReader(str(log)))  # candump format, written by python-can
+    assert sdo_downloads(frames) == expected_enable_writes(50, cfg.period)
+    first = next(i for i, f in enumerate(frames) if f.arbitration_id == RPDO1)
+    cyclic = [f for f in frames[first:] if f.arbitration_id in (RPDO1, SYNC, TPDO1, TPDO2)]
+    written = result.record.v_cmd[:result.record.cycles, 0]
+    written = written[~np.isnan(written)]
+    ticks = len(written)
+    # per tick: one RPDO, then one SYNC, then the two TPDOs, before the next RPDO
+    assert len(cyclic) == 4 * ticks
+    for k in range(ticks):
+        rpdo, sync, *answers = cyclic[4 * k:4 * k + 4]
+        assert (rpdo.arbitration_id, sync.arbitration_id) == (RPDO1, SYNC)
+        assert sorted(a.arbitration_id for a in answers) == [TPDO1, TPDO2]
+        assert struct.unpack("<Hi", rpdo.data) == (0x0F, round(written[k] * COUNTS_PER_METRE))
+        assert sync.dlc == 0
+        position = next(a for a in answers if a.arbitration_id == TPDO2)
+        counts = struct.unpack_from("<i", position.data)[0]
+        if k + 1 < result.record.cycles:  # read back in the next cycle
+            assert result.record.position[k + 1, 0] == counts / COUNTS_PER_METRE
+    nmt = [bytes(f.data) for f in frames if f.arbitration_id == NMT]
+    assert nmt[0] == bytes([0x80, NODE_ID]) and nmt[1] == bytes([0x01, NODE_ID])
+
+
+@pytest.mark.parametrize(("fault", "speed", "reason"), [
+    (Fault.EMCY, "fast", f"EMCY 0x{INJECTED_EMCY_CODE:04X}"),
+    (Fault.FAULT_BIT, "fast", "drive fault (statusword 0x"),
+    (Fault.TPDO, "fast", "no feedback for 3 ticks"),
+    (Fault.HEARTBEAT, "realtime", "no heartbeat"),  # heartbeats are real time
+])
+def test_injected_fault_ends_in_a_controlled_stop(bus, fault, speed, reason):
+    cfg = config()
+    inject_over_bus(bus, NODE_ID, fault, FAULT_AT_SYNC)
+    with open_drives(cfg) as drives:
+        result = run_job(load_job(TROLLEY_JOB, cfg), cfg, drives, speed=speed)
+    assert_controlled_stop(result, cfg)
+    assert reason in result.reason
+
+
+def test_no_drive_at_the_node_id_is_a_clear_error_and_nothing_moves(bus):
+    settings = dict(vcan_config_tree()["axes"]["trolley"]["drive"], node_id=NODE_ID + 4,
+                    sdo_timeout=0.2)
+    del settings["kind"]
+    drive = CanDrive.from_settings(settings, period=0.035, key="drive")
+    with pytest.raises(DriveError, match="no drive answers at this node id"), drive:
+        drive.enable()
+    seen = []
+    while (msg := bus.recv(timeout=0.2)) is not None:
+        seen.append(msg)
+    assert {m.arbitration_id for m in seen} & {SYNC, 0x200 + NODE_ID + 4} == set()
+    assert [bytes(m.data) for m in seen if m.arbitration_id == NMT] == [bytes([0x80,
+                                                                            NODE_ID + 4])]
