@@ -22,6 +22,8 @@ from profiles.errors import ModelError
 #: A switch closer than this (relative to the step) to the end of the step is at its end:
 #: it keeps rounding from creating zero-length segments.
 SWITCH_TOLERANCE = 1e-12
+#: Shorter lags than this are numerically an ideal follower: say lag 0.
+MIN_LAG = 1e-6
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,9 @@ class DriveModel:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ModelError(name, f"must be a finite number >= 0, got {value!r}")
+        if 0.0 < self.lag < MIN_LAG:
+            raise ModelError("lag", f"must be 0 (an ideal follower) or at least {MIN_LAG:g} s, "
+                                    f"got {self.lag!r}")
 
     @property
     def decay_rate(self) -> float:
@@ -96,10 +101,12 @@ class DriveLoop:
 
     @property
     def settled(self) -> bool:
-        """No delayed setpoint pending and the loop out of saturation: from now on, holding the
-        setpoint, the acceleration is 0 (ideal follower) or a pure exponential decay."""
+        """Every delayed setpoint equal to the active one and the loop out of saturation: from
+        now on, holding the setpoint, the acceleration is 0 (ideal follower) or a pure
+        exponential decay."""
         error = abs(self._active - self.velocity)
-        return not self._pending and error <= self.model.accel_limit * self.model.lag
+        return (all(v == self._active for _, v in self._pending)
+                and error <= self.model.accel_limit * self.model.lag)
 
     def advance(self, setpoint: float, dt: float) -> list[Segment]:
         """Hold ``setpoint`` for ``dt`` seconds; return the segments applied, in order."""
