@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -23,8 +24,10 @@ from profiles.closed_form import (
     fastest_two_mode,
 )
 from profiles.errors import PlanError
+from profiles.multimode import multi_mode
 from profiles.onoff import OnOffCommand
-from profiles.residual import residual
+from profiles.pulse_train import Factor
+from profiles.residual import insensitivity, residual
 from profiles.validate import nonzero, positive, sorted_modes
 
 POLICIES = ("exact", "budget")
@@ -60,7 +63,13 @@ class MoveRequest:
 
 @dataclass(frozen=True)
 class Plan:
-    """A planned command and the choices behind it."""
+    """A planned command and the choices behind it.
+
+    ``factors`` are the two-impulse factors of pulse-train profiles (their names, odd
+    multiples and delays; ``multiples`` and ``delays`` list the same numbers).
+    ``without_robust`` is, for a plan with ``robust_modes``, the same move planned without
+    them: what robustness costs in duration and buys in insensitivity.
+    """
 
     profile: str
     command: OnOffCommand
@@ -70,15 +79,33 @@ class Plan:
     multiples: tuple[int, ...] = ()
     delays: tuple[float, ...] = ()
     notes: tuple[str, ...] = field(default=())
+    factors: tuple[Factor, ...] = ()
+    robust_modes: tuple[float, ...] = ()
+    without_robust: Plan | None = None
 
-    @property
+    @cached_property
     def residuals(self) -> np.ndarray:
         """V(w) at each design mode (fraction of a step's vibration)."""
         return residual(self.command, np.asarray(self.modes, dtype=float))
 
+    @cached_property
+    def insensitivities(self) -> tuple[float, ...]:
+        """5 % insensitivity at each design mode (band width / mode frequency)."""
+        return tuple(insensitivity(self.command, w) for w in self.modes)
+
     def summary(self) -> dict:
-        """The JSON-ready description (keys fixed by DESIGN.md's plan contract)."""
+        """The JSON-ready description: DESIGN.md's plan contract keys, then the factors and
+        the per-mode 5 % insensitivity (with and without robustness, when asked for)."""
         c = self.command
+        extra: dict = {
+            "factors": [{"name": f.name, "mode": f.mode, "multiple": f.multiple,
+                         "delay": f.delay, "cancels": list(f.cancels)} for f in self.factors],
+            "insensitivity": list(self.insensitivities),
+            "robust_modes": list(self.robust_modes),
+        }
+        if self.without_robust is not None:
+            extra["insensitivity_without_robust"] = list(self.without_robust.insensitivities)
+            extra["duration_without_robust"] = self.without_robust.command.duration
         return {
             "profile": self.profile,
             "switch_times": [float(t) for t in c.switch_times],
@@ -93,15 +120,33 @@ class Plan:
             "multiples": list(self.multiples),
             "residual": [float(v) for v in self.residuals],
             "notes": list(self.notes),
-        }
+        } | extra
+
+
+def _refuse_robust(request: MoveRequest, profile: str) -> None:
+    if request.robust_modes:
+        raise PlanError("--robust", f"the {profile} profile has no robust option; "
+                                    "use --profile multi-mode")
+
+
+def _closed_form_factors(cf: ClosedFormCommand) -> tuple[Factor, ...]:
+    """The seed's multiples as factors: m (t3, mode 2) and n (t5, mode 1); one mode: n."""
+    if len(cf.modes) == 1:
+        owners = (("n", cf.modes[0]),)
+    else:
+        owners = (("m", cf.modes[1]), ("n", cf.modes[0]))
+    return tuple(Factor(name, w, k, d, (w,)) for (name, w), k, d
+                 in zip(owners, cf.multiples, cf.delays, strict=True))
 
 
 def _from_closed_form(profile: str, cf: ClosedFormCommand, policy: str) -> Plan:
-    return Plan(profile, cf.command, cf.fuel, policy, cf.modes, cf.multiples, cf.delays)
+    return Plan(profile, cf.command, cf.fuel, policy, cf.modes, cf.multiples, cf.delays,
+                factors=_closed_form_factors(cf))
 
 
 def plan_closed_form(request: MoveRequest) -> Plan:
     """The paper's closed form: one mode (two pulses) or two modes (four pulses)."""
+    _refuse_robust(request, "closed-form")
     fuel, policy = request.fuel_and_policy()
     modes = sorted_modes(request.modes)
     if len(modes) == 1:
@@ -119,6 +164,7 @@ def plan_closed_form(request: MoveRequest) -> Plan:
 def plan_bang_coast_bang(request: MoveRequest) -> Plan:
     """Eq. (15). Under ``budget`` the fastest is the cap or the largest feasible fuel
     2 sqrt(x_d / alpha), whichever is smaller (the duration falls with U while feasible)."""
+    _refuse_robust(request, "bang-coast-bang")
     fuel, policy = request.fuel_and_policy()
     distance = nonzero("distance", request.distance)
     if policy == "budget":
@@ -128,10 +174,49 @@ def plan_bang_coast_bang(request: MoveRequest) -> Plan:
     return Plan("bang-coast-bang", command, fuel, policy, modes)
 
 
+def _shared_factor_notes(factors: tuple[Factor, ...]) -> tuple[str, ...]:
+    return tuple(
+        f"factor {f.name} (delay {f.delay:.6g} s) also cancels "
+        f"{', '.join(f'{w:.6g}' for w in f.cancels if w != f.mode)} rad/s: one factor, "
+        f"{len(f.cancels)} modes"
+        for f in factors if len(f.cancels) > 1)
+
+
+def _robust_notes(robust: Plan, plain: Plan) -> tuple[str, ...]:
+    changes = ", ".join(
+        f"{w:.6g} rad/s {before:.4g} -> {after:.4g}"
+        for w, before, after in zip(robust.modes, plain.insensitivities,
+                                    robust.insensitivities, strict=True))
+    return (f"robust modes buy 5% insensitivity {changes}; duration "
+            f"{plain.command.duration:.6g} -> {robust.command.duration:.6g} s",)
+
+
+def plan_multi_mode(request: MoveRequest) -> Plan:
+    """Any number of modes, the shortest choice of odd multiples (profiles.multimode); modes
+    in ``robust_modes`` get a second factor. A robust plan carries the plain one as
+    ``without_robust`` for comparison."""
+    fuel, policy = request.fuel_and_policy()
+    mm = multi_mode(request.modes, fuel, request.alpha, request.distance,
+                    robust=request.robust_modes, budget=policy == "budget")
+    result = Plan("multi-mode", mm.command, mm.fuel, policy, mm.modes,
+                  tuple(f.multiple for f in mm.factors), tuple(f.delay for f in mm.factors),
+                  _shared_factor_notes(mm.factors), mm.factors, mm.robust_modes)
+    if not mm.robust_modes:
+        return result
+    try:
+        plain = plan_multi_mode(replace(request, robust_modes=()))
+    except PlanError as exc:
+        return replace(result, notes=(*result.notes, f"without robust modes: {exc}"))
+    return replace(result, notes=(*result.notes, *_robust_notes(result, plain)),
+                   without_robust=plain)
+
+
 #: name -> (builder, one-line description). Later profiles register here.
 PROFILES: dict[str, tuple[Callable[[MoveRequest], Plan], str]] = {
     "closed-form": (plan_closed_form, "the paper's closed form, one or two modes (Eqs. 3-14)"),
     "bang-coast-bang": (plan_bang_coast_bang, "baseline: accelerate, coast, decelerate (Eq. 15)"),
+    "multi-mode": (plan_multi_mode, "any number of modes, shortest odd multiples, shared "
+                                    "factors, optional robust modes (--robust)"),
 }
 
 

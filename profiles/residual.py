@@ -12,6 +12,8 @@ V <= 0.05. Taken over the whole command (acceleration and deceleration).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.optimize import brentq
 
@@ -20,41 +22,92 @@ from profiles.onoff import OnOffCommand
 #: The paper's tolerable vibration level for insensitivity (fraction of a step's).
 TOLERANCE = 0.05
 
+#: Frequencies evaluated per vectorized chunk while scanning for an insensitivity band edge.
+_SCAN_CHUNK = 512
+
 
 def residual(command: OnOffCommand, w: np.ndarray | float) -> np.ndarray:
-    """V(w) for one frequency or an array of frequencies (rad/s), vectorized."""
+    """V(w) for one frequency or an array of frequencies (rad/s), vectorized.
+
+    >>> c = OnOffCommand((0.0, 1.0), (1, 0), 1.0)  # a unit pulse: steps +1 at 0, -1 at 1
+    >>> float(residual(c, 2.0 * np.pi)) < 1e-12, round(float(residual(c, np.pi)), 12)
+    (True, 2.0)
+    """
     amplitudes, times = command.steps()
     w = np.asarray(w, dtype=float)
     phase = np.multiply.outer(w, times)
     return np.hypot(np.cos(phase) @ amplitudes, np.sin(phase) @ amplitudes)
 
 
+def residual_on_grid(command: OnOffCommand, w_first: float, w_step: float,
+                     count: int) -> np.ndarray:
+    """V(w) at the ``count`` evenly spaced frequencies w_first + k w_step.
+
+    The same values as :func:`residual`, with about 2 sqrt(count) complex exponentials per
+    step instead of count: writing k = b B + j, exp(j w_k t) = exp(j (w_first + j dw) t) *
+    exp(j b B dw t), so the sums over the steps for every k form one (count/B x n) @ (n x B)
+    matrix product. Each term is one product of two directly computed exponentials, so the
+    rounding is that of the direct evaluation (no recurrence accumulates error).
+    """
+    amplitudes, times = command.steps()
+    block = max(1, math.isqrt(count))
+    blocks = -(-count // block)
+    inner = np.exp(1j * np.multiply.outer(w_first + w_step * np.arange(block), times))
+    outer = np.exp(1j * np.multiply.outer(w_step * block * np.arange(blocks), times))
+    sums = outer @ (inner * amplitudes).T
+    return np.abs(sums.ravel()[:count])
+
+
 def sensitivity_curve(
     command: OnOffCommand, w0: float, ratio_span: tuple[float, float] = (0.5, 1.5),
     points: int = 1000,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(w / w0, V(w)) over ``points`` normalized frequencies in ``ratio_span``."""
+    """(w / w0, V(w)) over ``points`` evenly spaced normalized frequencies in ``ratio_span``.
+
+    >>> from profiles.closed_form import closed_form_single_mode
+    >>> c = closed_form_single_mode(1.0, 1.0, 1.0, 5.0).command
+    >>> ratios, v = sensitivity_curve(c, 1.0, points=5)
+    >>> ratios.tolist(), bool(v[2] < 1e-12)
+    ([0.5, 0.75, 1.0, 1.25, 1.5], True)
+    """
     ratios = np.linspace(ratio_span[0], ratio_span[1], points)
-    return ratios, residual(command, ratios * w0)
+    step = (ratio_span[1] - ratio_span[0]) / (points - 1) if points > 1 else 0.0
+    return ratios, residual_on_grid(command, ratio_span[0] * w0, step * w0, points)
+
+
+def _band_edge(command: OnOffCommand, w0: float, step: float, limit: float,
+               level: float) -> float:
+    """The first frequency from ``w0`` toward ``limit`` (in steps of signed ``step``) where V
+    rises above ``level``, refined by Brent's method; ``limit`` if V never does."""
+    v = lambda w: float(residual(command, w)) - level  # noqa: E731 - a local scalar function
+    start = w0
+    while (limit - start) * step > 0.0:
+        count = min(_SCAN_CHUNK, math.ceil((limit - start) / step))
+        above = np.flatnonzero(residual_on_grid(command, start + step, step, count) > level)
+        if above.size:
+            outer = start + step * (above[0] + 1)
+            inner = outer - step
+            return brentq(v, min(inner, outer), max(inner, outer), xtol=1e-12 * w0)
+        start += step * count
+    return limit
 
 
 def insensitivity(command: OnOffCommand, w0: float, level: float = TOLERANCE) -> float:
     """Width of the contiguous frequency band around ``w0`` where V <= ``level``, divided by
-    ``w0`` (0 when V(w0) > level). Band edges are found by bracketing and Brent's method.
+    ``w0`` (0 when V(w0) > level): the paper's "5 % insensitivity" (Fig. 10).
+
+    The band is scanned outward on a grid, vectorized, and each edge refined by Brent's
+    method. The grid step is well below the scale on which V varies (1 / duration in w). The
+    band is searched between 0 and 11 w0.
+
+    >>> from profiles.closed_form import closed_form_single_mode
+    >>> c = closed_form_single_mode(1.0, 1.0, 1.0, 5.0).command
+    >>> 0.0 < insensitivity(c, 1.0) < 0.5
+    True
     """
-    v = lambda w: float(residual(command, w)) - level  # noqa: E731 - a local scalar function
-    if v(w0) > 0.0:
+    if float(residual(command, w0)) > level:
         return 0.0
-    # The residual varies on the scale of 1/duration in w; step by a fraction of that.
     step = min(0.01 * w0, 0.25 / max(command.duration, 1e-9))
-    edges = []
-    for direction in (-1.0, 1.0):
-        inner = w0
-        outer = w0 + direction * step
-        while v(outer) <= 0.0:
-            inner, outer = outer, outer + direction * step
-            if outer <= 0.0 or abs(outer - w0) > 10.0 * w0:
-                outer = None
-                break
-        edges.append(inner if outer is None else brentq(v, inner, outer, xtol=1e-12 * w0))
-    return (edges[1] - edges[0]) / w0
+    low = _band_edge(command, w0, -step, 0.0, level)
+    high = _band_edge(command, w0, step, 11.0 * w0, level)
+    return (high - low) / w0

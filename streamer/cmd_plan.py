@@ -159,8 +159,31 @@ def _apply(move: Move, args: argparse.Namespace) -> Move:
     return dataclasses.replace(move, **changes)
 
 
+def _factor_rows(p: Plan) -> list[str]:
+    """One row per two-impulse factor: its name (m, n or k_j), mode, odd multiple, delay."""
+    rows = ["", "factor  mode (rad/s)  multiple   delay (s)  cancels (rad/s)"]
+    rows += [f"{f.name:<6}  {f.mode:12.6g}  {f.multiple:8d}  {f.delay:10.6f}  "
+             f"{', '.join(f'{w:.6g}' for w in f.cancels)}" for f in p.factors]
+    return rows
+
+
+def _mode_rows(p: Plan) -> list[str]:
+    """One row per design mode: residual V(w) and 5 % insensitivity (robust: before/after)."""
+    robust = p.without_robust is not None
+    head = "mode (rad/s)      V(w)  5% insens." + ("  without robust" if robust else "")
+    rows = ["", head]
+    plain = p.without_robust.insensitivities if robust else (None,) * len(p.modes)
+    for w, v, width, before in zip(p.modes, p.residuals, p.insensitivities, plain,
+                                   strict=True):
+        mark = "  (robust)" if w in p.robust_modes else ""
+        row = f"{w:12.6g}  {v:8.1e}  {width:10.4f}"
+        rows.append(row + (f"  {before:14.4f}" if robust else "") + mark)
+    return rows
+
+
 def format_plan(p: Plan) -> str:
-    """A readable table of the plan."""
+    """A readable table of the plan: the command's figures, its factors (odd multiples),
+    residual and insensitivity per design mode, and the switch times."""
     c = p.command
     lines = [
         f"profile        {p.profile}",
@@ -171,12 +194,12 @@ def format_plan(p: Plan) -> str:
         f"duration       {c.duration:.6g} s",
         f"peak velocity  {c.peak_velocity:.6g}",
     ]
-    if p.multiples:
-        lines.append(f"odd multiples  {', '.join(str(k) for k in p.multiples)}"
-                     f"  (delays {', '.join(f'{d:.6g}' for d in p.delays)} s)")
+    if p.without_robust is not None:
+        lines.append(f"  without robust modes: duration {p.without_robust.command.duration:.6g} s")
+    if p.factors:
+        lines += _factor_rows(p)
     if p.modes:
-        lines.append("residual       " + ", ".join(
-            f"V({w:.4g}) = {v:.2e}" for w, v in zip(p.modes, p.residuals, strict=True)))
+        lines += _mode_rows(p)
     lines += ["", "   i   t_i (s)      level"]
     lines += [f"{i + 1:4d}   {t:10.6f}   {lv:+d}"
               for i, (t, lv) in enumerate(zip(c.switch_times, c.levels, strict=True))]
