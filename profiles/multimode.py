@@ -42,7 +42,6 @@ import itertools
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from fractions import Fraction
 
 from profiles.branches import (
     Branch,
@@ -205,16 +204,34 @@ def _with_delay(differences: list[float], d: float) -> list[float]:
     return sorted({x for s in signed for x in (s, s + d, s - d) if x > 0.0})
 
 
+def _near_odd_fraction(ratio: float, horizon: int) -> bool:
+    """Whether q * ratio is within rounding of an odd p for some odd q <= ``horizon``: then
+    the factor (q) T/2 of the faster mode equals (p) T/2 of the slower, and the two can share.
+
+    The tolerance (1e-12 plus rounding) is wider than cancelled_modes' (|q ratio - p| <= 3e-13)
+    and far below 1 / (2 q), so by Legendre's theorem p / q is a convergent of the continued
+    fraction of ``ratio``; those are walked with exact integers."""
+    num, den = ratio.as_integer_ratio()
+    p_prev, q_prev, p, q = 0, 1, 1, 0
+    while den:
+        whole, (num, den) = num // den, (den, num % den)
+        p_prev, q_prev, p, q = p, q, whole * p + p_prev, whole * q + q_prev
+        if q > horizon:
+            return False
+        if abs(q * ratio - p) <= 1e-12 + 1e-14 * q * ratio:
+            return p % 2 == 1 and q % 2 == 1
+    return False
+
+
 def _sharing_groups(modes: tuple[float, ...]) -> list[int]:
     """A group label per mode: modes that could share a factor with an odd multiple up to
-    SHARE_HORIZON (their ratio is close to odd/odd) are in one group."""
+    SHARE_HORIZON are in one group."""
     group = list(range(len(modes)))
     for i, j in itertools.combinations(range(len(modes)), 2):
-        for ratio in (modes[j] / modes[i], modes[i] / modes[j]):  # either mode as the owner
-            near = Fraction(ratio).limit_denominator(SHARE_HORIZON)
-            if near.numerator % 2 and near.denominator % 2 and abs(ratio - near) <= 1e-9 * ratio:
-                old, new = group[j], group[i]
-                group = [new if g == old else g for g in group]
+        if (_near_odd_fraction(modes[j] / modes[i], SHARE_HORIZON)
+                or _near_odd_fraction(modes[i] / modes[j], SHARE_HORIZON)):
+            old, new = group[j], group[i]
+            group = [new if g == old else g for g in group]
     return group
 
 

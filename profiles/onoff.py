@@ -8,7 +8,9 @@ exactly from segment start values; nothing is integrated numerically.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import itertools
+import math
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -43,23 +45,30 @@ class OnOffCommand:
     switch_times: tuple[float, ...]
     levels: tuple[int, ...]
     alpha: float
-    _segments: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.switch_times, dtype=float)
-        if len(self.switch_times) != len(self.levels) or len(t) < 2:
+        # Plain Python: a command has tens of switches, and numpy's per-call overhead would
+        # dominate the planner's hot path. The numpy segment table is built on first use.
+        t = self.switch_times
+        if len(t) != len(self.levels) or len(t) < 2:
             raise PlanError("command", "needs matching switch times and levels (at least 2)")
-        if t[0] != 0.0 or np.any(np.diff(t) <= 0.0) or not np.all(np.isfinite(t)):
+        if (t[0] != 0.0 or not all(map(math.isfinite, t))
+                or any(b <= a for a, b in itertools.pairwise(t))):
             raise PlanError("command", "switch times must be finite, strictly ascending from 0")
         if any(level not in (-1, 0, 1) for level in self.levels) or self.levels[-1] != 0:
             raise PlanError("command", "levels must be -1, 0 or +1 and end at 0")
-        if not (np.isfinite(self.alpha) and self.alpha > 0):
+        if not (math.isfinite(self.alpha) and self.alpha > 0):
             raise PlanError("alpha", "must be a positive finite number")
+
+    @cached_property
+    def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per segment: start time, acceleration, and velocity and position at its start."""
+        t = np.asarray(self.switch_times, dtype=float)
         a = self.alpha * np.asarray(self.levels, dtype=float)
         dt = np.diff(t)
         v0 = np.concatenate(([0.0], np.cumsum(a[:-1] * dt)))
         x0 = np.concatenate(([0.0], np.cumsum(v0[:-1] * dt + 0.5 * a[:-1] * dt * dt)))
-        object.__setattr__(self, "_segments", (t, a, v0, x0))
+        return t, a, v0, x0
 
     # -- construction -------------------------------------------------------------------------
 
@@ -72,23 +81,21 @@ class OnOffCommand:
         Pulses may touch (one ends where the next starts: the switches merge) but must not
         overlap: an on-off actuator has one level at a time.
         """
-        starts = np.asarray(starts, dtype=float)
-        order = np.argsort(starts, kind="stable")
-        starts, widths, signs = starts[order], np.asarray(widths)[order], np.asarray(signs)[order]
-        ends = starts + widths
-        scale = max(float(ends.max()), 1.0)
-        tol = MERGE_TOLERANCE * scale
-        if np.any(starts[1:] < ends[:-1] - tol):
+        pulses = sorted(zip(map(float, starts), map(float, widths), map(int, signs),
+                            strict=True), key=lambda pulse: pulse[0])
+        ends = [start + width for start, width, _ in pulses]
+        tol = MERGE_TOLERANCE * max(max(ends), 1.0)
+        if any(pulses[i + 1][0] < ends[i] - tol for i in range(len(pulses) - 1)):
             raise PlanError("command", "pulses overlap")
         times: list[float] = [0.0]
         levels: list[int] = [0]
-        for start, end, sign in zip(starts, ends, signs, strict=True):
+        for (start, _, sign), end in zip(pulses, ends, strict=True):
             if start - times[-1] <= tol:  # touches the previous switch: merge
-                levels[-1] = int(sign)
+                levels[-1] = sign
             else:
-                times.append(float(start))
-                levels.append(int(sign))
-            times.append(float(end))
+                times.append(start)
+                levels.append(sign)
+            times.append(end)
             levels.append(0)
         # Collapse consecutive equal levels (a +1 pulse touching a +1 pulse is one pulse).
         merged_t, merged_l = [times[0]], [levels[0]]
@@ -114,8 +121,8 @@ class OnOffCommand:
     @property
     def fuel(self) -> float:
         """Total on-time (s): the time spent at a non-zero level."""
-        t = self._segments[0]
-        return float(np.sum(np.diff(t)[np.asarray(self.levels[:-1]) != 0]))
+        t, levels = self.switch_times, self.levels
+        return math.fsum(t[i + 1] - t[i] for i in range(len(t) - 1) if levels[i] != 0)
 
     @cached_property
     def peak_velocity(self) -> float:
