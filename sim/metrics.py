@@ -29,6 +29,7 @@ from sim.simulate import (
     PiecewiseInput,
     command_input,
     final_free_phasors,
+    model_rows,
     setpoint_input,
     simulate,
     stack_models,
@@ -39,6 +40,8 @@ SETTLE_DISTANCE = 1e-4  # m
 #: Grid points per period of the fastest mode for max_deflection: the sampled maximum of a
 #: sinusoid is within (pi / 200)^2 / 2 = 1.2e-4 (relative) of the true one.
 POINTS_PER_PERIOD = 200
+#: Batch rows x samples x segments evaluated at once by max_deflection (memory bound).
+CHUNK_SAMPLES = 4_000_000
 
 
 def _modes(model: ModalModel | Sequence[ModalModel] | ModeArrays) -> ModeArrays:
@@ -59,13 +62,20 @@ def move_duration(inputs: PiecewiseInput) -> np.ndarray:
 def max_deflection(model: ModalModel | Sequence[ModalModel] | ModeArrays,
                    inputs: PiecewiseInput) -> np.ndarray:
     """Largest |deflection| (m) during the move, t in [0, move_duration], sampled at
-    POINTS_PER_PERIOD points per period of the fastest mode."""
+    POINTS_PER_PERIOD points per period of the fastest mode (in chunks of batch rows, to
+    bound memory)."""
     modes = _modes(model)
     duration = move_duration(inputs)
     step = 2.0 * math.pi / float(modes.frequencies.max()) / POINTS_PER_PERIOD
     t = np.arange(0.0, float(duration.max()) + step, step)
-    deflection = simulate(modes, inputs, t).deflection
-    return np.max(np.where(t[None, :] <= duration[:, None], np.abs(deflection), 0.0), axis=1)
+    chunk = max(1, CHUNK_SAMPLES // (len(t) * inputs.starts.shape[1]))
+    peaks = []
+    for first in range(0, len(duration), chunk):
+        rows = slice(first, first + chunk)
+        deflection = simulate(model_rows(modes, rows), inputs.rows(rows), t).deflection
+        inside = t[None, :] <= duration[rows, None]
+        peaks.append(np.max(np.where(inside, np.abs(deflection), 0.0), axis=1))
+    return np.concatenate(peaks)
 
 
 def residual_vibration(model: ModalModel | Sequence[ModalModel] | ModeArrays,

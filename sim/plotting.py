@@ -45,3 +45,24 @@ def plot_response(path: str, t: np.ndarray, rows: dict[str, np.ndarray], title: 
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_lines(path: str, x: np.ndarray, series: dict[str, np.ndarray], xlabel: str,
+               ylabel: str, title: str, *, hline: float | None = None,
+               style: str = "-") -> None:
+    """One panel of labelled curves against ``x`` (NaN leaves a gap: an infeasible point);
+    ``hline`` draws a dashed reference level."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for label, y in series.items():
+        ax.plot(x, y, style, lw=1.4, ms=4, label=label)
+    if hline is not None:
+        ax.axhline(hline, ls="--", color="0.4", lw=0.9)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -48,6 +48,11 @@ class PiecewiseInput:
     def decay_rate(self) -> float:
         return 1.0 / self.lag if self.lag > 0.0 else 0.0
 
+    def rows(self, index: slice) -> PiecewiseInput:
+        """The batch rows ``index`` (to process a large batch in chunks)."""
+        return PiecewiseInput(self.starts[index], self.accel[index], self.decay_accel[index],
+                              self.position[index], self.velocity[index], self.lag)
+
 
 @dataclass(frozen=True)
 class ModeArrays:
@@ -70,6 +75,14 @@ def stack_models(models: ModalModel | Sequence[ModalModel]) -> ModeArrays:
                       np.array([m.poles for m in models], dtype=complex), zetas.pop(),
                       np.array([m.deflection_gains for m in models], dtype=float),
                       np.array([m.observed_gains for m in models], dtype=float))
+
+
+def model_rows(modes: ModeArrays, index: slice) -> ModeArrays:
+    """The models of batch rows ``index`` (all of them when the batch shares one model)."""
+    if modes.frequencies.shape[0] == 1:
+        return modes
+    return ModeArrays(modes.frequencies[index], modes.poles[index], modes.damping_ratio,
+                      modes.deflection_gains[index], modes.observed_gains[index])
 
 
 @dataclass(frozen=True)

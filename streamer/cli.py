@@ -19,6 +19,7 @@ EXIT_OK, EXIT_INVALID, EXIT_TRIPPED = 0, 2, 3
 COMMANDS: dict[str, str] = {
     "plan": "streamer.cmd_plan",
     "simulate": "streamer.cmd_simulate",
+    "report": "streamer.cmd_report",
     "run": "streamer.cmd_run",
     "emulate": "streamer.cmd_emulate",
     "daemon": "streamer.cmd_daemon",

@@ -1,0 +1,35 @@
+"""Reproduce the paper's evaluation in simulation: PNG figures (Figs. 5-19, 22-24) and summary.md.
+
+Needs matplotlib (the ``[plot]`` extra). Progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from profiles.errors import InputError
+from sim.report import FULL_POINTS, write_report
+from streamer.sampler import SAMPLER_RULE, setpoints
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR", help="directory for the report")
+    parser.add_argument("--points", type=int, default=FULL_POINTS, metavar="N",
+                        help=f"points per sweep (default {FULL_POINTS}; fewer is faster)")
+
+
+def execute(args: argparse.Namespace) -> int:
+    if args.points < 7:
+        raise InputError("--points", f"must be at least 7, got {args.points}")
+    start = time.monotonic()
+
+    def progress(message: str) -> None:
+        print(f"report {time.monotonic() - start:6.1f} s  {message}", file=sys.stderr,
+              flush=True)
+
+    entries = write_report(args.out, setpoints, SAMPLER_RULE, points=args.points,
+                           progress=progress)
+    progress(f"done: {len(entries)} figures' numbers in {args.out}/summary.md")
+    return 0
