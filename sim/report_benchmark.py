@@ -106,7 +106,8 @@ def fig5_switch_times(ctx: Context) -> Entry:
     rows = np.array(rows)
     names = ("t2", "t3", "t4", "t5", "t6", "t7", "t8", "t9")
     plot_lines(_png(ctx, "fig05_switch_times"), fuels, dict(zip(names, rows.T, strict=True)),
-               "fuel U (s)", "switch time (s)", "Fig. 5: CF switch times vs fuel (x_d = 20)")
+               "fuel U (s)", "switch time (s)", "Fig. 5: CF switch times vs fuel (x_d = 20)",
+               ylim=(0.0, 2.5 * float(rows[:, 6].max())))  # t9 -> inf as U -> 0
     jump = 4 * 2 * math.pi / w2  # t2 = t3 at m = 0: U/8 = T2/2
     return Entry("5", "switch times vs fuel",
                  "t2, t4 grow linearly; t3 jumps to 1.5 T2 when t2 reaches t3; t8 and t9 "
