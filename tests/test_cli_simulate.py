@@ -1,0 +1,93 @@
+"""The simulate command: JSON contract, the job file through the config, exit 2 on bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from streamer.cli import main
+from streamer.config import load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+# The paper's crane modes to full precision (sim.crane.crane_modes), so the plant matches.
+CRANE = ("--modes", "1.4515276115850166", "2.606511621512725", "--accel", "0.678",
+         "--distance", "4", "--velocity-limit", "0.339")
+BENCHMARK = ("--plant", "three-mass", "--modes", str(math.sqrt(2)), str(4.4 * math.sqrt(2)),
+             "--accel", "0.5", "--distance", "20", "--fuel", "5")
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_crane_json_has_the_contract_keys_and_sampling(capsys):
+    code, out, _ = run(capsys, "simulate", *CRANE, "--json")
+    assert code == 0
+    data = json.loads(out)
+    for key in ("duration", "max_deflection", "residual_vibration", "final_position_error"):
+        assert isinstance(data[key], float)
+    assert data["sampling"]["period"] == 0.035  # the paper's period by default
+    assert 0.04 < data["max_deflection"] < 0.07  # about 5.5 cm of hook offset
+    assert data["residual_vibration_continuous"] < 1e-12 < data["residual_vibration"] < 1e-4
+    assert abs(data["final_position_error"]) < 1e-5
+
+
+def test_job_file_through_the_config(capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)  # the job's default config is ./config.yaml
+    code, out, _ = run(capsys, "simulate", "examples/jobs/trolley-4m-bcb.yaml", "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert data["profile"] == "bang-coast-bang"
+    assert data["residual_vibration"] > 0.2  # the baseline leaves ~27 cm of swing
+    drive = load_config(ROOT / "config.yaml").axes["trolley"].drive
+    assert data["sampling"]["accel_limit"] == drive["accel_limit"]
+
+
+def test_continuous_three_mass_closed_form_leaves_no_residual(capsys):
+    code, out, _ = run(capsys, "simulate", *BENCHMARK, "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert data["sampling"] is None
+    assert data["residual_vibration"] < 1e-12
+    assert data["duration"] == pytest.approx(20.3611, abs=1e-4)
+
+
+def test_payload_change_shows_up_in_the_residual(capsys):
+    code, out, _ = run(capsys, "simulate", *CRANE, "--payload-mass", "10", "--continuous",
+                       "--json")
+    assert code == 0
+    assert 0.005 < json.loads(out)["residual_vibration"] < 0.02
+
+
+def test_plot_writes_a_png(capsys, tmp_path):
+    pytest.importorskip("matplotlib")
+    path = tmp_path / "move.png"
+    code, _, _ = run(capsys, "simulate", *CRANE, "--plot", str(path))
+    assert code == 0
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    ("argv", "names"),
+    [
+        ((*CRANE, "--period", "0"), "--period"),
+        ((*CRANE, "--payload-mass", "-3"), "--payload-mass"),
+        ((*BENCHMARK[:-2], "--fuel", "50"), "fuel"),
+        ((*BENCHMARK, "--plant-modes", "1", "1.5"), "r"),
+        (("--plant", "three-mass", "--modes", "1.4", "--accel", "0.5", "--distance", "2",
+          "--fuel", "1"), "--modes"),
+        (("--accel", "0.5", "--fuel", "1", "--modes", "1", "2"), "--distance"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line_naming_the_parameter(capsys, argv, names):
+    code, out, err = run(capsys, "simulate", *argv)
+    assert code == 2
+    assert out == ""
+    assert len(err.strip().splitlines()) == 1
+    assert names in err
+    assert "Traceback" not in err
