@@ -9,6 +9,7 @@ the delays, the acceleration phase ends at ``t8 = c + w U``, and
     duration(U) = t9 + t8 = 2 x_d / (alpha U) + c + w U
     feasible    <=> t9 >= t8 <=> w U^2 + c U - 2 x_d / alpha <= 0
     U_feasible  = (-c + sqrt(c^2 + 8 w x_d / alpha)) / (2 w)
+                = (4 x_d / alpha) / (c + sqrt(c^2 + 8 w x_d / alpha))
 
 Delays are chosen per fuel U (the odd multiples), so ``c`` is piecewise constant in U: a
 *branch* is a fuel interval [low, high) with one choice of multiples. Within a branch
@@ -52,9 +53,14 @@ def duration(branch: Branch, fuel: float, alpha: float, distance: float) -> floa
 
 
 def feasible_fuel_limit(branch: Branch, alpha: float, distance: float) -> float:
-    """Largest U on this branch's structure with t9 >= t8 (closed form; see module doc)."""
+    """Largest U on this branch's structure with t9 >= t8 (closed form; see module doc).
+
+    Written as (4 x_d / alpha) / (c + sqrt(c^2 + 8 w x_d / alpha)), the same root without the
+    cancellation of -c + sqrt(...) when the delays are long: that one loses digits enough to
+    leave t9 and t8 apart by more than the switch-merge tolerance.
+    """
     c, w = branch.c, branch.width
-    return (-c + math.sqrt(c * c + 8.0 * w * distance / alpha)) / (2.0 * w)
+    return 4.0 * distance / alpha / (c + math.sqrt(c * c + 8.0 * w * distance / alpha))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,137 @@
+"""The seed's two-mode closed form (Eqs. 3-14), its fuel branches, policies and limits."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+from profiles_support import fuel_below_bcb_limit, stated_limit, switch_rounding
+
+from profiles.closed_form import closed_form_two_mode, fastest_two_mode
+from profiles.errors import PlanError
+from profiles.residual import residual
+
+W1 = math.sqrt(2.0)
+W2 = 4.4 * W1
+T2 = 2.0 * math.pi / W2
+
+
+def eq8_eq14(w1: float, w2: float, fuel: float, alpha: float, distance: float):
+    """Switch times and levels written out from Eqs. (3)-(8), (13), (14), m and n by search."""
+    big_t1, big_t2 = 2.0 * math.pi / w1, 2.0 * math.pi / w2
+    tau = fuel / 8.0
+    m = next(m for m in range(10_000) if (2 * m + 1) * big_t2 / 2.0 > tau)  # Eq. (6): t2 < t3
+    t3 = (2 * m + 1) * big_t2 / 2.0  # Eq. (3)
+    n = next(n for n in range(10_000) if (2 * n + 1) * big_t1 / 2.0 > t3 + tau)  # t4 < t5
+    t5 = (2 * n + 1) * big_t1 / 2.0  # Eq. (4)
+    t7 = t5 + t3  # Eq. (5)
+    accelerating = [0.0, tau, t3, t3 + tau, t5, t5 + tau, t7, t7 + tau]  # Eq. (8)
+    t9 = 2.0 * abs(distance) / (alpha * fuel)  # Eq. (13)
+    times = accelerating + [t9 + t for t in accelerating]  # Eq. (14)
+    sign = 1 if distance > 0 else -1
+    levels = [sign, 0] * 4 + [-sign, 0] * 4
+    return (m, n), times, levels
+
+
+@st.composite
+def two_mode_moves(draw):
+    w1 = draw(st.floats(0.1, 20.0))
+    ratio = draw(st.floats(1.05, 10.0))
+    alpha = draw(st.floats(0.1, 5.0))
+    distance = draw(st.floats(0.5, 100.0)) * draw(st.sampled_from([1.0, -1.0]))
+    return w1, w1 * ratio, fuel_below_bcb_limit(draw, distance, alpha), alpha, distance
+
+
+@settings(max_examples=150, deadline=None)
+@given(two_mode_moves())
+def test_exact_command_is_eq8_eq14_cancels_both_modes_and_moves_x_d(move):
+    w1, w2, fuel, alpha, distance = move
+    try:
+        cf = closed_form_two_mode(w1, w2, fuel, alpha, distance)
+    except PlanError:
+        _, times, _ = eq8_eq14(w1, w2, fuel, alpha, distance)
+        assert times[8] < times[7]  # refused only when t9 < t8
+        return
+    c = cf.command
+    multiples, times, levels = eq8_eq14(w1, w2, fuel, alpha, distance)
+    assert cf.multiples == multiples
+    assert c.levels == tuple(levels)
+    assert_allclose(c.switch_times, times, rtol=1e-12, atol=1e-12)
+    assert np.all(np.diff(c.switch_times) > 0)  # no overlapping or touching pulses
+    assert np.max(residual(c, [w1, w2])) < 1e-9
+    assert abs(c.final_velocity) <= 1e-9 * c.peak_velocity
+    assert c.distance == pytest.approx(distance, rel=1e-9)
+    assert c.fuel == pytest.approx(fuel, rel=1e-12, abs=switch_rounding(c))
+    assert c.peak_velocity == pytest.approx(alpha * fuel / 2.0, rel=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(two_mode_moves())
+def test_budget_is_never_slower_than_any_exact_fuel_up_to_the_cap(move):
+    w1, w2, cap, alpha, distance = move
+    best = fastest_two_mode(w1, w2, cap, alpha, distance)
+    c = best.command
+    assert best.fuel <= cap
+    assert c.fuel == pytest.approx(best.fuel, rel=1e-12, abs=switch_rounding(c))
+    assert np.max(residual(c, [w1, w2])) < 1e-9
+    assert c.distance == pytest.approx(distance, rel=1e-9)
+    for fuel in np.linspace(cap / 40.0, cap, 25):
+        try:
+            exact = closed_form_two_mode(w1, w2, fuel, alpha, distance)
+        except PlanError:
+            continue
+        assert c.duration <= exact.command.duration * (1 + 1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(w1=st.floats(0.1, 20.0), ratio=st.floats(1.05, 10.0), alpha=st.floats(0.1, 5.0),
+       distance=st.floats(0.5, 100.0), excess=st.floats(1.0, 1.5))
+def test_too_much_fuel_is_refused_with_a_limit_that_works(w1, ratio, alpha, distance, excess):
+    fuel = excess * 2.0 * math.sqrt(distance / alpha)  # at or beyond the BCB limit: refused
+    with pytest.raises(PlanError) as refused:
+        closed_form_two_mode(w1, w1 * ratio, fuel, alpha, distance)
+    assert refused.value.key == "fuel"
+    limit, just_under = stated_limit(refused.value)
+    works = limit * (1 - 1e-6) if just_under else limit
+    closed_form_two_mode(w1, w1 * ratio, works, alpha, distance)
+    for above in (1.0001, 1.01):  # a slightly larger fuel is refused
+        with pytest.raises(PlanError):
+            closed_form_two_mode(w1, w1 * ratio, limit * above, alpha, distance)
+
+
+def test_fig5_t3_jumps_to_one_and_a_half_t2_when_u_over_8_reaches_t2_over_2():
+    for fuel in np.linspace(0.1, 4.0 * T2 * (1 - 1e-9), 30):  # U/8 < T2/2
+        cf = closed_form_two_mode(W1, W2, fuel, 0.5, 20.0)
+        assert cf.multiples[0] == 0
+        assert cf.command.switch_times[2] == pytest.approx(T2 / 2.0, rel=1e-12)
+    for fuel in (4.0 * T2, 4.0 * T2 * (1 + 1e-9), 5.0):  # U/8 = T2/2 and beyond
+        cf = closed_form_two_mode(W1, W2, fuel, 0.5, 20.0)
+        assert cf.multiples[0] == 1
+        assert cf.command.switch_times[2] == pytest.approx(1.5 * T2, rel=1e-12)
+
+
+def test_fig5_the_jump_lengthens_the_move():
+    just_below = closed_form_two_mode(W1, W2, 4.0 * T2 * (1 - 1e-9), 0.5, 20.0)
+    at_jump = closed_form_two_mode(W1, W2, 4.0 * T2, 0.5, 20.0)
+    assert at_jump.command.duration > just_below.command.duration + 0.9 * T2
+
+
+def test_issue_case_more_fuel_is_slower_and_budget_keeps_the_faster():
+    durations = [closed_form_two_mode(W1, W2, u, 0.5, 20.0).command.duration for u in (5, 6)]
+    assert_allclose(durations, [20.36, 22.26], atol=0.005)
+    budget = fastest_two_mode(W1, W2, 6.0, 0.5, 20.0)
+    assert budget.command.duration <= durations[0]
+    assert budget.fuel <= 6.0
+
+
+def test_modes_are_sorted_and_bad_modes_refused():
+    a = closed_form_two_mode(W2, W1, 5.0, 0.5, 20.0)
+    b = closed_form_two_mode(W1, W2, 5.0, 0.5, 20.0)
+    assert a.command == b.command and a.modes == (W1, W2)
+    for w1, w2 in ((1.0, 1.0), (0.0, 2.0), (-1.0, 2.0), (math.nan, 2.0)):
+        with pytest.raises(PlanError, match="modes"):
+            closed_form_two_mode(w1, w2, 1.0, 1.0, 10.0)
