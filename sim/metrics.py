@@ -62,8 +62,8 @@ def move_duration(inputs: PiecewiseInput) -> np.ndarray:
 def max_deflection(model: ModalModel | Sequence[ModalModel] | ModeArrays,
                    inputs: PiecewiseInput) -> np.ndarray:
     """Largest |deflection| (m) during the move, t in [0, move_duration], sampled at
-    POINTS_PER_PERIOD points per period of the fastest mode (in chunks of batch rows, to
-    bound memory)."""
+    POINTS_PER_PERIOD points per period of the fastest mode and at every segment start (the
+    maximum may sit at the end of the move); in chunks of batch rows, to bound memory."""
     modes = _modes(model)
     duration = move_duration(inputs)
     step = 2.0 * math.pi / float(modes.frequencies.max()) / POINTS_PER_PERIOD
@@ -72,9 +72,13 @@ def max_deflection(model: ModalModel | Sequence[ModalModel] | ModeArrays,
     peaks = []
     for first in range(0, len(duration), chunk):
         rows = slice(first, first + chunk)
-        deflection = simulate(model_rows(modes, rows), inputs.rows(rows), t).deflection
+        part_modes, part = model_rows(modes, rows), inputs.rows(rows)
+        deflection = simulate(part_modes, part, t).deflection
         inside = t[None, :] <= duration[rows, None]
-        peaks.append(np.max(np.where(inside, np.abs(deflection), 0.0), axis=1))
+        peak = np.max(np.where(inside, np.abs(deflection), 0.0), axis=1)
+        # The switches too: the largest offset may be at the end, still rising.
+        at_switches = np.abs(simulate(part_modes, part, part.starts).deflection)
+        peaks.append(np.maximum(peak, np.max(at_switches, axis=1)))
     return np.concatenate(peaks)
 
 
