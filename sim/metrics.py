@@ -40,8 +40,9 @@ SETTLE_DISTANCE = 1e-4  # m
 #: Grid points per period of the fastest mode for max_deflection: the sampled maximum of a
 #: sinusoid is within (pi / 200)^2 / 2 = 1.2e-4 (relative) of the true one.
 POINTS_PER_PERIOD = 200
-#: Batch rows x samples x segments evaluated at once by max_deflection (memory bound).
-CHUNK_SAMPLES = 4_000_000
+#: Batch rows evaluated at once by max_deflection (bounds memory; similar durations share a
+#: grid, since the rows are taken in order of duration).
+CHUNK_ROWS = 16
 
 
 def _modes(model: ModalModel | Sequence[ModalModel] | ModeArrays) -> ModeArrays:
@@ -63,23 +64,25 @@ def max_deflection(model: ModalModel | Sequence[ModalModel] | ModeArrays,
                    inputs: PiecewiseInput) -> np.ndarray:
     """Largest |deflection| (m) during the move, t in [0, move_duration], sampled at
     POINTS_PER_PERIOD points per period of the fastest mode and at every segment start (the
-    maximum may sit at the end of the move); in chunks of batch rows, to bound memory."""
+    maximum may sit at the end of the move)."""
     modes = _modes(model)
     duration = move_duration(inputs)
     step = 2.0 * math.pi / float(modes.frequencies.max()) / POINTS_PER_PERIOD
-    t = np.arange(0.0, float(duration.max()) + step, step)
-    chunk = max(1, CHUNK_SAMPLES // (len(t) * inputs.starts.shape[1]))
-    peaks = []
-    for first in range(0, len(duration), chunk):
-        rows = slice(first, first + chunk)
+    # Rows in order of duration, in chunks, each chunk sampled only up to its longest move.
+    order = np.argsort(duration, kind="stable")
+    rows_per_chunk = CHUNK_ROWS
+    peaks = np.empty(len(duration))
+    for first in range(0, len(order), rows_per_chunk):
+        rows = order[first:first + rows_per_chunk]
+        t = np.arange(0.0, float(duration[rows].max()) + step, step)
         part_modes, part = model_rows(modes, rows), inputs.rows(rows)
         deflection = simulate(part_modes, part, t).deflection
         inside = t[None, :] <= duration[rows, None]
         peak = np.max(np.where(inside, np.abs(deflection), 0.0), axis=1)
         # The switches too: the largest offset may be at the end, still rising.
         at_switches = np.abs(simulate(part_modes, part, part.starts).deflection)
-        peaks.append(np.maximum(peak, np.max(at_switches, axis=1)))
-    return np.concatenate(peaks)
+        peaks[rows] = np.maximum(peak, np.max(at_switches, axis=1))
+    return peaks
 
 
 def residual_vibration(model: ModalModel | Sequence[ModalModel] | ModeArrays,

@@ -48,7 +48,7 @@ class PiecewiseInput:
     def decay_rate(self) -> float:
         return 1.0 / self.lag if self.lag > 0.0 else 0.0
 
-    def rows(self, index: slice) -> PiecewiseInput:
+    def rows(self, index: slice | np.ndarray) -> PiecewiseInput:
         """The batch rows ``index`` (to process a large batch in chunks)."""
         return PiecewiseInput(self.starts[index], self.accel[index], self.decay_accel[index],
                               self.position[index], self.velocity[index], self.lag)
@@ -77,7 +77,7 @@ def stack_models(models: ModalModel | Sequence[ModalModel]) -> ModeArrays:
                       np.array([m.observed_gains for m in models], dtype=float))
 
 
-def model_rows(modes: ModeArrays, index: slice) -> ModeArrays:
+def model_rows(modes: ModeArrays, index: slice | np.ndarray) -> ModeArrays:
     """The models of batch rows ``index`` (all of them when the batch shares one model)."""
     if modes.frequencies.shape[0] == 1:
         return modes
