@@ -154,7 +154,22 @@ class SamplingEffect:
 def sampling_effect(model: ModalModel, drive: DriveModel, command: OnOffCommand,
                     period: float, sampler: Sampler, rules: Sequence[str]) -> SamplingEffect:
     """What sampling at ``period`` costs: the residual of the continuous command against the
-    residual of the setpoints held for ``period`` through ``drive``, per sampling rule."""
+    residual of the setpoints held for ``period`` through ``drive``, per sampling rule.
+
+    Measured for the paper's crane (modes 1.4515, 2.6065 rad/s), 4 m at 0.339 m/s and
+    0.678 m/s^2 (U = 1 s), Ts = 35 ms, ideal drive at 0.678 m/s^2 (hook residual sway;
+    final position error), with streamer.sampler.setpoints:
+
+        rule        closed-form               bang-coast-bang
+        continuous  1.3e-13 mm,  0            275.17 mm,  0
+        start       0.179 mm,   -0.041 mm     275.21 mm, -0.091 mm
+        end         0.179 mm,   -0.041 mm     275.21 mm, -0.091 mm
+        mean        0.0065 mm,  -0.0004 mm    275.06 mm, +0.006 mm
+
+    ``end`` is ``start`` one period later (same residual). With a 0.2 s loop lag: CF 0.148 mm
+    (start) vs 0.0019 mm (mean); with the drive's limit at 1.0 m/s^2: 0.169 vs 0.0046 mm.
+    The interval mean wins by 25-80x for the closed form; for BCB sampling hardly matters.
+    """
     continuous = float(residual_vibration(model, command_input(command))[0])
     inputs = setpoint_input([sampler(command, period, r) for r in rules], period, drive)
     residuals = residual_vibration(model, inputs)
