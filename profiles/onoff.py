@@ -152,7 +152,9 @@ class OnOffCommand:
 
     def _locate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         times = self._segments[0]
-        tc = np.clip(np.asarray(t, dtype=float), 0.0, times[-1])
+        # Before the start: rest at 0. After the end the level is 0, so the last segment's
+        # polynomial holds on (constant velocity, which is 0 for a rest-to-rest command).
+        tc = np.maximum(np.asarray(t, dtype=float), 0.0)
         seg = np.clip(np.searchsorted(times, tc, side="right") - 1, 0, len(times) - 1)
         return seg, tc - times[seg]
 
