@@ -56,3 +56,55 @@ def test_bad_mode_is_named(capsys):
     code, _, err = run(capsys, "plan", "--modes", "1.45", "0", "--accel", "1",
                        "--distance", "1", "--fuel", "1")
     assert code == 2 and "modes" in err
+
+
+PAPER = ("--modes", "1.4142135623730951", "6.222539674441618", "--accel", "0.5",
+         "--distance", "20")
+
+
+def test_table_names_the_seed_multiples_and_shows_residuals_per_mode(capsys):
+    code, out, _ = run(capsys, "plan", *PAPER, "--fuel", "6")
+    assert code == 0
+    rows = {line.split()[0]: line.split() for line in out.splitlines() if line.strip()}
+    assert rows["m"][2] == "1" and rows["n"][2] == "1"  # t3 = 1.5 T2, t5 = 1.5 T1
+    assert "V(w)" in out and "5% insens." in out
+    assert "duration       22.26" in out
+
+
+def test_multi_mode_json_carries_factors_and_insensitivity(capsys):
+    code, out, _ = run(capsys, "plan", *PAPER, "--fuel", "6", "--profile", "multi-mode",
+                       "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert data["profile"] == "multi-mode"
+    assert data["duration"] == pytest.approx(19.84, abs=0.005)
+    assert sorted((f["name"], f["multiple"]) for f in data["factors"]) == [("k1", 0), ("k2", 3)]
+    assert len(data["insensitivity"]) == 2 and all(v > 0 for v in data["insensitivity"])
+    assert max(data["residual"]) < 1e-9
+
+
+def test_robust_shows_insensitivity_with_and_without(capsys):
+    code, out, _ = run(capsys, "plan", *PAPER, "--fuel", "3", "--profile", "multi-mode",
+                       "--robust", "1.4142135623730951")
+    assert code == 0
+    assert "without robust" in out and "(robust)" in out and "k1'" in out
+    code, out, _ = run(capsys, "plan", *PAPER, "--fuel", "3", "--profile", "multi-mode",
+                       "--robust", "1.4142135623730951", "--json")
+    data = json.loads(out)
+    assert data["insensitivity"][0] > data["insensitivity_without_robust"][0]
+    assert data["duration"] > data["duration_without_robust"]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [("--profile", "multi-mode", "--robust", "2.0"), ("--robust", "1.4142135623730951")],
+)
+def test_bad_robust_modes_exit_2_naming_robust(capsys, argv):
+    code, out, err = run(capsys, "plan", *PAPER, "--fuel", "3", *argv)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "--robust" in err
+
+
+def test_multi_mode_too_much_fuel_states_the_limit(capsys):
+    code, _, err = run(capsys, "plan", *PAPER, "--fuel", "12", "--profile", "multi-mode")
+    assert code == 2 and "largest fuel that works is" in err

@@ -1,0 +1,101 @@
+"""Residual vibration V(w), sensitivity curves and the 5 % insensitivity."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+from scipy.integrate import solve_ivp
+
+from profiles.closed_form import closed_form_two_mode
+from profiles.multimode import multi_mode
+from profiles.onoff import OnOffCommand
+from profiles.residual import insensitivity, residual, residual_on_grid, sensitivity_curve
+
+W1 = math.sqrt(2.0)
+W2 = 4.4 * W1
+
+
+def paper_command(fuel: float = 3.0) -> OnOffCommand:
+    return closed_form_two_mode(W1, W2, fuel, 0.5, 20.0).command
+
+
+def test_a_unit_step_leaves_unit_vibration_and_the_whole_command_counts():
+    step = OnOffCommand((0.0, 1e9), (1, 0), 1.0)  # a step, ended long after
+    assert residual(step, np.array([1e-9 * math.pi]))[0] == pytest.approx(2.0)
+    assert float(residual(step, 2.0 * math.pi * 1e-9)) < 1e-9
+    # A command accelerating without vibration but stopping abruptly: V counts the stop.
+    c = OnOffCommand((0.0, 1.0, 2.0, 3.0), (1, 0, -1, 0), 1.0)
+    amplitudes, times = c.steps()
+    w = 2.5
+    expected = abs(sum(a * np.exp(1j * w * t) for a, t in zip(amplitudes, times, strict=True)))
+    assert float(residual(c, w)) == pytest.approx(expected, rel=1e-14)
+
+
+def simulated_vibration(c: OnOffCommand, w: float) -> float:
+    """Amplitude a mode q'' = w^2 (u - q) is left with after the command u(t) (the levels),
+    integrated numerically segment by segment (scipy); a unit step leaves amplitude 1."""
+    state = np.zeros(2)
+    for start, end, level in zip(c.switch_times, c.switch_times[1:], c.levels, strict=False):
+        rhs = lambda _t, y, u=level: [y[1], w * w * (u - y[0])]  # noqa: E731
+        state = solve_ivp(rhs, (start, end), state, method="DOP853", rtol=1e-12,
+                          atol=1e-13).y[:, -1]
+    return float(math.hypot(state[0], state[1] / w))
+
+
+def test_residual_is_the_vibration_a_mode_is_left_with():
+    c = paper_command()
+    for w in (0.9, W1, 3.3, W2):
+        assert simulated_vibration(c, w) == pytest.approx(float(residual(c, w)), abs=1e-8)
+
+
+@settings(max_examples=40, deadline=None)
+@given(first=st.floats(0.01, 5.0), step=st.floats(1e-4, 0.1), count=st.integers(1, 3000),
+       fuel=st.floats(0.5, 5.0))
+def test_grid_evaluation_equals_the_direct_sum(first, step, count, fuel):
+    c = paper_command(fuel)
+    w = first + step * np.arange(count)
+    assert_allclose(residual_on_grid(c, first, step, count), residual(c, w), atol=1e-11)
+
+
+def test_sensitivity_curve_is_normalized_and_zero_at_the_design_modes():
+    c = paper_command()
+    for w0 in (W1, W2):
+        ratios, v = sensitivity_curve(c, w0, (0.5, 1.5), 10_001)
+        assert ratios[0] == 0.5 and ratios[-1] == 1.5 and len(v) == 10_001
+        assert v[5000] < 1e-9  # ratio 1
+        assert_allclose(v, residual(c, ratios * w0), atol=1e-11)
+
+
+def brute_force_insensitivity(c: OnOffCommand, w0: float) -> float:
+    ratios = np.linspace(1e-4, 3.0, 600_001)
+    ok = residual_on_grid(c, ratios[0] * w0, (ratios[1] - ratios[0]) * w0, len(ratios)) <= 0.05
+    centre = int(np.searchsorted(ratios, 1.0))
+    low = centre - int(np.argmin(ok[centre::-1])) + 1
+    high = centre + int(np.argmin(ok[centre:])) - 1
+    return ratios[high] - ratios[low]
+
+
+@pytest.mark.parametrize("robust", [(), (W1,), (W1, W2)])
+def test_insensitivity_matches_a_dense_scan(robust):
+    c = multi_mode([W1, W2], 3.0, 0.5, 20.0, robust=robust).command
+    for w0 in (W1, W2):
+        assert insensitivity(c, w0) == pytest.approx(brute_force_insensitivity(c, w0), abs=2e-5)
+
+
+def test_insensitivity_is_normalized_by_the_mode_frequency():
+    # Scaling time by s scales every frequency by 1/s: the normalized width is unchanged.
+    c = paper_command()
+    s = 3.0
+    slower = OnOffCommand(tuple(s * t for t in c.switch_times), c.levels, c.alpha)
+    for w0 in (W1, W2):
+        assert insensitivity(slower, w0 / s) == pytest.approx(insensitivity(c, w0), rel=1e-9)
+
+
+def test_no_insensitivity_where_the_command_vibrates():
+    c = paper_command()
+    assert insensitivity(c, 0.8 * W2) == 0.0
