@@ -82,30 +82,27 @@ class OnOffCommand:
         overlap: an on-off actuator has one level at a time.
         """
         pulses = sorted(zip(map(float, starts), map(float, widths), map(int, signs),
-                            strict=True), key=lambda pulse: pulse[0])
-        ends = [start + width for start, width, _ in pulses]
-        tol = MERGE_TOLERANCE * max(max(ends), 1.0)
-        if any(pulses[i + 1][0] < ends[i] - tol for i in range(len(pulses) - 1)):
-            raise PlanError("command", "pulses overlap")
+                            strict=True))
+        tol = MERGE_TOLERANCE * max(max(start + width for start, width, _ in pulses), 1.0)
+        # One pass; the last entry is always the previous pulse's end (level 0), or t = 0.
         times: list[float] = [0.0]
         levels: list[int] = [0]
-        for (start, _, sign), end in zip(pulses, ends, strict=True):
-            if start - times[-1] <= tol:  # touches the previous switch: merge
-                levels[-1] = sign
-            else:
+        for start, width, sign in pulses:
+            if start < times[-1] - tol:
+                raise PlanError("command", "pulses overlap")
+            if start - times[-1] > tol:
                 times.append(start)
                 levels.append(sign)
-            times.append(end)
+            elif len(levels) > 1 and levels[-2] == sign:  # touches a pulse of its sign: extend
+                times.pop()
+                levels.pop()
+            else:  # touches the previous switch: switch straight to this level there
+                levels[-1] = sign
+            times.append(start + width)
             levels.append(0)
-        # Collapse consecutive equal levels (a +1 pulse touching a +1 pulse is one pulse).
-        merged_t, merged_l = [times[0]], [levels[0]]
-        for t, level in zip(times[1:], levels[1:], strict=True):
-            if level != merged_l[-1]:
-                merged_t.append(t)
-                merged_l.append(level)
-        if merged_l[0] == 0 and len(merged_l) > 1:  # a command starting with a coast: impossible
+        if levels[0] == 0:  # a command starting with a coast: impossible
             raise PlanError("command", "first pulse must start at t = 0")
-        return cls(tuple(merged_t), tuple(merged_l), float(alpha))
+        return cls(tuple(times), tuple(levels), float(alpha))
 
     def mirrored(self) -> OnOffCommand:
         """The same command with every level negated (the move in the other direction)."""

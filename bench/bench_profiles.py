@@ -1,0 +1,186 @@
+"""profiles benchmark: planning a two-mode command, a 10 000-point sensitivity curve, and the
+same zero-vibration on-off problem solved numerically, side by side.
+
+1. Planning: ``plan("closed-form", ...)`` (the seed's closed form, validation and the
+   OnOffCommand included; target < 50 us median) and ``plan("multi-mode", ...)`` (the
+   search over odd multiples) for the cases below.
+2. A 10 000-point sensitivity curve (0.5 .. 1.5 w0): ``sensitivity_curve`` (one complex matrix
+   product; target < 5 ms) against its peer, the direct sum ``residual`` on the same grid.
+3. The peer of the closed form: the seed's pulse structure (4 accelerating then 4 decelerating
+   pulses of width U/8, the fuel fixed) with its 7 free start times solved by
+   ``scipy.optimize.minimize(method="SLSQP")``: minimize the duration subject to zero
+   vibration at both modes (the real and imaginary parts of the step transform), the distance
+   x_d, and no overlap; analytic gradients; started from evenly spaced pulses (a period T1 of
+   the slow mode apart in all) with the deceleration placed by the centroid rule (so the
+   start already moves x_d; only the vibration is left to fix). A solution counts only if it
+   meets the constraints (V < 1e-6, distance to 1e-6). Printed: median times, the speed
+   ratio optimizer / closed form (target >= 1000) and the duration ratio optimizer / closed
+   form (below 1: the optimizer found a shorter command than the closed form's structure).
+
+    .venv/bin/python bench/bench_profiles.py [--repeats 2000] [--optimizer-repeats 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from profiles.closed_form import closed_form_two_mode
+from profiles.onoff import OnOffCommand
+from profiles.planner import MoveRequest, plan
+from profiles.residual import residual, sensitivity_curve
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    w1: float
+    w2: float
+    fuel: float
+    alpha: float
+    distance: float
+
+
+PAPER_W1 = math.sqrt(2.0)
+CASES = (
+    Case("paper U=3", PAPER_W1, 4.4 * PAPER_W1, 3.0, 0.5, 20.0),
+    Case("paper U=5", PAPER_W1, 4.4 * PAPER_W1, 5.0, 0.5, 20.0),
+    Case("paper U=6", PAPER_W1, 4.4 * PAPER_W1, 6.0, 0.5, 20.0),
+    Case("paper r=2", PAPER_W1, 2.0 * PAPER_W1, 5.0, 0.5, 10.0),
+    Case("crane 4 m", 1.45, 2.61, 1.0, 0.678, 4.0),
+    Case("crane 15 m", 1.45, 2.61, 1.0, 0.678, 15.0),
+)
+
+
+def median_seconds(run: Callable[[], object], repeats: int) -> float:
+    """Median wall time (s) of one call of ``run`` over ``repeats`` calls."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+# -- the numerical peer ------------------------------------------------------------------------
+
+
+def optimized_command(case: Case, analytic: bool = True) -> tuple[OnOffCommand | None, float]:
+    """SLSQP on the seed's pulse structure: the command (None unless it meets the
+    constraints) and its duration. ``analytic``: exact gradients, else finite differences."""
+    tau = case.fuel / 8.0
+    signs = np.array([1.0] * 4 + [-1.0] * 4)
+    modes = np.array([case.w1, case.w2])
+
+    def starts(x: np.ndarray) -> np.ndarray:
+        return np.concatenate(([0.0], x))
+
+    def zero_vibration(x: np.ndarray) -> np.ndarray:
+        # Steps: +sign at s, -sign at s + tau; sum_i A_i exp(j w t_i), real and imaginary.
+        s = starts(x)
+        phase = np.multiply.outer(modes, s)
+        factor = (np.exp(1j * phase) * (1.0 - np.exp(1j * np.outer(modes, [tau])))) @ signs
+        return np.concatenate((factor.real, factor.imag))
+
+    def zero_vibration_jac(x: np.ndarray) -> np.ndarray:
+        s = starts(x)
+        terms = (1j * modes[:, None] * np.exp(1j * np.multiply.outer(modes, s))
+                 * (1.0 - np.exp(1j * modes * tau))[:, None] * signs)[:, 1:]
+        return np.vstack((terms.real, terms.imag))
+
+    def distance(x: np.ndarray) -> np.ndarray:
+        # Equal pulses of opposite signs: x(T) = alpha tau sum_k (-sign_k) s_k.
+        return np.array([case.alpha * tau * -(signs @ starts(x)) - case.distance])
+
+    distance_jac = np.array([case.alpha * tau * -signs[1:]])
+    # Non-overlap: s_{k+1} - s_k - tau >= 0 for consecutive pulses (their order is fixed).
+    gaps = np.eye(8)[1:] - np.eye(8)[:-1]
+    overlap = {"type": "ineq", "fun": lambda x: gaps @ starts(x) - tau,
+               "jac": lambda x: gaps[:, 1:]}
+    span = 2.0 * math.pi / case.w1
+    accelerating = np.arange(4) * max(span / 3.0, 1.5 * tau)
+    t9 = 2.0 * case.distance / (case.alpha * case.fuel)  # the centroid rule (Eq. (13))
+    start = np.concatenate((accelerating, max(t9, accelerating[-1] + 2 * tau) + accelerating))
+    constraints = [{"type": "eq", "fun": zero_vibration, "jac": zero_vibration_jac},
+                   {"type": "eq", "fun": distance, "jac": lambda x: distance_jac}, overlap]
+    if not analytic:
+        constraints = [{"type": c["type"], "fun": c["fun"]} for c in constraints]
+    result = minimize(lambda x: x[-1] + tau, start[1:], method="SLSQP",
+                      jac=(lambda x: np.eye(7)[-1]) if analytic else None,
+                      constraints=constraints, options={"maxiter": 500, "ftol": 1e-12})
+    s = starts(result.x)
+    if not result.success or np.any(np.diff(s) < tau * (1 - 1e-9)):
+        return None, math.nan
+    # Checked independently of the optimizer's own constraint functions.
+    command = OnOffCommand.from_pulses(s, [tau] * 8, signs, case.alpha)
+    ok = (np.max(residual(command, modes)) < 1e-6
+          and abs(command.distance - case.distance) < 1e-6 * case.distance)
+    return (command, command.duration) if ok else (None, math.nan)
+
+
+# -- report -----------------------------------------------------------------------------------
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=2000, help="calls per closed-form median")
+    parser.add_argument("--optimizer-repeats", type=int, default=20,
+                        help="calls per optimizer median")
+    args = parser.parse_args()
+
+    print("1+3. two-mode planning: closed form vs scipy SLSQP on the same pulse structure")
+    print(f"{'':<11} {'-- median time per plan --':^48} {'-- duration (s) --':^29}")
+    print(f"{'case':<11} {'closed-form':>11} {'multi-mode':>11} {'SLSQP':>11} {'SLSQP-fd':>11}"
+          f" {'closed':>9} {'multi':>9} {'SLSQP':>9} {'speed ratio':>12} {'dur. ratio':>10}")
+    speed_ratios, fd_ratios, duration_ratios = [], [], []
+    for case in CASES:
+        request = MoveRequest(distance=case.distance, alpha=case.alpha,
+                              modes=(case.w1, case.w2), fuel=case.fuel)
+        closed = plan("closed-form", request)
+        multi = plan("multi-mode", request)
+        t_closed = median_seconds(lambda r=request: plan("closed-form", r), args.repeats)
+        t_multi = median_seconds(lambda r=request: plan("multi-mode", r), args.repeats // 4)
+        t_opt = median_seconds(lambda c=case: optimized_command(c), args.optimizer_repeats)
+        t_fd = median_seconds(lambda c=case: optimized_command(c, analytic=False),
+                              args.optimizer_repeats)
+        optimized, opt_duration = optimized_command(case)
+        speed_ratios.append(t_opt / t_closed)
+        fd_ratios.append(t_fd / t_closed)
+        ratio = opt_duration / closed.command.duration
+        if optimized is not None:
+            duration_ratios.append(ratio)
+        print(f"{case.name:<11} {t_closed * 1e6:9.1f}us {t_multi * 1e6:9.1f}us "
+              f"{t_opt * 1e3:9.2f}ms {t_fd * 1e3:9.2f}ms {closed.command.duration:9.3f} "
+              f"{multi.command.duration:9.3f} {opt_duration:9.3f} "
+              f"{t_opt / t_closed:6.0f}/{t_fd / t_closed:<5.0f} {ratio:10.3f}"
+              + ("" if optimized is not None else "  (SLSQP missed the constraints)"))
+    print("speed ratio = SLSQP time / closed-form time (analytic gradients / finite differences);"
+          " dur. ratio = SLSQP duration / closed-form duration")
+    print(f"median speed ratio {statistics.median(speed_ratios):.0f}x analytic, "
+          f"{statistics.median(fd_ratios):.0f}x finite differences (target >= 1000x); "
+          f"median duration ratio "
+          f"{statistics.median(duration_ratios) if duration_ratios else math.nan:.3f}")
+
+    print()
+    print("2. 10 000-point sensitivity curve (0.5 .. 1.5 w0), paper case U=5, w0 = w1")
+    case = CASES[1]
+    command = closed_form_two_mode(case.w1, case.w2, case.fuel, case.alpha,
+                                   case.distance).command
+    ratios, curve = sensitivity_curve(command, case.w1, points=10_000)
+    direct = residual(command, ratios * case.w1)
+    t_curve = median_seconds(lambda: sensitivity_curve(command, case.w1, points=10_000), 200)
+    t_direct = median_seconds(lambda: residual(command, ratios * case.w1), 200)
+    print(f"sensitivity_curve {t_curve * 1e3:.3f} ms (target < 5 ms); direct sum "
+          f"{t_direct * 1e3:.3f} ms; ratio {t_direct / t_curve:.1f}x; largest difference "
+          f"{np.max(np.abs(curve - direct)):.1e}")
+
+
+if __name__ == "__main__":
+    main()
