@@ -25,14 +25,18 @@ Two refinements:
 
 The search is a branch and bound over the odd multiples, mode by mode (slowest first, whose
 candidates are fewest). Each candidate is closed form; a partial choice is cut as soon as its
-delay sum alone, or its smallest subset-sum gap, rules out beating the best complete choice.
-The same search serves three objectives: the shortest command at fuel U (``exact``), the
-shortest with fuel at most a cap (``budget``), and the largest feasible fuel (the limit stated
-when a fuel is refused). For one choice of delays (sum c, smallest gap g, F factors, pulse width
+delay sum plus a lower bound on the delays still needed, or its smallest subset-sum gap, rules
+out beating the best complete choice. The greedy nested solution (each delay past the sum of
+the previous ones plus a pulse) is among the candidates, so the search never does worse.
+
+Fuel policies. For one choice of delays (sum c, smallest gap g, F factors, pulse width
 w = 1 / 2**(F+1) per unit fuel) the fuel may go up to g / w (pulses touching) and up to the
-feasibility limit of profiles.branches (t9 >= t8); within that the duration falls with U, so
-the budget optimum of a choice is min(cap, g / w, limit) and the budget optimum overall is the
-best choice at its own optimum.
+feasibility limit of profiles.branches (t9 >= t8); within that the duration falls with U. So
+``exact`` scores each choice at U (strict gaps), and ``budget`` scores it at
+min(cap, g / w, limit): the optimal multiples are piecewise constant in U, and the budget
+optimum is the best choice at its own best fuel. The fuels ``exact`` accepts form one interval
+(0, L); L, stated when a fuel is refused, is found by re-running the exact search just above
+the limit of the choice found so far until nothing is found.
 """
 
 from __future__ import annotations
