@@ -333,14 +333,19 @@ def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float
 # -- public builder ---------------------------------------------------------------------------
 
 
+#: A robust mode matches a design mode within this relative difference (the 6 significant
+#: digits the plan table prints are enough to name one).
+ROBUST_MATCH = 1e-5
+
+
 def _robust_indices(modes: tuple[float, ...], robust: Sequence[float]) -> set[int]:
     indices = set()
     for w in robust:
         w = positive("--robust", w)
-        matches = [i for i, m in enumerate(modes) if math.isclose(w, m, rel_tol=1e-9)]
-        if not matches:
+        matches = [i for i, m in enumerate(modes) if math.isclose(w, m, rel_tol=ROBUST_MATCH)]
+        if len(matches) != 1:
             raise PlanError("--robust", f"{w:g} rad/s is not one of the design modes "
-                                        f"({', '.join(f'{m:g}' for m in modes)})")
+                                        f"({', '.join(f'{m:.6g}' for m in modes)})")
         indices.add(matches[0])
     return indices
 

@@ -82,3 +82,9 @@ def test_a_robust_mode_must_be_a_design_mode():
     with pytest.raises(PlanError) as refused:
         multi_mode([W1, W2], 3.0, 0.5, 20.0, robust=[-1.0])
     assert refused.value.key == "--robust"
+
+
+def test_a_robust_mode_may_be_named_by_its_printed_digits():
+    mm = multi_mode([W1, W2], 3.0, 0.5, 20.0, robust=[float(f"{W1:.6g}")])
+    assert mm.robust_modes == (W1,)
+    assert transform_derivative(mm.command, W1) < 1e-12
