@@ -3,7 +3,7 @@
 Loaded once, validated completely at load time (unknown keys are errors, every error names its
 key path), then trusted: the result is frozen dataclasses. The schema, with defaults::
 
-    period: 0.035                 # s, the tick period (required)
+    period: 0.035                 # s, the tick period (required; 0.1 ms .. 1 s)
     realtime:                     # all off by default; each warns when the OS refuses
       sched_fifo: false           # SCHED_FIFO at `priority` (1..99) while streaming
       priority: 50
@@ -17,7 +17,7 @@ key path), then trusted: the result is frozen dataclasses. The schema, with defa
     axes:
       trolley:                    # any name; jobs refer to axes by it
         limits: {v_max: 0.339, a_max: 0.678, following_error: 0.05}   # m/s, m/s^2, m
-        modes: [1.45, 2.61]       # rad/s; or {hz: [...]} or {crane: {cable_length: ...}}
+        modes: [1.45, 2.61]       # rad/s, below pi/period; or {hz: [...]} or {crane: {...}}
         drive: {kind: plant, ...} # the Drive class named by `kind` validates the rest
 
 The drive section is checked here only for its ``kind`` (a registered driver); the driver's
@@ -41,6 +41,9 @@ from streamer.schema import Section, check_number, join, parse_yaml, read_text
 
 #: The configuration used when none is named: the repository's, in the working directory.
 DEFAULT_CONFIG = "config.yaml"
+#: Shortest tick period accepted (s). Python's loop takes tens of microseconds per cycle; a
+#: shorter period would miss every deadline and trip at the start of each move.
+MIN_PERIOD = 1e-4
 
 
 @dataclass(frozen=True)
@@ -95,13 +98,14 @@ def load_config(path: str | Path) -> Config:
 def parse_config(mapping: Any, source: str) -> Config:
     """Validate an already parsed configuration tree; ``source`` is quoted in errors."""
     top = Section(mapping, "", source)
-    period = top.number("period", above=0.0, at_most=1.0)
+    period = top.number("period", above=0.0, at_least=MIN_PERIOD, at_most=1.0)
     realtime = _realtime(top.section("realtime"))
     watchdog = _watchdog(top.section("watchdog"))
     axes_section = top.section("axes", required=True)
     if not axes_section.names():
         raise top.error("axes", "at least one axis is needed")
-    axes = {name: _axis(axes_section.section(name), name) for name in axes_section.names()}
+    axes = {name: _axis(axes_section.section(name), name, period)
+            for name in axes_section.names()}
     axes_section.done()
     top.done()
     return Config(period=period, axes=MappingProxyType(axes), realtime=realtime,
@@ -142,13 +146,14 @@ def _watchdog(section: Section) -> WatchdogLimits:
     return limits
 
 
-def _axis(section: Section, name: str) -> AxisConfig:
+def _axis(section: Section, name: str, period: float) -> AxisConfig:
     limits = section.section("limits", required=True)
     v_max = limits.number("v_max", above=0.0)
     a_max = limits.number("a_max", above=0.0)
     following_error = limits.number("following_error", 0.05, above=0.0)
     limits.done()
-    modes = parse_modes(section.raw("modes"), join(section.path, "modes"), section.source)
+    modes = parse_modes(section.raw("modes"), join(section.path, "modes"), section.source,
+                        period)
     drive = section.section("drive", required=True)
     kind = drive.text("kind", choices=tuple(DRIVERS))
     settings = {key: drive.raw(key) for key in drive.names()}
@@ -158,24 +163,35 @@ def _axis(section: Section, name: str) -> AxisConfig:
                       modes=modes, drive=MappingProxyType(settings), key=section.path)
 
 
-def parse_modes(value: Any, key: str, source: str) -> tuple[float, ...]:
+def parse_modes(value: Any, key: str, source: str, period: float) -> tuple[float, ...]:
     """Design modes in rad/s from a list (rad/s), ``{hz: [...]}`` or ``{crane: {...}}``.
 
     ``crane`` takes any field of :class:`sim.crane.CraneParams` (defaults: the paper's crane)
-    and derives the two pendulum frequencies with :func:`sim.crane.crane_modes`.
+    and derives the two pendulum frequencies with :func:`sim.crane.crane_modes`. Every mode
+    must lie below the Nyquist frequency pi / ``period`` of the setpoint stream: setpoints
+    held for a period cannot shape a faster mode (and the planner's search over odd
+    multiples grows with the frequency).
     """
     if isinstance(value, list):
-        return _mode_list(value, key, source)
-    section = Section(value, key, source)
-    given = [name for name in ("hz", "crane") if section.has(name)]
-    if len(given) != 1:
-        raise ConfigError(key, f"give a list in rad/s, or exactly one of hz, crane ({source})")
-    if given[0] == "hz":
-        hz = _mode_list(section.raw("hz"), join(key, "hz"), source)
-        modes = tuple(math.tau * f for f in hz)
+        modes, where = _mode_list(value, key, source), f"{key}[{{}}]"
     else:
-        modes = crane_modes_from(section.section("crane"))
-    section.done()
+        section = Section(value, key, source)
+        given = [name for name in ("hz", "crane") if section.has(name)]
+        if len(given) != 1:
+            raise ConfigError(key, f"give a list in rad/s, or exactly one of hz, crane "
+                                   f"({source})")
+        if given[0] == "hz":
+            hz = _mode_list(section.raw("hz"), join(key, "hz"), source)
+            modes, where = tuple(math.tau * f for f in hz), f"{join(key, 'hz')}[{{}}]"
+        else:
+            modes, where = crane_modes_from(section.section("crane")), key
+        section.done()
+    nyquist = math.pi / period
+    for i, w in enumerate(modes):
+        if w >= nyquist:
+            raise ConfigError(where.format(i), f"mode {w:.6g} rad/s is not below the Nyquist "
+                                               f"frequency pi/period = {nyquist:.6g} rad/s "
+                                               f"({source})")
     return modes
 
 

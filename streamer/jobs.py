@@ -138,11 +138,12 @@ def _move(section: Section, config: Config) -> Move:
         velocity_limit = axis.v_max
     modes = axis.modes
     if section.has("modes"):
-        modes = parse_modes(section.raw("modes"), join(section.path, "modes"), section.source)
+        modes = parse_modes(section.raw("modes"), join(section.path, "modes"), section.source,
+                            config.period)
     robust = ()
     if section.has("robust"):
         robust = parse_modes(section.raw("robust"), join(section.path, "robust"),
-                             section.source)
+                             section.source, config.period)
     move = Move(
         axis=axis_name,
         profile=section.text("profile", DEFAULT_PROFILE, choices=tuple(PROFILES)),

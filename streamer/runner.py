@@ -41,6 +41,10 @@ AT_TARGET = 1e-6
 SETTLE_TIME = 2.0
 #: Command time between two progress reports (s); the callback runs inside the loop.
 PROGRESS_INTERVAL = 0.1
+#: Most ticks one move may take (9.7 h at 35 ms, 17 min at 1 ms). Bounds the memory of its
+#: setpoints and cycle records to about 100 MB per axis, and refuses a command that would
+#: run for days (a tiny fuel, accel or velocity limit) before anything is sampled.
+MAX_TICKS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -164,6 +168,11 @@ def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None)
             if not move.key:
                 raise
             raise PlanError(join(move.key, exc.key), exc.reason) from None
+        if p.command.duration > MAX_TICKS * config.period:
+            given = "distance" if move.distance is not None else "target"
+            raise PlanError(join(move.key, given) if move.key else given,
+                            f"the command takes {p.command.duration:.6g} s, more than "
+                            f"{MAX_TICKS} ticks of {config.period:g} s; nothing moved")
         planned.append((move.axis, p, start, start + p.command.distance,
                         setpoints(p.command, config.period)))
     padded = align([entry[4] for entry in planned])

@@ -1,15 +1,17 @@
 """Reading YAML config and job files safely, and validating them key by key.
 
 Every error names the dotted key path at fault (``axes.trolley.limits.v_max: must be > 0``) and
-the file it came from. Files are size-limited, parsed with PyYAML's safe loader only, and the
-parsed tree is size-limited too (anchors and aliases could otherwise expand a small file into a
-huge tree). A :class:`Section` records which keys were read; ``done()`` rejects the rest, so a
-typo is an error rather than a silently ignored option (Klipper's ``check_unused``).
+the file it came from. Files are size-limited, parsed with PyYAML's safe loader only (made
+stricter: a key given twice is an error, see :class:`StrictLoader`), and the parsed tree is
+size-limited too (anchors and aliases could otherwise expand a small file into a huge tree).
+A :class:`Section` records which keys were read; ``done()`` rejects the rest, so a typo is an
+error rather than a silently ignored option (Klipper's ``check_unused``).
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -48,18 +50,52 @@ def read_text(path: str | Path, what: str) -> str:
         raise ConfigError(str(path), f"{what} is not UTF-8 text (byte {exc.start})") from None
 
 
+class StrictLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, stricter where a silent guess could move steel the wrong way.
+
+    - A key given twice in one mapping is an error: plain YAML keeps the last one, so
+      ``distance: 4`` followed by a forgotten ``distance: 400`` would move 400 m. Keys merged
+      in with ``<<: *anchor`` may still be overridden, which is what a merge is for.
+    - Numbers in exponent form without a dot (``1e-3``, YAML 1.2) are numbers, not text.
+    """
+
+    def construct_mapping(self, node: yaml.Node, deep: bool = False) -> dict[Any, Any]:
+        if isinstance(node, yaml.MappingNode):
+            first_line: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == _MERGE_TAG:
+                    continue
+                key = self.construct_object(key_node)
+                if key in first_line:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} (first given at line "
+                        f"{first_line[key]})", key_node.start_mark)
+                first_line[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep=deep)
+
+
+_MERGE_TAG = "tag:yaml.org,2002:merge"
+StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
 def parse_yaml(text: str, source: str) -> Any:
-    """Parse YAML text with the safe loader, refusing oversized text or trees."""
+    """Parse YAML text with the safe :class:`StrictLoader`, refusing oversized text or trees
+    (too many nodes once aliases are expanded, or nested too deeply to parse)."""
     if len(text.encode("utf-8")) > MAX_FILE_BYTES:
         raise ConfigError(source, f"larger than {MAX_FILE_BYTES} bytes")
     try:
-        tree = yaml.safe_load(text)
+        tree = yaml.load(text, Loader=StrictLoader)  # a SafeLoader: no arbitrary objects
+        size = _tree_size(tree, {})
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or "invalid YAML"
         raise ConfigError(source, f"{problem}{where}") from None
-    if _tree_size(tree, {}) > MAX_NODES:
+    except RecursionError:
+        raise ConfigError(source, "nested too deeply") from None
+    if size > MAX_NODES:
         raise ConfigError(source, f"expands to more than {MAX_NODES} YAML nodes")
     return tree
 

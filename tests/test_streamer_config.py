@@ -60,6 +60,9 @@ def test_default_config_has_the_papers_crane(crane_config):
          "unknown key"),
         ("axes.trolley.drive.kind", "teleport", "axes.trolley.drive.kind", "one of"),
         ("period", -0.01, "period", "must be > 0"),
+        ("period", 1e-6, "period", "must be >= 0.0001"),
+        ("axes.trolley.modes", [1.45, 100.0], "axes.trolley.modes[1]", "Nyquist"),
+        ("axes.trolley.modes", {"hz": [0.2, 15.0]}, "axes.trolley.modes.hz[1]", "Nyquist"),
         ("period", float("nan"), "period", "finite"),
         ("realtime.priority", 120, "realtime.priority", "<= 99"),
         ("realtime.sched_fifo", "yes", "realtime.sched_fifo", "true or false"),
@@ -117,6 +120,14 @@ def config():
         ("- 1\n- 2\n", "job.yaml", "must be a mapping"),
         ("axis: [trolley\n", "job.yaml", "line 2"),
         ("!!python/object/apply:os.system ['true']\n", "job.yaml", "constructor"),
+        ("axis: trolley\ndistance: 4\ndistance: 400\n", "job.yaml",
+         "duplicate key 'distance' (first given at line 2) at line 3"),
+        ("moves:\n  - {axis: trolley, distance: 1, distance: 2}\n", "job.yaml",
+         "duplicate key 'distance'"),
+        ("axis: trolley\ndistance: 1\nmodes: [1.45, 1e3]\n", "modes[1]", "Nyquist"),
+        ("axis: trolley\ndistance: 1\naccel: 1e-3x\n", "accel", "got text"),
+        ("axis: trolley\ndistance: " + "[" * 5000 + "]" * 5000 + "\n", "job.yaml",
+         "nested too deeply"),
     ],
 )
 def test_job_errors_name_the_key_path(config, text, key, words):
@@ -124,6 +135,13 @@ def test_job_errors_name_the_key_path(config, text, key, words):
         parse_job_text(text, config, "job.yaml")
     assert info.value.key == key
     assert words in str(info.value)
+
+
+def test_exponent_numbers_are_numbers_and_merge_keys_may_be_overridden(config):
+    job = parse_job_text("axis: trolley\ndistance: 4e0\nvelocity_limit: 2E-1\n", config, "j")
+    assert (job.moves[0].distance, job.moves[0].velocity_limit) == (4.0, 0.2)
+    tree = parse_yaml("base: &b {v_max: 1, a_max: 2}\nlimits: {<<: *b, v_max: 0.5}\n", "m")
+    assert tree["limits"] == {"v_max": 0.5, "a_max": 2}
 
 
 def test_job_defaults_come_from_the_axis(config):

@@ -166,6 +166,7 @@ def test_cancel_ends_in_a_controlled_stop_with_status_cancelled(crane_config):
 @pytest.mark.parametrize(("flags", "key"), [
     (("--velocity-limit", "0.5"), "axes.trolley.limits.v_max"),
     (("--accel", "1.0"), "axes.trolley.limits.a_max"),
+    (("--fuel", "1e-5"), "distance"),  # a command that would run for weeks: never sampled
 ])
 def test_plan_time_refusal_exits_2_and_nothing_moves(repo_root, tmp_path, capsys, flags, key):
     log = tmp_path / "cycles.csv"
