@@ -5,13 +5,16 @@ plan-time check (a PlanError there means nothing moved). :func:`run_job` streams
 enabled drives, one loop on one clock: per cycle it waits for the tick, reads feedback, lets
 the watchdog judge, and writes one setpoint per axis, recording everything into arrays
 allocated before the move. Nothing in the loop logs or does file I/O; the CSV log
-(:mod:`streamer.cycle_log`) is written after the move.
+(:mod:`streamer.cycle_log`) is written after the move. Every way the loop can end while an
+axis moves (a trip, a cancel, a drive error, any exception, KeyboardInterrupt) ends in a
+controlled stop: the setpoints ramp to zero at a_max on the tick period.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import math
 import threading
 from collections.abc import Callable, Mapping
@@ -32,6 +35,8 @@ from streamer.sampler import align, setpoints
 from streamer.scheduler import Schedule, realtime_section
 from streamer.schema import join
 from streamer.watchdog import AxisLimits, Watchdog
+
+log = logging.getLogger("cfstream.runner")
 
 SPEEDS = ("realtime", "fast")
 #: A target move this close to its target (m) needs no motion: the axis stays at rest.
@@ -207,6 +212,9 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
         Overrides the clock ``speed`` selects (tests inject a VirtualClock).
 
     After a trip the drives are disabled; after ``done`` or ``cancelled`` they stay enabled.
+    A failure of the loop itself ends in a controlled stop too: a DriveError from any drive
+    call makes the result ``tripped``; any other exception (KeyboardInterrupt included) is
+    raised again once every axis has been ramped to zero at a_max and disabled.
     """
     missing = [m.axis for m in job.moves if m.axis not in drives]
     if missing:
@@ -262,9 +270,32 @@ class _Stream:
         self.schedule = Schedule(clock, self.period, capacity)
         self.record = CycleRecord([a.name for a in prepared.axes], capacity, self.schedule)
         self.status, self.reason = "done", None
+        self.sent = [0.0] * len(drives)
 
     def run(self, progress: Callable[[Progress], None] | None,
             cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
+        """Stream the move; after a trip, disable the drives once the stop has reached zero.
+
+        Whatever breaks the loop itself (a DriveError from any drive call, any other
+        exception, KeyboardInterrupt) ends in a controlled stop too, :meth:`_stop_after_failure`:
+        a DriveError makes the move ``tripped`` with the error as its reason; anything else
+        is raised again once the axes have been ramped to zero and disabled.
+        """
+        try:
+            self._loop(progress, cancel, on_cycle)
+        except DriveError as exc:
+            self.status, self.reason = "tripped", f"drive error: {exc}"
+            self._stop_after_failure()
+            return
+        except BaseException as exc:
+            self.status, self.reason = "tripped", f"{type(exc).__name__} in the control loop"
+            self._stop_after_failure()
+            raise
+        if self.status == "tripped":
+            self._disable_all()
+
+    def _loop(self, progress: Callable[[Progress], None] | None,
+              cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
         """Stream until the last setpoint has been sent, or a stop has reached zero, and the
         axes report rest (or SETTLE_TIME has passed since the last non-zero setpoint)."""
         sequences = [a.setpoints.tolist() for a in self.prepared.axes]
@@ -274,6 +305,7 @@ class _Stream:
         period = self.period
         commanded = [a.start for a in self.prepared.axes]
         at_rest = [0.0] * len(self.drives)
+        sent = self.sent  # the last setpoint handed to each drive, for a stop after a failure
         last_v, last_k, moving_k = at_rest, -1, 0
         every = max(1, round(PROGRESS_INTERVAL / period))
         stopping = False
@@ -311,6 +343,7 @@ class _Stream:
                 values = [watchdog.stop_setpoint(i, last_v[i]) for i in axes]
             pending = None
             for i in axes:
+                sent[i] = values[i]
                 try:
                     drives[i].write(values[i])
                 except DriveError as exc:
@@ -324,10 +357,38 @@ class _Stream:
             last_v, last_k = values, k
             if progress is not None and c % every == 0:
                 progress(self._progress(k, c))
-        if self.status == "tripped":
-            for drive in drives:
-                with contextlib.suppress(DriveError):
-                    drive.disable()
+
+    def _stop_after_failure(self) -> None:
+        """The controlled stop when the loop itself failed: from the last setpoint each drive
+        was handed, one a_max Ts step toward zero per period on the same clock, then every
+        drive disabled. Kept apart from the loop (no records, no feedback, no callbacks), so
+        the part that broke is not needed. Best effort and not interruptible: a drive that
+        refuses a setpoint is still ramped and disabled with the others, and a second
+        Ctrl-C waits for the ramp (at most v_max / a_max s) instead of cutting it short."""
+        clock, period_ns = self.schedule.clock, self.schedule.period_ns
+        values = list(self.sent)
+        problems: list[BaseException] = []
+        deadline_ns = clock.now_ns()
+        while any(values):
+            values = [self.watchdog.stop_setpoint(i, v) for i, v in enumerate(values)]
+            deadline_ns += period_ns
+            while clock.now_ns() < deadline_ns:
+                _go_on_after(problems, clock.sleep_until, deadline_ns)
+            for drive, value in zip(self.drives, values, strict=True):
+                _go_on_after(problems, drive.write, value)
+        for drive in self.drives:
+            _go_on_after(problems, drive.disable)
+        if problems:
+            log.warning("during the stop after a failure (completed): %s",
+                        "; ".join(repr(p) for p in problems[:3]))
+
+    def _disable_all(self) -> None:
+        """Disable every drive, each one even if another refuses (DriveError logged)."""
+        for drive in self.drives:
+            try:
+                drive.disable()
+            except DriveError as exc:
+                log.warning("disabling a drive failed: %s", exc)
 
     def _hold(self, skipped: int, last_v: list[float], commanded: list[float]) -> None:
         """Skipped ticks: every drive kept its last setpoint through them; so does the
@@ -369,6 +430,16 @@ class _Stream:
             residual_vibration=_max_or_none(a.residual_vibration for a in axes.values()),
             timing=MappingProxyType(schedule.timing()), axes=MappingProxyType(axes),
             warnings=warnings, record=self.record)
+
+
+def _go_on_after(problems: list[BaseException], call: Callable[..., object],
+                 *args: object) -> None:
+    """``call(*args)``; whatever it raises (even KeyboardInterrupt) is kept in ``problems``
+    instead: a stop in progress is finished, not abandoned halfway."""
+    try:
+        call(*args)
+    except BaseException as exc:
+        problems.append(exc)
 
 
 def _max_or_none(values) -> float | None:
