@@ -1,24 +1,26 @@
 """Run a move job on the configured drives, in real time (or fast, on virtual time).
 
 Exit codes: 0 done, 2 invalid input (nothing moved), 3 tripped (controlled stop carried out),
-130 cancelled with Ctrl-C (controlled stop carried out). The live progress line goes to stderr
-when it is a terminal, printed by its own thread a few times a second: the control loop only
-hands it the latest state.
+130 cancelled by Ctrl-C, SIGTERM or SIGHUP (controlled stop carried out). The live progress
+line goes to stderr when it is a terminal, printed by its own thread a few times a second: the
+control loop only hands it the latest state.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import signal
 import sys
 import threading
 from collections.abc import Iterator
 from typing import TextIO
 
+from profiles.errors import ConfigError
 from streamer.axes import open_drives
 from streamer.cmd_plan import add_command_arguments, job_from_args
-from streamer.runner import SPEEDS, JobResult, Progress, run_job
+from streamer.runner import SPEEDS, JobResult, Progress, prepare, run_job
 
 EXIT_DONE, EXIT_TRIPPED, EXIT_CANCELLED = 0, 3, 130
 #: Seconds between two refreshes of the live progress line.
@@ -37,10 +39,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     config, job = job_from_args(args)
+    if all(move.target is None for move in job.moves):
+        # Relative moves plan the same from any position: refuse a bad one before a drive is
+        # even opened (a CAN drive's enable powers the motor and releases its brake). Target
+        # moves need the drives' positions; run_job checks them before anything moves.
+        prepare(job, config)
+    if args.log is not None:
+        check_writable(args.log, "--log")
     cancel = threading.Event()
     live = sys.stderr.isatty() and not args.json
     with (open_drives(config, [m.axis for m in job.moves], traffic_log=args.log_can) as drives,
-          _ctrl_c_sets(cancel), _progress_line(sys.stderr, live) as progress):
+          _signals_cancel(cancel), _progress_line(sys.stderr, live) as progress):
         result = run_job(job, config, drives, speed=args.speed, progress=progress,
                          cancel=cancel, log_path=args.log)
     print(result.to_json() if args.json else format_summary(result))
@@ -74,17 +83,36 @@ def _cm(value: float | None) -> str:
     return "- (no sway sensor)" if value is None else f"{value * 100:.3f} cm"
 
 
+def check_writable(path: str, option: str) -> None:
+    """Refuse (ConfigError naming ``option``) a file that could not be written after the move,
+    without creating it: the log is written once the axes are at rest."""
+    directory = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise ConfigError(option, f"{path} is a directory")
+    if not (os.access(path, os.W_OK) if os.path.exists(path)
+            else os.access(directory, os.W_OK | os.X_OK)):
+        raise ConfigError(option, f"cannot write {path}")
+
+
+#: Signals that ask a running move for a controlled stop instead of killing the process (the
+#: default action of each would leave a CAN drive holding its last setpoint).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
 @contextlib.contextmanager
-def _ctrl_c_sets(event: threading.Event) -> Iterator[None]:
-    """While moving, Ctrl-C (SIGINT) asks for a controlled stop instead of aborting."""
+def _signals_cancel(event: threading.Event) -> Iterator[None]:
+    """While moving, Ctrl-C, SIGTERM and SIGHUP (the terminal closed) set ``event``: the
+    move ends in a controlled stop instead of being aborted."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, lambda *_: event.set())
+    previous = {signum: signal.signal(signum, lambda *_: event.set())
+                for signum in STOP_SIGNALS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 @contextlib.contextmanager

@@ -294,17 +294,39 @@ def test_summary_and_progress_lines(crane_config):
     assert "\n" not in line
 
 
-def test_ctrl_c_during_a_move_asks_for_a_controlled_stop(crane_config):
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM", "SIGHUP"])
+def test_ctrl_c_during_a_move_asks_for_a_controlled_stop(crane_config, signame):
     import os
     import signal
 
-    from streamer.cmd_run import _ctrl_c_sets
+    from streamer.cmd_run import _signals_cancel
 
+    signum = getattr(signal, signame)
+    before = signal.getsignal(signum)
     cancel = threading.Event()
     job = parse_job_text(DEMO, crane_config, "demo")
-    interrupt = Inject(100, lambda: os.kill(os.getpid(), signal.SIGINT))
-    with open_drives(crane_config) as drives, _ctrl_c_sets(cancel):
+    interrupt = Inject(100, lambda: os.kill(os.getpid(), signum))
+    with open_drives(crane_config) as drives, _signals_cancel(cancel):
         result = run_job(job, crane_config, drives, speed="fast", cancel=cancel,
                          on_cycle=interrupt)
+        assert abs(drives["trolley"].stepper.velocity) < 1e-12
     assert cancel.is_set() and result.status == "cancelled"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signum) is before
+
+
+def test_a_refused_relative_job_never_opens_a_drive(repo_root, monkeypatch, capsys):
+    import streamer.cmd_run
+
+    opened = []
+    monkeypatch.setattr(streamer.cmd_run, "open_drives", lambda *a, **k: opened.append(a))
+    code, out, err = run_cli(capsys, "run", str(repo_root / "examples/jobs/trolley-4m.yaml"),
+                             "--config", str(repo_root / "config.yaml"), "--speed", "fast",
+                             "--accel", "1.0")
+    assert code == 2 and out == "" and "a_max" in err and opened == []
+
+
+def test_an_unwritable_log_is_refused_before_the_move(repo_root, tmp_path, capsys):
+    code, out, err = run_cli(capsys, "run", str(repo_root / "examples/jobs/trolley-4m.yaml"),
+                             "--config", str(repo_root / "config.yaml"), "--speed", "fast",
+                             "--log", str(tmp_path / "missing-dir" / "cycles.csv"))
+    assert code == 2 and out == "" and err.startswith("cfstream run: --log: cannot write")
