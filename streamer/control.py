@@ -14,8 +14,12 @@ and costs the daemon nothing else: the server is non-blocking and serves clients
 supervisor's event loop.
 
 Access: the socket file is created with mode 0660 (owner and group may connect; the kernel
-refuses others), and each peer's credentials (SO_PEERCRED) are checked again: root, the
-daemon's own user, and members of the socket's group are served, anyone else refused.
+refuses others), and each peer's credentials are checked again: root, the daemon's own user,
+and members of the socket's group are served, anyone else refused. The peer's user and primary
+group come from SO_PEERCRED, its supplementary groups from SO_PEERGROUPS (Linux >= 4.13),
+which keeps working under the unit's ``ProtectProc=invisible``; only where that is missing
+are they read from ``/proc/<pid>/status`` (hidden by that setting: members are then refused,
+never a stranger served).
 """
 
 from __future__ import annotations
@@ -23,9 +27,11 @@ from __future__ import annotations
 import json
 import logging
 import os
+import platform
 import selectors
 import socket
 import struct
+import sys
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -43,6 +49,14 @@ MAX_CLIENTS = 32
 DEFAULT_STATE_DIR = "/var/lib/cfstream"
 
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
+
+#: SO_PEERGROUPS, not exported by Python's socket module: 59 in Linux's asm-generic socket.h,
+#: which these architectures use (others number it differently: not guessed there).
+_SO_PEERGROUPS = getattr(socket, "SO_PEERGROUPS", 59 if sys.platform == "linux" and (
+    platform.machine() in {"x86_64", "aarch64", "i686", "armv7l", "armv8l", "riscv64"})
+    else None)
+#: Supplementary groups read per peer: Python's getsockopt buffer holds at most 1024 bytes.
+_MAX_PEER_GROUPS = 256
 
 
 class DaemonUnreachable(CfstreamError):
@@ -82,10 +96,17 @@ def parse_request(data: bytes) -> dict[str, Any]:
     return request
 
 
-def peer_allowed(uid: int, gid: int, pid: int, socket_gid: int) -> bool:
-    """True for root, the daemon's own user, and members of the socket's group."""
+def peer_allowed(uid: int, gid: int, pid: int, socket_gid: int,
+                 groups: tuple[int, ...] | None = None) -> bool:
+    """True for root, the daemon's own user, and members of the socket's group.
+
+    ``groups`` are the peer's supplementary groups when known (SO_PEERGROUPS); None reads
+    them from the peer's ``/proc/<pid>/status``, and an unreadable one counts as no group.
+    """
     if uid in (0, os.geteuid()) or gid == socket_gid:
         return True
+    if groups is not None:
+        return socket_gid in groups
     try:
         with open(f"/proc/{pid}/status") as status:
             for line in status:
@@ -101,6 +122,17 @@ def _peer_credentials(conn: socket.socket) -> tuple[int, int, int]:
     raw = conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
     pid, uid, gid = struct.unpack("3i", raw)
     return pid, uid, gid
+
+
+def _peer_groups(conn: socket.socket) -> tuple[int, ...] | None:
+    """The connected peer's supplementary groups (SO_PEERGROUPS), None where unavailable."""
+    if _SO_PEERGROUPS is None:
+        return None
+    try:
+        raw = conn.getsockopt(socket.SOL_SOCKET, _SO_PEERGROUPS, 4 * _MAX_PEER_GROUPS)
+    except OSError:  # ENOPROTOOPT before Linux 4.13, ERANGE beyond _MAX_PEER_GROUPS
+        return None
+    return struct.unpack(f"{len(raw) // 4}I", raw)
 
 
 def _encode(reply: Mapping[str, Any]) -> bytes:
@@ -189,7 +221,7 @@ class ControlServer:
         self.clients.add(client)
         self.selector.register(conn, selectors.EVENT_READ, client.on_event)
         pid, uid, gid = _peer_credentials(conn)
-        if not peer_allowed(uid, gid, pid, self.socket_gid):
+        if not peer_allowed(uid, gid, pid, self.socket_gid, _peer_groups(conn)):
             log.warning("control: refused pid %d uid %d gid %d (not root, owner or group)",
                         pid, uid, gid)
             client.reply(refusal("permission denied"))

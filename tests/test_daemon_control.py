@@ -15,6 +15,7 @@ from streamer.control import (
     MAX_REQUEST_BYTES,
     ControlServer,
     DaemonUnreachable,
+    _peer_groups,
     call,
     peer_allowed,
     resolve_state_dir,
@@ -95,6 +96,17 @@ def test_who_may_talk_to_the_daemon():
     assert peer_allowed(54321, 999, os.getpid(), socket_gid=999)
     # a stranger whose process has gone has no groups to offer
     assert not peer_allowed(54321, 12345, 2 ** 22 + 1, socket_gid=999)
+    # supplementary groups from SO_PEERGROUPS decide without /proc (ProtectProc=invisible)
+    assert peer_allowed(54321, 12345, 2 ** 22 + 1, socket_gid=999, groups=(5, 999))
+    assert not peer_allowed(54321, 12345, os.getpid(), socket_gid=999, groups=(5,))
+
+
+def test_the_peers_supplementary_groups_come_from_the_socket():
+    a, b = socket.socketpair(socket.AF_UNIX)
+    with a, b:
+        groups = _peer_groups(a)
+    assert groups is not None  # Linux >= 4.13 on the architectures the constant is known for
+    assert set(groups) == set(os.getgroups())
 
 
 def test_state_dir_resolution():

@@ -165,14 +165,15 @@ def test_cancel_stop_and_resume(tmp_path):
         daemon.close()
 
 
-def _as_stranger(path: str) -> str:
-    """Connect to ``path`` as uid/gid 65534 in a forked child; what happened, in a word."""
+def _as_stranger(path: str, groups: tuple[int, ...] = ()) -> str:
+    """Connect to ``path`` as uid/gid 65534 in a forked child, member of the supplementary
+    ``groups``; what happened, in a word."""
     read, write = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: drop to nobody, try, report, and leave without cleanup
         os.close(read)
         try:
-            os.setgroups([])
+            os.setgroups(list(groups))
             os.setgid(65534)
             os.setuid(65534)
             with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
@@ -206,6 +207,8 @@ def test_the_control_socket_refuses_a_client_without_permission(tmp_path):
             sock = str(world / "state" / "control.sock")
             assert stat.S_IMODE(os.stat(sock).st_mode) == 0o660
             assert _as_stranger(sock) == "refused-by-kernel"
+            # `usermod -aG cfstream alice`: a member of the socket's group is served
+            assert _as_stranger(sock, groups=(os.stat(sock).st_gid,)) == "served"
             os.chmod(sock, 0o666)  # an administrator's mistake: the daemon still refuses
             assert _as_stranger(sock) == "refused-by-daemon"
             assert "refused pid" in daemon.log()
