@@ -25,6 +25,7 @@ import dataclasses
 import fcntl
 import hashlib
 import logging
+import math
 import os
 import selectors
 import signal
@@ -301,7 +302,10 @@ class Daemon:
 
     def _admit_arrivals(self) -> None:
         for arrival in self.spool.arrivals():
-            path = self.spool.enqueue(arrival.path, job_id := self._new_id())
+            try:
+                path = self.spool.enqueue(arrival.path, job_id := self._new_id())
+            except FileNotFoundError:  # its writer took it back since the scan
+                continue
             self._admit(path, arrival.name, job_id=job_id)
 
     def _new_id(self) -> str:
@@ -405,8 +409,8 @@ class Daemon:
         if reason:
             fields["reason"] = reason
         for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
-            if summary is not None and key in summary:
-                fields[key] = summary[key]
+            if summary is not None and key in summary:  # strict JSON: no NaN in the journal
+                fields[key] = summary[key] if _finite(summary[key]) else None
         self.last_results.append(self.journal.append(status, **fields))
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
@@ -600,11 +604,20 @@ def _job_source(path: str) -> str:
 
 
 def _result_positions(summary: Mapping[str, Any]) -> dict[str, float]:
-    return {str(axis): float(a["position"]) for axis, a in summary.get("axes", {}).items()}
+    """The axes' final positions in a result; an axis that never reported one is left out."""
+    return {str(axis): a["position"] for axis, a in summary.get("axes", {}).items()
+            if _finite(a.get("position"))}
 
 
 def _progress_positions(progress: Progress) -> dict[str, float]:
-    return {axis: state.position for axis, state in progress.axes.items()}
+    """The positions in a progress report; NaN (no feedback in that tick) is left out, so the
+    journal and the status reply (strict JSON) keep the last known one."""
+    return {axis: state.position for axis, state in progress.axes.items()
+            if _finite(state.position)}
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value)
 
 
 def _format_positions(positions: Mapping[str, float]) -> str:
