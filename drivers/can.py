@@ -77,8 +77,6 @@ _POLL_INTERVAL = 0.002
 _RETRY_INTERVAL = 0.0002
 #: most state-machine steps an enable may take (FAULT -> ... -> OPERATION ENABLED is 4)
 _MAX_STEPS = 8
-_STATUS_PART, _POSITION_PART = 1, 2
-_ALL_PARTS = _STATUS_PART | _POSITION_PART
 
 
 class _Recorder(can.Listener):
@@ -129,7 +127,9 @@ class CanDrive(Drive):
         self._heartbeat_heard = threading.Event()
         self._last_setpoint = 0
         self._feedback = threading.Condition()
-        self._parts = 0
+        self._syncs = 0  # SYNCs sent since enable; each is answered by one TPDO1 and one TPDO2
+        self._status_frames = 0
+        self._position_frames = 0
         self._status = 0
         self._velocity = 0
         self._position = 0
@@ -294,7 +294,7 @@ class CanDrive(Drive):
             raise DriveError(f"{s.describe()}: reading the actual values failed: {exc}") from None
         with self._feedback:
             self._velocity, self._position, self._deflection = velocity, position, deflection
-            self._parts = _ALL_PARTS
+            self._syncs = self._status_frames = self._position_frames = 0
 
     def _read_state(self) -> State:
         try:
@@ -322,9 +322,9 @@ class CanDrive(Drive):
     def _tick(self, controlword: int, units: int) -> None:
         payload = RPDO_COMMAND.payload.pack(controlword, units)
         self._last_setpoint = units
-        with self._feedback:
-            self._parts = 0
         if self._send(self._rpdo.cob_id, payload) and self._send(SYNC_COB_ID, b""):
+            with self._feedback:
+                self._syncs += 1
             self._drops_in_a_row = 0
             return
         self.tx_dropped += 1
@@ -351,8 +351,7 @@ class CanDrive(Drive):
         """This tick's feedback, or None if both TPDOs did not arrive within feedback_wait."""
         s = self.settings
         with self._feedback:
-            arrived = self._feedback.wait_for(lambda: self._parts == _ALL_PARTS,
-                                              s.feedback_wait)
+            arrived = self._feedback.wait_for(self._answered, s.feedback_wait)
             status, velocity, position = self._status, self._velocity, self._position
             deflection = self._deflection
         if not arrived:
@@ -406,7 +405,7 @@ class CanDrive(Drive):
         status, velocity = self._unpack(pdo, 0)
         with self._feedback:
             self._status, self._velocity = status, velocity
-            self._parts |= _STATUS_PART
+            self._status_frames += 1
             self._feedback.notify_all()
         if not self._enabled:
             return
@@ -427,8 +426,15 @@ class CanDrive(Drive):
         with self._feedback:
             self._position = values[0]
             self._deflection = values[1] if len(values) > 1 else None
-            self._parts |= _POSITION_PART
+            self._position_frames += 1
             self._feedback.notify_all()
+
+    def _answered(self) -> bool:
+        """Both TPDOs of the last SYNC are in. Counting frames, not watching for the next
+        one, keeps a TPDO that arrives after its read gave up from passing for the next tick's
+        (frames on a CAN bus arrive in order; a TPDO the drive never sends keeps read() at
+        None until feedback_timeout makes it a fault)."""
+        return self._status_frames >= self._syncs and self._position_frames >= self._syncs
 
     def _unpack(self, pdo: PdoMap, which: int) -> tuple[int, ...]:
         layout = tpdo_layouts(self.settings.sway_sensor)[which]

@@ -76,7 +76,8 @@ def test_the_move_over_vcan_matches_the_plant_and_its_capture_frame_by_frame(bus
     assert abs(result.max_deflection - plant.max_deflection) <= 2e-3
 
     frames = list(can.LogReader(str(log)))  # candump format, written by python-can
-    assert sdo_downloads(frames) == expected_enable_writes(50, cfg.period)
+    # the enable sequence, then at the end (at rest) disable operation
+    assert sdo_downloads(frames) == [*expected_enable_writes(50, cfg.period), (0x6040, 0, 0x07)]
     first = next(i for i, f in enumerate(frames) if f.arbitration_id == RPDO1)
     cyclic = [f for f in frames[first:] if f.arbitration_id in (RPDO1, SYNC, TPDO1, TPDO2)]
     written = result.record.v_cmd[:result.record.cycles, 0]
@@ -92,8 +93,9 @@ def test_the_move_over_vcan_matches_the_plant_and_its_capture_frame_by_frame(bus
         assert sync.dlc == 0
         position = next(a for a in answers if a.arbitration_id == TPDO2)
         counts = struct.unpack_from("<i", position.data)[0]
-        if k + 1 < result.record.cycles:  # read back in the next cycle
-            assert result.record.position[k + 1, 0] == counts / COUNTS_PER_METRE
+        read_back = result.record.position[k + 1, 0]  # in the next cycle; NaN if it was late
+        assert np.isnan(read_back) or read_back == counts / COUNTS_PER_METRE
+    assert np.count_nonzero(np.isnan(result.record.position[1:ticks + 1, 0])) <= ticks // 20
     nmt = [bytes(f.data) for f in frames if f.arbitration_id == NMT]
     assert nmt[0] == bytes([0x80, NODE_ID]) and nmt[1] == bytes([0x01, NODE_ID])
 
@@ -120,9 +122,10 @@ def test_no_drive_at_the_node_id_is_a_clear_error_and_nothing_moves(bus):
     drive = CanDrive.from_settings(settings, period=0.035, key="drive")
     with pytest.raises(DriveError, match="no drive answers at this node id"), drive:
         drive.enable()
-    seen = []
-    while (msg := bus.recv(timeout=0.2)) is not None:
-        seen.append(msg)
+    seen, deadline = [], time.monotonic() + 0.5  # the frames so far, and any stragglers
+    while time.monotonic() < deadline:
+        if (msg := bus.recv(timeout=0.05)) is not None:
+            seen.append(msg)
     assert {m.arbitration_id for m in seen} & {SYNC, 0x200 + NODE_ID + 4} == set()
     assert [bytes(m.data) for m in seen if m.arbitration_id == NMT] == [bytes([0x80,
                                                                             NODE_ID + 4])]
