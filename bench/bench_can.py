@@ -59,12 +59,13 @@ def tick_bits(sway_sensor: bool) -> int:
 
 
 class Bench:
-    """A CAN drive and its emulator on a private virtual channel, period ``period``."""
+    """A CAN drive and its emulator on a private virtual channel, period ``period``;
+    read() waits at most ``feedback_wait`` periods."""
 
-    def __init__(self, period: float, channel: str) -> None:
+    def __init__(self, period: float, channel: str, feedback_wait: float) -> None:
         raw = {"interface": "virtual", "channel": channel, "node_id": 5,
                "scale": {"counts_per_metre": 100_000}, "sway_sensor": True,
-               "heartbeat_period": 0.1, "feedback_wait": 0.5 * period}
+               "heartbeat_period": 0.1, "feedback_wait": feedback_wait * period}
         settings = parse_can_settings(raw, period=period, key="bench")
         bus = settings.open_bus()
         bus.channel_info += EMULATOR_TAG  # names the emulator's reader thread
@@ -92,35 +93,35 @@ def thread_cpu() -> dict[str, float]:
             seconds = time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
         except (OSError, TypeError):  # the thread ended meanwhile
             continue
-        if thread is main or (thread.name.startswith("can.notifier")
-                              and EMULATOR_TAG not in thread.name):
-            roles["driver"] += seconds
-        elif EMULATOR_TAG in thread.name:
+        if EMULATOR_TAG in thread.name:  # python-can names a reader after its bus
             roles["emulator"] += seconds
+        elif thread is main or "Notifier" in thread.name:
+            roles["driver"] += seconds
         else:
             roles["other"] += seconds
     return roles
 
 
-def cpu_per_cycle(drive: Drive, cycles: int) -> tuple[dict[str, float], float]:
-    """(CPU us per cycle by role, wall us per cycle) of ``cycles`` write + read pairs."""
+def cpu_per_cycle(drive: Drive, cycles: int) -> tuple[dict[str, float], float, int]:
+    """(CPU us per cycle by role, wall us per cycle, feedback lost) of ``cycles`` write + read
+    pairs."""
     setpoints = [0.1 * math.sin(2 * math.pi * k / 500) for k in range(cycles)]
+    lost = 0
     before, wall = thread_cpu(), time.perf_counter()
     for v in setpoints:
         drive.write(v)
-        if drive.read() is None:
-            raise RuntimeError("feedback lost during the CPU measurement")
+        lost += drive.read() is None
     wall = time.perf_counter() - wall
     after = thread_cpu()
     return ({role: (after[role] - before[role]) / cycles * 1e6 for role in after},
-            wall / cycles * 1e6)
+            wall / cycles * 1e6, lost)
 
 
 def sustained(rate: float, seconds: float, on_progress: Callable[[str], None]) -> int | None:
     """None if ``rate`` Hz held for ``seconds`` with no missed cycle, else the failing cycle."""
     period = 1.0 / rate
     cycles = round(seconds * rate)
-    with Bench(period, f"bench-rate-{rate:g}") as drive:
+    with Bench(period, f"bench-rate-{rate:g}", feedback_wait=0.5) as drive:
         schedule = Schedule(MonotonicClock(), period, cycles + 1)
         schedule.start()
         for c in range(cycles):
@@ -144,18 +145,19 @@ def main() -> None:
 
     print(f"CPU per cycle, {args.cycles} cycles (fast loop, period 35 ms for the drive's "
           f"cycle period object)")
-    with Bench(0.035, "bench-cpu") as drive:
+    with Bench(0.035, "bench-cpu", feedback_wait=0.9) as drive:
         cpu_per_cycle(drive, 200)  # warm up
-        roles, wall = cpu_per_cycle(drive, args.cycles)
+        roles, wall, lost = cpu_per_cycle(drive, args.cycles)
     plant = PlantDrive.from_settings(PLANT, period=0.035, key="plant")
     plant.enable()
     cpu_per_cycle(plant, 200)
-    plant_roles, plant_wall = cpu_per_cycle(plant, args.cycles)
+    plant_roles, plant_wall, _ = cpu_per_cycle(plant, args.cycles)
     total = sum(roles.values())
     print(f"  can driver     {roles['driver']:8.1f} us  (caller + its bus reader thread)")
     print(f"  emulator       {roles['emulator']:8.1f} us  (SYNC, crane plant, TPDOs)")
-    print(f"  other threads  {roles['other']:8.1f} us")
-    print(f"  total          {total:8.1f} us CPU, {wall:8.1f} us wall per cycle")
+    print(f"  other threads  {roles['other']:8.1f} us  (the emulator's heartbeat timer)")
+    print(f"  total          {total:8.1f} us CPU, {wall:8.1f} us wall per cycle "
+          f"({lost} of {args.cycles} feedbacks later than feedback_wait)")
     print(f"  peer: plant    {plant_roles['driver']:8.1f} us CPU, {plant_wall:8.1f} us wall "
           f"per cycle")
     print(f"  ratio can driver / plant driver: {roles['driver'] / plant_roles['driver']:.1f}")
