@@ -36,12 +36,13 @@ from typing import Any
 
 from profiles.errors import CfstreamError, InputError
 from streamer import control
-from streamer.config import Config, load_config
+from streamer.config import Config, parse_config
 from streamer.jobs import Job, parse_job_text
 from streamer.journal import MOVING_EVENTS, TERMINAL_EVENTS, Journal, read_records, replay
 from streamer.motion import MotionWorker, Outcome
 from streamer.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from streamer.runner import Progress, prepare
+from streamer.schema import parse_yaml, read_text
 from streamer.spool import Spool
 
 log = logging.getLogger("cfstream.daemon")
@@ -195,10 +196,10 @@ class Daemon:
     # -- configuration and drives -------------------------------------------------------------
 
     def _load_config(self) -> tuple[Config, str]:
-        config = load_config(self.config_path)
-        with open(self.config_path, "rb") as handle:
-            digest = hashlib.sha256(handle.read()).hexdigest()
-        return config, digest
+        """The validated config and the sha256 of the very text validated (read once)."""
+        text = read_text(self.config_path, "config")
+        config = parse_config(parse_yaml(text, self.config_path), self.config_path)
+        return config, hashlib.sha256(text.encode()).hexdigest()
 
     def _open_and_restore(self, config: Config) -> None:
         """Open (and enable) the drives of ``config``, giving them the last known positions."""
