@@ -483,8 +483,11 @@ class CanDrive(Drive):
             self.disable()
         finally:
             if self._network is not None:
-                self._network.disconnect()
+                self._network.disconnect()  # stops the listeners, the recorder among them
                 self._network = None
+            elif self._recorder is not None:  # recording was asked for, the bus never opened
+                self._recorder.stop()
+            self._recorder = None
             if self._emulator is not None:
                 self._emulator.stop()
                 self._emulator = None

@@ -28,7 +28,7 @@ from __future__ import annotations
 import enum
 import logging
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import can
@@ -130,6 +130,7 @@ class DriveEmulator:
         self._tpdos_dropped = False
         self._heartbeat_stopped = False
         self._pdos_active = False
+        self._live = self._live_values()
 
     # -- life cycle -----------------------------------------------------------------------------
 
@@ -188,21 +189,22 @@ class DriveEmulator:
 
     # -- object dictionary ----------------------------------------------------------------------
 
-    def _on_read(self, index: int, subindex: int, od: Any) -> int | None:
-        values = {
+    def _live_values(self) -> dict[int, Callable[[], int]]:
+        """The objects computed from the drive's state when read (SDO or TPDO)."""
+        scale, plant = self.scale, self.stepper
+        return {
             STATUSWORD: lambda: encode_status(self.state),
-            MODES_OF_OPERATION_DISPLAY: lambda: self._mode(),
-            VELOCITY_ACTUAL: lambda: saturate_i32(self.stepper.velocity
-                                                  * self.scale.velocity_per_mps),
-            POSITION_ACTUAL: lambda: saturate_i32(self.stepper.position
-                                                  * self.scale.counts_per_metre),
-            HOOK_DEFLECTION: lambda: saturate_i32(self.stepper.deflection
-                                                  * DEFLECTION_UNITS_PER_METRE),
+            MODES_OF_OPERATION_DISPLAY: self._mode,
+            VELOCITY_ACTUAL: lambda: saturate_i32(plant.velocity * scale.velocity_per_mps),
+            POSITION_ACTUAL: lambda: saturate_i32(plant.position * scale.counts_per_metre),
+            HOOK_DEFLECTION: lambda: saturate_i32(plant.deflection * DEFLECTION_UNITS_PER_METRE),
             ERROR_CODE: lambda: self._error_code,
             ERROR_REGISTER: lambda: self._error_register,
             TARGET_VELOCITY: lambda: self._target,
         }
-        value = values.get(index)
+
+    def _on_read(self, index: int, subindex: int, od: Any) -> int | None:
+        value = self._live.get(index)
         return None if value is None else value()
 
     def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:

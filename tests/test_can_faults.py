@@ -12,6 +12,7 @@ import pytest
 from can_support import (
     NODE_ID,
     PERIOD,
+    PLANT,
     TROLLEY_JOB,
     assert_controlled_stop,
     can_config,
@@ -23,8 +24,9 @@ from can_support import (
 )
 
 from drivers.can import CanDrive
+from drivers.can_config import parse_can_settings
 from drivers.cia402 import State
-from drivers.emulator import INJECTED_EMCY_CODE, Fault
+from drivers.emulator import INJECTED_EMCY_CODE, Fault, emulator_for, plant_stepper
 from profiles.errors import DriveError
 from streamer.axes import open_drives
 from streamer.jobs import load_job
@@ -133,3 +135,28 @@ def test_a_fault_armed_by_sdo_from_another_master_strikes_after_its_delay():
     sent = result.record.v_cmd[:result.record.cycles, 0]
     first_change = int(np.flatnonzero(sent[:len(planned)] != planned[:len(sent)])[0])
     assert first_change == FAULT_AT_SYNC
+
+
+def test_a_drive_in_fault_is_reset_at_enable_only_when_asked():
+    channel = unique_channel()
+    with_emulator = can_settings(channel)
+    plain = {name: value for name, value in with_emulator.items() if name != "emulator"}
+    settings = parse_can_settings(with_emulator, period=PERIOD, key="drive")
+    with emulator_for(settings, plant_stepper(PLANT, period=PERIOD, key="plant")) as emulator:
+        with CanDrive.from_settings(plain, period=PERIOD, key="drive") as drive:
+            drive.enable()
+            emulator.schedule(Fault.FAULT_BIT, 1)
+            drive.write(0.0)
+            drive.read()
+            assert "drive fault (statusword 0x0208)" in drive.fault
+        assert emulator.state is State.FAULT
+        with (CanDrive.from_settings(plain, period=PERIOD, key="drive") as again,
+              pytest.raises(DriveError, match="set fault_reset: true")):
+            again.enable()
+        assert emulator.state is State.FAULT
+        with CanDrive.from_settings({**plain, "fault_reset": True}, period=PERIOD,
+                                    key="drive") as resetting:
+            resetting.enable()
+            assert emulator.state is State.OPERATION_ENABLED
+            resetting.write(0.01)
+            assert resetting.read() is not None and resetting.fault is None

@@ -157,3 +157,17 @@ def test_disable_while_moving_quick_stops_with_sync_until_the_drive_is_down(bus)
     assert words[-1] & 0x4F == 0x40  # SWITCH ON DISABLED after the quick stop
     assert bytes([f for f in frames if f.arbitration_id == NMT][-1].data) == bytes([2, NODE_ID])
     assert_allclose(drive.emulator.stepper.velocity, 0.0, atol=1e-12)
+
+
+def test_profile_velocity_mode_is_configured_and_followed():
+    channel = unique_channel()
+    with (sniffer(channel) as capture,
+          CanDrive.from_settings(can_settings(channel, mode="pv"), period=PERIOD,
+                                 key="drive") as drive):
+        drive.enable()
+        for _ in range(10):  # 0.02 m/s is reached within a period at 0.678 m/s^2
+            drive.write(0.02)
+            feedback = drive.read()
+        frames = capture.until(RPDO1)
+    assert (0x6060, 0, 3) in sdo_downloads(frames)
+    assert feedback.velocity == 0.02
