@@ -2,7 +2,34 @@
 
 One parser for the CAN driver and the drive emulator, so both ends of the bus read the same
 node id, scale and bus from one config. Every error names its key path (``axes.x.drive.scale``)
-and unknown keys are rejected, so a typo never silently falls back to a default.
+and unknown keys are rejected, so a typo never silently falls back to a default. Keys, with
+defaults (Ts is the streamer's period)::
+
+    interface: socketcan          # any of python-can's interfaces (required)
+    channel: vcan0                # interface channel, or the virtual bus's name (required)
+    bitrate: 1000000              # bit/s, passed to interfaces that set it
+    protocol: cia402              # the only one
+    node_id: 5                    # 1-127 (required)
+    mode: csv                     # csv: cyclic synchronous velocity (9); pv: profile velocity (3)
+    scale:                        # required, one of:
+      counts_per_metre: 100000    #   velocity in counts/s, position in counts
+      # gear_ratio: 12.5          #   or velocity in motor rpm: motor revs per wheel rev,
+      # wheel_diameter: 0.25      #   m, and encoder counts per motor rev for the position;
+      # counts_per_rev: 4096      #   rpm per m/s = 60 gear_ratio / (pi wheel_diameter)
+    heartbeat_period: 0.1         # s, written to 0x1017
+    heartbeat_timeout: 0.3        # s without a heartbeat = fault (3 heartbeat periods)
+    feedback_wait: Ts/2           # s, the longest read() waits for a tick's TPDOs
+    feedback_timeout: 5 Ts        # s of ticks in a row without TPDOs = fault
+    sdo_timeout: 0.3              # s per SDO response
+    state_timeout: 0.5            # s per state-machine step at enable and disable
+    tx_retry_time: Ts/4           # s a full transmit queue is retried within a tick
+    tx_drop_limit: 3              # ticks in a row that could not be sent = fault
+    fault_reset: false            # reset a drive found in FAULT at enable
+    sway_sensor: false            # TPDO2 also carries 0x2000, the hook deflection (um)
+    eds: <drivers/cia402_drive.eds>   # the drive's EDS
+    emulator:                     # only for the drive emulator (drivers/emulator.py)
+      in_process: false           # true: the driver starts it itself, on its own connection
+      plant: {accel_limit: 0.678} # the plant drive's keys (crane, accel_limit, lag, ...)
 """
 
 from __future__ import annotations
