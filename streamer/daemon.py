@@ -1,10 +1,11 @@
 """The cfstream daemon's supervisor: intake, queue, journal, signals, control socket.
 
 Two threads. The supervisor (this module, the main thread) owns every piece of state and all
-I/O: it scans ``incoming/``, serves the control socket, writes the journal, handles signals
-and reports to systemd. The motion thread (:mod:`streamer.motion`) runs one job at a time and
-feeds the systemd watchdog from the control loop. They meet at three points only: a job
-handed over, a cancel event, and an outcome (plus a read-only progress snapshot).
+I/O: it scans ``incoming/``, serves the control socket (its operations in
+:mod:`streamer.daemon_requests`), writes the journal, handles signals and reports to systemd.
+The motion thread (:mod:`streamer.motion`) runs one job at a time and feeds the systemd
+watchdog from the control loop. They meet at three points only: a job handed over, a cancel
+event, and an outcome (plus a read-only progress snapshot).
 
 Safety rules, which the journal makes survive a restart:
 
@@ -37,13 +38,14 @@ from typing import Any
 from profiles.errors import CfstreamError, InputError
 from streamer import control
 from streamer.config import Config, parse_config
+from streamer.daemon_requests import ControlRequests
 from streamer.jobs import Job, parse_job_text
 from streamer.journal import MOVING_EVENTS, TERMINAL_EVENTS, Journal, read_records, replay
 from streamer.motion import MotionWorker, Outcome
 from streamer.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from streamer.runner import Progress, prepare
 from streamer.schema import parse_yaml, read_text
-from streamer.spool import Spool
+from streamer.spool import QueuedJob, Spool
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -56,22 +58,6 @@ CHECKPOINT_S = 0.5
 #: finished jobs kept for ``status``
 LAST_RESULTS = 10
 _WAKE = b"\0"  # a byte on the wake pipe that is not a signal number
-
-
-@dataclasses.dataclass
-class QueuedJob:
-    """A validated job waiting in (or running from) ``queue/``."""
-
-    job_id: str
-    job: Job
-    path: str
-
-    @property
-    def name(self) -> str:
-        return self.job.name
-
-    def label(self) -> str:
-        return f"{self.job_id} {self.name}"
 
 
 class Daemon:
@@ -103,6 +89,7 @@ class Daemon:
         self.selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
         self.worker = MotionWorker(run_job, self.pinger, self._wake, speed)
+        self.requests = ControlRequests(self)
         self.config: Config
         self.config_digest = ""
         self.drives: Mapping[str, Any] = {}
@@ -136,19 +123,19 @@ class Daemon:
             stack.callback(self._close_drives)
             self._open_and_restore(self.config)
             self.server = control.ControlServer(control.socket_path(self.state_dir),
-                                                self._handle_request, self.selector)
+                                                self.requests.handle, self.selector)
             stack.callback(self.server.close)
             self.selector.register(self._wake_r, selectors.EVENT_READ, self._on_wake)
             self._install_signals()
             self.worker.start()
             stack.callback(self.worker.shutdown)
             self._admit_arrivals()
-            log.info("ready: %s, state in %s, config %s (%s speed)%s", self._status_text(),
+            log.info("ready: %s, state in %s, config %s (%s speed)%s", self.status_text(),
                      self.state_dir, self.config_path, self.speed,
                      f", watchdog ping every {self.pinger.interval_s:.3g} s"
                      if self.pinger.interval_s else "")
-            self.notifier.ready(self._status_text())
-            self._status_sent = self._status_text()
+            self.notifier.ready(self.status_text())
+            self._status_sent = self.status_text()
             self._serve()
         log.info("stopped: drives disabled")
         return 0
@@ -210,14 +197,15 @@ class Daemon:
             restore = getattr(drive, "restore_position", None)
             if axis in self.positions and restore is not None:
                 restore(self.positions[axis])
-        self._read_positions()
+        self.read_positions()
 
     def _close_drives(self) -> None:
         cm, self._drives_cm, self.drives = self._drives_cm, None, {}
         if cm is not None:
             cm.__exit__(None, None, None)
 
-    def _read_positions(self) -> None:
+    def read_positions(self) -> None:
+        """Update the known positions from the drives' feedback (between moves)."""
         for axis, drive in self.drives.items():
             feedback = drive.read()
             if feedback is not None:
@@ -244,10 +232,10 @@ class Daemon:
         for item in list(self.queue):  # jobs accepted under the old config must still fit
             try:
                 self.queue[self.queue.index(item)] = dataclasses.replace(
-                    item, job=self._parse(self._read(item.path), item.path))
+                    item, job=self.parse(self._read(item.path), item.path))
             except InputError as exc:
                 self.queue.remove(item)
-                self._reject(item.job_id, item.name, item.path,
+                self.reject(item.job_id, item.name, item.path,
                              f"invalid under the reloaded configuration: {exc}")
 
     # -- start-up recovery --------------------------------------------------------------------
@@ -268,13 +256,13 @@ class Daemon:
             if history.state in MOVING_EVENTS:
                 reason = ("the daemon stopped during the move (crash or power loss); "
                           "not resumed")
-                self._terminal("aborted", history.job, history.name, path, reason)
-                self._hold(f"aborted: job {history.job} {history.name} was interrupted; "
+                self.terminal("aborted", history.job, history.name, path, reason)
+                self.hold(f"aborted: job {history.job} {history.name} was interrupted; "
                            "check the machine")
             elif history.file and os.path.exists(path):
                 self._requeue(history.job, path)
             else:
-                self._terminal("failed", history.job, history.name, path,
+                self.terminal("failed", history.job, history.name, path,
                                "its spool file is missing")
         known = {history.file for history in state.jobs.values()}
         for name in sorted(os.listdir(self.spool.queue)):  # queued before the journal said so
@@ -282,7 +270,7 @@ class Daemon:
             if not name.startswith(".") and self._relative(path) not in known:
                 job_id = name.partition("-")[0]
                 if not job_id.isdigit() or job_id in state.jobs:
-                    job_id = self._new_id()
+                    job_id = self.new_id()
                 self.next_id = max(self.next_id, int(job_id) + 1)
                 self._admit(path, name, job_id=job_id)
         if self.positions_restored:
@@ -291,9 +279,9 @@ class Daemon:
 
     def _requeue(self, job_id: str, path: str) -> None:
         try:
-            job = self._parse(self._read(path), path)
+            job = self.parse(self._read(path), path)
         except InputError as exc:
-            self._reject(job_id, os.path.basename(path), path,
+            self.reject(job_id, os.path.basename(path), path,
                          f"invalid under the current configuration: {exc}")
             return
         self.queue.append(QueuedJob(job_id, job, path))
@@ -304,19 +292,20 @@ class Daemon:
     def _admit_arrivals(self) -> None:
         for arrival in self.spool.arrivals():
             try:
-                path = self.spool.enqueue(arrival.path, job_id := self._new_id())
+                path = self.spool.enqueue(arrival.path, job_id := self.new_id())
             except FileNotFoundError:  # its writer took it back since the scan
                 continue
             self._admit(path, arrival.name, job_id=job_id)
 
-    def _new_id(self) -> str:
+    def new_id(self) -> str:
+        """The next job id, ``000001`` onward (continued from the journal after a restart)."""
         job_id, self.next_id = f"{self.next_id:06d}", self.next_id + 1
         return job_id
 
     def _read(self, path: str) -> str:
         return self.spool.read(path)
 
-    def _parse(self, text: str, path: str) -> Job:
+    def parse(self, text: str, path: str) -> Job:
         """Validate a job and check its plan against the limits (from the known positions)."""
         job = parse_job_text(text, self.config, _job_source(path))
         prepare(job, self.config, self.positions)
@@ -325,20 +314,22 @@ class Daemon:
     def _admit(self, path: str, name: str, *, job_id: str) -> None:
         """Validate a file in ``queue/`` and queue its job, or reject it into ``failed/``."""
         try:
-            job = self._parse(self._read(path), path)
+            job = self.parse(self._read(path), path)
         except InputError as exc:
-            self._reject(job_id, name, path, str(exc))
+            self.reject(job_id, name, path, str(exc))
             return
-        self._accept(QueuedJob(job_id, job, path), via="spool")
+        self.accept(QueuedJob(job_id, job, path), via="spool")
 
-    def _accept(self, item: QueuedJob, via: str) -> QueuedJob:
+    def accept(self, item: QueuedJob, via: str) -> QueuedJob:
+        """Journal a validated job ``accepted`` and queue it."""
         self.journal.append("accepted", job=item.job_id, name=item.name,
                             file=self._relative(item.path), via=via)
         self.queue.append(item)
         log.info("job %s accepted (%s), %d in queue", item.label(), via, len(self.queue))
         return item
 
-    def _reject(self, job_id: str, name: str, path: str, reason: str) -> None:
+    def reject(self, job_id: str, name: str, path: str, reason: str) -> None:
+        """File an invalid job into ``failed/`` with its reason; journal it ``rejected``."""
         self.spool.finish(path, done=False, note=f"rejected: {reason}", job_id=job_id)
         self.journal.append("rejected", job=job_id, name=name, reason=reason)
         log.warning("job %s %s rejected: %s", job_id, name, reason)
@@ -354,7 +345,7 @@ class Daemon:
             return
         item = self.current = self.queue.pop(0)
         self.cancel_reason = None
-        self._read_positions()
+        self.read_positions()
         self.positions_restored = False  # measured from here on
         self.journal.append("started", job=item.job_id, name=item.name,
                             positions=self.positions)
@@ -385,22 +376,22 @@ class Daemon:
             status = "failed"
         reason = self.cancel_reason if status == "cancelled" and self.cancel_reason else (
             summary.get("reason") or "")
-        self._terminal(status, item.job_id, item.name, item.path, reason, summary)
+        self.terminal(status, item.job_id, item.name, item.path, reason, summary)
         if status != "done":
-            self._hold(f"{status}: {reason} (job {item.label()})")
+            self.hold(f"{status}: {reason} (job {item.label()})")
 
     def _finish_with_error(self, item: QueuedJob, error: BaseException) -> None:
         if isinstance(error, InputError):  # refused at plan time: nothing moved, no hold
-            self._terminal("rejected", item.job_id, item.name, item.path,
+            self.terminal("rejected", item.job_id, item.name, item.path,
                            f"refused before motion: {error}")
             return
         if not isinstance(error, CfstreamError):
             log.error("job %s: unexpected error", item.label(), exc_info=error)
-        self._read_positions()
-        self._terminal("failed", item.job_id, item.name, item.path, str(error))
-        self._hold(f"failed: {error} (job {item.label()})")
+        self.read_positions()
+        self.terminal("failed", item.job_id, item.name, item.path, str(error))
+        self.hold(f"failed: {error} (job {item.label()})")
 
-    def _terminal(self, status: str, job_id: str, name: str, path: str, reason: str,
+    def terminal(self, status: str, job_id: str, name: str, path: str, reason: str,
                   summary: Mapping[str, Any] | None = None) -> None:
         """Record a job's one terminal state and file it into ``done/`` or ``failed/``."""
         done = status == "done"
@@ -418,12 +409,14 @@ class Daemon:
 
     # -- holding the queue ----------------------------------------------------------------------
 
-    def _hold(self, reason: str) -> None:
+    def hold(self, reason: str) -> None:
+        """Hold the queue until ``cfstream resume`` (journalled: it survives a restart)."""
         self.held = reason
         self.journal.append("held", reason=reason)
         log.warning("queue held: %s (release with `cfstream resume`)", reason)
 
-    def _release(self) -> None:
+    def release(self) -> None:
+        """Release the held queue."""
         self.held = None
         self.journal.append("released")
         log.info("queue released")
@@ -460,24 +453,26 @@ class Daemon:
         self.notifier.stopping("stopping")
         if self.current is not None:
             log.info("%s: controlled stop of job %s, then shutdown", why, self.current.label())
-            self._cancel_current(f"daemon shutdown ({why})")
+            self.cancel_current(f"daemon shutdown ({why})")
         else:
             log.info("%s: shutting down", why)
 
-    def _cancel_current(self, reason: str) -> None:
+    def cancel_current(self, reason: str) -> None:
+        """Ask the running job for a controlled stop; it ends ``cancelled`` with ``reason``."""
         self.cancel_reason = reason
         self.worker.cancel.set()
 
     # -- status ---------------------------------------------------------------------------------
 
     def state(self) -> str:
+        """``stopping``, ``running``, ``held`` or ``idle``."""
         if self.stopping:
             return "stopping"
         if self.current is not None:
             return "running"
         return "held" if self.held is not None else "idle"
 
-    def _status_text(self) -> str:
+    def status_text(self) -> str:
         """The STATUS= line: idle, running <job> 42 %, tripped: <reason>, ..."""
         state = self.state()
         if state == "running" and self.current is not None:
@@ -489,7 +484,7 @@ class Daemon:
         return state
 
     def _report_status(self) -> None:
-        text = self._status_text()
+        text = self.status_text()
         if text != self._status_sent:
             self._status_sent = text
             self.notifier.status(text)
@@ -504,9 +499,9 @@ class Daemon:
             if progress is not None:
                 self.positions.update(_progress_positions(progress))
         elif not self.stopping:
-            self._read_positions()
+            self.read_positions()
         return {
-            "ok": True, "state": self.state(), "status": self._status_text(),
+            "ok": True, "state": self.state(), "status": self.status_text(),
             "held": self.held, "current": current,
             "queue": [{"job": q.job_id, "name": q.name} for q in self.queue],
             "last_results": list(self.last_results),
@@ -514,83 +509,6 @@ class Daemon:
             "config": {"path": self.config_path, "sha256": self.config_digest},
             "speed": self.speed, "pid": os.getpid(),
         }
-
-    # -- control requests -----------------------------------------------------------------------
-
-    def _handle_request(self, request: dict[str, Any]) -> dict[str, Any]:
-        op = request["op"]
-        handler = self._requests().get(op)
-        if handler is None:
-            return control.refusal(f"unknown op {op!r}; known: {', '.join(self._requests())}",
-                                   key="op")
-        return handler(request)
-
-    def _requests(self) -> dict[str, Callable[[dict[str, Any]], dict[str, Any]]]:
-        return {"status": lambda _r: self.snapshot(), "submit": self._submit,
-                "cancel": self._cancel, "stop": self._stop, "resume": self._resume}
-
-    def _submit(self, request: dict[str, Any]) -> dict[str, Any]:
-        text, name = request.get("text"), request.get("name", "job.yaml")
-        if not isinstance(text, str) or not isinstance(name, str):
-            return control.refusal("submit needs 'text' and 'name' strings", key="text")
-        if self.stopping:
-            return control.refusal("the daemon is stopping; submit again after it restarts")
-        job_id = self._new_id()
-        path = self.spool.write_submitted(text, name, job_id)
-        try:
-            job = self._parse(text, path)
-        except InputError as exc:
-            self._reject(job_id, name, path, str(exc))
-            return control.refusal(f"job {job_id} rejected: {exc.reason}", key=exc.key)
-        item = self._accept(QueuedJob(job_id, job, path), via="socket")
-        return {"ok": True, "job": item.job_id, "name": item.name,
-                "position": len(self.queue), "held": self.held}
-
-    def _cancel(self, request: dict[str, Any]) -> dict[str, Any]:
-        wanted = request.get("job")
-        if wanted is not None and not isinstance(wanted, str):
-            return control.refusal("'job' must be a job id or name", key="JOB")
-        current = self.current
-        if current is not None and wanted in (None, current.job_id, current.name):
-            self._cancel_current("cancelled by request")
-            log.info("job %s: cancel requested, controlled stop", current.label())
-            return {"ok": True, "job": current.job_id, "name": current.name,
-                    "action": "stopping"}
-        if wanted is None:
-            return control.refusal("no job is running", key="JOB")
-        for item in self.queue:
-            if wanted in (item.job_id, item.name):
-                self.queue.remove(item)
-                self._terminal("cancelled", item.job_id, item.name, item.path,
-                               "dropped from the queue by request")
-                return {"ok": True, "job": item.job_id, "name": item.name,
-                        "action": "dropped"}
-        return control.refusal(f"no job {wanted!r} is running or queued", key="JOB")
-
-    def _stop(self, _request: dict[str, Any]) -> dict[str, Any]:
-        current = self.current
-        if current is not None:  # its end (cancelled) holds the queue
-            log.info("stop requested: controlled stop of job %s", current.label())
-            self._cancel_current("stopped by request")
-        elif self.held is None:
-            self._hold("stopped by request")
-        return {"ok": True, "stopping": None if current is None else current.job_id,
-                "held": self.held}
-
-    def _resume(self, _request: dict[str, Any]) -> dict[str, Any]:
-        if self.stopping:
-            return control.refusal("the daemon is stopping")
-        if self.held is None:
-            return {"ok": True, "released": False, "queue": len(self.queue)}
-        if self.current is not None:
-            return control.refusal(f"job {self.current.label()} is still stopping; try again")
-        try:  # a trip disabled them; a person has now looked at the machine
-            for drive in self.drives.values():
-                drive.enable()
-        except CfstreamError as exc:
-            return control.refusal(f"cannot enable the drives, queue still held: {exc}")
-        self._release()
-        return {"ok": True, "released": True, "queue": len(self.queue)}
 
 
 def _ignore(_signum: int, _frame: object) -> None:

@@ -28,11 +28,28 @@ from typing import Any
 
 from profiles.errors import ConfigError
 from streamer.durable import fsync_directory, write_atomically
+from streamer.jobs import Job
 from streamer.schema import read_text
 
 JOB_SUFFIXES = (".yaml", ".yml")
 TEMPORARY_SUFFIXES = (".tmp", ".part", ".partial", ".swp", "~")
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+@dataclass
+class QueuedJob:
+    """A validated job waiting in (or running from) ``queue/``."""
+
+    job_id: str
+    job: Job
+    path: str
+
+    @property
+    def name(self) -> str:
+        return self.job.name
+
+    def label(self) -> str:
+        return f"{self.job_id} {self.name}"
 
 
 @dataclass(frozen=True)
