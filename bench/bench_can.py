@@ -17,6 +17,7 @@ with zero missed cycles, and the bus's physical limit for our frames.
    add one 1-byte frame per heartbeat period, under 0.1 % here).
 
     .venv/bin/python bench/bench_can.py [--seconds 30] [--cycles 5000] [--rates 2000 1000 ...]
+                                        [--realtime]
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ from drivers.cia402 import RPDO_COMMAND, TPDO_POSITION, TPDO_POSITION_SWAY, TPDO
 from drivers.emulator import DriveEmulator, plant_stepper
 from drivers.plant import PlantDrive
 from streamer.clock import MonotonicClock
-from streamer.scheduler import Schedule
+from streamer.config import RealtimeOptions
+from streamer.scheduler import Schedule, realtime_section
 
 PLANT = {"accel_limit": 0.678}
 BITRATE = 1_000_000
@@ -117,17 +119,24 @@ def cpu_per_cycle(drive: Drive, cycles: int) -> tuple[dict[str, float], float, i
             wall / cycles * 1e6, lost)
 
 
-def sustained(rate: float, seconds: float, on_progress: Callable[[str], None]) -> int | None:
-    """None if ``rate`` Hz held for ``seconds`` with no missed cycle, else the failing cycle."""
+def sustained(rate: float, seconds: float, options: RealtimeOptions,
+              on_progress: Callable[[str], None]) -> str | None:
+    """None if ``rate`` Hz held for ``seconds`` with no missed cycle, else what was missed.
+
+    ``options`` apply before the drive and the emulator start, so their threads inherit them.
+    """
     period = 1.0 / rate
     cycles = round(seconds * rate)
-    with Bench(period, f"bench-rate-{rate:g}", feedback_wait=0.5) as drive:
+    with (realtime_section(options),
+          Bench(period, f"bench-rate-{rate:g}", feedback_wait=0.5) as drive):
         schedule = Schedule(MonotonicClock(), period, cycles + 1)
         schedule.start()
         for c in range(cycles):
             _, skipped = schedule.wait()
-            if skipped or drive.read() is None or drive.fault is not None:
-                return c
+            if skipped:
+                return f"cycle {c}: woke {skipped} period(s) late"
+            if drive.read() is None or drive.fault is not None:
+                return f"cycle {c}: feedback not in within half a period"
             drive.write(0.05 * math.sin(2 * math.pi * c * period))
     on_progress(f"  {rate:g} Hz held for {seconds:g} s ({cycles} cycles), zero missed")
     return None
@@ -141,7 +150,10 @@ def main() -> None:
     parser.add_argument("--rates", type=float, nargs="+",
                         default=[4000, 3000, 2000, 1500, 1000, 750, 500, 350, 250, 100, 50],
                         help="tick rates to try, Hz (searched from the highest)")
+    parser.add_argument("--realtime", action="store_true",
+                        help="SCHED_FIFO (inherited by the bus threads) and no GC in the trials")
     args = parser.parse_args()
+    options = RealtimeOptions(sched_fifo=args.realtime, hold_gc=args.realtime)
 
     print(f"CPU per cycle, {args.cycles} cycles (fast loop, period 35 ms for the drive's "
           f"cycle period object)")
@@ -163,14 +175,14 @@ def main() -> None:
     print(f"  ratio can driver / plant driver: {roles['driver'] / plant_roles['driver']:.1f}")
 
     print(f"\nhighest rate with zero missed cycles for {args.seconds:g} s (realtime schedule, "
-          f"emulator in-process)")
+          f"emulator in-process, {'SCHED_FIFO, no GC' if args.realtime else 'default policy'})")
     best = None
     for rate in sorted(args.rates, reverse=True):
-        failed_at = sustained(rate, args.seconds, print)
-        if failed_at is None:
+        missed = sustained(rate, args.seconds, options, print)
+        if missed is None:
             best = rate
             break
-        print(f"  {rate:g} Hz: missed cycle {failed_at}")
+        print(f"  {rate:g} Hz: missed {missed}")
     print(f"  sustained: {best:g} Hz" if best else "  sustained: none of the rates tried")
 
     print(f"\nbus limit at {BITRATE / 1e6:g} Mbit/s (11-bit ids, worst-case stuffing)")
