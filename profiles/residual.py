@@ -13,6 +13,7 @@ V <= 0.05. Taken over the whole command (acceleration and deceleration).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
@@ -22,8 +23,17 @@ from profiles.onoff import OnOffCommand
 #: The paper's tolerable vibration level for insensitivity (fraction of a step's).
 TOLERANCE = 0.05
 
-#: Frequencies evaluated per vectorized chunk while scanning for an insensitivity band edge.
+#: Frequencies evaluated by the first vectorized chunk while scanning for an insensitivity band
+#: edge; each further chunk doubles, up to _MAX_SCAN_CHUNK (an edge is usually in the first).
 _SCAN_CHUNK = 512
+_MAX_SCAN_CHUNK = 65536
+
+#: At most this many grid frequencies per band edge. A command lasting more than about 4000
+#: periods of the mode would need more at the usual resolution (V oscillates on the scale
+#: 1 / duration in w); the grid is coarsened instead, to a step of 11 w0 / _MAX_SCAN_POINTS
+#: (1.05e-5 w0), which bounds the scan's cost. An edge is then where this grid first sees V
+#: above the level; an excursion narrower than the step may go unseen.
+_MAX_SCAN_POINTS = 2**20
 
 
 def residual(command: OnOffCommand, w: np.ndarray | float) -> np.ndarray:
@@ -49,7 +59,12 @@ def residual_on_grid(command: OnOffCommand, w_first: float, w_step: float,
     matrix product. Each term is one product of two directly computed exponentials, so the
     rounding is that of the direct evaluation (no recurrence accumulates error).
     """
-    amplitudes, times = command.steps()
+    return _magnitudes_on_grid(*command.steps(), w_first, w_step, count)
+
+
+def _magnitudes_on_grid(amplitudes: np.ndarray, times: np.ndarray, w_first: float,
+                        w_step: float, count: int) -> np.ndarray:
+    """|sum_i A_i exp(j w t_i)| on the grid of :func:`residual_on_grid`."""
     block = max(1, math.isqrt(count))
     blocks = -(-count // block)
     inner = np.exp(1j * np.multiply.outer(w_first + w_step * np.arange(block), times))
@@ -75,30 +90,81 @@ def sensitivity_curve(
     return ratios, residual_on_grid(command, ratio_span[0] * w0, step * w0, points)
 
 
-def _band_edge(command: OnOffCommand, w0: float, step: float, limit: float,
-               level: float) -> float:
-    """The first frequency from ``w0`` toward ``limit`` (in steps of signed ``step``) where V
-    rises above ``level``, refined by Brent's method; ``limit`` if V never does."""
-    v = lambda w: float(residual(command, w)) - level  # noqa: E731 - a local scalar function
-    start = w0
+@dataclass(frozen=True)
+class _Magnitude:
+    """scale * |sum_i A_i exp(j w t_i)| over some steps: V itself, or a bound on it."""
+
+    amplitudes: np.ndarray
+    times: np.ndarray
+    scale: float = 1.0
+
+    def at(self, w: float) -> float:
+        phase = w * self.times
+        return self.scale * math.hypot(float(np.cos(phase) @ self.amplitudes),
+                                       float(np.sin(phase) @ self.amplitudes))
+
+    def on_grid(self, w_first: float, w_step: float, count: int) -> np.ndarray:
+        return self.scale * _magnitudes_on_grid(self.amplitudes, self.times, w_first, w_step,
+                                                count)
+
+    def grid_step(self, w0: float) -> float:
+        """Well below the scale 1 / (time span) on which it varies in w."""
+        span = float(self.times[-1] - self.times[0]) if len(self.times) else 0.0
+        return min(0.01 * w0, 0.25 / max(span, 1e-9))
+
+
+def _acceleration_envelope(command: OnOffCommand) -> _Magnitude | None:
+    """2 |S(w)|, S the acceleration phase's step transform, when the command is that phase
+    followed by its negative t9 later (every pulse-train closed form and bang-coast-bang):
+    then V(w) = |S(w)| |1 - exp(j w t9)| <= 2 |S(w)|, and V reaches the bound within every
+    2 pi / t9 in w. None for a command of another shape."""
+    amplitudes, times = command.steps()
+    half = len(times) // 2
+    if len(times) != 2 * half or half == 0:
+        return None
+    shift = times[half:] - times[:half]
+    if (not np.array_equal(amplitudes[half:], -amplitudes[:half])
+            or np.ptp(shift) > 1e-12 * command.duration or shift[0] <= times[half - 1]):
+        return None
+    return _Magnitude(amplitudes[:half], times[:half], 2.0)
+
+
+def _band_edge(v: _Magnitude, w0: float, step: float, limit: float,
+               level: float) -> float | None:
+    """The first frequency from ``w0`` toward ``limit`` (in steps of signed ``step``) where
+    ``v`` rises above ``level``, refined by Brent's method; None if it stays below up to
+    ``limit``; ``w0`` itself if it is above already."""
+    if v.at(w0) > level:
+        return w0
+    start, chunk = w0, _SCAN_CHUNK
     while (limit - start) * step > 0.0:
-        count = min(_SCAN_CHUNK, math.ceil((limit - start) / step))
-        above = np.flatnonzero(residual_on_grid(command, start + step, step, count) > level)
+        count = min(chunk, math.ceil((limit - start) / step))
+        above = np.flatnonzero(v.on_grid(start + step, step, count) > level)
         if above.size:
             outer = start + step * (above[0] + 1)
             inner = outer - step
-            return brentq(v, min(inner, outer), max(inner, outer), xtol=1e-12 * w0)
+            return brentq(lambda w: v.at(w) - level, min(inner, outer), max(inner, outer),
+                          xtol=1e-12 * w0)
         start += step * count
-    return limit
+        chunk = min(2 * chunk, _MAX_SCAN_CHUNK)
+    return None
 
 
 def insensitivity(command: OnOffCommand, w0: float, level: float = TOLERANCE) -> float:
     """Width of the contiguous frequency band around ``w0`` where V <= ``level``, divided by
     ``w0`` (0 when V(w0) > level): the paper's "5 % insensitivity" (Fig. 10).
 
-    The band is scanned outward on a grid, vectorized, and each edge refined by Brent's
-    method. The grid step is well below the scale on which V varies (1 / duration in w). The
-    band is searched between 0 and 11 w0.
+    The band is searched between 0 and 11 w0, scanned outward on a grid, vectorized, and each
+    edge refined by Brent's method. The grid step is well below the scale on which V varies
+    (1 / duration in w), but at most _MAX_SCAN_POINTS per edge. Two upper bounds on V skip
+    most of the scan when the command is long:
+
+    * below w = level / U (U the fuel) V <= w U <= level, since each on-segment of width h
+      adds |1 - exp(j w h)| = 2 |sin(w h / 2)| <= w h to V: nothing there is scanned;
+    * for a command that decelerates with its acceleration phase negated (every profile
+      here), V <= 2 |S(w)| (_acceleration_envelope), which varies only on the scale of the
+      acceleration phase: V is scanned from where that bound first exceeds the level, and
+      crosses within about one 2 pi / t9 of it.
 
     >>> from profiles.closed_form import closed_form_single_mode
     >>> c = closed_form_single_mode(1.0, 1.0, 1.0, 5.0).command
@@ -107,7 +173,30 @@ def insensitivity(command: OnOffCommand, w0: float, level: float = TOLERANCE) ->
     """
     if float(residual(command, w0)) > level:
         return 0.0
-    step = min(0.01 * w0, 0.25 / max(command.duration, 1e-9))
-    low = _band_edge(command, w0, -step, 0.0, level)
-    high = _band_edge(command, w0, step, 11.0 * w0, level)
-    return (high - low) / w0
+    top = 11.0 * w0
+    below_level = level / command.fuel  # V <= level on [0, below_level]
+    v = _Magnitude(*command.steps())
+    envelope = _acceleration_envelope(command)
+
+    coarsest = top / _MAX_SCAN_POINTS
+
+    def edge(start: float, limit: float) -> float | None:
+        sign = 1.0 if limit > start else -1.0
+        if envelope is not None:
+            start = _band_edge(envelope, start, sign * max(envelope.grid_step(w0), coarsest),
+                               limit, level)
+            if start is None:
+                return None
+        # V at its own resolution for _MAX_SCAN_POINTS steps (the crossing right after the
+        # envelope's is within them), then on the coarsened grid.
+        step = sign * v.grid_step(w0)
+        window = start + step * _MAX_SCAN_POINTS
+        window = min(window, limit) if sign > 0 else max(window, limit)
+        found = _band_edge(v, start, step, window, level)
+        if found is not None or window == limit or abs(step) >= coarsest:
+            return found
+        return _band_edge(v, window, sign * coarsest, limit, level)
+
+    low = edge(w0, below_level) if w0 > below_level else None
+    high = edge(max(w0, below_level), top)
+    return ((top if high is None else high) - (0.0 if low is None else low)) / w0

@@ -87,6 +87,16 @@ def test_insensitivity_matches_a_dense_scan(robust):
         assert insensitivity(c, w0) == pytest.approx(brute_force_insensitivity(c, w0), abs=2e-5)
 
 
+def test_insensitivity_matches_a_dense_scan_without_a_coast():
+    # At the feasibility limit t9 = t8: the last accelerating pulse runs into the first
+    # decelerating one, so there is no separate acceleration phase to bound V by.
+    fuel = 8.640263795582609  # the largest fuel for the paper's case, x_d = 20
+    c = closed_form_two_mode(W1, W2, fuel, 0.5, 20.0).command
+    assert len(c.steps()[1]) % 2 == 1  # the two pulses merged
+    for w0 in (W1, W2):
+        assert insensitivity(c, w0) == pytest.approx(brute_force_insensitivity(c, w0), abs=2e-5)
+
+
 def test_insensitivity_is_normalized_by_the_mode_frequency():
     # Scaling time by s scales every frequency by 1/s: the normalized width is unchanged.
     c = paper_command()
@@ -99,3 +109,46 @@ def test_insensitivity_is_normalized_by_the_mode_frequency():
 def test_no_insensitivity_where_the_command_vibrates():
     c = paper_command()
     assert insensitivity(c, 0.8 * W2) == 0.0
+
+
+@settings(max_examples=30, deadline=None)
+@given(w0=st.floats(0.1, 10.0), fuel=st.floats(1e-6, 0.5), ratio=st.floats(1.5, 5.0))
+def test_residual_never_exceeds_frequency_times_fuel(w0, fuel, ratio):
+    # The bound insensitivity relies on: each on-segment of width h adds at most w h to V.
+    c = closed_form_two_mode(w0, ratio * w0, fuel, 1.0, 10.0).command
+    w = np.linspace(0.0, 20.0 * w0, 2001)
+    rounding = 4.0 * len(c.switch_times) * np.finfo(float).eps * (1.0 + w * c.duration)
+    assert np.all(residual(c, w) <= w * c.fuel * (1 + 1e-12) + rounding)
+
+
+def test_a_command_below_the_level_everywhere_has_the_whole_band():
+    # U = 1e-3 s: V <= w U <= 0.05 up to 50 rad/s, beyond 11 w0 for w0 = 1 and 4.4. Without
+    # the bound the scan would walk 11 w0 in steps of 0.25 / duration (duration 2e5 s).
+    c = closed_form_two_mode(1.0, 4.4, 1e-3, 0.5, 50.0).command
+    assert c.duration > 1e5
+    assert insensitivity(c, 1.0) == 11.0 and insensitivity(c, 4.4) == 11.0
+
+
+def envelope_band(c: OnOffCommand, w0: float) -> tuple[float, float]:
+    """Edges of the band around w0 where 2 |S(w)| <= 0.05, S the acceleration phase's step
+    transform, by a dense scan. The command is that phase and its negative t9 later, so
+    V = |S| |1 - exp(j w t9)| <= 2 |S|, with equality within every 2 pi / t9 in w."""
+    amplitudes, times = c.steps()
+    half = len(times) // 2
+    grid = w0 * np.linspace(0.0, 11.0, 220_001)
+    s = np.abs(np.exp(1j * np.multiply.outer(grid, times[:half])) @ amplitudes[:half])
+    ok = 2.0 * s <= 0.05
+    centre = int(np.searchsorted(grid, w0))
+    low = centre - int(np.argmin(ok[centre::-1])) + 1 if not ok[0:centre + 1].all() else 0
+    high = centre + int(np.argmin(ok[centre:])) - 1
+    return grid[low], grid[high]
+
+
+def test_a_very_long_command_has_the_band_of_its_envelope():
+    # 4e8 s of coast, far more grid points than the scan allows: the grid is coarsened (step
+    # 1.05e-5 w0) and the band is that of the envelope 2 |S| to within a few steps.
+    c = closed_form_two_mode(1.0, 4.4, 0.01, 0.5, 1e6).command
+    assert c.duration > 1e8
+    for w0 in (1.0, 4.4):
+        low, high = envelope_band(c, w0)
+        assert insensitivity(c, w0) == pytest.approx((high - low) / w0, abs=1e-4)
