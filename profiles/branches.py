@@ -21,7 +21,7 @@ cap lies at the top of some branch, at that branch's feasibility limit, or at th
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from profiles.errors import PlanError
@@ -60,7 +60,8 @@ def feasible_fuel_limit(branch: Branch, alpha: float, distance: float) -> float:
     leave t9 and t8 apart by more than the switch-merge tolerance.
     """
     c, w = branch.c, branch.width
-    return 4.0 * distance / alpha / (c + math.sqrt(c * c + 8.0 * w * distance / alpha))
+    # hypot: c * c overflows for delays beyond 1e154 s (modes below 1e-154 rad/s).
+    return 4.0 * distance / alpha / (c + math.hypot(c, math.sqrt(8.0 * w * distance / alpha)))
 
 
 @dataclass(frozen=True)
@@ -73,24 +74,43 @@ class FuelChoice:
     at_branch_top: bool
 
 
-def largest_feasible(
-    branches: Iterator[Branch], alpha: float, distance: float
-) -> FuelChoice | None:
-    """The largest fuel that moves ``distance`` on any branch (branches in ascending order).
+#: The budget search walks the branches below the cap one by one; beyond this many it stops
+#: with a PlanError rather than run for minutes (a fast mode's half period far below the cap).
+MAX_BRANCHES = 10_000
 
-    Feasibility limits shrink as the delays grow, so the walk stops at the first branch whose
-    low end is already infeasible.
+#: Bisection steps for the largest feasible fuel: enough to halve any double interval to
+#: adjacent floats (the loop ends there, usually after about 60).
+_BISECTION_STEPS = 2100
+
+
+def largest_feasible(
+    branch_at: Callable[[float], Branch], alpha: float, distance: float
+) -> FuelChoice:
+    """The largest fuel that moves ``distance``; ``branch_at(U)`` is the branch holding U.
+
+    The acceleration phase ends at t8(U) = c(U) + w U, which never falls as U grows (the
+    delays only lengthen with the pulses), while t9 = 2 x_d / (alpha U) falls: the fuels that
+    work form one interval from 0. Its end is bracketed by bisection over the branches (so the
+    cost does not grow with how many there are), then found in closed form on the last branch
+    that works: its feasibility limit, or its top when the next branch is already too long.
     """
-    best: FuelChoice | None = None
-    for branch in branches:
-        limit = feasible_fuel_limit(branch, alpha, distance)
-        if limit < branch.low:
-            break
-        if limit < branch.high:
-            best = FuelChoice(limit, branch, at_branch_top=False)
-        else:
-            best = FuelChoice(branch.high, branch, at_branch_top=True)
-    return best
+    last = branch_at(0.0)  # the last branch known to hold a fuel that works
+    if feasible_fuel_limit(last, alpha, distance) >= last.high:
+        # w U^2 + c U <= 2 x_d / alpha with c > 0 fails at U = sqrt(2 x_d / (alpha w)).
+        works, fails = last.high, math.sqrt(2.0 * distance / (alpha * last.width))
+        for _ in range(_BISECTION_STEPS):
+            middle = 0.5 * (works + fails)
+            if not works < middle < fails:
+                break
+            branch = branch_at(middle)
+            if coast_start(middle, alpha, distance) >= branch.c + branch.width * middle:
+                works, last = middle, branch
+            else:
+                fails = middle
+    limit = feasible_fuel_limit(last, alpha, distance)
+    if limit < last.high:
+        return FuelChoice(limit, last, at_branch_top=False)
+    return FuelChoice(last.high, last, at_branch_top=True)
 
 
 def fastest_within(
@@ -99,13 +119,20 @@ def fastest_within(
     """The fuel U <= cap giving the shortest feasible move, over branches in ascending order.
 
     Candidates per branch: min(cap, branch top, feasibility limit). A branch top is a valid
-    command (two pulses touch and merge), the limit of the branch from below.
+    command (two pulses touch and merge), the limit of the branch from below. Feasibility
+    limits shrink as the delays grow, so the walk stops at the first branch whose low end is
+    already infeasible, or that starts above the cap; after MAX_BRANCHES it gives up.
     """
     best: FuelChoice | None = None
     best_time = math.inf
-    for branch in branches:
+    for count, branch in enumerate(branches):
         if branch.low > cap:
             break
+        if count == MAX_BRANCHES:
+            raise PlanError("fuel", f"a budget of {cap:g} s spans more than {MAX_BRANCHES} "
+                                    f"fuel branches (choices of the odd multiples, here "
+                                    f"{branch.high - branch.low:.3g} s of fuel wide); give "
+                                    f"the fuel exactly (--fuel U --fuel-policy exact)")
         limit = feasible_fuel_limit(branch, alpha, distance)
         if limit < branch.low:
             break
@@ -128,11 +155,9 @@ def round_down(value: float, digits: int = 6) -> float:
     return math.floor(value / quantum) * quantum
 
 
-def infeasible_fuel_error(fuel: float, distance: float, best: FuelChoice | None) -> PlanError:
+def infeasible_fuel_error(fuel: float, distance: float, best: FuelChoice) -> PlanError:
     """The PlanError for a fuel too large for the distance, stating the largest that works
     (``best``, e.g. from :func:`largest_feasible`), rounded down so the stated fuel works."""
-    if best is None:
-        return PlanError("fuel", f"no fuel moves a distance of {abs(distance):g}")
     stated = f"{round_down(best.fuel):.6g} s"
     limit = f"just under {stated}" if best.at_branch_top else stated
     return PlanError(

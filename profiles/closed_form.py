@@ -19,9 +19,10 @@ term and drops the bound from tau < t3. We use the derived range.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from profiles.branches import (
     Branch,
@@ -88,18 +89,23 @@ def _two_mode_delays(w1: float, w2: float, m: int, n: int) -> tuple[float, float
     return (2 * m + 1) * math.pi / w2, (2 * n + 1) * math.pi / w1  # t3, t5
 
 
+def two_mode_branch(w1: float, w2: float, fuel: float) -> Branch:
+    """The branch (m, n) holding ``fuel``, with its admissible fuel range."""
+    m, n = two_mode_multiples(w1, w2, fuel)
+    low, high = two_mode_fuel_range(w1, w2, m, n)
+    return Branch(low, high, sum(_two_mode_delays(w1, w2, m, n)), TWO_MODE_WIDTH, (m, n))
+
+
 def two_mode_branches(w1: float, w2: float) -> Iterator[Branch]:
     """The branches (m, n) in ascending fuel order, starting at U = 0 (unbounded iterator)."""
     fuel = 0.0
     while True:
-        m, n = two_mode_multiples(w1, w2, fuel)
-        low, high = two_mode_fuel_range(w1, w2, m, n)
-        if high <= fuel:  # the range and the multiples round differently at a boundary
+        branch = two_mode_branch(w1, w2, fuel)
+        if branch.high <= fuel:  # the range and the multiples round differently at a boundary
             fuel = math.nextafter(fuel, math.inf)
             continue
-        yield Branch(max(low, fuel), high, sum(_two_mode_delays(w1, w2, m, n)),
-                     TWO_MODE_WIDTH, (m, n))
-        fuel = high
+        yield replace(branch, low=max(branch.low, fuel))
+        fuel = branch.high
 
 
 def closed_form_two_mode(
@@ -120,7 +126,7 @@ def closed_form_two_mode(
     delays = _two_mode_delays(w1, w2, m, n)
     t8 = sum(delays) + TWO_MODE_WIDTH * fuel
     if coast_start(fuel, alpha, abs(distance)) < t8:
-        best = largest_feasible(two_mode_branches(w1, w2), alpha, abs(distance))
+        best = largest_feasible(lambda u: two_mode_branch(w1, w2, u), alpha, abs(distance))
         raise infeasible_fuel_error(fuel, distance, best)
     command = assemble(delays, TWO_MODE_WIDTH, fuel, alpha, distance)
     return ClosedFormCommand(command, fuel, (m, n), (w1, w2), delays)
@@ -149,14 +155,21 @@ def fastest_two_mode(
 # -- one mode ---------------------------------------------------------------------------------
 
 
-def single_mode_branches(w: float) -> Iterator[Branch]:
-    """Branches n of the one-mode command: (2n-1) T/2 <= U/4 < (2n+1) T/2."""
+def _single_mode_branch(w: float, n: int) -> Branch:
+    """Branch n of the one-mode command: (2n-1) T/2 <= U/4 < (2n+1) T/2."""
     period = 2.0 * math.pi / w
-    n = 0
-    while True:
-        low = 0.0 if n == 0 else 2 * (2 * n - 1) * period
-        yield Branch(low, 2 * (2 * n + 1) * period, (2 * n + 1) * period / 2, ONE_MODE_WIDTH, (n,))
-        n += 1
+    low = 0.0 if n == 0 else 2 * (2 * n - 1) * period
+    return Branch(low, 2 * (2 * n + 1) * period, (2 * n + 1) * period / 2, ONE_MODE_WIDTH, (n,))
+
+
+def single_mode_branch(w: float, fuel: float) -> Branch:
+    """The one-mode branch holding ``fuel``."""
+    return _single_mode_branch(w, _smallest_odd_multiple_above(math.pi / w, fuel * ONE_MODE_WIDTH))
+
+
+def single_mode_branches(w: float) -> Iterator[Branch]:
+    """The one-mode branches n = 0, 1, 2, ... in ascending fuel order (unbounded iterator)."""
+    return (_single_mode_branch(w, n) for n in itertools.count())
 
 
 def closed_form_single_mode(
@@ -177,7 +190,7 @@ def closed_form_single_mode(
         n = _smallest_odd_multiple_above(math.pi / w, fuel * ONE_MODE_WIDTH)
         delay = (2 * n + 1) * math.pi / w
         if coast_start(fuel, alpha, abs(distance)) < delay + ONE_MODE_WIDTH * fuel:
-            best = largest_feasible(single_mode_branches(w), alpha, abs(distance))
+            best = largest_feasible(lambda u: single_mode_branch(w, u), alpha, abs(distance))
             raise infeasible_fuel_error(fuel, distance, best)
     delays = ((2 * n + 1) * math.pi / w,)
     command = assemble(delays, ONE_MODE_WIDTH, fuel, alpha, distance)

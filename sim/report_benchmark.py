@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from profiles.branches import largest_feasible
-from profiles.closed_form import closed_form_two_mode, two_mode_branches
+from profiles.closed_form import closed_form_two_mode, two_mode_branch
 from profiles.errors import PlanError
 from profiles.onoff import OnOffCommand
 from profiles.planner import MoveRequest, plan
@@ -95,7 +95,7 @@ def _png(ctx: Context, name: str) -> str:
 
 def fig5_switch_times(ctx: Context) -> Entry:
     w2 = RATIO * W1
-    top = largest_feasible(two_mode_branches(W1, w2), ALPHA, DISTANCE).fuel
+    top = largest_feasible(lambda u: two_mode_branch(W1, w2, u), ALPHA, DISTANCE).fuel
     fuels = np.linspace(0.02, top * (1 - 1e-6), 4 * ctx.points)
     rows = []
     for u in fuels:
@@ -223,7 +223,8 @@ def fig11_mode_errors(ctx: Context) -> Entry:
 
 def fuel_sweep(ctx: Context) -> list[Entry]:
     model = benchmark()
-    top = largest_feasible(two_mode_branches(W1, RATIO * W1), ALPHA, DISTANCE_FOR_SWEEPS).fuel
+    top = largest_feasible(lambda u: two_mode_branch(W1, RATIO * W1, u), ALPHA,
+                           DISTANCE_FOR_SWEEPS).fuel
     fuels = np.linspace(0.25, top * (1 - 1e-6), ctx.points)
     c = sweep(model, [cf(DISTANCE_FOR_SWEEPS, u) for u in fuels])
     b = sweep(model, [bcb(DISTANCE_FOR_SWEEPS, u) for u in fuels])

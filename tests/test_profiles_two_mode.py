@@ -135,3 +135,24 @@ def test_modes_are_sorted_and_bad_modes_refused():
     for w1, w2 in ((1.0, 1.0), (0.0, 2.0), (-1.0, 2.0), (math.nan, 2.0)):
         with pytest.raises(PlanError, match="modes"):
             closed_form_two_mode(w1, w2, 1.0, 1.0, 10.0)
+
+
+def test_the_largest_fuel_is_found_across_half_a_million_branches():
+    # w2 = 1e4 rad/s: a branch every 8 T2 = 5e-3 s of fuel, over 5e5 of them below the limit
+    # (bisection over the branches, not a walk).
+    w1, w2, alpha, distance = 1.0, 1e4, 0.5, 1e6
+    with pytest.raises(PlanError) as refused:
+        closed_form_two_mode(w1, w2, 1e9, alpha, distance)
+    limit, just_under = stated_limit(refused.value)
+    assert limit > 5e5 * 8.0 * 2.0 * math.pi / w2
+    works = closed_form_two_mode(w1, w2, limit * (1 - 1e-6) if just_under else limit, alpha,
+                                 distance)
+    assert works.command.distance == pytest.approx(distance, rel=1e-9)
+    with pytest.raises(PlanError):
+        closed_form_two_mode(w1, w2, limit * 1.0001, alpha, distance)
+
+
+def test_a_budget_over_too_many_branches_is_refused_naming_the_fuel():
+    with pytest.raises(PlanError, match="exactly") as refused:
+        fastest_two_mode(1.0, 1e6, 4e4, 0.5, 1e9)
+    assert refused.value.key == "fuel"
