@@ -28,7 +28,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import time
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -65,7 +67,8 @@ class EchoDrive(Drive):
         self.plant, self.bus, self.writes = plant, bus, 0
 
     @classmethod
-    def from_settings(cls, settings, *, period: float, key: str) -> EchoDrive:
+    def from_settings(cls, settings: Mapping[str, Any], *, period: float,
+                      key: str) -> EchoDrive:
         """A plant drive from ``settings`` echoing on its own bus to the bench channel."""
         return cls(PlantDrive.from_settings(settings, period=period, key=key),
                    can.Bus(interface="virtual", channel=CHANNEL))

@@ -17,7 +17,7 @@ import json
 import logging
 import math
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -442,6 +442,6 @@ def _go_on_after(problems: list[BaseException], call: Callable[..., object],
         problems.append(exc)
 
 
-def _max_or_none(values) -> float | None:
+def _max_or_none(values: Iterable[float | None]) -> float | None:
     known = [v for v in values if v is not None]
     return max(known) if known else None
