@@ -17,6 +17,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import logging
+import math
 import os
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -139,7 +140,6 @@ class Replay:
     positions: dict[str, float] = field(default_factory=dict)
     held: str | None = None
     next_id: int = 1
-    skipped_lines: int = 0
 
     def unfinished(self) -> list[JobHistory]:
         """Jobs without a terminal event, in order of arrival."""
@@ -156,8 +156,9 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
     for record in records:
         event = record["event"]
         positions = record.get("positions")
-        if isinstance(positions, dict):
-            state.positions.update({str(axis): float(x) for axis, x in positions.items()})
+        if isinstance(positions, dict):  # a record edited by hand must not stop the start
+            state.positions.update({str(axis): float(x) for axis, x in positions.items()
+                                    if isinstance(x, int | float) and math.isfinite(x)})
         if event == "held":
             state.held = str(record.get("reason", "held"))
         elif event == "released":
