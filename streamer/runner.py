@@ -348,6 +348,9 @@ class _Stream:
                     drives[i].write(values[i])
                 except DriveError as exc:
                     pending = pending or f"axis {self.prepared.axes[i].name}: {exc}"
+                    # refused: the drive holds the previous setpoint, the stop starts there
+                    values = [*values[:i], last_v[i], *values[i + 1:]]
+                    sent[i] = values[i]
                 commanded[i] += values[i] * period
                 record.command(c, i, values[i])
             if stopping:

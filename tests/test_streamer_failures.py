@@ -22,29 +22,33 @@ FAIL_AT = 150  # cycle of the failure: at full speed (the plateau starts near 0.
 
 
 class Recording:
-    """Wraps the plant drive: records every setpoint it receives (and whether it was
-    enabled then); ``read`` or ``write`` raises ``error`` once, in cycle FAIL_AT."""
+    """Wraps the plant drive: records every setpoint it takes (and whether it was enabled
+    then); ``read`` or ``write`` raises ``error`` once, in cycle ``at`` (a write that raises
+    is not taken)."""
 
-    def __init__(self, drive: PlantDrive, where: str, error: BaseException) -> None:
-        self.drive, self.where, self.error = drive, where, error
+    def __init__(self, drive: PlantDrive, where: str, error: BaseException,
+                 at: int = FAIL_AT) -> None:
+        self.drive, self.where, self.error, self.at = drive, where, error, at
         self.writes: list[tuple[float, bool]] = []
         self.reads = 0
         self.disabled_at: int | None = None
+        self.failed = False
         original_read, original_write = drive.read, drive.write
         original_disable = drive.disable
 
         def read():
             self.reads += 1
-            if self.where == "read" and self.reads == FAIL_AT + 1:
+            if self.where == "read" and self.reads == self.at + 1:
                 raise self.error
             return original_read()
 
         def write(velocity):
-            if self.where == "write" and len(self.writes) == FAIL_AT:
-                self.writes.append((velocity, drive.enabled))
+            if self.where == "write" and not self.failed and len(self.writes) == self.at:
+                self.failed = True
                 raise self.error
-            self.writes.append((velocity, drive.enabled))
+            enabled = drive.enabled
             original_write(velocity)
+            self.writes.append((velocity, enabled))
 
         def disable():
             if self.disabled_at is None and drive.enabled:
@@ -53,26 +57,38 @@ class Recording:
 
         drive.read, drive.write, drive.disable = read, write, disable
 
-    def assert_controlled_stop(self) -> None:
+    def assert_controlled_stop(self, at_speed: bool = True) -> None:
         v = np.array([velocity for velocity, _ in self.writes])
-        assert np.abs(v[FAIL_AT - 1]) > 0.9 * V_MAX  # the failure came at speed
+        if at_speed:
+            assert np.abs(v[self.at - 1]) > 0.9 * V_MAX  # the failure came at full speed
         steps = np.abs(np.diff(v, prepend=0.0))
         assert steps.max() <= A_MAX * TS * (1 + LIMIT_TOLERANCE)
         assert v[-1] == 0.0
-        assert all(enabled for _, enabled in self.writes[:-1])  # never written when off
+        assert all(enabled for _, enabled in self.writes)  # never written when off
         assert self.disabled_at == len(self.writes)  # disabled after the last (zero) setpoint
         assert abs(self.drive.stepper.velocity) < 1e-12  # the trolley stands still
         assert not self.drive.enabled
-        ramp = len(v) - FAIL_AT
-        assert ramp >= V_MAX / (A_MAX * TS) - 1  # a ramp, not a cut
+        if at_speed:
+            assert len(v) - self.at >= V_MAX / (A_MAX * TS) - 1  # a ramp, not a cut
 
 
 @contextlib.contextmanager
-def moving_with(crane_config, where: str, error: BaseException):
+def moving_with(crane_config, where: str, error: BaseException, at: int = FAIL_AT):
     """The demo job, the open drives, and the trolley's drive failing as asked."""
     with open_drives(crane_config) as drives:
         yield (parse_job_text(DEMO, crane_config, "demo"), drives,
-               Recording(drives["trolley"], where, error))
+               Recording(drives["trolley"], where, error, at))
+
+
+def test_a_setpoint_the_drive_refused_is_not_where_the_stop_starts(crane_config):
+    """Refused while decelerating at a_max (cycle 339 of the demo): the drive still holds
+    the setpoint before, so the stop ramps from that one; from the refused one it would
+    have stepped by 2 a_max Ts."""
+    with moving_with(crane_config, "write", DriveError("bus off"), at=339) as (
+            job, drives, recording):
+        result = run_job(job, crane_config, drives, speed="fast")
+    assert result.status == "tripped"
+    recording.assert_controlled_stop(at_speed=False)
 
 
 @pytest.mark.parametrize("where", ["read", "write"])
