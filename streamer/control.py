@@ -168,7 +168,11 @@ class _Client:
             self.reply(self.server.dispatch(bytes(self.inbox).split(b"\n", 1)[0]))
 
     def reply(self, reply: Mapping[str, Any]) -> None:
-        self.outbox = _encode(reply)
+        try:
+            self.outbox = _encode(reply)
+        except (TypeError, ValueError):  # not strict JSON (NaN, an object): a handler's bug
+            log.exception("control: reply not encodable as JSON")
+            self.outbox = _encode(refusal("internal error (see the daemon's log)"))
         self.server.selector.modify(self.conn, selectors.EVENT_WRITE, self.on_event)
         self._send()
 

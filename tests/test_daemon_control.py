@@ -26,6 +26,8 @@ from streamer.control import (
 def _handler(request):
     if request["op"] == "boom":
         raise RuntimeError("a bug")
+    if request["op"] == "nan":
+        return {"ok": True, "position": float("nan")}  # strict JSON has no NaN
     return {"ok": True, "echo": request}
 
 
@@ -62,6 +64,7 @@ def test_round_trip_and_socket_mode(server, tmp_path):
     (b'{"op": 3}\n', "'op'"),
     (b"\xff\xfe\n", "UTF-8"),
     (b'{"op": "boom"}\n', "internal error"),
+    (b'{"op": "nan"}\n', "internal error"),
 ])
 def test_malformed_requests_are_refused_and_the_server_goes_on(server, tmp_path, data,
                                                                 reason):
