@@ -72,6 +72,12 @@ SHARE_HORIZON = 999
 #: Subset sums closer than this fraction of the longest half period count as colliding.
 _COLLISION = 1e-9
 
+#: The search gives up (PlanError) after trying this many odd multiples (3-30 us each), over
+#: all the searches of one plan: a few seconds at most. Ordinary cases try tens to thousands;
+#: refusing six modes' fuel (the largest-fuel bisection) up to about 70 000; modes six decades
+#: apart over 1e5 (the two-mode closed form plans those at once).
+MAX_CANDIDATES = 200_000
+
 
 @dataclass(frozen=True)
 class MultiModeCommand:
@@ -93,10 +99,15 @@ def pulse_width(factor_count: int) -> float:
     return 1.0 / 2 ** (factor_count + 1)
 
 
-def cancelled_modes(delay: float, modes: Sequence[float]) -> tuple[int, ...]:
-    """Indices of the modes the factor {0, delay} cancels (see SHARED_FACTOR_TOLERANCE)."""
+def cancelled_modes(delay: float, modes: Sequence[float], owner: int) -> tuple[int, ...]:
+    """Indices of the modes the factor {0, delay} cancels: ``owner``, whose odd multiple the
+    delay is, and any other within SHARED_FACTOR_TOLERANCE.
+
+    The owner counts by construction: its own test would fail from rounding alone once the
+    multiple passes about a thousand (w d = (2k+1) pi is then computed to (2k+1) pi eps), and
+    the search would stack further factors on a mode already cancelled."""
     return tuple(i for i, w in enumerate(modes)
-                 if 2.0 * abs(math.cos(0.5 * w * delay)) <= SHARED_FACTOR_TOLERANCE)
+                 if i == owner or 2.0 * abs(math.cos(0.5 * w * delay)) <= SHARED_FACTOR_TOLERANCE)
 
 
 def _branch(c: float, gap: float, factor_count: int) -> Branch:
@@ -239,6 +250,21 @@ def _sharing_groups(modes: tuple[float, ...]) -> list[int]:
     return group
 
 
+class _Tries:
+    """The odd multiples tried so far by one plan's searches, against MAX_CANDIDATES."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def spend(self, modes: tuple[float, ...]) -> None:
+        self.count += 1
+        if self.count > MAX_CANDIDATES:
+            raise PlanError("modes", f"the search over odd multiples tried more than "
+                                     f"{MAX_CANDIDATES} of them (modes {modes[-1] / modes[0]:.3g}x "
+                                     f"apart); give fewer or closer modes, or use the "
+                                     f"closed-form profile")
+
+
 class _Search:
     """Branch and bound over the odd multiples; ``needs[i]`` factors must cancel mode i.
 
@@ -247,8 +273,9 @@ class _Search:
     smallest subset-sum gap is already too small (gaps only shrink as factors are added).
     """
 
-    def __init__(self, modes: tuple[float, ...], needs: tuple[int, ...], objective) -> None:
-        self.modes, self.needs, self.objective = modes, needs, objective
+    def __init__(self, modes: tuple[float, ...], needs: tuple[int, ...], objective,
+                 tries: _Tries) -> None:
+        self.modes, self.needs, self.objective, self.tries = modes, needs, objective, tries
         self.halves = [math.pi / w for w in modes]
         self.order = sorted(range(len(modes)), key=lambda i: -self.halves[i])
         self.groups = _sharing_groups(modes)
@@ -293,10 +320,11 @@ class _Search:
         for k, d, nearest in _allowed_delays(self.halves[i], differences, needed, start):
             if objective.bound(c + d, f_max) >= self._best_score():
                 break
+            self.tries.spend(self.modes)
             new_gap = min(gap, nearest)
             if new_gap < objective.required_gap(c + d, f_max, self._best_score()):
                 continue
-            hits = cancelled_modes(d, self.modes)
+            hits = cancelled_modes(d, self.modes, i)
             new_cover = tuple(n + (j in hits) for j, n in enumerate(cover))
             if objective.bound(c + d + self._rest(new_cover), f_max) >= self._best_score():
                 continue
@@ -304,16 +332,21 @@ class _Search:
                         new_cover)
 
 
+#: Halvings of a refused fuel before giving up on finding one that works (2**-1100 is below
+#: the smallest double).
+_HALVINGS = 1100
+
+
 def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float,
-                  distance: float, refused: float) -> FuelChoice:
+                  distance: float, refused: float, tries: _Tries) -> FuelChoice:
     """The largest fuel the exact policy accepts.
 
     A choice of delays works for every fuel below its own limit min(g / w, feasibility limit),
-    so the fuels that work form one interval (0, L). Starting from a fuel that works, jump to
-    the limit of the choice found there and probe just above it: a command found there has a
-    larger limit; none found means the limit is L (to 1e-12)."""
+    so the fuels that work form one interval (0, L). Halve the refused fuel until one works,
+    then bisect: the lower end jumps to the limit of the choice found there, the upper end is
+    the smallest fuel found not to work, until they are 1e-12 apart."""
     def shortest(fuel: float) -> _Result | None:
-        result = _Search(modes, needs, _Exact(fuel, alpha, distance)).run()
+        result = _Search(modes, needs, _Exact(fuel, alpha, distance), tries).run()
         return result if result is not None and math.isfinite(result.score) else None
 
     def limit_of(result: _Result) -> FuelChoice:
@@ -322,12 +355,24 @@ def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float
         return FuelChoice(min(branch.high, limit), branch, at_branch_top=branch.high <= limit)
 
     # Every command accelerates for U/2 before t9 = 2 x_d / (alpha U): U <= 2 sqrt(x_d / alpha).
-    fuel = min(refused, 2.0 * math.sqrt(distance / alpha))
-    while (found := shortest(fuel)) is None:
-        fuel *= 0.5
-    while (better := shortest(limit_of(found).fuel * (1.0 + 1e-12))) is not None:
-        found = better
-    return limit_of(found)
+    fails = 2.0 * math.sqrt(distance / alpha)
+    works = min(refused, fails)
+    for _ in range(_HALVINGS):
+        if (found := shortest(works)) is not None:
+            break
+        fails, works = works, 0.5 * works
+    else:
+        raise PlanError("fuel", f"no fuel down to {works:.3g} s moves {distance:g}")
+    # Bisect between a fuel that works and one that does not; a command found at a fuel works
+    # up to its own limit, so the lower end jumps there.
+    best = limit_of(found)
+    while best.fuel * (1.0 + 1e-12) < fails:
+        middle = max(0.5 * (best.fuel + fails), best.fuel * (1.0 + 1e-12))
+        if (found := shortest(middle)) is None:
+            fails = middle
+        else:
+            best = max(best, limit_of(found), key=lambda choice: choice.fuel)
+    return best
 
 
 # -- public builder ---------------------------------------------------------------------------
@@ -357,7 +402,7 @@ def _factor_names(modes: tuple[float, ...], picks: tuple[tuple[int, int, float],
     for owner, k, d in sorted(picks, key=lambda p: p[2]):
         name = f"k{owner + 1}" + ("'" if owner in seen else "")
         seen.add(owner)
-        cancels = tuple(modes[j] for j in cancelled_modes(d, modes))
+        cancels = tuple(modes[j] for j in cancelled_modes(d, modes, owner))
         factors.append(Factor(name, modes[owner], k, d, cancels))
     return tuple(factors)
 
@@ -385,7 +430,8 @@ def multi_mode(
     ------
     PlanError
         Fuel too large for the distance (the message states the largest that works), a robust
-        mode that is not a design mode, or more than MAX_FACTORS factors.
+        mode that is not a design mode, more than MAX_FACTORS factors, or a search that tries
+        more than MAX_CANDIDATES odd multiples (modes many decades apart).
 
     Examples
     --------
@@ -406,9 +452,11 @@ def multi_mode(
                                  f"robust modes), got {sum(needs)}")
     span = abs(distance)
     objective = _Budget(fuel, alpha, span) if budget else _Exact(fuel, alpha, span)
-    result = _Search(modes, needs, objective).run()
+    tries = _Tries()
+    result = _Search(modes, needs, objective, tries).run()
     if result is None or not math.isfinite(result.score):
-        raise infeasible_fuel_error(fuel, distance, _largest_fuel(modes, needs, alpha, span, fuel))
+        raise infeasible_fuel_error(fuel, distance,
+                                    _largest_fuel(modes, needs, alpha, span, fuel, tries))
     factors = _factor_names(modes, result.factors)
     delays = tuple(f.delay for f in factors)
     used = result.choice.fuel

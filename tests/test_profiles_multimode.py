@@ -11,6 +11,7 @@ from hypothesis import event, given, settings
 from hypothesis import strategies as st
 from profiles_support import moves, stated_limit, switch_rounding
 
+from profiles import multimode
 from profiles.closed_form import closed_form_single_mode, closed_form_two_mode, fastest_two_mode
 from profiles.errors import PlanError
 from profiles.multimode import MAX_FACTORS, multi_mode, pulse_width
@@ -143,6 +144,29 @@ def test_too_many_factors_are_refused():
     modes = [1.0 + 0.37 * i for i in range(MAX_FACTORS + 1)]
     with pytest.raises(PlanError, match="at most"):
         multi_mode(modes, 1.0, 1.0, 10.0)
+
+
+def test_a_large_multiple_cancels_its_own_mode_despite_rounding():
+    # w2 = 3e4: the fast factor's multiple is about 3000, where cos(w d / 2) computes to
+    # ~1e-12 from rounding alone. It still cancels its own mode: two factors, the smallest
+    # multiple clearing the pulse width U/8 (d2 > U/8), the slow one at T1/2.
+    w2, fuel, alpha, distance = 3e4, 5.0, 0.5, 20.0
+    mm = multi_mode([1.0, w2], fuel, alpha, distance)
+    k = math.ceil((fuel / 8.0 * w2 / math.pi - 1.0) / 2.0)
+    assert sorted((f.name, f.multiple) for f in mm.factors) == [("k1", 0), ("k2", k)]
+    d2 = (2 * k + 1) * math.pi / w2
+    t9 = 2.0 * distance / (alpha * fuel)
+    assert mm.command.duration == pytest.approx(t9 + math.pi + d2 + fuel / 8.0, rel=1e-12)
+    check_command(mm, fuel, distance, exact=True)
+
+
+def test_a_search_too_large_is_refused_naming_the_modes(monkeypatch):
+    # Modes three decades apart under a budget try about a hundred multiples; with the cap
+    # lowered below that the plan stops with a PlanError instead of searching on.
+    monkeypatch.setattr(multimode, "MAX_CANDIDATES", 50)
+    with pytest.raises(PlanError, match="tried more than 50") as refused:
+        multi_mode([1.0, 1e3], 5.0, 0.5, 20.0, budget=True)
+    assert refused.value.key == "modes"
 
 
 @pytest.mark.parametrize("budget", [False, True])
