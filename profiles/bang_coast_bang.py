@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from profiles.errors import PlanError
 from profiles.onoff import MERGE_TOLERANCE, OnOffCommand
-from profiles.validate import nonzero, positive
+from profiles.validate import nonzero, positive, resolvable
 
 
 def bang_coast_bang(fuel: float, alpha: float, distance: float) -> OnOffCommand:
@@ -31,5 +31,6 @@ def bang_coast_bang(fuel: float, alpha: float, distance: float) -> OnOffCommand:
             f"{fuel:g} s is too much for a {abs(distance):g} move at alpha {alpha:g}: "
             f"the largest fuel that works is {u_max:.6g} s",
         )
+    resolvable(half, t3 + half)
     command = OnOffCommand.from_pulses([0.0, t3], [half, half], [1, -1], alpha)
     return command if distance > 0 else command.mirrored()

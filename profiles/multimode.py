@@ -58,7 +58,7 @@ from profiles.branches import (
 from profiles.errors import PlanError
 from profiles.onoff import OnOffCommand
 from profiles.pulse_train import Factor, assemble
-from profiles.validate import nonzero, positive, sorted_modes
+from profiles.validate import finite_duration, nonzero, positive, sorted_modes
 
 #: A factor cancels a mode w when |1 + exp(j w d)| = 2 |cos(w d / 2)| is at most this.
 SHARED_FACTOR_TOLERANCE = 1e-12
@@ -357,11 +357,13 @@ def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float
     # Every command accelerates for U/2 before t9 = 2 x_d / (alpha U): U <= 2 sqrt(x_d / alpha).
     fails = 2.0 * math.sqrt(distance / alpha)
     works = min(refused, fails)
+    found = None
     for _ in range(_HALVINGS):
-        if (found := shortest(works)) is not None:
+        finite_duration(coast_start(works, alpha, distance))  # else no fuel is small enough
+        if (found := shortest(works)) is not None or works < 1e-300:
             break
         fails, works = works, 0.5 * works
-    else:
+    if found is None:
         raise PlanError("fuel", f"no fuel down to {works:.3g} s moves {distance:g}")
     # Bisect between a fuel that works and one that does not; a command found at a fuel works
     # up to its own limit, so the lower end jumps there.
@@ -451,6 +453,7 @@ def multi_mode(
         raise PlanError("modes", f"multi-mode takes at most {MAX_FACTORS} factors (modes plus "
                                  f"robust modes), got {sum(needs)}")
     span = abs(distance)
+    finite_duration(coast_start(fuel, alpha, span))  # a budget's own fuel only lengthens t9
     objective = _Budget(fuel, alpha, span) if budget else _Exact(fuel, alpha, span)
     tries = _Tries()
     result = _Search(modes, needs, objective, tries).run()

@@ -10,6 +10,7 @@ limit (a limit is a ceiling, not a target).
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -31,6 +32,12 @@ from profiles.residual import insensitivity, residual
 from profiles.validate import nonzero, positive, sorted_modes
 
 POLICIES = ("exact", "budget")
+
+#: A zero-vibration plan must leave at most this V at every design mode. The closed forms
+#: cancel exactly; what they leave is rounding, about 1e-16 * w * duration per step, which
+#: reaches this only for modes or moves far outside any machine (w2 = 1e9 rad/s, or a 1e6 s
+#: move with w = 1e4 rad/s): those are refused rather than returned vibrating.
+ZERO_VIBRATION_LIMIT = 1e-6
 
 
 @dataclass(frozen=True)
@@ -142,8 +149,27 @@ def _closed_form_factors(cf: ClosedFormCommand) -> tuple[Factor, ...]:
 
 
 def _from_closed_form(profile: str, cf: ClosedFormCommand, policy: str) -> Plan:
-    return Plan(profile, cf.command, cf.fuel, policy, cf.modes, cf.multiples, cf.delays,
-                factors=_closed_form_factors(cf))
+    return _cancels_its_modes(Plan(profile, cf.command, cf.fuel, policy, cf.modes,
+                                   cf.multiples, cf.delays, factors=_closed_form_factors(cf)))
+
+
+def _cancels_its_modes(p: Plan) -> Plan:
+    """``p``, after checking that it leaves no vibration at its design modes (to
+    ZERO_VIBRATION_LIMIT): double precision cannot place a delay finely enough for a mode
+    whose period is tiny against the whole move."""
+    c = p.command
+    # Each switch time is a sum of a few rounded delays, off by a few eps * t: V is off by at
+    # most about 3 eps w t per switch. Far below the limit there is nothing to compute.
+    if 8.0 * len(c.switch_times) * sys.float_info.epsilon * max(p.modes) * c.duration \
+            < ZERO_VIBRATION_LIMIT:
+        return p
+    worst = int(np.argmax(p.residuals))
+    if p.residuals[worst] > ZERO_VIBRATION_LIMIT:
+        raise PlanError("modes", f"{p.modes[worst]:g} rad/s is too fast for a "
+                                 f"{p.command.duration:.3g} s command: rounding of the switch "
+                                 f"times leaves V = {p.residuals[worst]:.2g} there (limit "
+                                 f"{ZERO_VIBRATION_LIMIT:g})")
+    return p
 
 
 def plan_closed_form(request: MoveRequest) -> Plan:
@@ -200,9 +226,10 @@ def plan_multi_mode(request: MoveRequest) -> Plan:
     fuel, policy = request.fuel_and_policy()
     mm = multi_mode(request.modes, fuel, request.alpha, request.distance,
                     robust=request.robust_modes, budget=policy == "budget")
-    result = Plan("multi-mode", mm.command, mm.fuel, policy, mm.modes,
-                  tuple(f.multiple for f in mm.factors), tuple(f.delay for f in mm.factors),
-                  _shared_factor_notes(mm.factors), mm.factors, mm.robust_modes)
+    result = _cancels_its_modes(Plan(
+        "multi-mode", mm.command, mm.fuel, policy, mm.modes,
+        tuple(f.multiple for f in mm.factors), tuple(f.delay for f in mm.factors),
+        _shared_factor_notes(mm.factors), mm.factors, mm.robust_modes))
     if not mm.robust_modes:
         return result
     try:

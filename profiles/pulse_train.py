@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from profiles.branches import coast_start
 from profiles.onoff import OnOffCommand
+from profiles.validate import resolvable
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,8 @@ def assemble(
 
     ``width`` is the pulse width per unit fuel, 1 / 2**(F+1) for F delays, so the 2**(F+1)
     pulses use exactly U seconds of on-time.
+    A move whose pulses are too short to place within its duration, or whose t9 overflows, is
+    refused (PlanError naming the fuel or the distance; profiles.validate.resolvable).
 
     >>> c = assemble((1.0,), 0.25, 2.0, 1.0, 4.0)
     >>> c.switch_times, c.levels
@@ -70,6 +73,7 @@ def assemble(
     starts = subset_sums(delays)
     t9 = coast_start(fuel, alpha, abs(distance))
     tau = width * fuel
+    resolvable(tau, t9 + max(starts) + tau)
     all_starts = starts + [t9 + s for s in starts]
     signs = [1] * len(starts) + [-1] * len(starts)
     command = OnOffCommand.from_pulses(all_starts, [tau] * len(all_starts), signs, alpha)

@@ -34,3 +34,28 @@ def sorted_modes(modes: Sequence[float], name: str = "modes") -> tuple[float, ..
         if math.isclose(low, high, rel_tol=1e-9):
             raise PlanError(name, f"modes must be distinct, got {low:g} twice")
     return tuple(values)
+
+
+#: The shortest pulse the builders place, relative to the command's duration. A switch time
+#: carries 16 significant digits, so a pulse of width w in a command of duration D has its
+#: width, and the velocity it adds, uncertain by about 1e-16 D / w: 1e-7 here, worse below.
+MIN_PULSE_FRACTION = 1e-9
+
+
+def finite_duration(end: float) -> float:
+    """``end`` (s), a command's last switch or its deceleration start t9 = 2 x_d / (alpha U),
+    if finite; else the PlanError naming the distance (what makes it overflow)."""
+    if not math.isfinite(end):
+        raise PlanError("distance", "too long for this fuel and acceleration: the deceleration "
+                                    "start t9 = 2 x_d / (accel U) overflows")
+    return end
+
+
+def resolvable(width: float, end: float) -> None:
+    """Refuse a command whose last switch ``end`` (s) overflows, or whose pulses of ``width``
+    (s) are too short to place within it (MIN_PULSE_FRACTION), naming the parameter to
+    change: t9 = 2 x_d / (alpha U) is what grows."""
+    if width < MIN_PULSE_FRACTION * finite_duration(end):
+        raise PlanError("fuel", f"pulses of {width:.3g} s cannot be placed in a {end:.3g} s "
+                                f"command (shorter than {MIN_PULSE_FRACTION:g} of it); give "
+                                f"more fuel, more acceleration or a shorter distance")

@@ -73,3 +73,26 @@ def test_three_modes_need_multi_mode():
     with pytest.raises(PlanError, match="multi-mode"):
         plan("closed-form", request(modes=(1.0, 2.0, 3.5)))
     assert len(plan("multi-mode", request(modes=(1.0, 2.0, 3.5), fuel=1.0)).residuals) == 3
+
+
+@pytest.mark.parametrize("profile", ["closed-form", "multi-mode"])
+def test_a_mode_too_fast_to_cancel_in_double_precision_is_refused(profile):
+    # w2 = 1e9 rad/s: t3 = pi / w2 is placed to 1e-16 * 20 s, a phase error of 2e-6 rad per
+    # switch. The plan would vibrate; it is refused naming the modes instead.
+    with pytest.raises(PlanError, match="too fast") as refused:
+        plan(profile, request(modes=(1.0, 1e9), fuel=5.0))
+    assert refused.value.key == "modes"
+    fine = plan(profile, request(modes=(1.0, 1e6), fuel=5.0))
+    assert max(fine.residuals) < 1e-7
+
+
+@pytest.mark.parametrize("profile", ["closed-form", "multi-mode", "bang-coast-bang"])
+@pytest.mark.parametrize(("changes", "key"), [
+    ({"fuel": 1e-300}, "fuel"),  # pulses of 1e-301 s in a 1e302 s command
+    ({"alpha": 1e-300}, "fuel"),  # t9 = 8e300 s against pulses of 0.75 s
+    ({"distance": 1e300, "fuel": 1e-300}, "distance"),  # t9 overflows
+])
+def test_moves_beyond_floating_point_are_refused_naming_the_parameter(profile, changes, key):
+    with pytest.raises(PlanError) as refused:
+        plan(profile, request(**changes))
+    assert refused.value.key == key

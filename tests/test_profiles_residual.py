@@ -112,10 +112,10 @@ def test_no_insensitivity_where_the_command_vibrates():
 
 
 @settings(max_examples=30, deadline=None)
-@given(w0=st.floats(0.1, 10.0), fuel=st.floats(1e-6, 0.5), ratio=st.floats(1.5, 5.0))
+@given(w0=st.floats(0.1, 10.0), fuel=st.floats(1e-2, 0.5), ratio=st.floats(1.5, 5.0))
 def test_residual_never_exceeds_frequency_times_fuel(w0, fuel, ratio):
     # The bound insensitivity relies on: each on-segment of width h adds at most w h to V.
-    c = closed_form_two_mode(w0, ratio * w0, fuel, 1.0, 10.0).command
+    c = closed_form_two_mode(w0, ratio * w0, fuel, 1.0, 100.0).command
     w = np.linspace(0.0, 20.0 * w0, 2001)
     rounding = 4.0 * len(c.switch_times) * np.finfo(float).eps * (1.0 + w * c.duration)
     assert np.all(residual(c, w) <= w * c.fuel * (1 + 1e-12) + rounding)
@@ -123,9 +123,9 @@ def test_residual_never_exceeds_frequency_times_fuel(w0, fuel, ratio):
 
 def test_a_command_below_the_level_everywhere_has_the_whole_band():
     # U = 1e-3 s: V <= w U <= 0.05 up to 50 rad/s, beyond 11 w0 for w0 = 1 and 4.4. Without
-    # the bound the scan would walk 11 w0 in steps of 0.25 / duration (duration 2e5 s).
-    c = closed_form_two_mode(1.0, 4.4, 1e-3, 0.5, 50.0).command
-    assert c.duration > 1e5
+    # the bound the scan would walk 11 w0 in steps of 0.25 / duration (duration 8e4 s).
+    c = closed_form_two_mode(1.0, 4.4, 1e-3, 0.5, 20.0).command
+    assert c.duration > 5e4
     assert insensitivity(c, 1.0) == 11.0 and insensitivity(c, 4.4) == 11.0
 
 
@@ -145,10 +145,11 @@ def envelope_band(c: OnOffCommand, w0: float) -> tuple[float, float]:
 
 
 def test_a_very_long_command_has_the_band_of_its_envelope():
-    # 4e8 s of coast, far more grid points than the scan allows: the grid is coarsened (step
-    # 1.05e-5 w0) and the band is that of the envelope 2 |S| to within a few steps.
-    c = closed_form_two_mode(1.0, 4.4, 0.01, 0.5, 1e6).command
-    assert c.duration > 1e8
+    # 4e7 s of coast, more grid points than the scan allows at V's own resolution: V is
+    # scanned from where its bound 2 |S| first exceeds the level, and the band is that of the
+    # envelope to within the dense scan's step (5e-5 w0).
+    c = closed_form_two_mode(1.0, 4.4, 1.0, 0.5, 1e7).command
+    assert c.duration > 4e7
     for w0 in (1.0, 4.4):
         low, high = envelope_band(c, w0)
         assert insensitivity(c, w0) == pytest.approx((high - low) / w0, abs=1e-4)
