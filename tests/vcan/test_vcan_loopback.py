@@ -83,16 +83,24 @@ def test_the_move_over_vcan_matches_the_plant_and_its_capture_frame_by_frame(bus
     written = result.record.v_cmd[:result.record.cycles, 0]
     written = written[~np.isnan(written)]
     ticks = len(written)
-    # per tick: one RPDO, then one SYNC, then the two TPDOs, before the next RPDO
-    assert len(cyclic) == 4 * ticks
+    # The streamer's side is strict: per tick exactly one RPDO, then one SYNC. The emulator,
+    # its own process in a software-emulated VM, may answer a SYNC after the next tick's RPDO
+    # under load, so its TPDOs are matched to the SYNCs in order (the n-th TPDO1/TPDO2 answers
+    # the n-th SYNC) and need only come after the SYNC they answer.
+    commands = [f.arbitration_id for f in cyclic if f.arbitration_id in (RPDO1, SYNC)]
+    assert commands == [RPDO1, SYNC] * ticks
+    syncs = [i for i, f in enumerate(cyclic) if f.arbitration_id == SYNC]
+    rpdos = [f for f in cyclic if f.arbitration_id == RPDO1]
+    for cob_id in (TPDO1, TPDO2):
+        answers = [i for i, f in enumerate(cyclic) if f.arbitration_id == cob_id]
+        assert len(answers) == ticks
+        assert all(a > s for a, s in zip(answers, syncs, strict=True))
+    positions = [f for f in cyclic if f.arbitration_id == TPDO2]
     for k in range(ticks):
-        rpdo, sync, *answers = cyclic[4 * k:4 * k + 4]
-        assert (rpdo.arbitration_id, sync.arbitration_id) == (RPDO1, SYNC)
-        assert sorted(a.arbitration_id for a in answers) == [TPDO1, TPDO2]
+        rpdo, sync = rpdos[k], cyclic[syncs[k]]
         assert struct.unpack("<Hi", rpdo.data) == (0x0F, round(written[k] * COUNTS_PER_METRE))
         assert sync.dlc == 0
-        position = next(a for a in answers if a.arbitration_id == TPDO2)
-        counts = struct.unpack_from("<i", position.data)[0]
+        counts = struct.unpack_from("<i", positions[k].data)[0]
         read_back = result.record.position[k + 1, 0]  # in the next cycle; NaN if it was late
         assert np.isnan(read_back) or read_back == counts / COUNTS_PER_METRE
     assert np.count_nonzero(np.isnan(result.record.position[1:ticks + 1, 0])) <= ticks // 20
