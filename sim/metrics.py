@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from profiles.errors import ModelError
 from profiles.onoff import OnOffCommand
 from profiles.residual import TOLERANCE, insensitivity
 from sim.drive_model import DriveModel
@@ -29,9 +30,10 @@ from sim.simulate import (
     PiecewiseInput,
     command_input,
     final_free_phasors,
+    modal_states,
     model_rows,
+    response_at,
     setpoint_input,
-    simulate,
     stack_models,
 )
 
@@ -43,6 +45,11 @@ POINTS_PER_PERIOD = 200
 #: Batch rows evaluated at once by max_deflection (bounds memory; similar durations share a
 #: grid, since the rows are taken in order of duration).
 CHUNK_ROWS = 16
+#: Sample times evaluated at once by max_deflection (bounds memory for long moves).
+CHUNK_SAMPLES = 8192
+#: At most this many sample times per move (a 40 km crane move has 1e7, about 5 s); beyond it
+#: max_deflection refuses (a very fast mode, or a very long move) rather than run for hours.
+MAX_SAMPLES = 20_000_000
 
 
 def _modes(model: ModalModel | Sequence[ModalModel] | ModeArrays) -> ModeArrays:
@@ -64,24 +71,34 @@ def max_deflection(model: ModalModel | Sequence[ModalModel] | ModeArrays,
                    inputs: PiecewiseInput) -> np.ndarray:
     """Largest |deflection| (m) during the move, t in [0, move_duration], sampled at
     POINTS_PER_PERIOD points per period of the fastest mode and at every segment start (the
-    maximum may sit at the end of the move)."""
+    maximum may sit at the end of the move). ModelError beyond MAX_SAMPLES samples."""
     modes = _modes(model)
     duration = move_duration(inputs)
     step = 2.0 * math.pi / float(modes.frequencies.max()) / POINTS_PER_PERIOD
-    # Rows in order of duration, in chunks, each chunk sampled only up to its longest move.
+    # Rows in order of duration, in chunks, each chunk sampled only up to its longest move,
+    # CHUNK_SAMPLES times at a time (a long move has millions).
     order = np.argsort(duration, kind="stable")
-    rows_per_chunk = CHUNK_ROWS
     peaks = np.empty(len(duration))
-    for first in range(0, len(order), rows_per_chunk):
-        rows = order[first:first + rows_per_chunk]
-        t = np.arange(0.0, float(duration[rows].max()) + step, step)
+    for first in range(0, len(order), CHUNK_ROWS):
+        rows = order[first:first + CHUNK_ROWS]
         part_modes, part = model_rows(modes, rows), inputs.rows(rows)
-        deflection = simulate(part_modes, part, t).deflection
-        inside = t[None, :] <= duration[rows, None]
-        peak = np.max(np.where(inside, np.abs(deflection), 0.0), axis=1)
+        states = modal_states(part_modes, part)
+        samples = math.ceil((float(duration[rows].max()) + step) / step)  # as np.arange
+        if samples > MAX_SAMPLES:
+            raise ModelError("modes", f"max deflection needs {POINTS_PER_PERIOD} samples per "
+                                      f"period of the fastest mode "
+                                      f"({float(modes.frequencies.max()):g} rad/s): "
+                                      f"{samples:.3g} over {float(duration[rows].max()):.4g} s, "
+                                      f"more than {MAX_SAMPLES:g}")
         # The switches too: the largest offset may be at the end, still rising.
-        at_switches = np.abs(simulate(part_modes, part, part.starts).deflection)
-        peaks[rows] = np.maximum(peak, np.max(at_switches, axis=1))
+        peak = np.max(np.abs(response_at(part_modes, part, states, part.starts).deflection),
+                      axis=1)
+        for k in range(0, samples, CHUNK_SAMPLES):
+            t = step * np.arange(k, min(k + CHUNK_SAMPLES, samples))
+            deflection = response_at(part_modes, part, states, t).deflection
+            inside = t[None, :] <= duration[rows, None]
+            peak = np.maximum(peak, np.max(np.where(inside, np.abs(deflection), 0.0), axis=1))
+        peaks[rows] = peak
     return peaks
 
 

@@ -140,20 +140,24 @@ def _drive_segments(setpoints: np.ndarray, period: float,
     """(start, accel, decay_accel, position, velocity) of each drive segment; the last is
     open-ended (at rest, or in the loop's exponential tail)."""
     loop = DriveLoop(drive)
-    segments: list[Segment] = []
+    rows: list[tuple[float, float, float, float, float]] = []
+
+    def keep(segments: list[Segment]) -> None:
+        # A rest segment right after another is its continuation: keep only the first, so
+        # the last segment starts when the trolley stopped (and a long coast costs nothing).
+        for s in segments:
+            if s.accel != 0.0 or s.decay_accel != 0.0 or not rows or rows[-1][1:3] != (0.0, 0.0):
+                rows.append((s.start, s.accel, s.decay_accel, s.position, s.velocity))
+
     for v_k in setpoints:
-        segments += loop.advance(float(v_k), period)
+        keep(loop.advance(float(v_k), period))
     # Keep the last setpoint until the loop has settled (every delayed setpoint arrived, out
     # of saturation), then once more so that the last segment is the open-ended one.
     settled = False
     while not settled:
         settled = loop.settled
-        segments += loop.advance(float(setpoints[-1]), period)
-    rows = [(s.start, s.accel, s.decay_accel, s.position, s.velocity) for s in segments]
-    # A rest segment right after another is its continuation: keep only the first, so the
-    # last segment starts when the trolley stopped.
-    return [row for i, row in enumerate(rows)
-            if i == 0 or row[1:3] != (0.0, 0.0) or rows[i - 1][1:3] != (0.0, 0.0)]
+        keep(loop.advance(float(setpoints[-1]), period))
+    return rows
 
 
 # -- simulation --------------------------------------------------------------------------------
@@ -178,12 +182,21 @@ def simulate(model: ModalModel | ModeArrays, inputs: PiecewiseInput,
              t: np.ndarray) -> Response:
     """The exact response at times ``t`` (s; shape (T,) shared, or (B, T)); t < 0 is rest."""
     modes = model if isinstance(model, ModeArrays) else stack_models(model)
-    eta_s, deta_s = modal_states(modes, inputs)
+    return response_at(modes, inputs, modal_states(modes, inputs), t)
+
+
+def response_at(modes: ModeArrays, inputs: PiecewiseInput,
+                states: tuple[np.ndarray, np.ndarray], t: np.ndarray) -> Response:
+    """:func:`simulate` from the modal ``states`` at the segment starts (:func:`modal_states`):
+    to sample one input at many times in chunks without propagating it again."""
+    eta_s, deta_s = states
     batch = eta_s.shape[0]
     t = np.broadcast_to(np.asarray(t, dtype=float), (batch, np.shape(t)[-1]))
     starts = np.broadcast_to(inputs.starts, (batch, inputs.starts.shape[1]))
     tc = np.maximum(t, 0.0)
-    idx = np.maximum((tc[:, :, None] >= starts[:, None, :]).sum(axis=-1) - 1, 0)
+    # The segment of each time: the last start at or before it (starts ascend in each row).
+    idx = np.maximum(np.stack([np.searchsorted(row_starts, row_t, side="right")
+                               for row_starts, row_t in zip(starts, tc, strict=True)]) - 1, 0)
 
     def pick(a: np.ndarray) -> np.ndarray:
         return np.take_along_axis(np.broadcast_to(a, starts.shape), idx, axis=1)

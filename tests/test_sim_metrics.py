@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from profiles.errors import ModelError
 from profiles.planner import MoveRequest, plan
 from profiles.residual import TOLERANCE, residual
+from sim import metrics
 from sim.crane import CraneParams, crane_linear_model, crane_modes
 from sim.drive_model import DriveModel
 from sim.metrics import (
@@ -20,6 +22,7 @@ from sim.metrics import (
     residual_vibration,
     sampling_effect,
 )
+from sim.modal import ModalModel
 from sim.simulate import command_input, setpoint_input, simulate
 from streamer.sampler import setpoints
 
@@ -92,3 +95,23 @@ def test_sampling_costs_the_closed_form_little_and_the_mean_least():
     assert effect.continuous < 1e-12
     assert effect.sampled["mean"] < effect.sampled["start"] / 10 < 1e-4
     assert effect.sampled["start"] == pytest.approx(effect.sampled["end"], rel=1e-9)
+
+
+def test_max_deflection_in_time_chunks_is_the_same_as_in_one(monkeypatch):
+    # Long moves are sampled CHUNK_SAMPLES times at a time; the chunk boundaries change
+    # nothing (7 samples a chunk against one chunk for the whole batch).
+    commands = [_plan(p, d) for p in ("closed-form", "bang-coast-bang") for d in (0.5, 4.0)]
+    inputs = setpoint_input([setpoints(c, 0.035) for c in commands], 0.035,
+                            DriveModel(1.0, lag=0.1))
+    monkeypatch.setattr(metrics, "CHUNK_SAMPLES", 10**9)
+    whole = max_deflection(MODEL, inputs)
+    monkeypatch.setattr(metrics, "CHUNK_SAMPLES", 7)
+    assert np.array_equal(max_deflection(MODEL, inputs), whole)
+    assert np.all(whole > 0.01)
+
+
+def test_too_many_samples_for_max_deflection_are_refused_naming_the_modes():
+    fast = ModalModel((1.0, 1e6), 0.0, (1.0, 1.0), (1.0, 1.0))
+    with pytest.raises(ModelError, match="samples per period") as refused:
+        max_deflection(fast, command_input(_plan("closed-form")))
+    assert refused.value.key == "modes"
