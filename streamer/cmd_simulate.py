@@ -31,6 +31,9 @@ from streamer.sampler import RULES, SAMPLER_RULE, setpoints
 PLANTS = ("crane", "three-mass")
 #: The paper's sampling time, used for the crane when no config gives a period.
 PAPER_PERIOD = 0.035
+#: At most this many setpoints are simulated (a 40 km crane move at 35 ms has 3.4e6 and
+#: takes about 12 s); a tiny --period would otherwise exhaust memory.
+MAX_SETPOINTS = 5_000_000
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -68,7 +71,7 @@ def execute(args: argparse.Namespace) -> int:
         inputs, held = continuous, None
     else:
         drive = drive or DriveModel(accel_limit=result.command.alpha)
-        held = setpoints(result.command, _positive("--period", period), args.sampler)
+        held = setpoints(result.command, _sample_period(args, period, result), args.sampler)
         inputs = setpoint_input(held, period, drive)
     summary = _summary(args, result, model, inputs, continuous, period, drive)
     if args.plot:
@@ -119,8 +122,25 @@ def _three_mass(args: argparse.Namespace, result: Plan) -> ModalModel:
     if len(modes) != 2:
         raise PlanError("--modes", "the three-mass plant has two modes; give two "
                                    "(or --plant-modes W1 W2)")
-    w1, w2 = sorted(_positive("--plant-modes", w) for w in modes)
-    return three_mass_linear_model(ThreeMassParams.from_modes(w1, w2 / w1))
+    name = "--plant-modes" if args.plant_modes else "--modes"
+    w1, w2 = sorted(_positive(name, w) for w in modes)
+    try:
+        return three_mass_linear_model(ThreeMassParams.from_modes(w1, w2 / w1))
+    except ModelError as exc:  # its keys (w1, r) are the model's, not the command line's
+        raise ModelError(name, exc.reason) from None
+
+
+def _sample_period(args: argparse.Namespace, period: float, result: Plan) -> float:
+    """The sampling period, checked: positive, and few enough setpoints for the command."""
+    name = "--period" if args.period is not None else "period"
+    period = _positive(name, period)
+    count = result.command.duration / period + 1.0
+    if count > MAX_SETPOINTS:
+        raise PlanError(name, f"{period:g} s gives {count:.3g} setpoints for the "
+                              f"{result.command.duration:.6g} s command; at most "
+                              f"{MAX_SETPOINTS:g} are simulated (a period of at least "
+                              f"{result.command.duration / (MAX_SETPOINTS - 1):.3g} s)")
+    return period
 
 
 def _positive(name: str, value: float) -> float:
