@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
 from profiles.errors import CfstreamError, InputError, WatchdogTrip
 
 EXIT_OK, EXIT_INVALID, EXIT_TRIPPED = 0, 2, 3
+#: As a shell reports a process ended by SIGPIPE (128 + 13).
+EXIT_BROKEN_PIPE = 141
 
 #: subcommand -> module providing ``configure(parser)`` and ``execute(args) -> int``.
 COMMANDS: dict[str, str] = {
@@ -59,6 +62,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     module = importlib.import_module(COMMANDS[args.command])
     try:
         return int(module.execute(args))
+    except BrokenPipeError:  # the reader went away (``cfstream plan --json | head``)
+        # Point stdout at /dev/null so that the interpreter's final flush does not fail too.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     except InputError as exc:
         print(f"cfstream {args.command}: {exc}", file=sys.stderr)
         return EXIT_INVALID

@@ -7,7 +7,7 @@ import dataclasses
 import json
 
 from profiles.errors import ConfigError, PlanError
-from profiles.planner import POLICIES, PROFILES, MoveRequest, Plan, plan
+from profiles.planner import POLICIES, PROFILES, Plan, plan
 from streamer.config import DEFAULT_CONFIG, Config, load_config
 from streamer.jobs import DEFAULT_PROFILE, Job, Move, load_job
 
@@ -88,17 +88,6 @@ def move_from_args(args: argparse.Namespace) -> Move:
     base = Move(axis=name, profile=DEFAULT_PROFILE, accel=axis.a_max, modes=axis.modes,
                 distance=args.distance, velocity_limit=axis.v_max)
     return _apply(base, args)
-
-
-def request_from_args(args: argparse.Namespace) -> MoveRequest:
-    """The MoveRequest of :func:`move_from_args`.
-
-    Also resolves ``args.profile`` (flag, else the job's, else closed-form) so that callers
-    may pass ``args.profile`` on to :func:`profiles.planner.plan`.
-    """
-    move = move_from_args(args)
-    args.profile = move.profile
-    return move.request()
 
 
 def plan_from_args(args: argparse.Namespace) -> Plan:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -108,3 +110,14 @@ def test_bad_robust_modes_exit_2_naming_robust(capsys, argv):
 def test_multi_mode_too_much_fuel_states_the_limit(capsys):
     code, _, err = run(capsys, "plan", *PAPER, "--fuel", "12", "--profile", "multi-mode")
     assert code == 2 and "largest fuel that works is" in err
+
+
+def test_a_reader_that_goes_away_is_no_traceback():
+    # ``cfstream plan --json | head -1``: the pipe closes before the plan is printed.
+    child = subprocess.Popen([sys.executable, "-m", "streamer.cli", "plan", *CRANE,
+                              "--velocity-limit", "0.339", "--json"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    child.stdout.close()  # long before the interpreter has imported the planner
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 141
+    assert b"Traceback" not in err and b"Exception ignored" not in err
