@@ -22,8 +22,10 @@ over python-can's virtual bus and by tests/vcan/ over SocketCAN.
 
 from __future__ import annotations
 
+import copy
 import logging
 import queue
+import struct
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -81,10 +83,19 @@ _MAX_STEPS = 8
 
 class _Recorder(can.Listener):
     """A python-can logger fed through a queue by its own thread, so that writing the file
-    (BLF compresses) never delays the TPDOs behind it on the bus reader thread."""
+    (BLF compresses) never delays the TPDOs behind it on the bus reader thread.
+
+    BLF stores the channel as a 16-bit number that python-can takes from the channel name's
+    trailing digits ("bus-1234567" does not fit); a recording holds one bus, so BLF frames are
+    written without a channel (the writer's default, 1). A frame the writer still refuses is
+    counted and reported when the log closes, instead of silently ending the recording.
+    """
 
     def __init__(self, path: str) -> None:
+        self._path = path
         self._logger = can.Logger(path)
+        self._without_channel = isinstance(self._logger, can.BLFWriter)
+        self._unwritten = 0
         self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._write, name="cfstream-can-log",
                                         daemon=True)
@@ -95,13 +106,25 @@ class _Recorder(can.Listener):
 
     def _write(self) -> None:
         while (msg := self._queue.get()) is not None:
-            self._logger.on_message_received(msg)
+            if self._without_channel:
+                msg = copy.copy(msg)
+                msg.channel = None
+            try:
+                self._logger.on_message_received(msg)
+            except (ValueError, struct.error):
+                self._unwritten += 1
 
     def stop(self) -> None:
-        """Write what is queued, then close the file."""
+        """Write what is queued, then close the file (idempotent: canopen and the notifier
+        may both stop their listeners)."""
+        if not self._thread.is_alive():
+            return
         self._queue.put(None)
         self._thread.join()
         self._logger.stop()
+        if self._unwritten:
+            logger.warning("%s: %d frames could not be written to the log", self._path,
+                           self._unwritten)
 
 
 class CanDrive(Drive):

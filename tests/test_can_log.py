@@ -32,3 +32,19 @@ def test_recorded_traffic_holds_both_directions(tmp_path, suffix):
         assert answer in cob_ids  # the drive's frames too
     nmt = [bytes(f.data) for f in frames if f.arbitration_id == 0]
     assert nmt == [bytes([0x80, NODE_ID]), bytes([0x01, NODE_ID]), bytes([0x02, NODE_ID])]
+
+
+def test_blf_records_a_bus_whose_name_ends_in_a_large_number(tmp_path):
+    # python-can's BLF writer turns the name's trailing digits into a 16-bit channel number;
+    # 1234567 does not fit, which used to end the recording at its first frame.
+    path = tmp_path / "traffic.blf"
+    channel = f"{unique_channel()}-1234567"
+    with CanDrive.from_settings(can_settings(channel), period=PERIOD, key="drive") as drive:
+        drive.record_traffic(str(path))
+        drive.enable()
+        for v in SETPOINTS:
+            drive.write(v)
+            assert drive.read() is not None
+    rpdos = [struct.unpack("<Hi", f.data) for f in can.LogReader(str(path))
+             if f.arbitration_id == 0x200 + NODE_ID]
+    assert rpdos[:len(SETPOINTS)] == [(0x0F, round(v * 100_000)) for v in SETPOINTS]
