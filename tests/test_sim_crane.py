@@ -63,6 +63,59 @@ def test_closed_form_modes_match_the_jacobian_of_the_nonlinear_equations(params)
     assert_allclose(crane_modes(params), eig, rtol=1e-6)
 
 
+def cartesian_velocities(params: CraneParams, q, qd, trolley_velocity: float):
+    """Hook and payload velocities from their positions (x + l1 sin th1, -l1 cos th1) and
+    (hook + (l2 sin th2, -l2 cos th2)), and their partial derivatives by th and th'."""
+    l1, l2 = params.cable_length, params.rigging_length
+    (c1, s1), (c2, s2) = (math.cos(q[0]), math.sin(q[0])), (math.cos(q[1]), math.sin(q[1]))
+    hook = np.array([trolley_velocity + l1 * c1 * qd[0], l1 * s1 * qd[0]])
+    payload = hook + np.array([l2 * c2 * qd[1], l2 * s2 * qd[1]])
+    by_rate = (np.array([l1 * c1, l1 * s1]), np.array([l2 * c2, l2 * s2]))  # d v / d th'_i
+    by_angle = (np.array([-l1 * s1, l1 * c1]) * qd[0], np.array([-l2 * s2, l2 * c2]) * qd[1])
+    return hook, payload, by_rate, by_angle
+
+
+def lagrange_terms(params: CraneParams, q, qd, trolley_velocity: float):
+    """(dL/dth', dL/dth) of L = T - V written in Cartesian coordinates."""
+    m1, m2, g = params.hook_mass, params.payload_mass, params.gravity
+    hook, payload, by_rate, by_angle = cartesian_velocities(params, q, qd, trolley_velocity)
+    # th1 moves both masses, th2 only the payload.
+    momentum = np.array([m1 * hook @ by_rate[0] + m2 * payload @ by_rate[0],
+                         m2 * payload @ by_rate[1]])
+    l1, l2 = params.cable_length, params.rigging_length
+    force = np.array([m1 * hook @ by_angle[0] + m2 * payload @ by_angle[0]
+                      - (m1 + m2) * g * l1 * math.sin(q[0]),
+                      m2 * payload @ by_angle[1] - m2 * g * l2 * math.sin(q[1])])
+    return momentum, force
+
+
+@settings(max_examples=30, deadline=None)
+@given(cranes, st.lists(st.floats(-1.3, 1.3), min_size=2, max_size=2),
+       st.lists(st.floats(-2.0, 2.0), min_size=2, max_size=2), st.floats(-1.0, 1.0),
+       st.floats(-3.0, 3.0))
+def test_nonlinear_equations_are_euler_lagrange_of_the_cartesian_energies(params, q, qd, v,
+                                                                          accel):
+    # Independent of the module's derivation: d/dt dL/dth' = dL/dth with the trolley
+    # velocity v prescribed (v' = accel), the time derivative of the momentum by central
+    # differences of the exact momentum above.
+    h = 1e-6
+    q, qd = np.array(q), np.array(qd)
+
+    def momentum(dq=(0.0, 0.0), dqd=(0.0, 0.0), dv=0.0):
+        return lagrange_terms(params, q + np.asarray(dq), qd + np.asarray(dqd), v + dv)[0]
+
+    inertia = np.column_stack([(momentum(dqd=e) - momentum(dqd=-e)) / (2 * h)
+                               for e in np.eye(2) * h])
+    by_angle = np.column_stack([(momentum(dq=e) - momentum(dq=-e)) / (2 * h)
+                                for e in np.eye(2) * h])
+    by_trolley = (momentum(dv=h) - momentum(dv=-h)) / (2 * h)
+    force = lagrange_terms(params, q, qd, v)[1]
+    expected = np.linalg.solve(inertia, force - by_angle @ qd - by_trolley * accel)
+    ours = CraneDynamics(params).derivative((*q, *qd), accel)
+    assert_allclose(ours[:2], qd)
+    assert_allclose(ours[2:], expected, rtol=1e-6, atol=1e-6 * (1 + np.abs(expected).max()))
+
+
 def test_bad_geometry_names_the_field():
     with pytest.raises(ModelError, match="cable_length"):
         CraneParams(cable_length=-1.0)
