@@ -178,10 +178,10 @@ def format_plan(p: Plan) -> str:
         f"profile        {p.profile}",
         f"modes (rad/s)  {', '.join(f'{w:.6g}' for w in p.modes) or '-'}",
         f"fuel           {c.fuel:.6g} s ({p.policy})",
-        f"accel          {c.alpha:.6g}",
-        f"distance       {c.distance:.6g}",
+        f"accel          {c.alpha:.6g} m/s^2",
+        f"distance       {c.distance:.6g} m",
         f"duration       {c.duration:.6g} s",
-        f"peak velocity  {c.peak_velocity:.6g}",
+        f"peak velocity  {c.peak_velocity:.6g} m/s",
     ]
     if p.without_robust is not None:
         lines.append(f"  without robust modes: duration {p.without_robust.command.duration:.6g} s")
@@ -190,7 +190,7 @@ def format_plan(p: Plan) -> str:
     if p.modes:
         lines += _mode_rows(p)
     lines += ["", "   i   t_i (s)      level"]
-    lines += [f"{i + 1:4d}   {t:10.6f}   {lv:+d}"
+    lines += [f"{i + 1:4d}   {t:10.6f}   {lv:+d}" if lv else f"{i + 1:4d}   {t:10.6f}    0"
               for i, (t, lv) in enumerate(zip(c.switch_times, c.levels, strict=True))]
     lines += [f"note: {note}" for note in p.notes]
     return "\n".join(lines)
