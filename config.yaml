@@ -30,7 +30,8 @@ axes:
     drive:
       kind: plant            # the crane simulated in-process, advanced Ts per setpoint
       crane: *paper_crane
-      accel_limit: 1.0       # m/s^2, the drive's own limit (sim.drive_model.DriveModel): above
-                             # a_max, so it catches up on a setpoint step after a skipped tick
+      accel_limit: 0.678     # m/s^2, the drive's own limit (sim.drive_model.DriveModel): the
+                             # crane's maximum acceleration, no more. A skipped tick (overrun)
+                             # is caught up at this rate; what it costs shows in the summary.
       lag: 0.0               # s, velocity-loop time constant
       dead_time: 0.0         # s

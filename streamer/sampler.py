@@ -22,7 +22,7 @@ accel_limit 0.678, no lag), hook residual sway after the move and final position
     ======  ======================  ======================
 
 (with a 0.2 s velocity-loop lag: closed-form 0.148 mm for start/end, 0.0019 mm for mean; with
-config.yaml's drive accel_limit of 1.0: 0.169 mm and 0.0046 mm. The same figures come from
+a drive limit of 1.0 m/s^2 instead of 0.678: 0.169 mm and 0.0046 mm. The same figures come from
 sim.metrics.sampling_effect and from stepping sim's CraneStepper.)
 ``start`` is ``end`` one tick later, hence identical residuals. Point samples move the part of
 a pulse that falls inside an interval to the interval's start, always in the same direction,
