@@ -10,9 +10,9 @@ axes:
     modes:
       crane: &paper_crane {cable_length: 3.8, rigging_length: 2.3, hook_mass: 50.0,
                            payload_mass: 15.0}
-    drive: {kind: plant, crane: *paper_crane, accel_limit: 1.0}
+    drive: {kind: plant, crane: *paper_crane, accel_limit: 0.678}
   bridge:
     limits: {v_max: 0.25, a_max: 0.5, following_error: 0.05}
     modes:
       crane: *paper_crane
-    drive: {kind: plant, crane: *paper_crane, accel_limit: 0.75}
+    drive: {kind: plant, crane: *paper_crane, accel_limit: 0.5}
