@@ -273,8 +273,8 @@ class _Search:
     smallest subset-sum gap is already too small (gaps only shrink as factors are added).
     """
 
-    def __init__(self, modes: tuple[float, ...], needs: tuple[int, ...], objective,
-                 tries: _Tries) -> None:
+    def __init__(self, modes: tuple[float, ...], needs: tuple[int, ...],
+                 objective: _Exact | _Budget, tries: _Tries) -> None:
         self.modes, self.needs, self.objective, self.tries = modes, needs, objective, tries
         self.halves = [math.pi / w for w in modes]
         self.order = sorted(range(len(modes)), key=lambda i: -self.halves[i])

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from profiles.errors import ModelError
+from sim.modal import Real
 
 #: A switch closer than this (relative to the step) to the end of the step is at its end:
 #: it keeps rounding from creating zero-length segments.
@@ -65,7 +66,8 @@ class Segment:
     velocity: float
 
 
-def rigid_motion(x, v, h, accel, decay_accel, lag: float, expm1: Callable = math.expm1):
+def rigid_motion(x: Real, v: Real, h: Real, accel: Real, decay_accel: Real, lag: float,
+                 expm1: Callable = math.expm1) -> tuple[Real, Real]:
     """Trolley (x, v) after h s of a(tau) = accel + decay_accel exp(-tau/lag), closed form;
     elementwise on floats or (with ``expm1=np.expm1``) arrays."""
     x_new = x + v * h + 0.5 * accel * h * h

@@ -70,14 +70,21 @@ class ModalModel:
                      for w, wd in zip(self.frequencies, self.damped_frequencies, strict=True))
 
 
-def free_phasor(eta, deta, w: float, zeta: float, wd: float):
+#: A modal quantity: one Python number, or a numpy array of them (the batch functions).
+Real = float | np.ndarray
+Complex = complex | np.ndarray
+
+
+def free_phasor(eta: Real, deta: Real, w: Real, zeta: float, wd: Real) -> Complex:
     """The complex amplitude c of the free response eta(tau) = Re(c exp(lambda tau)) that
     starts from (eta, deta); |c| is the mode's oscillation amplitude (its envelope at tau=0)."""
     return eta - 1j * (deta + zeta * w * eta) / wd
 
 
-def advance_mode(eta, deta, h, accel, decay_accel, decay_rate: float, w: float, zeta: float,
-                 pole: complex, exp: Callable = cmath.exp, rotation=None):
+def advance_mode(eta: Real, deta: Real, h: Real, accel: Real, decay_accel: Real,
+                 decay_rate: float, w: Real, zeta: float, pole: Complex,
+                 exp: Callable = cmath.exp, rotation: Complex | None = None
+                 ) -> tuple[Real, Real]:
     """(eta, eta') of one mode after ``h`` seconds of a(tau) = accel + decay_accel e^(-r tau).
 
     ``rotation`` may pass a precomputed exp(pole * h) (a cached step); ``decay_rate`` r is only
@@ -99,7 +106,8 @@ def advance_mode(eta, deta, h, accel, decay_accel, decay_rate: float, w: float, 
     return new_eta, new_deta
 
 
-def oscillation_amplitude(model: ModalModel, eta, deta, gains: tuple[float, ...]):
+def oscillation_amplitude(model: ModalModel, eta: Real, deta: Real,
+                          gains: tuple[float, ...]) -> np.ndarray:
     """Amplitude of the free oscillation of the output sum_j gains[j] eta_j from this modal
     state with no further input: sum_j |gains[j]| |c_j|.
 

@@ -10,15 +10,18 @@ U = 1 s the CF move takes 15.29 s and BCB 12.30 s, matching the paper's "BCB arr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+from profiles.onoff import OnOffCommand
 from profiles.planner import MoveRequest, plan
 from sim.crane import CraneParams, crane_linear_model, crane_modes
 from sim.drive_model import DriveModel
 from sim.metrics import Sampler, evaluate
 from sim.plotting import plot_lines, plot_response
 from sim.report_benchmark import Context, Entry
-from sim.simulate import setpoint_input, simulate
+from sim.simulate import PiecewiseInput, setpoint_input, simulate
 
 VELOCITY_LIMIT, ACCEL, PERIOD = 0.339, 0.678, 0.035
 FUEL = 2.0 * VELOCITY_LIMIT / ACCEL  # = 1 s (module docstring)
@@ -28,13 +31,14 @@ PROFILES = ("closed-form", "bang-coast-bang")
 LABEL = {"closed-form": "CF", "bang-coast-bang": "BCB"}
 
 
-def crane_command(profile: str, distance: float):
+def crane_command(profile: str, distance: float) -> OnOffCommand:
     """The command for the nominal crane's modes, exactly U = 2 V / alpha of fuel."""
     request = MoveRequest(distance, ACCEL, crane_modes(NOMINAL), fuel=FUEL)
     return plan(profile, request).command
 
 
-def sampled_inputs(commands, sampler: Sampler, rule: str):
+def sampled_inputs(commands: Sequence[OnOffCommand], sampler: Sampler,
+                   rule: str) -> PiecewiseInput:
     """The commands' setpoints at 35 ms through the drive model, one batch row each."""
     return setpoint_input([sampler(c, PERIOD, rule) for c in commands], PERIOD, DRIVE)
 
