@@ -35,8 +35,9 @@ feasibility limit of profiles.branches (t9 >= t8); within that the duration fall
 ``exact`` scores each choice at U (strict gaps), and ``budget`` scores it at
 min(cap, g / w, limit): the optimal multiples are piecewise constant in U, and the budget
 optimum is the best choice at its own best fuel. The fuels ``exact`` accepts form one interval
-(0, L); L, stated when a fuel is refused, is found by re-running the exact search just above
-the limit of the choice found so far until nothing is found.
+(0, L); L, stated when a fuel is refused, is found by bisection with exact searches, the lower
+end jumping to the limit of each choice found. All the searches of one plan share a budget of
+MAX_CANDIDATES odd multiples tried (modes many decades apart would otherwise search for hours).
 """
 
 from __future__ import annotations
