@@ -88,3 +88,12 @@ def test_a_robust_mode_may_be_named_by_its_printed_digits():
     mm = multi_mode([W1, W2], 3.0, 0.5, 20.0, robust=[float(f"{W1:.6g}")])
     assert mm.robust_modes == (W1,)
     assert transform_derivative(mm.command, W1) < 1e-12
+
+
+def test_a_robust_mode_between_two_close_modes_is_ambiguous_unless_exact():
+    close = (1.0, 1.000001)  # 1e-6 apart: both within the printed-digits match
+    with pytest.raises(PlanError, match="matches 2 design modes") as refused:
+        multi_mode(close, 1.0, 0.5, 20.0, robust=[1.0000005])
+    assert refused.value.key == "--robust"
+    mm = multi_mode(close, 1.0, 0.5, 20.0, robust=[1.000001])  # exactly the second
+    assert mm.robust_modes == (1.000001,)
