@@ -46,10 +46,12 @@ def test_equal_masses_need_a_mode_ratio_of_at_least_sqrt3():
     assert err.value.key == "r"
 
 
-@pytest.mark.parametrize("bad", [(0.0, 2.0), (math.nan, 2.0), (1.0, 1.0), (1.0, 0.5)])
-def test_bad_mode_arguments_are_named(bad):
-    with pytest.raises(ModelError):
+@pytest.mark.parametrize(("bad", "key"), [((0.0, 2.0), "w1"), ((math.nan, 2.0), "w1"),
+                                          ((1.0, 1.0), "r"), ((1.0, 0.5), "r")])
+def test_bad_mode_arguments_are_named(bad, key):
+    with pytest.raises(ModelError) as refused:
         three_mass_springs((1.0, 1.0, 1.0), *bad)
+    assert refused.value.key == key
 
 
 def test_paper_benchmark_springs():
