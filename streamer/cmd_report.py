@@ -20,16 +20,23 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"points per sweep (default {FULL_POINTS}; fewer is faster)")
 
 
+#: The most sweep points per curve (the full report's 200 take about 6 s; time grows in step).
+MAX_POINTS = 2000
+
+
 def execute(args: argparse.Namespace) -> int:
-    if args.points < 7:
-        raise InputError("--points", f"must be at least 7, got {args.points}")
+    if not 7 <= args.points <= MAX_POINTS:
+        raise InputError("--points", f"must be 7 to {MAX_POINTS}, got {args.points}")
     start = time.monotonic()
 
     def progress(message: str) -> None:
         print(f"report {time.monotonic() - start:6.1f} s  {message}", file=sys.stderr,
               flush=True)
 
-    entries = write_report(args.out, setpoints, SAMPLER_RULE, points=args.points,
-                           progress=progress)
+    try:
+        entries = write_report(args.out, setpoints, SAMPLER_RULE, points=args.points,
+                               progress=progress)
+    except OSError as exc:  # the directory cannot be made, or a file in it not written
+        raise InputError("--out", f"{exc.filename}: {exc.strerror}") from None
     progress(f"done: {len(entries)} figures' numbers in {args.out}/summary.md")
     return 0

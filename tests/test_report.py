@@ -38,3 +38,22 @@ def test_without_matplotlib_exits_2_with_the_install_hint(tmp_path, capsys, monk
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "pip install 'cfstream[plot]'" in err[0]
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(("argv", "names"), [
+    (("--points", "6"), "--points"),
+    (("--points", "100000"), "--points"),
+])
+def test_bad_points_exit_2_naming_them(tmp_path, capsys, argv, names):
+    assert main(["report", "--out", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and names in err[0]
+
+
+def test_an_out_that_is_a_file_exits_2_naming_out(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    taken = tmp_path / "taken"
+    taken.write_text("not a directory")
+    assert main(["report", "--out", str(taken), "--points", "7"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("cfstream report: --out:")
