@@ -16,7 +16,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from drivers.plant import PlantDrive
-from profiles.errors import ModelError, PlanError
+from profiles.errors import InputError, ModelError, PlanError
 from profiles.planner import Plan, plan
 from sim.crane import CraneParams, crane_linear_model
 from sim.drive_model import DriveModel
@@ -75,7 +75,10 @@ def execute(args: argparse.Namespace) -> int:
         inputs = setpoint_input(held, period, drive)
     summary = _summary(args, result, model, inputs, continuous, period, drive)
     if args.plot:
-        _plot(args.plot, args.plant, model, inputs, result, held, period)
+        try:
+            _plot(args.plot, args.plant, model, inputs, result, held, period)
+        except OSError as exc:
+            raise InputError("--plot", f"cannot write {exc.filename}: {exc.strerror}") from None
     print(json.dumps(summary, indent=2) if args.json else _table(summary))
     return 0
 

@@ -72,6 +72,13 @@ def test_plot_writes_a_png(capsys, tmp_path):
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_plot_that_cannot_be_written_exits_2_naming_plot(capsys, tmp_path):
+    pytest.importorskip("matplotlib")
+    code, out, err = run(capsys, "simulate", *CRANE, "--plot", str(tmp_path / "no" / "x.png"))
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "--plot: cannot write" in err
+
+
 @pytest.mark.parametrize(
     ("argv", "names"),
     [
