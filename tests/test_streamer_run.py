@@ -166,7 +166,10 @@ def test_cancel_ends_in_a_controlled_stop_with_status_cancelled(crane_config):
 @pytest.mark.parametrize(("flags", "key"), [
     (("--velocity-limit", "0.5"), "axes.trolley.limits.v_max"),
     (("--accel", "1.0"), "axes.trolley.limits.a_max"),
-    (("--fuel", "1e-5"), "distance"),  # a command that would run for weeks: never sampled
+    # 11 h of coasting (1.1e6 ticks): refused before it is sampled
+    (("--distance", "40", "--fuel", "3e-3"), "distance"),
+    # pulses too short for the command's length in double precision: refused by the planner
+    (("--fuel", "1e-5"), "fuel"),
 ])
 def test_plan_time_refusal_exits_2_and_nothing_moves(repo_root, tmp_path, capsys, flags, key):
     log = tmp_path / "cycles.csv"
@@ -175,7 +178,8 @@ def test_plan_time_refusal_exits_2_and_nothing_moves(repo_root, tmp_path, capsys
                              "--log", str(log), *flags)
     assert code == 2 and out == ""
     assert len(err.strip().splitlines()) == 1
-    assert f"cfstream run: {key}:" in err and "nothing moved" in err
+    assert f"cfstream run: {key}:" in err
+    assert "nothing moved" in err or key == "fuel"  # the planner's refusals precede motion
     assert not log.exists()
 
 
