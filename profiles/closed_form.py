@@ -34,7 +34,7 @@ from profiles.branches import (
 from profiles.errors import PlanError
 from profiles.onoff import OnOffCommand
 from profiles.pulse_train import assemble
-from profiles.validate import nonzero, positive, sorted_modes
+from profiles.validate import half_periods, nonzero, positive, sorted_modes
 
 #: Pulse width per unit fuel: two modes use 8 pulses (4 accelerating), one mode 4 (2).
 TWO_MODE_WIDTH = 1.0 / 8.0
@@ -58,7 +58,7 @@ class ClosedFormCommand:
 
 def _smallest_odd_multiple_above(half_period: float, bound: float) -> int:
     """Smallest k >= 0 with (2k+1) * half_period > bound (strictly)."""
-    return max(0, math.floor(bound / (2.0 * half_period) - 0.5) + 1)
+    return max(0, math.floor(half_periods(bound, half_period) / 2.0 - 0.5) + 1)
 
 
 def two_mode_multiples(w1: float, w2: float, fuel: float) -> tuple[int, int]:
@@ -122,10 +122,12 @@ def closed_form_two_mode(
     w1, w2 = sorted_modes([w1, w2])
     fuel, alpha = positive("fuel", fuel), positive("alpha", alpha)
     distance = nonzero("distance", distance)
-    m, n = two_mode_multiples(w1, w2, fuel)
+    # No rest-to-rest on-off command uses more than 2 sqrt(x_d / alpha) (bang-coast-bang's).
+    too_much = fuel >= 2.0 * math.sqrt(abs(distance) / alpha)
+    m, n = (0, 0) if too_much else two_mode_multiples(w1, w2, fuel)
     delays = _two_mode_delays(w1, w2, m, n)
     t8 = sum(delays) + TWO_MODE_WIDTH * fuel
-    if coast_start(fuel, alpha, abs(distance)) < t8:
+    if too_much or coast_start(fuel, alpha, abs(distance)) < t8:
         best = largest_feasible(lambda u: two_mode_branch(w1, w2, u), alpha, abs(distance))
         raise infeasible_fuel_error(fuel, distance, best)
     command = assemble(delays, TWO_MODE_WIDTH, fuel, alpha, distance)

@@ -59,7 +59,7 @@ from profiles.branches import (
 from profiles.errors import PlanError
 from profiles.onoff import OnOffCommand
 from profiles.pulse_train import Factor, assemble
-from profiles.validate import finite_duration, nonzero, positive, sorted_modes
+from profiles.validate import finite_duration, half_periods, nonzero, positive, sorted_modes
 
 #: A factor cancels a mode w when |1 + exp(j w d)| = 2 |cos(w d / 2)| is at most this.
 SHARED_FACTOR_TOLERANCE = 1e-12
@@ -189,7 +189,7 @@ class _Result:
 
 def _odd_multiple_at_least(half: float, bound: float, above: int) -> int:
     """Smallest k > ``above`` with (2k+1) * half >= bound."""
-    return max(above + 1, math.ceil((bound / half - 1.0) / 2.0))
+    return max(above + 1, math.ceil((half_periods(bound, half) - 1.0) / 2.0))
 
 
 def _allowed_delays(
@@ -201,6 +201,9 @@ def _allowed_delays(
     k = _odd_multiple_at_least(half, gap, start - 1)
     while True:
         d = (2 * k + 1) * half
+        if math.ulp(d) > 1e-6 * half:  # w d is off by more than 3e-6 rad: it cancels nothing
+            raise PlanError("modes", f"a mode with half period {half:.3g} s is too fast for "
+                                     f"delays of {d:.3g} s: double precision cannot place them")
         j = bisect.bisect_left(differences, d)
         below = differences[j - 1] if j else 0.0
         if d - below < gap:
@@ -251,6 +254,10 @@ def _sharing_groups(modes: tuple[float, ...]) -> list[int]:
     return group
 
 
+class _SearchExhausted(PlanError):
+    """The searches of one plan tried more than MAX_CANDIDATES odd multiples."""
+
+
 class _Tries:
     """The odd multiples tried so far by one plan's searches, against MAX_CANDIDATES."""
 
@@ -260,10 +267,10 @@ class _Tries:
     def spend(self, modes: tuple[float, ...]) -> None:
         self.count += 1
         if self.count > MAX_CANDIDATES:
-            raise PlanError("modes", f"the search over odd multiples tried more than "
-                                     f"{MAX_CANDIDATES} of them (modes {modes[-1] / modes[0]:.3g}x "
-                                     f"apart); give fewer or closer modes, or use the "
-                                     f"closed-form profile")
+            raise _SearchExhausted("modes", f"the search over odd multiples tried more than "
+                                     f"{MAX_CANDIDATES} of them (modes "
+                                     f"{', '.join(f'{w:.6g}' for w in modes)} rad/s); give "
+                                     f"fewer modes, less fuel, or use the closed-form profile")
 
 
 class _Search:
@@ -462,10 +469,18 @@ def multi_mode(
     finite_duration(coast_start(fuel, alpha, span))  # a budget's own fuel only lengthens t9
     objective = _Budget(fuel, alpha, span) if budget else _Exact(fuel, alpha, span)
     tries = _Tries()
-    result = _Search(modes, needs, objective, tries).run()
+    # No rest-to-rest on-off command uses more than 2 sqrt(x_d / alpha) (bang-coast-bang's).
+    too_much = not budget and fuel >= 2.0 * math.sqrt(span / alpha)
+    result = None if too_much else _Search(modes, needs, objective, tries).run()
     if result is None or not math.isfinite(result.score):
-        raise infeasible_fuel_error(fuel, distance,
-                                    _largest_fuel(modes, needs, alpha, span, fuel, tries))
+        try:
+            largest = _largest_fuel(modes, needs, alpha, span, fuel, tries)
+        except _SearchExhausted:
+            raise PlanError("fuel", f"{fuel:g} s is too much for a move of {span:g}; the "
+                                    f"largest fuel that works was not found within "
+                                    f"{MAX_CANDIDATES} odd multiples (the closed-form profile "
+                                    f"states it for two modes)") from None
+        raise infeasible_fuel_error(fuel, distance, largest)
     factors = _factor_names(modes, result.factors)
     delays = tuple(f.delay for f in factors)
     used = result.choice.fuel

@@ -198,5 +198,5 @@ def insensitivity(command: OnOffCommand, w0: float, level: float = TOLERANCE) ->
         return _band_edge(v, window, sign * coarsest, limit, level)
 
     low = edge(w0, below_level) if w0 > below_level else None
-    high = edge(max(w0, below_level), top)
+    high = edge(max(w0, below_level), top) if below_level < top else None
     return ((top if high is None else high) - (0.0 if low is None else low)) / w0

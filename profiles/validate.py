@@ -25,6 +25,16 @@ def nonzero(name: str, value: float) -> float:
     return value
 
 
+def half_periods(span: float, half_period: float) -> float:
+    """How many half periods ``span`` (s) holds: where an odd multiple is sought. A mode so
+    fast that the count overflows is refused naming the modes (no delay can be placed)."""
+    count = span / half_period
+    if not math.isfinite(count):
+        raise PlanError("modes", f"a mode with half period {half_period:.3g} s is too fast for "
+                                 f"pulses of {span:.3g} s: the odd multiple overflows")
+    return count
+
+
 def sorted_modes(modes: Sequence[float], name: str = "modes") -> tuple[float, ...]:
     """Positive, distinct mode frequencies (rad/s), sorted ascending."""
     if len(modes) == 0:

@@ -169,6 +169,22 @@ def test_a_search_too_large_is_refused_naming_the_modes(monkeypatch):
     assert refused.value.key == "modes"
 
 
+def test_a_refusal_whose_limit_the_search_cannot_find_says_so(monkeypatch):
+    # 13 s is beyond 2 sqrt(x_d / alpha) = 12.6 s: refused at once, then the largest fuel is
+    # sought, and the lowered cap stops that search.
+    monkeypatch.setattr(multimode, "MAX_CANDIDATES", 3)
+    with pytest.raises(PlanError, match="largest fuel that works was not found") as refused:
+        multi_mode([W1, W2, 3.3 * W2], 13.0, 0.5, 20.0)
+    assert refused.value.key == "fuel"
+
+
+def test_a_mode_too_fast_for_double_precision_is_refused_naming_the_modes():
+    # Half period 3e-300 s against pulses of 0.625 s: no odd multiple of it is a float.
+    with pytest.raises(PlanError, match="double precision") as refused:
+        multi_mode([1.0, 1e300], 5.0, 0.5, 20.0)
+    assert refused.value.key == "modes"
+
+
 @pytest.mark.parametrize("budget", [False, True])
 def test_negative_distance_mirrors_the_move(budget):
     ahead = multi_mode([W1, W2], 3.0, 0.5, 20.0, budget=budget)

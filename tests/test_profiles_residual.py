@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
+from profiles.bang_coast_bang import bang_coast_bang
 from profiles.closed_form import closed_form_two_mode
 from profiles.multimode import multi_mode
 from profiles.onoff import OnOffCommand
@@ -153,3 +154,10 @@ def test_a_very_long_command_has_the_band_of_its_envelope():
     for w0 in (1.0, 4.4):
         low, high = envelope_band(c, w0)
         assert insensitivity(c, w0) == pytest.approx((high - low) / w0, abs=1e-4)
+
+
+def test_a_mode_far_below_one_over_the_fuel_has_the_whole_band_at_once():
+    # w0 = 1e-300 rad/s: V <= w U stays below 5 % far beyond 11 w0, so there is nothing to
+    # scan (a scan in steps of w0 / 100 would never reach 0.05 / U = 0.01 rad/s).
+    c = bang_coast_bang(5.0, 0.5, 20.0)
+    assert insensitivity(c, 1e-300) == 11.0

@@ -156,3 +156,14 @@ def test_a_budget_over_too_many_branches_is_refused_naming_the_fuel():
     with pytest.raises(PlanError, match="exactly") as refused:
         fastest_two_mode(1.0, 1e6, 4e4, 0.5, 1e9)
     assert refused.value.key == "fuel"
+
+
+@pytest.mark.parametrize(("fuel", "distance", "key"),
+                         [(1e150, 1e300, "modes"), (1e300, 20.0, "fuel")])
+def test_a_mode_too_fast_to_count_its_half_periods_is_refused(fuel, distance, key):
+    # w2 = 1e300 rad/s: (U/8) / (T2/2) overflows for U = 1e150 s (a move of 1e300 allows
+    # up to 2 sqrt(x_d / alpha) = 2.8e150 s); U = 1e300 s for 20 is beyond any command and
+    # refused as too much fuel before its multiples are sought.
+    with pytest.raises(PlanError) as refused:
+        closed_form_two_mode(1.0, 1e300, fuel, 0.5, distance)
+    assert refused.value.key == key
