@@ -18,6 +18,7 @@ import numpy as np
 from drivers.plant import PlantDrive
 from profiles.errors import InputError, ModelError, PlanError
 from profiles.planner import Plan, plan
+from profiles.validate import positive
 from sim.crane import CraneParams, crane_linear_model
 from sim.drive_model import DriveModel
 from sim.metrics import evaluate, residual_vibration
@@ -126,7 +127,7 @@ def _three_mass(args: argparse.Namespace, result: Plan) -> ModalModel:
         raise PlanError("--modes", "the three-mass plant has two modes; give two "
                                    "(or --plant-modes W1 W2)")
     name = "--plant-modes" if args.plant_modes else "--modes"
-    w1, w2 = sorted(_positive(name, w) for w in modes)
+    w1, w2 = sorted(positive(name, w) for w in modes)
     try:
         return three_mass_linear_model(ThreeMassParams.from_modes(w1, w2 / w1))
     except ModelError as exc:  # its keys (w1, r) are the model's, not the command line's
@@ -136,7 +137,7 @@ def _three_mass(args: argparse.Namespace, result: Plan) -> ModalModel:
 def _sample_period(args: argparse.Namespace, period: float, result: Plan) -> float:
     """The sampling period, checked: positive, and few enough setpoints for the command."""
     name = "--period" if args.period is not None else "period"
-    period = _positive(name, period)
+    period = positive(name, period)
     count = result.command.duration / period + 1.0
     if count > MAX_SETPOINTS:
         raise PlanError(name, f"{period:g} s gives {count:.3g} setpoints for the "
@@ -144,12 +145,6 @@ def _sample_period(args: argparse.Namespace, period: float, result: Plan) -> flo
                               f"{MAX_SETPOINTS:g} are simulated (a period of at least "
                               f"{result.command.duration / (MAX_SETPOINTS - 1):.3g} s)")
     return period
-
-
-def _positive(name: str, value: float) -> float:
-    if not (np.isfinite(value) and value > 0.0):
-        raise PlanError(name, f"must be a positive finite number, got {value!r}")
-    return float(value)
 
 
 def _summary(args: argparse.Namespace, result: Plan, model: ModalModel, inputs: PiecewiseInput,
