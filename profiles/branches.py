@@ -74,9 +74,10 @@ class FuelChoice:
     at_branch_top: bool
 
 
-#: The budget search walks the branches below the cap one by one; beyond this many it stops
-#: with a PlanError rather than run for minutes (a fast mode's half period far below the cap).
-MAX_BRANCHES = 10_000
+#: The budget search walks the branches below the cap one by one (about 9 us each); beyond
+#: this many (2 s) it stops with a PlanError rather than run for minutes: a fast mode's half
+#: period far below the cap (w2 = 1e6 rad/s and a 5 s cap are 1e5 branches, 1 s).
+MAX_BRANCHES = 200_000
 
 #: Bisection steps for the largest feasible fuel: enough to halve any double interval to
 #: adjacent floats (the loop ends there, usually after about 60).

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from profiles_support import fuel_below_bcb_limit, stated_limit, switch_rounding
 
+from profiles import branches
 from profiles.closed_form import closed_form_two_mode, fastest_two_mode
 from profiles.errors import PlanError
 from profiles.residual import residual
@@ -152,9 +153,11 @@ def test_the_largest_fuel_is_found_across_half_a_million_branches():
         closed_form_two_mode(w1, w2, limit * 1.0001, alpha, distance)
 
 
-def test_a_budget_over_too_many_branches_is_refused_naming_the_fuel():
+def test_a_budget_over_too_many_branches_is_refused_naming_the_fuel(monkeypatch):
+    # w2 = 1e4 rad/s: a branch every 8 T2 = 5e-3 s of fuel, a thousand below a 5 s cap.
+    monkeypatch.setattr(branches, "MAX_BRANCHES", 100)
     with pytest.raises(PlanError, match="exactly") as refused:
-        fastest_two_mode(1.0, 1e6, 4e4, 0.5, 1e9)
+        fastest_two_mode(1.0, 1e4, 5.0, 0.5, 20.0)
     assert refused.value.key == "fuel"
 
 
