@@ -351,9 +351,7 @@ class CanDrive(Drive):
             self._drops_in_a_row = 0
             return
         self.tx_dropped += 1
-        self._drops_in_a_row += 1
-        logger.warning("%s: tick dropped, transmit queue full (%d in a row)",
-                       self.settings.describe(), self._drops_in_a_row)
+        self._drops_in_a_row += 1  # reported at disable: nothing is logged on the tick path
         if self._drops_in_a_row >= self.settings.tx_drop_limit:
             self._set_fault(f"transmit queue full: {self._drops_in_a_row} ticks in a row "
                             f"could not be sent")
@@ -472,6 +470,9 @@ class CanDrive(Drive):
         was_enabled, self._enabled = self._enabled, False
         if self._network is None or not was_enabled:
             return
+        if self.tx_dropped:
+            logger.warning("%s: %d ticks dropped since the bus was opened (transmit queue full)",
+                           self.settings.describe(), self.tx_dropped)
         try:
             if self._fault is None or "heartbeat" not in self._fault:
                 self._stop_motion()
