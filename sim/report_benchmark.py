@@ -141,6 +141,16 @@ def fig6_7_positions(ctx: Context) -> list[Entry]:
                   f"residual amplitude {text(cf_res)} units (rounding)")]
 
 
+def _plot_duration_and_deflection(ctx: Context, x: np.ndarray, c: dict, b: dict,
+                                  xlabel: str, figs: tuple[str, str],
+                                  titles: tuple[str, str]) -> None:
+    """The two CF-vs-BCB figures every sweep draws: move duration and max deflection."""
+    plot_lines(_png(ctx, figs[0]), x, {"CF": c["duration"], "BCB": b["duration"]}, xlabel,
+               "duration (s)", titles[0])
+    plot_lines(_png(ctx, figs[1]), x, {"CF": c["max_deflection"], "BCB": b["max_deflection"]},
+               xlabel, "max |x3 - x1|", titles[1])
+
+
 def distance_sweep(ctx: Context) -> list[Entry]:
     model = benchmark()
     distances = np.linspace(6.0, 40.0, ctx.points)
@@ -148,12 +158,11 @@ def distance_sweep(ctx: Context) -> list[Entry]:
     c = sweep(model, [cf(d, u) for d in distances])
     b = sweep(model, [bcb(d, u) for d in distances])
     ctx.progress("  distance sweep evaluated")
-    plot_lines(_png(ctx, "fig08_duration_vs_distance"), distances,
-               {"CF": c["duration"], "BCB": b["duration"]}, "x_d (units)", "duration (s)",
-               "Fig. 8: move duration vs distance (U = 5 s)")
-    plot_lines(_png(ctx, "fig09_deflection_vs_distance"), distances,
-               {"CF": c["max_deflection"], "BCB": b["max_deflection"]}, "x_d (units)",
-               "max |x3 - x1|", "Fig. 9: max deflection vs distance (U = 5 s)")
+    _plot_duration_and_deflection(
+        ctx, distances, c, b, "x_d (units)",
+        ("fig08_duration_vs_distance", "fig09_deflection_vs_distance"),
+        ("Fig. 8: move duration vs distance (U = 5 s)",
+         "Fig. 9: max deflection vs distance (U = 5 s)"))
     for k, fig in ((1, "12"), (2, "13")):
         plot_lines(_png(ctx, f"fig{fig}_insensitivity{k}_vs_distance"), distances,
                    {"CF": c[f"I{k}"], "BCB": b[f"I{k}"]}, "x_d (units)",
@@ -229,12 +238,10 @@ def fuel_sweep(ctx: Context) -> list[Entry]:
     c = sweep(model, [cf(DISTANCE_FOR_SWEEPS, u) for u in fuels])
     b = sweep(model, [bcb(DISTANCE_FOR_SWEEPS, u) for u in fuels])
     ctx.progress("  fuel sweep evaluated")
-    plot_lines(_png(ctx, "fig14_duration_vs_fuel"), fuels,
-               {"CF": c["duration"], "BCB": b["duration"]}, "U (s)", "duration (s)",
-               "Fig. 14: move duration vs fuel (x_d = 10)")
-    plot_lines(_png(ctx, "fig15_deflection_vs_fuel"), fuels,
-               {"CF": c["max_deflection"], "BCB": b["max_deflection"]}, "U (s)",
-               "max |x3 - x1|", "Fig. 15: max deflection vs fuel (x_d = 10)")
+    _plot_duration_and_deflection(
+        ctx, fuels, c, b, "U (s)", ("fig14_duration_vs_fuel", "fig15_deflection_vs_fuel"),
+        ("Fig. 14: move duration vs fuel (x_d = 10)",
+         "Fig. 15: max deflection vs fuel (x_d = 10)"))
     plot_lines(_png(ctx, "fig16_insensitivity_vs_fuel"), fuels,
                {"CF mode 1": c["I1"], "CF mode 2": c["I2"]}, "U (s)", "5 % insensitivity",
                "Fig. 16: CF 5 % insensitivity vs fuel (x_d = 10)")
@@ -264,12 +271,11 @@ def ratio_sweep(ctx: Context) -> list[Entry]:
     c = sweep(models, [cf(DISTANCE_FOR_SWEEPS, u, r) for r in ratios])
     b = sweep(models, [bcb(DISTANCE_FOR_SWEEPS, u) for _ in ratios])
     ctx.progress("  mode-ratio sweep evaluated")
-    plot_lines(_png(ctx, "fig17_duration_vs_ratio"), ratios,
-               {"CF": c["duration"], "BCB": b["duration"]}, "r = w2 / w1", "duration (s)",
-               "Fig. 17: move duration vs mode ratio (x_d = 10, U = 5 s)")
-    plot_lines(_png(ctx, "fig18_deflection_vs_ratio"), ratios,
-               {"CF": c["max_deflection"], "BCB": b["max_deflection"]}, "r = w2 / w1",
-               "max |x3 - x1|", "Fig. 18: max deflection vs mode ratio")
+    _plot_duration_and_deflection(
+        ctx, ratios, c, b, "r = w2 / w1",
+        ("fig17_duration_vs_ratio", "fig18_deflection_vs_ratio"),
+        ("Fig. 17: move duration vs mode ratio (x_d = 10, U = 5 s)",
+         "Fig. 18: max deflection vs mode ratio"))
     plot_lines(_png(ctx, "fig19_insensitivity_vs_ratio"), ratios,
                {"CF mode 1": c["I1"], "CF mode 2": c["I2"]}, "r = w2 / w1",
                "5 % insensitivity", "Fig. 19: CF 5 % insensitivity vs mode ratio")
