@@ -33,7 +33,7 @@ from profiles.branches import (
 )
 from profiles.errors import PlanError
 from profiles.onoff import OnOffCommand
-from profiles.pulse_train import assemble
+from profiles.pulse_train import assemble, odd_multiple_delay
 from profiles.validate import half_periods, nonzero, positive, sorted_modes
 
 #: Pulse width per unit fuel: two modes use 8 pulses (4 accelerating), one mode 4 (2).
@@ -86,7 +86,7 @@ def two_mode_fuel_range(w1: float, w2: float, m: int, n: int) -> tuple[float, fl
 
 
 def _two_mode_delays(w1: float, w2: float, m: int, n: int) -> tuple[float, float]:
-    return (2 * m + 1) * math.pi / w2, (2 * n + 1) * math.pi / w1  # t3, t5
+    return odd_multiple_delay(w2, m), odd_multiple_delay(w1, n)  # t3, t5: Eqs. (3), (4)
 
 
 def two_mode_branch(w1: float, w2: float, fuel: float) -> Branch:
@@ -190,10 +190,9 @@ def closed_form_single_mode(
         fuel, (n,) = best.fuel, best.branch.key
     else:
         n = _smallest_odd_multiple_above(math.pi / w, fuel * ONE_MODE_WIDTH)
-        delay = (2 * n + 1) * math.pi / w
-        if coast_start(fuel, alpha, abs(distance)) < delay + ONE_MODE_WIDTH * fuel:
-            best = largest_feasible(lambda u: single_mode_branch(w, u), alpha, abs(distance))
-            raise infeasible_fuel_error(fuel, distance, best)
-    delays = ((2 * n + 1) * math.pi / w,)
+    delays = (odd_multiple_delay(w, n),)
+    if not budget and coast_start(fuel, alpha, abs(distance)) < delays[0] + ONE_MODE_WIDTH * fuel:
+        best = largest_feasible(lambda u: single_mode_branch(w, u), alpha, abs(distance))
+        raise infeasible_fuel_error(fuel, distance, best)
     command = assemble(delays, ONE_MODE_WIDTH, fuel, alpha, distance)
     return ClosedFormCommand(command, fuel, (n,), (w,), delays)
