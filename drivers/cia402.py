@@ -13,7 +13,6 @@ import struct
 from dataclasses import dataclass
 
 # Object dictionary indices (CiA 301 communication area, CiA 402 device profile).
-DEVICE_TYPE = 0x1000
 ERROR_REGISTER = 0x1001
 COMMUNICATION_CYCLE_PERIOD = 0x1006  # us; the emulator advances its plant by this per SYNC
 PRODUCER_HEARTBEAT_TIME = 0x1017  # ms
@@ -23,29 +22,19 @@ FAULT_INJECTION_DELAY = 0x2002  # SYNCs from that write until the fault strikes
 ERROR_CODE = 0x603F
 CONTROLWORD = 0x6040
 STATUSWORD = 0x6041
-QUICK_STOP_OPTION_CODE = 0x605A
 MODES_OF_OPERATION = 0x6060
 MODES_OF_OPERATION_DISPLAY = 0x6061
 POSITION_ACTUAL = 0x6064
 VELOCITY_ACTUAL = 0x606C
 TARGET_VELOCITY = 0x60FF
-SUPPORTED_DRIVE_MODES = 0x6502
 
 # Function codes of the CANopen predefined connection set (COB-ID = code + node id).
 SYNC_COB_ID = 0x080
-EMCY_BASE = 0x080
 TPDO_BASE = (0x180, 0x280, 0x380, 0x480)
 RPDO_BASE = (0x200, 0x300, 0x400, 0x500)
-SDO_TX_BASE = 0x580  # server -> client
-SDO_RX_BASE = 0x600  # client -> server
-HEARTBEAT_BASE = 0x700
-NMT_COB_ID = 0x000
 
 #: modes of operation (0x6060) by config name
 MODES = {"pv": 3, "csv": 9}
-
-#: 0x6502 bit for each mode: bit (mode - 1)
-SUPPORTED_MODES_MASK = sum(1 << (mode - 1) for mode in MODES.values())
 
 
 class Command(enum.IntEnum):
