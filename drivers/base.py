@@ -11,15 +11,16 @@ from __future__ import annotations
 import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from profiles.errors import ConfigError
 
 
-@dataclass(frozen=True)
-class Feedback:
-    """What a drive reports back after a tick.
+class Feedback(NamedTuple):
+    """What a drive reports back after a tick (immutable).
+
+    A NamedTuple rather than a frozen dataclass: one is built every cycle, and a tuple is
+    built in a third of the time.
 
     ``deflection`` is the hook's horizontal offset from the trolley (m) where the drive can
     know it (a simulated plant); None for a real drive without a sway sensor.

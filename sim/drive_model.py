@@ -16,6 +16,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from profiles.errors import ModelError
 from sim.modal import Real
@@ -53,10 +54,11 @@ class DriveModel:
         return 1.0 / self.lag if self.lag > 0.0 else 0.0
 
 
-@dataclass(frozen=True)
-class Segment:
+class Segment(NamedTuple):
     """A stretch of trolley acceleration a(tau) = accel + decay_accel * exp(-tau / lag),
-    starting at time ``start`` from trolley ``position`` and ``velocity``."""
+    starting at time ``start`` from trolley ``position`` and ``velocity``. (A NamedTuple:
+    the plant builds one or two every period, and a tuple is built three times faster than a
+    frozen dataclass.)"""
 
     duration: float
     accel: float
@@ -116,14 +118,18 @@ class DriveLoop:
             self._pending.append((self.time + self.model.dead_time, float(setpoint)))
         else:
             self._active = float(setpoint)
-        end = self.time + dt
+        start = self.time
+        end = start + dt
         segments: list[Segment] = []
         while True:
             arrival = self._pending[0][0] if self._pending else math.inf
             stop = min(arrival, end)
-            if stop - self.time > SWITCH_TOLERANCE * dt:
+            # A whole period with no arrival in it lasts dt exactly, not (t + dt) - t: the
+            # stepper caches its per-period rotations by duration, and this keeps them hit.
+            h = dt if stop == end and self.time == start else stop - self.time
+            if h > SWITCH_TOLERANCE * dt:
                 self._clock = self.time
-                self._follow(stop - self.time, segments)
+                self._follow(h, segments)
             self.time = stop
             if arrival > end:
                 self.time = end

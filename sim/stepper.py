@@ -58,7 +58,10 @@ class CraneStepper:
         """The hook's horizontal offset from the trolley (m)."""
         if self._dynamics is not None:
             return self.params.cable_length * math.sin(self._angles[0])
-        return sum(g * e for g, e in zip(self._model.deflection_gains, self._eta, strict=True))
+        total = 0.0  # a plain loop: read once per streamer cycle, a generator costs more
+        for gain, eta in zip(self._model.deflection_gains, self._eta, strict=True):
+            total += gain * eta
+        return total
 
     def modal_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(eta, eta') of the linear modes; for the nonlinear model, the angles and rates

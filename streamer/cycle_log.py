@@ -9,6 +9,7 @@ final cycle, which only reads the feedback at rest).
 
 from __future__ import annotations
 
+import array
 import csv
 import math
 from collections.abc import Sequence
@@ -29,23 +30,28 @@ class CycleRecord:
     def __init__(self, axes: Sequence[str], capacity: int, schedule: Schedule) -> None:
         self.axes = tuple(axes)
         self.schedule = schedule
-        shape = (capacity, len(self.axes))
-        self.v_cmd = np.full(shape, np.nan)
-        self.position = np.full(shape, np.nan)
-        self.velocity = np.full(shape, np.nan)
-        self.deflection = np.full(shape, np.nan)
+        width = len(self.axes)
+        # Row-major (cycle, axis) float buffers that the loop stores into (a plain array.array
+        # store, like the schedule's, see streamer.scheduler); the attributes of the same
+        # names are (capacity, axes) numpy views of them for the analysis afterwards.
+        self._width = width
+        buffers = [array.array("d", [math.nan]) * (capacity * width) for _ in _FIELDS]
+        self._v_cmd, self._position, self._velocity, self._deflection = buffers
+        views = [np.frombuffer(b, dtype=float).reshape(capacity, width) for b in buffers]
+        self.v_cmd, self.position, self.velocity, self.deflection = views
 
     def feedback(self, c: int, i: int, feedback: Feedback | None) -> None:
         """Store axis i's feedback of cycle c (left NaN when none arrived)."""
         if feedback is not None:
-            self.position[c, i] = feedback.position
-            self.velocity[c, i] = feedback.velocity
+            at = c * self._width + i
+            self._position[at] = feedback.position
+            self._velocity[at] = feedback.velocity
             if feedback.deflection is not None:
-                self.deflection[c, i] = feedback.deflection
+                self._deflection[at] = feedback.deflection
 
     def command(self, c: int, i: int, velocity: float) -> None:
         """Store the setpoint axis i was sent in cycle c."""
-        self.v_cmd[c, i] = velocity
+        self._v_cmd[c * self._width + i] = velocity
 
     def state(self, c: int, i: int) -> tuple[float, float, float | None]:
         """(position, velocity, deflection or None) of axis i in cycle c."""

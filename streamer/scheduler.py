@@ -11,6 +11,7 @@ into arrays allocated before the move, so the loop allocates nothing to measure 
 
 from __future__ import annotations
 
+import array
 import contextlib
 import ctypes
 import ctypes.util
@@ -51,8 +52,14 @@ class Schedule:
         self.period_ns = round(period * 1e9)
         if self.period_ns <= 0:
             raise ValueError("period must be at least 1 ns")
-        self.tick = np.zeros(capacity, dtype=np.int64)  # k of each executed cycle
-        self.wake_ns = np.zeros(capacity, dtype=np.int64)  # when each cycle started
+        # The loop stores into plain array.array buffers (a store is a few hundred bytes of
+        # C, where numpy's item assignment runs through its indexing machinery: after each
+        # sleep that code is cold again, and it showed in the CPU per cycle); ``tick`` and
+        # ``wake_ns`` are numpy views of the same memory for everything read afterwards.
+        self._tick = array.array("q", bytes(8 * capacity))
+        self._wake_ns = array.array("q", bytes(8 * capacity))
+        self.tick = np.frombuffer(self._tick, dtype=np.int64)  # k of each executed cycle
+        self.wake_ns = np.frombuffer(self._wake_ns, dtype=np.int64)  # when each cycle started
         self.cycles = 0
         self.skipped = 0
         self.t0_ns = 0
@@ -85,8 +92,8 @@ class Schedule:
             k = current
             self.skipped += skipped
         i = self.cycles
-        self.tick[i] = k
-        self.wake_ns[i] = now
+        self._tick[i] = k
+        self._wake_ns[i] = now
         self.cycles = i + 1
         self._next_k = k + 1
         return k, skipped
