@@ -8,8 +8,8 @@ exactly from segment start values; nothing is integrated numerically.
 
 from __future__ import annotations
 
-import itertools
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -20,6 +20,21 @@ from profiles.errors import PlanError
 #: Two switch times closer than this (relative to the command's duration) are one switch.
 #: Merging them removes zero-length segments that appear when two pulses exactly touch.
 MERGE_TOLERANCE = 1e-12
+
+#: The acceleration levels of an on-off command (times alpha).
+LEVELS = frozenset((-1, 0, 1))
+
+
+def _ascending_from_zero(times: Sequence[float]) -> bool:
+    """Whether ``times`` start at 0 and ascend strictly, all finite (NaN fails too)."""
+    previous = times[0]
+    if previous != 0.0:
+        return False
+    for time in times[1:]:
+        if not previous < time < math.inf:
+            return False
+        previous = time
+    return True
 
 
 @dataclass(frozen=True)
@@ -47,15 +62,16 @@ class OnOffCommand:
     alpha: float
 
     def __post_init__(self) -> None:
-        # Plain Python: a command has tens of switches, and numpy's per-call overhead would
-        # dominate the planner's hot path. The numpy segment table is built on first use.
-        t = self.switch_times
-        if len(t) != len(self.levels) or len(t) < 2:
+        # Plain Python, one loop per tuple: a command has tens of switches and every planned
+        # command passes here, so numpy's per-call overhead, or chains of generators (which
+        # cost more than the checks they run), would dominate the planner's hot path. The
+        # numpy segment table is built on first use.
+        t, levels = self.switch_times, self.levels
+        if len(t) != len(levels) or len(t) < 2:
             raise PlanError("command", "needs matching switch times and levels (at least 2)")
-        if (t[0] != 0.0 or not all(map(math.isfinite, t))
-                or any(b <= a for a, b in itertools.pairwise(t))):
+        if not _ascending_from_zero(t):
             raise PlanError("command", "switch times must be finite, strictly ascending from 0")
-        if any(level not in (-1, 0, 1) for level in self.levels) or self.levels[-1] != 0:
+        if not LEVELS.issuperset(levels) or levels[-1] != 0:
             raise PlanError("command", "levels must be -1, 0 or +1 and end at 0")
         if not (math.isfinite(self.alpha) and self.alpha > 0):
             raise PlanError("alpha", "must be a positive finite number")
@@ -76,33 +92,30 @@ class OnOffCommand:
     def from_pulses(
         cls, starts: np.ndarray, widths: np.ndarray, signs: np.ndarray, alpha: float
     ) -> OnOffCommand:
-        """Build a command from rectangular pulses (start, width, sign +1/-1).
+        """Build a command from rectangular pulses (start, width, sign +1/-1), in any order.
 
         Pulses may touch (one ends where the next starts: the switches merge) but must not
         overlap: an on-off actuator has one level at a time.
         """
         pulses = sorted(zip(map(float, starts), map(float, widths), map(int, signs),
                             strict=True))
-        tol = MERGE_TOLERANCE * max(max(start + width for start, width, _ in pulses), 1.0)
-        # One pass; the last entry is always the previous pulse's end (level 0), or t = 0.
-        times: list[float] = [0.0]
-        levels: list[int] = [0]
-        for start, width, sign in pulses:
-            if start < times[-1] - tol:
-                raise PlanError("command", "pulses overlap")
-            if start - times[-1] > tol:
-                times.append(start)
-                levels.append(sign)
-            elif len(levels) > 1 and levels[-2] == sign:  # touches a pulse of its sign: extend
-                times.pop()
-                levels.pop()
-            else:  # touches the previous switch: switch straight to this level there
-                levels[-1] = sign
-            times.append(start + width)
-            levels.append(0)
-        if levels[0] == 0:  # a command starting with a coast: impossible
-            raise PlanError("command", "first pulse must start at t = 0")
-        return cls(tuple(times), tuple(levels), float(alpha))
+        end = max(start + width for start, width, _ in pulses)
+        return cls(*_merged_switches(pulses, end), float(alpha))
+
+    @classmethod
+    def from_pulse_train(
+        cls, starts: Sequence[float], width: float, signs: Sequence[int], alpha: float
+    ) -> OnOffCommand:
+        """:meth:`from_pulses` for pulses of one ``width`` whose ``starts`` (float) already
+        ascend, as a pulse train's do when built in order (profiles.pulse_train).
+
+        The planner builds one of these per command: knowing the order saves sorting, and
+        with one width the last pulse ends last. A start before the previous pulse's end (by
+        more than the merge tolerance) is refused as an overlap, as it is there.
+        """
+        end = starts[-1] + width
+        pulses = zip(starts, [width] * len(starts), signs, strict=True)
+        return cls(*_merged_switches(pulses, end), float(alpha))
 
     def mirrored(self) -> OnOffCommand:
         """The same command with every level negated (the move in the other direction)."""
@@ -173,3 +186,30 @@ class OnOffCommand:
         seg, tau = self._locate(t)
         _, a, v0, x0 = self._segments
         return x0[seg] + v0[seg] * tau + 0.5 * a[seg] * tau * tau
+
+
+def _merged_switches(
+    pulses: Iterable[tuple[float, float, int]], end: float
+) -> tuple[tuple[float, ...], tuple[int, ...]]:
+    """Switch times and levels of pulses (start, width, sign) taken in ascending start order,
+    ``end`` the latest pulse end (it scales the merge tolerance)."""
+    tol = MERGE_TOLERANCE * max(end, 1.0)
+    # One pass; the last entry is always the previous pulse's end (level 0), or t = 0.
+    times: list[float] = [0.0]
+    levels: list[int] = [0]
+    for start, width, sign in pulses:
+        if start < times[-1] - tol:
+            raise PlanError("command", "pulses overlap")
+        if start - times[-1] > tol:
+            times.append(start)
+            levels.append(sign)
+        elif len(levels) > 1 and levels[-2] == sign:  # touches a pulse of its sign: extend
+            times.pop()
+            levels.pop()
+        else:  # touches the previous switch: switch straight to this level there
+            levels[-1] = sign
+        times.append(start + width)
+        levels.append(0)
+    if levels[0] == 0:  # a command starting with a coast: impossible
+        raise PlanError("command", "first pulse must start at t = 0")
+    return tuple(times), tuple(levels)

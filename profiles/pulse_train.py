@@ -70,11 +70,15 @@ def assemble(
     >>> c.switch_times, c.levels
     ((0.0, 0.5, 1.0, 1.5, 4.0, 4.5, 5.0, 5.5), (1, 0, 1, 0, -1, 0, -1, 0))
     """
-    starts = subset_sums(delays)
-    t9 = coast_start(fuel, alpha, abs(distance))
-    tau = width * fuel
-    resolvable(tau, t9 + max(starts) + tau)
+    starts = sorted(subset_sums(delays))
+    t9 = float(coast_start(fuel, alpha, abs(distance)))
+    tau = float(width * fuel)
+    resolvable(tau, t9 + starts[-1] + tau)
     all_starts = starts + [t9 + s for s in starts]
-    signs = [1] * len(starts) + [-1] * len(starts)
-    command = OnOffCommand.from_pulses(all_starts, [tau] * len(all_starts), signs, alpha)
-    return command if distance > 0 else command.mirrored()
+    sign = 1 if distance > 0 else -1  # the mirrored move: every level negated
+    signs = [sign] * len(starts) + [-sign] * len(starts)
+    if t9 > starts[-1]:
+        # The usual case (the builders refuse t9 < t8): the decelerating train follows the
+        # accelerating one, so the starts already ascend and need no sort of 2**(F+1) pulses.
+        return OnOffCommand.from_pulse_train(all_starts, tau, signs, alpha)
+    return OnOffCommand.from_pulses(all_starts, [tau] * len(all_starts), signs, alpha)
