@@ -198,9 +198,10 @@ def _merged_switches(
     times: list[float] = [0.0]
     levels: list[int] = [0]
     for start, width, sign in pulses:
-        if start < times[-1] - tol:
+        previous = times[-1]
+        if start < previous - tol:
             raise PlanError("command", "pulses overlap")
-        if start - times[-1] > tol:
+        if start - previous > tol:
             times.append(start)
             levels.append(sign)
         elif len(levels) > 1 and levels[-2] == sign:  # touches a pulse of its sign: extend

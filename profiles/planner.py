@@ -139,13 +139,13 @@ def _refuse_robust(request: MoveRequest, profile: str) -> None:
 
 
 def _closed_form_factors(cf: ClosedFormCommand) -> tuple[Factor, ...]:
-    """The seed's multiples as factors: m (t3, mode 2) and n (t5, mode 1); one mode: n."""
+    """The seed's multiples as factors: m (t3, mode 2) and n (t5, mode 1); one mode: n.
+    Written out, not zipped from a table: every closed-form plan builds these."""
     if len(cf.modes) == 1:
-        owners = (("n", cf.modes[0]),)
-    else:
-        owners = (("m", cf.modes[1]), ("n", cf.modes[0]))
-    return tuple(Factor(name, w, k, d, (w,)) for (name, w), k, d
-                 in zip(owners, cf.multiples, cf.delays, strict=True))
+        (w,), (n,), (d,) = cf.modes, cf.multiples, cf.delays
+        return (Factor("n", w, n, d, (w,)),)
+    (w1, w2), (m, n), (t3, t5) = cf.modes, cf.multiples, cf.delays
+    return Factor("m", w2, m, t3, (w2,)), Factor("n", w1, n, t5, (w1,))
 
 
 def _from_closed_form(profile: str, cf: ClosedFormCommand, policy: str) -> Plan:
@@ -176,7 +176,10 @@ def plan_closed_form(request: MoveRequest) -> Plan:
     """The paper's closed form: one mode (two pulses) or two modes (four pulses)."""
     _refuse_robust(request, "closed-form")
     fuel, policy = request.fuel_and_policy()
-    modes = sorted_modes(request.modes)
+    # The builders check and sort the modes (sorted_modes) first thing; checking them here
+    # as well would do it twice per plan. Other counts are checked here so that a bad mode is
+    # named before the count, as the builders would.
+    modes = request.modes
     if len(modes) == 1:
         cf = closed_form_single_mode(modes[0], fuel, request.alpha, request.distance,
                                      budget=policy == "budget")
@@ -184,6 +187,7 @@ def plan_closed_form(request: MoveRequest) -> Plan:
         build = fastest_two_mode if policy == "budget" else closed_form_two_mode
         cf = build(modes[0], modes[1], fuel, request.alpha, request.distance)
     else:
+        sorted_modes(modes)
         raise PlanError("modes", f"closed-form takes one or two modes, got {len(modes)}; "
                                  "use the multi-mode profile")
     return _from_closed_form("closed-form", cf, policy)

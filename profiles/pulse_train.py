@@ -15,15 +15,14 @@ so V(w) is zero at every mode some factor cancels.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from profiles.branches import coast_start
 from profiles.onoff import OnOffCommand
 from profiles.validate import resolvable
 
 
-@dataclass(frozen=True)
-class Factor:
+class Factor(NamedTuple):
     """One two-impulse factor {0, delay} of the accelerating impulse train.
 
     ``delay = (2 * multiple + 1) * pi / mode``: an odd multiple of the half period of ``mode``
@@ -31,6 +30,9 @@ class Factor:
     ``k1``, ``k2``, ... per mode). ``cancels`` lists every design mode (rad/s) the factor zeroes,
     ``mode`` among them; more than one when the delay is also an odd multiple of another mode's
     half period.
+
+    A NamedTuple rather than a frozen dataclass: as immutable, and a third of the cost to
+    build (every plan builds one per mode).
     """
 
     name: str

@@ -39,7 +39,7 @@ def sorted_modes(modes: Sequence[float], name: str = "modes") -> tuple[float, ..
     """Positive, distinct mode frequencies (rad/s), sorted ascending."""
     if len(modes) == 0:
         raise PlanError(name, "at least one mode is needed")
-    values = sorted(positive(name, w) for w in modes)
+    values = sorted([positive(name, w) for w in modes])
     for low, high in itertools.pairwise(values):
         if math.isclose(low, high, rel_tol=1e-9):
             raise PlanError(name, f"modes must be distinct, got {low:g} twice")
