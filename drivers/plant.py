@@ -110,7 +110,7 @@ class PlantDrive(Drive):
         if self._feedback_dropped:
             return None
         s = self.stepper
-        return Feedback(position=s.position, velocity=s.velocity, deflection=s.deflection)
+        return Feedback(s.position, s.velocity, s.deflection)  # position, velocity, deflection
 
     @property
     def fault(self) -> str | None:

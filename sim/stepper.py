@@ -33,6 +33,8 @@ class CraneStepper:
         self._eta = [0.0] * len(self._modes)
         self._deta = [0.0] * len(self._modes)
         self._rotations: dict[float, tuple[complex, ...]] = {}
+        self._no_rotations = (None,) * len(self._modes)  # a partial step: advance_mode's exp
+        self._decay_rate = drive.decay_rate
         self._dynamics = CraneDynamics(params) if nonlinear else None
         self._angles: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
@@ -91,16 +93,20 @@ class CraneStepper:
                 self._angles = self._dynamics.integrate(self._angles, seg.duration, seg.accel,
                                                         seg.decay_accel, lag)
             return
-        rate = self.drive.decay_rate
+        # Loop invariants bound to locals: this runs once per streamer cycle.
+        rate, zeta, modes = self._decay_rate, self._model.damping_ratio, self._modes
         eta, deta = self._eta, self._deta
-        for seg in segments:
-            rotations = self._rotations.get(seg.duration) if seg.duration == dt else None
-            if rotations is None and seg.duration == dt:
-                rotations = self._rotations[dt] = tuple(cmath.exp(p * dt) for _, p in self._modes)
-                if len(self._rotations) > 8:
-                    self._rotations.pop(next(iter(self._rotations)))
-            for j, (w, pole) in enumerate(self._modes):
-                eta[j], deta[j] = advance_mode(
-                    eta[j], deta[j], seg.duration, seg.accel, seg.decay_accel, rate, w,
-                    self._model.damping_ratio, pole,
-                    rotation=None if rotations is None else rotations[j])
+        for duration, accel, decay_accel, _, _, _ in segments:
+            rotations = self._rotations_for(dt) if duration == dt else self._no_rotations
+            for j, (w, pole) in enumerate(modes):
+                eta[j], deta[j] = advance_mode(eta[j], deta[j], duration, accel, decay_accel,
+                                               rate, w, zeta, pole, cmath.exp, rotations[j])
+
+    def _rotations_for(self, dt: float) -> tuple[complex, ...]:
+        """exp(lambda_j dt) of every mode, cached for the last few step lengths."""
+        rotations = self._rotations.get(dt)
+        if rotations is None:
+            rotations = self._rotations[dt] = tuple(cmath.exp(p * dt) for _, p in self._modes)
+            if len(self._rotations) > 8:
+                self._rotations.pop(next(iter(self._rotations)))
+        return rotations

@@ -298,7 +298,8 @@ class _Stream:
               cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
         """Stream until the last setpoint has been sent, or a stop has reached zero, and the
         axes report rest (or SETTLE_TIME has passed since the last non-zero setpoint)."""
-        sequences = [a.setpoints.tolist() for a in self.prepared.axes]
+        # Tick k's setpoints of every axis as one tuple, built before the first tick.
+        rows = list(zip(*(a.setpoints.tolist() for a in self.prepared.axes), strict=True))
         ticks = self.prepared.ticks
         axes = range(len(self.drives))
         drives, watchdog, record, schedule = self.drives, self.watchdog, self.record, self.schedule
@@ -318,7 +319,8 @@ class _Stream:
                 on_cycle()
             if skipped:
                 self._hold(skipped, last_v, commanded)
-            trip = pending or (None if stopping else watchdog.check_ticks(k, skipped))
+            trip = pending or (watchdog.check_ticks(k, skipped) if skipped and not stopping
+                               else None)
             for i in axes:
                 feedback = drives[i].read()
                 record.feedback(c, i, feedback)
@@ -334,7 +336,7 @@ class _Stream:
                 elif k >= ticks and not resting:
                     trip = "ticks skipped past the end of the move"
             if not stopping and trip is None:
-                values = at_rest if k >= ticks else [sequences[i][k] for i in axes]
+                values = at_rest if k >= ticks else rows[k]
                 for i in axes:
                     trip = trip or watchdog.check_setpoint(i, values[i], last_v[i], k - last_k)
             if trip is not None and not stopping:

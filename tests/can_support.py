@@ -112,18 +112,18 @@ class Capture(can.Listener):
         with self._lock:
             return list(self.frames)
 
-    def until(self, can_id: int, data: bytes | None = None, timeout: float = 2.0
-              ) -> list[can.Message]:
-        """The frames once one with ``can_id`` (and ``data``) has arrived: the sniffer hears
-        the bus a little after the sender returns."""
+    def until(self, can_id: int, data: bytes | None = None, timeout: float = 2.0,
+              count: int = 1) -> list[can.Message]:
+        """The frames once ``count`` with ``can_id`` (and ``data``) have arrived: the sniffer
+        hears the bus a little after the sender returns."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             frames = self.snapshot()
-            if any(f.arbitration_id == can_id and (data is None or bytes(f.data) == data)
-                   for f in frames):
+            if sum(f.arbitration_id == can_id and (data is None or bytes(f.data) == data)
+                   for f in frames) >= count:
                 return frames
             time.sleep(0.002)
-        raise AssertionError(f"no frame 0x{can_id:03X} {data!r} within {timeout} s")
+        raise AssertionError(f"no {count} frames 0x{can_id:03X} {data!r} within {timeout} s")
 
 
 @contextmanager

@@ -146,7 +146,11 @@ def test_disable_while_moving_quick_stops_with_sync_until_the_drive_is_down(bus)
     for _ in range(20):
         drive.write(0.1)
         drive.read()
-    mark = len(capture.snapshot())
+    # The sniffer hears the bus a little after the sender returns: start after the 20th
+    # setpoint frame it has heard, not after whatever it happens to hold now.
+    moving = struct.pack("<Hi", 0x000F, round(0.1 * COUNTS_PER_METRE))
+    frames = capture.until(RPDO1, moving, count=20)
+    mark = [i for i, f in enumerate(frames) if f.arbitration_id == RPDO1][19] + 1
     drive.disable()
     frames = capture.until(NMT, NMT_STOP)[mark:]
     rpdos = [struct.unpack("<Hi", f.data) for f in frames if f.arbitration_id == RPDO1]
