@@ -22,7 +22,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from profiles.branches import (
     Branch,
@@ -104,7 +104,9 @@ def two_mode_branches(w1: float, w2: float) -> Iterator[Branch]:
         if branch.high <= fuel:  # the range and the multiples round differently at a boundary
             fuel = math.nextafter(fuel, math.inf)
             continue
-        yield replace(branch, low=max(branch.low, fuel))
+        # Built directly: dataclasses.replace costs three times as much, and a budget plan
+        # walks one branch per choice of (m, n) below its cap.
+        yield Branch(max(branch.low, fuel), branch.high, branch.c, branch.width, branch.key)
         fuel = branch.high
 
 

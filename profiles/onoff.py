@@ -26,12 +26,13 @@ LEVELS = frozenset((-1, 0, 1))
 
 
 def _ascending_from_zero(times: Sequence[float]) -> bool:
-    """Whether ``times`` start at 0 and ascend strictly, all finite (NaN fails too)."""
-    previous = times[0]
-    if previous != 0.0:
+    """Whether ``times`` start at 0 and ascend strictly to a finite last one: then all are
+    finite (and a NaN anywhere fails a comparison)."""
+    if times[0] != 0.0 or not math.isfinite(times[-1]):
         return False
+    previous = 0.0
     for time in times[1:]:
-        if not previous < time < math.inf:
+        if not previous < time:
             return False
         previous = time
     return True
