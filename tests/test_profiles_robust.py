@@ -34,8 +34,11 @@ def test_robust_modes_have_a_double_zero(move, data):
     budget = data.draw(st.booleans())
     try:
         mm = multi_mode(modes, fuel, alpha, distance, robust=robust, budget=budget)
-    except PlanError:
-        assert not budget  # the budget policy always finds a fuel that works
+    except PlanError as exc:
+        # The budget policy always finds a fuel that works, unless the search runs out of its
+        # documented budget of MAX_CANDIDATES odd multiples (modes 1e-5 apart, one of them
+        # robust, e.g.), which refuses naming the modes.
+        assert not budget or (exc.key == "modes" and "tried more than" in exc.reason)
         return
     check_command(mm, fuel, distance, exact=not budget)
     assert mm.robust_modes == tuple(sorted(robust))
