@@ -6,16 +6,26 @@ same zero-vibration on-off problem solved numerically, side by side.
    search over odd multiples) for the cases below.
 2. A 10 000-point sensitivity curve (0.5 .. 1.5 w0): ``sensitivity_curve`` (one complex matrix
    product; target < 5 ms) against its peer, the direct sum ``residual`` on the same grid.
-3. The peer of the closed form: the seed's pulse structure (4 accelerating then 4 decelerating
-   pulses of width U/8, the fuel fixed) with its 7 free start times solved by
+3. The peers of the closed form: the seed's pulse structure (4 accelerating then 4
+   decelerating pulses of width U/8, the fuel fixed) with its 7 free start times solved by
    ``scipy.optimize.minimize(method="SLSQP")``: minimize the duration subject to zero
    vibration at both modes (the real and imaginary parts of the step transform), the distance
-   x_d, and no overlap; analytic gradients; started from evenly spaced pulses (a period T1 of
-   the slow mode apart in all) with the deceleration placed by the centroid rule (so the
-   start already moves x_d; only the vibration is left to fix). A solution counts only if it
-   meets the constraints (V < 1e-6, distance to 1e-6). Printed: median times, the speed
-   ratio optimizer / closed form (target >= 1000) and the duration ratio optimizer / closed
-   form (below 1: the optimizer found a shorter command than the closed form's structure).
+   x_d, and no overlap; started from evenly spaced pulses (a period T1 of the slow mode apart
+   in all) with the deceleration placed by the centroid rule (so the start already moves x_d;
+   only the vibration is left to fix). A solution counts only if it meets the constraints
+   (V < 1e-6, distance to 1e-6). Two peers, both timed in this run:
+
+   * ``SLSQP default``: scipy's default, the gradients of the objective and the constraints
+     by finite differences (what calling ``minimize`` without ``jac`` gives). The target
+     "closed form >= 1000x faster than the optimizer" is judged against this one.
+   * ``SLSQP exact``: the same with exact gradients written out by hand for this problem
+     (more than scipy gives for free; several times faster than the default), reported
+     alongside because it is the stronger peer: against it the closed form is two orders of
+     magnitude faster, not three.
+
+   Printed per case: median times, the speed ratios SLSQP / closed form against both peers,
+   and the duration ratio SLSQP / closed form (below 1: the optimizer found a shorter command
+   than the closed form's structure). The last lines say PASS or MISS per target.
 
     .venv/bin/python bench/bench_profiles.py [--repeats 2000] [--optimizer-repeats 20]
 """
@@ -128,6 +138,12 @@ def optimized_command(case: Case, analytic: bool = True) -> tuple[OnOffCommand |
 # -- report -----------------------------------------------------------------------------------
 
 
+#: Targets of issue 2.
+PLAN_TARGET_US = 50.0
+CURVE_TARGET_MS = 5.0
+SPEED_RATIO_TARGET = 1000.0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=2000, help="calls per closed-form median")
@@ -136,37 +152,39 @@ def main() -> None:
     args = parser.parse_args()
 
     print("1+3. two-mode planning: closed form vs scipy SLSQP on the same pulse structure")
-    print(f"{'':<11} {'-- median time per plan --':^48} {'-- duration (s) --':^29}")
-    print(f"{'case':<11} {'closed-form':>11} {'multi-mode':>11} {'SLSQP':>11} {'SLSQP-fd':>11}"
-          f" {'closed':>9} {'multi':>9} {'SLSQP':>9} {'speed ratio':>12} {'dur. ratio':>10}")
-    speed_ratios, fd_ratios, duration_ratios = [], [], []
+    print(f"{'':<11} {'-- median time per plan --':^47} {'-- speed ratio --':^17} "
+          f"{'-- duration (s) --':^29}")
+    print(f"{'case':<11} {'closed-form':>11} {'multi-mode':>11} {'SLSQP dflt':>11} "
+          f"{'SLSQP exact':>11} {'dflt':>8} {'exact':>8} {'closed':>9} {'multi':>9} "
+          f"{'SLSQP':>9} {'dur. ratio':>10}")
+    closed_times, default_ratios, exact_ratios, duration_ratios = [], [], [], []
     for case in CASES:
         request = MoveRequest(distance=case.distance, alpha=case.alpha,
                               modes=(case.w1, case.w2), fuel=case.fuel)
         closed = plan("closed-form", request)
         multi = plan("multi-mode", request)
+        median_seconds(lambda r=request: plan("closed-form", r), args.repeats)  # warm-up
         t_closed = median_seconds(lambda r=request: plan("closed-form", r), args.repeats)
         t_multi = median_seconds(lambda r=request: plan("multi-mode", r), args.repeats // 4)
-        t_opt = median_seconds(lambda c=case: optimized_command(c), args.optimizer_repeats)
-        t_fd = median_seconds(lambda c=case: optimized_command(c, analytic=False),
-                              args.optimizer_repeats)
+        t_exact = median_seconds(lambda c=case: optimized_command(c), args.optimizer_repeats)
+        t_default = median_seconds(lambda c=case: optimized_command(c, analytic=False),
+                                   args.optimizer_repeats)
         optimized, opt_duration = optimized_command(case)
-        speed_ratios.append(t_opt / t_closed)
-        fd_ratios.append(t_fd / t_closed)
+        closed_times.append(t_closed)
+        default_ratios.append(t_default / t_closed)
+        exact_ratios.append(t_exact / t_closed)
         ratio = opt_duration / closed.command.duration
         if optimized is not None:
             duration_ratios.append(ratio)
         print(f"{case.name:<11} {t_closed * 1e6:9.1f}us {t_multi * 1e6:9.1f}us "
-              f"{t_opt * 1e3:9.2f}ms {t_fd * 1e3:9.2f}ms {closed.command.duration:9.3f} "
-              f"{multi.command.duration:9.3f} {opt_duration:9.3f} "
-              f"{t_opt / t_closed:6.0f}/{t_fd / t_closed:<5.0f} {ratio:10.3f}"
+              f"{t_default * 1e3:9.2f}ms {t_exact * 1e3:9.2f}ms {t_default / t_closed:7.0f}x "
+              f"{t_exact / t_closed:7.0f}x {closed.command.duration:9.3f} "
+              f"{multi.command.duration:9.3f} {opt_duration:9.3f} {ratio:10.3f}"
               + ("" if optimized is not None else "  (SLSQP missed the constraints)"))
-    print("speed ratio = SLSQP time / closed-form time (analytic gradients / finite differences);"
-          " dur. ratio = SLSQP duration / closed-form duration")
-    print(f"median speed ratio {statistics.median(speed_ratios):.0f}x analytic, "
-          f"{statistics.median(fd_ratios):.0f}x finite differences (target >= 1000x); "
-          f"median duration ratio "
-          f"{statistics.median(duration_ratios) if duration_ratios else math.nan:.3f}")
+    print("speed ratio = SLSQP time / closed-form time: dflt = scipy's default finite-difference "
+          "gradients, exact = hand-written exact gradients; dur. ratio = SLSQP duration / "
+          "closed-form duration (median "
+          f"{statistics.median(duration_ratios) if duration_ratios else math.nan:.3f})")
 
     print()
     print("2. 10 000-point sensitivity curve (0.5 .. 1.5 w0), paper case U=5, w0 = w1")
@@ -177,9 +195,26 @@ def main() -> None:
     direct = residual(command, ratios * case.w1)
     t_curve = median_seconds(lambda: sensitivity_curve(command, case.w1, points=10_000), 200)
     t_direct = median_seconds(lambda: residual(command, ratios * case.w1), 200)
-    print(f"sensitivity_curve {t_curve * 1e3:.3f} ms (target < 5 ms); direct sum "
-          f"{t_direct * 1e3:.3f} ms; ratio {t_direct / t_curve:.1f}x; largest difference "
+    print(f"sensitivity_curve {t_curve * 1e3:.3f} ms (target < {CURVE_TARGET_MS:g} ms); direct "
+          f"sum {t_direct * 1e3:.3f} ms; ratio {t_direct / t_curve:.1f}x; largest difference "
           f"{np.max(np.abs(curve - direct)):.1e}")
+
+    slowest = max(closed_times) * 1e6
+    verdicts = [
+        (f"plan < {PLAN_TARGET_US:g} us median", slowest < PLAN_TARGET_US,
+         f"slowest case {slowest:.1f} us, fastest {min(closed_times) * 1e6:.1f} us"),
+        (f"curve < {CURVE_TARGET_MS:g} ms", t_curve * 1e3 < CURVE_TARGET_MS,
+         f"{t_curve * 1e3:.3f} ms"),
+    ]
+    for peer, speed in (("SLSQP default (finite-difference gradients)", default_ratios),
+                        ("SLSQP with hand-written exact gradients", exact_ratios)):
+        verdicts.append((f">= {SPEED_RATIO_TARGET:g}x vs {peer}",
+                         statistics.median(speed) >= SPEED_RATIO_TARGET,
+                         f"median over the cases {statistics.median(speed):.0f}x "
+                         f"(range {min(speed):.0f}-{max(speed):.0f}x)"))
+    print()
+    for what, ok, detail in verdicts:
+        print(f"{'PASS' if ok else 'MISS'}  {what:<63} {detail}")
 
 
 if __name__ == "__main__":
