@@ -16,9 +16,11 @@ every frame's bus timestamp, so both are measured the same way. Reported per sen
 - skipped: ticks our loop skipped after an overrun (python-can never skips; it bursts).
 
 Then the CPU cost per cycle through the plant driver: ``time.process_time`` over a 1 kHz real
-time run of the plant (loop, watchdog, crane model, sleeping) divided by its cycles, and the
-same in fast mode (the computation alone). Targets: at 1 kHz our p99 <= python-can's, zero
-drift, no bursts, <= 50 us of CPU per cycle.
+time run of the plant (loop, watchdog, crane model, and the kernel's cost of each sleep and
+wake-up) divided by its cycles, the median of three runs; the same in fast mode (the
+computation alone); a bare sleep-until loop (the wake-up cost alone); and python-can's
+``send_periodic`` thread per frame. Targets: at 1 kHz our p99 <= python-can's, zero drift, no
+bursts, <= 50 us of CPU per cycle.
 
     .venv/bin/python bench/bench_scheduler.py [--seconds 30] [--periods 0.001 0.035]
 """
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import statistics
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -174,25 +177,44 @@ def run_python_can(period: float, seconds: float) -> dict[str, float]:
     return figures(stamps.times, deadlines, period)
 
 
-def cpu_per_cycle(seconds: float, sched_fifo: bool) -> dict[str, float]:
-    """CPU (us) per cycle at 1 kHz: through the plant driver in real time and in fast mode,
-    and a bare sleep-until loop doing nothing else (what sleeping alone costs here)."""
+def cpu_per_cycle(seconds: float, sched_fifo: bool, runs: int = 3) -> dict[str, float]:
+    """CPU (us) per cycle at 1 kHz, the median of ``runs`` interleaved runs of ``seconds``
+    each: our loop through the plant driver in real time and in fast mode (the computation
+    alone), a bare sleep-until loop doing nothing else (what waking 1000 times a second
+    costs here), and python-can's ``send_periodic`` thread on a virtual bus (the peer: a
+    periodic sender that computes nothing and simulates nothing)."""
     from streamer.axes import open_drives
 
     config = bench_config(0.001, sched_fifo)
     job = long_job(config, seconds)
-    out = {}
-    for speed in ("realtime", "fast"):
-        with open_drives(config) as drives:
-            start = time.process_time()
-            result = run_job(job, config, drives, speed=speed)
-            out[speed] = (time.process_time() - start) / result.timing["cycles"] * 1e6
-    clock, cycles = MonotonicClock(), int(seconds * 1000)
-    start, t0 = time.process_time(), clock.now_ns()
-    for k in range(cycles):
-        clock.sleep_until(t0 + k * 1_000_000)
-    out["bare"] = (time.process_time() - start) / cycles * 1e6
-    return out
+    samples: dict[str, list[float]] = {"realtime": [], "fast": [], "bare": [], "python-can": []}
+    for _ in range(runs):
+        for speed in ("realtime", "fast"):
+            with open_drives(config) as drives:
+                start = time.process_time()
+                result = run_job(job, config, drives, speed=speed)
+                cpu = time.process_time() - start
+            samples[speed].append(cpu / result.timing["cycles"] * 1e6)
+        clock, cycles = MonotonicClock(), int(seconds * 1000)
+        start, t0 = time.process_time(), clock.now_ns()
+        for k in range(cycles):
+            clock.sleep_until(t0 + k * 1_000_000)
+        samples["bare"].append((time.process_time() - start) / cycles * 1e6)
+        samples["python-can"].append(python_can_cpu_per_frame(seconds))
+    return {name: statistics.median(values) for name, values in samples.items()}
+
+
+def python_can_cpu_per_frame(seconds: float) -> float:
+    """CPU (us) per frame of python-can's 1 kHz ``send_periodic`` thread (virtual bus, no
+    receiver)."""
+    with can.Bus(interface="virtual", channel=CHANNEL + "-cpu") as tx:
+        message = can.Message(arbitration_id=0x200, is_extended_id=False, data=bytes(4))
+        start = time.process_time()
+        task = tx.send_periodic(message, 0.001, duration=seconds)
+        time.sleep(seconds)
+        task.stop()
+        cpu = time.process_time() - start
+    return cpu / (seconds * 1000) * 1e6
 
 
 def main() -> None:
@@ -221,10 +243,12 @@ def main() -> None:
                          f"{ours['bursts']} (python-can {peer['bursts']})"))
         verdicts.append((f"{period * 1e3:.0f} ms zero drift", abs(ours["drift"]) < 100.0,
                          f"{ours['drift']:.1f} us (python-can {peer['drift']:.1f} us)"))
-    cpu = cpu_per_cycle(max(args.seconds / 3.0, 2.0), args.sched_fifo)
+    cpu = cpu_per_cycle(max(args.seconds / 6.0, 2.0), args.sched_fifo)
     verdicts.append(("CPU per cycle <= 50 us", cpu["realtime"] <= 50.0,
-                     f"{cpu['realtime']:.1f} us real time ({cpu['fast']:.1f} us computing in "
-                     f"fast mode; a bare sleep loop costs {cpu['bare']:.1f} us here)"))
+                     f"{cpu['realtime']:.1f} us real time, median of 3 runs "
+                     f"({cpu['fast']:.1f} us computing in fast mode; a bare sleep loop "
+                     f"costs {cpu['bare']:.1f} us here; python-can's send_periodic "
+                     f"{cpu['python-can']:.1f} us per frame)"))
     print()
     for what, ok, detail in verdicts:
         print(f"{'PASS' if ok else 'MISS'}  {what:<28} {detail}")
