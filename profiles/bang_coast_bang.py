@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from profiles.branches import coast_start
 from profiles.errors import PlanError
 from profiles.onoff import MERGE_TOLERANCE, OnOffCommand
 from profiles.validate import nonzero, positive, resolvable
@@ -21,7 +22,7 @@ def bang_coast_bang(fuel: float, alpha: float, distance: float) -> OnOffCommand:
     fuel, alpha = positive("fuel", fuel), positive("alpha", alpha)
     distance = nonzero("distance", distance)
     half = fuel / 2.0
-    t3 = 2.0 * abs(distance) / (alpha * fuel)  # Eq. (15)
+    t3 = coast_start(fuel, alpha, abs(distance))  # Eq. (15): the same t = 2 x_d / (alpha U)
     if half - t3 <= MERGE_TOLERANCE * half:  # at the limit U = 2 sqrt(x_d/alpha): no coast
         t3 = max(t3, half)
     if t3 < half:

@@ -43,8 +43,12 @@ class Branch:
 
 
 def coast_start(fuel: float, alpha: float, distance: float) -> float:
-    """t9 = 2 x_d / (alpha U), Eq. (13); ``distance`` is the magnitude of the move."""
-    return 2.0 * distance / (alpha * fuel)
+    """t9 = 2 x_d / (alpha U), Eq. (13); ``distance`` is the magnitude of the move.
+
+    Infinite when alpha U underflows to 0 (both tiny): the move never ends, and the builders
+    refuse it as an overflowing t9 (profiles.validate.finite_duration)."""
+    impulse = alpha * fuel
+    return 2.0 * distance / impulse if impulse > 0.0 else math.inf
 
 
 def duration(branch: Branch, fuel: float, alpha: float, distance: float) -> float:

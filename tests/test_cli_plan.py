@@ -121,3 +121,14 @@ def test_a_reader_that_goes_away_is_no_traceback():
     _, err = child.communicate(timeout=60)
     assert child.returncode == 141
     assert b"Traceback" not in err and b"Exception ignored" not in err
+
+
+@pytest.mark.parametrize("profile", ["closed-form", "multi-mode", "bang-coast-bang"])
+def test_accel_times_fuel_underflowing_to_zero_is_refused_naming_the_distance(capsys, profile):
+    # 1e-200 * 1e-200 is 0 in double precision: t9 = 2 x_d / (accel U) is infinite, a
+    # refusal with exit 2, not a ZeroDivisionError
+    code, out, err = run(capsys, "plan", "--modes", "1.45", "2.61", "--fuel", "1e-200",
+                         "--accel", "1e-200", "--distance", "4", "--profile", profile)
+    assert (code, out) == (2, "")
+    assert len(err.strip().splitlines()) == 1
+    assert "distance: too long" in err and "overflows" in err
