@@ -1,9 +1,11 @@
 """Scheduler benchmark: our tick loop against python-can's periodic sender, same run, same bus.
 
 For each period (1 ms and 35 ms) two senders put one frame per tick on a python-can ``virtual``
-bus for ``--seconds`` (default 30): the streamer's real loop (``run_job`` on the plant drive,
-each setpoint also sent as a frame carrying its tick), and python-can's own
-``bus.send_periodic`` thread task. A receiver on the same channel (a ``can.Notifier``) takes
+bus for ``--seconds`` (default 30), taking turns for ``--rounds`` rounds (default 2; the
+machine's load changes from run to run, so the p99 verdict takes the median of the rounds):
+the streamer's real loop (``run_job`` on the plant drive, each setpoint also sent as a frame
+carrying its tick, before the plant simulates it), and python-can's own ``bus.send_periodic``
+thread task. A receiver on the same channel (a ``can.Notifier``) takes
 every frame's bus timestamp, so both are measured the same way. Reported per sender:
 
 - lateness p50 / p99 / max (us): timestamp minus the frame's deadline t0 + k Ts (ours: the
@@ -22,7 +24,7 @@ computation alone); a bare sleep-until loop (the wake-up cost alone); and python
 ``send_periodic`` thread per frame. Targets: at 1 kHz our p99 <= python-can's, zero drift, no
 bursts, <= 50 us of CPU per cycle.
 
-    .venv/bin/python bench/bench_scheduler.py [--seconds 30] [--periods 0.001 0.035]
+    .venv/bin/python bench/bench_scheduler.py [--seconds 30] [--rounds 2] [--periods 0.001 0.035]
 """
 
 from __future__ import annotations
@@ -87,10 +89,12 @@ class EchoDrive(Drive):
         self.plant.disable()
 
     def write(self, velocity: float) -> None:
-        self.plant.write(velocity)
+        # The frame first: it stands for the setpoint leaving on the bus; the plant is the
+        # drive and crane on the far side, whose simulation a real bus would not wait for.
         self.bus.send(can.Message(arbitration_id=0x200, is_extended_id=False,
                                   data=self.writes.to_bytes(4, "little")))
         self.writes += 1
+        self.plant.write(velocity)
 
     def hold(self, ticks: int) -> None:
         self.plant.hold(ticks)
@@ -221,6 +225,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=30.0, help="per sender and period")
     parser.add_argument("--periods", type=float, nargs="+", default=[0.001, 0.035])
+    parser.add_argument("--rounds", type=int, default=2,
+                        help="alternating runs of the two senders per period (the p99 verdict "
+                             "takes the median: the machine's load changes from run to run)")
     parser.add_argument("--sched-fifo", action="store_true",
                         help="our loop with the config's SCHED_FIFO and gc hold (python-can's "
                              "thread stays as it is)")
@@ -229,20 +236,27 @@ def main() -> None:
           f"{'max us':>9} {'drift us':>9} {'bursts':>7} {'skipped':>8}")
     verdicts = []
     for period in args.periods:
-        ours, skipped = run_ours(period, args.seconds, args.sched_fifo)
-        peer = run_python_can(period, args.seconds)
-        for name, f, skip in (("cfstream", ours, skipped), ("python-can", peer, "-")):
-            print(f"{period * 1e3:6.0f}ms {name:<12} {f['frames']:7d} {f['p50']:8.1f} "
-                  f"{f['p99']:8.1f} {f['max']:9.1f} {f['drift']:9.1f} {f['bursts']:7d} "
-                  f"{skip!s:>8}")
+        rounds = []
+        for r in range(args.rounds):
+            ours, skipped = run_ours(period, args.seconds, args.sched_fifo)
+            peer = run_python_can(period, args.seconds)
+            rounds.append((ours, peer))
+            for name, f, skip in (("cfstream", ours, skipped), ("python-can", peer, "-")):
+                print(f"{period * 1e3:6.0f}ms {name:<12} {f['frames']:7d} {f['p50']:8.1f} "
+                      f"{f['p99']:8.1f} {f['max']:9.1f} {f['drift']:9.1f} {f['bursts']:7d} "
+                      f"{skip!s:>8}   round {r + 1}")
+        sides = list(zip(*rounds, strict=True))  # (our rounds, python-can's rounds)
+        p99 = [statistics.median(f["p99"] for f in side) for side in sides]
+        bursts = [sum(f["bursts"] for f in side) for side in sides]
+        drift = [max((f["drift"] for f in side), key=abs) for side in sides]
         if period == 0.001:
-            verdicts.append(("1 kHz p99 <= python-can's", ours["p99"] <= peer["p99"],
-                             f"{ours['p99']:.1f} vs {peer['p99']:.1f} us "
-                             f"(ratio {ours['p99'] / peer['p99']:.2f})"))
-        verdicts.append((f"{period * 1e3:.0f} ms no bursts", ours["bursts"] == 0,
-                         f"{ours['bursts']} (python-can {peer['bursts']})"))
-        verdicts.append((f"{period * 1e3:.0f} ms zero drift", abs(ours["drift"]) < 100.0,
-                         f"{ours['drift']:.1f} us (python-can {peer['drift']:.1f} us)"))
+            verdicts.append(("1 kHz p99 <= python-can's", p99[0] <= p99[1],
+                             f"{p99[0]:.1f} vs {p99[1]:.1f} us, median of {args.rounds} "
+                             f"rounds (ratio {p99[0] / p99[1]:.2f})"))
+        verdicts.append((f"{period * 1e3:.0f} ms no bursts", bursts[0] == 0,
+                         f"{bursts[0]} (python-can {bursts[1]})"))
+        verdicts.append((f"{period * 1e3:.0f} ms zero drift", abs(drift[0]) < 100.0,
+                         f"worst {drift[0]:.1f} us (python-can {drift[1]:.1f} us)"))
     cpu = cpu_per_cycle(max(args.seconds / 6.0, 2.0), args.sched_fifo)
     verdicts.append(("CPU per cycle <= 50 us", cpu["realtime"] <= 50.0,
                      f"{cpu['realtime']:.1f} us real time, median of 3 runs "
