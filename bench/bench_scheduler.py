@@ -19,7 +19,7 @@ every frame's bus timestamp, so both are measured the same way. Reported per sen
 
 Then the CPU cost per cycle through the plant driver: ``time.process_time`` over a 1 kHz real
 time run of the plant (loop, watchdog, crane model, and the kernel's cost of each sleep and
-wake-up) divided by its cycles, the median of three runs; the same in fast mode (the
+wake-up) divided by its cycles, the median of five runs; the same in fast mode (the
 computation alone); a bare sleep-until loop (the wake-up cost alone); and python-can's
 ``send_periodic`` thread per frame. Targets: at 1 kHz our p99 <= python-can's, zero drift, no
 bursts, <= 50 us of CPU per cycle.
@@ -181,12 +181,13 @@ def run_python_can(period: float, seconds: float) -> dict[str, float]:
     return figures(stamps.times, deadlines, period)
 
 
-def cpu_per_cycle(seconds: float, sched_fifo: bool, runs: int = 3) -> dict[str, float]:
-    """CPU (us) per cycle at 1 kHz, the median of ``runs`` interleaved runs of ``seconds``
+def cpu_per_cycle(seconds: float, sched_fifo: bool, runs: int = 5) -> dict[str, Any]:
+    """CPU (us) per cycle at 1 kHz, the median of ``runs`` interleaved rounds of ``seconds``
     each: our loop through the plant driver in real time and in fast mode (the computation
     alone), a bare sleep-until loop doing nothing else (what waking 1000 times a second
     costs here), and python-can's ``send_periodic`` thread on a virtual bus (the peer: a
-    periodic sender that computes nothing and simulates nothing)."""
+    periodic sender that computes nothing and simulates nothing). ``own`` is the median over
+    rounds of real time minus the bare loop, ``spread`` the real-time runs' range."""
     from streamer.axes import open_drives
 
     config = bench_config(0.001, sched_fifo)
@@ -205,7 +206,10 @@ def cpu_per_cycle(seconds: float, sched_fifo: bool, runs: int = 3) -> dict[str, 
             clock.sleep_until(t0 + k * 1_000_000)
         samples["bare"].append((time.process_time() - start) / cycles * 1e6)
         samples["python-can"].append(python_can_cpu_per_frame(seconds))
-    return {name: statistics.median(values) for name, values in samples.items()}
+    own = [total - bare for total, bare in zip(samples["realtime"], samples["bare"], strict=True)]
+    return {"own": statistics.median(own), "spread": (min(samples["realtime"]),
+                                                      max(samples["realtime"])),
+            **{name: statistics.median(values) for name, values in samples.items()}}
 
 
 def python_can_cpu_per_frame(seconds: float) -> float:
@@ -258,11 +262,13 @@ def main() -> None:
         verdicts.append((f"{period * 1e3:.0f} ms zero drift", abs(drift[0]) < 100.0,
                          f"worst {drift[0]:.1f} us (python-can {drift[1]:.1f} us)"))
     cpu = cpu_per_cycle(max(args.seconds / 6.0, 2.0), args.sched_fifo)
+    low, high = cpu["spread"]
     verdicts.append(("CPU per cycle <= 50 us", cpu["realtime"] <= 50.0,
-                     f"{cpu['realtime']:.1f} us real time, median of 3 runs "
-                     f"({cpu['fast']:.1f} us computing in fast mode; a bare sleep loop "
-                     f"costs {cpu['bare']:.1f} us here; python-can's send_periodic "
-                     f"{cpu['python-can']:.1f} us per frame)"))
+                     f"{cpu['realtime']:.1f} us real time, median of 5 runs ({low:.1f}-"
+                     f"{high:.1f}); of it a bare sleep loop costs {cpu['bare']:.1f} us here, "
+                     f"the rest is ours: {cpu['own']:.1f} us ({cpu['fast']:.1f} us computing "
+                     f"in fast mode); python-can's send_periodic {cpu['python-can']:.1f} us "
+                     f"per frame"))
     print()
     for what, ok, detail in verdicts:
         print(f"{'PASS' if ok else 'MISS'}  {what:<28} {detail}")
