@@ -73,7 +73,11 @@ class OnOffCommand:
             raise PlanError("command", "needs matching switch times and levels (at least 2)")
         if not _ascending_from_zero(t):
             raise PlanError("command", "switch times must be finite, strictly ascending from 0")
-        if not LEVELS.issuperset(levels) or levels[-1] != 0:
+        try:
+            known = LEVELS.issuperset(levels)
+        except TypeError:  # an unhashable level (a list, say) is no level either
+            known = False
+        if not known or levels[-1] != 0:
             raise PlanError("command", "levels must be -1, 0 or +1 and end at 0")
         if not (math.isfinite(self.alpha) and self.alpha > 0):
             raise PlanError("alpha", "must be a positive finite number")

@@ -87,7 +87,7 @@ def test_touching_pulses_merge_and_overlapping_ones_are_refused():
     ("times", "levels", "alpha"),
     [((0.0,), (0,), 1.0), ((0.0, 1.0), (1, 1), 1.0), ((0.0, 1.0, 1.0), (1, 0, 0), 1.0),
      ((0.5, 1.0), (1, 0), 1.0), ((0.0, 1.0), (2, 0), 1.0), ((0.0, 1.0), (1, 0), 0.0),
-     ((0.0, math.inf), (1, 0), 1.0)],
+     ((0.0, math.inf), (1, 0), 1.0), ((0.0, 1.0), ([1], 0), 1.0)],
 )
 def test_malformed_commands_are_refused(times, levels, alpha):
     with pytest.raises(PlanError):
