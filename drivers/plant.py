@@ -3,7 +3,10 @@
 Each written setpoint is held for exactly one period Ts (the plant's clock is the count of
 setpoints, not the wall clock; when the streamer skips overrun ticks it calls :meth:`hold`,
 so the last setpoint is held through them as a real drive would), and the feedback is the
-trolley's position and velocity and the hook's deflection at the end of that period. Two
+trolley's position and velocity and the hook's deflection at the end of that period, taken
+once when the period has been simulated (as a drive samples its feedback at the end of a
+cycle; :meth:`PlantDrive.read` then hands out that sample, so the streamer's read at the start
+of the next cycle does not walk the crane model again while its caches are cold). Two
 small fault hooks let tests exercise the watchdog: :meth:`PlantDrive.inject_fault` (a reported
 fault; the simulated drive keeps following setpoints, so the controlled stop stays observable)
 and :meth:`PlantDrive.drop_feedback`.
@@ -46,6 +49,7 @@ class PlantDrive(Drive):
         self._fault: str | None = None
         self._feedback_dropped = False
         self._setpoint = 0.0
+        self._feedback = self._sample()
 
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any], *, period: float,
@@ -100,17 +104,21 @@ class PlantDrive(Drive):
             raise DriveError("plant drive: setpoint written while disabled")
         self._setpoint = float(velocity)
         self.stepper.advance(self._setpoint, self.period)
+        self._feedback = self._sample()
 
     def hold(self, ticks: int) -> None:
         """Keep the last setpoint for ``ticks`` more periods: ticks the streamer skipped."""
         if self._enabled and ticks > 0:
             self.stepper.advance(self._setpoint, ticks * self.period)
+            self._feedback = self._sample()
 
     def read(self) -> Feedback | None:
-        if self._feedback_dropped:
-            return None
+        return None if self._feedback_dropped else self._feedback
+
+    def _sample(self) -> Feedback:
+        """The crane's state now: trolley position and velocity, hook deflection."""
         s = self.stepper
-        return Feedback(s.position, s.velocity, s.deflection)  # position, velocity, deflection
+        return Feedback(s.position, s.velocity, s.deflection)
 
     @property
     def fault(self) -> str | None:
@@ -122,6 +130,7 @@ class PlantDrive(Drive):
         s = self.stepper
         self.stepper = CraneStepper(s.params, s.drive, nonlinear=s.nonlinear,
                                     position=position)
+        self._feedback = self._sample()
 
     @property
     def enabled(self) -> bool:
