@@ -9,7 +9,6 @@ exactly from segment start values; nothing is integrated numerically.
 from __future__ import annotations
 
 import math
-import operator
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -119,20 +118,9 @@ class OnOffCommand:
         with one width the last pulse ends last. A start before the previous pulse's end (by
         more than the merge tolerance) is refused as an overlap, as it is there.
         """
-        if len(starts) != len(signs):
-            raise ValueError("starts and signs differ in length")
-        ends = [start + width for start in starts]
-        tol = MERGE_TOLERANCE * max(ends[-1], 1.0)
-        gaps = map(operator.sub, starts[1:], ends[:-1])  # each start minus the previous end
-        if starts[0] == 0.0 and min(gaps, default=math.inf) > tol:
-            # Every pulse clear of the next (the usual case): each is a switch on and a switch
-            # off, interleaved by slice assignment; only touching or overlapping pulses need
-            # the merging walk below, which gives the same tuples here (a third of the time).
-            times, levels = [0.0] * (2 * len(starts)), [0] * (2 * len(starts))
-            times[0::2], times[1::2], levels[0::2] = starts, ends, signs
-            return cls(tuple(times), tuple(levels), float(alpha))
+        end = starts[-1] + width
         pulses = zip(starts, [width] * len(starts), signs, strict=True)
-        return cls(*_merged_switches(pulses, ends[-1]), float(alpha))
+        return cls(*_merged_switches(pulses, end), float(alpha))
 
     def mirrored(self) -> OnOffCommand:
         """The same command with every level negated (the move in the other direction)."""
