@@ -40,7 +40,14 @@ from streamer import control
 from streamer.config import Config, parse_config
 from streamer.daemon_requests import ControlRequests
 from streamer.jobs import Job, parse_job_text
-from streamer.journal import MOVING_EVENTS, TERMINAL_EVENTS, Journal, read_records, replay
+from streamer.journal import (
+    COMPACT_BYTES,
+    MOVING_EVENTS,
+    TERMINAL_EVENTS,
+    Journal,
+    read_records,
+    replay,
+)
 from streamer.motion import MotionWorker, Outcome
 from streamer.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from streamer.runner import Progress, prepare
@@ -107,6 +114,7 @@ class Daemon:
         self._status_sent = ""
         self._next_scan = 0.0
         self._next_checkpoint = 0.0
+        self._compact_above = COMPACT_BYTES
 
     # -- life cycle ---------------------------------------------------------------------------
 
@@ -158,6 +166,8 @@ class Daemon:
                 self._checkpoint()
             if self.reload_pending and self.current is None and not self.stopping:
                 self._reload()
+            if self.current is None and self.journal.size > self._compact_above:
+                self._compact_journal()
             self._start_next()
             self._report_status()
 
@@ -237,6 +247,17 @@ class Daemon:
                 self.queue.remove(item)
                 self.reject(item.job_id, item.name, item.path,
                              f"invalid under the reloaded configuration: {exc}")
+
+    def _compact_journal(self) -> None:
+        """Compact the journal (between jobs: it reads and rewrites the whole file, which a
+        move's control loop should not compete with). A failure leaves the journal as it
+        was, is logged, and is tried again once the file has doubled."""
+        try:
+            self.journal.compact(LAST_RESULTS)
+        except OSError as exc:
+            self._compact_above = 2 * self.journal.size
+            log.warning("journal: compaction failed (%s); next try above %d bytes",
+                        exc, self._compact_above)
 
     # -- start-up recovery --------------------------------------------------------------------
 

@@ -10,10 +10,19 @@ A torn line is skipped when read, and the next append starts on a fresh line.
 ``replay`` turns the records into what a restarting daemon needs: the jobs still unfinished
 (a job left ``started`` was interrupted and is recorded ``aborted``, never resumed), the last
 known axis positions, whether the queue is held, and the next job id.
+
+The file would grow by a few lines per job for as long as the daemon lives, and every start
+replays all of it, so :meth:`Journal.compact` rewrites it (the daemon does so when idle and the
+file has passed ``COMPACT_BYTES``) as the records that replay to the same state: each
+unfinished job's latest record, the last few finished jobs' terminal records, and one
+``compacted`` record carrying the positions and the next job id, then ``held`` if the queue
+is held. The previous file is kept beside it as ``<name>.1`` (one generation), and at every
+instant the journal's name holds either the old file or the whole new one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import logging
@@ -23,7 +32,7 @@ from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from streamer.durable import fsync_directory, write_all
+from streamer.durable import fsync_directory, write_all, write_atomically
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +40,9 @@ log = logging.getLogger(__name__)
 TERMINAL_EVENTS = frozenset({"done", "tripped", "cancelled", "aborted", "rejected", "failed"})
 #: events that mean the job's move had begun
 MOVING_EVENTS = frozenset({"started", "progress"})
+#: a journal past this size (bytes) is compacted when the daemon is idle: about 40 000 jobs,
+#: a replay of under a second
+COMPACT_BYTES = 8 * 1024 * 1024
 
 
 def _timestamp() -> str:
@@ -55,12 +67,35 @@ class Journal:
     def append(self, event: str, **fields: Any) -> dict[str, Any]:
         """Write one record ``{"ts", "event", **fields}``, flushed and fsync'd; return it."""
         record = {"ts": _timestamp(), "event": event, **fields}
-        line = json.dumps(record, separators=(",", ":"), allow_nan=False) + "\n"
-        data = (b"\n" if self._torn_tail else b"") + line.encode()
+        data = (b"\n" if self._torn_tail else b"") + _line(record)
         write_all(self._fd, data)
         os.fsync(self._fd)
         self._torn_tail = False
         return record
+
+    @property
+    def size(self) -> int:
+        """The file's size in bytes."""
+        return os.fstat(self._fd).st_size
+
+    def compact(self, keep_results: int) -> int:
+        """Rewrite the journal as the records its replay needs, keeping the last
+        ``keep_results`` finished jobs (see the module doc); return the number of records
+        dropped. The old file stays as ``<path>.1``, replacing an older one."""
+        records, _ = read_records(self.path)
+        kept = compacted(replay(records), keep_results)
+        previous = self.path + ".1"
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(previous + ".tmp")
+        os.link(self.path, previous + ".tmp")  # the old records under a second name ...
+        os.replace(previous + ".tmp", previous)
+        write_atomically(self.path, b"".join(_line(r) for r in kept))  # ... then the swap
+        os.close(self._fd)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CLOEXEC)
+        self._torn_tail = False
+        log.info("journal %s compacted: %d records -> %d (the old file is %s)", self.path,
+                 len(records), len(kept), previous)
+        return len(records) - len(kept)
 
     def close(self) -> None:
         if self._fd >= 0:
@@ -72,6 +107,10 @@ class Journal:
 
     def __exit__(self, *exc_info: object) -> None:
         self.close()
+
+
+def _line(record: Mapping[str, Any]) -> bytes:
+    return (json.dumps(record, separators=(",", ":"), allow_nan=False) + "\n").encode()
 
 
 def _last_byte(path: str) -> bytes:
@@ -163,6 +202,8 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
             state.held = str(record.get("reason", "held"))
         elif event == "released":
             state.held = None
+        elif event == "compacted" and isinstance(record.get("next_id"), int):
+            state.next_id = max(state.next_id, record["next_id"])
         job = record.get("job")
         if not isinstance(job, str):
             continue
@@ -176,3 +217,28 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
         if job.isdigit():
             state.next_id = max(state.next_id, int(job) + 1)
     return state
+
+
+def compacted(state: Replay, keep_results: int) -> list[dict[str, Any]]:
+    """Records whose replay gives ``state`` again, with only the last ``keep_results`` of its
+    finished jobs: the jobs' latest records in their order of arrival, then a ``compacted``
+    record with the positions and the next job id (after the jobs' records, whose older
+    positions it must override), then ``held`` if the queue is held."""
+    finished = [h.job for h in state.results()]
+    dropped = set(finished[:max(0, len(finished) - keep_results)])
+    records = []
+    for history in state.jobs.values():
+        if history.job in dropped:
+            continue
+        # The name and spool file come from a job's first records; its latest (``progress``,
+        # say) may carry neither, and it is now the only one. (A finished job's file is not
+        # needed: nothing is requeued from it.)
+        record = {**history.record, "name": history.name}
+        if not history.finished and history.file is not None:
+            record["file"] = history.file
+        records.append(record)
+    records.append({"ts": _timestamp(), "event": "compacted", "next_id": state.next_id,
+                    "positions": dict(state.positions)})
+    if state.held is not None:
+        records.append({"ts": _timestamp(), "event": "held", "reason": state.held})
+    return records

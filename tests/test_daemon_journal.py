@@ -102,3 +102,73 @@ def test_unknown_positions_never_reach_the_journal(tmp_path):
     assert positions == {"trolley": 3.0, "bridge": 2.0}
     with Journal(str(tmp_path / "journal.jsonl")) as journal:
         journal.append("progress", job="000001", positions=positions)
+
+
+_JOB_EVENTS = ["accepted", "started", "progress", "done", "tripped", "rejected", "aborted"]
+
+
+@st.composite
+def journals(draw):
+    """Random daemon journals: jobs arriving, moving and ending in any order, holds, positions."""
+    records, next_job = [], 1
+    for _ in range(draw(st.integers(0, 40))):
+        kind = draw(st.sampled_from(["new", "event", "held", "released"]))
+        if kind == "new" or next_job == 1:
+            job = f"{next_job:06d}"
+            next_job += draw(st.integers(1, 3))  # ids may have gaps (a dropped submission)
+            records.append({"event": "accepted", "job": job, "name": f"j{job}",
+                            "file": f"queue/{job}-j.yaml"})
+        elif kind == "event":
+            job = f"{draw(st.integers(1, next_job - 1)):06d}"
+            record = {"event": draw(st.sampled_from(_JOB_EVENTS[1:])), "job": job}
+            if draw(st.booleans()):
+                record["positions"] = {draw(st.sampled_from(["trolley", "bridge"])):
+                                       draw(st.floats(-10, 10))}
+            records.append(record)
+        else:
+            records.append({"event": kind, "reason": "r"} if kind == "held" else
+                           {"event": kind})
+    return records
+
+
+@settings(max_examples=150, deadline=None)
+@given(records=journals(), keep=st.integers(0, 5))
+def test_a_compacted_journal_replays_to_the_same_state(records, keep):
+    from streamer.journal import compacted
+
+    before = replay(records)
+    after = replay(compacted(before, keep))
+    assert after.next_id == before.next_id
+    assert after.positions == before.positions
+    assert after.held == before.held
+    assert [(h.job, h.name, h.file, h.state) for h in after.unfinished()] == \
+        [(h.job, h.name, h.file, h.state) for h in before.unfinished()]
+    kept = list(before.results())[-keep:] if keep else []
+    assert [(h.job, h.name, h.state, h.record) for h in after.results()] == \
+        [(h.job, h.name, h.state, {**h.record, "name": h.name}) for h in kept]  # named
+
+
+def test_compact_keeps_the_old_file_and_goes_on_appending_to_the_new_one(tmp_path):
+    path = str(tmp_path / "journal.jsonl")
+    with Journal(path) as journal:
+        for i in range(1, 201):
+            job = f"{i:06d}"
+            journal.append("accepted", job=job, name=f"m{i}", file=f"queue/{job}-m.yaml")
+            journal.append("started", job=job, positions={"trolley": i - 1.0})
+            journal.append("done", job=job, name=f"m{i}", positions={"trolley": float(i)})
+        journal.append("accepted", job="000201", name="waiting", file="queue/000201-w.yaml")
+        journal.append("held", reason="tripped: test")
+        old = (tmp_path / "journal.jsonl").read_bytes()
+        size = journal.size
+        assert journal.compact(keep_results=3) == 601 + 1 - 6
+        assert journal.size < size / 50
+        journal.append("released")
+    assert (tmp_path / "journal.jsonl.1").read_bytes() == old
+    records, skipped = read_records(path)
+    assert skipped == 0
+    assert [r["event"] for r in records] == ["done"] * 3 + ["accepted", "compacted", "held",
+                                                             "released"]
+    state = replay(records)
+    assert state.next_id == 202 and state.positions == {"trolley": 200.0}
+    assert [h.job for h in state.unfinished()] == ["000201"] and state.held is None
+    assert not list((tmp_path).glob("*.tmp")) and not list(tmp_path.glob(".*.tmp"))

@@ -147,3 +147,36 @@ def test_a_trip_holds_the_queue_until_resume(daemons, tmp_path):
     assert daemon.request("status")["state"] == "held"
     assert daemon.request("resume")["released"]
     assert daemon.wait_terminal(queued)["event"] in ("done", "tripped")
+
+
+def test_a_large_journal_is_compacted_when_idle_and_the_state_goes_on(daemons, tmp_path):
+    from streamer.journal import COMPACT_BYTES
+
+    state = tmp_path / "state"
+    state.mkdir()
+    jobs = 25_000  # a few years of moves: about 9 MB of journal
+    stamp = "2026-01-01T00:00:00.000Z"
+    with open(state / "journal.jsonl", "w", encoding="utf-8") as journal:
+        for i in range(1, jobs + 1):
+            job = f"{i:06d}"
+            for record in ({"event": "accepted", "job": job, "name": f"m{i}.yaml",
+                            "file": f"queue/{job}-m{i}.yaml"},
+                           {"event": "started", "job": job, "positions": {"trolley": 0.5}},
+                           {"event": "done", "job": job, "name": f"m{i}.yaml",
+                            "positions": {"trolley": 1.0}}):
+                journal.write(json.dumps({"ts": stamp, **record}) + "\n")
+    before = (state / "journal.jsonl").read_bytes()
+    assert len(before) > COMPACT_BYTES
+
+    daemon = daemons(state_dir=state).start()
+    wait_until(lambda: (state / "journal.jsonl.1").exists(), 20, "the compacted journal")
+    assert (state / "journal.jsonl.1").read_bytes() == before
+    assert (state / "journal.jsonl").stat().st_size < 5_000
+    status = daemon.request("status")
+    assert [r["job"] for r in status["last_results"]] == [
+        f"{i:06d}" for i in range(jobs - 9, jobs + 1)]
+    assert status["positions"] == {"trolley": 1.0}
+    after = daemon.submit(SHORT_JOB.format(distance=0.1), "after.yaml")["job"]
+    assert after == f"{jobs + 1:06d}"  # ids go on where the old journal ended
+    assert daemon.wait_terminal(after)["event"] == "done"
+    assert [r["event"] for r in daemon.journal()][:11] == ["done"] * 10 + ["compacted"]
