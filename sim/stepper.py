@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import cmath
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -54,6 +55,12 @@ class CraneStepper:
     def time(self) -> float:
         """Seconds since construction."""
         return self._loop.time
+
+    @property
+    def settled(self) -> bool:
+        """Whether the drive loop has settled (sim.drive_model.DriveLoop.settled): holding the
+        last setpoint, the trolley's acceleration stays 0 or a pure exponential decay."""
+        return self._loop.settled
 
     @property
     def deflection(self) -> float:
@@ -110,3 +117,43 @@ class CraneStepper:
             if len(self._rotations) > 8:
                 self._rotations.pop(next(iter(self._rotations)))
         return rotations
+
+
+@dataclass(frozen=True)
+class SteppedMove:
+    """What a sequence of setpoints did to the crane, stepped period by period."""
+
+    duration: float  #: s from the first setpoint until the drive loop settled
+    max_deflection: float  #: m, the largest |hook offset| seen at the sample points
+    residual_sway: float  #: m, CraneStepper.residual_sway once the drive has settled
+    position: float  #: m, where the trolley ended
+
+
+#: Multiples of the drive lag waited after the loop settles: its exponential tail has then
+#: fallen to e^-10 (5e-5) of the error it started from.
+TAIL_LAGS = 10.0
+
+
+def step_setpoints(stepper: CraneStepper, setpoints: np.ndarray, period: float,
+                   samples_per_period: int = 4) -> SteppedMove:
+    """Hold each setpoint for ``period`` s (as the streamer's drive does), then the last one
+    until the drive loop has settled and TAIL_LAGS lags more; the deflection is sampled
+    ``samples_per_period`` times a period (at 35 ms and 4 samples, a 2.4 s swing's peak is
+    missed by under 0.02 %). For the nonlinear model, which has no closed-form response."""
+    step = period / samples_per_period
+    peak = 0.0
+
+    def hold(velocity: float, periods: int = 1) -> None:
+        nonlocal peak
+        for _ in range(periods * samples_per_period):
+            stepper.advance(velocity, step)
+            peak = max(peak, abs(stepper.deflection))
+
+    for velocity in setpoints:
+        hold(float(velocity))
+    last = float(setpoints[-1])
+    while not stepper.settled:
+        hold(last)
+    duration = stepper.time
+    hold(last, math.ceil(TAIL_LAGS * stepper.drive.lag / period))
+    return SteppedMove(duration, peak, stepper.residual_sway(), stepper.position)

@@ -5,6 +5,11 @@ drive's settings) and, unless ``--continuous``, is driven by the streamer's samp
 at the config period (35 ms without a config) through the drive model; the residual of the
 continuous command is reported beside it. The three-mass benchmark is driven by the on-off
 force directly (``--period`` to sample it instead); its springs are solved for the modes.
+
+``--nonlinear`` (or ``nonlinear: true`` in the config's plant drive) drives the full nonlinear
+double pendulum instead, period by period as the plant drive does (sim.stepper.step_setpoints;
+RK4, no closed form): duration to period resolution, deflection sampled four times a period,
+residual sway from the final state's modal content.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from sim.drive_model import DriveModel
 from sim.metrics import evaluate, residual_vibration
 from sim.modal import ModalModel
 from sim.simulate import PiecewiseInput, command_input, setpoint_input, simulate
+from sim.stepper import CraneStepper, step_setpoints
 from sim.three_mass import ThreeMassParams, three_mass_linear_model
 from streamer.cmd_plan import add_command_arguments, config_from_args, move_from_args
 from streamer.config import Config
@@ -54,6 +60,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "configured one, simulate this one)")
     parser.add_argument("--plant-modes", type=float, nargs=2, metavar="W",
                         help="three-mass: the true modes in rad/s (default: the design modes)")
+    parser.add_argument("--nonlinear", action="store_true",
+                        help="crane: the full nonlinear double pendulum (RK4) instead of the "
+                             "exact linear model (the default unless the config's plant "
+                             "drive says nonlinear: true)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument("--plot", metavar="FILE.png",
                         help="also draw command, velocity, position and deflection")
@@ -63,10 +73,20 @@ def execute(args: argparse.Namespace) -> int:
     move = move_from_args(args)
     config = config_from_args(args)
     result = plan(move.profile, move.request())
+    nonlinear: CraneParams | None = None
     if args.plant == "crane":
-        model, drive, period = _crane(args, config, move.axis, result.command.alpha)
+        params, drive, period, nonlinear_plant = _crane(args, config, move.axis,
+                                                        result.command.alpha)
+        model = crane_linear_model(params)
+        if args.nonlinear or nonlinear_plant:
+            nonlinear = params
     else:
+        if args.nonlinear:
+            raise PlanError("--nonlinear", "only the crane has a nonlinear model")
         model, drive, period = _three_mass(args, result), None, args.period
+    if nonlinear is not None and (period is None or args.plot):
+        raise PlanError("--nonlinear", "is stepped through the sampled setpoints and has no "
+                                       "plot: drop --continuous and --plot")
     continuous = command_input(result.command)
     if period is None:
         inputs, held = continuous, None
@@ -75,6 +95,8 @@ def execute(args: argparse.Namespace) -> int:
         held = setpoints(result.command, _sample_period(args, period, result), args.sampler)
         inputs = setpoint_input(held, period, drive)
     summary = _summary(args, result, model, inputs, continuous, period, drive)
+    if nonlinear is not None and held is not None and drive is not None:
+        summary.update(_nonlinear(nonlinear, drive, held, period, result))
     if args.plot:
         try:
             _plot(args.plot, args.plant, model, inputs, result, held, period)
@@ -85,10 +107,11 @@ def execute(args: argparse.Namespace) -> int:
 
 
 def _crane(args: argparse.Namespace, config: Config | None, axis: str,
-           alpha: float) -> tuple[ModalModel, DriveModel, float | None]:
-    """The crane and drive model of the axis (the paper's without a config)."""
+           alpha: float) -> tuple[CraneParams, DriveModel, float | None, bool]:
+    """The crane and drive model of the axis (the paper's without a config), the sampling
+    period (None: continuous) and whether the config's plant is the nonlinear one."""
     params, drive = CraneParams(), DriveModel(accel_limit=alpha)
-    period = PAPER_PERIOD
+    period, nonlinear = PAPER_PERIOD, False
     if config is not None:
         period = config.period
         settings = config.axes[axis].drive
@@ -96,7 +119,7 @@ def _crane(args: argparse.Namespace, config: Config | None, axis: str,
         if plant_settings is not None:
             key = f"{config.axes[axis].key}.drive"
             stepper = PlantDrive.from_settings(plant_settings, period=period, key=key).stepper
-            params, drive = stepper.params, stepper.drive
+            params, drive, nonlinear = stepper.params, stepper.drive, stepper.nonlinear
         else:
             drive = DriveModel(accel_limit=config.axes[axis].a_max)
     if args.payload_mass is not None:
@@ -108,7 +131,16 @@ def _crane(args: argparse.Namespace, config: Config | None, axis: str,
         period = None
     elif args.period is not None:
         period = args.period
-    return crane_linear_model(params), drive, period
+    return params, drive, period, nonlinear
+
+
+def _nonlinear(params: CraneParams, drive: DriveModel, held: np.ndarray, period: float,
+               result: Plan) -> dict:
+    """The summary's measures from the nonlinear crane, stepped through the setpoints."""
+    move = step_setpoints(CraneStepper(params, drive, nonlinear=True), held, period)
+    return {"model": "nonlinear", "duration": move.duration,
+            "max_deflection": move.max_deflection, "residual_vibration": move.residual_sway,
+            "final_position_error": move.position - result.command.distance}
 
 
 def _plant_settings(settings: Mapping) -> Mapping | None:
@@ -153,6 +185,7 @@ def _summary(args: argparse.Namespace, result: Plan, model: ModalModel, inputs: 
     ev = evaluate(model, inputs, result.command.distance)
     summary = {
         "plant": args.plant,
+        "model": "linear",
         "profile": result.profile,
         "plant_modes": list(model.frequencies),
         "design_modes": list(result.modes),
@@ -174,7 +207,7 @@ def _summary(args: argparse.Namespace, result: Plan, model: ModalModel, inputs: 
 
 def _table(summary: dict) -> str:
     lines = [
-        f"plant                 {summary['plant']} "
+        f"plant                 {summary['plant']}, {summary['model']} "
         f"(modes {', '.join(f'{w:.5g}' for w in summary['plant_modes'])} rad/s)",
         f"profile               {summary['profile']}",
         f"duration              {summary['duration']:.4f} s "

@@ -101,3 +101,40 @@ def test_bad_input_exits_2_with_one_line_naming_the_parameter(capsys, argv, name
     assert len(err.strip().splitlines()) == 1
     assert names in err
     assert "Traceback" not in err
+
+
+def test_nonlinear_crane_agrees_with_the_linear_model_on_a_small_swing(capsys):
+    """5 cm of hook offset on a 3.8 m cable is under 1 degree: the nonlinear pendulum
+    (stepped with RK4) and the exact linear model must tell the same story."""
+    _, out, _ = run(capsys, "simulate", *CRANE, "--json")
+    linear = json.loads(out)
+    code, out, _ = run(capsys, "simulate", *CRANE, "--json", "--nonlinear")
+    assert code == 0
+    nonlinear = json.loads(out)
+    assert (linear["model"], nonlinear["model"]) == ("linear", "nonlinear")
+    assert nonlinear["max_deflection"] == pytest.approx(linear["max_deflection"], rel=2e-3)
+    assert nonlinear["residual_vibration"] == pytest.approx(linear["residual_vibration"],
+                                                            rel=0.05, abs=1e-5)
+    assert 0.0 <= nonlinear["duration"] - linear["duration"] <= 0.035  # period resolution
+    assert nonlinear["final_position_error"] == pytest.approx(
+        linear["final_position_error"], abs=1e-9)  # the same trolley motion
+
+
+def test_the_config_plant_nonlinear_setting_is_honoured(capsys, tmp_path):
+    config = (ROOT / "config.yaml").read_text().replace(
+        "accel_limit: 0.678", "accel_limit: 0.678\n      nonlinear: true")
+    assert "nonlinear: true" in config
+    (tmp_path / "config.yaml").write_text(config)
+    code, out, _ = run(capsys, "simulate", *CRANE, "--config", str(tmp_path / "config.yaml"),
+                       "--json")
+    assert code == 0 and json.loads(out)["model"] == "nonlinear"
+
+
+@pytest.mark.parametrize(("argv", "names"), [
+    ((*CRANE, "--continuous"), "--nonlinear: is stepped through the sampled setpoints"),
+    (BENCHMARK, "--nonlinear: only the crane"),
+])
+def test_nonlinear_refuses_what_it_cannot_do(capsys, argv, names):
+    code, out, err = run(capsys, "simulate", *argv, "--nonlinear")
+    assert (code, out) == (2, "")
+    assert len(err.strip().splitlines()) == 1 and names in err
