@@ -169,9 +169,10 @@ def test_a_large_journal_is_compacted_when_idle_and_the_state_goes_on(daemons, t
     assert len(before) > COMPACT_BYTES
 
     daemon = daemons(state_dir=state).start()
-    wait_until(lambda: (state / "journal.jsonl.1").exists(), 20, "the compacted journal")
+    # the old file gets its second name first, then the compacted one is swapped in
+    wait_until(lambda: (state / "journal.jsonl").stat().st_size < 5_000, 20,
+               "the compacted journal")
     assert (state / "journal.jsonl.1").read_bytes() == before
-    assert (state / "journal.jsonl").stat().st_size < 5_000
     status = daemon.request("status")
     assert [r["job"] for r in status["last_results"]] == [
         f"{i:06d}" for i in range(jobs - 9, jobs + 1)]
