@@ -1,7 +1,7 @@
 """Scheduler benchmark: our tick loop against python-can's periodic sender, same run, same bus.
 
 For each period (1 ms and 35 ms) two senders put one frame per tick on a python-can ``virtual``
-bus for ``--seconds`` (default 30), taking turns for ``--rounds`` rounds (default 2; the
+bus for ``--seconds`` (default 30), taking turns for ``--rounds`` rounds (default 3; the
 machine's load changes from run to run, so the p99 verdict takes the median of the rounds):
 the streamer's real loop (``run_job`` on the plant drive, each setpoint also sent as a frame
 carrying its tick, before the plant simulates it), and python-can's own ``bus.send_periodic``
@@ -24,7 +24,7 @@ computation alone); a bare sleep-until loop (the wake-up cost alone); and python
 ``send_periodic`` thread per frame. Targets: at 1 kHz our p99 <= python-can's, zero drift, no
 bursts, <= 50 us of CPU per cycle.
 
-    .venv/bin/python bench/bench_scheduler.py [--seconds 30] [--rounds 2] [--periods 0.001 0.035]
+    .venv/bin/python bench/bench_scheduler.py [--seconds 30] [--rounds 3] [--periods 0.001 0.035]
 """
 
 from __future__ import annotations
@@ -229,7 +229,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=30.0, help="per sender and period")
     parser.add_argument("--periods", type=float, nargs="+", default=[0.001, 0.035])
-    parser.add_argument("--rounds", type=int, default=2,
+    parser.add_argument("--rounds", type=int, default=3,
                         help="alternating runs of the two senders per period (the p99 verdict "
                              "takes the median: the machine's load changes from run to run)")
     parser.add_argument("--sched-fifo", action="store_true",
