@@ -22,7 +22,7 @@ defaults (Ts is the streamer's period)::
     feedback_timeout: 5 Ts        # s of ticks in a row without TPDOs = fault
     sdo_timeout: 0.3              # s per SDO response
     state_timeout: 0.5            # s per state-machine step at enable and disable
-    tx_retry_time: Ts/4           # s a full transmit queue is retried within a tick
+    tx_retry_time: Ts/4           # s a full transmit queue is retried within a tick (< Ts)
     tx_drop_limit: 3              # ticks in a row that could not be sent = fault
     fault_reset: false            # reset a drive found in FAULT at enable
     sway_sensor: false            # TPDO2 also carries 0x2000, the hook deflection (um)
@@ -187,6 +187,9 @@ def parse_can_settings(settings: Mapping[str, Any], *, period: float, key: str) 
     feedback_wait = _positive(settings, "feedback_wait", key, 0.5 * period)
     if feedback_wait >= period:
         raise ConfigError(f"{key}.feedback_wait", f"must be shorter than the period ({period:g} s)")
+    tx_retry_time = _positive(settings, "tx_retry_time", key, 0.25 * period)
+    if tx_retry_time >= period:  # a send retried past the tick would overrun the loop
+        raise ConfigError(f"{key}.tx_retry_time", f"must be shorter than the period ({period:g} s)")
     feedback_timeout = _positive(settings, "feedback_timeout", key, 5.0 * period)
     if feedback_timeout < period:
         raise ConfigError(f"{key}.feedback_timeout", f"must be at least the period ({period:g} s)")
@@ -203,7 +206,7 @@ def parse_can_settings(settings: Mapping[str, Any], *, period: float, key: str) 
         feedback_timeout=feedback_timeout,
         sdo_timeout=_positive(settings, "sdo_timeout", key, 0.3),
         state_timeout=_positive(settings, "state_timeout", key, 0.5),
-        tx_retry_time=_positive(settings, "tx_retry_time", key, 0.25 * period),
+        tx_retry_time=tx_retry_time,
         tx_drop_limit=_integer(settings, "tx_drop_limit", key, 1, 1000, 3),
         fault_reset=_boolean(settings, "fault_reset", key, False),
         sway_sensor=_boolean(settings, "sway_sensor", key, False),

@@ -62,6 +62,7 @@ def test_gear_scale_gives_motor_rpm_per_metre_per_second():
     ({"channel": ""}, "channel"),
     ({"heartbeat_timeout": 0.01}, "heartbeat_timeout"),
     ({"feedback_wait": PERIOD}, "feedback_wait"),
+    ({"tx_retry_time": PERIOD}, "tx_retry_time"),
     ({"feedback_timeout": PERIOD / 2}, "feedback_timeout"),
     ({"sdo_timeout": 0}, "sdo_timeout"),
     ({"fault_reset": "yes"}, "fault_reset"),

@@ -104,9 +104,9 @@ class _FullQueue:
 
 def test_a_full_transmit_queue_is_retried_then_counted_then_a_fault():
     channel = unique_channel()
-    # 3 failures take 0.6 ms of retrying; 20 ms of retry time leaves room for a stalled
-    # machine (with 2 ms a loaded machine now and then dropped the tick)
-    drive = CanDrive.from_settings(can_settings(channel, tx_retry_time=0.02, tx_drop_limit=2),
+    # 3 failures take 0.6 ms of retrying; 8 ms of retry time (under the 10 ms period) leaves
+    # room for a stalled machine (with 2 ms a loaded machine now and then dropped the tick)
+    drive = CanDrive.from_settings(can_settings(channel, tx_retry_time=0.008, tx_drop_limit=2),
                                    period=PERIOD, key="drive")
     with drive:
         drive.enable()
