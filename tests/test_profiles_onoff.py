@@ -3,6 +3,7 @@ pulse merging, the one-mode closed form and bang-coast-bang (Eq. 15)."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -39,10 +40,16 @@ def integrated(command: OnOffCommand, t: float) -> tuple[float, float]:
     """Velocity and position at t by adaptive quadrature of the acceleration:
     v(t) = int_0^t a, x(t) = int_0^t (t - s) a(s) ds (Cauchy's formula for a double integral)."""
     a = lambda s: float(command.acceleration(s))  # noqa: E731
-    points = [s for s in command.switch_times if 0.0 < s < t]
-    v = quad(a, 0.0, t, points=points or None, limit=200, epsabs=1e-11, epsrel=1e-11)[0]
-    x = quad(lambda s: (t - s) * a(s), 0.0, t, points=points or None, limit=200,
-             epsabs=1e-11, epsrel=1e-11)[0]
+    # One quadrature per stretch between switches: a switch a few ulps before t would
+    # otherwise leave quad a sub-interval it warns about (IntegrationWarning). A stretch
+    # shorter than 1e-12 of the command adds less than the tolerance, and is left out.
+    edges = [0.0, *(s for s in command.switch_times if 0.0 < s < t), t]
+    v = x = 0.0
+    for low, high in itertools.pairwise(edges):
+        if high - low > 1e-12 * command.duration:
+            v += quad(a, low, high, limit=200, epsabs=1e-12, epsrel=1e-12)[0]
+            x += quad(lambda s: (t - s) * a(s), low, high, limit=200, epsabs=1e-12,
+                      epsrel=1e-12)[0]
     return v, x
 
 

@@ -49,14 +49,17 @@ def test_robust_modes_have_a_double_zero(move, data):
     for w in robust:
         assert transform_derivative(mm.command, w) < 1e-9
         # One-sided: V grows like dw^2 (a simple zero: like |dw|), so V(w + dw) / dw is a
-        # tenth of V(w + 10 dw) / (10 dw); at a simple zero the two would be equal. V varies
-        # on the scale 1 / duration in w, so dw is small against that. V's rounding grows
-        # with the phases w t (up to w * duration), one per step.
-        dw = 1e-3 / mm.command.duration
+        # quarter of V(w + 4 dw) / (4 dw); at a simple zero the two would be equal. V varies
+        # on the scale 1 / duration in w, so dw is small against that; but the deceleration
+        # factor 1 - exp(j w t9) has zeros 2 pi / t9 apart, and one can fall just beside w
+        # (w = 18.117 rad/s, U = 3.619, alpha = 2.625, x_d = 18.117: 0.003 rad/s away, which
+        # bent V(w + 10 dw) at dw = 1e-3 / duration), so the probe stays within 4e-4 /
+        # duration. V's rounding grows with the phases w t (up to w * duration), one per step.
+        dw = 1e-4 / mm.command.duration
         rounding = 1e-15 * w * mm.command.duration * len(mm.command.switch_times)
         near = residual(mm.command, w + dw) / dw
-        far = residual(mm.command, w + 10 * dw) / (10 * dw)
-        assert near <= 0.15 * far + rounding / dw
+        far = residual(mm.command, w + 4 * dw) / (4 * dw)
+        assert near <= 0.4 * far + rounding / dw
 
 
 def test_a_plain_mode_has_a_simple_zero_and_a_robust_one_a_double_zero():
