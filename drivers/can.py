@@ -77,6 +77,9 @@ _NOTIFIER_CYCLE = 0.05
 _POLL_INTERVAL = 0.002
 #: pause between send retries while the transmit queue is full (s)
 _RETRY_INTERVAL = 0.0002
+#: At close, how long the traffic log waits for the bus reader to hand it the frames we sent
+#: last (our own frames come back through the reader, a moment after they were sent).
+_LOG_FLUSH_TIMEOUT = 0.5
 #: most state-machine steps an enable may take (FAULT -> ... -> OPERATION ENABLED is 4)
 _MAX_STEPS = 8
 
@@ -96,6 +99,8 @@ class _Recorder(can.Listener):
         self._logger = can.Logger(path)
         self._without_channel = isinstance(self._logger, can.BLFWriter)
         self._unwritten = 0
+        self._own_heard = 0  # our own frames handed over by the bus reader
+        self._heard = threading.Condition()
         self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._write, name="cfstream-can-log",
                                         daemon=True)
@@ -103,6 +108,17 @@ class _Recorder(can.Listener):
 
     def on_message_received(self, msg: can.Message) -> None:
         self._queue.put(msg)
+        if not msg.is_rx:
+            with self._heard:
+                self._own_heard += 1
+                self._heard.notify_all()
+
+    def wait_for_own(self, count: int, timeout: float) -> int:
+        """Wait until ``count`` of our own frames have been heard; return how many are
+        still missing (0 once they all are)."""
+        with self._heard:
+            self._heard.wait_for(lambda: self._own_heard >= count, timeout)
+            return max(0, count - self._own_heard)
 
     def _write(self) -> None:
         while (msg := self._queue.get()) is not None:
@@ -125,6 +141,18 @@ class _Recorder(can.Listener):
         if self._unwritten:
             logger.warning("%s: %d frames could not be written to the log", self._path,
                            self._unwritten)
+
+
+class _CountingNetwork(canopen.Network):
+    """canopen's Network, counting the frames it has put on the bus (every frame of ours goes
+    through ``send_message``: SDO, NMT, PDO, SYNC), so that closing a traffic log can wait
+    until the bus reader has handed all of them over."""
+
+    sent = 0
+
+    def send_message(self, can_id: int, data: bytes | bytearray, remote: bool = False) -> None:
+        super().send_message(can_id, data, remote)
+        self.sent += 1
 
 
 class CanDrive(Drive):
@@ -214,7 +242,7 @@ class CanDrive(Drive):
         if self._emulated_plant is not None:
             self._emulator = emulator_for(s, self._emulated_plant)
             self._emulator.start()
-        network = canopen.Network(s.open_bus(receive_own_messages=self._recorder is not None))
+        network = _CountingNetwork(s.open_bus(receive_own_messages=self._recorder is not None))
         network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
         if self._recorder is not None:  # receiving our own frames too: canopen ignores them
             network.listeners.append(self._recorder)
@@ -507,6 +535,12 @@ class CanDrive(Drive):
             self.disable()
         finally:
             if self._network is not None:
+                if self._recorder is not None:  # the reader may still hold our last frames
+                    missing = self._recorder.wait_for_own(self._network.sent,
+                                                          _LOG_FLUSH_TIMEOUT)
+                    if missing:
+                        logger.warning("%s: the traffic log may lack the last %d frames sent",
+                                       self.settings.describe(), missing)
                 self._network.disconnect()  # stops the listeners, the recorder among them
                 self._network = None
             elif self._recorder is not None:  # recording was asked for, the bus never opened
