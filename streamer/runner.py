@@ -298,8 +298,7 @@ class _Stream:
               cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
         """Stream until the last setpoint has been sent, or a stop has reached zero, and the
         axes report rest (or SETTLE_TIME has passed since the last non-zero setpoint)."""
-        # Tick k's setpoints of every axis as one tuple, built before the first tick.
-        rows = list(zip(*(a.setpoints.tolist() for a in self.prepared.axes), strict=True))
+        sequences = [a.setpoints.tolist() for a in self.prepared.axes]
         ticks = self.prepared.ticks
         axes = range(len(self.drives))
         drives, watchdog, record, schedule = self.drives, self.watchdog, self.record, self.schedule
@@ -336,7 +335,7 @@ class _Stream:
                 elif k >= ticks and not resting:
                     trip = "ticks skipped past the end of the move"
             if not stopping and trip is None:
-                values = at_rest if k >= ticks else rows[k]
+                values = at_rest if k >= ticks else [sequence[k] for sequence in sequences]
                 for i in axes:
                     trip = trip or watchdog.check_setpoint(i, values[i], last_v[i], k - last_k)
             if trip is not None and not stopping:
