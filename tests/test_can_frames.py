@@ -128,7 +128,9 @@ def test_disable_at_rest_disables_operation_then_stops_the_node(bus):
     drive.enable()
     drive.write(0.0)
     drive.read()
-    mark = len(capture.snapshot())
+    # start after the setpoint frame the sniffer has heard (it hears the bus a little late)
+    frames = capture.until(RPDO1, struct.pack("<Hi", 0x000F, 0))
+    mark = max(i for i, f in enumerate(frames) if f.arbitration_id == RPDO1) + 1
     drive.disable()
     frames = capture.until(NMT, NMT_STOP)[mark:]
     assert sdo_downloads(frames) == [(0x6040, 0, 0x07)]  # disable operation
