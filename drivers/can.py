@@ -80,6 +80,7 @@ _RETRY_INTERVAL = 0.0002
 #: At close, how long the traffic log waits for the bus reader to hand it the frames we sent
 #: last (our own frames come back through the reader, a moment after they were sent).
 _LOG_FLUSH_TIMEOUT = 0.5
+_LOG_FLUSH_POLL = 0.002
 #: most state-machine steps an enable may take (FAULT -> ... -> OPERATION ENABLED is 4)
 _MAX_STEPS = 8
 
@@ -99,8 +100,7 @@ class _Recorder(can.Listener):
         self._logger = can.Logger(path)
         self._without_channel = isinstance(self._logger, can.BLFWriter)
         self._unwritten = 0
-        self._own_heard = 0  # our own frames handed over by the bus reader
-        self._heard = threading.Condition()
+        self._own_heard = 0  # our own frames handed over by the bus reader (its one writer)
         self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._write, name="cfstream-can-log",
                                         daemon=True)
@@ -109,16 +109,16 @@ class _Recorder(can.Listener):
     def on_message_received(self, msg: can.Message) -> None:
         self._queue.put(msg)
         if not msg.is_rx:
-            with self._heard:
-                self._own_heard += 1
-                self._heard.notify_all()
+            self._own_heard += 1
 
     def wait_for_own(self, count: int, timeout: float) -> int:
         """Wait until ``count`` of our own frames have been heard; return how many are
-        still missing (0 once they all are)."""
-        with self._heard:
-            self._heard.wait_for(lambda: self._own_heard >= count, timeout)
-            return max(0, count - self._own_heard)
+        still missing (0 once they all are). Polled: only close waits, and the bus reader
+        that counts should not take a lock per frame for it."""
+        deadline = time.monotonic() + timeout
+        while self._own_heard < count and time.monotonic() < deadline:
+            time.sleep(_LOG_FLUSH_POLL)
+        return max(0, count - self._own_heard)
 
     def _write(self) -> None:
         while (msg := self._queue.get()) is not None:

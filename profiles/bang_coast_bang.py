@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from profiles.branches import coast_start
+from profiles.branches import coast_start, max_fuel
 from profiles.errors import PlanError
 from profiles.onoff import MERGE_TOLERANCE, OnOffCommand
 from profiles.validate import nonzero, positive, resolvable
@@ -26,7 +26,7 @@ def bang_coast_bang(fuel: float, alpha: float, distance: float) -> OnOffCommand:
     if half - t3 <= MERGE_TOLERANCE * half:  # at the limit U = 2 sqrt(x_d/alpha): no coast
         t3 = max(t3, half)
     if t3 < half:
-        u_max = 2.0 * (abs(distance) / alpha) ** 0.5
+        u_max = max_fuel(alpha, abs(distance))
         raise PlanError(
             "fuel",
             f"{fuel:g} s is too much for a {abs(distance):g} move at alpha {alpha:g}: "

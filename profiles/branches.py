@@ -51,6 +51,12 @@ def coast_start(fuel: float, alpha: float, distance: float) -> float:
     return 2.0 * distance / impulse if impulse > 0.0 else math.inf
 
 
+def max_fuel(alpha: float, distance: float) -> float:
+    """2 sqrt(x_d / alpha): no rest-to-rest on-off command uses more fuel than
+    bang-coast-bang's with no coast (``distance`` is the magnitude of the move)."""
+    return 2.0 * math.sqrt(distance / alpha)
+
+
 def duration(branch: Branch, fuel: float, alpha: float, distance: float) -> float:
     """Move duration t9 + t8 for ``fuel`` on ``branch``."""
     return coast_start(fuel, alpha, distance) + branch.c + branch.width * fuel

@@ -30,6 +30,7 @@ from profiles.branches import (
     fastest_within,
     infeasible_fuel_error,
     largest_feasible,
+    max_fuel,
 )
 from profiles.errors import PlanError
 from profiles.onoff import OnOffCommand
@@ -125,7 +126,7 @@ def closed_form_two_mode(
     fuel, alpha = positive("fuel", fuel), positive("alpha", alpha)
     distance = nonzero("distance", distance)
     # No rest-to-rest on-off command uses more than 2 sqrt(x_d / alpha) (bang-coast-bang's).
-    too_much = fuel >= 2.0 * math.sqrt(abs(distance) / alpha)
+    too_much = fuel >= max_fuel(alpha, abs(distance))
     m, n = (0, 0) if too_much else two_mode_multiples(w1, w2, fuel)
     delays = _two_mode_delays(w1, w2, m, n)
     t8 = sum(delays) + TWO_MODE_WIDTH * fuel

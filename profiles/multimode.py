@@ -55,6 +55,7 @@ from profiles.branches import (
     duration,
     feasible_fuel_limit,
     infeasible_fuel_error,
+    max_fuel,
 )
 from profiles.errors import PlanError
 from profiles.onoff import OnOffCommand
@@ -363,7 +364,7 @@ def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float
         return FuelChoice(min(branch.high, limit), branch, at_branch_top=branch.high <= limit)
 
     # Every command accelerates for U/2 before t9 = 2 x_d / (alpha U): U <= 2 sqrt(x_d / alpha).
-    fails = 2.0 * math.sqrt(distance / alpha)
+    fails = max_fuel(alpha, distance)
     works = min(refused, fails)
     found = None
     for _ in range(_HALVINGS):
@@ -470,7 +471,7 @@ def multi_mode(
     objective = _Budget(fuel, alpha, span) if budget else _Exact(fuel, alpha, span)
     tries = _Tries()
     # No rest-to-rest on-off command uses more than 2 sqrt(x_d / alpha) (bang-coast-bang's).
-    too_much = not budget and fuel >= 2.0 * math.sqrt(span / alpha)
+    too_much = not budget and fuel >= max_fuel(alpha, span)
     result = None if too_much else _Search(modes, needs, objective, tries).run()
     if result is None or not math.isfinite(result.score):
         try:

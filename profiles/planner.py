@@ -9,7 +9,6 @@ limit (a limit is a ceiling, not a target).
 
 from __future__ import annotations
 
-import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -18,6 +17,7 @@ from functools import cached_property
 import numpy as np
 
 from profiles.bang_coast_bang import bang_coast_bang
+from profiles.branches import max_fuel
 from profiles.closed_form import (
     ClosedFormCommand,
     closed_form_single_mode,
@@ -200,7 +200,7 @@ def plan_bang_coast_bang(request: MoveRequest) -> Plan:
     fuel, policy = request.fuel_and_policy()
     distance = nonzero("distance", request.distance)
     if policy == "budget":
-        fuel = min(fuel, 2.0 * math.sqrt(abs(distance) / request.alpha))
+        fuel = min(fuel, max_fuel(request.alpha, abs(distance)))
     modes = sorted_modes(request.modes) if request.modes else ()
     command = bang_coast_bang(fuel, request.alpha, distance)
     return Plan("bang-coast-bang", command, fuel, policy, modes)

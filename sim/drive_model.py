@@ -114,16 +114,13 @@ class DriveLoop:
 
     def advance(self, setpoint: float, dt: float) -> list[Segment]:
         """Hold ``setpoint`` for ``dt`` seconds; return the segments applied, in order."""
-        segments: list[Segment] = []
-        start = self.time
-        if self.model.dead_time == 0.0:  # nothing is delayed: follow the setpoint at once
+        if self.model.dead_time > 0.0:
+            self._pending.append((self.time + self.model.dead_time, float(setpoint)))
+        else:
             self._active = float(setpoint)
-            self._clock = start
-            self._follow(dt, segments)
-            self.time = start + dt
-            return segments
-        self._pending.append((start + self.model.dead_time, float(setpoint)))
+        start = self.time
         end = start + dt
+        segments: list[Segment] = []
         while True:
             arrival = self._pending[0][0] if self._pending else math.inf
             stop = min(arrival, end)

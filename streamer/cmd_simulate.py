@@ -73,18 +73,17 @@ def execute(args: argparse.Namespace) -> int:
     move = move_from_args(args)
     config = config_from_args(args)
     result = plan(move.profile, move.request())
-    nonlinear: CraneParams | None = None
+    nonlinear = False
     if args.plant == "crane":
         params, drive, period, nonlinear_plant = _crane(args, config, move.axis,
                                                         result.command.alpha)
         model = crane_linear_model(params)
-        if args.nonlinear or nonlinear_plant:
-            nonlinear = params
+        nonlinear = args.nonlinear or nonlinear_plant
     else:
         if args.nonlinear:
             raise PlanError("--nonlinear", "only the crane has a nonlinear model")
         model, drive, period = _three_mass(args, result), None, args.period
-    if nonlinear is not None and (period is None or args.plot):
+    if nonlinear and (period is None or args.plot):
         raise PlanError("--nonlinear", "is stepped through the sampled setpoints and has no "
                                        "plot: drop --continuous and --plot")
     continuous = command_input(result.command)
@@ -94,9 +93,9 @@ def execute(args: argparse.Namespace) -> int:
         drive = drive or DriveModel(accel_limit=result.command.alpha)
         held = setpoints(result.command, _sample_period(args, period, result), args.sampler)
         inputs = setpoint_input(held, period, drive)
-    summary = _summary(args, result, model, inputs, continuous, period, drive)
-    if nonlinear is not None and held is not None and drive is not None:
-        summary.update(_nonlinear(nonlinear, drive, held, period, result))
+    measures = (_nonlinear(params, drive, held, period, result) if nonlinear
+                else _linear(model, inputs, result))
+    summary = _summary(args, result, model, measures, continuous, period, drive)
     if args.plot:
         try:
             _plot(args.plot, args.plant, model, inputs, result, held, period)
@@ -179,21 +178,27 @@ def _sample_period(args: argparse.Namespace, period: float, result: Plan) -> flo
     return period
 
 
-def _summary(args: argparse.Namespace, result: Plan, model: ModalModel, inputs: PiecewiseInput,
+def _linear(model: ModalModel, inputs: PiecewiseInput, result: Plan) -> dict:
+    """The summary's measures from the exact linear model."""
+    ev = evaluate(model, inputs, result.command.distance)
+    return {"model": "linear", "duration": float(ev.duration[0]),
+            "max_deflection": float(ev.max_deflection[0]),
+            "residual_vibration": float(ev.residual_vibration[0]),
+            "final_position_error": float(ev.final_position_error[0])}
+
+
+def _summary(args: argparse.Namespace, result: Plan, model: ModalModel, measures: dict,
              continuous: PiecewiseInput, period: float | None,
              drive: DriveModel | None) -> dict:
-    ev = evaluate(model, inputs, result.command.distance)
     summary = {
         "plant": args.plant,
-        "model": "linear",
+        "model": measures["model"],
         "profile": result.profile,
         "plant_modes": list(model.frequencies),
         "design_modes": list(result.modes),
         "command_duration": result.command.duration,
-        "duration": float(ev.duration[0]),
-        "max_deflection": float(ev.max_deflection[0]),
-        "residual_vibration": float(ev.residual_vibration[0]),
-        "final_position_error": float(ev.final_position_error[0]),
+        **{key: measures[key] for key in ("duration", "max_deflection", "residual_vibration",
+                                          "final_position_error")},
         "sampling": None,
     }
     if period is not None and drive is not None:

@@ -251,13 +251,15 @@ class Daemon:
     def _compact_journal(self) -> None:
         """Compact the journal (between jobs: it reads and rewrites the whole file, which a
         move's control loop should not compete with). A failure leaves the journal as it
-        was, is logged, and is tried again once the file has doubled."""
+        was and is logged."""
         try:
             self.journal.compact(LAST_RESULTS)
         except OSError as exc:
-            self._compact_above = 2 * self.journal.size
-            log.warning("journal: compaction failed (%s); next try above %d bytes",
-                        exc, self._compact_above)
+            log.warning("journal: compaction failed (%s); tried again once it has doubled", exc)
+        # Next time at twice what is left (or the limit): a journal that stays large after
+        # compacting (many queued jobs), or that could not be compacted, is not rewritten on
+        # every pass of the loop.
+        self._compact_above = max(COMPACT_BYTES, 2 * self.journal.size)
 
     # -- start-up recovery --------------------------------------------------------------------
 

@@ -318,8 +318,7 @@ class _Stream:
                 on_cycle()
             if skipped:
                 self._hold(skipped, last_v, commanded)
-            trip = pending or (watchdog.check_ticks(k, skipped) if skipped and not stopping
-                               else None)
+            trip = pending or (None if stopping else watchdog.check_ticks(k, skipped))
             for i in axes:
                 feedback = drives[i].read()
                 record.feedback(c, i, feedback)

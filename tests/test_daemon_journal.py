@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -101,7 +102,10 @@ def test_unknown_positions_never_reach_the_journal(tmp_path):
     positions.update(_result_positions(summary))
     assert positions == {"trolley": 3.0, "bridge": 2.0}
     with Journal(str(tmp_path / "journal.jsonl")) as journal:
+        with pytest.raises(ValueError):  # why the guard matters: strict JSON refuses NaN
+            journal.append("progress", job="000001", positions={"trolley": float("nan")})
         journal.append("progress", job="000001", positions=positions)
+    assert read_records(str(tmp_path / "journal.jsonl"))[0][-1]["positions"] == positions
 
 
 _JOB_EVENTS = ["accepted", "started", "progress", "done", "tripped", "rejected", "aborted"]
