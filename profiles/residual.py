@@ -43,8 +43,11 @@ def residual(command: OnOffCommand, w: np.ndarray | float) -> np.ndarray:
     >>> float(residual(c, 2.0 * np.pi)) < 1e-12, round(float(residual(c, np.pi)), 12)
     (True, 2.0)
     """
-    amplitudes, times = command.steps()
-    w = np.asarray(w, dtype=float)
+    return _magnitudes(*command.steps(), np.asarray(w, dtype=float))
+
+
+def _magnitudes(amplitudes: np.ndarray, times: np.ndarray, w: np.ndarray | float) -> np.ndarray:
+    """|sum_i A_i exp(j w t_i)| at each frequency of ``w`` (directly, one phase per step)."""
     phase = np.multiply.outer(w, times)
     return np.hypot(np.cos(phase) @ amplitudes, np.sin(phase) @ amplitudes)
 
@@ -99,9 +102,7 @@ class _Magnitude:
     scale: float = 1.0
 
     def at(self, w: float) -> float:
-        phase = w * self.times
-        return self.scale * math.hypot(float(np.cos(phase) @ self.amplitudes),
-                                       float(np.sin(phase) @ self.amplitudes))
+        return self.scale * float(_magnitudes(self.amplitudes, self.times, w))
 
     def on_grid(self, w_first: float, w_step: float, count: int) -> np.ndarray:
         return self.scale * _magnitudes_on_grid(self.amplitudes, self.times, w_first, w_step,
@@ -171,11 +172,11 @@ def insensitivity(command: OnOffCommand, w0: float, level: float = TOLERANCE) ->
     >>> 0.0 < insensitivity(c, 1.0) < 0.5
     True
     """
-    if float(residual(command, w0)) > level:
+    v = _Magnitude(*command.steps())
+    if v.at(w0) > level:
         return 0.0
     top = 11.0 * w0
     below_level = level / command.fuel  # V <= level on [0, below_level]
-    v = _Magnitude(*command.steps())
     envelope = _acceleration_envelope(command)
 
     coarsest = top / _MAX_SCAN_POINTS
