@@ -57,6 +57,12 @@ def max_fuel(alpha: float, distance: float) -> float:
     return 2.0 * math.sqrt(distance / alpha)
 
 
+def fits(c: float, width: float, fuel: float, alpha: float, distance: float) -> bool:
+    """Whether the decelerating train starts no earlier than the accelerating one (delays
+    summing to ``c``, pulses ``width * fuel`` wide) ends: t9 >= t8 = c + width U."""
+    return coast_start(fuel, alpha, distance) >= c + width * fuel
+
+
 def duration(branch: Branch, fuel: float, alpha: float, distance: float) -> float:
     """Move duration t9 + t8 for ``fuel`` on ``branch``."""
     return coast_start(fuel, alpha, distance) + branch.c + branch.width * fuel
@@ -114,7 +120,7 @@ def largest_feasible(
             if not works < middle < fails:
                 break
             branch = branch_at(middle)
-            if coast_start(middle, alpha, distance) >= branch.c + branch.width * middle:
+            if fits(branch.c, branch.width, middle, alpha, distance):
                 works, last = middle, branch
             else:
                 fails = middle

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 from profiles.branches import (
     Branch,
-    coast_start,
     fastest_within,
+    fits,
     infeasible_fuel_error,
     largest_feasible,
     max_fuel,
@@ -129,8 +129,7 @@ def closed_form_two_mode(
     too_much = fuel >= max_fuel(alpha, abs(distance))
     m, n = (0, 0) if too_much else two_mode_multiples(w1, w2, fuel)
     delays = _two_mode_delays(w1, w2, m, n)
-    t8 = sum(delays) + TWO_MODE_WIDTH * fuel
-    if too_much or coast_start(fuel, alpha, abs(distance)) < t8:
+    if too_much or not fits(sum(delays), TWO_MODE_WIDTH, fuel, alpha, abs(distance)):
         best = largest_feasible(lambda u: two_mode_branch(w1, w2, u), alpha, abs(distance))
         raise infeasible_fuel_error(fuel, distance, best)
     command = assemble(delays, TWO_MODE_WIDTH, fuel, alpha, distance)
@@ -194,7 +193,7 @@ def closed_form_single_mode(
     else:
         n = _smallest_odd_multiple_above(math.pi / w, fuel * ONE_MODE_WIDTH)
     delays = (odd_multiple_delay(w, n),)
-    if not budget and coast_start(fuel, alpha, abs(distance)) < delays[0] + ONE_MODE_WIDTH * fuel:
+    if not budget and not fits(delays[0], ONE_MODE_WIDTH, fuel, alpha, abs(distance)):
         best = largest_feasible(lambda u: single_mode_branch(w, u), alpha, abs(distance))
         raise infeasible_fuel_error(fuel, distance, best)
     command = assemble(delays, ONE_MODE_WIDTH, fuel, alpha, distance)

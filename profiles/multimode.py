@@ -54,6 +54,7 @@ from profiles.branches import (
     coast_start,
     duration,
     feasible_fuel_limit,
+    fits,
     infeasible_fuel_error,
     max_fuel,
 )
@@ -145,8 +146,8 @@ class _Exact:
     def score(self, c: float, gap: float, factor_count: int) -> tuple[float, FuelChoice]:
         branch = _branch(c, gap, factor_count)
         choice = FuelChoice(self.fuel, branch, at_branch_top=False)
-        t9 = coast_start(self.fuel, self.alpha, self.distance)
-        if self.fuel >= branch.high or t9 < c + branch.width * self.fuel:  # Eq. (6), t9 >= t8
+        if self.fuel >= branch.high or not fits(c, branch.width, self.fuel, self.alpha,
+                                                self.distance):  # Eq. (6), t9 >= t8
             return math.inf, choice
         return duration(branch, self.fuel, self.alpha, self.distance), choice
 
