@@ -92,7 +92,14 @@ class Config:
 
 def load_config(path: str | Path) -> Config:
     """Read and validate a configuration file (size-limited, safe YAML)."""
-    return parse_config(parse_yaml(read_text(path, "config"), str(path)), str(path))
+    return read_config(path)[0]
+
+
+def read_config(path: str | Path) -> tuple[Config, str]:
+    """:func:`load_config`, and the very text it validated (read once: the daemon records
+    its digest)."""
+    text = read_text(path, "config")
+    return parse_config(parse_yaml(text, str(path)), str(path)), text
 
 
 def parse_config(mapping: Any, source: str) -> Config:

@@ -26,7 +26,6 @@ import dataclasses
 import fcntl
 import hashlib
 import logging
-import math
 import os
 import selectors
 import signal
@@ -37,7 +36,7 @@ from typing import Any
 
 from profiles.errors import CfstreamError, InputError
 from streamer import control
-from streamer.config import Config, parse_config
+from streamer.config import Config, read_config
 from streamer.daemon_requests import ControlRequests
 from streamer.jobs import Job, parse_job_text
 from streamer.journal import (
@@ -45,13 +44,13 @@ from streamer.journal import (
     MOVING_EVENTS,
     TERMINAL_EVENTS,
     Journal,
+    finite_number,
     read_records,
     replay,
 )
 from streamer.motion import MotionWorker, Outcome
 from streamer.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from streamer.runner import Progress, prepare
-from streamer.schema import parse_yaml, read_text
 from streamer.spool import QueuedJob, Spool
 
 log = logging.getLogger("cfstream.daemon")
@@ -138,12 +137,12 @@ class Daemon:
             self.worker.start()
             stack.callback(self.worker.shutdown)
             self._admit_arrivals()
-            log.info("ready: %s, state in %s, config %s (%s speed)%s", self.status_text(),
+            log.info("ready: %s, state in %s, config %s (%s speed)%s", self._status_text(),
                      self.state_dir, self.config_path, self.speed,
                      f", watchdog ping every {self.pinger.interval_s:.3g} s"
                      if self.pinger.interval_s else "")
-            self.notifier.ready(self.status_text())
-            self._status_sent = self.status_text()
+            self.notifier.ready(self._status_text())
+            self._status_sent = self._status_text()
             self._serve()
         log.info("stopped: drives disabled")
         return 0
@@ -194,8 +193,7 @@ class Daemon:
 
     def _load_config(self) -> tuple[Config, str]:
         """The validated config and the sha256 of the very text validated (read once)."""
-        text = read_text(self.config_path, "config")
-        config = parse_config(parse_yaml(text, self.config_path), self.config_path)
+        config, text = read_config(self.config_path)
         return config, hashlib.sha256(text.encode()).hexdigest()
 
     def _open_and_restore(self, config: Config) -> None:
@@ -207,14 +205,14 @@ class Daemon:
             restore = getattr(drive, "restore_position", None)
             if axis in self.positions and restore is not None:
                 restore(self.positions[axis])
-        self.read_positions()
+        self._read_positions()
 
     def _close_drives(self) -> None:
         cm, self._drives_cm, self.drives = self._drives_cm, None, {}
         if cm is not None:
             cm.__exit__(None, None, None)
 
-    def read_positions(self) -> None:
+    def _read_positions(self) -> None:
         """Update the known positions from the drives' feedback (between moves)."""
         for axis, drive in self.drives.items():
             feedback = drive.read()
@@ -368,7 +366,7 @@ class Daemon:
             return
         item = self.current = self.queue.pop(0)
         self.cancel_reason = None
-        self.read_positions()
+        self._read_positions()
         self.positions_restored = False  # measured from here on
         self.journal.append("started", job=item.job_id, name=item.name,
                             positions=self.positions)
@@ -410,7 +408,7 @@ class Daemon:
             return
         if not isinstance(error, CfstreamError):
             log.error("job %s: unexpected error", item.label(), exc_info=error)
-        self.read_positions()
+        self._read_positions()
         self.terminal("failed", item.job_id, item.name, item.path, str(error))
         self.hold(f"failed: {error} (job {item.label()})")
 
@@ -425,7 +423,7 @@ class Daemon:
             fields["reason"] = reason
         for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
             if summary is not None and key in summary:  # strict JSON: no NaN in the journal
-                fields[key] = summary[key] if _finite(summary[key]) else None
+                fields[key] = summary[key] if finite_number(summary[key]) else None
         self.last_results.append(self.journal.append(status, **fields))
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
@@ -495,7 +493,7 @@ class Daemon:
             return "running"
         return "held" if self.held is not None else "idle"
 
-    def status_text(self) -> str:
+    def _status_text(self) -> str:
         """The STATUS= line: idle, running <job> 42 %, tripped: <reason>, ..."""
         state = self.state()
         if state == "running" and self.current is not None:
@@ -507,7 +505,7 @@ class Daemon:
         return state
 
     def _report_status(self) -> None:
-        text = self.status_text()
+        text = self._status_text()
         if text != self._status_sent:
             self._status_sent = text
             self.notifier.status(text)
@@ -522,9 +520,9 @@ class Daemon:
             if progress is not None:
                 self.positions.update(_progress_positions(progress))
         elif not self.stopping:
-            self.read_positions()
+            self._read_positions()
         return {
-            "ok": True, "state": self.state(), "status": self.status_text(),
+            "ok": True, "state": self.state(), "status": self._status_text(),
             "held": self.held, "current": current,
             "queue": [{"job": q.job_id, "name": q.name} for q in self.queue],
             "last_results": list(self.last_results),
@@ -548,18 +546,14 @@ def _job_source(path: str) -> str:
 def _result_positions(summary: Mapping[str, Any]) -> dict[str, float]:
     """The axes' final positions in a result; an axis that never reported one is left out."""
     return {str(axis): a["position"] for axis, a in summary.get("axes", {}).items()
-            if _finite(a.get("position"))}
+            if finite_number(a.get("position"))}
 
 
 def _progress_positions(progress: Progress) -> dict[str, float]:
     """The positions in a progress report; NaN (no feedback in that tick) is left out, so the
     journal and the status reply (strict JSON) keep the last known one."""
     return {axis: state.position for axis, state in progress.axes.items()
-            if _finite(state.position)}
-
-
-def _finite(value: Any) -> bool:
-    return isinstance(value, int | float) and math.isfinite(value)
+            if finite_number(state.position)}
 
 
 def _format_positions(positions: Mapping[str, float]) -> str:

@@ -189,6 +189,11 @@ class Replay:
         return (history for history in self.jobs.values() if history.finished)
 
 
+def finite_number(value: Any) -> bool:
+    """Whether ``value`` is a number strict JSON can hold (no NaN, no infinity)."""
+    return isinstance(value, int | float) and math.isfinite(value)
+
+
 def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
     """Fold journal records into the state a restarting daemon resumes from (pure)."""
     state = Replay()
@@ -197,7 +202,7 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
         positions = record.get("positions")
         if isinstance(positions, dict):  # a record edited by hand must not stop the start
             state.positions.update({str(axis): float(x) for axis, x in positions.items()
-                                    if isinstance(x, int | float) and math.isfinite(x)})
+                                    if finite_number(x)})
         if event == "held":
             state.held = str(record.get("reason", "held"))
         elif event == "released":
