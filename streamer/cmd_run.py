@@ -20,7 +20,14 @@ from typing import TextIO
 from profiles.errors import ConfigError
 from streamer.axes import open_drives
 from streamer.cmd_plan import add_command_arguments, job_from_args
-from streamer.runner import SPEEDS, JobResult, Progress, prepare, run_job
+from streamer.runner import (
+    SPEEDS,
+    JobResult,
+    Progress,
+    prepare,
+    run_prepared,
+    start_positions,
+)
 
 EXIT_DONE, EXIT_TRIPPED, EXIT_CANCELLED = 0, 3, 130
 #: Seconds between two refreshes of the live progress line.
@@ -39,19 +46,21 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     config, job = job_from_args(args)
-    if all(move.target is None for move in job.moves):
-        # Relative moves plan the same from any position: refuse a bad one before a drive is
-        # even opened (a CAN drive's enable powers the motor and releases its brake). Target
-        # moves need the drives' positions; run_job checks them before anything moves.
-        prepare(job, config)
+    # Relative moves plan the same from any position: plan and check them before a drive is
+    # even opened (a CAN drive's enable powers the motor and releases its brake). Target
+    # moves need the drives' positions; they are checked before anything moves.
+    relative = all(move.target is None for move in job.moves)
+    prepared = prepare(job, config) if relative else None
     if args.log is not None:
         check_writable(args.log, "--log")
     cancel = threading.Event()
     live = sys.stderr.isatty() and not args.json
     with (open_drives(config, [m.axis for m in job.moves], traffic_log=args.log_can) as drives,
           _signals_cancel(cancel), _progress_line(sys.stderr, live) as progress):
-        result = run_job(job, config, drives, speed=args.speed, progress=progress,
-                         cancel=cancel, log_path=args.log)
+        starts = start_positions(job, drives)
+        prepared = prepared.starting_from(starts) if prepared else prepare(job, config, starts)
+        result = run_prepared(prepared, config, drives, speed=args.speed, progress=progress,
+                              cancel=cancel, log_path=args.log)
     print(result.to_json() if args.json else format_summary(result))
     if result.status == "tripped":
         print(f"cfstream run: tripped: {result.reason}", file=sys.stderr)

@@ -18,7 +18,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -80,6 +80,17 @@ class PreparedJob:
     def planned_duration(self) -> float:
         """The longest command's duration (s)."""
         return max(a.plan.command.duration if a.plan else 0.0 for a in self.axes)
+
+    def starting_from(self, starts: Mapping[str, float]) -> PreparedJob:
+        """The same relative moves from the axes' positions ``starts`` (m): their setpoints
+        do not depend on where they start, only their start and target do. A target move
+        must be prepared again instead (ValueError)."""
+        if any(m.target is not None for m in self.job.moves):
+            raise ValueError("a target move is planned from its start: prepare it again")
+        axes = tuple(replace(a, start=float(starts[a.name]),
+                                         target=float(starts[a.name]) + a.target - a.start)
+                     for a in self.axes)
+        return replace(self, axes=axes)
 
 
 @dataclass(frozen=True)
@@ -216,6 +227,14 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
     call makes the result ``tripped``; any other exception (KeyboardInterrupt included) is
     raised again once every axis has been ramped to zero at a_max and disabled.
     """
+    return run_prepared(prepare(job, config, start_positions(job, drives)), config, drives,
+                        speed=speed, progress=progress, cancel=cancel, log_path=log_path,
+                        on_cycle=on_cycle, clock=clock)
+
+
+def start_positions(job: Job, drives: Mapping[str, Drive]) -> dict[str, float]:
+    """Each job axis's position (m) from its drive's feedback before the move; DriveError
+    when an axis has no drive or no feedback."""
     missing = [m.axis for m in job.moves if m.axis not in drives]
     if missing:
         raise DriveError(f"no drive for axis {', '.join(missing)}")
@@ -225,9 +244,7 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
         if feedback is None:
             raise DriveError(f"axis {move.axis}: no feedback before the move")
         starts[move.axis] = feedback.position
-    return run_prepared(prepare(job, config, starts), config, drives, speed=speed,
-                        progress=progress, cancel=cancel, log_path=log_path,
-                        on_cycle=on_cycle, clock=clock)
+    return starts
 
 
 def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Drive], *,

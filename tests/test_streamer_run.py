@@ -241,6 +241,34 @@ def test_a_target_move_starts_from_the_drives_position(repo_root):
     assert abs(axis.position - 0.5) < 1e-3 and result.status == "done"
 
 
+def test_a_relative_job_prepared_once_starts_where_the_drive_is(repo_root, tmp_path, capsys):
+    """cfstream run plans a relative job before opening the drives; moved to the measured
+    start it is the job prepared from there (same setpoints, start and target)."""
+    config = config_from(repo_root, position=1.25)
+    job = parse_job_text("axis: trolley\ndistance: -0.5\n", config, "back")
+    moved = prepare(job, config).starting_from({"trolley": 1.25})
+    direct = prepare(job, config, {"trolley": 1.25})
+    (a,), (b,) = moved.axes, direct.axes
+    assert (a.start, a.target) == (b.start, b.target)
+    assert a.start == 1.25 and a.target == pytest.approx(0.75, abs=1e-12)
+    assert np.array_equal(a.setpoints, b.setpoints)
+    with pytest.raises(ValueError, match="target move"):
+        prepare(parse_job_text("axis: trolley\ntarget: 0.5\n", config, "t"),
+                config).starting_from({"trolley": 1.25})
+    config_file = tmp_path / "config.yaml"
+    tree = yaml.safe_load((repo_root / "config.yaml").read_text())
+    tree["axes"]["trolley"]["drive"]["position"] = 1.25
+    config_file.write_text(yaml.safe_dump(tree))
+    job_file = tmp_path / "back.yaml"
+    job_file.write_text("axis: trolley\ndistance: -0.5\n")
+    code, out, _ = run_cli(capsys, "run", str(job_file), "--config", str(config_file),
+                           "--speed", "fast", "--json")
+    axis = json.loads(out)["axes"]["trolley"]
+    assert code == 0 and axis["start"] == 1.25
+    assert axis["target"] == pytest.approx(0.75, abs=1e-12)
+    assert abs(axis["position"] - 0.75) < 1e-3
+
+
 def test_realtime_smoke(crane_config):
     """A short real move on the wall clock: it takes at least its planned time, ends done.
 
