@@ -76,7 +76,7 @@ def format_summary(result: JobResult) -> str:
              f" {result.speed})"]
     for name, axis in result.axes.items():
         error = ("-" if axis.final_position_error is None
-                 else f"{axis.final_position_error * 1e3:.3f} mm")
+                 else f"{axis.final_position_error * 1e3:+.3f} mm")
         position = "-" if axis.position is None else f"{axis.position:.4f} m"
         lines.append(f"  {name:<15} at {position} (target {axis.target:.4f} m), error {error}")
     lines.append(f"  max sway        {_cm(result.max_deflection)}")

@@ -114,7 +114,8 @@ class Progress:
 
 @dataclass(frozen=True)
 class AxisResult:
-    """How one axis ended."""
+    """How one axis ended (m). ``final_position_error`` is position minus target, signed as
+    in ``cfstream simulate`` (negative: short of the target); None without feedback."""
 
     start: float
     target: float
@@ -126,7 +127,11 @@ class AxisResult:
 
 @dataclass(frozen=True)
 class JobResult:
-    """The outcome of a run: status ``done``, ``tripped`` or ``cancelled``, and the figures."""
+    """The outcome of a run: status ``done``, ``tripped`` or ``cancelled``, and the figures.
+
+    The figures are the worst over the axes: ``final_position_error`` is the signed error of
+    the axis furthest from its target, ``max_deflection`` and ``residual_vibration`` the
+    largest."""
 
     job: str
     status: str
@@ -437,7 +442,7 @@ class _Stream:
             axes[prepared.name] = AxisResult(
                 start=prepared.start, target=prepared.target,
                 position=position if known else None,
-                final_position_error=abs(position - prepared.target) if known else None,
+                final_position_error=position - prepared.target if known else None,
                 max_deflection=self.record.max_deflection(i),
                 residual_vibration=float(sway()) if callable(sway) else None)
         schedule = self.schedule
@@ -445,7 +450,8 @@ class _Stream:
         return JobResult(
             job=self.prepared.job.name, status=self.status, reason=self.reason, speed=speed,
             planned_duration=self.prepared.planned_duration, duration=duration,
-            final_position_error=_max_or_none(a.final_position_error for a in axes.values()),
+            final_position_error=_max_or_none((a.final_position_error for a in axes.values()),
+                                               key=abs),
             max_deflection=_max_or_none(a.max_deflection for a in axes.values()),
             residual_vibration=_max_or_none(a.residual_vibration for a in axes.values()),
             timing=MappingProxyType(schedule.timing()), axes=MappingProxyType(axes),
@@ -462,6 +468,8 @@ def _go_on_after(problems: list[BaseException], call: Callable[..., object],
         problems.append(exc)
 
 
-def _max_or_none(values: Iterable[float | None]) -> float | None:
+def _max_or_none(values: Iterable[float | None],
+                 key: Callable[[float], float] | None = None) -> float | None:
+    """The largest of the known ``values`` (by ``key``), None if none is known."""
     known = [v for v in values if v is not None]
-    return max(known) if known else None
+    return max(known, key=key) if known else None

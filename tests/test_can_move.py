@@ -29,7 +29,7 @@ def test_the_can_move_matches_the_plant_move():
     assert abs(a.position - b.position) <= 1e-3
     assert abs(a.max_deflection - b.max_deflection) <= 2e-3
     assert abs(a.residual_vibration - b.residual_vibration) <= 2e-3
-    assert over_can.final_position_error <= 1e-3
+    assert abs(over_can.final_position_error) <= 1e-3
     assert over_can.timing["missed"] == 0
     # the ticks the drive saw are the streamer's ticks: one SYNC per cycle, none lost
     assert drives["trolley"].tx_dropped == 0

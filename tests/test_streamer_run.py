@@ -60,7 +60,7 @@ def test_fast_demo_leaves_no_sway_while_bang_coast_bang_swings(repo_root, capsys
                            "--json")
     data = json.loads(out)
     assert code == 0 and data["status"] == "done"
-    assert data["final_position_error"] < 1e-3
+    assert abs(data["final_position_error"]) < 1e-3
     if limit == "<":
         assert data["residual_vibration"] < 0.01
         assert data["max_deflection"] < 0.07  # the paper's CF average: 6 cm
@@ -225,7 +225,7 @@ def test_two_axes_move_on_the_same_tick(repo_root, capsys, tmp_path):
     assert code == 0 and data["status"] == "done"
     assert data["axes"]["trolley"]["target"] == pytest.approx(3.0)
     assert data["axes"]["bridge"]["target"] == pytest.approx(-2.0)
-    assert data["final_position_error"] < 1e-3 and data["residual_vibration"] < 0.01
+    assert abs(data["final_position_error"]) < 1e-3 and data["residual_vibration"] < 0.01
     with open(log) as stream:
         header = next(csv.reader(stream))
     assert "trolley.v_cmd" in header and "bridge.deflection" in header
@@ -287,7 +287,7 @@ def test_realtime_smoke(crane_config):
     assert result.duration < result.planned_duration + 2.0
     # a tick skipped by a loaded machine during an acceleration costs the drive a little
     # ground (~2 mm at most, measured); 1 mm is kept by the fast-mode tests
-    assert result.final_position_error < 5e-3
+    assert abs(result.final_position_error) < 5e-3
     assert result.timing["cycles"] + result.timing["missed"] >= result.planned_duration / TS
     assert result.timing["late_max_us"] >= result.timing["late_p99_us"] >= 0.0
     assert progress and 0.0 <= progress[-1].fraction <= 1.0
@@ -301,7 +301,7 @@ def test_a_lagging_drive_is_followed_until_it_reports_rest(repo_root):
         assert abs(drives["trolley"].stepper.velocity) <= 1e-3
     prepared = prepare(job, config)
     assert result.timing["cycles"] > prepared.ticks + 1  # zeros sent while the loop settled
-    assert result.status == "done" and result.final_position_error < 1e-3
+    assert result.status == "done" and abs(result.final_position_error) < 1e-3
 
 
 def test_log_can_on_the_plant_is_invalid_input(repo_root, capsys, tmp_path):
