@@ -8,8 +8,10 @@ import json
 
 from profiles.errors import ConfigError, PlanError
 from profiles.planner import POLICIES, PROFILES, Plan, plan
-from streamer.config import DEFAULT_CONFIG, Config, load_config
+from streamer.config import DEFAULT_CONFIG, Config, check_below_nyquist, load_config
 from streamer.jobs import DEFAULT_PROFILE, Job, Move, load_job
+from streamer.runner import AT_TARGET
+from streamer.schema import join
 
 
 def add_command_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,10 +61,10 @@ def job_from_args(args: argparse.Namespace) -> tuple[Config, Job]:
     config = config_from_args(args)
     assert config is not None  # a JOB always brings a config
     job = load_job(args.job, config)
-    if not _overrides(args):
+    if args.axis is None and not _overrides(args):
         return config, job
-    chosen = _select(job, args.axis)
-    moves = tuple(_apply(move, args) if move is chosen else move for move in job.moves)
+    chosen = _select(job, args.axis)  # an --axis the job does not move is refused
+    moves = tuple(_apply(move, args, config) if move is chosen else move for move in job.moves)
     return config, dataclasses.replace(job, moves=moves)
 
 
@@ -74,9 +76,18 @@ def move_from_args(args: argparse.Namespace) -> Move:
     """
     config = config_from_args(args)
     if config is None:
-        return _apply(_move_from_flags(args), args)
+        if args.axis is not None:
+            raise ConfigError("--axis", "names an axis of a JOB or --config; without them the "
+                                        "flags alone describe the move")
+        return _apply(_move_from_flags(args), args, None)
     if args.job:
-        return _apply(_select(load_job(args.job, config), args.axis), args)
+        move = _apply(_select(load_job(args.job, config), args.axis), args, config)
+        if move.target is not None and abs(move.target) <= AT_TARGET:
+            raise PlanError(join(move.key, "target"),
+                            f"{move.target:g} m: plan and simulate start a target move at 0 m, "
+                            "so this one has nothing to move (run starts it from where the "
+                            "drive is)")
+        return move
     name = args.axis or next(iter(config.axes))
     if name not in config.axes:
         raise ConfigError("--axis", f"unknown axis {name!r}; configured: {', '.join(config.axes)}")
@@ -87,7 +98,7 @@ def move_from_args(args: argparse.Namespace) -> Move:
     axis = config.axes[name]
     base = Move(axis=name, profile=DEFAULT_PROFILE, accel=axis.a_max, modes=axis.modes,
                 distance=args.distance, velocity_limit=axis.v_max)
-    return _apply(base, args)
+    return _apply(base, args, config)
 
 
 def plan_from_args(args: argparse.Namespace) -> Plan:
@@ -128,8 +139,13 @@ def _overrides(args: argparse.Namespace) -> bool:
     return any(getattr(args, name) not in (None, ()) for name in _OVERRIDE_FLAGS)
 
 
-def _apply(move: Move, args: argparse.Namespace) -> Move:
-    """``move`` with every value given on the command line replaced."""
+def _apply(move: Move, args: argparse.Namespace, config: Config | None) -> Move:
+    """``move`` with every value given on the command line replaced. With a ``config``, modes
+    given as flags must lie below its stream's Nyquist frequency, as a job's must."""
+    if config is not None:
+        for flag in ("modes", "robust"):
+            check_below_nyquist(getattr(args, flag) or (), f"--{flag}", "command line",
+                                config.period)
     changes: dict = {}
     if args.distance is not None:
         changes.update(distance=args.distance, target=None)

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -193,13 +193,20 @@ def parse_modes(value: Any, key: str, source: str, period: float) -> tuple[float
         else:
             modes, where = crane_modes_from(section.section("crane")), key
         section.done()
+    check_below_nyquist(modes, where, source, period)
+    return modes
+
+
+def check_below_nyquist(modes: Sequence[float], where: str, source: str,
+                        period: float) -> None:
+    """Refuse (ConfigError at ``where``, formatted with the mode's index when it has a ``{}``)
+    a mode at or above the Nyquist frequency pi / ``period`` of the setpoint stream."""
     nyquist = math.pi / period
     for i, w in enumerate(modes):
         if w >= nyquist:
             raise ConfigError(where.format(i), f"mode {w:.6g} rad/s is not below the Nyquist "
                                                f"frequency pi/period = {nyquist:.6g} rad/s "
                                                f"({source})")
-    return modes
 
 
 def crane_modes_from(section: Section) -> tuple[float, float]:

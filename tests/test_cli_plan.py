@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -132,3 +133,35 @@ def test_accel_times_fuel_underflowing_to_zero_is_refused_naming_the_distance(ca
     assert (code, out) == (2, "")
     assert len(err.strip().splitlines()) == 1
     assert "distance: too long" in err and "overflows" in err
+
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ("--config", str(ROOT / "config.yaml"))
+JOB = str(ROOT / "examples/jobs/trolley-4m.yaml")
+HOME = str(ROOT / "examples/jobs/trolley-home.yaml")
+
+
+@pytest.mark.parametrize("command", ["plan", "simulate", "run"])
+@pytest.mark.parametrize("flags, key", [
+    (("--modes", "1e6"), "--modes"),  # the config's 35 ms stream: Nyquist is 89.8 rad/s
+    (("--profile", "multi-mode", "--modes", "1.45", "95", "--robust", "95"), "--modes"),
+    (("--profile", "multi-mode", "--robust", "1e6"), "--robust"),
+    (("--axis", "nope"), "--axis"),  # no other flag: run used to ignore it and move
+])
+def test_flags_over_a_job_are_checked_as_the_job_is(capsys, command, flags, key):
+    extra = ("--speed", "fast") if command == "run" else ()
+    code, out, err = run(capsys, command, JOB, *CONFIG, *flags, *extra)
+    assert code == 2 and out == "" and len(err.splitlines()) == 1
+    assert err.startswith(f"cfstream {command}: {key}:")
+
+
+def test_axis_without_a_job_or_config_is_refused(capsys):
+    code, _, err = run(capsys, "plan", "--axis", "trolley", "--modes", "1", "2", "--accel", "1",
+                       "--distance", "4", "--fuel", "1")
+    assert code == 2 and err.startswith("cfstream plan: --axis:")
+
+
+@pytest.mark.parametrize("command", ["plan", "simulate"])
+def test_a_target_job_ending_at_the_assumed_start_names_target(capsys, command):
+    code, _, err = run(capsys, command, HOME, *CONFIG)
+    assert code == 2 and err.startswith(f"cfstream {command}: target:")
