@@ -3,6 +3,7 @@ the one figure both ``simulate --plot`` and the report draw: a move's response."
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,23 @@ def pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def check_plot_path(path: str, option: str) -> None:
+    """Refuse (InputError naming ``option``, exit 2) before any work a figure path matplotlib
+    could not write: a directory, a missing directory, or a suffix it has no format for."""
+    plt = pyplot()
+    if os.path.isdir(path):
+        raise InputError(option, f"{path} is a directory; give a file name such as move.png")
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise InputError(option, f"cannot write {path}: no directory {directory}")
+    formats = plt.figure().canvas.get_supported_filetypes()
+    plt.close("all")
+    suffix = os.path.splitext(path)[1].lstrip(".").lower()
+    if suffix not in formats:
+        raise InputError(option, f"{path}: {'no' if not suffix else 'unknown'} figure format "
+                                 f"{suffix!r}; use one of {', '.join(sorted(formats))}")
 
 
 def plot_response(path: str, t: np.ndarray, rows: dict[str, np.ndarray], title: str,

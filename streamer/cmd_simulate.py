@@ -28,6 +28,7 @@ from sim.crane import CraneParams, crane_linear_model
 from sim.drive_model import DriveModel
 from sim.metrics import evaluate, residual_vibration
 from sim.modal import ModalModel
+from sim.plotting import check_plot_path, plot_response
 from sim.simulate import PiecewiseInput, command_input, setpoint_input, simulate
 from sim.stepper import CraneStepper, step_setpoints
 from sim.three_mass import ThreeMassParams, three_mass_linear_model
@@ -70,6 +71,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def execute(args: argparse.Namespace) -> int:
+    _refuse_other_plants_flags(args)
+    if args.plot:
+        check_plot_path(args.plot, "--plot")
     move = move_from_args(args)
     config = config_from_args(args)
     result = plan(move.profile, move.request())
@@ -103,6 +107,16 @@ def execute(args: argparse.Namespace) -> int:
             raise InputError("--plot", f"cannot write {exc.filename}: {exc.strerror}") from None
     print(json.dumps(summary, indent=2) if args.json else _table(summary))
     return 0
+
+
+def _refuse_other_plants_flags(args: argparse.Namespace) -> None:
+    """A flag of the other plant would be silently ignored: refuse it instead."""
+    if args.plant == "crane" and args.plant_modes is not None:
+        raise PlanError("--plant-modes", "is for the three-mass plant (--plant three-mass); "
+                                         "the crane's modes follow from its geometry")
+    if args.plant == "three-mass" and args.payload_mass is not None:
+        raise PlanError("--payload-mass", "is for the crane; the three-mass plant takes "
+                                          "--plant-modes")
 
 
 def _crane(args: argparse.Namespace, config: Config | None, axis: str,
@@ -232,8 +246,6 @@ def _table(summary: dict) -> str:
 
 def _plot(path: str, plant: str, model: ModalModel, inputs: PiecewiseInput, result: Plan,
           held: np.ndarray | None, period: float | None) -> None:
-    from sim.plotting import plot_response
-
     end = float(inputs.end[0])
     t = np.linspace(0.0, end + 0.5 * (end + 1.0), 3000)
     r = simulate(model, inputs, t)

@@ -138,3 +138,27 @@ def test_nonlinear_refuses_what_it_cannot_do(capsys, argv, names):
     code, out, err = run(capsys, "simulate", *argv, "--nonlinear")
     assert (code, out) == (2, "")
     assert len(err.strip().splitlines()) == 1 and names in err
+
+
+@pytest.mark.parametrize("plot, says", [
+    ("move.txt", "unknown figure format 'txt'"),
+    ("move", "no figure format"),
+    (".", "is a directory"),
+    ("missing-dir/move.png", "no directory"),
+])
+def test_an_unwritable_plot_is_refused_before_any_work(capsys, tmp_path, monkeypatch, plot, says):
+    pytest.importorskip("matplotlib", reason="the [plot] extra is not installed")
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(capsys, "simulate", *CRANE, "--plot", plot)
+    assert code == 2 and out == "" and len(err.splitlines()) == 1
+    assert err.startswith("cfstream simulate: --plot:") and says in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv, key", [
+    ((*CRANE, "--plant-modes", "1", "2"), "--plant-modes"),
+    ((*BENCHMARK, "--payload-mass", "10"), "--payload-mass"),
+])
+def test_a_flag_of_the_other_plant_is_refused_not_ignored(capsys, argv, key):
+    code, _, err = run(capsys, "simulate", *argv)
+    assert code == 2 and err.startswith(f"cfstream simulate: {key}:")
