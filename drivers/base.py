@@ -77,6 +77,12 @@ class Drive(ABC):
         """
         del position  # measured by the drive itself
 
+    def position_at_rest(self) -> float | None:
+        """The axis position (m) read before :meth:`enable`, so that a target move can be
+        planned, and refused, while the drive is still unpowered; None (the default) when the
+        drive can tell it only once enabled."""
+        return None
+
     def record_traffic(self, path: str) -> None:
         """Record the drive's bus traffic to ``path`` (``--log-can``); only bus drives can."""
         raise ConfigError("--log-can", f"the {self.kind or 'selected'} drive has no bus to record")

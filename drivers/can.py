@@ -237,6 +237,19 @@ class CanDrive(Drive):
         self._last_heartbeat = time.monotonic()
         self._enabled = True
 
+    def position_at_rest(self) -> float:
+        """Position actual (0x6064) by SDO in NMT PRE-OPERATIONAL, before any power-up: the
+        drive stays as it is (SWITCH ON DISABLED after boot), only its position is read."""
+        if self._network is None:
+            self._connect()
+        s = self.settings
+        self._node.nmt.state = "PRE-OPERATIONAL"  # a drive left STOPPED answers no SDO
+        try:
+            counts = self._node.sdo[POSITION_ACTUAL].raw
+        except (SdoCommunicationError, SdoAbortedError) as exc:
+            raise DriveError(f"{s.describe()}: reading the position failed: {exc}") from None
+        return counts / s.scale.counts_per_metre
+
     def _connect(self) -> None:
         s = self.settings
         if self._emulated_plant is not None:

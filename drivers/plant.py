@@ -115,6 +115,9 @@ class PlantDrive(Drive):
     def read(self) -> Feedback | None:
         return None if self._feedback_dropped else self._feedback
 
+    def position_at_rest(self) -> float:
+        return self.stepper.position
+
     def _sample(self) -> Feedback:
         """The crane's state now: trolley position and velocity, hook deflection."""
         s = self.stepper

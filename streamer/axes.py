@@ -12,8 +12,10 @@ from streamer.config import Config
 
 @contextlib.contextmanager
 def open_drives(config: Config, axes: Sequence[str] | None = None, *,
-                traffic_log: str | None = None) -> Iterator[dict[str, Drive]]:
-    """Yield ``{axis: Drive}`` for ``axes`` (default: all configured), enabled.
+                traffic_log: str | None = None,
+                enable: bool = True) -> Iterator[dict[str, Drive]]:
+    """Yield ``{axis: Drive}`` for ``axes`` (default: all configured), enabled (with
+    ``enable=False`` the caller enables them, e.g. once a plan has passed its checks).
 
     Each drive validates its own settings here (ConfigError naming the key path, before
     anything is enabled). ``traffic_log`` (``--log-can``) is passed to every drive's
@@ -31,6 +33,7 @@ def open_drives(config: Config, axes: Sequence[str] | None = None, *,
             if traffic_log is not None:
                 drive.record_traffic(traffic_log if len(drives) == 1
                                      else f"{traffic_log}.{name}")
-        for drive in drives.values():
-            drive.enable()
+        if enable:
+            for drive in drives.values():
+                drive.enable()
         yield drives

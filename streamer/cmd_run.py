@@ -14,15 +14,19 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from typing import TextIO
 
+from drivers.base import Drive
 from profiles.errors import ConfigError
 from streamer.axes import open_drives
 from streamer.cmd_plan import add_command_arguments, job_from_args
+from streamer.config import Config
+from streamer.jobs import Job
 from streamer.runner import (
     SPEEDS,
     JobResult,
+    PreparedJob,
     Progress,
     prepare,
     run_prepared,
@@ -46,19 +50,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     config, job = job_from_args(args)
-    # Relative moves plan the same from any position: plan and check them before a drive is
-    # even opened (a CAN drive's enable powers the motor and releases its brake). Target
-    # moves need the drives' positions; they are checked before anything moves.
+    # Nothing is enabled until the job has passed its plan-time checks (a CAN drive's enable
+    # powers the motor and releases its brake). Relative moves plan the same from any
+    # position: they are planned before a drive is even opened. Target moves are planned from
+    # the positions the drives report while still unpowered (position_at_rest).
     relative = all(move.target is None for move in job.moves)
     prepared = prepare(job, config) if relative else None
     if args.log is not None:
         check_writable(args.log, "--log")
     cancel = threading.Event()
     live = sys.stderr.isatty() and not args.json
-    with (open_drives(config, [m.axis for m in job.moves], traffic_log=args.log_can) as drives,
+    with (open_drives(config, [m.axis for m in job.moves], traffic_log=args.log_can,
+                      enable=False) as drives,
           _signals_cancel(cancel), _progress_line(sys.stderr, live) as progress):
-        starts = start_positions(job, drives)
-        prepared = prepared.starting_from(starts) if prepared else prepare(job, config, starts)
+        if prepared is None:
+            prepared = _plan_unpowered(job, config, drives)
+        for drive in drives.values():
+            drive.enable()
+        prepared = _at_measured_start(prepared, job, config, drives)
         result = run_prepared(prepared, config, drives, speed=args.speed, progress=progress,
                               cancel=cancel, log_path=args.log)
     print(result.to_json() if args.json else format_summary(result))
@@ -66,6 +75,28 @@ def execute(args: argparse.Namespace) -> int:
         print(f"cfstream run: tripped: {result.reason}", file=sys.stderr)
         return EXIT_TRIPPED
     return EXIT_CANCELLED if result.status == "cancelled" else EXIT_DONE
+
+
+def _plan_unpowered(job: Job, config: Config, drives: Mapping[str, Drive]) -> PreparedJob | None:
+    """The job planned from the positions its drives report before they are enabled (a bad
+    target is refused with nothing powered); None when a drive can tell its position only
+    once enabled: the job is planned then."""
+    starts = {m.axis: drives[m.axis].position_at_rest() for m in job.moves}
+    if any(position is None for position in starts.values()):
+        return None
+    return prepare(job, config, starts)
+
+
+def _at_measured_start(prepared: PreparedJob | None, job: Job, config: Config,
+                       drives: Mapping[str, Drive]) -> PreparedJob:
+    """The job from where the enabled drives report their axes: a relative job's plan moved
+    there, a target job's kept if no axis has moved since it was planned, else planned now."""
+    starts = start_positions(job, drives)
+    if prepared is not None and all(move.target is None for move in job.moves):
+        return prepared.starting_from(starts)
+    if prepared is not None and all(a.start == starts[a.name] for a in prepared.axes):
+        return prepared
+    return prepare(job, config, starts)
 
 
 def format_summary(result: JobResult) -> str:

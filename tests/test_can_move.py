@@ -49,3 +49,43 @@ def test_cfstream_run_with_the_can_virtual_example(capsys, tmp_path):
     syncs = [line for line in lines if line.split()[2] == "080#"]
     rpdos = [line for line in lines if line.split()[2].startswith("205#")]
     assert len(syncs) == len(rpdos) >= 400
+
+
+def write_can_config(tmp_path, **plant):
+    """examples/config-can-virtual.yaml on a channel of its own, the emulated plant changed."""
+    import yaml
+
+    tree = yaml.safe_load(CAN_VIRTUAL_CONFIG.read_text())
+    drive = tree["axes"]["trolley"]["drive"]
+    drive["channel"] = unique_channel()
+    drive["emulator"]["plant"].update(plant)
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(tree))
+    return path
+
+
+def test_a_refused_target_job_never_powers_the_drive(capsys, tmp_path):
+    """The target is planned from the position read by SDO before the drive is enabled: a
+    job refused at plan time leaves the drive unpowered (no controlword, no setpoint)."""
+    config = write_can_config(tmp_path)
+    job = tmp_path / "far.yaml"
+    job.write_text("axis: trolley\ntarget: 40.0\nvelocity_limit: 0.5\n")  # beyond v_max
+    log = tmp_path / "bus.log"
+    code = main(["run", str(job), "--config", str(config), "--speed", "fast",
+                 "--log-can", str(log)])
+    err = capsys.readouterr().err
+    assert code == 2 and "v_max" in err and "nothing moved" in err
+    frames = [line.split()[2] for line in log.read_text().splitlines()]
+    assert any(f.startswith("605#40646000") for f in frames)  # the position, read by SDO
+    assert not any(f.startswith("605#2B406000") for f in frames)  # no controlword written
+    assert not any(f.startswith("205#") for f in frames)  # no setpoint sent
+
+
+def test_a_target_move_over_can_starts_where_the_drive_is(capsys, tmp_path):
+    config = write_can_config(tmp_path, position=1.0)
+    job = tmp_path / "back.yaml"
+    job.write_text("axis: trolley\ntarget: 0.5\n")
+    code = main(["run", str(job), "--config", str(config), "--speed", "fast", "--json"])
+    axis = json.loads(capsys.readouterr().out)["axes"]["trolley"]
+    assert code == 0 and axis["start"] == pytest.approx(1.0, abs=1e-5)
+    assert axis["position"] == pytest.approx(0.5, abs=1e-3)
