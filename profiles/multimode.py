@@ -398,15 +398,15 @@ ROBUST_MATCH = 1e-5
 def _robust_indices(modes: tuple[float, ...], robust: Sequence[float]) -> set[int]:
     indices = set()
     for w in robust:
-        w = positive("--robust", w)
+        w = positive("robust", w)
         matches = [i for i, m in enumerate(modes) if m == w] or [
             i for i, m in enumerate(modes) if math.isclose(w, m, rel_tol=ROBUST_MATCH)]
         if len(matches) > 1:
-            raise PlanError("--robust", f"{w:.10g} rad/s matches {len(matches)} design modes "
+            raise PlanError("robust", f"{w:.10g} rad/s matches {len(matches)} design modes "
                                         f"({', '.join(f'{modes[i]:.10g}' for i in matches)}); "
                                         f"give it exactly")
         if not matches:
-            raise PlanError("--robust", f"{w:g} rad/s is not one of the design modes "
+            raise PlanError("robust", f"{w:g} rad/s is not one of the design modes "
                                         f"({', '.join(f'{m:.6g}' for m in modes)})")
         indices.add(matches[0])
     return indices

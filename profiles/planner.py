@@ -134,7 +134,7 @@ def _refuse_robust(request: MoveRequest, profile: str) -> None:
     """Robust modes need a second factor per mode, which only multi-mode builds; the paper's
     closed form and bang-coast-bang refuse them rather than silently ignore them."""
     if request.robust_modes:
-        raise PlanError("--robust", f"the {profile} profile has no robust option; "
+        raise PlanError("robust", f"the {profile} profile has no robust option; "
                                     "use --profile multi-mode")
 
 

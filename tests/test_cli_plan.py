@@ -105,7 +105,7 @@ def test_robust_shows_insensitivity_with_and_without(capsys):
 def test_bad_robust_modes_exit_2_naming_robust(capsys, argv):
     code, out, err = run(capsys, "plan", *PAPER, "--fuel", "3", *argv)
     assert code == 2 and out == ""
-    assert len(err.strip().splitlines()) == 1 and "--robust" in err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("cfstream plan: robust:")
 
 
 def test_multi_mode_too_much_fuel_states_the_limit(capsys):

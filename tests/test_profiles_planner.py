@@ -36,7 +36,7 @@ def test_a_velocity_limit_defaults_to_budget_and_caps_the_fuel():
 def test_profiles_without_robust_modes_refuse_them_and_point_to_multi_mode(profile):
     with pytest.raises(PlanError, match="multi-mode") as refused:
         plan(profile, request(robust_modes=(W1,)))
-    assert refused.value.key == "--robust"
+    assert refused.value.key == "robust"
 
 
 def test_a_robust_plan_reports_what_robustness_buys():

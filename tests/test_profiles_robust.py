@@ -84,10 +84,10 @@ def test_robustness_widens_the_insensitivity_and_costs_time():
 def test_a_robust_mode_must_be_a_design_mode():
     with pytest.raises(PlanError, match="not one of the design modes") as refused:
         multi_mode([W1, W2], 3.0, 0.5, 20.0, robust=[2.0])
-    assert refused.value.key == "--robust"
+    assert refused.value.key == "robust"
     with pytest.raises(PlanError) as refused:
         multi_mode([W1, W2], 3.0, 0.5, 20.0, robust=[-1.0])
-    assert refused.value.key == "--robust"
+    assert refused.value.key == "robust"
 
 
 def test_a_robust_mode_may_be_named_by_its_printed_digits():
@@ -100,6 +100,6 @@ def test_a_robust_mode_between_two_close_modes_is_ambiguous_unless_exact():
     close = (1.0, 1.000001)  # 1e-6 apart: both within the printed-digits match
     with pytest.raises(PlanError, match="matches 2 design modes") as refused:
         multi_mode(close, 1.0, 0.5, 20.0, robust=[1.0000005])
-    assert refused.value.key == "--robust"
+    assert refused.value.key == "robust"
     mm = multi_mode(close, 1.0, 0.5, 20.0, robust=[1.000001])  # exactly the second
     assert mm.robust_modes == (1.000001,)
