@@ -3,7 +3,7 @@
 A job moves one axis (its keys at the top level) or several at once (a ``moves`` list, all
 streamed on the same tick)::
 
-    name: trolley-4m              # optional; default: the file's stem
+    name: trolley-4m              # optional; default: derived from the file's stem
     axis: trolley                 # an axis of the config
     distance: 4.0                 # m, relative; or `target: 4.0`, an absolute position
     profile: closed-form          # default; any name in profiles.planner.PROFILES
@@ -16,6 +16,12 @@ streamed on the same tick)::
     moves:                        # instead of the single-move keys above
       - {axis: trolley, distance: 2.0}
       - {axis: hoist, distance: -0.5}
+
+A ``name`` given is used as it is, and refused unless it matches :data:`NAME_PATTERN`. Without
+one the file's stem is made into such a name (:func:`default_name`): each run of other
+characters becomes ``-``, leading characters up to the first letter or digit are dropped and
+the rest is cut to 64 characters, so ``my job!.yaml`` is ``my-job-`` and ``.hidden.yaml`` is
+``hidden``; ``job`` when nothing is left (or the text came from no file).
 
 Validation is complete at load time (unknown keys, key paths as ``moves[1].distance``); limits
 are not checked here but by the watchdog against the sampled setpoints (plan-time refusal).
@@ -35,6 +41,7 @@ from streamer.schema import Section, join, parse_yaml, read_text
 DEFAULT_PROFILE = "closed-form"
 #: A job name is shown in logs and used by the daemon in file names: keep it plain.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+_NOT_IN_NAME = re.compile(r"[^A-Za-z0-9._-]+")
 #: The keys of one move (at the top level of a single-axis job, or in each ``moves`` item).
 MOVE_KEYS = ("axis", "distance", "target", "profile", "fuel", "velocity_limit", "fuel_policy",
              "accel", "modes", "robust")
@@ -101,8 +108,7 @@ def parse_job(mapping: Any, config: Config, source: str) -> Job:
     """Validate an already parsed job tree."""
     top = Section(mapping, "", source)
     top.only("name", *(("moves",) if top.has("moves") else MOVE_KEYS))
-    default_name = Path(source).stem if source and not source.startswith("<") else "job"
-    name = top.text("name", default_name)
+    name = top.text("name", default_name(source))
     if not NAME_PATTERN.fullmatch(name):
         raise top.error("name", "must be 1-64 letters, digits, '.', '_' or '-', "
                                 "starting with a letter or digit")
@@ -120,6 +126,12 @@ def parse_job(mapping: Any, config: Config, source: str) -> Job:
         seen.add(move.axis)
     top.done()
     return Job(name=name, moves=tuple(moves), source=source)
+
+
+def default_name(source: str) -> str:
+    """The name of a job without ``name:``: its file's stem made into a valid name."""
+    stem = Path(source).stem if source and not source.startswith("<") else ""
+    return _NOT_IN_NAME.sub("-", stem).lstrip("._-")[:64] or "job"
 
 
 def _move(section: Section, config: Config) -> Move:
