@@ -224,15 +224,15 @@ class Daemon:
         self.reload_pending = False
         try:
             config, digest = self._load_config()
-        except (InputError, OSError) as exc:
-            log.error("reload refused, keeping the old configuration: %s", exc)
+        except Exception as exc:  # a bug in validation must not take the daemon down either
+            _refuse_reload(exc, "validating the configuration")
             return
         old = self.config
         self._close_drives()
         try:
             self._open_and_restore(config)
-        except CfstreamError as exc:
-            log.error("reload refused, keeping the old configuration: %s", exc)
+        except Exception as exc:
+            _refuse_reload(exc, "opening the drives")
             self._open_and_restore(old)
             return
         self.config, self.config_digest = config, digest
@@ -240,7 +240,7 @@ class Daemon:
         for item in list(self.queue):  # jobs accepted under the old config must still fit
             try:
                 self.queue[self.queue.index(item)] = dataclasses.replace(
-                    item, job=self.parse(self._read(item.path), item.path))
+                    item, job=self.validate(item.path))
             except InputError as exc:
                 self.queue.remove(item)
                 self.reject(item.job_id, item.name, item.path,
@@ -300,7 +300,7 @@ class Daemon:
 
     def _requeue(self, job_id: str, path: str) -> None:
         try:
-            job = self.parse(self._read(path), path)
+            job = self.validate(path)
         except InputError as exc:
             self.reject(job_id, os.path.basename(path), path,
                          f"invalid under the current configuration: {exc}")
@@ -323,19 +323,30 @@ class Daemon:
         job_id, self.next_id = f"{self.next_id:06d}", self.next_id + 1
         return job_id
 
-    def _read(self, path: str) -> str:
-        return self.spool.read(path)
+    def validate(self, path: str, text: str | None = None) -> Job:
+        """Read the job in ``path`` (unless its ``text`` is given), validate it and check its
+        plan against the limits (from the known positions); InputError for every refusal.
 
-    def parse(self, text: str, path: str) -> Job:
-        """Validate a job and check its plan against the limits (from the known positions)."""
-        job = parse_job_text(text, self.config, _job_source(path))
-        prepare(job, self.config, self.positions)
+        Any other exception is a bug in validation. It must not take the daemon down: a
+        restart would meet the same file again, and anyone who may submit could keep the
+        service down. It is logged with its traceback and refused like invalid input.
+        """
+        try:
+            job = parse_job_text(self.spool.read(path) if text is None else text,
+                                 self.config, _job_source(path))
+            prepare(job, self.config, self.positions)
+        except InputError:
+            raise
+        except Exception as exc:
+            name = os.path.basename(path)
+            log.error("job file %s: unexpected error while validating", name, exc_info=exc)
+            raise InputError(name, _unexpected(exc, "validating")) from exc
         return job
 
     def _admit(self, path: str, name: str, *, job_id: str) -> None:
         """Validate a file in ``queue/`` and queue its job, or reject it into ``failed/``."""
         try:
-            job = self.parse(self._read(path), path)
+            job = self.validate(path)
         except InputError as exc:
             self.reject(job_id, name, path, str(exc))
             return
@@ -534,6 +545,21 @@ class Daemon:
 
 def _ignore(_signum: int, _frame: object) -> None:
     """Signal handler that does nothing: the wakeup fd has already told the loop."""
+
+
+def _unexpected(exc: Exception, doing: str) -> str:
+    """One line saying honestly that ``exc`` is a bug met while ``doing``, not bad input."""
+    return (f"internal error while {doing}: {type(exc).__name__}: {' '.join(str(exc).split())}"
+            " (a bug; see the daemon's log)")
+
+
+def _refuse_reload(exc: Exception, doing: str) -> None:
+    """Log why a reload was refused; an unexpected error (a bug) with its traceback."""
+    if isinstance(exc, CfstreamError):
+        log.error("reload refused, keeping the old configuration: %s", exc)
+    else:
+        log.error("reload refused, keeping the old configuration: %s", _unexpected(exc, doing),
+                  exc_info=exc)
 
 
 def _job_source(path: str) -> str:

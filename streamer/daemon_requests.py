@@ -54,7 +54,7 @@ class ControlRequests:
         job_id = d.new_id()
         path = d.spool.write_submitted(text, name, job_id)
         try:
-            job = d.parse(text, path)
+            job = d.validate(path, text)
         except InputError as exc:
             d.reject(job_id, name, path, str(exc))
             return control.refusal(f"job {job_id} rejected: {exc.reason}", key=exc.key)

@@ -94,10 +94,15 @@ def wait_until(predicate: Callable[[], Any], timeout: float = 20.0, what: str = 
 
 
 class DaemonProcess:
-    """One daemon on ``state_dir`` with its own config file and notify socket."""
+    """One daemon on ``state_dir`` with its own config file and notify socket.
+
+    ``patch`` is Python run in the daemon's process before the CLI starts (to monkeypatch
+    a function and make it fail on purpose).
+    """
 
     def __init__(self, root: Path, *, state_dir: Path | None = None, speed: str = "fast",
-                 watchdog_usec: int | None = None, config_text: str | None = None) -> None:
+                 watchdog_usec: int | None = None, config_text: str | None = None,
+                 patch: str | None = None) -> None:
         self.root = root
         self.state_dir = state_dir or root / "state"
         self.config_path = root / "config.yaml"
@@ -106,6 +111,7 @@ class DaemonProcess:
         if not self.config_path.exists():
             self.config_path.write_text(config_text)
         self.speed = speed
+        self.patch = patch
         self.watchdog_usec = watchdog_usec
         self.stderr_path = root / f"daemon-{time.monotonic_ns()}.log"
         self.notify = NotifyListener(str(root / f"notify-{time.monotonic_ns() % 10**9}"))
@@ -118,7 +124,7 @@ class DaemonProcess:
             env["WATCHDOG_USEC"] = str(self.watchdog_usec)
         with open(self.stderr_path, "wb") as stderr:
             self.process = subprocess.Popen(
-                [sys.executable, "-m", "streamer.cli", "daemon", "--config",
+                [*self._interpreter(), "daemon", "--config",
                  str(self.config_path), "--state-dir", str(self.state_dir),
                  "--speed", self.speed],
                 cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=stderr, stderr=stderr)
@@ -127,6 +133,12 @@ class DaemonProcess:
                        "READY=1")
             assert self.process.poll() is None, self.log()
         return self
+
+    def _interpreter(self) -> list[str]:
+        if self.patch is None:
+            return [sys.executable, "-m", "streamer.cli"]
+        return [sys.executable, "-c", f"{self.patch}\nimport sys\nfrom streamer.cli import main\n"
+                "sys.exit(main(sys.argv[1:]))"]
 
     def _died(self) -> bool:
         if self.process is not None and self.process.poll() is not None:

@@ -1,0 +1,149 @@
+"""The daemon survives bugs met while validating: a job or config that makes validation raise
+something unexpected is refused like invalid input, and the daemon carries on (a crash would
+meet the same file again at every restart)."""
+
+from __future__ import annotations
+
+import json
+import signal
+
+import pytest
+from test_daemon_harness import SHORT_JOB, DaemonProcess, wait_until
+
+from streamer.cli import main
+
+#: validating a job whose file name says "poison" raises, as a bug in the schema would
+POISONED_PARSER = '''
+import streamer.daemon
+_parse_job_text = streamer.daemon.parse_job_text
+def _poisoned(text, config, source):
+    if "poison" in source:
+        raise OverflowError("int too large to convert to float")
+    return _parse_job_text(text, config, source)
+streamer.daemon.parse_job_text = _poisoned
+'''
+
+#: validating a config that mentions "poison" raises; the second opening of the drives
+#: (the first reload that gets that far) raises too
+POISONED_RELOAD = '''
+import streamer.axes
+import streamer.daemon
+_read_config = streamer.daemon.read_config
+def _poisoned(path):
+    config, text = _read_config(path)
+    if "poison" in text:
+        raise RuntimeError("a bug in config validation")
+    return config, text
+streamer.daemon.read_config = _poisoned
+_open_drives = streamer.axes.open_drives
+_opened = []
+def _flaky(config):
+    _opened.append(config)
+    if len(_opened) == 2:
+        raise RuntimeError("a bug in opening the drives")
+    return _open_drives(config)
+streamer.axes.open_drives = _flaky
+'''
+
+OVERFLOW = "internal error while validating: OverflowError: int too large to convert to float"
+
+
+@pytest.fixture
+def daemons(tmp_path):
+    started: list[DaemonProcess] = []
+
+    def make(**options) -> DaemonProcess:
+        daemon = DaemonProcess(tmp_path, **options)
+        started.append(daemon)
+        return daemon
+
+    yield make
+    for daemon in started:
+        daemon.close()
+
+
+def _tracebacks(daemon: DaemonProcess) -> list[str]:
+    return [line for line in daemon.log().splitlines() if "Traceback" in line]
+
+
+def _rejected_into_failed(daemon: DaemonProcess, job: str, file: str) -> str:
+    """The reason of ``job``'s rejection, checked filed as ``failed/<job>-<file>``."""
+    end = daemon.wait_terminal(job)
+    assert end["event"] == "rejected"
+    failed = daemon.state_dir / "failed" / f"{job}-{file}"
+    assert failed.exists()
+    assert (failed.parent / f"{failed.name}.error").read_text() == f"rejected: {end['reason']}\n"
+    return end["reason"]
+
+
+def test_a_bug_validating_a_dropped_job_rejects_it_and_the_daemon_goes_on(daemons):
+    daemon = daemons(patch=POISONED_PARSER).start()
+    daemon.drop("poison.yaml", SHORT_JOB.format(distance=0.1))
+    assert OVERFLOW in _rejected_into_failed(daemon, "000001", "poison.yaml")
+    assert daemon.events_of("000001") == ["rejected"]
+    assert not list((daemon.state_dir / "queue").iterdir())
+    [traceback] = _tracebacks(daemon)  # logged once, at ERROR, with its traceback
+    assert " ERROR job file 000001-poison.yaml: unexpected error" in traceback
+    assert "OverflowError" in traceback
+    daemon.drop("good.yaml", SHORT_JOB.format(distance=0.1))
+    assert daemon.wait_terminal("000002")["event"] == "done"
+    assert daemon.process is not None and daemon.process.poll() is None
+
+
+def test_a_bug_validating_a_submitted_job_is_exit_2_and_leaves_no_poison(daemons, capsys):
+    daemon = daemons(patch=POISONED_PARSER).start()
+    job_file = daemon.root / "poison.yaml"
+    job_file.write_text(SHORT_JOB.format(distance=0.1))
+    assert main(["submit", str(job_file), "--state-dir", str(daemon.state_dir)]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith("cfstream submit: 000001-poison.yaml: job 000001 rejected: ")
+    assert OVERFLOW in line
+    assert OVERFLOW in _rejected_into_failed(daemon, "000001", "poison.yaml")
+    assert not list((daemon.state_dir / "queue").iterdir())  # nothing for a restart to meet
+    assert len(_tracebacks(daemon)) == 1
+
+    daemon.signal(signal.SIGTERM)
+    assert daemon.wait_exit() == 0
+    again = daemons(patch=POISONED_PARSER).start()
+    assert again.request("status")["state"] == "idle"
+    assert again.events_of("000001") == ["rejected"]
+    assert not _tracebacks(again)
+
+
+def test_a_bug_validating_a_job_met_again_at_start_up_rejects_it(daemons, tmp_path):
+    """A queued file whose validation raises (the orphan a crashing submit left behind,
+    or one accepted before) is rejected at start-up instead of crashing every restart."""
+    queue = tmp_path / "state" / "queue"
+    queue.mkdir(parents=True)
+    (queue / "000001-poison-orphan.yaml").write_text(SHORT_JOB.format(distance=0.1))
+    (queue / "000002-poison-accepted.yaml").write_text(SHORT_JOB.format(distance=0.1))
+    (tmp_path / "state" / "journal.jsonl").write_text(json.dumps(
+        {"ts": "2026-01-01T00:00:00.000Z", "event": "accepted", "job": "000002",
+         "name": "poison-accepted", "file": "queue/000002-poison-accepted.yaml"}) + "\n")
+    daemon = daemons(patch=POISONED_PARSER).start()
+    assert OVERFLOW in _rejected_into_failed(daemon, "000001", "poison-orphan.yaml")
+    assert OVERFLOW in _rejected_into_failed(daemon, "000002", "poison-accepted.yaml")
+    assert daemon.events_of("000002") == ["accepted", "rejected"]
+    assert not list(queue.iterdir())
+    assert len(_tracebacks(daemon)) == 2
+    job = daemon.submit(SHORT_JOB.format(distance=0.1))["job"]
+    assert daemon.wait_terminal(job)["event"] == "done"
+
+
+def test_a_bug_during_a_reload_refuses_it_and_keeps_the_old_config(daemons):
+    daemon = daemons(patch=POISONED_RELOAD).start()
+    before = daemon.request("status")["config"]["sha256"]
+    good_text = daemon.config_path.read_text()
+    daemon.config_path.write_text(good_text + "# poison\n")
+    daemon.signal(signal.SIGHUP)
+    wait_until(lambda: "reload refused" in daemon.log(), 10, "the refusal in the log")
+    assert ("internal error while validating the configuration: RuntimeError: a bug in config "
+            "validation") in daemon.log()
+    daemon.config_path.write_text(good_text.replace("v_max: 0.339", "v_max: 0.2"))
+    daemon.signal(signal.SIGHUP)
+    wait_until(lambda: "opening the drives: RuntimeError" in daemon.log(), 10,
+               "the second refusal in the log")
+    assert len(_tracebacks(daemon)) == 2
+    assert daemon.request("status")["config"]["sha256"] == before
+    job = daemon.submit(SHORT_JOB.format(distance=0.1))["job"]  # on the old drives
+    assert daemon.wait_terminal(job)["event"] == "done"
