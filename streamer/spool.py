@@ -101,13 +101,20 @@ class Spool:
         return [Arrival(path, name) for _, name, path in sorted(found)]
 
     def read(self, path: str) -> str:
-        """The text of a job file; ConfigError (naming the file) when it cannot be a job."""
+        """The text of a job file; ConfigError when it cannot be a job.
+
+        The error names the file by its name alone, never its ``queue/`` path: a rejected
+        job is filed into ``failed/`` under the same name, with the error beside it.
+        """
         name = os.path.basename(path)
         if not stat.S_ISREG(os.lstat(path).st_mode):
             raise ConfigError(name, "not a regular file")
         if not name.endswith(JOB_SUFFIXES):
             raise ConfigError(name, f"not a job file name (expected {' or '.join(JOB_SUFFIXES)})")
-        return read_text(path, "job")
+        try:
+            return read_text(path, "job")
+        except ConfigError as exc:
+            raise ConfigError(name, exc.reason) from None
 
     def enqueue(self, path: str, job_id: str) -> str:
         """Move an accepted file from ``incoming/`` into ``queue/``; its new path."""

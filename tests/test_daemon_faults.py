@@ -147,3 +147,17 @@ def test_a_bug_during_a_reload_refuses_it_and_keeps_the_old_config(daemons):
     assert daemon.request("status")["config"]["sha256"] == before
     job = daemon.submit(SHORT_JOB.format(distance=0.1))["job"]  # on the old drives
     assert daemon.wait_terminal(job)["event"] == "done"
+
+
+def test_every_rejection_note_names_the_file_not_its_queue_path(daemons):
+    daemon = daemons().start()
+    (daemon.state_dir / "incoming" / ".x").write_bytes(b"\xff\xfe")
+    (daemon.state_dir / "incoming" / ".x").rename(daemon.state_dir / "incoming" / "bin.yaml")
+    daemon.drop("notes.txt", SHORT_JOB.format(distance=0.1))
+    daemon.drop("typo.yaml", "axis: trolley\ndistanse: 1\n")
+    wait_until(lambda: len(list((daemon.state_dir / "failed").glob("*.error"))) == 3, 10)
+    notes = {p.name: p.read_text() for p in (daemon.state_dir / "failed").glob("*.error")}
+    assert notes["000001-bin.yaml.error"] == (
+        "rejected: 000001-bin.yaml: job is not UTF-8 text (byte 0)\n")
+    for note in notes.values():
+        assert "queue" not in note and str(daemon.state_dir) not in note
