@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from profiles.errors import InputError
 from streamer import control
 
 
@@ -13,9 +14,31 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="configuration file (re-read on SIGHUP)")
     parser.add_argument("--state-dir", metavar="DIR",
                         help="spool, control socket and journal (default: $STATE_DIRECTORY, "
-                             f"else {control.DEFAULT_STATE_DIR})")
+                             f"else {control.DEFAULT_STATE_DIR}); created if missing, but "
+                             "only inside an existing directory")
     parser.add_argument("--speed", choices=("realtime", "fast"), default="realtime",
                         help="realtime (default), or fast: the same schedule on virtual time")
+
+
+def state_directory(given: str | None) -> str:
+    """The resolved state directory, created (mode 0750) when missing.
+
+    Only the directory itself is created, never its parents: a mistyped ``--state-dir``
+    is refused (InputError naming it) rather than scattering directories about.
+    """
+    path = control.resolve_state_dir(given)
+    if os.path.isdir(path):
+        return path
+    if os.path.lexists(path):
+        raise InputError("--state-dir", f"{path} exists and is not a directory")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise InputError("--state-dir", f"{path}: its parent directory {parent} does not exist")
+    try:
+        os.mkdir(path, 0o750)
+    except OSError as exc:
+        raise InputError("--state-dir", f"cannot create {path}: {exc.strerror or exc}") from None
+    return path
 
 
 def execute(args: argparse.Namespace) -> int:
@@ -25,6 +48,6 @@ def execute(args: argparse.Namespace) -> int:
     from streamer.runner import run_job
 
     configure_logging()
-    daemon = Daemon(os.path.abspath(args.config), control.resolve_state_dir(args.state_dir),
+    daemon = Daemon(os.path.abspath(args.config), state_directory(args.state_dir),
                     args.speed, open_drives=open_drives, run_job=run_job, environ=os.environ)
     return daemon.run()

@@ -74,7 +74,8 @@ class Daemon:
     config_path
         The configuration file; re-read on SIGHUP.
     state_dir
-        Holds the spool, the control socket and the journal.
+        An existing directory (``cfstream daemon`` checks and creates it); holds the spool,
+        the control socket and the journal.
     speed
         ``realtime`` or ``fast`` (virtual time), passed to the runner.
     open_drives, run_job
@@ -120,7 +121,6 @@ class Daemon:
     def run(self) -> int:
         """Serve until SIGTERM/SIGINT; 0 after a clean, controlled shutdown."""
         self.config, self.config_digest = self._load_config()
-        os.makedirs(self.state_dir, mode=0o750, exist_ok=True)
         with contextlib.ExitStack() as stack:
             stack.enter_context(self._exclusive_lock())
             self.spool = Spool(self.state_dir)

@@ -1,14 +1,16 @@
 """The daemon survives bugs met while validating: a job or config that makes validation raise
 something unexpected is refused like invalid input, and the daemon carries on (a crash would
-meet the same file again at every restart)."""
+meet the same file again at every restart). Also the daemon's --state-dir check."""
 
 from __future__ import annotations
 
 import json
 import signal
+import subprocess
+import sys
 
 import pytest
-from test_daemon_harness import SHORT_JOB, DaemonProcess, wait_until
+from test_daemon_harness import REPO, SHORT_JOB, DaemonProcess, wait_until
 
 from streamer.cli import main
 
@@ -161,3 +163,22 @@ def test_every_rejection_note_names_the_file_not_its_queue_path(daemons):
         "rejected: 000001-bin.yaml: job is not UTF-8 text (byte 0)\n")
     for note in notes.values():
         assert "queue" not in note and str(daemon.state_dir) not in note
+
+
+def _daemon_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "streamer.cli", "daemon", "--config",
+                           str(REPO / "config.yaml"), "--speed", "fast", *args],
+                          cwd=REPO, capture_output=True, text=True, timeout=20)
+
+
+def test_a_state_dir_that_is_a_file_or_has_no_parent_is_refused(tmp_path):
+    (tmp_path / "t.sh").write_text("#!/bin/sh\n")
+    typo = tmp_path / "nonexistent" / "deep" / "x"
+    for state_dir, reason in ((tmp_path / "t.sh", "exists and is not a directory"),
+                              (typo, "its parent directory")):
+        done = _daemon_cli("--state-dir", str(state_dir))
+        assert done.returncode == 2, done.stderr
+        [line] = done.stderr.splitlines()
+        assert line.startswith("cfstream daemon: --state-dir: ") and reason in line
+    assert not (tmp_path / "nonexistent").exists()
+    assert (tmp_path / "t.sh").read_text() == "#!/bin/sh\n"
