@@ -1,8 +1,10 @@
 """Reading YAML config and job files safely, and validating them key by key.
 
 Every error names the dotted key path at fault (``axes.trolley.limits.v_max: must be > 0``) and
-the file it came from. Files are size-limited, parsed with PyYAML's safe loader only (made
-stricter: a key given twice is an error, see :class:`StrictLoader`), and the parsed tree is
+the file it came from. Only regular files are read (a FIFO would block the reader forever),
+size-limited, and parsed with PyYAML's safe loader only, made stricter (see
+:class:`StrictLoader`): a key given twice is an error, and plain scalars are typed by the YAML
+1.2 core schema, so ``1:30``, ``0x2``, ``1_0`` or ``yes`` stay text. The parsed tree is
 size-limited too (anchors and aliases could otherwise expand a small file into a huge tree).
 A :class:`Section` records which keys were read; ``done()`` rejects the rest, so a typo is an
 error rather than a silently ignored option (Klipper's ``check_unused``).
@@ -11,7 +13,9 @@ error rather than a silently ignored option (Klipper's ``check_unused``).
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +28,11 @@ from profiles.errors import ConfigError
 MAX_FILE_BYTES = 64 * 1024
 #: Largest parsed tree accepted (scalars + containers, aliases counted at every use).
 MAX_NODES = 20_000
+#: Longest integer accepted by the parser (digits). Far beyond any float (309 digits), so the
+#: key's own check still names a too-large number; below Python's int-conversion limit (4300).
+MAX_INT_DIGITS = 1000
+#: Largest magnitude of a whole-number key (the C int the OS calls and Python's containers take).
+MAX_WHOLE = 2**31 - 1
 
 _REQUIRED = object()
 
@@ -36,9 +45,16 @@ def join(path: str, key: str | int) -> str:
 
 
 def read_text(path: str | Path, what: str) -> str:
-    """The text of a config or job file, at most MAX_FILE_BYTES, UTF-8."""
+    """The text of a config or job file, at most MAX_FILE_BYTES, UTF-8.
+
+    Anything but a regular file is refused before it is opened: reading a FIFO blocks until a
+    writer comes, and opening a device can act on it. The file is then opened non-blocking and
+    checked again, so one swapped in meanwhile cannot block the reader either.
+    """
     try:
-        with open(path, "rb") as stream:
+        _require_regular(os.stat(path).st_mode, path, what)
+        with open(os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC), "rb") as stream:
+            _require_regular(os.fstat(stream.fileno()).st_mode, path, what)
             data = stream.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise ConfigError(str(path), f"cannot read the {what}: {exc.strerror or exc}") from None
@@ -50,13 +66,30 @@ def read_text(path: str | Path, what: str) -> str:
         raise ConfigError(str(path), f"{what} is not UTF-8 text (byte {exc.start})") from None
 
 
+_FILE_KINDS = {stat.S_IFIFO: "a FIFO", stat.S_IFDIR: "a directory", stat.S_IFSOCK: "a socket",
+               stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device"}
+
+
+def _require_regular(mode: int, path: str | Path, what: str) -> None:
+    if not stat.S_ISREG(mode):
+        kind = _FILE_KINDS.get(stat.S_IFMT(mode), "a special file")
+        raise ConfigError(str(path), f"{what} is {kind}, not a regular file")
+
+
 class StrictLoader(yaml.SafeLoader):
     """PyYAML's safe loader, stricter where a silent guess could move steel the wrong way.
 
     - A key given twice in one mapping is an error: plain YAML keeps the last one, so
       ``distance: 4`` followed by a forgotten ``distance: 400`` would move 400 m. Keys merged
       in with ``<<: *anchor`` may still be overridden, which is what a merge is for.
-    - Numbers in exponent form without a dot (``1e-3``, YAML 1.2) are numbers, not text.
+    - Plain scalars are typed by the YAML 1.2 core schema (:data:`CORE_FORMS`), not PyYAML's
+      YAML 1.1 rules: integers are decimal only, floats the decimal and exponent forms
+      (``1e-3`` too) and ``.inf``/``.nan``, booleans only true/false, null as ``~``/``null``
+      or nothing. Everything else is text: ``1:30`` (YAML 1.1: 90), ``0x2``, ``0b11``,
+      ``0o7``, ``1_0`` (YAML 1.1: 10), ``yes``/``on`` (YAML 1.1: true) or a date reach the
+      key's own check as text, which refuses them by name; ``010`` is 10 (YAML 1.1: 8). A
+      scalar tagged ``!!int``, ``!!float`` or ``!!bool`` must have the same form. Merge keys
+      (``<<``, not in YAML 1.2) stay.
     """
 
     def construct_mapping(self, node: yaml.Node, deep: bool = False) -> dict[Any, Any]:
@@ -73,11 +106,49 @@ class StrictLoader(yaml.SafeLoader):
                 first_line[key] = key_node.start_mark.line + 1
         return super().construct_mapping(node, deep=deep)
 
+    def construct_core_scalar(self, node: yaml.ScalarNode) -> Any:
+        """An int, float or bool scalar, refused unless in its YAML 1.2 core form."""
+        value = self.construct_scalar(node)
+        if not CORE_FORMS[node.tag].fullmatch(value):
+            raise yaml.constructor.ConstructorError(
+                None, None, f"{value!r} is not a YAML 1.2 {node.tag.rsplit(':', 1)[-1]}",
+                node.start_mark)
+        if node.tag == _INT_TAG:
+            return _decimal(value, node)
+        return value.lower() == "true" if node.tag == _BOOL_TAG else self.construct_yaml_float(node)
+
+
+def _decimal(value: str, node: yaml.ScalarNode) -> int:
+    """A core-form integer, decimal even with leading zeros (YAML 1.1 read ``010`` as 8)."""
+    digits = len(value.lstrip("+-"))
+    if digits > MAX_INT_DIGITS:
+        raise yaml.constructor.ConstructorError(
+            None, None, f"integer of {digits} digits is too long (at most {MAX_INT_DIGITS})",
+            node.start_mark)
+    return int(value, 10)
+
 
 _MERGE_TAG = "tag:yaml.org,2002:merge"
-StrictLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
-    list("-+0123456789"))
+_NULL_TAG = "tag:yaml.org,2002:null"
+_BOOL_TAG, _INT_TAG, _FLOAT_TAG = ("tag:yaml.org,2002:bool", "tag:yaml.org,2002:int",
+                                   "tag:yaml.org,2002:float")
+#: The YAML 1.2 core schema's forms (ints decimal only), in resolution order: a plain scalar
+#: matching none of them, nor null or the merge key, is text.
+CORE_FORMS = {
+    _BOOL_TAG: re.compile(r"true|True|TRUE|false|False|FALSE"),
+    _INT_TAG: re.compile(r"[-+]?[0-9]+"),
+    _FLOAT_TAG: re.compile(r"[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
+                           r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN)"),
+}
+_FIRST_CHARS = {_BOOL_TAG: "tTfF", _INT_TAG: "-+0123456789", _FLOAT_TAG: "-+.0123456789"}
+# Of the YAML 1.1 resolvers keep null and merge only; then the core forms, int before float.
+StrictLoader.yaml_implicit_resolvers = {
+    first: [(tag, form) for tag, form in resolvers if tag in (_NULL_TAG, _MERGE_TAG)]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+for _tag, _form in CORE_FORMS.items():
+    StrictLoader.add_implicit_resolver(_tag, re.compile(rf"(?:{_form.pattern})\Z"),
+                                       list(_FIRST_CHARS[_tag]))
+    StrictLoader.add_constructor(_tag, StrictLoader.construct_core_scalar)
 
 
 def parse_yaml(text: str, source: str) -> Any:
@@ -175,18 +246,19 @@ class Section:
         return check_number(value, join(self.path, name), self.source, above=above,
                             at_least=at_least, at_most=at_most, nonzero=nonzero)
 
-    def integer(self, name: str, default: Any = _REQUIRED, *, at_least: int | None = None,
-                at_most: int | None = None) -> int:
-        """A whole number with optional bounds."""
+    def integer(self, name: str, default: Any = _REQUIRED, *, at_least: int = -MAX_WHOLE,
+                at_most: int = MAX_WHOLE) -> int:
+        """A whole number within bounds (by default +-MAX_WHOLE: a count of ticks, a CPU, a
+        priority; a larger one would overflow a C integer wherever it is used)."""
         value = self.raw(name, default)
         if value is default and name not in self._items:
             return value
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(name, f"must be a whole number, got {_kind(value)}")
-        if at_least is not None and value < at_least:
-            raise self.error(name, f"must be >= {at_least}, got {value}")
-        if at_most is not None and value > at_most:
-            raise self.error(name, f"must be <= {at_most}, got {value}")
+        if value < at_least:
+            raise self.error(name, f"must be >= {at_least}, got {_kind(value)}")
+        if value > at_most:
+            raise self.error(name, f"must be <= {at_most}, got {_kind(value)}")
         return value
 
     def flag(self, name: str, default: bool) -> bool:
@@ -241,7 +313,10 @@ def check_number(value: Any, key: str, source: str, *, above: float | None = Non
     """``value`` as a float if it is a finite number inside the bounds, else ConfigError."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(key, f"must be a number, got {_kind(value)} ({source})")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond the float range: as infinite as 1e400
+        number = math.inf if value > 0 else -math.inf
     if not math.isfinite(number):
         problem = "must be finite"
     elif above is not None and not number > above:
@@ -254,7 +329,7 @@ def check_number(value: Any, key: str, source: str, *, above: float | None = Non
         problem = "must not be zero"
     else:
         return number
-    raise ConfigError(key, f"{problem}, got {value!r} ({source})")
+    raise ConfigError(key, f"{problem}, got {_kind(value)} ({source})")
 
 
 def _kind(value: Any) -> str:
@@ -267,4 +342,7 @@ def _kind(value: Any) -> str:
         return f"text {value[:40]!r}"
     if isinstance(value, dict | list):
         return {dict: "a mapping", list: "a list"}[type(value)]
-    return repr(value)[:40]
+    shown = repr(value)
+    if isinstance(value, int) and len(shown) > 40:  # cut short, it would read as a smaller one
+        return f"an integer of {len(shown.lstrip('-'))} digits"
+    return shown[:40]

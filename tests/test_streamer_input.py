@@ -1,13 +1,21 @@
-"""Reading job files: default job names that are valid."""
+"""Reading config and job files: only regular files, numbers of any size refused by key path,
+plain scalars typed by the YAML 1.2 core schema, and default job names that are valid."""
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import os
+import threading
+
 import pytest
+import yaml
 
 from profiles.errors import ConfigError
+from streamer.cli import main
 from streamer.config import parse_config
 from streamer.jobs import load_job, parse_job_text
-from streamer.schema import parse_yaml
+from streamer.schema import MAX_INT_DIGITS, StrictLoader, parse_yaml, read_text
 
 CONFIG_TEXT = """\
 period: 0.035
@@ -17,6 +25,7 @@ axes:
     modes: [1.45, 2.61]
     drive: {kind: plant, accel_limit: 0.678}
 """
+HUGE = "1" + "0" * 400  # beyond the float range (1.8e308)
 
 
 @pytest.fixture(scope="module")
@@ -24,10 +33,178 @@ def config():
     return parse_config(parse_yaml(CONFIG_TEXT, "c"), "c")
 
 
+def config_with(line: str, replacing: str = "period: 0.035"):
+    return parse_config(parse_yaml(CONFIG_TEXT.replace(replacing, line), "c.yaml"), "c.yaml")
+
+
 def refusal(call) -> ConfigError:
     with pytest.raises(ConfigError) as info:
         call()
     return info.value
+
+
+# -- huge integers ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("sign", ["", "-"])
+def test_a_huge_integer_is_refused_by_its_key_path(config, sign):
+    error = refusal(lambda: parse_job_text(f"axis: trolley\ndistance: {sign}{HUGE}\n", config,
+                                           "job.yaml"))
+    assert error.key == "distance"
+    assert str(error) == "distance: must be finite, got an integer of 401 digits (job.yaml)"
+
+
+@pytest.mark.parametrize(
+    ("line", "replacing", "key"),
+    [
+        (f"period: {HUGE}", "period: 0.035", "period"),
+        (f"v_max: {HUGE}", "v_max: 0.339", "axes.trolley.limits.v_max"),
+        (f"modes: [1.45, {HUGE}]", "modes: [1.45, 2.61]", "axes.trolley.modes[1]"),
+        (f"period: 0.035\nrealtime: {{cpu_affinity: [{HUGE}]}}", "period: 0.035",
+         "realtime.cpu_affinity[0]"),
+    ],
+)
+def test_a_huge_integer_in_a_config_is_refused_by_its_key_path(line, replacing, key):
+    error = refusal(lambda: config_with(line, replacing))
+    assert error.key == key and "must be finite, got an integer of 401 digits" in str(error)
+
+
+def test_a_whole_number_key_is_bounded_even_without_a_limit_of_its_own():
+    # the watchdog's window would overflow the C size of its deque when the loop starts
+    error = refusal(lambda: config_with("period: 0.035\nwatchdog: {missed_window: 1" + "0" * 20
+                                        + "}"))
+    assert error.key == "watchdog.missed_window" and "must be <= 2147483647" in str(error)
+
+
+def test_an_integer_too_long_to_convert_is_a_parse_error_with_its_line(config):
+    text = f"axis: trolley\ndistance: 1{'0' * MAX_INT_DIGITS}\n"
+    error = refusal(lambda: parse_job_text(text, config, "job.yaml"))
+    assert error.key == "job.yaml"
+    assert f"integer of {MAX_INT_DIGITS + 1} digits is too long" in str(error)
+    assert "line 2, column 11" in str(error)
+
+
+def test_cli_refuses_a_huge_distance_in_one_line(tmp_path, repo_root, capsys):
+    job = tmp_path / "big.yaml"
+    job.write_text(f"axis: trolley\ndistance: {HUGE}\n")
+    code = main(["plan", "--config", str(repo_root / "config.yaml"), str(job)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.strip().splitlines() == [f"cfstream plan: distance: must be finite, got an "
+                                        f"integer of 401 digits ({job})"]
+
+
+# -- YAML 1.2 core schema ---------------------------------------------------------------------
+
+@pytest.mark.parametrize(
+    ("scalar", "value"),
+    [
+        ("1:30", "1:30"), ("-1:30", "-1:30"), ("0x2", "0x2"), ("0b11", "0b11"), ("0o7", "0o7"),
+        ("1_0", "1_0"), ("1_0.5", "1_0.5"), ("yes", "yes"), ("No", "No"), ("on", "on"),
+        ("OFF", "OFF"), ("y", "y"), ("tRue", "tRue"), ("2002-12-14", "2002-12-14"),
+        ("=", "="), (".nAn", ".nAn"),
+        ("010", 10), ("+7", 7), ("-0", 0), ("12", 12),
+        ("1.5", 1.5), ("-.5", -0.5), ("1.", 1.0), ("1e-3", 0.001), ("2E+2", 200.0),
+        ("+.inf", float("inf")), ("-.INF", float("-inf")),
+        ("true", True), ("True", True), ("TRUE", True), ("false", False), ("FALSE", False),
+        ("~", None), ("null", None), ("NULL", None), ("", None),
+    ],
+)
+def test_plain_scalars_follow_the_yaml_1_2_core_schema(scalar, value):
+    parsed = parse_yaml(f"k: {scalar}\n", "s")["k"]
+    assert parsed == value and type(parsed) is type(value)
+
+
+def test_nan_is_still_a_float():
+    assert parse_yaml("k: .NaN\n", "s")["k"] != parse_yaml("k: .NaN\n", "s")["k"]
+
+
+def test_the_loader_stays_a_safe_loader():
+    assert issubclass(StrictLoader, yaml.SafeLoader)
+
+
+@pytest.mark.parametrize("tagged", ["!!int 0x10", "!!int 1:30", "!!float 1_0", "!!bool yes"])
+def test_a_tagged_scalar_must_have_the_core_form_too(tagged):
+    error = refusal(lambda: parse_yaml(f"k: {tagged}\n", "s.yaml"))
+    assert "is not a YAML 1.2" in str(error) and "line 1" in str(error)
+
+
+@pytest.mark.parametrize("scalar", ["1:30", "0x2", "0b11", "0o7", "1_0"])
+def test_a_yaml_1_1_number_is_refused_by_the_number_check(config, scalar):
+    error = refusal(lambda: parse_job_text(f"axis: trolley\ndistance: {scalar}\n", config, "j"))
+    assert error.key == "distance" and f"must be a number, got text '{scalar}'" in str(error)
+
+
+def test_a_yaml_1_1_boolean_is_refused_by_the_flag_check():
+    error = refusal(lambda: config_with("period: 0.035\nrealtime: {sched_fifo: yes}"))
+    assert error.key == "realtime.sched_fifo" and "got text 'yes'" in str(error)
+
+
+# -- only regular files -----------------------------------------------------------------------
+
+@contextlib.contextmanager
+def releasing_readers(fifo, opener=os.open):
+    """While inside, any reader blocked on ``fifo`` is soon released with an end of file (a
+    writer opens and closes it), so a test of a reader that blocks fails instead of hanging."""
+    stop = threading.Event()
+
+    def release():
+        while not stop.wait(0.02):
+            try:
+                os.close(opener(fifo, os.O_WRONLY | os.O_NONBLOCK))
+            except OSError as exc:
+                if exc.errno != errno.ENXIO:  # ENXIO: no reader yet
+                    return
+
+    thread = threading.Thread(target=release, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
+@pytest.fixture()
+def fifo(tmp_path):
+    path = tmp_path / "fifo.yaml"
+    os.mkfifo(path)
+    with releasing_readers(path):
+        yield path
+
+
+def test_a_fifo_is_refused_before_it_is_opened(fifo, monkeypatch):
+    opened = []
+    real_open = os.open
+    monkeypatch.setattr(os, "open", lambda path, *a, **k: opened.append(path) or
+                        real_open(path, *a, **k))
+    error = refusal(lambda: read_text(fifo, "job"))
+    assert not opened
+    assert error.key == str(fifo) and error.reason == "job is a FIFO, not a regular file"
+
+
+def test_a_fifo_swapped_in_after_the_check_is_refused_without_blocking(fifo, monkeypatch):
+    regular = os.stat(__file__)
+    real_stat = os.stat
+    monkeypatch.setattr(os, "stat", lambda path, *a, **k: regular if str(path) == str(fifo)
+                        else real_stat(path, *a, **k))
+    error = refusal(lambda: read_text(fifo, "config"))
+    assert error.reason == "config is a FIFO, not a regular file"
+
+
+@pytest.mark.parametrize("what", ["config", "job"])
+def test_cli_refuses_a_fifo_in_one_line(fifo, repo_root, capsys, what):
+    files = {"config": str(repo_root / "config.yaml"),
+             "job": str(repo_root / "examples" / "jobs" / "trolley-4m.yaml"), what: str(fifo)}
+    code = main(["plan", "--config", files["config"], files["job"]])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.strip().splitlines() == [f"cfstream plan: {fifo}: {what} is a FIFO, not a "
+                                        f"regular file"]
+
+
+def test_a_directory_is_refused_as_such(tmp_path):
+    error = refusal(lambda: read_text(tmp_path, "job"))
+    assert error.reason == "job is a directory, not a regular file"
 
 
 # -- default job names ------------------------------------------------------------------------
