@@ -1,6 +1,6 @@
 """The daemon survives bugs met while validating: a job or config that makes validation raise
 something unexpected is refused like invalid input, and the daemon carries on (a crash would
-meet the same file again at every restart). Also the daemon's --state-dir check."""
+meet the same file again at every restart). Also the daemon's and its clients' edge checks."""
 
 from __future__ import annotations
 
@@ -182,3 +182,22 @@ def test_a_state_dir_that_is_a_file_or_has_no_parent_is_refused(tmp_path):
         assert line.startswith("cfstream daemon: --state-dir: ") and reason in line
     assert not (tmp_path / "nonexistent").exists()
     assert (tmp_path / "t.sh").read_text() == "#!/bin/sh\n"
+
+
+@pytest.mark.parametrize("command", [["status"], ["status", "--json"], ["submit", "JOB"],
+                                     ["cancel"], ["cancel", "000001"], ["stop"], ["resume"]])
+def test_an_unreachable_daemon_is_exit_1_in_one_line(tmp_path, capsys, command):
+    job = tmp_path / "job.yaml"
+    job.write_text(SHORT_JOB.format(distance=0.1))
+    argv = [str(job) if word == "JOB" else word for word in command]
+    assert main([*argv, "--state-dir", str(tmp_path / "no-daemon")]) == 1
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"cfstream {command[0]}: error: cannot reach the daemon at ")
+    assert "is --state-dir right?" in line
+
+
+def test_an_invalid_submit_is_exit_2_even_without_a_daemon(tmp_path, capsys):
+    assert main(["submit", str(tmp_path / "missing.yaml"),
+                 "--state-dir", str(tmp_path / "no-daemon")]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert "missing.yaml" in line and "cannot read the job" in line
