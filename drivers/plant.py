@@ -120,8 +120,7 @@ class PlantDrive(Drive):
 
     def _sample(self) -> Feedback:
         """The crane's state now: trolley position and velocity, hook deflection."""
-        s = self.stepper
-        return Feedback(s.position, s.velocity, s.deflection)
+        return Feedback(*self.stepper.state())
 
     @property
     def fault(self) -> str | None:

@@ -72,6 +72,11 @@ class CraneStepper:
             total += gain * eta
         return total
 
+    def state(self) -> tuple[float, float, float]:
+        """(position, velocity, deflection): what a drive feeds back, read in one call (the
+        plant drive samples it every period)."""
+        return self._loop.position, self._loop.velocity, self.deflection
+
     def modal_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(eta, eta') of the linear modes; for the nonlinear model, the angles and rates
         projected onto them (the small-swing modal content)."""
@@ -104,18 +109,20 @@ class CraneStepper:
         rate, zeta, modes = self._decay_rate, self._model.damping_ratio, self._modes
         eta, deta = self._eta, self._deta
         for duration, accel, decay_accel, _, _, _ in segments:
-            rotations = self._rotations_for(dt) if duration == dt else self._no_rotations
+            if duration != dt:
+                rotations = self._no_rotations
+            else:  # the cache's hit inline: one method call less per period
+                rotations = self._rotations.get(dt) or self._rotations_for(dt)
             for j, (w, pole) in enumerate(modes):
                 eta[j], deta[j] = advance_mode(eta[j], deta[j], duration, accel, decay_accel,
                                                rate, w, zeta, pole, cmath.exp, rotations[j])
 
     def _rotations_for(self, dt: float) -> tuple[complex, ...]:
-        """exp(lambda_j dt) of every mode, cached for the last few step lengths."""
-        rotations = self._rotations.get(dt)
-        if rotations is None:
-            rotations = self._rotations[dt] = tuple(cmath.exp(p * dt) for _, p in self._modes)
-            if len(self._rotations) > 8:
-                self._rotations.pop(next(iter(self._rotations)))
+        """exp(lambda_j dt) of every mode for a step length not cached yet; the cache keeps
+        the last few."""
+        rotations = self._rotations[dt] = tuple(cmath.exp(p * dt) for _, p in self._modes)
+        if len(self._rotations) > 8:
+            self._rotations.pop(next(iter(self._rotations)))
         return rotations
 
 

@@ -1,8 +1,9 @@
 """The streamer's clocks: CLOCK_MONOTONIC for real time, a virtual clock for ``--speed fast``.
 
-The scheduler asks a clock two things, the time now and to sleep until an absolute deadline,
-both in monotonic nanoseconds (``now_ns``, ``deadline_ns``). Swapping the clock is the only
-difference between real time and fast mode: the schedule, the loop and the watchdog are the same.
+The scheduler asks a clock two things, the time now and to sleep until an absolute deadline
+(which answers with the time it woke), both in monotonic nanoseconds (``now_ns``,
+``deadline_ns``). Swapping the clock is the only difference between real time and fast mode:
+the schedule, the loop and the watchdog are the same.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ class Clock(Protocol):
         """The time now."""
         ...
 
-    def sleep_until(self, deadline_ns: int) -> None:
-        """Return at or after ``deadline_ns`` (at once if it has passed)."""
+    def sleep_until(self, deadline_ns: int) -> int:
+        """Return at or after ``deadline_ns`` (at once if it has passed), with the time then
+        (the scheduler's wake-up time: one call per cycle instead of two)."""
         ...
 
 
@@ -33,10 +35,12 @@ class MonotonicClock:
     def now_ns(self) -> int:
         return time.monotonic_ns()
 
-    def sleep_until(self, deadline_ns: int) -> None:
-        remaining = deadline_ns - time.monotonic_ns()
-        if remaining > 0:
-            time.sleep(remaining * 1e-9)
+    def sleep_until(self, deadline_ns: int) -> int:
+        now = time.monotonic_ns()
+        if now < deadline_ns:
+            time.sleep((deadline_ns - now) * 1e-9)
+            now = time.monotonic_ns()
+        return now
 
 
 class VirtualClock:
@@ -51,8 +55,9 @@ class VirtualClock:
     def now_ns(self) -> int:
         return self._now_ns
 
-    def sleep_until(self, deadline_ns: int) -> None:
+    def sleep_until(self, deadline_ns: int) -> int:
         self._now_ns = max(self._now_ns, int(deadline_ns))
+        return self._now_ns
 
     def advance(self, duration_ns: int) -> None:
         """Let ``duration_ns`` pass (a stalled cycle)."""

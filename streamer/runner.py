@@ -338,9 +338,11 @@ class _Stream:
             c = schedule.cycles - 1
             if on_cycle is not None:
                 on_cycle()
+            trip = pending
             if skipped:
                 self._hold(skipped, last_v, commanded)
-            trip = pending or (None if stopping else watchdog.check_ticks(k, skipped))
+                if trip is None and not stopping:
+                    trip = watchdog.check_ticks(k, skipped)
             for i in axes:
                 feedback = drives[i].read()
                 record.feedback(c, i, feedback)

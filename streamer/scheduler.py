@@ -83,8 +83,7 @@ class Schedule:
         """
         k = self._next_k
         deadline = self.t0_ns + k * self.period_ns
-        self.clock.sleep_until(deadline)
-        now = self.clock.now_ns()
+        now = self.clock.sleep_until(deadline)
         skipped = 0
         if now - deadline >= self.period_ns:
             current = (now - self.t0_ns) // self.period_ns

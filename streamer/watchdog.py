@@ -106,13 +106,13 @@ class Watchdog:
         return None
 
     def check_ticks(self, k: int, skipped: int) -> str | None:
-        """Record ``skipped`` missed ticks before k; a reason once too many fall in the window."""
-        if skipped:
-            limit = self.limits.missed_limit
-            self._missed.extend(range(max(k - skipped, k - limit - 1), k))
-            if len(self._missed) > limit and k - self._missed[0] <= self.limits.missed_window:
-                return (f"{len(self._missed)} deadlines missed within "
-                        f"{self.limits.missed_window} ticks (limit {limit})")
+        """Record ``skipped`` (> 0) missed ticks before k; a reason once too many fall in the
+        window. The loop calls it only for a cycle that skipped ticks."""
+        limit = self.limits.missed_limit
+        self._missed.extend(range(max(k - skipped, k - limit - 1), k))
+        if len(self._missed) > limit and k - self._missed[0] <= self.limits.missed_window:
+            return (f"{len(self._missed)} deadlines missed within "
+                    f"{self.limits.missed_window} ticks (limit {limit})")
         return None
 
     def check_feedback(self, index: int, feedback: Feedback | None, fault: str | None,

@@ -29,6 +29,7 @@ class JitterClock(VirtualClock):
     def sleep_until(self, deadline_ns):
         super().sleep_until(deadline_ns)
         self.advance(next(self.delays, 0))
+        return self.now_ns()
 
 
 def test_deadlines_are_absolute_so_lateness_never_accumulates():
