@@ -44,6 +44,7 @@ import can
 
 from drivers.cia402 import MODES
 from profiles.errors import ConfigError, DriveError
+from profiles.validate import finite_real, shown
 
 #: the EDS shipped with the package: the emulator's object dictionary, and the master's view
 #: of any drive that implements the CiA 402 objects it maps (override with ``eds:``)
@@ -246,11 +247,11 @@ def _reject_unknown(settings: Mapping[str, Any], known: tuple[str, ...], key: st
 def _positive(settings: Mapping[str, Any], name: str, key: str,
               default: float | None = None) -> float:
     value = settings.get(name, default)
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{key}.{name}", f"must be a positive number, got {value!r}")
-    if not math.isfinite(value) or value <= 0.0:
-        raise ConfigError(f"{key}.{name}", f"must be a positive finite number, got {value!r}")
-    return float(value)
+    number = finite_real(value)
+    if number is None or number <= 0.0:
+        raise ConfigError(f"{key}.{name}", f"must be a positive finite number, got "
+                                           f"{shown(value)}")
+    return number
 
 
 def _integer(settings: Mapping[str, Any], name: str, key: str, low: int, high: int,

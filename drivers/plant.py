@@ -24,12 +24,12 @@ Settings (the ``drive:`` section of an axis, ``kind: plant``)::
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from typing import Any
 
 from drivers.base import Drive, Feedback
 from profiles.errors import ConfigError, DriveError, ModelError
+from profiles.validate import finite_real, shown
 from sim.crane import CraneParams
 from sim.drive_model import DriveModel
 from sim.stepper import CraneStepper
@@ -155,6 +155,7 @@ class PlantDrive(Drive):
 
 
 def _number(value: Any, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(key, f"must be a finite number, got {value!r}")
-    return float(value)
+    number = finite_real(value)
+    if number is None:
+        raise ConfigError(key, f"must be a finite number, got {shown(value)}")
+    return number

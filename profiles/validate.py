@@ -5,8 +5,30 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from typing import Any
 
 from profiles.errors import PlanError
+
+
+def finite_real(value: Any) -> float | None:
+    """``value`` as a float when it is a finite real number (a bool is not one), else None;
+    an integer too large for a float is not finite (float() of it would raise)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
+def shown(value: Any) -> str:
+    """``repr(value)`` for an error message, at most 40 characters; a longer integer as its
+    digit count (cut short, it would read as a smaller number)."""
+    text = repr(value)
+    if isinstance(value, int) and len(text) > 40:
+        return f"an integer of {len(text.lstrip('-'))} digits"
+    return text[:40]
 
 
 def positive(name: str, value: float) -> float:

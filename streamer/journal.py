@@ -26,12 +26,12 @@ import contextlib
 import datetime as dt
 import json
 import logging
-import math
 import os
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from profiles.validate import finite_real
 from streamer.durable import fsync_directory, write_all, write_atomically
 
 log = logging.getLogger(__name__)
@@ -191,7 +191,7 @@ class Replay:
 
 def finite_number(value: Any) -> bool:
     """Whether ``value`` is a number strict JSON can hold (no NaN, no infinity)."""
-    return isinstance(value, int | float) and math.isfinite(value)
+    return finite_real(value) is not None  # a huge integer too (math.isfinite raises)
 
 
 def replay(records: Iterable[Mapping[str, Any]]) -> Replay:

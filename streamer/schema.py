@@ -23,6 +23,7 @@ from typing import Any
 import yaml
 
 from profiles.errors import ConfigError
+from profiles.validate import shown
 
 #: Largest config or job file accepted (bytes). A job is a few lines; a config a few dozen.
 MAX_FILE_BYTES = 64 * 1024
@@ -342,7 +343,4 @@ def _kind(value: Any) -> str:
         return f"text {value[:40]!r}"
     if isinstance(value, dict | list):
         return {dict: "a mapping", list: "a list"}[type(value)]
-    shown = repr(value)
-    if isinstance(value, int) and len(shown) > 40:  # cut short, it would read as a smaller one
-        return f"an integer of {len(shown.lstrip('-'))} digits"
-    return shown[:40]
+    return shown(value)

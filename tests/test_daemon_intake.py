@@ -38,7 +38,7 @@ def test_jobs_from_the_spool_and_the_socket_reach_done(daemon, capsys):
     assert done == ["000001-spooled.yaml", "000001-spooled.yaml.result.json",
                     "000002-socketed.yaml", "000002-socketed.yaml.result.json"]
     result = json.loads((daemon.state_dir / "done" / done[1]).read_text())
-    assert result["status"] == "done" and result["final_position_error"] < 1e-3
+    assert result["status"] == "done" and abs(result["final_position_error"]) < 1e-3
     assert main(["status", "--json", "--state-dir", str(daemon.state_dir)]) == 0
     status = json.loads(capsys.readouterr().out)
     assert status["state"] == "idle" and status["queue"] == []

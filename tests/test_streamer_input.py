@@ -53,6 +53,29 @@ def test_a_huge_integer_is_refused_by_its_key_path(config, sign):
     assert str(error) == "distance: must be finite, got an integer of 401 digits (job.yaml)"
 
 
+@pytest.mark.parametrize(("kind", "key"), [("plant", "accel_limit"), ("can", "heartbeat_period")])
+def test_a_huge_integer_in_a_drive_setting_is_refused_by_its_key_path(kind, key):
+    """The drives validate their own settings (drivers/ cannot use the schema's checks)."""
+    from streamer.axes import open_drives
+
+    settings = ("kind: plant, accel_limit: " + HUGE if kind == "plant" else
+                "kind: can, interface: virtual, channel: huge, node_id: 5, "
+                "scale: {counts_per_metre: 1000}, heartbeat_period: " + HUGE)
+    drive = "{" + settings + "}"
+    config = config_with(f"drive: {drive}", "drive: {kind: plant, accel_limit: 0.678}")
+    with pytest.raises(ConfigError) as info, open_drives(config):
+        pass
+    assert info.value.key == f"axes.trolley.drive.{key}"
+    assert "an integer of 401 digits" in str(info.value)
+
+
+def test_a_huge_integer_in_the_journal_is_no_position():
+    from streamer.journal import replay
+
+    state = replay([{"event": "done", "job": "1", "positions": {"trolley": int(HUGE)}}])
+    assert state.positions == {}
+
+
 @pytest.mark.parametrize(
     ("line", "replacing", "key"),
     [
