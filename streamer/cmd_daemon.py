@@ -28,6 +28,9 @@ def state_directory(given: str | None) -> str:
     """
     path = control.resolve_state_dir(given)
     if os.path.isdir(path):
+        if not os.access(path, os.R_OK | os.W_OK | os.X_OK):
+            raise InputError("--state-dir", f"{path}: not readable and writable by this user "
+                                            "(the daemon's user must own it)")
         return path
     if os.path.lexists(path):
         raise InputError("--state-dir", f"{path} exists and is not a directory")

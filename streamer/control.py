@@ -282,6 +282,9 @@ def call(state_dir: str, request: Mapping[str, Any], timeout: float = 10.0) -> d
             conn.shutdown(socket.SHUT_WR)
         except (BrokenPipeError, ConnectionResetError):
             pass  # the daemon refused early; its reply says why
+        except TimeoutError:  # a daemon that stopped reading (frozen, or stopped by a signal)
+            raise DaemonUnreachable(f"the daemon at {path} took no request for {timeout:g} s"
+                                    ) from None
         data = bytearray()
         try:
             while len(data) <= MAX_REPLY_BYTES and (chunk := conn.recv(64 * 1024)):

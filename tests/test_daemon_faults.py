@@ -5,6 +5,7 @@ meet the same file again at every restart). Also the daemon's and its clients' e
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -201,3 +202,32 @@ def test_an_invalid_submit_is_exit_2_even_without_a_daemon(tmp_path, capsys):
                  "--state-dir", str(tmp_path / "no-daemon")]) == 2
     [line] = capsys.readouterr().err.splitlines()
     assert "missing.yaml" in line and "cannot read the job" in line
+
+
+def test_a_state_dir_this_user_cannot_write_is_refused(tmp_path, monkeypatch):
+    """Root passes any permission check, so the test asks os.access to say no (it is what
+    the daemon asks); before, the lock file's PermissionError was a traceback."""
+    from profiles.errors import InputError
+    from streamer.cmd_daemon import state_directory
+
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode: False if str(path) == str(tmp_path)
+                        else real_access(path, mode))
+    with pytest.raises(InputError) as refused:
+        state_directory(str(tmp_path))
+    assert refused.value.key == "--state-dir" and "not readable and writable" in str(
+        refused.value)
+
+
+def test_a_daemon_that_takes_no_request_is_exit_1_not_a_traceback(tmp_path):
+    """A socket that accepts (the kernel's backlog) but never reads: a request larger than
+    the socket buffers times out in sendall."""
+    import socket
+
+    from streamer import control
+
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as server:
+        server.bind(control.socket_path(str(tmp_path)))
+        server.listen(1)
+        with pytest.raises(control.DaemonUnreachable, match="took no request"):
+            control.call(str(tmp_path), {"padding": "x" * 8_000_000}, timeout=0.3)
