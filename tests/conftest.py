@@ -21,3 +21,21 @@ def repo_root() -> Path:
 def crane_config() -> Config:
     """The default config.yaml: the paper's crane on the plant drive."""
     return load_config(REPO_ROOT / "config.yaml")
+
+
+@pytest.fixture
+def daemons(tmp_path):
+    """``make(**options)`` starts a daemon process on ``tmp_path`` (test_daemon_harness);
+    every one started is closed after the test."""
+    from test_daemon_harness import DaemonProcess
+
+    started = []
+
+    def make(**options):
+        daemon = DaemonProcess(tmp_path, **options)
+        started.append(daemon)
+        return daemon
+
+    yield make
+    for daemon in started:
+        daemon.close()

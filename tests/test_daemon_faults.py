@@ -51,20 +51,6 @@ streamer.axes.open_drives = _flaky
 OVERFLOW = "internal error while validating: OverflowError: int too large to convert to float"
 
 
-@pytest.fixture
-def daemons(tmp_path):
-    started: list[DaemonProcess] = []
-
-    def make(**options) -> DaemonProcess:
-        daemon = DaemonProcess(tmp_path, **options)
-        started.append(daemon)
-        return daemon
-
-    yield make
-    for daemon in started:
-        daemon.close()
-
-
 def _tracebacks(daemon: DaemonProcess) -> list[str]:
     return [line for line in daemon.log().splitlines() if "Traceback" in line]
 

@@ -9,23 +9,9 @@ import statistics
 import time
 
 import pytest
-from test_daemon_harness import REPO, SHORT_JOB, DaemonProcess, wait_until
+from test_daemon_harness import REPO, SHORT_JOB, wait_until
 
 WATCHDOG_USEC = 200_000  # ask for a ping every 0.1 s
-
-
-@pytest.fixture
-def daemons(tmp_path):
-    started: list[DaemonProcess] = []
-
-    def make(**options) -> DaemonProcess:
-        daemon = DaemonProcess(tmp_path, **options)
-        started.append(daemon)
-        return daemon
-
-    yield make
-    for daemon in started:
-        daemon.close()
 
 
 def _intervals(times):
