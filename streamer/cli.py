@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from profiles.errors import CfstreamError, InputError, WatchdogTrip
+from streamer.logs import quiet_library_logs
 
 EXIT_OK, EXIT_INVALID, EXIT_TRIPPED = 0, 2, 3
 #: As a shell reports a process ended by SIGPIPE (128 + 13).
@@ -60,6 +61,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse: --help (0) or a bad argument (2, already reported)
         return int(exc.code or 0)
     module = importlib.import_module(COMMANDS[args.command])
+    if args.command != "daemon":
+        quiet_library_logs()
     try:
         return int(module.execute(args))
     except BrokenPipeError:  # the reader went away (``cfstream plan --json | head``)

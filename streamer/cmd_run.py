@@ -106,12 +106,16 @@ def format_summary(result: JobResult) -> str:
              f"  duration        {result.duration:.3f} s (planned {result.planned_duration:.3f} s,"
              f" {result.speed})"]
     for name, axis in result.axes.items():
-        error = ("-" if axis.final_position_error is None
+        error = ("unknown" if axis.final_position_error is None
                  else f"{axis.final_position_error * 1e3:+.3f} mm")
-        position = "-" if axis.position is None else f"{axis.position:.4f} m"
-        lines.append(f"  {name:<15} at {position} (target {axis.target:.4f} m), error {error}")
-    lines.append(f"  max sway        {_cm(result.max_deflection)}")
-    lines.append(f"  residual sway   {_cm(result.residual_vibration)}")
+        position = "unknown (no feedback)" if axis.position is None else f"{axis.position:.4f} m"
+        if axis.position is not None and axis.final_position_error is None:
+            position += f" (its last feedback, at {axis.position_time:.3f} s)"
+        lines.append(f"  {name:<15} at {position} (target {axis.target + 0.0:.4f} m), "
+                     f"error {error}")  # + 0.0: a target of -0.0 prints as 0.0000
+    lines.append(f"  max sway        {_cm(result.max_deflection, 'no sway sensor')}")
+    lines.append(f"  residual sway   "
+                 f"{_cm(result.residual_vibration, 'known only for a simulated plant')}")
     lines.append(f"  lateness        p50 {t['late_p50_us']:.0f} us, p99 {t['late_p99_us']:.0f} us,"
                  f" max {t['late_max_us']:.0f} us")
     lines.append(f"  missed cycles   {t['missed']} of {t['cycles'] + t['missed']}")
@@ -119,8 +123,8 @@ def format_summary(result: JobResult) -> str:
     return "\n".join(lines)
 
 
-def _cm(value: float | None) -> str:
-    return "- (no sway sensor)" if value is None else f"{value * 100:.3f} cm"
+def _cm(value: float | None, missing: str) -> str:
+    return f"- ({missing})" if value is None else f"{value * 100:.3f} cm"
 
 
 def check_writable(path: str, option: str) -> None:
@@ -142,12 +146,13 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 @contextlib.contextmanager
 def _signals_cancel(event: threading.Event) -> Iterator[None]:
     """While moving, Ctrl-C, SIGTERM and SIGHUP (the terminal closed) set ``event``: the
-    move ends in a controlled stop instead of being aborted."""
+    move ends in a controlled stop instead of being aborted. A signal the process was started
+    ignoring stays ignored (``nohup`` ignores SIGHUP; a shell's background job, SIGINT)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = {signum: signal.signal(signum, lambda *_: event.set())
-                for signum in STOP_SIGNALS}
+                for signum in STOP_SIGNALS if signal.getsignal(signum) is not signal.SIG_IGN}
     try:
         yield
     finally:

@@ -67,11 +67,13 @@ class CycleRecord:
     def cycles(self) -> int:
         return self.schedule.cycles
 
-    def last_position(self, i: int) -> float:
-        """The last position axis i reported (NaN if it never reported one)."""
-        known = self.position[: self.cycles, i]
-        known = known[~np.isnan(known)]
-        return float(known[-1]) if known.size else math.nan
+    def last_position(self, i: int) -> tuple[float, int] | None:
+        """(position, cycle) of the last position axis i reported; None if it never did."""
+        reported = np.flatnonzero(~np.isnan(self.position[: self.cycles, i]))
+        if not reported.size:
+            return None
+        c = int(reported[-1])
+        return float(self.position[c, i]), c
 
     def max_deflection(self, i: int) -> float | None:
         """The largest |deflection| axis i reported, None without a sway sensor."""

@@ -50,3 +50,11 @@ def configure_logging(environ: Mapping[str, str] | None = None,
     root = logging.getLogger()
     root.handlers[:] = [handler]
     root.setLevel(level)
+
+
+def quiet_library_logs() -> None:
+    """On the command line every failure is reported once, in cfstream's words (one line and
+    the exit code); canopen's own records of the same events (an SDO abort, say) would print
+    before it through Python's last-resort handler, so they are dropped there. The daemon,
+    which logs everything to the journal, keeps them."""
+    logging.getLogger("canopen").setLevel(logging.CRITICAL)

@@ -114,12 +114,16 @@ class Progress:
 
 @dataclass(frozen=True)
 class AxisResult:
-    """How one axis ended (m). ``final_position_error`` is position minus target, signed as
-    in ``cfstream simulate`` (negative: short of the target); None without feedback."""
+    """How one axis ended (m). ``position`` is the last one the drive reported,
+    ``position_time`` s after the move started; ``final_position_error`` is it minus the
+    target, signed as in ``cfstream simulate`` (negative: short of the target), and None
+    unless that report came in the final cycle (after lost feedback the axis went on moving
+    through the stop)."""
 
     start: float
     target: float
     position: float | None
+    position_time: float | None
     final_position_error: float | None
     max_deflection: float | None
     residual_vibration: float | None
@@ -433,22 +437,27 @@ class _Stream:
                         duration=self.prepared.planned_duration,
                         axes=MappingProxyType(states))
 
+    def _elapsed(self, c: int) -> float:
+        """Seconds from the start of the move to when executed cycle ``c`` woke."""
+        return (self.schedule.wake_ns[c] - self.schedule.t0_ns) / 1e9
+
     def result(self, speed: str, warnings: tuple[str, ...]) -> JobResult:
         """The figures of the finished move."""
         axes = {}
         for i, prepared in enumerate(self.prepared.axes):
-            position = self.record.last_position(i)
-            known = not math.isnan(position)
+            last = self.record.last_position(i)
+            position, c = last if last is not None else (None, None)
+            final = c is not None and c == self.schedule.cycles - 1
             drive = self.drives[i]
             sway = getattr(drive, "residual_sway", None)
             axes[prepared.name] = AxisResult(
-                start=prepared.start, target=prepared.target,
-                position=position if known else None,
-                final_position_error=position - prepared.target if known else None,
+                start=prepared.start, target=prepared.target, position=position,
+                position_time=None if c is None else self._elapsed(c),
+                final_position_error=position - prepared.target if final else None,
                 max_deflection=self.record.max_deflection(i),
                 residual_vibration=float(sway()) if callable(sway) else None)
         schedule = self.schedule
-        duration = (schedule.wake_ns[schedule.cycles - 1] - schedule.t0_ns) / 1e9
+        duration = self._elapsed(schedule.cycles - 1)
         return JobResult(
             job=self.prepared.job.name, status=self.status, reason=self.reason, speed=speed,
             planned_duration=self.prepared.planned_duration, duration=duration,

@@ -131,6 +131,26 @@ def test_each_trip_cause_ends_in_a_controlled_stop(repo_root, crane_config, caus
             assert np.count_nonzero(sent[151:] > 0) >= 0.3 / (A_MAX * TS)
 
 
+def test_after_lost_feedback_the_position_is_the_last_reported_and_the_error_unknown(
+        crane_config):
+    """The axis goes on moving through the stop after its feedback is lost: the last position
+    it reported is no final position, and the summary says so."""
+    from streamer.cmd_run import format_summary
+
+    prepared = prepare(parse_job_text(DEMO, crane_config, "demo"), crane_config)
+    with open_drives(crane_config) as drives:
+        drive = drives["trolley"]
+        result = run_prepared(prepared, crane_config, drives, speed="fast",
+                              on_cycle=Inject(150, drive.drop_feedback))
+        moved_on = drive.stepper.position
+    axis = result.axes["trolley"]
+    assert result.status == "tripped" and axis.final_position_error is None
+    assert result.final_position_error is None
+    assert axis.position_time == pytest.approx(149 * TS) and axis.position < moved_on - 0.05
+    assert f"(its last feedback, at {149 * TS:.3f} s)" in format_summary(result)
+    assert "error unknown" in format_summary(result)
+
+
 def test_following_error_trips_through_the_cli_with_exit_3(repo_root, tmp_path, capsys):
     tree = yaml.safe_load((repo_root / "config.yaml").read_text())
     tree["axes"]["trolley"]["drive"]["accel_limit"] = 0.2  # the drive cannot keep up
@@ -346,6 +366,25 @@ def test_ctrl_c_during_a_move_asks_for_a_controlled_stop(crane_config, signame):
     assert signal.getsignal(signum) is before
 
 
+def test_a_signal_started_ignored_stays_ignored(crane_config):
+    """Under nohup SIGHUP is ignored: closing the terminal must not cancel the move."""
+    import os
+    import signal
+
+    from streamer.cmd_run import _signals_cancel
+
+    cancel = threading.Event()
+    before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with _signals_cancel(cancel):
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) is not signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGHUP)
+        assert not cancel.is_set() and signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, before)
+
+
 def test_a_refused_relative_job_never_opens_a_drive(repo_root, monkeypatch, capsys):
     import streamer.cmd_run
 
@@ -362,3 +401,18 @@ def test_an_unwritable_log_is_refused_before_the_move(repo_root, tmp_path, capsy
                              "--config", str(repo_root / "config.yaml"), "--speed", "fast",
                              "--log", str(tmp_path / "missing-dir" / "cycles.csv"))
     assert code == 2 and out == "" and err.startswith("cfstream run: --log: cannot write")
+
+
+def test_a_missing_can_drive_is_exit_1_in_one_line(repo_root, tmp_path, capsys):
+    """canopen logs the SDO abort itself; on the command line only cfstream's line shows."""
+    tree = yaml.safe_load((repo_root / "examples/config-can-virtual.yaml").read_text())
+    drive = tree["axes"]["trolley"]["drive"]
+    drive["emulator"]["in_process"] = False
+    drive["channel"] = f"nobody-{tmp_path.name}"
+    config = tmp_path / "config.yaml"
+    config.write_text(yaml.safe_dump(tree))
+    code, out, err = run_cli(capsys, "run", str(repo_root / "examples/jobs/trolley-4m.yaml"),
+                             "--config", str(config), "--speed", "fast")
+    assert code == 1 and out == ""
+    [line] = err.splitlines()
+    assert line.startswith("cfstream run: error: CAN node 5") and "no drive answers" in line
