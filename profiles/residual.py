@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from profiles.onoff import OnOffCommand
 
@@ -144,6 +143,10 @@ def _band_edge(v: _Magnitude, w0: float, step: float, limit: float,
         if above.size:
             outer = start + step * (above[0] + 1)
             inner = outer - step
+            # scipy.optimize is imported here, not at the top: it takes half a second, which
+            # every cfstream command (cfstream status included) would pay at start.
+            from scipy.optimize import brentq
+
             return brentq(lambda w: v.at(w) - level, min(inner, outer), max(inner, outer),
                           xtol=1e-12 * w0)
         start += step * count

@@ -25,10 +25,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import eigh
 
 from profiles.errors import ModelError
-from sim.modal import ModalModel
+from sim.modal import ModalModel, generalized_eigh
 
 
 @dataclass(frozen=True)
@@ -81,7 +80,7 @@ def crane_matrices(params: CraneParams) -> tuple[np.ndarray, np.ndarray, np.ndar
 def crane_mode_shapes(params: CraneParams) -> tuple[np.ndarray, np.ndarray]:
     """(w, S): frequencies and the matrix S with q = S eta, eta in unit-input-gain modes."""
     mass, stiffness, force = crane_matrices(params)
-    lam, phi = eigh(stiffness, mass)  # phi^T Ms phi = I
+    lam, phi = generalized_eigh(stiffness, mass)  # phi^T Ms phi = I
     gains = phi.T @ force
     return np.sqrt(lam), phi * gains  # column j scaled so that mode j has input gain 1
 
@@ -97,6 +96,6 @@ def crane_damping_matrix(params: CraneParams) -> np.ndarray:
     """C with Ms q'' + C q' + K q = f a giving modal damping ratio zeta in both modes:
     C = Ms phi diag(2 zeta w) phi^T Ms (phi mass-normalized)."""
     mass, stiffness, _ = crane_matrices(params)
-    lam, phi = eigh(stiffness, mass)
+    lam, phi = generalized_eigh(stiffness, mass)
     left = mass @ phi
     return left @ np.diag(2.0 * params.damping_ratio * np.sqrt(lam)) @ left.T

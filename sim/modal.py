@@ -122,3 +122,13 @@ def oscillation_amplitude(model: ModalModel, eta: Real, deta: Real,
         total = total + abs(g) * np.abs(free_phasor(eta[..., j], deta[..., j], w,
                                                     model.damping_ratio, wd))
     return total
+
+
+def generalized_eigh(stiffness: np.ndarray, mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The modes of K q = lambda M q: scipy.linalg.eigh(K, M), eigenvalues ascending and
+    vectors mass-normalized (phi^T M phi = I). scipy is imported when this is called: it
+    takes a fifth of a second to import, which every cfstream command would pay at start
+    (the plant driver imports the crane model)."""
+    from scipy.linalg import eigh
+
+    return eigh(stiffness, mass)

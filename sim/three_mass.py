@@ -22,10 +22,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import eigh
 
 from profiles.errors import ModelError
-from sim.modal import ModalModel
+from sim.modal import ModalModel, generalized_eigh
 
 
 @dataclass(frozen=True)
@@ -113,7 +112,7 @@ def three_mass_linear_model(params: ThreeMassParams) -> ModalModel:
     """Modal form: rigid coordinate = centre of mass (driven by alpha = F / M); deflection
     x3 - x1; observed output x3 - centre of mass."""
     mass, stiffness = three_mass_matrices(params)
-    lam, phi = eigh(stiffness, mass)
+    lam, phi = generalized_eigh(stiffness, mass)
     flexible = phi[:, 1:]  # lam[0] is the rigid-body mode (0 up to rounding)
     force = np.array([sum(params.masses), 0.0, 0.0])  # F per unit alpha
     shapes = flexible * (flexible.T @ force)

@@ -165,3 +165,14 @@ def test_axis_without_a_job_or_config_is_refused(capsys):
 def test_a_target_job_ending_at_the_assumed_start_names_target(capsys, command):
     code, _, err = run(capsys, command, HOME, *CONFIG)
     assert code == 2 and err.startswith(f"cfstream {command}: target:")
+
+
+def test_a_daemon_client_starts_without_importing_scipy(tmp_path):
+    """scipy takes about half a second to import; cfstream status/submit/cancel need none of
+    it, so the modules every command imports load it only when it is used."""
+    probe = ("import sys\nfrom streamer.cli import main\n"
+             f"main(['status', '--state-dir', {str(tmp_path)!r}])\n"
+             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))\n")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          cwd=ROOT, check=False)
+    assert done.stdout.strip() == "[]", done.stderr
