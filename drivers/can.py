@@ -16,6 +16,10 @@ then one SYNC; the drive answers with two TPDOs (statusword + velocity actual, p
 leaving OPERATION ENABLED, or ``tx_drop_limit`` ticks in a row whose frames could not be queued
 (ENOBUFS: each send is retried for ``tx_retry_time`` first; dropped ticks are counted).
 
+The traffic log (:meth:`CanDrive.record_traffic`, ``--log-can``) records our own frames as the
+bus hands them back, so it needs an interface that can (python-can's ``receive_own_messages``);
+one that cannot (udp_multicast) is refused when the log is asked for, before any enable.
+
 Settings: see :mod:`drivers.can_config`. Frames and timing are checked by tests/test_can_*.py
 over python-can's virtual bus and by tests/vcan/ over SocketCAN.
 """
@@ -38,7 +42,7 @@ from canopen.pdo import PdoMap
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from drivers.base import Drive, Feedback
-from drivers.can_config import CanSettings, parse_can_settings
+from drivers.can_config import CanSettings, OwnFramesRefused, parse_can_settings
 from drivers.cia402 import (
     COMMUNICATION_CYCLE_PERIOD,
     CONTROLWORD,
@@ -208,7 +212,9 @@ class CanDrive(Drive):
 
     def record_traffic(self, path: str) -> None:
         """Record every frame on the bus to ``path`` with python-can's logger for its suffix
-        (.asc, .blf, .log = candump, ...). Call before :meth:`enable`."""
+        (.asc, .blf, .log = candump, ...). Call before :meth:`enable`: the bus is opened here,
+        so that one whose interface cannot hand back the frames we send is refused (exit 2,
+        naming ``--log-can``) before any drive of the job is enabled."""
         if self._network is not None:
             raise DriveError("record_traffic must be called before enable")
         try:
@@ -217,6 +223,7 @@ class CanDrive(Drive):
             raise ConfigError("--log-can", f"{exc} (use .asc, .blf or .log)") from None
         except OSError as exc:
             raise ConfigError("--log-can", f"cannot write {path}: {exc.strerror}") from None
+        self._connect()
 
     # -- enable ---------------------------------------------------------------------------------
 
@@ -255,7 +262,7 @@ class CanDrive(Drive):
         if self._emulated_plant is not None:
             self._emulator = emulator_for(s, self._emulated_plant)
             self._emulator.start()
-        network = _CountingNetwork(s.open_bus(receive_own_messages=self._recorder is not None))
+        network = _CountingNetwork(self._open_bus())
         network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
         if self._recorder is not None:  # receiving our own frames too: canopen ignores them
             network.listeners.append(self._recorder)
@@ -266,6 +273,18 @@ class CanDrive(Drive):
         node.nmt.add_heartbeat_callback(self._on_heartbeat)
         node.emcy.add_callback(self._on_emcy)
         self._network, self._node = network, node
+
+    def _open_bus(self) -> can.BusABC:
+        """Our connection to the bus; with a traffic log, one that hands back the frames we
+        send (the recorder logs them as the bus hands them back, in bus order)."""
+        s = self.settings
+        try:
+            return s.open_bus(receive_own_messages=self._recorder is not None)
+        except OwnFramesRefused as exc:
+            raise ConfigError("--log-can", f"the traffic log records the frames we send as the "
+                                           f"bus hands them back, and {s.bus_name} cannot "
+                                           f"({exc.reason}): the log would miss our "
+                                           f"half of the traffic") from None
 
     def _configure(self) -> None:
         """Pre-operational: heartbeat, presence, mode, cycle period, PDO mappings."""

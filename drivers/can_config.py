@@ -145,17 +145,48 @@ class CanSettings:
         """Communication cycle period for 0x1006 (us)."""
         return round(self.period * 1e6)
 
+    @property
+    def bus_name(self) -> str:
+        """``virtual:demo``: the interface and channel, as configured."""
+        return f"{self.interface}:{self.channel}"
+
     def describe(self) -> str:
         """``CAN node 5 on virtual:demo`` for messages."""
-        return f"CAN node {self.node_id} on {self.interface}:{self.channel}"
+        return f"CAN node {self.node_id} on {self.bus_name}"
 
     def open_bus(self, *, receive_own_messages: bool = False) -> can.BusABC:
-        """A python-can connection to this drive's bus; DriveError if it cannot be opened."""
+        """A python-can connection to this drive's bus; DriveError if it cannot be opened.
+
+        With ``receive_own_messages`` the frames sent through the connection come back through
+        it too; an interface that cannot do that (udp_multicast) is :class:`OwnFramesRefused`.
+        python-can raises NotImplementedError for that as for an interface it cannot load at
+        all (a missing module), so the bus is then opened once more without it to tell which.
+        """
         try:
-            return can.Bus(interface=self.interface, channel=self.channel, bitrate=self.bitrate,
-                           receive_own_messages=receive_own_messages)
+            return self._bus(receive_own_messages)
+        except NotImplementedError as exc:  # CanInterfaceNotImplementedError among them
+            if not receive_own_messages:
+                raise self._unopened(exc) from None
+            self.open_bus().shutdown()  # DriveError if the bus does not open without either
+            raise OwnFramesRefused(self.describe(), str(exc)) from None
         except (can.CanError, OSError, ValueError) as exc:
-            raise DriveError(f"{self.describe()}: cannot open the bus: {exc}") from None
+            raise self._unopened(exc) from None
+
+    def _bus(self, receive_own_messages: bool) -> can.BusABC:
+        return can.Bus(interface=self.interface, channel=self.channel, bitrate=self.bitrate,
+                       receive_own_messages=receive_own_messages)
+
+    def _unopened(self, exc: Exception) -> DriveError:
+        return DriveError(f"{self.describe()}: cannot open the bus: {exc}")
+
+
+class OwnFramesRefused(DriveError):
+    """The bus opens, but its interface cannot hand back the frames sent through it
+    (python-can's ``receive_own_messages``); ``reason`` is python-can's."""
+
+    def __init__(self, where: str, reason: str) -> None:
+        super().__init__(f"{where}: cannot hand back the frames sent on it: {reason}")
+        self.reason = reason
 
 
 def parse_can_settings(settings: Mapping[str, Any], *, period: float, key: str) -> CanSettings:

@@ -18,6 +18,7 @@ import can
 import canopen
 import numpy as np
 import yaml
+from can.interfaces.virtual import VirtualBus
 
 import drivers
 from drivers.can_config import SHIPPED_EDS
@@ -137,6 +138,30 @@ def sniffer(channel: str) -> Iterator[Capture]:
     finally:
         notifier.stop()
         bus.shutdown()
+
+
+class MulticastLikeBus(VirtualBus):
+    """python-can's udp_multicast as far as cfstream can tell, over the virtual bus (no network,
+    no msgpack): it refuses ``receive_own_messages=True`` with python-can's own error."""
+
+    def __init__(self, channel: Any = None, receive_own_messages: bool = False,
+                 **kwargs: Any) -> None:
+        if receive_own_messages:
+            raise can.CanInterfaceNotImplementedError(
+                "receiving own messages is not yet implemented")
+        super().__init__(channel, **kwargs)
+
+
+class UnloadableBus(VirtualBus):
+    """An interface python-can cannot load at all (udp_multicast without msgpack)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        raise can.CanInterfaceNotImplementedError("msgpack not installed")
+
+
+#: ``interface: udp_multicast`` served by :class:`MulticastLikeBus`: the value for
+#: ``can.interfaces.BACKENDS["udp_multicast"]`` (monkeypatch.setitem), e.g. in a subprocess
+MULTICAST_LIKE_BACKEND = ("can_support", "MulticastLikeBus")
 
 
 def ids(frames: list[can.Message]) -> list[int]:

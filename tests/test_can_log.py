@@ -6,9 +6,23 @@ import struct
 
 import can
 import pytest
-from can_support import NODE_ID, PERIOD, can_settings, unique_channel
+import yaml
+from can_support import (
+    CAN_VIRTUAL_CONFIG,
+    MASTER_IDS,
+    MULTICAST_LIKE_BACKEND,
+    NODE_ID,
+    PERIOD,
+    TROLLEY_JOB,
+    can_settings,
+    ids,
+    sniffer,
+    unique_channel,
+)
 
 from drivers.can import CanDrive
+from profiles.errors import ConfigError
+from streamer.cli import main
 
 SETPOINTS = (0.02, 0.04, 0.04) + (0.0,) * 8  # at rest again after 0.04 / 0.678 s
 
@@ -48,3 +62,55 @@ def test_blf_records_a_bus_whose_name_ends_in_a_large_number(tmp_path):
     rpdos = [struct.unpack("<Hi", f.data) for f in can.LogReader(str(path))
              if f.arbitration_id == 0x200 + NODE_ID]
     assert rpdos[:len(SETPOINTS)] == [(0x0F, round(v * 100_000)) for v in SETPOINTS]
+
+
+def _udp_multicast_config(tmp_path, channel):
+    """examples/config-can-virtual.yaml as ``interface: udp_multicast`` on ``channel``."""
+    tree = yaml.safe_load(CAN_VIRTUAL_CONFIG.read_text())
+    tree["axes"]["trolley"]["drive"].update(interface="udp_multicast", channel=channel)
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(tree))
+    return path
+
+
+def test_an_interface_that_cannot_hand_back_our_frames_is_refused_naming_log_can(
+        tmp_path, monkeypatch, capsys):
+    # udp_multicast raises "receiving own messages is not yet implemented" for
+    # receive_own_messages=True; the bus itself is fine (the in-process emulator is on it)
+    monkeypatch.setitem(can.interfaces.BACKENDS, "udp_multicast", MULTICAST_LIKE_BACKEND)
+    channel = unique_channel()
+    config = _udp_multicast_config(tmp_path, channel)
+    with sniffer(channel) as capture:
+        code = main(["run", str(TROLLEY_JOB), "--config", str(config), "--speed", "fast",
+                     "--log-can", str(tmp_path / "bus.asc")])
+        frames = capture.snapshot()
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    [line] = err.splitlines()
+    assert line.startswith("cfstream run: --log-can: the traffic log records the frames we send")
+    assert "udp_multicast:" in line and "receiving own messages is not yet implemented" in line
+    assert "would miss our half of the traffic" in line
+    assert not set(ids(frames)) & MASTER_IDS  # refused before the master said anything
+
+
+def test_an_interface_that_does_not_load_is_still_the_bus_error_with_log_can(
+        tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(can.interfaces.BACKENDS, "udp_multicast",
+                        ("can_support", "UnloadableBus"))
+    config = _udp_multicast_config(tmp_path, unique_channel())
+    code = main(["run", str(TROLLEY_JOB), "--config", str(config), "--speed", "fast",
+                 "--log-can", str(tmp_path / "bus.asc")])
+    out, err = capsys.readouterr()
+    assert code == 1 and out == ""
+    [line] = err.splitlines()
+    assert "cannot open the bus: msgpack not installed" in line and "--log-can" not in line
+
+
+def test_the_refusal_comes_when_the_log_is_asked_for_before_any_drive_is_enabled(
+        tmp_path, monkeypatch):
+    # open_drives asks every drive for its log before it enables the first one
+    monkeypatch.setitem(can.interfaces.BACKENDS, "udp_multicast", MULTICAST_LIKE_BACKEND)
+    settings = can_settings(unique_channel(), interface="udp_multicast")
+    with (CanDrive.from_settings(settings, period=PERIOD, key="drive") as drive,
+          pytest.raises(ConfigError, match=r"^--log-can: ")):
+        drive.record_traffic(str(tmp_path / "bus.asc"))
