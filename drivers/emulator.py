@@ -19,8 +19,18 @@ Faults are injected on request and strike at a SYNC, each exercising one detecti
 and sets the error register, ``fault-bit`` takes the drive to FAULT, ``tpdo`` stops the TPDOs.
 In-process, call :meth:`DriveEmulator.schedule`; over the bus (an emulator in another process),
 write the delay in SYNCs to 0x2002 and the fault's code (:data:`FAULT_CODES`) to 0x2001 by
-SDO. NMT reset node clears injected faults, as a power cycle would (the trolley stays where it
-is: the plant is not reset).
+SDO. A fault armed but not yet struck waits for its SYNC, across master sessions (a test may
+arm it before ``cfstream run`` starts).
+
+One emulator process serves many master sessions, so a master starting over must find the drive
+talking again: the master's NMT enter PRE-OPERATIONAL (the first thing it sends to start a
+session, and never during one) ends a struck ``heartbeat`` or ``tpdo`` fault (the heartbeat
+restarts at its 0x1017 time). The other two stay, being the drive's own condition rather than
+its communication: ``fault-bit`` leaves the drive in FAULT, which a real drive keeps until a
+fault reset (the master's ``fault_reset``, which exists for exactly this); ``emcy`` was one
+frame, and the error register (0x1001) it set stays as the record a drive keeps, which no
+master session trips on. NMT reset node clears every injected fault, armed or struck, as a power
+cycle would (the trolley stays where it is: the plant is not reset).
 """
 
 from __future__ import annotations
@@ -49,6 +59,7 @@ from drivers.cia402 import (
     MODES_OF_OPERATION,
     MODES_OF_OPERATION_DISPLAY,
     POSITION_ACTUAL,
+    PRODUCER_HEARTBEAT_TIME,
     STATUSWORD,
     SYNC_COB_ID,
     TARGET_VELOCITY,
@@ -74,6 +85,8 @@ _ABORT_VALUE_RANGE = 0x06090030
 _NOTIFIER_CYCLE = 0.05
 #: |velocity| below which a quick stop counts as complete (m/s)
 _STOPPED = 1e-9
+#: NMT command specifier "enter PRE-OPERATIONAL": a master starting a session
+_NMT_ENTER_PRE_OPERATIONAL = 0x80
 
 
 class Fault(enum.Enum):
@@ -173,6 +186,8 @@ class DriveEmulator:
         self.node.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat (0x1017)
 
     def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if data[0] == _NMT_ENTER_PRE_OPERATIONAL and data[1] in (0, self.node.id):
+            self._end_communication_faults()
         nmt_state = self.node.nmt.state
         if nmt_state == "INITIALISING":  # reset node / reset communication
             self._boot()
@@ -186,6 +201,14 @@ class DriveEmulator:
                 self.state = State.SWITCH_ON_DISABLED  # lost the master: power off the motor
         if self._heartbeat_stopped:
             self.node.nmt.stop_heartbeat()
+
+    def _end_communication_faults(self) -> None:
+        """A master starts over: a struck ``heartbeat`` or ``tpdo`` fault ends (see the module
+        docstring for why only these)."""
+        self._tpdos_dropped = False
+        if self._heartbeat_stopped:
+            self._heartbeat_stopped = False
+            self.node.nmt.start_heartbeat(self.node.sdo[PRODUCER_HEARTBEAT_TIME].raw)
 
     # -- object dictionary ----------------------------------------------------------------------
 

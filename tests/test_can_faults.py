@@ -5,6 +5,7 @@ then a fault."""
 from __future__ import annotations
 
 import logging
+import time
 
 import can
 import numpy as np
@@ -162,3 +163,35 @@ def test_a_drive_in_fault_is_reset_at_enable_only_when_asked():
             assert emulator.state is State.OPERATION_ENABLED
             resetting.write(0.01)
             assert resetting.read() is not None and resetting.fault is None
+
+
+def _ticks_answered(drive: CanDrive, ticks: int) -> list[bool]:
+    """Whether each of ``ticks`` ticks, one per period, had its feedback."""
+    answered = []
+    for _ in range(ticks):
+        drive.write(0.0)
+        answered.append(drive.read() is not None)
+        time.sleep(PERIOD)
+    return answered
+
+
+@pytest.mark.parametrize("fault", [Fault.TPDO, Fault.HEARTBEAT])
+def test_a_struck_communication_fault_ends_when_a_master_starts_over(fault):
+    # One emulator serves many master sessions (cfstream emulate): a fault struck in one
+    # session must not trip the next; one armed before a session still strikes in it.
+    with_emulator = can_settings(unique_channel(), heartbeat_timeout=0.07)
+    plain = {name: value for name, value in with_emulator.items() if name != "emulator"}
+    settings = parse_can_settings(with_emulator, period=PERIOD, key="drive")
+    with emulator_for(settings, plant_stepper(PLANT, period=PERIOD, key="plant")) as emulator:
+        with CanDrive.from_settings(plain, period=PERIOD, key="drive") as first:
+            first.enable()
+            emulator.schedule(fault, 1)
+            _ticks_answered(first, 10)  # 0.1 s: a heartbeat is missed after 0.07 s
+            assert first.fault is not None
+        with CanDrive.from_settings(plain, period=PERIOD, key="drive") as second:
+            second.enable()
+            assert all(_ticks_answered(second, 10)) and second.fault is None
+        emulator.schedule(Fault.TPDO, 3)  # armed between sessions
+        with CanDrive.from_settings(plain, period=PERIOD, key="drive") as third:
+            third.enable()
+            assert _ticks_answered(third, 3) == [True, True, False]
