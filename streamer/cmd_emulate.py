@@ -2,9 +2,11 @@
 
 Every axis whose drive is ``kind: can`` with an ``emulator:`` section that is not
 ``in_process`` gets a drive emulator at its node id on its bus (e.g. SocketCAN ``vcan0``), so
-``cfstream run`` in another process, or any CANopen master, can drive it. One line per
-emulator goes to stdout once it is on the bus ("emulating ..."), then it runs until the
-process receives SIGTERM or SIGINT. Faults are injected over the bus, by SDO (0x2001/0x2002,
+``cfstream run`` in another process, or any CANopen master, can drive it; python-can's
+``virtual`` bus never leaves its process, so it is refused here (``in_process: true`` is how
+to emulate on it). One line per emulator goes to stdout once it is on the bus ("emulating ...",
+with the configured interface and channel), then it runs until the process receives SIGTERM
+or SIGINT. Faults are injected over the bus, by SDO (0x2001/0x2002,
 see :mod:`drivers.emulator`), so one emulator process serves a whole test session.
 """
 
@@ -14,10 +16,10 @@ import argparse
 import contextlib
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 
 from drivers.can_config import CanSettings, parse_can_settings
-from drivers.emulator import DriveEmulator, emulator_for, plant_stepper
+from drivers.emulator import emulator_for, plant_stepper
 from profiles.errors import ConfigError
 from sim.stepper import CraneStepper
 from streamer.config import DEFAULT_CONFIG, Config, load_config
@@ -29,12 +31,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def execute(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    found = emulators_from(load_config(args.config))
     stop = threading.Event()
-    with _stop_on_signals(stop), _started(config) as emulators:
-        for name, emulator in emulators.items():
-            print(f"emulating axis {name}: CiA 402 node {emulator.node.id} on "
-                  f"{emulator.network.bus.channel_info}", flush=True)
+    with _stop_on_signals(stop), _started(found):
+        for name, (settings, _) in found.items():
+            print(f"emulating axis {name}: CiA 402 node {settings.node_id} on "
+                  f"{settings.bus_name}", flush=True)
         stop.wait()
     return 0
 
@@ -50,6 +52,13 @@ def emulators_from(config: Config) -> dict[str, tuple[CanSettings, CraneStepper]
         settings = parse_can_settings(drive, period=config.period, key=key)
         if settings.emulator.in_process:
             continue  # `cfstream run` starts that one itself
+        if settings.interface == "virtual":
+            raise ConfigError(f"{key}.interface", "python-can's virtual bus never leaves its "
+                                                  "process, so no other process could reach "
+                                                  "this emulator: use a bus processes share "
+                                                  "(e.g. socketcan on vcan0), or set "
+                                                  "emulator.in_process: true for cfstream run "
+                                                  "to start it itself")
         found[name] = (settings, plant_stepper(settings.emulator.plant, period=config.period,
                                                key=f"{key}.emulator.plant"))
     if not found:
@@ -59,12 +68,12 @@ def emulators_from(config: Config) -> dict[str, tuple[CanSettings, CraneStepper]
 
 
 @contextlib.contextmanager
-def _started(config: Config) -> Iterator[dict[str, DriveEmulator]]:
+def _started(found: Mapping[str, tuple[CanSettings, CraneStepper]]) -> Iterator[None]:
+    """Every emulator of ``found`` on its bus; all of them stopped on the way out."""
     with contextlib.ExitStack() as stack:
-        emulators = {}
-        for name, (settings, stepper) in emulators_from(config).items():
-            emulators[name] = stack.enter_context(emulator_for(settings, stepper))
-        yield emulators
+        for settings, stepper in found.values():
+            stack.enter_context(emulator_for(settings, stepper))
+        yield
 
 
 @contextlib.contextmanager
