@@ -477,10 +477,12 @@ class CanDrive(Drive):
     def _on_emcy(self, entry: EmcyError) -> None:
         if entry.code & 0xFF00 == 0:  # error reset / no error
             return
-        logger.error("%s: EMCY 0x%04X (%s), error register 0x%02X", self.settings.describe(),
-                     entry.code, entry.get_desc(), entry.register)
-        self._set_fault(f"EMCY 0x{entry.code:04X} ({entry.get_desc()}), error register "
-                        f"0x{entry.register:02X}")
+        reason = (f"EMCY 0x{entry.code:04X} ({entry.get_desc()}), error register "
+                  f"0x{entry.register:02X}")
+        if self._fault is None:
+            self._set_fault(reason)  # logged there, once
+        else:  # the first fault stays the reason; a later EMCY is still worth a line
+            logger.error("%s: %s", self.settings.describe(), reason)
 
     def _on_status(self, pdo: PdoMap) -> None:
         status, velocity = self._unpack(pdo, 0)

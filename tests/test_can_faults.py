@@ -59,8 +59,8 @@ def test_injected_fault_ends_in_a_controlled_stop(fault, reason, caplog):
     assert_controlled_stop(result, config)
     assert reason in result.reason
     assert emulator_state is not State.OPERATION_ENABLED  # disabled after the trip
-    if fault is Fault.EMCY:
-        assert f"EMCY 0x{INJECTED_EMCY_CODE:04X}" in caplog.text  # the code is logged
+    if fault is Fault.EMCY:  # the code is logged, once
+        assert caplog.text.count(f"EMCY 0x{INJECTED_EMCY_CODE:04X}") == 1
 
 
 def test_lost_heartbeat_ends_in_a_controlled_stop():
