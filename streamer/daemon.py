@@ -360,11 +360,10 @@ class Daemon:
         log.info("job %s accepted (%s), %d in queue", item.label(), via, len(self.queue))
         return item
 
-    def reject(self, job_id: str, name: str, path: str, reason: str) -> None:
-        """File an invalid job into ``failed/`` with its reason; journal it ``rejected``."""
-        self.spool.finish(path, done=False, note=f"rejected: {reason}", job_id=job_id)
-        self.journal.append("rejected", job=job_id, name=name, reason=reason)
-        log.warning("job %s %s rejected: %s", job_id, name, reason)
+    def reject(self, job_id: str, name: str, path: str, reason: str) -> bool:
+        """Journal an invalid job ``rejected`` and file it into ``failed/`` with its reason;
+        False when it could not be filed."""
+        return self.terminal("rejected", job_id, name, path, reason)
 
     def _relative(self, path: str) -> str:
         return os.path.relpath(path, self.state_dir)
@@ -424,12 +423,20 @@ class Daemon:
         self.hold(f"failed: {error} (job {item.label()})")
 
     def terminal(self, status: str, job_id: str, name: str, path: str, reason: str,
-                  summary: Mapping[str, Any] | None = None) -> None:
-        """Record a job's one terminal state and file it into ``done/`` or ``failed/``."""
+                  summary: Mapping[str, Any] | None = None) -> bool:
+        """File a job into ``done/`` or ``failed/`` and record its one terminal state;
+        False when it could not be filed.
+
+        Filing comes first, so that whoever sees the end (journal, status) finds the files.
+        A file that cannot be filed (an OSError) is left where it is and logged, and the end
+        journalled all the same: crashing instead would meet the same job again at every
+        restart, before the end that lets it go was ever recorded.
+        """
         done = status == "done"
-        self.spool.finish(path, done=done, note=None if done else f"{status}: {reason}",
-                          result=summary, job_id=job_id)
-        fields: dict[str, Any] = {"job": job_id, "name": name, "positions": self.positions}
+        filed = self._file(path, job_id, done, None if done else f"{status}: {reason}",
+                           summary)
+        fields: dict[str, Any] = {"job": job_id, "name": name,
+                                  "positions": dict(self.positions)}
         if reason:
             fields["reason"] = reason
         for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
@@ -438,6 +445,18 @@ class Daemon:
         self.last_results.append(self.journal.append(status, **fields))
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
+        return filed
+
+    def _file(self, path: str, job_id: str, done: bool, note: str | None,
+              summary: Mapping[str, Any] | None) -> bool:
+        """Spool.finish, an OSError logged instead of raised; whether it was filed."""
+        try:
+            self.spool.finish(path, job_id=job_id, done=done, note=note, result=summary)
+        except OSError as exc:
+            log.error("job %s: cannot file %s into %s/ (%s); left where it is", job_id,
+                      self._relative(path), "done" if done else "failed", exc)
+            return False
+        return True
 
     # -- holding the queue ----------------------------------------------------------------------
 

@@ -14,6 +14,11 @@ In ``incoming/``, names starting with ``.`` and names ending in ``.tmp``, ``.par
 ``.partial``, ``.swp`` or ``~`` are a writer's temporary files and are left alone; ``*.yaml``
 and ``*.yml`` are jobs; anything else is rejected into ``failed/``. Arrival order is the
 file's change time (a rename sets it), ties broken by name.
+
+Every name the spool makes, ``<id>-<name>`` and what it puts beside it with their
+temporaries (``.<id>-<name>.result.json.tmp`` is the longest), fits in NAME_MAX bytes:
+a name too long for that is shortened by :func:`spool_name` (deterministic; the job id keeps
+it unique).
 """
 
 from __future__ import annotations
@@ -34,6 +39,15 @@ from streamer.schema import read_text
 JOB_SUFFIXES = (".yaml", ".yml")
 TEMPORARY_SUFFIXES = (".tmp", ".part", ".partial", ".swp", "~")
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
+#: the longest directory entry name, in bytes of the filesystem encoding (Linux)
+NAME_MAX = 255
+#: what the spool adds around ``<id>-<name>`` at most: the hidden temporary of the result
+#: beside it (``.`` + ``.result.json`` + ``.tmp``, see durable.write_atomically)
+_ADDED_BYTES = len(".") + len(".result.json") + len(".tmp")
+#: a submitted job's name is kept this short (bytes; before its suffix is added)
+_SUBMITTED_NAME_BYTES = 80
+#: marks where a shortened name was cut
+_CUT_MARK = "~"
 
 
 @dataclass
@@ -67,8 +81,33 @@ def is_temporary(name: str) -> bool:
 
 def safe_name(name: str) -> str:
     """``name`` reduced to a harmless file name ending in ``.yaml`` (for submitted jobs)."""
-    stem = _UNSAFE.sub("_", os.path.basename(name)).lstrip(".")[:80] or "job"
+    stem = shortened(_UNSAFE.sub("_", os.path.basename(name)).lstrip("."),
+                     _SUBMITTED_NAME_BYTES) or "job"
     return stem if stem.endswith(JOB_SUFFIXES) else f"{stem}.yaml"
+
+
+def shortened(name: str, max_bytes: int) -> str:
+    """``name`` itself when it fits in ``max_bytes`` bytes of the filesystem encoding; else
+    as much of its start as fits (never half a UTF-8 character), then ``~``, then its job
+    suffix if it had one: a job file stays one, and any other name still is not one.
+
+    Names may be any bytes (``os.fsdecode``'s surrogate escapes): they are measured and cut
+    as the bytes the filesystem sees.
+    """
+    raw = os.fsencode(name)
+    if len(raw) <= max_bytes:
+        return name
+    suffix = next((s for s in JOB_SUFFIXES if name.endswith(s)), "")
+    cut = max(0, max_bytes - len(_CUT_MARK) - len(suffix))
+    while cut > 0 and (raw[cut] & 0xC0) == 0x80:  # a UTF-8 continuation byte: not a boundary
+        cut -= 1
+    return os.fsdecode(raw[:cut]) + _CUT_MARK + suffix
+
+
+def spool_name(job_id: str, name: str) -> str:
+    """The spool's name for job ``job_id`` from a file called ``name``: ``<id>-<name>``,
+    with ``name`` shortened so that everything beside it fits in NAME_MAX bytes."""
+    return f"{job_id}-{shortened(name, NAME_MAX - _ADDED_BYTES - len(job_id) - 1)}"
 
 
 class Spool:
@@ -118,30 +157,26 @@ class Spool:
 
     def enqueue(self, path: str, job_id: str) -> str:
         """Move an accepted file from ``incoming/`` into ``queue/``; its new path."""
-        return self._move(path, self.queue, f"{job_id}-{os.path.basename(path)}")
+        return self._move(path, self.queue, spool_name(job_id, os.path.basename(path)))
 
     def write_submitted(self, text: str, name: str, job_id: str) -> str:
         """Store a job submitted over the control socket in ``queue/`` (atomically)."""
-        final = os.path.join(self.queue, f"{job_id}-{safe_name(name)}")
+        final = os.path.join(self.queue, spool_name(job_id, safe_name(name)))
         write_atomically(final, text.encode())
         return final
 
-    def finish(self, path: str, *, done: bool, note: str | None = None,
-               result: Mapping[str, Any] | None = None, job_id: str | None = None) -> str:
-        """Move a job file to ``done/`` or ``failed/`` with its note and result beside it.
-
-        ``job_id`` prefixes the name of a file that never went through ``queue/``.
-        """
+    def finish(self, path: str, *, job_id: str, done: bool, note: str | None = None,
+               result: Mapping[str, Any] | None = None) -> str:
+        """Move job ``job_id``'s file to ``done/`` or ``failed/`` as ``<id>-<name>``
+        (whether or not it went through ``queue/``), its note and result beside it."""
         target = self.done if done else self.failed
-        name = os.path.basename(path)
-        if job_id is not None and not name.startswith(f"{job_id}-"):
-            name = f"{job_id}-{name}"
+        name = spool_name(job_id, os.path.basename(path).removeprefix(f"{job_id}-"))
         final = os.path.join(target, name)
         if result is not None:
             write_atomically(f"{final}.result.json",
                               (json.dumps(result, indent=2, sort_keys=True) + "\n").encode())
-        if note is not None:
-            write_atomically(f"{final}.error", (note + "\n").encode())
+        if note is not None:  # a name's undecodable bytes as escapes, as in the log
+            write_atomically(f"{final}.error", (note + "\n").encode(errors="backslashreplace"))
         if os.path.lexists(path):
             self._move(path, target, name)
         return final

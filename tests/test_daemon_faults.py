@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from test_daemon_harness import REPO, SHORT_JOB, DaemonProcess, wait_until
@@ -46,6 +47,17 @@ def _flaky(config):
         raise RuntimeError("a bug in opening the drives")
     return _open_drives(config)
 streamer.axes.open_drives = _flaky
+'''
+
+#: filing any job whose spool file says "stuck" fails, as for a file the daemon may not move
+STUCK_FILING = '''
+import streamer.spool
+_finish = streamer.spool.Spool.finish
+def _stuck(self, path, **options):
+    if "stuck" in path:
+        raise PermissionError(13, "Permission denied", path)
+    return _finish(self, path, **options)
+streamer.spool.Spool.finish = _stuck
 '''
 
 OVERFLOW = "internal error while validating: OverflowError: int too large to convert to float"
@@ -117,6 +129,59 @@ def test_a_bug_validating_a_job_met_again_at_start_up_rejects_it(daemons, tmp_pa
     assert len(_tracebacks(daemon)) == 2
     job = daemon.submit(SHORT_JOB.format(distance=0.1))["job"]
     assert daemon.wait_terminal(job)["event"] == "done"
+
+
+def _journal(state: Path, *records: dict[str, str]) -> None:
+    state.mkdir(exist_ok=True)
+    (state / "journal.jsonl").write_text("".join(
+        json.dumps({"ts": "2026-01-01T00:00:00.000Z", **r}) + "\n" for r in records))
+
+
+def _interrupted(job: str, file: str) -> tuple[dict[str, str], dict[str, str]]:
+    """A job's records as a crash mid-move left them."""
+    return ({"event": "accepted", "job": job, "name": "j", "file": f"queue/{file}"},
+            {"event": "started", "job": job, "name": "j"})
+
+
+def test_a_long_named_job_interrupted_by_a_crash_is_aborted_at_start_up(daemons, tmp_path):
+    """A daemon that did not shorten names queued this one (239 bytes); each restart then
+    died writing its failed/ note (NAME_MAX), before ``aborted`` was journalled."""
+    queued = "000328-" + "a" * 227 + ".yaml"
+    (tmp_path / "state" / "queue").mkdir(parents=True)
+    (tmp_path / "state" / "queue" / queued).write_text(SHORT_JOB.format(distance=0.1))
+    _journal(tmp_path / "state", *_interrupted("000328", queued))
+    daemon = daemons().start()
+    assert daemon.events_of("000328") == ["accepted", "started", "aborted"]
+    failed = daemon.state_dir / "failed" / ("000328-" + "a" * 225 + "~.yaml")
+    assert failed.exists() and (failed.parent / f"{failed.name}.error").read_text(
+        ).startswith("aborted: the daemon stopped during the move")
+    assert daemon.request("status")["state"] == "held"
+
+
+def test_a_job_that_cannot_be_filed_at_start_up_is_journalled_and_left(daemons, tmp_path):
+    """Filing a job at start-up fails (an OSError): its end is journalled all the same, the
+    error logged, and the daemon starts; the next start does not meet it again."""
+    queue = tmp_path / "state" / "queue"
+    queue.mkdir(parents=True)
+    (queue / "000001-stuck.yaml").write_text(SHORT_JOB.format(distance=0.1))
+    (queue / "000002-stuck-invalid.yaml").write_text("axis: trolley\ndistanse: 1\n")
+    _journal(tmp_path / "state", *_interrupted("000001", "000001-stuck.yaml"),
+             {"event": "accepted", "job": "000002", "name": "k",
+              "file": "queue/000002-stuck-invalid.yaml"})
+    daemon = daemons(patch=STUCK_FILING).start()
+    assert daemon.events_of("000001") == ["accepted", "started", "aborted"]
+    assert daemon.events_of("000002") == ["accepted", "rejected"]
+    assert "job 000001: cannot file queue/000001-stuck.yaml into failed/ (" in daemon.log()
+    assert "job 000002: cannot file queue/000002-stuck-invalid.yaml" in daemon.log()
+    assert sorted(p.name for p in queue.iterdir()) == ["000001-stuck.yaml",
+                                                       "000002-stuck-invalid.yaml"]
+    assert not _tracebacks(daemon)
+    daemon.signal(signal.SIGTERM)
+    assert daemon.wait_exit() == 0
+    again = daemons().start()  # the journal says they ended: left where they are
+    assert again.events_of("000001") == ["accepted", "started", "aborted"]
+    assert again.events_of("000002") == ["accepted", "rejected"]
+    assert again.submit(SHORT_JOB.format(distance=0.1))["job"] == "000003"
 
 
 def test_a_bug_during_a_reload_refuses_it_and_keeps_the_old_config(daemons):

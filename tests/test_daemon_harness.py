@@ -156,7 +156,7 @@ class DaemonProcess:
 
     def drop(self, name: str, text: str) -> None:
         """Write a job the documented way: elsewhere on the filesystem, then rename in."""
-        staging = self.state_dir / f".staging-{name}"
+        staging = self.state_dir / ".staging"  # short: ``name`` may be NAME_MAX bytes
         staging.write_text(text)
         os.rename(staging, self.state_dir / "incoming" / name)
 

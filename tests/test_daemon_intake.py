@@ -78,6 +78,25 @@ def test_malformed_jobs_and_requests_are_refused_and_harm_nothing(daemon, capsys
     assert "Traceback" not in daemon.log()
 
 
+def test_names_up_to_name_max_bytes_are_run_and_filed_shortened(daemon):
+    """232-255 byte names crashed the daemon while filing the job (249 and more while
+    queueing it): the names it makes (and their temporaries) passed NAME_MAX."""
+    names = ["a" * 226 + ".yaml", "b" * 250 + ".yaml", "c" * 251 + ".yml",
+             os.fsdecode(b"\xff" * 250 + b".yaml")]  # not UTF-8 either
+    for name in names:
+        daemon.drop(name, SHORT_JOB.format(distance=0.1))
+    for job in ("000001", "000002", "000003", "000004"):
+        assert daemon.wait_terminal(job)["event"] == "done"
+    done = sorted(os.listdir(os.fsencode(daemon.state_dir / "done")))
+    assert len(done) == 8 and max(len(name) for name in done) <= 255
+    assert done[0] == b"000001-" + b"a" * 226 + b".yaml"  # a name that fits is kept
+    assert done[2] == b"000002-" + b"b" * 225 + b"~.yaml"
+    assert done[4] == b"000003-" + b"c" * 226 + b"~.yml"
+    assert done[6] == b"000004-" + b"\xff" * 225 + b"~.yaml"
+    assert daemon.request("status")["state"] == "idle"
+    assert "Traceback" not in daemon.log()
+
+
 def test_200_jobs_at_once_each_reach_exactly_one_terminal_state_in_order(daemon):
     daemon.request("stop")  # hold the queue while they all arrive
     names = []

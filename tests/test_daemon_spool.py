@@ -8,11 +8,11 @@ import pytest
 
 from profiles.errors import ConfigError
 from streamer.schema import MAX_FILE_BYTES
-from streamer.spool import Spool, is_temporary, safe_name
+from streamer.spool import NAME_MAX, Spool, is_temporary, safe_name, shortened, spool_name
 
 
 def _drop(spool, name, text="axis: trolley\ndistance: 1.0\n"):
-    staging = os.path.join(spool.root, f".staging-{name}")
+    staging = os.path.join(spool.root, ".staging")
     with open(staging, "w") as handle:
         handle.write(text)
     os.rename(staging, os.path.join(spool.incoming, name))
@@ -55,7 +55,7 @@ def test_a_job_travels_from_incoming_through_queue_to_done_or_failed(tmp_path):
     [arrival] = spool.arrivals()
     queued = spool.enqueue(arrival.path, "000003")
     assert queued == os.path.join(spool.queue, "000003-move.yaml") and os.path.exists(queued)
-    final = spool.finish(queued, done=True, result={"status": "done"})
+    final = spool.finish(queued, job_id="000003", done=True, result={"status": "done"})
     assert final == os.path.join(spool.done, "000003-move.yaml")
     assert os.path.exists(final) and os.path.exists(final + ".result.json")
     assert spool.arrivals() == [] and os.listdir(spool.queue) == []
@@ -76,3 +76,67 @@ def test_submitted_names_are_made_harmless(tmp_path):
     path = spool.write_submitted("axis: trolley\n", "../evil", "000009")
     assert path == os.path.join(spool.queue, "000009-evil.yaml")
     assert [n for n in os.listdir(spool.queue) if n.startswith(".")] == []
+
+
+#: names of every length near the limit: ASCII, 2- and 4-byte UTF-8, bytes that are not UTF-8
+_LONG_NAMES = [stem * ((n - len(suffix)) // len(stem.encode())) + suffix
+               for stem in ("a", "\u00e9", "\U0001f600")
+               for n in (10, 200, 226, 231, 232, 240, 248, 249, 250, 255)
+               for suffix in (".yaml", ".yml", ".txt", "")]
+_LONG_NAMES += [os.fsdecode(b"\xff\xfe" * n + b".yaml") for n in (10, 113, 116, 125)]
+
+
+@pytest.mark.parametrize("job_id", ["000001", "1234567"])
+def test_every_name_the_spool_makes_fits_in_name_max(job_id):
+    for name in _LONG_NAMES:
+        made = spool_name(job_id, name)
+        assert made == spool_name(job_id, name)  # deterministic
+        assert made.startswith(f"{job_id}-")  # the job id keeps it unique
+        longest = os.fsencode(f".{made}.result.json.tmp")  # its result's temporary
+        assert len(longest) <= NAME_MAX, (name, len(longest))
+        rest = made.removeprefix(f"{job_id}-")
+        if len(os.fsencode(f".{job_id}-{name}.result.json.tmp")) <= NAME_MAX:
+            assert rest == name  # a name that fits is kept as it is
+        else:  # cut, marked, and a job still a job (nothing else one)
+            head, _, suffix = rest.rpartition("~")
+            assert name.startswith(head)
+            assert suffix == next((s for s in (".yaml", ".yml") if name.endswith(s)), "")
+        if "\udcff" not in name:  # UTF-8 in, UTF-8 out: never half a character
+            os.fsencode(rest).decode("utf-8")
+
+
+def test_long_names_pass_through_the_whole_spool(tmp_path):
+    """The daemon's crash: a 232-255 byte job name could be queued (or not even that) but
+    not filed, as the temporary of its result beside it passed NAME_MAX."""
+    spool = Spool(str(tmp_path))
+    for i, name in enumerate(_LONG_NAMES):
+        _drop(spool, name)
+        [arrival] = spool.arrivals()
+        job_id = f"{i + 1:06d}"
+        queued = spool.enqueue(arrival.path, job_id)
+        final = spool.finish(queued, job_id=job_id, done=i % 2 == 0, note="failed: x",
+                             result={"status": "x"})
+        assert os.path.exists(final + ".result.json") and os.path.exists(final + ".error")
+    assert len(os.listdir(spool.done)) + len(os.listdir(spool.failed)) == 3 * len(_LONG_NAMES)
+    assert os.listdir(spool.queue) == [] == os.listdir(spool.incoming)
+
+
+def test_a_name_from_before_is_shortened_when_filed(tmp_path):
+    """A queue file named by a daemon that did not shorten (it crashed filing it)."""
+    spool = Spool(str(tmp_path))
+    old = os.path.join(spool.queue, "000328-" + "a" * 227 + ".yaml")
+    with open(old, "w") as handle:
+        handle.write("axis: trolley\n")
+    final = spool.finish(old, job_id="000328", done=False, note="aborted: crash")
+    assert os.path.basename(final) == "000328-" + "a" * 225 + "~.yaml"
+    assert sorted(os.listdir(spool.failed)) == [os.path.basename(final),
+                                                os.path.basename(final) + ".error"]
+
+
+def test_shortened_keeps_a_job_a_job_and_anything_else_not_one():
+    assert shortened("short.yaml", 80) == "short.yaml"
+    assert shortened("x" * 100 + ".yml", 20) == "x" * 15 + "~.yml"
+    assert shortened("x" * 100 + ".txt", 20) == "x" * 19 + "~"
+    assert shortened("x.yaml" + "y" * 100, 12) == "x.yamlyyyyy~"  # never cut into a .yaml
+    assert shortened("\u00e9" * 50, 10) == "\u00e9" * 4 + "~"  # 9 bytes: not half of one
+    assert safe_name("x" * 100) == "x" * 79 + "~.yaml"
