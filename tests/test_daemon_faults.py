@@ -209,10 +209,13 @@ def test_every_rejection_note_names_the_file_not_its_queue_path(daemons):
     (daemon.state_dir / "incoming" / ".x").rename(daemon.state_dir / "incoming" / "bin.yaml")
     daemon.drop("notes.txt", SHORT_JOB.format(distance=0.1))
     daemon.drop("typo.yaml", "axis: trolley\ndistanse: 1\n")
-    wait_until(lambda: len(list((daemon.state_dir / "failed").glob("*.error"))) == 3, 10)
+    daemon.drop(os.fsdecode(b"\xff.yaml"), "axis: trolley\ndistanse: 1\n")  # crashed
+    wait_until(lambda: len(list((daemon.state_dir / "failed").glob("*.error"))) == 4, 10)
     notes = {p.name: p.read_text() for p in (daemon.state_dir / "failed").glob("*.error")}
     assert notes["000001-bin.yaml.error"] == (
         "rejected: 000001-bin.yaml: job is not UTF-8 text (byte 0)\n")
+    assert notes[os.fsdecode(b"000004-\xff.yaml.error")].endswith(
+        "(\\udcff.yaml)\n")  # the byte that is not UTF-8 as in the log
     for note in notes.values():
         assert "queue" not in note and str(daemon.state_dir) not in note
 
