@@ -51,7 +51,7 @@ from streamer.journal import (
 from streamer.motion import MotionWorker, Outcome
 from streamer.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from streamer.runner import Progress, prepare
-from streamer.spool import QueuedJob, Spool
+from streamer.spool import Arrival, QueuedJob, Spool, spool_name
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -115,6 +115,8 @@ class Daemon:
         self._next_scan = 0.0
         self._next_checkpoint = 0.0
         self._compact_above = COMPACT_BYTES
+        #: arrivals (name, change time) refused but not movable out of incoming/
+        self._left_alone: set[tuple[str, int]] = set()
 
     # -- life cycle ---------------------------------------------------------------------------
 
@@ -312,11 +314,27 @@ class Daemon:
 
     def _admit_arrivals(self) -> None:
         for arrival in self.spool.arrivals():
+            if (arrival.name, arrival.changed_ns) in self._left_alone:
+                continue
             try:
                 path = self.spool.enqueue(arrival.path, job_id := self.new_id())
             except FileNotFoundError:  # its writer took it back since the scan
                 continue
+            except OSError as exc:
+                self._refuse_arrival(arrival, job_id, exc)
+                continue
             self._admit(path, arrival.name, job_id=job_id)
+
+    def _refuse_arrival(self, arrival: Arrival, job_id: str, exc: OSError) -> None:
+        """Reject a file that cannot be moved into ``queue/`` (a directory that a daemon not
+        running as root may not rename, say) and file it into ``failed/`` if that works;
+        else it stays in ``incoming/``, and this process never looks at it again."""
+        why = "not a regular file" if not arrival.regular else (
+            f"cannot be moved into queue/: {exc.strerror or exc}")
+        if not self.reject(job_id, arrival.name, arrival.path,
+                           f"{spool_name(job_id, arrival.name)}: {why}"):
+            self._left_alone.add((arrival.name, arrival.changed_ns))
+            log.warning("incoming/%s is ignored until the daemon restarts", arrival.name)
 
     def new_id(self) -> str:
         """The next job id, ``000001`` onward (continued from the journal after a restart)."""

@@ -68,10 +68,13 @@ class QueuedJob:
 
 @dataclass(frozen=True)
 class Arrival:
-    """A file found in ``incoming/``."""
+    """A file found in ``incoming/``: its change time (ns) and whether it is a regular file
+    (else a directory, a symlink, ...), as seen when ``incoming/`` was scanned."""
 
     path: str
     name: str
+    changed_ns: int
+    regular: bool
 
 
 def is_temporary(name: str) -> bool:
@@ -133,11 +136,12 @@ class Spool:
                 if is_temporary(entry.name):
                     continue
                 try:
-                    changed_ns = entry.stat(follow_symlinks=False).st_ctime_ns
+                    status = entry.stat(follow_symlinks=False)
                 except FileNotFoundError:  # renamed away meanwhile
                     continue
-                found.append((changed_ns, entry.name, entry.path))
-        return [Arrival(path, name) for _, name, path in sorted(found)]
+                found.append(Arrival(entry.path, entry.name, status.st_ctime_ns,
+                                     stat.S_ISREG(status.st_mode)))
+        return sorted(found, key=lambda arrival: (arrival.changed_ns, arrival.name))
 
     def read(self, path: str) -> str:
         """The text of a job file; ConfigError when it cannot be a job.

@@ -9,12 +9,15 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 from test_daemon_harness import REPO, SHORT_JOB, DaemonProcess, wait_until
 
 from streamer.cli import main
+from streamer.daemon import SPOOL_POLL_S
+from streamer.journal import TERMINAL_EVENTS
 
 #: validating a job whose file name says "poison" raises, as a bug in the schema would
 POISONED_PARSER = '''
@@ -58,6 +61,18 @@ def _stuck(self, path, **options):
         raise PermissionError(13, "Permission denied", path)
     return _finish(self, path, **options)
 streamer.spool.Spool.finish = _stuck
+'''
+
+#: renaming anything out of incoming/ whose name says "locked" fails, as it does for a
+#: daemon not running as root with a directory it may not write (its ".." entry)
+UNMOVABLE = '''
+import os
+_rename = os.rename
+def _rename_as_a_user(src, dst, *args, **options):
+    if "/incoming/locked" in os.fsdecode(src):
+        raise PermissionError(13, "Permission denied", src, None, dst)
+    return _rename(src, dst, *args, **options)
+os.rename = _rename_as_a_user
 '''
 
 OVERFLOW = "internal error while validating: OverflowError: int too large to convert to float"
@@ -218,6 +233,36 @@ def test_every_rejection_note_names_the_file_not_its_queue_path(daemons):
         "(\\udcff.yaml)\n")  # the byte that is not UTF-8 as in the log
     for note in notes.values():
         assert "queue" not in note and str(daemon.state_dir) not in note
+
+
+def test_what_cannot_be_moved_out_of_incoming_is_refused_and_left_alone(daemons):
+    """`mkdir incoming/.g.tmp && mv incoming/.g.tmp incoming/dir.yaml`: a daemon not running
+    as root could not rename it into queue/ (PermissionError) and died, at every restart."""
+    daemon = daemons(patch=UNMOVABLE).start()
+    incoming = daemon.state_dir / "incoming"
+    for name in ("locked-dir.yaml", "open-dir.yaml"):
+        (incoming / ".g.tmp").mkdir()
+        (incoming / ".g.tmp").rename(incoming / name)
+    daemon.drop("locked-file.yaml", SHORT_JOB.format(distance=0.1))
+    wait_until(lambda: len(list((daemon.state_dir / "failed").glob("*.error"))) == 3
+               or daemon._died(), 10, "three notes")  # the unmovable ones' too
+    time.sleep(3 * SPOOL_POLL_S)  # scans that must leave the unmovable ones alone
+    ends = {r["name"]: r for r in daemon.journal() if r["event"] in TERMINAL_EVENTS}
+    assert sorted(ends) == ["locked-dir.yaml", "locked-file.yaml", "open-dir.yaml"]
+    assert all(r["event"] == "rejected" for r in ends.values())
+    reasons = {name: r["reason"].removeprefix(f"{r['job']}-{name}: ")
+               for name, r in ends.items()}
+    assert reasons == {"locked-dir.yaml": "not a regular file",
+                       "locked-file.yaml": "cannot be moved into queue/: Permission denied",
+                       "open-dir.yaml": "not a regular file"}
+    assert sorted(p.name for p in incoming.iterdir()) == ["locked-dir.yaml",
+                                                          "locked-file.yaml"]
+    assert (daemon.state_dir / "failed" / f"{ends['open-dir.yaml']['job']}-open-dir.yaml"
+            ).is_dir()  # what could be moved is filed
+    assert daemon.log().count("is ignored until the daemon restarts") == 2  # logged once
+    assert not _tracebacks(daemon)
+    job = daemon.submit(SHORT_JOB.format(distance=0.1))["job"]
+    assert daemon.wait_terminal(job)["event"] == "done"
 
 
 def _daemon_cli(*args: str) -> subprocess.CompletedProcess[str]:
