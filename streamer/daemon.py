@@ -273,7 +273,9 @@ class Daemon:
         self.next_id, self.held = state.next_id, state.held
         self.positions = dict(state.positions)
         self.positions_restored = bool(self.positions)
-        self.last_results.extend(dict(h.record) for h in state.results())
+        ends = {history.job: history.record for history in state.results()}
+        self.last_results.extend(  # in the order the jobs ended, as they were appended
+            dict(record) for record in records if ends.get(record.get("job")) is record)
         for history in state.unfinished():
             path = os.path.join(self.state_dir, history.file or "")
             if history.state in MOVING_EVENTS:

@@ -6,6 +6,7 @@ import contextlib
 import json
 import os
 import shutil
+import signal
 import socket
 import stat
 import tempfile
@@ -137,6 +138,30 @@ def test_200_jobs_at_once_each_reach_exactly_one_terminal_state_in_order(daemon)
     assert order == [job for job in starts for _ in range(2)]
     assert len(os.listdir(daemon.state_dir / "done")) == 2 * len(starts)
     assert len(os.listdir(daemon.state_dir / "failed")) == 2 * len(rejected)
+
+
+def test_status_lists_the_last_results_in_the_order_they_ended_also_after_a_restart(
+        daemon):
+    """A rejected job was missing until a restart, which then listed arrival order."""
+    daemon.request("stop")
+    first = daemon.submit(SHORT_JOB.format(distance=0.1), "first.yaml")["job"]
+    second = daemon.submit("axis: trolley\ndistance: 0\n", "second.yaml")
+    assert not second["ok"] and "rejected" in second["error"]
+
+    def ends(running):
+        return [(r["job"], r["event"]) for r in running.request("status")["last_results"]]
+
+    assert ends(daemon) == [("000002", "rejected")]
+    assert daemon.request("resume")["released"]
+    assert daemon.wait_terminal(first)["event"] == "done"
+    assert ends(daemon) == [("000002", "rejected"), ("000001", "done")]
+    daemon.signal(signal.SIGTERM)
+    assert daemon.wait_exit() == 0
+    again = DaemonProcess(daemon.root).start()
+    try:
+        assert ends(again) == [("000002", "rejected"), ("000001", "done")]
+    finally:
+        again.close()
 
 
 def test_the_journal_survives_a_torn_last_line(tmp_path):
