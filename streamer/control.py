@@ -45,7 +45,13 @@ SOCKET_MODE = 0o660
 MAX_REQUEST_BYTES = 256 * 1024
 MAX_REPLY_BYTES = 16 * 1024 * 1024
 REQUEST_TIMEOUT_S = 5.0
+#: connections served at once; more wait in the listen backlog until one is done
 MAX_CLIENTS = 32
+#: connections the kernel queues for the server (beyond them a connect fails with EAGAIN,
+#: which the client retries until its timeout)
+LISTEN_BACKLOG = 256
+#: the client's pause between connect attempts while the backlog is full (s)
+CONNECT_RETRY_S = 0.01
 DEFAULT_STATE_DIR = "/var/lib/cfstream"
 
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
@@ -186,7 +192,7 @@ class _Client:
         if self.conn.fileno() >= 0:
             self.server.selector.unregister(self.conn)
             self.conn.close()
-        self.server.clients.discard(self)
+        self.server.closed(self)
 
 
 class ControlServer:
@@ -194,6 +200,10 @@ class ControlServer:
 
     The caller's loop dispatches ``key.data(mask)`` for each ready key and calls ``expire()``
     now and then; ``handler`` turns a parsed request into a reply and must not block.
+
+    Every pending connection is accepted in one pass, up to MAX_CLIENTS at once; while that
+    many are open the listener is not watched, and further ones wait in the kernel's backlog
+    (LISTEN_BACKLOG) until a client is done or expires.
     """
 
     def __init__(self, path: str, handler: Handler, selector: selectors.BaseSelector) -> None:
@@ -211,15 +221,30 @@ class ControlServer:
             os.umask(old_umask)
         os.chmod(path, SOCKET_MODE)
         self.socket_gid = os.stat(path).st_gid
-        self.listener.listen(MAX_CLIENTS)
+        self.listener.listen(LISTEN_BACKLOG)
         self.listener.setblocking(False)
-        selector.register(self.listener, selectors.EVENT_READ, self._accept)
+        self._listening = False
+        self._listen(True)
+
+    def _listen(self, on: bool) -> None:
+        """Watch the listener for connections, or stop (while MAX_CLIENTS are open)."""
+        if on and not self._listening:
+            self.selector.register(self.listener, selectors.EVENT_READ, self._accept)
+        elif self._listening and not on:
+            self.selector.unregister(self.listener)
+        self._listening = on
 
     def _accept(self, _mask: int) -> None:
-        try:
-            conn, _ = self.listener.accept()
-        except BlockingIOError:
-            return
+        """Accept every pending connection, as long as fewer than MAX_CLIENTS are open."""
+        while len(self.clients) < MAX_CLIENTS:
+            try:
+                conn, _ = self.listener.accept()
+            except BlockingIOError:
+                return
+            self._serve(conn)
+        self._listen(False)
+
+    def _serve(self, conn: socket.socket) -> None:
         conn.setblocking(False)
         client = _Client(self, conn)
         self.clients.add(client)
@@ -229,8 +254,12 @@ class ControlServer:
             log.warning("control: refused pid %d uid %d gid %d (not root, owner or group)",
                         pid, uid, gid)
             client.reply(refusal("permission denied"))
-        elif len(self.clients) > MAX_CLIENTS:
-            client.reply(refusal("too many clients; try again"))
+
+    def closed(self, client: _Client) -> None:
+        """``client`` is done: its place goes to the next connection waiting."""
+        self.clients.discard(client)
+        if self.listener.fileno() >= 0:  # not while closing
+            self._listen(True)
 
     def dispatch(self, data: bytes) -> dict[str, Any]:
         """Parse and handle one request; a bad request or a handler bug becomes a refusal."""
@@ -258,12 +287,26 @@ class ControlServer:
                 client.deadline = now + REQUEST_TIMEOUT_S
 
     def close(self) -> None:
+        self._listen(False)
+        self.listener.close()
         for client in list(self.clients):
             client.close()
-        self.selector.unregister(self.listener)
-        self.listener.close()
         if os.path.exists(self.path):
             os.unlink(self.path)
+
+
+def _connect(conn: socket.socket, path: str, deadline: float) -> None:
+    """Connect ``conn`` to ``path``. A unix socket refuses a connect with a timeout (EAGAIN)
+    while the server's backlog is full instead of waiting: it is tried again until
+    ``deadline`` (a burst of clients is served in turn)."""
+    while True:
+        try:
+            conn.connect(path)
+            return
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(CONNECT_RETRY_S)
 
 
 def call(state_dir: str, request: Mapping[str, Any], timeout: float = 10.0) -> dict[str, Any]:
@@ -272,7 +315,7 @@ def call(state_dir: str, request: Mapping[str, Any], timeout: float = 10.0) -> d
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC) as conn:
         conn.settimeout(timeout)
         try:
-            conn.connect(path)
+            _connect(conn, path, time.monotonic() + timeout)
         except OSError as exc:
             raise DaemonUnreachable(
                 f"cannot reach the daemon at {path}: {exc.strerror or exc} "
