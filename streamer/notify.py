@@ -143,12 +143,21 @@ class WatchdogPinger:
         """The supervisor is alive (called once per supervisor loop iteration)."""
         self._supervisor_ns = self._clock_ns()
 
-    def kick(self) -> None:
-        """Ping if due and the supervisor is alive; cheap when not due (one clock read)."""
+    def kick(self) -> float | None:
+        """Ping if due and the supervisor is alive; cheap when not due (one clock read).
+
+        Returns how long the caller may wait before kicking again (None: no watchdog): the
+        time until the next ping is due. A caller that waits (the motion thread between
+        jobs) must wait no longer, or the gap between pings grows by what it overslept: up
+        to a whole period after a job that ended just after a ping. While the supervisor
+        is late it is a tenth of the interval (the supervisor is polled, not waited for).
+        """
         if self.interval_ns is None:
-            return
+            return None
         now_ns = self._clock_ns()
-        if now_ns < self._next_ns or now_ns - self._supervisor_ns > self.interval_ns:
-            return
-        self._next_ns = now_ns + self.interval_ns
-        self.notifier.send("WATCHDOG=1")
+        if now_ns >= self._next_ns:
+            if now_ns - self._supervisor_ns > self.interval_ns:
+                return self.interval_ns / 10 / 1e9
+            self._next_ns = now_ns + self.interval_ns
+            self.notifier.send("WATCHDOG=1")
+        return (self._next_ns - now_ns) / 1e9

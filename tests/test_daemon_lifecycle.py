@@ -40,6 +40,25 @@ def test_notify_ready_status_watchdog_and_stopping(daemons):
     assert "idle" in daemon.notify.statuses() and "stopping" in daemon.notify.statuses()
 
 
+@pytest.mark.xfail(strict=True, reason="needs motion.py's idle wait bounded by what "
+                   "WatchdogPinger.kick() returns (it still waits a whole interval)")
+def test_a_job_ending_late_in_an_interval_does_not_stretch_the_pings(daemons):
+    """After a job, the idle wait began a whole interval from the job's end instead of from
+    the last ping: gaps up to the full WatchdogSec (4.998-5.000 s at WatchdogSec=5)."""
+    daemon = daemons(watchdog_usec=WATCHDOG_USEC).start()
+    interval = WATCHDOG_USEC / 2e6
+    first = None
+    for _ in range(8):
+        seen = len(daemon.notify.times_of("WATCHDOG=1"))
+        ping = wait_until(lambda: daemon.notify.times_of("WATCHDOG=1")[seen:], 5)[0]
+        first = first or ping
+        time.sleep(max(0.0, ping + 0.7 * interval - time.monotonic()))
+        job = daemon.submit(SHORT_JOB.format(distance=0.01))["job"]  # fast: a few ms
+        assert daemon.wait_terminal(job)["event"] == "done"
+    gaps = _intervals([t for t in daemon.notify.times_of("WATCHDOG=1") if t >= first])
+    assert max(gaps) < 1.5 * interval, gaps  # they were 1.7-1.8 intervals
+
+
 def test_sigterm_mid_move_is_a_controlled_stop_and_exit_0(daemons):
     daemon = daemons(speed="realtime", watchdog_usec=WATCHDOG_USEC).start()
     job = daemon.submit(SHORT_JOB.format(distance=0.3), "slow.yaml")["job"]
