@@ -50,7 +50,8 @@ def test_a_job_ending_late_in_an_interval_does_not_stretch_the_pings(daemons):
     first = None
     for _ in range(8):
         seen = len(daemon.notify.times_of("WATCHDOG=1"))
-        ping = wait_until(lambda: daemon.notify.times_of("WATCHDOG=1")[seen:], 5)[0]
+        ping = wait_until(lambda seen=seen: daemon.notify.times_of("WATCHDOG=1")[seen:],
+                          5)[0]
         first = first or ping
         time.sleep(max(0.0, ping + 0.7 * interval - time.monotonic()))
         job = daemon.submit(SHORT_JOB.format(distance=0.01))["job"]  # fast: a few ms

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import socket
 
@@ -132,7 +133,7 @@ def test_kick_says_how_long_a_caller_may_wait_before_the_next_ping_is_due():
         for _ in range(job_ns // 10):  # the job's control loop kicks every 10 ns
             kick()
             clock.now_ns += 10
-    gaps = [b - a for a, b in zip(pings, pings[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(pings)]
     assert max(gaps) <= 500 + 10, gaps  # at most one control-loop tick late
     assert min(gaps) >= 500, gaps
     clock.now_ns += 10_000  # the supervisor hung: no ping, and a short poll
