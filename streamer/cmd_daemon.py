@@ -20,18 +20,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="realtime (default), or fast: the same schedule on virtual time")
 
 
-def state_directory(given: str | None) -> str:
-    """The resolved state directory, created (mode 0750) when missing.
+def state_directory(path: str) -> None:
+    """Check the state directory ``path``, creating it (mode 0750) when missing.
 
     Only the directory itself is created, never its parents: a mistyped ``--state-dir``
     is refused (InputError naming it) rather than scattering directories about.
     """
-    path = control.resolve_state_dir(given)
     if os.path.isdir(path):
         if not os.access(path, os.R_OK | os.W_OK | os.X_OK):
             raise InputError("--state-dir", f"{path}: not readable and writable by this user "
                                             "(the daemon's user must own it)")
-        return path
+        return
     if os.path.lexists(path):
         raise InputError("--state-dir", f"{path} exists and is not a directory")
     parent = os.path.dirname(os.path.abspath(path))
@@ -41,7 +40,6 @@ def state_directory(given: str | None) -> str:
         os.mkdir(path, 0o750)
     except OSError as exc:
         raise InputError("--state-dir", f"cannot create {path}: {exc.strerror or exc}") from None
-    return path
 
 
 def execute(args: argparse.Namespace) -> int:
@@ -51,6 +49,7 @@ def execute(args: argparse.Namespace) -> int:
     from streamer.runner import run_job
 
     configure_logging()
-    daemon = Daemon(os.path.abspath(args.config), state_directory(args.state_dir),
+    daemon = Daemon(os.path.abspath(args.config), control.resolve_state_dir(args.state_dir),
                     args.speed, open_drives=open_drives, run_job=run_job, environ=os.environ)
+    state_directory(daemon.state_dir)  # only once the config is valid: nothing made for a typo
     return daemon.run()

@@ -74,8 +74,8 @@ class Daemon:
     config_path
         The configuration file; re-read on SIGHUP.
     state_dir
-        An existing directory (``cfstream daemon`` checks and creates it); holds the spool,
-        the control socket and the journal.
+        Holds the spool, the control socket and the journal; it must exist by :meth:`run`
+        (``cfstream daemon`` checks and creates it, once the config is found valid).
     speed
         ``realtime`` or ``fast`` (virtual time), passed to the runner.
     open_drives, run_job
@@ -88,6 +88,7 @@ class Daemon:
                  open_drives: Callable[[Config], contextlib.AbstractContextManager[Any]],
                  run_job: Callable[..., Any], environ: Mapping[str, str]) -> None:
         self.config_path = config_path
+        self.config, self.config_digest = self._load_config()  # InputError: refused here
         self.state_dir = state_dir
         self.speed = speed
         self._open_drives = open_drives
@@ -97,8 +98,6 @@ class Daemon:
         self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
         self.worker = MotionWorker(run_job, self.pinger, self._wake, speed)
         self.requests = ControlRequests(self)
-        self.config: Config
-        self.config_digest = ""
         self.drives: Mapping[str, Any] = {}
         self._drives_cm: contextlib.AbstractContextManager[Any] | None = None
         self.queue: list[QueuedJob] = []
@@ -122,7 +121,6 @@ class Daemon:
 
     def run(self) -> int:
         """Serve until SIGTERM/SIGINT; 0 after a clean, controlled shutdown."""
-        self.config, self.config_digest = self._load_config()
         with contextlib.ExitStack() as stack:
             stack.enter_context(self._exclusive_lock())
             self.spool = Spool(self.state_dir)

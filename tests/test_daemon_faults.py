@@ -271,6 +271,18 @@ def _daemon_cli(*args: str) -> subprocess.CompletedProcess[str]:
                           cwd=REPO, capture_output=True, text=True, timeout=20)
 
 
+def test_an_invalid_config_is_refused_before_the_state_dir_is_created(tmp_path):
+    config = tmp_path / "config.yaml"
+    config.write_text((REPO / "config.yaml").read_text().replace("v_max: 0.339", "v_max: -1"))
+    done = subprocess.run([sys.executable, "-m", "streamer.cli", "daemon", "--config",
+                           str(config), "--state-dir", str(tmp_path / "state")],
+                          cwd=REPO, capture_output=True, text=True, timeout=20)
+    assert done.returncode == 2, done.stderr
+    [line] = done.stderr.splitlines()
+    assert line.startswith("cfstream daemon: ") and "v_max" in line
+    assert not (tmp_path / "state").exists()
+
+
 def test_a_state_dir_that_is_a_file_or_has_no_parent_is_refused(tmp_path):
     (tmp_path / "t.sh").write_text("#!/bin/sh\n")
     typo = tmp_path / "nonexistent" / "deep" / "x"
