@@ -379,8 +379,8 @@ class Daemon:
         return item
 
     def reject(self, job_id: str, name: str, path: str, reason: str) -> bool:
-        """Journal an invalid job ``rejected`` and file it into ``failed/`` with its reason;
-        False when it could not be filed."""
+        """File an invalid job into ``failed/`` with its reason and journal it ``rejected``
+        (see :meth:`terminal`); False when it could not be filed."""
         return self.terminal("rejected", job_id, name, path, reason)
 
     def _relative(self, path: str) -> str:
