@@ -83,11 +83,12 @@ class MotionWorker:
         self._thread.join()
 
     def _serve(self) -> None:
-        wait_s = self._pinger.interval_s or IDLE_WAIT_S
         while True:
-            self._pinger.kick()
+            # wait until the next ping is due, not a whole interval from now: after a job
+            # that ended late in an interval that would stretch the gap to the full WatchdogSec
+            wait_s = self._pinger.kick()
             try:
-                work = self._inbox.get(timeout=wait_s)
+                work = self._inbox.get(timeout=IDLE_WAIT_S if wait_s is None else wait_s)
             except queue.Empty:
                 continue
             if work is None:

@@ -40,8 +40,6 @@ def test_notify_ready_status_watchdog_and_stopping(daemons):
     assert "idle" in daemon.notify.statuses() and "stopping" in daemon.notify.statuses()
 
 
-@pytest.mark.xfail(strict=True, reason="needs motion.py's idle wait bounded by what "
-                   "WatchdogPinger.kick() returns (it still waits a whole interval)")
 def test_a_job_ending_late_in_an_interval_does_not_stretch_the_pings(daemons):
     """After a job, the idle wait began a whole interval from the job's end instead of from
     the last ping: gaps up to the full WatchdogSec (4.998-5.000 s at WatchdogSec=5)."""
