@@ -179,14 +179,15 @@ class Replay:
     positions: dict[str, float] = field(default_factory=dict)
     held: str | None = None
     next_id: int = 1
+    ended: list[str] = field(default_factory=list)  # finished jobs' ids, in finishing order
 
     def unfinished(self) -> list[JobHistory]:
         """Jobs without a terminal event, in order of arrival."""
         return [history for history in self.jobs.values() if not history.finished]
 
     def results(self) -> Iterator[JobHistory]:
-        """Finished jobs, in order of arrival."""
-        return (history for history in self.jobs.values() if history.finished)
+        """Finished jobs, in the order they finished."""
+        return (self.jobs[job] for job in self.ended)
 
 
 def finite_number(value: Any) -> bool:
@@ -213,12 +214,15 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
         if not isinstance(job, str):
             continue
         known = state.jobs.get(job)
+        was_finished = known is not None and known.finished
         if known is None:
             known = state.jobs[job] = JobHistory(job, str(record.get("name", job)),
                                                  record.get("file"), event, record)
         elif not known.finished:  # a terminal event is final; anything after it is ignored
             known.state, known.record = event, record
             known.file = record.get("file", known.file)
+        if known.finished and not was_finished:
+            state.ended.append(job)
         if job.isdigit():
             state.next_id = max(state.next_id, int(job) + 1)
     return state
@@ -226,15 +230,14 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
 
 def compacted(state: Replay, keep_results: int) -> list[dict[str, Any]]:
     """Records whose replay gives ``state`` again, with only the last ``keep_results`` of its
-    finished jobs: the jobs' latest records in their order of arrival, then a ``compacted``
-    record with the positions and the next job id (after the jobs' records, whose older
-    positions it must override), then ``held`` if the queue is held."""
-    finished = [h.job for h in state.results()]
-    dropped = set(finished[:max(0, len(finished) - keep_results)])
+    finished jobs: their latest records in the order they finished, the unfinished jobs' in
+    their order of arrival, then a ``compacted`` record with the positions and the next job
+    id (after the jobs' records, whose older positions it must override), then ``held`` if
+    the queue is held."""
+    finished = list(state.results())
+    kept = finished[max(0, len(finished) - keep_results):]
     records = []
-    for history in state.jobs.values():
-        if history.job in dropped:
-            continue
+    for history in [*kept, *state.unfinished()]:
         # The name and spool file come from a job's first records; its latest (``progress``,
         # say) may carry neither, and it is now the only one. (A finished job's file is not
         # needed: nothing is requeued from it.)

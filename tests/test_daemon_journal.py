@@ -176,3 +176,20 @@ def test_compact_keeps_the_old_file_and_goes_on_appending_to_the_new_one(tmp_pat
     assert state.next_id == 202 and state.positions == {"trolley": 200.0}
     assert [h.job for h in state.unfinished()] == ["000201"] and state.held is None
     assert not list((tmp_path).glob("*.tmp")) and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_results_come_in_the_order_the_jobs_ended_before_and_after_compaction():
+    """A job queued behind a running one can end first (rejected on a reload, say): status
+    lists results in the order they ended, and a compacted journal keeps that order."""
+    from streamer.journal import compacted
+
+    records = [{"event": "accepted", "job": "000001", "name": "long"},
+               {"event": "accepted", "job": "000002", "name": "short"},
+               {"event": "started", "job": "000001"},
+               {"event": "rejected", "job": "000002", "reason": "v_max"},
+               {"event": "done", "job": "000001"},
+               {"event": "accepted", "job": "000003", "name": "next"}]
+    for state in (replay(records), replay(compacted(replay(records), keep_results=10))):
+        assert [h.job for h in state.results()] == ["000002", "000001"]
+        assert [h.job for h in state.unfinished()] == ["000003"]
+    assert [h.job for h in replay(compacted(replay(records), 1)).results()] == ["000001"]
