@@ -40,8 +40,9 @@ log = logging.getLogger(__name__)
 TERMINAL_EVENTS = frozenset({"done", "tripped", "cancelled", "aborted", "rejected", "failed"})
 #: events that mean the job's move had begun
 MOVING_EVENTS = frozenset({"started", "progress"})
-#: a journal past this size (bytes) is compacted when the daemon is idle: some 20 000 jobs
-#: (a synthetic journal of 25 000 plain jobs is 8.5 MiB and is read and replayed in 0.47 s)
+#: a journal past this size (bytes) is compacted when the daemon is idle: about 15 000 short
+#: jobs or 2 200 15-second moves (measured: 0.5 KiB and 3.7 KiB each, progress every 0.5 s);
+#: a synthetic journal of 25 000 plain jobs is 8.5 MiB and is read and replayed in 0.47 s
 COMPACT_BYTES = 8 * 1024 * 1024
 
 
