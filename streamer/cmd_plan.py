@@ -142,10 +142,8 @@ def _overrides(args: argparse.Namespace) -> bool:
 def _apply(move: Move, args: argparse.Namespace, config: Config | None) -> Move:
     """``move`` with every value given on the command line replaced. With a ``config``, modes
     given as flags must lie below its stream's Nyquist frequency, as a job's must."""
-    if config is not None:
-        for flag in ("modes", "robust"):
-            check_below_nyquist(getattr(args, flag) or (), f"--{flag}", "command line",
-                                config.period)
+    if config is not None:  # robust modes must be design modes, so these cover them too
+        check_below_nyquist(args.modes or (), "--modes", "command line", config.period)
     changes: dict = {}
     if args.distance is not None:
         changes.update(distance=args.distance, target=None)

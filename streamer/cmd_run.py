@@ -67,7 +67,7 @@ def execute(args: argparse.Namespace) -> int:
             prepared = _plan_unpowered(job, config, drives)
         for drive in drives.values():
             drive.enable()
-        prepared = _at_measured_start(prepared, job, config, drives)
+        prepared = _at_measured_start(prepared, relative, job, config, drives)
         result = run_prepared(prepared, config, drives, speed=args.speed, progress=progress,
                               cancel=cancel, log_path=args.log)
     print(result.to_json() if args.json else format_summary(result))
@@ -87,12 +87,12 @@ def _plan_unpowered(job: Job, config: Config, drives: Mapping[str, Drive]) -> Pr
     return prepare(job, config, starts)
 
 
-def _at_measured_start(prepared: PreparedJob | None, job: Job, config: Config,
+def _at_measured_start(prepared: PreparedJob | None, relative: bool, job: Job, config: Config,
                        drives: Mapping[str, Drive]) -> PreparedJob:
     """The job from where the enabled drives report their axes: a relative job's plan moved
     there, a target job's kept if no axis has moved since it was planned, else planned now."""
     starts = start_positions(job, drives)
-    if prepared is not None and all(move.target is None for move in job.moves):
+    if relative:
         return prepared.starting_from(starts)
     if prepared is not None and all(a.start == starts[a.name] for a in prepared.axes):
         return prepared

@@ -82,12 +82,14 @@ def execute(args: argparse.Namespace) -> int:
         params, drive, period, nonlinear_plant = _crane(args, config, move.axis,
                                                         result.command.alpha)
         model = crane_linear_model(params)
-        nonlinear = args.nonlinear or nonlinear_plant
+        # The config's nonlinear plant applies where it can (sampled, no plot); there the
+        # exact linear model answers instead ("model" says which): only the flag is refused.
+        nonlinear = args.nonlinear or (nonlinear_plant and period is not None and not args.plot)
     else:
         if args.nonlinear:
             raise PlanError("--nonlinear", "only the crane has a nonlinear model")
         model, drive, period = _three_mass(args, result), None, args.period
-    if nonlinear and (period is None or args.plot):
+    if args.nonlinear and (period is None or args.plot):
         raise PlanError("--nonlinear", "is stepped through the sampled setpoints and has no "
                                        "plot: drop --continuous and --plot")
     continuous = command_input(result.command)

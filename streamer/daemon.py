@@ -35,6 +35,7 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from profiles.errors import CfstreamError, InputError
+from profiles.validate import finite_real
 from streamer import control
 from streamer.config import Config, read_config
 from streamer.daemon_requests import ControlRequests
@@ -44,7 +45,6 @@ from streamer.journal import (
     MOVING_EVENTS,
     TERMINAL_EVENTS,
     Journal,
-    finite_number,
     read_records,
     replay,
 )
@@ -271,9 +271,7 @@ class Daemon:
         self.next_id, self.held = state.next_id, state.held
         self.positions = dict(state.positions)
         self.positions_restored = bool(self.positions)
-        ends = {history.job: history.record for history in state.results()}
-        self.last_results.extend(  # in the order the jobs ended, as they were appended
-            dict(record) for record in records if ends.get(record.get("job")) is record)
+        self.last_results.extend(dict(history.record) for history in state.results())
         for history in state.unfinished():
             path = os.path.join(self.state_dir, history.file or "")
             if history.state in MOVING_EVENTS:
@@ -459,7 +457,7 @@ class Daemon:
             fields["reason"] = reason
         for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
             if summary is not None and key in summary:  # strict JSON: no NaN in the journal
-                fields[key] = summary[key] if finite_number(summary[key]) else None
+                fields[key] = summary[key] if finite_real(summary[key]) is not None else None
         self.last_results.append(self.journal.append(status, **fields))
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
@@ -609,14 +607,14 @@ def _job_source(path: str) -> str:
 def _result_positions(summary: Mapping[str, Any]) -> dict[str, float]:
     """The axes' final positions in a result; an axis that never reported one is left out."""
     return {str(axis): a["position"] for axis, a in summary.get("axes", {}).items()
-            if finite_number(a.get("position"))}
+            if finite_real(a.get("position")) is not None}
 
 
 def _progress_positions(progress: Progress) -> dict[str, float]:
     """The positions in a progress report; NaN (no feedback in that tick) is left out, so the
     journal and the status reply (strict JSON) keep the last known one."""
     return {axis: state.position for axis, state in progress.axes.items()
-            if finite_number(state.position)}
+            if finite_real(state.position) is not None}
 
 
 def _format_positions(positions: Mapping[str, float]) -> str:

@@ -144,8 +144,11 @@ def read_records(path: str) -> tuple[list[dict[str, Any]], int]:
 
 
 def _parse_line(raw: bytes) -> dict[str, Any] | None:
+    """One record, or None for a line that is not one: the journal is written as strict JSON,
+    so a NaN or Infinity (a hand edit) is refused here like a torn line, not carried into a
+    compaction that could not write it back."""
     try:
-        record = json.loads(raw.decode("utf-8"))
+        record = json.loads(raw.decode("utf-8"), parse_constant=_no_constant)
     except (UnicodeDecodeError, ValueError):
         return None
     if not isinstance(record, dict) or not isinstance(record.get("event"), str):
@@ -191,9 +194,8 @@ class Replay:
         return (self.jobs[job] for job in self.ended)
 
 
-def finite_number(value: Any) -> bool:
-    """Whether ``value`` is a number strict JSON can hold (no NaN, no infinity)."""
-    return finite_real(value) is not None  # a huge integer too (math.isfinite raises)
+def _no_constant(name: str) -> float:
+    raise ValueError(f"{name} is not strict JSON")
 
 
 def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
@@ -203,8 +205,8 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
         event = record["event"]
         positions = record.get("positions")
         if isinstance(positions, dict):  # a record edited by hand must not stop the start
-            state.positions.update({str(axis): float(x) for axis, x in positions.items()
-                                    if finite_number(x)})
+            state.positions.update({str(axis): number for axis, x in positions.items()
+                                    if (number := finite_real(x)) is not None})
         if event == "held":
             state.held = str(record.get("reason", "held"))
         elif event == "released":

@@ -86,7 +86,8 @@ class MotionWorker:
         while True:
             # wait until the next ping is due, not a whole interval from now: after a job
             # that ended late in an interval that would stretch the gap to the full WatchdogSec
-            wait_s = self._pinger.kick()
+            self._pinger.kick()
+            wait_s = self._pinger.wait_s()
             try:
                 work = self._inbox.get(timeout=IDLE_WAIT_S if wait_s is None else wait_s)
             except queue.Empty:

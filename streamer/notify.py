@@ -143,21 +143,25 @@ class WatchdogPinger:
         """The supervisor is alive (called once per supervisor loop iteration)."""
         self._supervisor_ns = self._clock_ns()
 
-    def kick(self) -> float | None:
-        """Ping if due and the supervisor is alive; cheap when not due (one clock read).
+    def kick(self) -> None:
+        """Ping if due and the supervisor is alive; cheap when not due (one clock read, no
+        allocation: the control loop calls it every tick)."""
+        if self.interval_ns is None:
+            return
+        now_ns = self._clock_ns()
+        if now_ns >= self._next_ns and now_ns - self._supervisor_ns <= self.interval_ns:
+            self._next_ns = now_ns + self.interval_ns
+            self.notifier.send("WATCHDOG=1")
 
-        Returns how long the caller may wait before kicking again (None: no watchdog): the
-        time until the next ping is due. A caller that waits (the motion thread between
-        jobs) must wait no longer, or the gap between pings grows by what it overslept: up
-        to a whole period after a job that ended just after a ping. While the supervisor
-        is late it is a tenth of the interval (the supervisor is polled, not waited for).
-        """
+    def wait_s(self) -> float | None:
+        """How long a caller that waits between kicks (the motion thread between jobs) may
+        wait before kicking again (None: no watchdog): the time until the next ping is due.
+        Waiting longer stretches the gap between pings by what it overslept, up to a whole
+        interval after a job that ended just after a ping. While the supervisor is late it
+        is a tenth of the interval (the supervisor is polled, not waited for)."""
         if self.interval_ns is None:
             return None
         now_ns = self._clock_ns()
-        if now_ns >= self._next_ns:
-            if now_ns - self._supervisor_ns > self.interval_ns:
-                return self.interval_ns / 10 / 1e9
-            self._next_ns = now_ns + self.interval_ns
-            self.notifier.send("WATCHDOG=1")
+        if now_ns >= self._next_ns:  # due, and not sent: the supervisor is late
+            return self.interval_ns / 10 / 1e9
         return (self._next_ns - now_ns) / 1e9

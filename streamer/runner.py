@@ -87,9 +87,8 @@ class PreparedJob:
         must be prepared again instead (ValueError)."""
         if any(m.target is not None for m in self.job.moves):
             raise ValueError("a target move is planned from its start: prepare it again")
-        axes = tuple(replace(a, start=float(starts[a.name]),
-                                         target=float(starts[a.name]) + a.target - a.start)
-                     for a in self.axes)
+        axes = tuple(replace(a, start=(start := float(starts[a.name])),
+                             target=start + a.plan.command.distance) for a in self.axes)
         return replace(self, axes=axes)
 
 

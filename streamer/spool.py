@@ -150,7 +150,11 @@ class Spool:
         job is filed into ``failed/`` under the same name, with the error beside it.
         """
         name = os.path.basename(path)
-        if not stat.S_ISREG(os.lstat(path).st_mode):
+        try:
+            mode = os.lstat(path).st_mode
+        except OSError as exc:  # gone, say: a read error like read_text's, not a bug
+            raise ConfigError(name, f"cannot read the job: {exc.strerror or exc}") from None
+        if not stat.S_ISREG(mode):
             raise ConfigError(name, "not a regular file")
         if not name.endswith(JOB_SUFFIXES):
             raise ConfigError(name, f"not a job file name (expected {' or '.join(JOB_SUFFIXES)})")

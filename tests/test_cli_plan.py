@@ -145,7 +145,7 @@ HOME = str(ROOT / "examples/jobs/trolley-home.yaml")
 @pytest.mark.parametrize("flags, key", [
     (("--modes", "1e6"), "--modes"),  # the config's 35 ms stream: Nyquist is 89.8 rad/s
     (("--profile", "multi-mode", "--modes", "1.45", "95", "--robust", "95"), "--modes"),
-    (("--profile", "multi-mode", "--robust", "1e6"), "--robust"),
+    (("--profile", "multi-mode", "--robust", "1e6"), "robust"),
     (("--axis", "nope"), "--axis"),  # no other flag: run used to ignore it and move
 ])
 def test_flags_over_a_job_are_checked_as_the_job_is(capsys, command, flags, key):

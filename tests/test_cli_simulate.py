@@ -128,6 +128,11 @@ def test_the_config_plant_nonlinear_setting_is_honoured(capsys, tmp_path):
     code, out, _ = run(capsys, "simulate", *CRANE, "--config", str(tmp_path / "config.yaml"),
                        "--json")
     assert code == 0 and json.loads(out)["model"] == "nonlinear"
+    # where the nonlinear model cannot answer (continuous input), the linear one does: the
+    # config gave no flag to drop, so nothing is refused
+    code, out, _ = run(capsys, "simulate", *CRANE, "--config", str(tmp_path / "config.yaml"),
+                       "--json", "--continuous")
+    assert code == 0 and json.loads(out)["model"] == "linear"
 
 
 @pytest.mark.parametrize(("argv", "names"), [

@@ -120,7 +120,7 @@ def test_the_server_accepts_every_pending_connection_up_to_its_limit(tmp_path):
         for conn in waiting:  # a backlog of 32 refused the 34th with EAGAIN
             conn.setblocking(False)
             conn.connect(served.path)
-        served._accept(selectors.EVENT_READ)  # one pass took one
+        served._accept(selectors.EVENT_READ)  # one pass takes all it may (MAX_CLIENTS)
         assert len(served.clients) == MAX_CLIENTS
         assert served.listener not in [key.fileobj for key in selector.get_map().values()]
         for client in list(served.clients)[:8]:

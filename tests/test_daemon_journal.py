@@ -193,3 +193,13 @@ def test_results_come_in_the_order_the_jobs_ended_before_and_after_compaction():
         assert [h.job for h in state.results()] == ["000002", "000001"]
         assert [h.job for h in state.unfinished()] == ["000003"]
     assert [h.job for h in replay(compacted(replay(records), 1)).results()] == ["000001"]
+
+
+def test_a_hand_edited_nan_is_skipped_like_a_torn_line(tmp_path):
+    """The journal is strict JSON: a NaN read back would make the next compaction fail to
+    write it (ValueError at every start, the journal being still too big)."""
+    path = tmp_path / "journal.jsonl"
+    path.write_text('{"event": "done", "job": "000001", "duration": NaN}\n'
+                    '{"event": "done", "job": "000002", "duration": 1.5}\n')
+    records, skipped = read_records(str(path))
+    assert skipped == 1 and [r["job"] for r in records] == ["000002"]

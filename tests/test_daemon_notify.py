@@ -111,24 +111,25 @@ def test_pinger_is_silent_without_a_watchdog_request():
     assert pinger.interval_s is None and notifier.sent == []
 
 
-def test_kick_says_how_long_a_caller_may_wait_before_the_next_ping_is_due():
+def test_wait_s_says_how_long_a_caller_may_wait_before_the_next_ping_is_due():
     """The motion thread's idle wait was a whole interval from whenever a job ended: after
     a job that ended just after a ping, the next came nearly two intervals (the full
-    WatchdogSec) later. Waiting what kick() says keeps every gap at the interval."""
+    WatchdogSec) later. Waiting what wait_s() says keeps every gap at the interval."""
     clock, notifier = _Clock(), _Recorder()
     pinger = WatchdogPinger(notifier, period_ns=1_000, clock_ns=clock)
     pings = []
 
     def kick():
         pinger.heartbeat()
-        wait_s = pinger.kick()
+        pinger.kick()
+        wait_s = pinger.wait_s()
         if notifier.sent:
             pings.append(clock.now_ns)
             notifier.sent.clear()
         return wait_s
 
     for job_ns in (30, 260, 490, 730):  # jobs of these lengths, each after an idle spell
-        for _ in range(3):  # idle: the motion thread waits what kick() says
+        for _ in range(3):  # idle: the motion thread waits what wait_s() says
             clock.now_ns += round(kick() * 1e9)
         for _ in range(job_ns // 10):  # the job's control loop kicks every 10 ns
             kick()
@@ -137,8 +138,9 @@ def test_kick_says_how_long_a_caller_may_wait_before_the_next_ping_is_due():
     assert max(gaps) <= 500 + 10, gaps  # at most one control-loop tick late
     assert min(gaps) >= 500, gaps
     clock.now_ns += 10_000  # the supervisor hung: no ping, and a short poll
-    assert pinger.kick() == pytest.approx(50e-9) and notifier.sent == []
+    pinger.kick()
+    assert pinger.wait_s() == pytest.approx(50e-9) and notifier.sent == []
 
 
-def test_kick_returns_none_without_a_watchdog():
-    assert WatchdogPinger(_Recorder(), period_ns=None).kick() is None
+def test_wait_s_is_none_without_a_watchdog():
+    assert WatchdogPinger(_Recorder(), period_ns=None).wait_s() is None

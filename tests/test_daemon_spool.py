@@ -140,3 +140,10 @@ def test_shortened_keeps_a_job_a_job_and_anything_else_not_one():
     assert shortened("x.yaml" + "y" * 100, 12) == "x.yamlyyyyy~"  # never cut into a .yaml
     assert shortened("\u00e9" * 50, 10) == "\u00e9" * 4 + "~"  # 9 bytes: not half of one
     assert safe_name("x" * 100) == "x" * 79 + "~.yaml"
+
+
+def test_a_job_file_gone_before_it_is_read_is_a_read_error_not_a_bug(tmp_path):
+    spool = Spool(str(tmp_path))
+    with pytest.raises(ConfigError) as refused:
+        spool.read(os.path.join(spool.queue, "000001-gone.yaml"))
+    assert refused.value.key == "000001-gone.yaml" and "cannot read the job" in str(refused.value)

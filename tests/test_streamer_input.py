@@ -15,7 +15,7 @@ from profiles.errors import ConfigError
 from streamer.cli import main
 from streamer.config import parse_config
 from streamer.jobs import load_job, parse_job_text
-from streamer.schema import MAX_INT_DIGITS, StrictLoader, parse_yaml, read_text
+from streamer.schema import MAX_INT_DIGITS, parse_yaml, read_text
 
 CONFIG_TEXT = """\
 period: 0.035
@@ -142,7 +142,11 @@ def test_nan_is_still_a_float():
 
 
 def test_the_loader_stays_a_safe_loader():
-    assert issubclass(StrictLoader, yaml.SafeLoader)
+    """Replacing the resolvers and constructors kept the unsafe tags out, and left
+    PyYAML's own SafeLoader as it was."""
+    error = refusal(lambda: parse_yaml('k: !!python/object/apply:os.system ["true"]\n', "s"))
+    assert "could not determine a constructor" in str(error)
+    assert yaml.safe_load("k: 0x2\n") == {"k": 2}
 
 
 @pytest.mark.parametrize("tagged", ["!!int 0x10", "!!int 1:30", "!!float 1_0", "!!bool yes"])
