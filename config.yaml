@@ -9,6 +9,9 @@ realtime:                # all off by default; each one logs a warning if the OS
   cpu_affinity: []       # e.g. [1] to pin the streaming thread to CPU 1
   mlockall: false        # lock memory: no page faults in the loop (needs a memlock limit)
   hold_gc: false         # freeze and disable Python's garbage collector during a move
+  cpu_dma_latency: null  # us, e.g. 0: while streaming, CPUs poll when idle instead of halting
+                         # (PM QoS; faster, cheaper wake-ups, but no idle core rests; needs
+                         # write access to /dev/cpu_dma_latency)
 
 watchdog:
   missed_limit: 5        # trip when more than 5 deadlines are missed ...

@@ -21,15 +21,21 @@ Then the CPU cost per cycle through the plant driver: ``time.process_time`` over
 time run of the plant (loop, watchdog, crane model, and the kernel's cost of each sleep and
 wake-up) divided by its cycles, the median of five runs; the same in fast mode (the
 computation alone); a bare sleep-until loop (the wake-up cost alone); and python-can's
-``send_periodic`` thread per frame. Targets: at 1 kHz our p99 <= python-can's, zero drift, no
-bursts, <= 50 us of CPU per cycle.
+``send_periodic`` thread per frame. All four twice, taking turns: as configured, and with
+``realtime.cpu_dma_latency: 0`` (PM QoS: the kernel keeps the CPUs out of idle states that
+are slow to leave, so the idle CPU polls instead of halting; idle time is not counted to the
+process, but the core no longer rests), when this machine lets the bench hold
+``/dev/cpu_dma_latency``. Targets: at 1 kHz our p99 <= python-can's, zero drift, no bursts,
+<= 50 us of CPU per cycle.
 
     .venv/bin/python bench/bench_scheduler.py [--seconds 30] [--rounds 3] [--periods 0.001 0.035]
+        [--sched-fifo] [--cpu-dma-latency US]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import statistics
@@ -47,9 +53,10 @@ import numpy as np
 from drivers.base import Drive, Feedback
 from drivers.plant import PlantDrive
 from streamer.clock import MonotonicClock
-from streamer.config import Config, load_config
+from streamer.config import Config, RealtimeOptions, load_config
 from streamer.jobs import Job, parse_job_text
 from streamer.runner import run_job
+from streamer.scheduler import CPU_DMA_LATENCY, cpu_latency_held
 
 REPO = Path(__file__).resolve().parent.parent
 CHANNEL = "cfstream-bench"
@@ -111,12 +118,11 @@ class EchoDrive(Drive):
         return self.plant.fault
 
 
-def bench_config(period: float, sched_fifo: bool = False) -> Config:
-    """The default crane at ``period``, with a watchdog that lets a loaded machine finish
-    (and, with ``sched_fifo``, the config's SCHED_FIFO and gc hold switched on)."""
+def bench_config(period: float, realtime: RealtimeOptions) -> Config:
+    """The default crane at ``period`` with these real-time options, and a watchdog that lets
+    a loaded machine finish."""
     config = load_config(REPO / "config.yaml")
     limits = dataclasses.replace(config.watchdog, missed_limit=999, missed_window=1000)
-    realtime = dataclasses.replace(config.realtime, sched_fifo=sched_fifo, hold_gc=sched_fifo)
     return dataclasses.replace(config, period=period, watchdog=limits, realtime=realtime)
 
 
@@ -148,9 +154,9 @@ def figures(times: list[float], deadlines: np.ndarray, period: float) -> dict[st
 
 
 def run_ours(period: float, seconds: float,
-             sched_fifo: bool) -> tuple[dict[str, float], int]:
+             realtime: RealtimeOptions) -> tuple[dict[str, float], int]:
     """Our loop on the plant, each setpoint echoed on the bus; returns figures and skips."""
-    config = bench_config(period, sched_fifo)
+    config = bench_config(period, realtime)
     job = long_job(config, seconds)
     stamps = Stamps()
     settings = {k: v for k, v in config.axes["trolley"].drive.items() if k != "kind"}
@@ -169,10 +175,11 @@ def run_ours(period: float, seconds: float,
     return figures(stamps.times, deadlines, period), int(result.timing["missed"])
 
 
-def run_python_can(period: float, seconds: float) -> dict[str, float]:
-    """python-can's ThreadBasedCyclicSendTask on the same virtual bus."""
+def run_python_can(period: float, seconds: float, realtime: RealtimeOptions) -> dict[str, float]:
+    """python-can's ThreadBasedCyclicSendTask on the same virtual bus (under the PM QoS CPU
+    latency ``realtime`` asks for, if any: it holds for the whole machine)."""
     stamps = Stamps()
-    with can.Bus(interface="virtual", channel=CHANNEL) as tx, \
+    with held_latency(realtime), can.Bus(interface="virtual", channel=CHANNEL) as tx, \
             can.Bus(interface="virtual", channel=CHANNEL) as rx:
         notifier = can.Notifier(rx, [stamps], timeout=0.1)
         message = can.Message(arbitration_id=0x200, is_extended_id=False, data=bytes(4))
@@ -185,35 +192,62 @@ def run_python_can(period: float, seconds: float) -> dict[str, float]:
     return figures(stamps.times, deadlines, period)
 
 
-def cpu_per_cycle(seconds: float, sched_fifo: bool, runs: int = 5) -> dict[str, Any]:
-    """CPU (us) per cycle at 1 kHz, the median of ``runs`` interleaved rounds of ``seconds``
-    each: our loop through the plant driver in real time and in fast mode (the computation
-    alone), a bare sleep-until loop doing nothing else (what waking 1000 times a second
-    costs here), and python-can's ``send_periodic`` thread on a virtual bus (the peer: a
-    periodic sender that computes nothing and simulates nothing). ``own`` is the median over
-    rounds of real time minus the bare loop, ``spread`` the real-time runs' range."""
+def cpu_per_cycle(seconds: float, setups: Mapping[str, RealtimeOptions],
+                  runs: int = 5) -> dict[str, dict[str, Any]]:
+    """CPU (us) per cycle at 1 kHz under each of ``setups`` (name -> the config's real-time
+    options), the median of ``runs`` rounds of ``seconds`` each, the setups taking turns in
+    every round: our loop through the plant driver in real time and in fast mode (the
+    computation alone), a bare sleep-until loop doing nothing else (what waking 1000 times a
+    second costs here), and python-can's ``send_periodic`` thread on a virtual bus (the peer:
+    a periodic sender that computes nothing and simulates nothing). A setup's
+    ``cpu_dma_latency`` is held for the bare loop and python-can's thread too, so that all
+    three wake up the same way. ``own`` is the median over rounds of real time minus the bare
+    loop, ``spread`` the real-time runs' range."""
     from streamer.axes import open_drives
 
-    config = bench_config(0.001, sched_fifo)
-    job = long_job(config, seconds)
-    samples: dict[str, list[float]] = {"realtime": [], "fast": [], "bare": [], "python-can": []}
+    names = ("realtime", "fast", "bare", "python-can")
+    samples = {setup: {name: [] for name in names} for setup in setups}
     for _ in range(runs):
-        for speed in ("realtime", "fast"):
-            with open_drives(config) as drives:
-                start = time.process_time()
-                result = run_job(job, config, drives, speed=speed)
-                cpu = time.process_time() - start
-            samples[speed].append(cpu / result.timing["cycles"] * 1e6)
-        clock, cycles = MonotonicClock(), int(seconds * 1000)
-        start, t0 = time.process_time(), clock.now_ns()
-        for k in range(cycles):
-            clock.sleep_until(t0 + k * 1_000_000)
-        samples["bare"].append((time.process_time() - start) / cycles * 1e6)
-        samples["python-can"].append(python_can_cpu_per_frame(seconds))
-    own = [total - bare for total, bare in zip(samples["realtime"], samples["bare"], strict=True)]
-    return {"own": statistics.median(own), "spread": (min(samples["realtime"]),
-                                                      max(samples["realtime"])),
-            **{name: statistics.median(values) for name, values in samples.items()}}
+        for setup, options in setups.items():
+            config = bench_config(0.001, options)
+            job = long_job(config, seconds)
+            for speed in ("realtime", "fast"):
+                with open_drives(config) as drives:
+                    start = time.process_time()
+                    result = run_job(job, config, drives, speed=speed)
+                    cpu = time.process_time() - start
+                samples[setup][speed].append(cpu / result.timing["cycles"] * 1e6)
+            with held_latency(options):
+                clock, cycles = MonotonicClock(), int(seconds * 1000)
+                start, t0 = time.process_time(), clock.now_ns()
+                for k in range(cycles):
+                    clock.sleep_until(t0 + k * 1_000_000)
+                samples[setup]["bare"].append((time.process_time() - start) / cycles * 1e6)
+                samples[setup]["python-can"].append(python_can_cpu_per_frame(seconds))
+    figures = {}
+    for setup, by_name in samples.items():
+        own = [total - bare for total, bare in zip(by_name["realtime"], by_name["bare"],
+                                                   strict=True)]
+        figures[setup] = {"own": statistics.median(own),
+                          "spread": (min(by_name["realtime"]), max(by_name["realtime"])),
+                          **{name: statistics.median(values) for name, values in by_name.items()}}
+    return figures
+
+
+def latency_refusal() -> str | None:
+    """Why the PM QoS CPU latency cannot be held here (None: it can)."""
+    try:
+        with cpu_latency_held(0):
+            return None
+    except OSError as exc:
+        return f"{CPU_DMA_LATENCY}: {exc.strerror or exc}"
+
+
+def held_latency(options: RealtimeOptions) -> contextlib.AbstractContextManager[None]:
+    """The PM QoS CPU latency of ``options`` held (streamer.scheduler), or nothing."""
+    if options.cpu_dma_latency is None:
+        return contextlib.nullcontext()
+    return cpu_latency_held(options.cpu_dma_latency)
 
 
 def python_can_cpu_per_frame(seconds: float) -> float:
@@ -239,15 +273,20 @@ def main() -> None:
     parser.add_argument("--sched-fifo", action="store_true",
                         help="our loop with the config's SCHED_FIFO and gc hold (python-can's "
                              "thread stays as it is)")
+    parser.add_argument("--cpu-dma-latency", type=int, metavar="US",
+                        help="the lateness rounds under realtime.cpu_dma_latency US, for both "
+                             "senders (the CPU section measures 0 us beside the default anyway)")
     args = parser.parse_args()
+    realtime = RealtimeOptions(sched_fifo=args.sched_fifo, hold_gc=args.sched_fifo,
+                               cpu_dma_latency=args.cpu_dma_latency)
     print(f"{'period':>8} {'sender':<12} {'frames':>7} {'p50 us':>8} {'p99 us':>8} "
           f"{'max us':>9} {'drift us':>9} {'bursts':>7} {'skipped':>8}")
     verdicts = []
     for period in args.periods:
         rounds = []
         for r in range(args.rounds):
-            ours, skipped = run_ours(period, args.seconds, args.sched_fifo)
-            peer = run_python_can(period, args.seconds)
+            ours, skipped = run_ours(period, args.seconds, realtime)
+            peer = run_python_can(period, args.seconds, realtime)
             rounds.append((ours, peer))
             for name, f, skip in (("cfstream", ours, skipped), ("python-can", peer, "-")):
                 print(f"{period * 1e3:6.0f}ms {name:<12} {f['frames']:7d} {f['p50']:8.1f} "
@@ -265,17 +304,23 @@ def main() -> None:
                          f"{bursts[0]} (python-can {bursts[1]})"))
         verdicts.append((f"{period * 1e3:.0f} ms zero drift", abs(drift[0]) < 100.0,
                          f"worst {drift[0]:.1f} us (python-can {drift[1]:.1f} us)"))
-    cpu = cpu_per_cycle(max(args.seconds / 6.0, 2.0), args.sched_fifo)
-    low, high = cpu["spread"]
-    verdicts.append(("CPU per cycle <= 50 us", cpu["realtime"] <= 50.0,
-                     f"{cpu['realtime']:.1f} us real time, median of 5 runs ({low:.1f}-"
-                     f"{high:.1f}); of it a bare sleep loop costs {cpu['bare']:.1f} us here, "
-                     f"the rest is ours: {cpu['own']:.1f} us ({cpu['fast']:.1f} us computing "
-                     f"in fast mode); python-can's send_periodic {cpu['python-can']:.1f} us "
-                     f"per frame"))
+    setups = {"as configured": dataclasses.replace(realtime, cpu_dma_latency=None)}
+    refusal = latency_refusal()
+    if refusal is None:
+        setups["cpu_dma_latency 0"] = dataclasses.replace(realtime, cpu_dma_latency=0)
+    else:
+        print(f"\nCPU per cycle with realtime.cpu_dma_latency 0 not measured: {refusal}")
+    for setup, cpu in cpu_per_cycle(max(args.seconds / 6.0, 2.0), setups).items():
+        low, high = cpu["spread"]
+        verdicts.append((f"CPU per cycle <= 50 us, {setup}", cpu["realtime"] <= 50.0,
+                         f"{cpu['realtime']:.1f} us real time, median of 5 runs ({low:.1f}-"
+                         f"{high:.1f}); of it a bare sleep loop costs {cpu['bare']:.1f} us "
+                         f"here, the rest is ours: {cpu['own']:.1f} us ({cpu['fast']:.1f} us "
+                         f"computing in fast mode); python-can's send_periodic "
+                         f"{cpu['python-can']:.1f} us per frame"))
     print()
     for what, ok, detail in verdicts:
-        print(f"{'PASS' if ok else 'MISS'}  {what:<28} {detail}")
+        print(f"{'PASS' if ok else 'MISS'}  {what:<44} {detail}")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ key path), then trusted: the result is frozen dataclasses. The schema, with defa
       cpu_affinity: []            # CPUs to pin the streaming thread to; [] leaves it free
       mlockall: false             # lock all memory (no page faults in the loop)
       hold_gc: false              # freeze and disable the garbage collector during motion
+      cpu_dma_latency: null       # us: hold the CPUs' wake-up latency at most this (PM QoS)
     watchdog:
       missed_limit: 5             # trip when more than this many deadlines were missed ...
       missed_window: 50           # ... within the last this many ticks
@@ -44,6 +45,8 @@ DEFAULT_CONFIG = "config.yaml"
 #: Shortest tick period accepted (s). Python's loop takes tens of microseconds per cycle; a
 #: shorter period would miss every deadline and trip at the start of each move.
 MIN_PERIOD = 1e-4
+#: Largest PM QoS CPU latency (us) the kernel takes: its "no constraint" default, 2000 s.
+MAX_CPU_DMA_LATENCY_US = 2_000_000_000
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,8 @@ class RealtimeOptions:
     cpu_affinity: tuple[int, ...] = ()
     mlockall: bool = False
     hold_gc: bool = False
+    #: us, the PM QoS CPU latency held while streaming (streamer.scheduler); None: not asked
+    cpu_dma_latency: int | None = None
 
 
 @dataclass(frozen=True)
@@ -128,12 +133,15 @@ def _realtime(section: Section) -> RealtimeOptions:
                      at_least=0)
         if isinstance(cpu, float):
             raise section.error(f"cpu_affinity[{i}]", "must be a whole number")
+    latency = section.raw("cpu_dma_latency", None)  # absent or null: not asked for
     options = RealtimeOptions(
         sched_fifo=section.flag("sched_fifo", False),
         priority=section.integer("priority", 50, at_least=1, at_most=99),
         cpu_affinity=tuple(cpus),
         mlockall=section.flag("mlockall", False),
         hold_gc=section.flag("hold_gc", False),
+        cpu_dma_latency=None if latency is None else section.integer(
+            "cpu_dma_latency", at_least=0, at_most=MAX_CPU_DMA_LATENCY_US),
     )
     section.done()
     return options

@@ -18,6 +18,7 @@ import ctypes.util
 import gc
 import logging
 import os
+import struct
 from collections.abc import Iterator
 
 import numpy as np
@@ -32,6 +33,9 @@ _PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
 #: Timer slack (ns) while streaming. Linux lets a normal thread's sleep end up to 50 us late
 #: to batch wake-ups; 1 ns asks for the exact deadline (needs no privilege).
 STREAMING_TIMER_SLACK_NS = 1
+#: The kernel's PM QoS CPU latency request: while a process holds it open with a latency
+#: written (us, a binary s32), no CPU enters an idle state slower to leave than that.
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
 
 
 class Schedule:
@@ -138,6 +142,8 @@ def realtime_section(options: RealtimeOptions) -> Iterator[list[str]]:
             _sched_fifo(options.priority, undo, warnings)
         if options.mlockall:
             _mlockall(undo, warnings)
+        if options.cpu_dma_latency is not None:
+            _cpu_dma_latency(options.cpu_dma_latency, undo, warnings)
         if options.hold_gc:
             gc.collect()
             gc.freeze()
@@ -145,6 +151,25 @@ def realtime_section(options: RealtimeOptions) -> Iterator[list[str]]:
             undo.callback(gc.unfreeze)
             undo.callback(gc.enable)
         yield warnings
+
+
+@contextlib.contextmanager
+def cpu_latency_held(microseconds: int) -> Iterator[None]:
+    """Hold the PM QoS CPU latency at ``microseconds`` until the block ends (OSError when
+    the file cannot be opened or written: it needs root or a udev rule, see deploy/).
+
+    At 0 an idle CPU polls instead of halting: a wake-up then costs neither the exit from
+    the halt nor, in a virtual machine, the host's rescheduling of the virtual CPU (measured
+    in a VM: a bare 1 kHz sleep loop 26 -> 19 us of CPU per cycle, the streamer on the plant
+    55 -> 42 us, its p99 lateness 109 -> 65 us). But no CPU rests while it is held, so
+    cfstream holds it only while a move streams.
+    """
+    fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
+    try:
+        os.write(fd, struct.pack("=i", microseconds))
+        yield
+    finally:
+        os.close(fd)
 
 
 def _refused(warnings: list[str], key: str, what: str, exc: OSError | str) -> None:
@@ -189,6 +214,15 @@ def _sched_fifo(priority: int, undo: contextlib.ExitStack, warnings: list[str]) 
                  exc if isinstance(exc, OSError) else "not supported here")
         return
     undo.callback(os.sched_setscheduler, 0, policy, param)
+
+
+def _cpu_dma_latency(microseconds: int, undo: contextlib.ExitStack,
+                     warnings: list[str]) -> None:
+    try:
+        undo.enter_context(cpu_latency_held(microseconds))
+    except OSError as exc:
+        _refused(warnings, "cpu_dma_latency", f"holding the CPU wake-up latency at "
+                 f"{microseconds} us (needs write access to {CPU_DMA_LATENCY})", exc)
 
 
 def _mlockall(undo: contextlib.ExitStack, warnings: list[str]) -> None:

@@ -67,6 +67,10 @@ def test_default_config_has_the_papers_crane(crane_config):
         ("realtime.priority", 120, "realtime.priority", "<= 99"),
         ("realtime.sched_fifo", "yes", "realtime.sched_fifo", "true or false"),
         ("realtime.cpu_affinity", [0, -1], "realtime.cpu_affinity[1]", ">= 0"),
+        ("realtime.cpu_dma_latency", -1, "realtime.cpu_dma_latency", ">= 0"),
+        ("realtime.cpu_dma_latency", 2**31, "realtime.cpu_dma_latency", "<= 2000000000"),
+        ("realtime.cpu_dma_latency", 0.5, "realtime.cpu_dma_latency", "whole number"),
+        ("realtime.cpu_dma_latency", False, "realtime.cpu_dma_latency", "whole number"),
         ("watchdog.missed_limit", 60, "watchdog.missed_limit", "< missed_window"),
         ("extra", 1, "extra", "unknown key"),
     ],
@@ -77,6 +81,13 @@ def test_config_errors_name_the_key_path(path, value, key, words):
     assert info.value.key == key
     assert words in str(info.value)
     assert "test.yaml" in str(info.value)
+
+
+@pytest.mark.parametrize(("value", "expected"), [(None, None), (0, 0), (20, 20)])
+def test_cpu_dma_latency_is_off_unless_given(value, expected):
+    tree = with_change("realtime.cpu_dma_latency", value)
+    assert parse_config(tree, "t").realtime.cpu_dma_latency == expected
+    assert parse_config(BASE, "t").realtime.cpu_dma_latency is None
 
 
 def test_modes_in_hz_are_converted_to_rad_s():

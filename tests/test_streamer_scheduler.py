@@ -6,8 +6,10 @@ from __future__ import annotations
 import gc
 import logging
 import os
+import struct
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -123,3 +125,68 @@ def test_gc_is_held_during_the_section_and_restored_after():
     assert warnings == []
     assert gc.isenabled()
     assert gc.get_freeze_count() == 0
+
+
+def _open_files_named(path: str) -> int:
+    """How many of this process's descriptors are open on ``path``."""
+    fds = os.listdir("/proc/self/fd")
+    return sum(1 for fd in fds if _link(f"/proc/self/fd/{fd}") == path)
+
+
+def _link(path: str) -> str | None:
+    try:
+        return os.readlink(path)
+    except OSError:  # the descriptor listdir itself used, closed by now
+        return None
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads /proc/self/fd (Linux)")
+def test_cpu_dma_latency_is_written_held_open_and_released(monkeypatch, tmp_path):
+    device = tmp_path / "cpu_dma_latency"  # stands for the kernel's PM QoS file
+    device.write_bytes(b"")
+    monkeypatch.setattr(scheduler_module, "CPU_DMA_LATENCY", str(device))
+    with realtime_section(RealtimeOptions(cpu_dma_latency=20)) as warnings:
+        assert _open_files_named(str(device)) == 1  # the request lasts while it is open
+        assert device.read_bytes() == struct.pack("=i", 20)  # the kernel's binary s32
+    assert warnings == []
+    assert _open_files_named(str(device)) == 0
+
+
+def test_cpu_dma_latency_refusal_warns_and_the_move_goes_on(monkeypatch, tmp_path):
+    monkeypatch.setattr(scheduler_module, "CPU_DMA_LATENCY", str(tmp_path / "absent" / "x"))
+    with realtime_section(RealtimeOptions(cpu_dma_latency=0)) as warnings:
+        pass
+    assert len(warnings) == 1
+    assert warnings[0].startswith("realtime.cpu_dma_latency: the OS refused holding the CPU "
+                                  "wake-up latency at 0 us")
+    assert "No such file" in warnings[0]
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads /proc/self/fd (Linux)")
+def test_no_cpu_dma_latency_asked_opens_nothing(monkeypatch, tmp_path):
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    monkeypatch.setattr(scheduler_module, "CPU_DMA_LATENCY", str(device))
+    with realtime_section(RealtimeOptions()) as warnings:
+        assert _open_files_named(str(device)) == 0
+    assert warnings == [] and device.read_bytes() == b""
+
+
+def _kernel_cpu_latency() -> int:
+    """The PM QoS CPU latency the kernel applies now (us): the smallest one held."""
+    fd = os.open(scheduler_module.CPU_DMA_LATENCY, os.O_RDONLY)
+    try:
+        return struct.unpack("=i", os.read(fd, 4))[0]
+    finally:
+        os.close(fd)
+
+
+@pytest.mark.skipif(not os.access("/dev/cpu_dma_latency", os.R_OK | os.W_OK),
+                    reason="needs read and write access to /dev/cpu_dma_latency (root, or a "
+                           "udev rule as in deploy/cfstream.service)")
+def test_the_kernel_applies_the_cpu_latency_only_while_streaming():
+    before = _kernel_cpu_latency()
+    with realtime_section(RealtimeOptions(cpu_dma_latency=0)) as warnings:
+        assert _kernel_cpu_latency() == 0
+    assert warnings == []
+    assert _kernel_cpu_latency() == before
