@@ -14,19 +14,28 @@ from streamer.runner import AT_TARGET
 from streamer.schema import join
 
 
-def add_command_arguments(parser: argparse.ArgumentParser) -> None:
+def add_command_arguments(parser: argparse.ArgumentParser, *, job_required: bool = False) -> None:
     """The arguments that describe a move; shared by plan, simulate and run.
 
     A JOB file (validated against the config) supplies the move; flags override its values.
-    Without a JOB or --config the flags alone describe the move.
+    Without a JOB or --config the flags alone describe the move (plan and simulate; ``run``
+    passes ``job_required``: it moves the drives a job's config names).
     """
-    parser.add_argument("job", nargs="?", metavar="JOB.yaml",
-                        help="move job file; the flags below override its values")
-    parser.add_argument("--config", metavar="FILE",
-                        help=f"configuration (default: ./{DEFAULT_CONFIG} when a JOB is given)")
-    parser.add_argument("--axis", metavar="NAME",
-                        help="the axis the flags apply to (a job moving several axes, or the "
-                             "config's axis without a job)")
+    job_help = "move job file; the flags below override its values"
+    if job_required:
+        parser.add_argument("job", metavar="JOB.yaml", help=job_help)
+        parser.add_argument("--config", metavar="FILE",
+                            help=f"configuration (default: ./{DEFAULT_CONFIG})")
+        parser.add_argument("--axis", metavar="NAME",
+                            help="the job's axis the flags apply to (needed when it moves several)")
+    else:
+        parser.add_argument("job", nargs="?", metavar="JOB.yaml", help=job_help)
+        parser.add_argument("--config", metavar="FILE",
+                            help=f"configuration (default: ./{DEFAULT_CONFIG} when a JOB is "
+                                 "given)")
+        parser.add_argument("--axis", metavar="NAME",
+                            help="the axis the flags apply to (a job moving several axes, or "
+                                 "the config's axis without a job)")
     parser.add_argument("--modes", type=float, nargs="+", metavar="W",
                         help="design mode frequencies in rad/s")
     fuel = parser.add_mutually_exclusive_group()
@@ -55,9 +64,8 @@ def config_from_args(args: argparse.Namespace) -> Config | None:
 
 
 def job_from_args(args: argparse.Namespace) -> tuple[Config, Job]:
-    """The config and the JOB with the flags applied to its selected move (for ``run``)."""
-    if not args.job:
-        raise ConfigError("JOB", "is required")
+    """The config and the JOB with the flags applied to its selected move (for ``run``, whose
+    parser requires the JOB)."""
     config = config_from_args(args)
     assert config is not None  # a JOB always brings a config
     job = load_job(args.job, config)

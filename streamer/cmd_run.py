@@ -39,7 +39,7 @@ PROGRESS_REFRESH = 0.25
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    add_command_arguments(parser)
+    add_command_arguments(parser, job_required=True)
     parser.add_argument("--speed", choices=SPEEDS, default="realtime",
                         help="realtime (default) or fast: the same schedule on virtual time")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")

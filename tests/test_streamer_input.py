@@ -263,3 +263,14 @@ def test_an_explicit_bad_name_is_still_refused(tmp_path, config):
     path.write_text("name: my job!\naxis: trolley\ndistance: 1\n")
     error = refusal(lambda: load_job(path, config))
     assert error.key == "name" and "letters" in str(error)
+
+
+def test_run_requires_its_job_in_the_usage_and_in_one_line(capsys):
+    assert main(["run", "--help"]) == 0
+    usage = capsys.readouterr().out
+    assert " JOB.yaml\n" in usage and "[JOB.yaml]" not in usage  # required, not optional
+    assert "without a job" not in usage
+    code = main(["run", "--speed", "fast"])
+    assert code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "cfstream run: the following arguments are required: JOB.yaml"]
