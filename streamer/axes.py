@@ -7,6 +7,7 @@ import contextlib
 from collections.abc import Iterator, Sequence
 
 from drivers.base import Drive, create_drive
+from profiles.errors import ConfigError
 from streamer.config import Config
 
 
@@ -17,17 +18,21 @@ def open_drives(config: Config, axes: Sequence[str] | None = None, *,
     """Yield ``{axis: Drive}`` for ``axes`` (default: all configured), enabled (with
     ``enable=False`` the caller enables them, e.g. once a plan has passed its checks).
 
-    Each drive validates its own settings here (ConfigError naming the key path, before
-    anything is enabled). ``traffic_log`` (``--log-can``) is passed to every drive's
-    ``record_traffic`` before enabling; with several axes each gets ``<log>.<axis>`` unless
-    there is only one. On exit every drive is disabled and closed.
+    Each drive validates its own settings here (ConfigError naming the key path and the
+    config file, like the config's own errors, before anything is enabled). ``traffic_log``
+    (``--log-can``) is passed to every drive's ``record_traffic`` before enabling; with
+    several axes each gets ``<log>.<axis>`` unless there is only one. On exit every drive is
+    disabled and closed.
     """
     names = list(config.axes) if axes is None else list(axes)
     with contextlib.ExitStack() as stack:
         drives: dict[str, Drive] = {}
         for name in names:
             axis = config.axes[name]
-            drive = create_drive(axis.drive, period=config.period, key=f"{axis.key}.drive")
+            try:
+                drive = create_drive(axis.drive, period=config.period, key=f"{axis.key}.drive")
+            except ConfigError as exc:  # the driver knows the key path, not the file
+                raise ConfigError(exc.key, f"{exc.reason} ({config.source})") from None
             drives[name] = stack.enter_context(drive)
         for name, drive in drives.items():
             if traffic_log is not None:

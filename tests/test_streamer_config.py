@@ -196,7 +196,10 @@ def test_cli_names_a_bad_drive_setting(tmp_path, capsys):
     code = main(["run", str(tmp_path / "job.yaml"), "--config", str(tmp_path / "config.yaml"),
                  "--speed", "fast"])
     err = capsys.readouterr().err
-    assert code == 2 and "axes.trolley.drive.lag" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    # key path and file, as the config's own errors name them
+    assert err.startswith("cfstream run: axes.trolley.drive.lag: ")
+    assert err.strip().endswith(f"({tmp_path / 'config.yaml'})")
 
 
 def test_plan_takes_job_and_flags_override(repo_root, capsys, monkeypatch):
