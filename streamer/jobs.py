@@ -70,6 +70,11 @@ class Move:
         """The signed distance to travel from ``start`` (m)."""
         return self.distance if self.distance is not None else float(self.target) - start
 
+    def target_from(self, start: float) -> float:
+        """Where the axis is to end from ``start`` (m): the target as given (not the start
+        plus a planned distance, whose rounding would report a target of 0 as -2e-16)."""
+        return float(self.target) if self.target is not None else start + self.distance
+
     def request(self, start: float = 0.0) -> MoveRequest:
         """The planner's request for this move, the axis starting at ``start`` (m)."""
         return MoveRequest(distance=self.distance_from(start), alpha=self.accel,

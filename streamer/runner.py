@@ -88,7 +88,8 @@ class PreparedJob:
         if any(m.target is not None for m in self.job.moves):
             raise ValueError("a target move is planned from its start: prepare it again")
         axes = tuple(replace(a, start=(start := float(starts[a.name])),
-                             target=start + a.plan.command.distance) for a in self.axes)
+                             target=move.target_from(start))
+                     for a, move in zip(self.axes, self.job.moves, strict=True))
         return replace(self, axes=axes)
 
 
@@ -184,7 +185,7 @@ def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None)
     for move in job.moves:
         start = float((starts or {}).get(move.axis, 0.0))
         if move.target is not None and abs(move.target - start) <= AT_TARGET:
-            planned.append((move.axis, None, start, start, np.zeros(1)))
+            planned.append((move.axis, None, start, move.target_from(start), np.zeros(1)))
             continue
         try:
             p = plan(move.profile, move.request(start))
@@ -197,7 +198,7 @@ def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None)
             raise PlanError(join(move.key, given) if move.key else given,
                             f"the command takes {p.command.duration:.6g} s, more than "
                             f"{MAX_TICKS} ticks of {config.period:g} s; nothing moved")
-        planned.append((move.axis, p, start, start + p.command.distance,
+        planned.append((move.axis, p, start, move.target_from(start),
                         setpoints(p.command, config.period)))
     padded = align([entry[4] for entry in planned])
     for i, sequence in enumerate(padded):

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 import threading
 
 import numpy as np
@@ -251,14 +252,17 @@ def test_two_axes_move_on_the_same_tick(repo_root, capsys, tmp_path):
     assert "trolley.v_cmd" in header and "bridge.deflection" in header
 
 
-def test_a_target_move_starts_from_the_drives_position(repo_root):
-    config = config_from(repo_root, position=2.5)
-    job = parse_job_text("axis: trolley\ntarget: 0.5\n", config, "home")
+@pytest.mark.parametrize(("start", "target"), [(2.5, 0.5), (1.5, 0.0)])
+def test_a_target_move_starts_from_the_drives_position(repo_root, start, target):
+    config = config_from(repo_root, position=start)
+    job = parse_job_text(f"axis: trolley\ntarget: {target}\n", config, "home")
     with open_drives(config) as drives:
         result = run_job(job, config, drives, speed="fast")
     axis = result.axes["trolley"]
-    assert (axis.start, axis.target) == (2.5, 0.5)
-    assert abs(axis.position - 0.5) < 1e-3 and result.status == "done"
+    # the target as given: 1.5 plus the planned -1.5 m is -2.2e-16, not the home position
+    assert (axis.start, axis.target) == (start, target)
+    assert math.copysign(1.0, axis.target) == 1.0
+    assert abs(axis.position - target) < 1e-3 and result.status == "done"
 
 
 def test_a_relative_job_prepared_once_starts_where_the_drive_is(repo_root, tmp_path, capsys):
