@@ -342,5 +342,6 @@ def _kind(value: Any) -> str:
     if isinstance(value, str):
         return f"text {value[:40]!r}"
     if isinstance(value, dict | list):
-        return {dict: "a mapping", list: "a list"}[type(value)]
+        kind = {dict: "a mapping", list: "a list"}[type(value)]
+        return kind if value else kind.replace("a ", "an empty ", 1)
     return shown(value)

@@ -274,3 +274,12 @@ def test_run_requires_its_job_in_the_usage_and_in_one_line(capsys):
     assert code == 2
     assert capsys.readouterr().err.strip().splitlines() == [
         "cfstream run: the following arguments are required: JOB.yaml"]
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    ("moves: []\n", "moves: must be a non-empty list, got an empty list"),
+    ("axis: trolley\ndistance: [1]\n", "distance: must be a number, got a list"),
+    ("axis: trolley\ndistance: {}\n", "distance: must be a number, got an empty mapping"),
+])
+def test_an_empty_collection_is_called_empty(config, text, words):
+    assert words in str(refusal(lambda: parse_job_text(text, config, "job.yaml")))
