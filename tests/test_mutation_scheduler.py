@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from clock_support import LateClock
 
 from streamer import scheduler as scheduler_module
 from streamer.clock import VirtualClock
@@ -15,32 +16,21 @@ from streamer.config import RealtimeOptions
 from streamer.scheduler import STREAMING_TIMER_SLACK_NS, Schedule, realtime_section
 
 PERIOD_NS = 35_000_000
-
-
-class LateClock(VirtualClock):
-    """Wakes each sleep up late by the next of ``delays`` (ns); starts at an odd time."""
-
-    def __init__(self, delays, start_ns=1_000_000_007):
-        super().__init__(start_ns)
-        self.delays = iter(delays)
-
-    def sleep_until(self, deadline_ns):
-        super().sleep_until(deadline_ns)
-        self.advance(next(self.delays, 0))
-        return self.now_ns()
+#: a clock that does not start on a round number of periods
+ODD_START_NS = 1_000_000_007
 
 
 def test_waking_exactly_one_period_late_skips_to_the_next_tick():
     """Tick 2 due at 2 Ts, woken at 3 Ts: that is tick 3's start. Sending tick 2 there would put
     tick 2 and tick 3 on the wire at the same instant."""
-    clock = LateClock([0, 0, PERIOD_NS, 0])
+    clock = LateClock([0, 0, PERIOD_NS, 0], start_ns=ODD_START_NS)
     schedule = Schedule(clock, 0.035, capacity=4)
     schedule.start()
     assert [schedule.wait() for _ in range(4)] == [(0, 0), (1, 0), (3, 1), (4, 0)]
     assert schedule.skipped == 1
     wake = schedule.wake_ns[:4] - schedule.t0_ns
     assert list(wake) == [0, PERIOD_NS, 3 * PERIOD_NS, 4 * PERIOD_NS]
-    clock = LateClock([0, 0, PERIOD_NS - 1])
+    clock = LateClock([0, 0, PERIOD_NS - 1], start_ns=ODD_START_NS)
     schedule = Schedule(clock, 0.035, capacity=3)
     schedule.start()
     assert [schedule.wait() for _ in range(3)] == [(0, 0), (1, 0), (2, 0)]  # just in time
@@ -77,7 +67,7 @@ def test_skips_are_counted_from_the_start_of_the_move_not_from_clock_zero():
 
 def test_timing_reports_the_lateness_percentiles():
     delays = np.arange(100) * 1000  # ns: 0 .. 99 us, one cycle each
-    schedule = Schedule(LateClock(delays.tolist()), 0.035, capacity=100)
+    schedule = Schedule(LateClock(delays.tolist(), start_ns=ODD_START_NS), 0.035, capacity=100)
     schedule.start()
     for _ in range(100):
         schedule.wait()

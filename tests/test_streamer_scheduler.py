@@ -10,6 +10,7 @@ import struct
 
 import numpy as np
 import pytest
+from clock_support import LateClock
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -21,23 +22,10 @@ from streamer.scheduler import Schedule, realtime_section
 PERIOD_NS = 35_000_000
 
 
-class JitterClock(VirtualClock):
-    """Wakes each sleep up late by the next of ``delays`` (ns)."""
-
-    def __init__(self, delays):
-        super().__init__(1_000_000_000)
-        self.delays = iter(delays)
-
-    def sleep_until(self, deadline_ns):
-        super().sleep_until(deadline_ns)
-        self.advance(next(self.delays, 0))
-        return self.now_ns()
-
-
 def test_deadlines_are_absolute_so_lateness_never_accumulates():
     rng = np.random.default_rng(7)
     delays = rng.integers(0, PERIOD_NS // 2, size=10_000)
-    clock = JitterClock(delays)
+    clock = LateClock(delays)
     schedule = Schedule(clock, 0.035, capacity=10_000)
     schedule.start()
     for _ in range(10_000):
