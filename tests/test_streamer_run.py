@@ -358,16 +358,23 @@ def test_ctrl_c_during_a_move_asks_for_a_controlled_stop(crane_config, signame):
     from streamer.cmd_run import _signals_cancel
 
     signum = getattr(signal, signame)
-    before = signal.getsignal(signum)
-    cancel = threading.Event()
-    job = parse_job_text(DEMO, crane_config, "demo")
-    interrupt = Inject(100, lambda: os.kill(os.getpid(), signum))
-    with open_drives(crane_config) as drives, _signals_cancel(cancel):
-        result = run_job(job, crane_config, drives, speed="fast", cancel=cancel,
-                         on_cycle=interrupt)
-        assert abs(drives["trolley"].stepper.velocity) < 1e-12
-    assert cancel.is_set() and result.status == "cancelled"
-    assert signal.getsignal(signum) is before
+    # Python's own disposition, whatever the test runner inherited: under nohup, or started in
+    # the background by a shell, SIGHUP or SIGINT arrive ignored, and stay so (next test).
+    inherited = signal.signal(signum, signal.default_int_handler if signum == signal.SIGINT
+                              else signal.SIG_DFL)
+    try:
+        before = signal.getsignal(signum)
+        cancel = threading.Event()
+        job = parse_job_text(DEMO, crane_config, "demo")
+        interrupt = Inject(100, lambda: os.kill(os.getpid(), signum))
+        with open_drives(crane_config) as drives, _signals_cancel(cancel):
+            result = run_job(job, crane_config, drives, speed="fast", cancel=cancel,
+                             on_cycle=interrupt)
+            assert abs(drives["trolley"].stepper.velocity) < 1e-12
+        assert cancel.is_set() and result.status == "cancelled"
+        assert signal.getsignal(signum) is before
+    finally:
+        signal.signal(signum, inherited)
 
 
 def test_a_signal_started_ignored_stays_ignored(crane_config):
