@@ -149,7 +149,7 @@ def fastest_within(
             raise PlanError("fuel", f"a budget of {cap:g} s spans more than {MAX_BRANCHES} "
                                     f"fuel branches (choices of the odd multiples, here "
                                     f"{branch.high - branch.low:.3g} s of fuel wide); give "
-                                    f"the fuel exactly (--fuel U --fuel-policy exact)")
+                                    f"the fuel exactly (fuel policy exact)")
         limit = feasible_fuel_limit(branch, alpha, distance)
         if limit < branch.low:
             break

@@ -135,7 +135,7 @@ def _refuse_robust(request: MoveRequest, profile: str) -> None:
     closed form and bang-coast-bang refuse them rather than silently ignore them."""
     if request.robust_modes:
         raise PlanError("robust", f"the {profile} profile has no robust option; "
-                                    "use --profile multi-mode")
+                                    "use the multi-mode profile")
 
 
 def _closed_form_factors(cf: ClosedFormCommand) -> tuple[Factor, ...]:
