@@ -8,6 +8,7 @@ import json
 
 from profiles.errors import ConfigError, PlanError
 from profiles.planner import POLICIES, PROFILES, Plan, plan
+from profiles.validate import nonzero, positive, sorted_modes
 from streamer.config import DEFAULT_CONFIG, Config, check_below_nyquist, load_config
 from streamer.jobs import DEFAULT_PROFILE, Job, Move, load_job
 from streamer.runner import AT_TARGET
@@ -147,9 +148,24 @@ def _overrides(args: argparse.Namespace) -> bool:
     return any(getattr(args, name) not in (None, ()) for name in _OVERRIDE_FLAGS)
 
 
+def _check_flag_values(args: argparse.Namespace) -> None:
+    """Refuse a bad number given on the command line naming its flag (the planner would name
+    its own parameter, ``fuel`` for ``--fuel``, and a job's key path for a job's value)."""
+    if args.distance is not None:
+        nonzero("--distance", args.distance)
+    for flag in ("fuel", "velocity_limit", "accel"):
+        if getattr(args, flag) is not None:
+            positive(f"--{flag.replace('_', '-')}", getattr(args, flag))
+    if args.modes:
+        sorted_modes(args.modes, "--modes")
+    for w in args.robust or ():
+        positive("--robust", w)
+
+
 def _apply(move: Move, args: argparse.Namespace, config: Config | None) -> Move:
     """``move`` with every value given on the command line replaced. With a ``config``, modes
     given as flags must lie below its stream's Nyquist frequency, as a job's must."""
+    _check_flag_values(args)
     if config is not None:  # robust modes must be design modes, so these cover them too
         check_below_nyquist(args.modes or (), "--modes", "command line", config.period)
     changes: dict = {}

@@ -39,11 +39,15 @@ def test_plan_json_has_the_contract_keys(capsys):
 @pytest.mark.parametrize(
     ("argv", "names"),
     [
-        (("--fuel", "nan"), "fuel"),
-        (("--fuel", "-1"), "fuel"),
-        (("--fuel", "12"), "fuel"),
-        (("--fuel", "1", "--profile", "nope"), "--profile"),
-        (("--fuel", "inf"), "fuel"),
+        (("--fuel", "nan"), "--fuel"),  # a flag's bad number is named by the flag
+        (("--fuel", "-1"), "--fuel"),
+        (("--fuel", "inf"), "--fuel"),
+        (("--velocity-limit", "0"), "--velocity-limit"),
+        (("--fuel", "1", "--accel", "-0.5"), "--accel"),
+        (("--fuel", "1", "--distance", "0"), "--distance"),
+        (("--fuel", "1", "--modes", "2.61", "2.61"), "--modes"),
+        (("--fuel", "12"), "fuel"),  # too much for 4 m: the planner's parameter
+        (("--fuel", "1", "--profile", "nope"), "argument --profile"),  # argparse's words
     ],
 )
 def test_bad_values_exit_2_with_one_line_naming_the_parameter(capsys, argv, names):
@@ -51,7 +55,7 @@ def test_bad_values_exit_2_with_one_line_naming_the_parameter(capsys, argv, name
     assert code == 2
     assert out == ""
     assert len(err.strip().splitlines()) == 1
-    assert names in err
+    assert err.startswith(f"cfstream plan: {names}: ")
     assert "Traceback" not in err
 
 
