@@ -201,11 +201,15 @@ class Daemon:
         cm = self._open_drives(config)
         self.drives = cm.__enter__()
         self._drives_cm = cm
-        for axis, drive in self.drives.items():
-            restore = getattr(drive, "restore_position", None)
-            if axis in self.positions and restore is not None:
-                restore(self.positions[axis])
-        self._read_positions()
+        try:
+            for axis, drive in self.drives.items():
+                restore = getattr(drive, "restore_position", None)
+                if axis in self.positions and restore is not None:
+                    restore(self.positions[axis])
+            self._read_positions()
+        except BaseException:  # disabled and closed again before anything else opens
+            self._close_drives()
+            raise
 
     def _close_drives(self) -> None:
         cm, self._drives_cm, self.drives = self._drives_cm, None, {}

@@ -342,3 +342,44 @@ def test_a_daemon_that_takes_no_request_is_exit_1_not_a_traceback(tmp_path):
         server.listen(1)
         with pytest.raises(control.DaemonUnreachable, match="took no request"):
             control.call(str(tmp_path), {"padding": "x" * 8_000_000}, timeout=0.3)
+
+
+def test_drives_that_fail_after_opening_are_closed_before_the_old_ones_reopen(tmp_path):
+    """A reload whose new drive opens but then fails (restoring its position, here) must not
+    leave it open and enabled while the old config's drives are opened again."""
+    import contextlib
+
+    from streamer.daemon import Daemon
+
+    events = []
+
+    class Drive:
+        def __init__(self, name):
+            self.name = name
+
+        def restore_position(self, position):
+            if self.name == "new":
+                raise RuntimeError("restore failed")
+
+        def read(self):
+            return None
+
+    names = iter(["old", "new", "old again"])
+
+    @contextlib.contextmanager
+    def open_drives(config):
+        name = next(names)
+        events.append(f"open {name}")
+        try:
+            yield {"trolley": Drive(name)}
+        finally:
+            events.append(f"close {name}")
+
+    daemon = Daemon(str(REPO / "config.yaml"), str(tmp_path), "fast", open_drives=open_drives,
+                    run_job=lambda *a, **k: None, environ={})
+    daemon.positions["trolley"] = 1.0
+    daemon._open_and_restore(daemon.config)
+    daemon._reload()
+    assert events == ["open old", "close old", "open new", "close new", "open old again"]
+    assert daemon._drives_cm is not None and daemon.drives["trolley"].name == "old again"
+    daemon._close_drives()
