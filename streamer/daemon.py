@@ -461,7 +461,7 @@ class Daemon:
             fields["reason"] = reason
         for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
             if summary is not None and key in summary:  # strict JSON: no NaN in the journal
-                fields[key] = summary[key] if finite_real(summary[key]) is not None else None
+                fields[key] = finite_real(summary[key])
         self.last_results.append(self.journal.append(status, **fields))
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
@@ -610,15 +610,15 @@ def _job_source(path: str) -> str:
 
 def _result_positions(summary: Mapping[str, Any]) -> dict[str, float]:
     """The axes' final positions in a result; an axis that never reported one is left out."""
-    return {str(axis): a["position"] for axis, a in summary.get("axes", {}).items()
-            if finite_real(a.get("position")) is not None}
+    return {str(axis): position for axis, a in summary.get("axes", {}).items()
+            if (position := finite_real(a.get("position"))) is not None}
 
 
 def _progress_positions(progress: Progress) -> dict[str, float]:
     """The positions in a progress report; NaN (no feedback in that tick) is left out, so the
     journal and the status reply (strict JSON) keep the last known one."""
-    return {axis: state.position for axis, state in progress.axes.items()
-            if finite_real(state.position) is not None}
+    return {axis: position for axis, state in progress.axes.items()
+            if (position := finite_real(state.position)) is not None}
 
 
 def _format_positions(positions: Mapping[str, float]) -> str:

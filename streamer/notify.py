@@ -144,8 +144,8 @@ class WatchdogPinger:
         self._supervisor_ns = self._clock_ns()
 
     def kick(self) -> None:
-        """Ping if due and the supervisor is alive; cheap when not due (one clock read, no
-        allocation: the control loop calls it every tick)."""
+        """Ping if due and the supervisor is alive; cheap when not due (one clock read and two
+        comparisons: the control loop calls it every tick)."""
         if self.interval_ns is None:
             return
         now_ns = self._clock_ns()

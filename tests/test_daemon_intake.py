@@ -141,7 +141,7 @@ def test_200_jobs_at_once_each_reach_exactly_one_terminal_state_in_order(daemon)
 
 
 def test_status_lists_the_last_results_in_the_order_they_ended_also_after_a_restart(
-        daemon):
+        daemon, daemons):
     """A rejected job was missing until a restart, which then listed arrival order."""
     daemon.request("stop")
     first = daemon.submit(SHORT_JOB.format(distance=0.1), "first.yaml")["job"]
@@ -157,11 +157,8 @@ def test_status_lists_the_last_results_in_the_order_they_ended_also_after_a_rest
     assert ends(daemon) == [("000002", "rejected"), ("000001", "done")]
     daemon.signal(signal.SIGTERM)
     assert daemon.wait_exit() == 0
-    again = DaemonProcess(daemon.root).start()
-    try:
-        assert ends(again) == [("000002", "rejected"), ("000001", "done")]
-    finally:
-        again.close()
+    again = daemons().start()  # on the same tmp_path, closed after the test
+    assert ends(again) == [("000002", "rejected"), ("000001", "done")]
 
 
 def test_the_journal_survives_a_torn_last_line(tmp_path):
