@@ -196,9 +196,9 @@ def _affinity(cpus: tuple[int, ...], undo: contextlib.ExitStack, warnings: list[
     try:
         previous = os.sched_getaffinity(0)
         os.sched_setaffinity(0, cpus)
-    except (OSError, AttributeError) as exc:
+    except (OSError, OverflowError, AttributeError) as exc:  # Overflow: no such CPU number
         _refused(warnings, "cpu_affinity", f"pinning to CPUs {list(cpus)}",
-                 exc if isinstance(exc, OSError) else "not supported here")
+                 exc if isinstance(exc, OSError | OverflowError) else "not supported here")
         return
     undo.callback(os.sched_setaffinity, 0, previous)
 

@@ -178,3 +178,9 @@ def test_the_kernel_applies_the_cpu_latency_only_while_streaming():
         assert _kernel_cpu_latency() == 0
     assert warnings == []
     assert _kernel_cpu_latency() == before
+
+
+def test_a_cpu_number_too_large_for_the_os_warns_instead_of_crashing():
+    with realtime_section(RealtimeOptions(cpu_affinity=(2**40,))) as warnings:
+        pass
+    assert len(warnings) == 1 and warnings[0].startswith("realtime.cpu_affinity: the OS refused")
