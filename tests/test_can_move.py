@@ -83,6 +83,8 @@ def test_a_refused_target_job_never_powers_the_drive(capsys, tmp_path):
 
 def test_a_target_move_over_can_starts_where_the_drive_is(capsys, tmp_path):
     config = write_can_config(tmp_path, position=1.0)
+    with open_drives(load_config(config), enable=False) as drives:  # read before enabling
+        assert drives["trolley"].position_at_rest() == pytest.approx(1.0, abs=1e-5)
     job = tmp_path / "back.yaml"
     job.write_text("axis: trolley\ntarget: 0.5\n")
     code = main(["run", str(job), "--config", str(config), "--speed", "fast", "--json"])

@@ -34,7 +34,7 @@ def test_feasible_when_t9_equals_t8_exactly():
 
 
 def test_t9_is_infinite_when_alpha_u_underflows():
-    assert 1e-200 * 1e-200 == 0.0
+    # alpha U = 1e-400 underflows to 0.0
     assert coast_start(1e-200, 1e-200, 1.0) == math.inf
     assert fits(0.0, 0.125, 1e-200, 1e-200, 1.0)  # inf >= t8: it "fits" ...
     with pytest.raises(PlanError):  # ... but the builders refuse the never-ending move
