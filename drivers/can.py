@@ -228,8 +228,7 @@ class CanDrive(Drive):
     # -- enable ---------------------------------------------------------------------------------
 
     def enable(self) -> None:
-        if self._network is None:
-            self._connect()
+        self._connect()
         self._fault = None
         self._drops_in_a_row = self._missing_in_a_row = 0
         self._operational_seen = False
@@ -246,18 +245,32 @@ class CanDrive(Drive):
 
     def position_at_rest(self) -> float:
         """Position actual (0x6064) by SDO in NMT PRE-OPERATIONAL, before any power-up: the
-        drive stays as it is (SWITCH ON DISABLED after boot), only its position is read."""
-        if self._network is None:
-            self._connect()
+        drive stays as it is (SWITCH ON DISABLED after boot), only its position is read.
+        Never while enabled: PRE-OPERATIONAL would take the drive out of a move."""
+        if self._enabled:
+            raise DriveError(f"{self.settings.describe()}: position_at_rest while enabled")
+        self._connect()
         s = self.settings
         self._node.nmt.state = "PRE-OPERATIONAL"  # a drive left STOPPED answers no SDO
         try:
             counts = self._node.sdo[POSITION_ACTUAL].raw
-        except (SdoCommunicationError, SdoAbortedError) as exc:
+        except SdoCommunicationError:
+            raise self._no_answer() from None
+        except SdoAbortedError as exc:
             raise DriveError(f"{s.describe()}: reading the position failed: {exc}") from None
         return counts / s.scale.counts_per_metre
 
+    def _no_answer(self) -> DriveError:
+        """The error for a node that answered no SDO (the first one asked of it)."""
+        s = self.settings
+        heard = "a heartbeat was seen earlier" if self._node.nmt.timestamp else "no heartbeat"
+        return DriveError(f"{s.describe()}: no drive answers at this node id (no SDO "
+                          f"response within {s.sdo_timeout:g} s, {heard})")
+
     def _connect(self) -> None:
+        """Open the bus and the canopen network (once: later calls find it open)."""
+        if self._network is not None:
+            return
         s = self.settings
         if self._emulated_plant is not None:
             self._emulator = emulator_for(s, self._emulated_plant)
@@ -294,9 +307,7 @@ class CanDrive(Drive):
         try:
             node.sdo[PRODUCER_HEARTBEAT_TIME].raw = s.heartbeat_ms
         except SdoCommunicationError:
-            heard = "a heartbeat was seen earlier" if node.nmt.timestamp else "no heartbeat"
-            raise DriveError(f"{s.describe()}: no drive answers at this node id (no SDO "
-                             f"response within {s.sdo_timeout:g} s, {heard})") from None
+            raise self._no_answer() from None
         except SdoAbortedError as exc:
             raise DriveError(f"{s.describe()}: heartbeat producer time (0x1017) refused: "
                              f"{exc}") from None

@@ -8,6 +8,7 @@ import json
 import pytest
 from can_support import CAN_VIRTUAL_CONFIG, REPO, TROLLEY_JOB, can_config, unique_channel
 
+from profiles.errors import DriveError
 from streamer.axes import open_drives
 from streamer.cli import main
 from streamer.config import load_config
@@ -85,6 +86,9 @@ def test_a_target_move_over_can_starts_where_the_drive_is(capsys, tmp_path):
     config = write_can_config(tmp_path, position=1.0)
     with open_drives(load_config(config), enable=False) as drives:  # read before enabling
         assert drives["trolley"].position_at_rest() == pytest.approx(1.0, abs=1e-5)
+        drives["trolley"].enable()  # PRE-OPERATIONAL now would stop a move: refused
+        with pytest.raises(DriveError, match="position_at_rest while enabled"):
+            drives["trolley"].position_at_rest()
     job = tmp_path / "back.yaml"
     job.write_text("axis: trolley\ntarget: 0.5\n")
     code = main(["run", str(job), "--config", str(config), "--speed", "fast", "--json"])

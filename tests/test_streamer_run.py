@@ -414,15 +414,17 @@ def test_an_unwritable_log_is_refused_before_the_move(repo_root, tmp_path, capsy
     assert code == 2 and out == "" and err.startswith("cfstream run: --log: cannot write")
 
 
-def test_a_missing_can_drive_is_exit_1_in_one_line(repo_root, tmp_path, capsys):
-    """canopen logs the SDO abort itself; on the command line only cfstream's line shows."""
+@pytest.mark.parametrize("job", ["trolley-4m.yaml", "trolley-home.yaml"])  # distance, target
+def test_a_missing_can_drive_is_exit_1_in_one_line(repo_root, tmp_path, capsys, job):
+    """canopen logs the SDO abort itself; on the command line only cfstream's line shows. A
+    target move asks the drive its position first: the same diagnosis."""
     tree = yaml.safe_load((repo_root / "examples/config-can-virtual.yaml").read_text())
     drive = tree["axes"]["trolley"]["drive"]
     drive["emulator"]["in_process"] = False
     drive["channel"] = f"nobody-{tmp_path.name}"
     config = tmp_path / "config.yaml"
     config.write_text(yaml.safe_dump(tree))
-    code, out, err = run_cli(capsys, "run", str(repo_root / "examples/jobs/trolley-4m.yaml"),
+    code, out, err = run_cli(capsys, "run", str(repo_root / "examples/jobs" / job),
                              "--config", str(config), "--speed", "fast")
     assert code == 1 and out == ""
     [line] = err.splitlines()
