@@ -22,21 +22,15 @@ def add_command_arguments(parser: argparse.ArgumentParser, *, job_required: bool
     Without a JOB or --config the flags alone describe the move (plan and simulate; ``run``
     passes ``job_required``: it moves the drives a job's config names).
     """
-    job_help = "move job file; the flags below override its values"
-    if job_required:
-        parser.add_argument("job", metavar="JOB.yaml", help=job_help)
-        parser.add_argument("--config", metavar="FILE",
-                            help=f"configuration (default: ./{DEFAULT_CONFIG})")
-        parser.add_argument("--axis", metavar="NAME",
-                            help="the job's axis the flags apply to (needed when it moves several)")
-    else:
-        parser.add_argument("job", nargs="?", metavar="JOB.yaml", help=job_help)
-        parser.add_argument("--config", metavar="FILE",
-                            help=f"configuration (default: ./{DEFAULT_CONFIG} when a JOB is "
-                                 "given)")
-        parser.add_argument("--axis", metavar="NAME",
-                            help="the axis the flags apply to (a job moving several axes, or "
-                                 "the config's axis without a job)")
+    parser.add_argument("job", nargs=None if job_required else "?", metavar="JOB.yaml",
+                        help="move job file; the flags below override its values")
+    parser.add_argument("--config", metavar="FILE",
+                        help=f"configuration (default: ./{DEFAULT_CONFIG}"
+                             + (")" if job_required else " when a JOB is given)"))
+    parser.add_argument("--axis", metavar="NAME",
+                        help="the job's axis the flags apply to (needed when it moves several)"
+                        if job_required else "the axis the flags apply to (a job moving "
+                                             "several axes, or the config's axis without a job)")
     parser.add_argument("--modes", type=float, nargs="+", metavar="W",
                         help="design mode frequencies in rad/s")
     fuel = parser.add_mutually_exclusive_group()

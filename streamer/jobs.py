@@ -41,7 +41,8 @@ from streamer.schema import Section, join, parse_yaml, read_text
 DEFAULT_PROFILE = "closed-form"
 #: A job name is shown in logs and used by the daemon in file names: keep it plain.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
-_NOT_IN_NAME = re.compile(r"[^A-Za-z0-9._-]+")
+#: Runs of characters that may not appear in a name (or in a spool file name).
+NOT_IN_NAME = re.compile(r"[^A-Za-z0-9._-]+")
 #: The keys of one move (at the top level of a single-axis job, or in each ``moves`` item).
 MOVE_KEYS = ("axis", "distance", "target", "profile", "fuel", "velocity_limit", "fuel_policy",
              "accel", "modes", "robust")
@@ -136,7 +137,7 @@ def parse_job(mapping: Any, config: Config, source: str) -> Job:
 def default_name(source: str) -> str:
     """The name of a job without ``name:``: its file's stem made into a valid name."""
     stem = Path(source).stem if source and not source.startswith("<") else ""
-    return _NOT_IN_NAME.sub("-", stem).lstrip("._-")[:64] or "job"
+    return NOT_IN_NAME.sub("-", stem).lstrip("._-")[:64] or "job"
 
 
 def _move(section: Section, config: Config) -> Move:

@@ -12,7 +12,6 @@ error rather than a silently ignored option (Klipper's ``check_unused``).
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import stat
@@ -23,7 +22,7 @@ from typing import Any
 import yaml
 
 from profiles.errors import ConfigError
-from profiles.validate import shown
+from profiles.validate import finite_real, shown
 
 #: Largest config or job file accepted (bytes). A job is a few lines; a config a few dozen.
 MAX_FILE_BYTES = 64 * 1024
@@ -314,11 +313,8 @@ def check_number(value: Any, key: str, source: str, *, above: float | None = Non
     """``value`` as a float if it is a finite number inside the bounds, else ConfigError."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(key, f"must be a number, got {_kind(value)} ({source})")
-    try:
-        number = float(value)
-    except OverflowError:  # an integer beyond the float range: as infinite as 1e400
-        number = math.inf if value > 0 else -math.inf
-    if not math.isfinite(number):
+    number = finite_real(value)  # None also for an integer beyond the float range
+    if number is None:
         problem = "must be finite"
     elif above is not None and not number > above:
         problem = f"must be > {above:g}"

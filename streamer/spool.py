@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -33,12 +32,11 @@ from typing import Any
 
 from profiles.errors import ConfigError
 from streamer.durable import fsync_directory, write_atomically
-from streamer.jobs import Job
+from streamer.jobs import NOT_IN_NAME, Job
 from streamer.schema import read_text
 
 JOB_SUFFIXES = (".yaml", ".yml")
 TEMPORARY_SUFFIXES = (".tmp", ".part", ".partial", ".swp", "~")
-_UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 #: the longest directory entry name, in bytes of the filesystem encoding (Linux)
 NAME_MAX = 255
 #: what the spool adds around ``<id>-<name>`` at most: the hidden temporary of the result
@@ -84,7 +82,7 @@ def is_temporary(name: str) -> bool:
 
 def safe_name(name: str) -> str:
     """``name`` reduced to a harmless file name ending in ``.yaml`` (for submitted jobs)."""
-    stem = shortened(_UNSAFE.sub("_", os.path.basename(name)).lstrip("."),
+    stem = shortened(NOT_IN_NAME.sub("_", os.path.basename(name)).lstrip("."),
                      _SUBMITTED_NAME_BYTES) or "job"
     return stem if stem.endswith(JOB_SUFFIXES) else f"{stem}.yaml"
 
