@@ -209,13 +209,24 @@ def test_a_fifo_is_refused_before_it_is_opened(fifo, monkeypatch):
     assert error.key == str(fifo) and error.reason == "job is a FIFO, not a regular file"
 
 
-def test_a_fifo_swapped_in_after_the_check_is_refused_without_blocking(fifo, monkeypatch):
+def test_a_fifo_swapped_in_after_the_check_is_refused_without_blocking(tmp_path, monkeypatch):
+    fifo = tmp_path / "fifo.yaml"  # no writer ever comes: a blocking open would never return
+    os.mkfifo(fifo)
     regular = os.stat(__file__)
     real_stat = os.stat
     monkeypatch.setattr(os, "stat", lambda path, *a, **k: regular if str(path) == str(fifo)
                         else real_stat(path, *a, **k))
-    error = refusal(lambda: read_text(fifo, "config"))
-    assert error.reason == "config is a FIFO, not a regular file"
+    errors = []
+    reader = threading.Thread(target=lambda: errors.append(
+        refusal(lambda: read_text(fifo, "config"))), daemon=True)
+    reader.start()
+    reader.join(5.0)
+    blocked = reader.is_alive()
+    if blocked:  # let the stuck reader go before failing
+        with releasing_readers(fifo):
+            reader.join(5.0)
+    assert not blocked, "read_text blocked opening a FIFO"
+    assert errors[0].reason == "config is a FIFO, not a regular file"
 
 
 @pytest.mark.parametrize("what", ["config", "job"])
