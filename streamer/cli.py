@@ -61,8 +61,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse: --help (0) or a bad argument (2, already reported)
         return int(exc.code or 0)
     module = importlib.import_module(COMMANDS[args.command])
-    if args.command != "daemon":
-        quiet_library_logs()
+    quiet_library_logs()
     try:
         return int(module.execute(args))
     except BrokenPipeError:  # the reader went away (``cfstream plan --json | head``)

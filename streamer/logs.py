@@ -55,6 +55,7 @@ def configure_logging(environ: Mapping[str, str] | None = None,
 def quiet_library_logs() -> None:
     """On the command line every failure is reported once, in cfstream's words (one line and
     the exit code); canopen's own records of the same events (an SDO abort, say) would print
-    before it through Python's last-resort handler, so they are dropped there. The daemon,
-    which logs everything to the journal, keeps them."""
-    logging.getLogger("canopen").setLevel(logging.CRITICAL)
+    before it through Python's last-resort handler, used only while no logger on the way has
+    a handler. A NullHandler on canopen's logger ends that, and nothing else: its records
+    still propagate to the root, so the daemon (configure_logging) keeps them."""
+    logging.getLogger("canopen").addHandler(logging.NullHandler())

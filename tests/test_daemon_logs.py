@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from streamer.logs import configure_logging
+from streamer.logs import configure_logging, quiet_library_logs
 
 
 @pytest.fixture
@@ -42,3 +42,21 @@ def test_on_a_terminal_each_line_carries_time_and_level(stderr_file, monkeypatch
     configure_logging({"JOURNAL_STREAM": "1:2"})  # someone else's stream: not ours
     line = _logged(stderr_file)
     assert line.endswith(" WARNING queue held: | check\n") and line.count("\n") == 1
+
+
+def test_canopen_records_reach_the_daemons_log_though_the_command_line_drops_them(
+        stderr_file, monkeypatch):
+    monkeypatch.setattr(sys, "stderr", stderr_file)
+    canopen_log = logging.getLogger("canopen.sdo.client")
+    saved = logging.getLogger("canopen").handlers[:]
+    try:
+        quiet_library_logs()  # every command does this (streamer.cli)
+        assert any(isinstance(h, logging.NullHandler)  # so no last-resort printing
+                   for h in logging.getLogger("canopen").handlers)
+        configure_logging({})  # the daemon's root handler
+        canopen_log.warning("SDO abort 0x06020000")
+        stderr_file.flush()
+        with open(stderr_file.name) as written:
+            assert "WARNING SDO abort 0x06020000" in written.read()
+    finally:
+        logging.getLogger("canopen").handlers[:] = saved
