@@ -469,10 +469,14 @@ class CanDrive(Drive):
                                 f"{self.settings.heartbeat_timeout:g} s)")
         return self._fault
 
-    def _set_fault(self, reason: str) -> None:
-        if self._fault is None:
-            self._fault = f"{self.settings.describe()}: {reason}"
-            logger.error("%s", self._fault)
+    def _set_fault(self, reason: str) -> bool:
+        """Record (and log) ``reason`` as the fault unless one is recorded: the first stays.
+        Whether this one was recorded."""
+        if self._fault is not None:
+            return False
+        self._fault = f"{self.settings.describe()}: {reason}"
+        logger.error("%s", self._fault)
+        return True
 
     # -- callbacks from the bus reader thread ---------------------------------------------------
 
@@ -490,9 +494,7 @@ class CanDrive(Drive):
             return
         reason = (f"EMCY 0x{entry.code:04X} ({entry.get_desc()}), error register "
                   f"0x{entry.register:02X}")
-        if self._fault is None:
-            self._set_fault(reason)  # logged there, once
-        else:  # the first fault stays the reason; a later EMCY is still worth a line
+        if not self._set_fault(reason):  # a later EMCY is still worth a line of its own
             logger.error("%s: %s", self.settings.describe(), reason)
 
     def _on_status(self, pdo: PdoMap) -> None:
