@@ -27,17 +27,14 @@ def pyplot() -> Any:
     return plt
 
 
-def check_plot_path(path: str, option: str) -> None:
-    """Refuse (InputError naming ``option``, exit 2) before any work a figure path matplotlib
-    could not write: a directory, a missing directory, or a suffix it has no format for."""
+def check_plot_format(path: str, option: str) -> None:
+    """Refuse (InputError naming ``option``, exit 2) before any work a figure path whose
+    suffix matplotlib has no format for (a bare ``move`` it would write as ``move.png``, not
+    where it was asked to); matplotlib missing is the install hint. Whether the file can be
+    written is streamer.durable.check_writable's question."""
     pyplot()  # matplotlib is there (else the install hint, exit 2)
     from matplotlib.backend_bases import FigureCanvasBase
 
-    if os.path.isdir(path):
-        raise InputError(option, f"{path} is a directory; give a file name such as move.png")
-    directory = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(directory):
-        raise InputError(option, f"cannot write {path}: no directory {directory}")
     formats = FigureCanvasBase.get_supported_filetypes()  # no figure needed to ask
     suffix = os.path.splitext(path)[1].lstrip(".").lower()
     if suffix not in formats:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import signal
 import sys
 import threading
@@ -18,10 +17,10 @@ from collections.abc import Iterator, Mapping
 from typing import TextIO
 
 from drivers.base import Drive
-from profiles.errors import ConfigError
 from streamer.axes import open_drives
 from streamer.cmd_plan import add_command_arguments, job_from_args
 from streamer.config import Config
+from streamer.durable import check_writable
 from streamer.jobs import Job
 from streamer.runner import (
     SPEEDS,
@@ -125,17 +124,6 @@ def format_summary(result: JobResult) -> str:
 
 def _cm(value: float | None, missing: str) -> str:
     return f"- ({missing})" if value is None else f"{value * 100:.3f} cm"
-
-
-def check_writable(path: str, option: str) -> None:
-    """Refuse (ConfigError naming ``option``) a file that could not be written after the move,
-    without creating it: the log is written once the axes are at rest."""
-    directory = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise ConfigError(option, f"{path} is a directory")
-    if not (os.access(path, os.W_OK) if os.path.exists(path)
-            else os.access(directory, os.W_OK | os.X_OK)):
-        raise ConfigError(option, f"cannot write {path}")
 
 
 #: Signals that ask a running move for a controlled stop instead of killing the process (the

@@ -28,12 +28,13 @@ from sim.crane import CraneParams, crane_linear_model
 from sim.drive_model import DriveModel
 from sim.metrics import evaluate, residual_vibration
 from sim.modal import ModalModel
-from sim.plotting import check_plot_path, plot_response
+from sim.plotting import check_plot_format, plot_response
 from sim.simulate import PiecewiseInput, command_input, setpoint_input, simulate
 from sim.stepper import CraneStepper, step_setpoints
 from sim.three_mass import ThreeMassParams, three_mass_linear_model
 from streamer.cmd_plan import add_command_arguments, config_from_args, move_from_args
 from streamer.config import Config
+from streamer.durable import check_writable
 from streamer.sampler import RULES, SAMPLER_RULE, setpoints
 
 PLANTS = ("crane", "three-mass")
@@ -73,7 +74,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def execute(args: argparse.Namespace) -> int:
     _refuse_other_plants_flags(args)
     if args.plot:
-        check_plot_path(args.plot, "--plot")
+        check_writable(args.plot, "--plot")
+        check_plot_format(args.plot, "--plot")
     move = move_from_args(args)
     config = config_from_args(args)
     result = plan(move.profile, move.request())
