@@ -9,7 +9,9 @@ force directly (``--period`` to sample it instead); its springs are solved for t
 ``--nonlinear`` (or ``nonlinear: true`` in the config's plant drive) drives the full nonlinear
 double pendulum instead, period by period as the plant drive does (sim.stepper.step_setpoints;
 RK4, no closed form): duration to period resolution, deflection sampled four times a period,
-residual sway from the final state's modal content.
+residual sway from the final state's modal content. The config's ``nonlinear: true`` has no
+say under ``--continuous`` or ``--plot`` (no stepping, no plot of it): the exact linear model
+answers there, and ``model`` in the output says which one did.
 """
 
 from __future__ import annotations
@@ -88,8 +90,6 @@ def execute(args: argparse.Namespace) -> int:
         # exact linear model answers instead ("model" says which): only the flag is refused.
         nonlinear = args.nonlinear or (nonlinear_plant and period is not None and not args.plot)
     else:
-        if args.nonlinear:
-            raise PlanError("--nonlinear", "only the crane has a nonlinear model")
         model, drive, period = _three_mass(args, result), None, args.period
     if args.nonlinear and (period is None or args.plot):
         raise PlanError("--nonlinear", "is stepped through the sampled setpoints and has no "
@@ -118,6 +118,8 @@ def _refuse_other_plants_flags(args: argparse.Namespace) -> None:
     if args.plant == "crane" and args.plant_modes is not None:
         raise PlanError("--plant-modes", "is for the three-mass plant (--plant three-mass); "
                                          "the crane's modes follow from its geometry")
+    if args.plant == "three-mass" and args.nonlinear:
+        raise PlanError("--nonlinear", "only the crane has a nonlinear model")
     if args.plant == "three-mass" and args.payload_mass is not None:
         raise PlanError("--payload-mass", "is for the crane; the three-mass plant takes "
                                           "--plant-modes")
