@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -73,7 +73,7 @@ class Plan:
     """A planned command and the choices behind it.
 
     ``factors`` are the two-impulse factors of pulse-train profiles (their names, odd
-    multiples and delays; ``multiples`` and ``delays`` list the same numbers).
+    multiples and delays; ``multiples`` and ``delays`` list them in that order).
     ``without_robust`` is, for a plan with ``robust_modes``, the same move planned without
     them: what robustness costs in duration and buys in insensitivity.
     """
@@ -83,12 +83,20 @@ class Plan:
     fuel: float
     policy: str
     modes: tuple[float, ...]
-    multiples: tuple[int, ...] = ()
-    delays: tuple[float, ...] = ()
-    notes: tuple[str, ...] = field(default=())
     factors: tuple[Factor, ...] = ()
+    notes: tuple[str, ...] = ()
     robust_modes: tuple[float, ...] = ()
     without_robust: Plan | None = None
+
+    @property
+    def multiples(self) -> tuple[int, ...]:
+        """The factors' odd-multiple indices (the paper's m, n for the closed form)."""
+        return tuple(f.multiple for f in self.factors)
+
+    @property
+    def delays(self) -> tuple[float, ...]:
+        """The factors' delays (s): (2k+1) T/2 each."""
+        return tuple(f.delay for f in self.factors)
 
     @cached_property
     def residuals(self) -> np.ndarray:
@@ -150,7 +158,7 @@ def _closed_form_factors(cf: ClosedFormCommand) -> tuple[Factor, ...]:
 
 def _from_closed_form(profile: str, cf: ClosedFormCommand, policy: str) -> Plan:
     return _cancels_its_modes(Plan(profile, cf.command, cf.fuel, policy, cf.modes,
-                                   cf.multiples, cf.delays, factors=_closed_form_factors(cf)))
+                                   _closed_form_factors(cf)))
 
 
 def _cancels_its_modes(p: Plan) -> Plan:
@@ -230,10 +238,9 @@ def plan_multi_mode(request: MoveRequest) -> Plan:
     fuel, policy = request.fuel_and_policy()
     mm = multi_mode(request.modes, fuel, request.alpha, request.distance,
                     robust=request.robust_modes, budget=policy == "budget")
-    result = _cancels_its_modes(Plan(
-        "multi-mode", mm.command, mm.fuel, policy, mm.modes,
-        tuple(f.multiple for f in mm.factors), tuple(f.delay for f in mm.factors),
-        _shared_factor_notes(mm.factors), mm.factors, mm.robust_modes))
+    result = _cancels_its_modes(Plan("multi-mode", mm.command, mm.fuel, policy, mm.modes,
+                                     mm.factors, _shared_factor_notes(mm.factors),
+                                     mm.robust_modes))
     if not mm.robust_modes:
         return result
     try:
