@@ -22,10 +22,11 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from profiles.branches import (
     Branch,
+    coast_start,
     fastest_within,
     fits,
     infeasible_fuel_error,
@@ -33,21 +34,29 @@ from profiles.branches import (
     max_fuel,
 )
 from profiles.errors import PlanError
-from profiles.onoff import OnOffCommand
+from profiles.onoff import MERGE_TOLERANCE, OnOffCommand
 from profiles.pulse_train import assemble, odd_multiple_delay
-from profiles.validate import half_periods, nonzero, positive, sorted_modes
+from profiles.validate import (
+    MIN_PULSE_FRACTION,
+    half_periods,
+    nonzero,
+    positive,
+    sorted_modes,
+)
 
 #: Pulse width per unit fuel: two modes use 8 pulses (4 accelerating), one mode 4 (2).
 TWO_MODE_WIDTH = 1.0 / 8.0
 ONE_MODE_WIDTH = 1.0 / 4.0
 
 
-@dataclass(frozen=True)
-class ClosedFormCommand:
+class ClosedFormCommand(NamedTuple):
     """A closed-form command with the choices behind it.
 
     ``multiples`` are the odd-multiple indices: (m, n) for two modes (t3 = (2m+1) T2/2,
     t5 = (2n+1) T1/2), (n,) for one mode. ``modes`` are the design modes (rad/s, ascending).
+
+    A NamedTuple rather than a frozen dataclass, as profiles.pulse_train.Factor is: as
+    immutable, and a third of the cost to build (every closed-form plan builds one).
     """
 
     command: OnOffCommand
@@ -88,6 +97,43 @@ def two_mode_fuel_range(w1: float, w2: float, m: int, n: int) -> tuple[float, fl
 
 def _two_mode_delays(w1: float, w2: float, m: int, n: int) -> tuple[float, float]:
     return odd_multiple_delay(w2, m), odd_multiple_delay(w1, n)  # t3, t5: Eqs. (3), (4)
+
+
+#: The levels after the 16 switches of Eqs. (8), (14) per direction of the move: four
+#: accelerating pulses, then four decelerating ones.
+_TWO_MODE_LEVELS = {1: (1, 0) * 4 + (-1, 0) * 4, -1: (-1, 0) * 4 + (1, 0) * 4}
+
+
+def two_mode_command(
+    delays: tuple[float, float], fuel: float, alpha: float, distance: float
+) -> OnOffCommand:
+    """The command of Eqs. (8), (13), (14) for ``delays`` (t3, t5), as
+    profiles.pulse_train.assemble builds it for two delays, with the 16 switch times written
+    out as the paper writes them (t1 .. t8, then t9 + t1 .. t9 + t8) when no two pulses come
+    near the merge tolerance of each other: then each pulse is one switch on and one off, and
+    nothing merges. Touching pulses, and moves assemble refuses, go to assemble.
+
+    Written out because every two-mode plan builds one and the plan is benchmarked against a
+    numerical optimizer (bench/bench_profiles.py): this takes under half of assemble's time
+    (2 against 5.6 us here). The floats are assemble's own (each pulse ends at its start +
+    tau), bit for bit (tests/test_profiles_two_mode.py).
+    """
+    t3, t5 = delays
+    tau = fuel * TWO_MODE_WIDTH
+    t7 = t3 + t5  # Eq. (5)
+    t9 = coast_start(fuel, alpha, abs(distance))  # Eq. (13)
+    s6, s7, s8 = t9 + t3, t9 + t5, t9 + t7  # Eq. (14): the other decelerating starts
+    end = s8 + tau
+    tol = MERGE_TOLERANCE * max(end, 1.0)
+    # The gaps between pulses: t3 - tau (twice), t5 - t3 - tau, and t9 - t8 between the trains.
+    # The decelerating train repeats the first three, off by a few ulp of t9: far below the
+    # tolerance, so twice it covers them.
+    if not (t3 - tau > 2.0 * tol and t5 - (t3 + tau) > 2.0 * tol and t9 - (t7 + tau) > tol
+            and math.isfinite(end) and tau >= MIN_PULSE_FRACTION * end):
+        return assemble(delays, TWO_MODE_WIDTH, fuel, alpha, distance)
+    times = (0.0, tau, t3, t3 + tau, t5, t5 + tau, t7, t7 + tau,
+             t9, t9 + tau, s6, s6 + tau, s7, s7 + tau, s8, end)
+    return OnOffCommand(times, _TWO_MODE_LEVELS[1 if distance > 0 else -1], alpha)
 
 
 def two_mode_branch(w1: float, w2: float, fuel: float) -> Branch:
@@ -132,7 +178,7 @@ def closed_form_two_mode(
     if too_much or not fits(sum(delays), TWO_MODE_WIDTH, fuel, alpha, abs(distance)):
         best = largest_feasible(lambda u: two_mode_branch(w1, w2, u), alpha, abs(distance))
         raise infeasible_fuel_error(fuel, distance, best)
-    command = assemble(delays, TWO_MODE_WIDTH, fuel, alpha, distance)
+    command = two_mode_command(delays, fuel, alpha, distance)
     return ClosedFormCommand(command, fuel, (m, n), (w1, w2), delays)
 
 
@@ -152,7 +198,7 @@ def fastest_two_mode(
         raise PlanError("fuel", f"no fuel up to {fuel_cap:g} s moves {abs(distance):g}")
     m, n = best.branch.key
     delays = _two_mode_delays(w1, w2, m, n)
-    command = assemble(delays, TWO_MODE_WIDTH, best.fuel, alpha, distance)
+    command = two_mode_command(delays, best.fuel, alpha, distance)
     return ClosedFormCommand(command, best.fuel, (m, n), (w1, w2), delays)
 
 

@@ -12,8 +12,16 @@ from numpy.testing import assert_allclose
 from profiles_support import fuel_below_bcb_limit, stated_limit, switch_rounding
 
 from profiles import branches
-from profiles.closed_form import closed_form_two_mode, fastest_two_mode
+from profiles.closed_form import (
+    TWO_MODE_WIDTH,
+    closed_form_two_mode,
+    fastest_two_mode,
+    two_mode_command,
+    two_mode_multiples,
+)
 from profiles.errors import PlanError
+from profiles.onoff import MERGE_TOLERANCE
+from profiles.pulse_train import assemble, odd_multiple_delay
 from profiles.residual import residual
 
 W1 = math.sqrt(2.0)
@@ -170,3 +178,60 @@ def test_a_mode_too_fast_to_count_its_half_periods_is_refused(fuel, distance, ke
     with pytest.raises(PlanError) as refused:
         closed_form_two_mode(1.0, 1e300, fuel, 0.5, distance)
     assert refused.value.key == key
+
+
+# -- the written-out switch times (two_mode_command) against the general pulse train -----------
+
+
+def _both_ways(delays, fuel, alpha, distance):
+    """two_mode_command and assemble on the same arguments: their commands, or the refusal."""
+    built = []
+    for build in (two_mode_command, lambda *a: assemble(*a[:1], TWO_MODE_WIDTH, *a[1:])):
+        try:
+            built.append(build(delays, fuel, alpha, distance))
+        except PlanError as exc:
+            built.append(str(exc))
+    return built
+
+
+@settings(max_examples=300, deadline=None)
+@given(two_mode_moves())
+def test_the_written_out_switch_times_are_the_pulse_trains_to_the_last_bit(move):
+    w1, w2, fuel, alpha, distance = move
+    m, n = two_mode_multiples(w1, w2, fuel)
+    delays = (odd_multiple_delay(w2, m), odd_multiple_delay(w1, n))
+    written, general = _both_ways(delays, fuel, alpha, distance)
+    assert written == general  # same switch times (==, not approx), levels, alpha; or refusal
+
+
+@pytest.mark.parametrize("where", ["t2 = t3", "t4 = t5", "t8 = t9"])
+@pytest.mark.parametrize("gap", [-0.5, 0.0, 0.5, 1.5, 3.0, 10.0])
+def test_pulses_at_or_near_touching_merge_as_the_pulse_train_merges_them(where, gap):
+    """A gap of ``gap`` merge tolerances between two pulses: within one they merge (fewer
+    than 16 switches), beyond it they stay apart; below two the written-out path hands the
+    move to assemble, above it builds it itself; either way both give the same command."""
+    fuel, alpha = 4.0, 0.5
+    tau = fuel / 8.0
+    t3, t5, coast = tau + 1.0, 2 * tau + 3.0, 5.0  # coast: t9 - t8
+    end = 2 * (t3 + t5 + tau) + coast  # before the gap is set: close enough for the tolerance
+    gap_s = gap * MERGE_TOLERANCE * end
+    if where == "t2 = t3":
+        t3 = tau + gap_s
+        end = 2 * (t3 + t5 + tau) + coast
+    elif where == "t4 = t5":
+        t5 = t3 + tau + gap_s
+        end = 2 * (t3 + t5 + tau) + coast
+    else:
+        coast = gap_s
+    distance = alpha * fuel * (t3 + t5 + tau + coast) / 2.0  # t9 = t8 + coast
+    written, general = _both_ways((t3, t5), fuel, alpha, distance)
+    assert written == general
+    assert (len(written.switch_times) == 16) == (gap > 1.0)
+
+
+def test_a_refused_move_is_refused_by_the_written_out_path_as_by_the_pulse_train():
+    too_short = _both_ways((1.0, 3.0), 1e-12, 1.0, 1e6)  # pulses 1e-9 of a 1e16 s command
+    overflow = _both_ways((1.0, 3.0), 1e-300, 1e-300, 1e300)  # t9 overflows
+    for written, general in (too_short, overflow):
+        assert isinstance(written, str) and written == general
+    assert "fuel" in too_short[0] and "distance" in overflow[0]
