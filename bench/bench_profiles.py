@@ -23,11 +23,14 @@ same zero-vibration on-off problem solved numerically, side by side.
      alongside because it is the stronger peer: against it the closed form is two orders of
      magnitude faster, not three.
 
-   Printed per case: median times, the speed ratios SLSQP / closed form against both peers,
-   and the duration ratio SLSQP / closed form (below 1: the optimizer found a shorter command
-   than the closed form's structure). The last lines say PASS or MISS per target.
+   The closed form and the two peers take turns over several rounds, and each speed ratio
+   is the median of the ratios within a round: this machine's speed changes by half from
+   one second to the next, and a ratio of two medians taken at different moments would
+   carry that change. Printed per case: median times, the speed ratios SLSQP / closed form
+   against both peers, and the duration ratio SLSQP / closed form (below 1: the optimizer
+   found a shorter command than the closed form's structure). The last lines say PASS or MISS per target.
 
-    .venv/bin/python bench/bench_profiles.py [--repeats 2000] [--optimizer-repeats 20]
+    .venv/bin/python bench/bench_profiles.py [--repeats 2100] [--optimizer-repeats 4] [--rounds 7]
 """
 
 from __future__ import annotations
@@ -81,6 +84,20 @@ def median_seconds(run: Callable[[], object], repeats: int) -> float:
         run()
         times.append(time.perf_counter() - start)
     return statistics.median(times)
+
+
+def paired_rounds(
+    *runs: tuple[Callable[[], object], int], rounds: int
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Time each ``(run, repeats)`` in turn, ``rounds`` times over: the median over the rounds
+    of each one's median time (s), and of each one's time relative to the first's in the same
+    round. Shared machines change speed by half within seconds; taking turns puts both sides
+    of a ratio under the same conditions."""
+    per_round = [[median_seconds(run, repeats) for run, repeats in runs] for _ in range(rounds)]
+    times = tuple(statistics.median(column) for column in zip(*per_round, strict=True))
+    ratios = tuple(statistics.median(row[i] / row[0] for row in per_round)
+                   for i in range(len(runs)))
+    return times, ratios
 
 
 # -- the numerical peer ------------------------------------------------------------------------
@@ -150,9 +167,12 @@ SPEED_RATIO_TARGET = 1000.0
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=2000, help="calls per closed-form median")
-    parser.add_argument("--optimizer-repeats", type=int, default=20,
-                        help="calls per optimizer median")
+    parser.add_argument("--repeats", type=int, default=2100,
+                        help="closed-form calls (split over the rounds)")
+    parser.add_argument("--optimizer-repeats", type=int, default=4,
+                        help="optimizer calls per round")
+    parser.add_argument("--rounds", type=int, default=7,
+                        help="rounds in which the closed form and the optimizers take turns")
     args = parser.parse_args()
 
     print("1+3. two-mode planning: closed form vs scipy SLSQP on the same pulse structure")
@@ -168,26 +188,30 @@ def main() -> None:
         closed = plan("closed-form", request)
         multi = plan("multi-mode", request)
         median_seconds(lambda r=request: plan("closed-form", r), args.repeats)  # warm-up
-        t_closed = median_seconds(lambda r=request: plan("closed-form", r), args.repeats)
         t_multi = median_seconds(lambda r=request: plan("multi-mode", r), args.repeats // 4)
-        t_exact = median_seconds(lambda c=case: optimized_command(c), args.optimizer_repeats)
-        t_default = median_seconds(lambda c=case: optimized_command(c, analytic=False),
-                                   args.optimizer_repeats)
+        rounds = paired_rounds(
+            (lambda r=request: plan("closed-form", r), args.repeats // args.rounds),
+            (lambda c=case: optimized_command(c), args.optimizer_repeats),
+            (lambda c=case: optimized_command(c, analytic=False), args.optimizer_repeats),
+            rounds=args.rounds)
+        (t_closed, t_exact, t_default), (_, r_exact, r_default) = rounds
         optimized, opt_duration = optimized_command(case)
         closed_times.append(t_closed)
-        default_ratios.append(t_default / t_closed)
-        exact_ratios.append(t_exact / t_closed)
+        default_ratios.append(r_default)
+        exact_ratios.append(r_exact)
         ratio = opt_duration / closed.command.duration
         if optimized is not None:
             duration_ratios.append(ratio)
         print(f"{case.name:<11} {t_closed * 1e6:9.1f}us {t_multi * 1e6:9.1f}us "
-              f"{t_default * 1e3:9.2f}ms {t_exact * 1e3:9.2f}ms {t_default / t_closed:7.0f}x "
-              f"{t_exact / t_closed:7.0f}x {closed.command.duration:9.3f} "
+              f"{t_default * 1e3:9.2f}ms {t_exact * 1e3:9.2f}ms {r_default:7.0f}x "
+              f"{r_exact:7.0f}x {closed.command.duration:9.3f} "
               f"{multi.command.duration:9.3f} {opt_duration:9.3f} {ratio:10.3f}"
               + ("" if optimized is not None else "  (SLSQP missed the constraints)"))
-    print("speed ratio = SLSQP time / closed-form time: dflt = scipy's default finite-difference "
-          "gradients, exact = hand-written exact gradients; dur. ratio = SLSQP duration / "
-          "closed-form duration (median "
+    print(f"speed ratio = SLSQP time / closed-form time, the median of {args.rounds} rounds "
+          "in which the closed form and both peers take turns (so a change in the machine's "
+          "speed reaches both sides of a ratio); times are medians over the rounds. dflt = "
+          "scipy's default finite-difference gradients, exact = hand-written exact gradients; "
+          "dur. ratio = SLSQP duration / closed-form duration (median "
           f"{statistics.median(duration_ratios) if duration_ratios else math.nan:.3f})")
 
     print()
