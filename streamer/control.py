@@ -309,18 +309,32 @@ def _connect(conn: socket.socket, path: str, deadline: float) -> None:
             time.sleep(CONNECT_RETRY_S)
 
 
+def _until(conn: socket.socket, deadline: float) -> None:
+    """Give ``conn``'s next operation what is left until ``deadline``; TimeoutError if
+    nothing is."""
+    left = deadline - time.monotonic()
+    if left <= 0.0:
+        raise TimeoutError
+    conn.settimeout(left)
+
+
 def call(state_dir: str, request: Mapping[str, Any], timeout: float = 10.0) -> dict[str, Any]:
-    """Send one request to the daemon serving ``state_dir`` and return its reply."""
+    """Send one request to the daemon serving ``state_dir`` and return its reply, all within
+    ``timeout`` seconds: the connect, the send and the whole reply share one deadline (a
+    socket's own timeout counts per call, so a daemon sending its reply a byte at a time
+    would hold the client for ever)."""
     path = socket_path(state_dir)
+    deadline = time.monotonic() + timeout
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC) as conn:
         conn.settimeout(timeout)
         try:
-            _connect(conn, path, time.monotonic() + timeout)
+            _connect(conn, path, deadline)
         except OSError as exc:
             raise DaemonUnreachable(
                 f"cannot reach the daemon at {path}: {exc.strerror or exc} "
                 "(is it running? is --state-dir right? are you in its group?)") from None
         try:
+            _until(conn, deadline)
             conn.sendall(_encode(request))
             conn.shutdown(socket.SHUT_WR)
         except (BrokenPipeError, ConnectionResetError):
@@ -330,8 +344,14 @@ def call(state_dir: str, request: Mapping[str, Any], timeout: float = 10.0) -> d
                                     ) from None
         data = bytearray()
         try:
-            while len(data) <= MAX_REPLY_BYTES and (chunk := conn.recv(64 * 1024)):
+            while len(data) <= MAX_REPLY_BYTES:
+                _until(conn, deadline)
+                if not (chunk := conn.recv(64 * 1024)):
+                    break
                 data += chunk
+        except TimeoutError:
+            raise DaemonUnreachable(f"no whole reply from the daemon at {path} within "
+                                    f"{timeout:g} s") from None
         except OSError as exc:  # a reset after a refusal still leaves the reply readable
             if not data:
                 raise DaemonUnreachable(f"no reply from the daemon at {path}: {exc}") from None
