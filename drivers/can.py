@@ -18,7 +18,9 @@ leaving OPERATION ENABLED, or ``tx_drop_limit`` ticks in a row whose frames coul
 
 The traffic log (:meth:`CanDrive.record_traffic`, ``--log-can``) records our own frames as the
 bus hands them back, so it needs an interface that can (python-can's ``receive_own_messages``);
-one that cannot (udp_multicast) is refused when the log is asked for, before any enable.
+one that cannot (udp_multicast) is refused when the log is asked for, before any enable. The
+file is created (or truncated) only at the first enable: a job refused before that (its plan,
+another drive's settings) leaves an earlier log as it was.
 
 Settings: see :mod:`drivers.can_config`. Frames and timing are checked by tests/test_can_*.py
 over python-can's virtual bus and by tests/vcan/ over SocketCAN.
@@ -28,8 +30,10 @@ from __future__ import annotations
 
 import copy
 import logging
+import os
 import queue
 import struct
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -72,6 +76,7 @@ from drivers.cia402 import (
 from drivers.emulator import DriveEmulator, emulator_for, plant_stepper
 from profiles.errors import ConfigError, DriveError
 from sim.stepper import CraneStepper
+from streamer.durable import check_writable
 
 logger = logging.getLogger(__name__)
 
@@ -93,6 +98,10 @@ class _Recorder(can.Listener):
     """A python-can logger fed through a queue by its own thread, so that writing the file
     (BLF compresses) never delays the TPDOs behind it on the bus reader thread.
 
+    Frames are heard from the moment the bus opens, but the file is opened (created or
+    truncated) only by :meth:`start`: until then they wait in the queue, and a recorder
+    stopped without being started writes nothing.
+
     BLF stores the channel as a 16-bit number that python-can takes from the channel name's
     trailing digits ("bus-1234567" does not fit); a recording holds one bus, so BLF frames are
     written without a channel (the writer's default, 1). A frame the writer still refuses is
@@ -100,15 +109,41 @@ class _Recorder(can.Listener):
     """
 
     def __init__(self, path: str) -> None:
-        self._path = path
-        self._logger = can.Logger(path)
-        self._without_channel = isinstance(self._logger, can.BLFWriter)
+        self.path = path
+        self._logger: can.Listener | None = None  # python-can's writer, once started
+        self._without_channel = False
         self._unwritten = 0
         self._own_heard = 0  # our own frames handed over by the bus reader (its one writer)
         self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._write, name="cfstream-can-log",
                                         daemon=True)
+
+    @property
+    def started(self) -> bool:
+        return self._logger is not None
+
+    def start(self) -> None:
+        """Open the file with python-can's logger for its suffix and write what was heard so
+        far, then every frame as it comes (once: later calls find it open). OSError if the
+        file cannot be opened."""
+        if self._logger is not None:
+            return
+        self._logger = can.Logger(self.path)
+        self._without_channel = isinstance(self._logger, can.BLFWriter)
         self._thread.start()
+
+    def start_if_new(self) -> None:
+        """:meth:`start` if the file does not exist yet (created here exclusively, so that
+        one made meanwhile is not truncated either); an existing file is left as it was. Only
+        at close: a file that cannot be made is logged, not raised."""
+        try:
+            os.close(os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC,
+                             0o666))
+            self.start()
+        except FileExistsError:
+            return
+        except OSError as exc:
+            logger.warning("%s: traffic log not written: %s", self.path, exc.strerror)
 
     def on_message_received(self, msg: can.Message) -> None:
         self._queue.put(msg)
@@ -136,15 +171,29 @@ class _Recorder(can.Listener):
 
     def stop(self) -> None:
         """Write what is queued, then close the file (idempotent: canopen and the notifier
-        may both stop their listeners)."""
+        may both stop their listeners; never started, it has no file and writes nothing)."""
         if not self._thread.is_alive():
             return
         self._queue.put(None)
         self._thread.join()
         self._logger.stop()
         if self._unwritten:
-            logger.warning("%s: %d frames could not be written to the log", self._path,
+            logger.warning("%s: %d frames could not be written to the log", self.path,
                            self._unwritten)
+
+
+def _check_log_path(path: str) -> None:
+    """Refuse (ConfigError naming ``--log-can``) a traffic log python-can has no logger for, or
+    that could not be written, without creating or truncating it: python-can's own dispatch
+    by suffix is asked, on a file of the same name in a directory of its own."""
+    with tempfile.TemporaryDirectory(prefix="cfstream-log-can-") as directory:
+        try:
+            can.Logger(os.path.join(directory, os.path.basename(path))).stop()
+        except (ValueError, NotImplementedError) as exc:  # unknown suffix; .mf4 sans asammdf
+            raise ConfigError("--log-can", f"{exc} (use .asc, .blf or .log)") from None
+        except OSError as exc:  # a name the file system refuses (too long)
+            raise ConfigError("--log-can", f"cannot write {path}: {exc.strerror}") from None
+    check_writable(path, "--log-can")
 
 
 class _CountingNetwork(canopen.Network):
@@ -168,7 +217,7 @@ class CanDrive(Drive):
         self.settings = settings
         self._emulated_plant = emulated_plant
         self.tx_dropped = 0  # ticks whose RPDO or SYNC could not be queued
-        self._recorder: can.Listener | None = None
+        self._recorder: _Recorder | None = None
         self._network: canopen.Network | None = None
         self._node: canopen.RemoteNode | None = None
         self._emulator: DriveEmulator | None = None
@@ -212,23 +261,28 @@ class CanDrive(Drive):
 
     def record_traffic(self, path: str) -> None:
         """Record every frame on the bus to ``path`` with python-can's logger for its suffix
-        (.asc, .blf, .log = candump, ...). Call before :meth:`enable`: the bus is opened here,
-        so that one whose interface cannot hand back the frames we send is refused (exit 2,
-        naming ``--log-can``) before any drive of the job is enabled."""
+        (.asc, .blf, .log = candump, ...). Call before :meth:`enable`: the path is checked and
+        the bus opened here, so that a log python-can cannot write, or a bus whose interface
+        cannot hand back the frames we send, is refused (exit 2, naming ``--log-can``) before
+        any drive of the job is enabled. The file itself is created (or truncated) at the first
+        enable, holding the frames heard since the bus opened; a drive closed without being
+        enabled leaves an existing file as it was, and writes what it heard to a new one."""
         if self._network is not None:
             raise DriveError("record_traffic must be called before enable")
-        try:
-            self._recorder = _Recorder(path)
-        except ValueError as exc:
-            raise ConfigError("--log-can", f"{exc} (use .asc, .blf or .log)") from None
-        except OSError as exc:
-            raise ConfigError("--log-can", f"cannot write {path}: {exc.strerror}") from None
+        _check_log_path(path)
+        self._recorder = _Recorder(path)
         self._connect()
 
     # -- enable ---------------------------------------------------------------------------------
 
     def enable(self) -> None:
         self._connect()
+        if self._recorder is not None and not self._recorder.started:
+            try:  # the first point after which the drive may move: the log's file is made
+                self._recorder.start()
+            except OSError as exc:
+                raise ConfigError("--log-can", f"cannot write {self._recorder.path}: "
+                                               f"{exc.strerror}") from None
         self._fault = None
         self._drops_in_a_row = self._missing_in_a_row = 0
         self._operational_seen = False
@@ -582,7 +636,10 @@ class CanDrive(Drive):
             self.disable()
         finally:
             if self._network is not None:
-                if self._recorder is not None:  # the reader may still hold our last frames
+                if self._recorder is not None and not self._recorder.started:
+                    self._recorder.start_if_new()  # closed before any enable
+                if self._recorder is not None and self._recorder.started:
+                    # the reader may still hold our last frames
                     missing = self._recorder.wait_for_own(self._network.sent,
                                                           _LOG_FLUSH_TIMEOUT)
                     if missing:
@@ -590,8 +647,6 @@ class CanDrive(Drive):
                                        self.settings.describe(), missing)
                 self._network.disconnect()  # stops the listeners, the recorder among them
                 self._network = None
-            elif self._recorder is not None:  # recording was asked for, the bus never opened
-                self._recorder.stop()
             self._recorder = None
             if self._emulator is not None:
                 self._emulator.stop()
