@@ -333,8 +333,9 @@ class Daemon:
         else it stays in ``incoming/``, and this process never looks at it again."""
         why = "not a regular file" if not arrival.regular else (
             f"cannot be moved into queue/: {exc.strerror or exc}")
-        if not self.reject(job_id, arrival.name, arrival.path,
-                           f"{spool_name(job_id, arrival.name)}: {why}"):
+        self.reject(job_id, arrival.name, arrival.path,
+                    f"{spool_name(job_id, arrival.name)}: {why}")
+        if os.path.lexists(arrival.path):  # not filed: still in incoming/
             self._left_alone.add((arrival.name, arrival.changed_ns))
             log.warning("incoming/%s is ignored until the daemon restarts", arrival.name)
 
@@ -380,10 +381,10 @@ class Daemon:
         log.info("job %s accepted (%s), %d in queue", item.label(), via, len(self.queue))
         return item
 
-    def reject(self, job_id: str, name: str, path: str, reason: str) -> bool:
+    def reject(self, job_id: str, name: str, path: str, reason: str) -> None:
         """File an invalid job into ``failed/`` with its reason and journal it ``rejected``
-        (see :meth:`terminal`); False when it could not be filed."""
-        return self.terminal("rejected", job_id, name, path, reason)
+        (see :meth:`terminal`)."""
+        self.terminal("rejected", job_id, name, path, reason)
 
     def _relative(self, path: str) -> str:
         return os.path.relpath(path, self.state_dir)
@@ -443,9 +444,8 @@ class Daemon:
         self.hold(f"failed: {error} (job {item.label()})")
 
     def terminal(self, status: str, job_id: str, name: str, path: str, reason: str,
-                  summary: Mapping[str, Any] | None = None) -> bool:
-        """File a job into ``done/`` or ``failed/`` and record its one terminal state;
-        False when it could not be filed.
+                  summary: Mapping[str, Any] | None = None) -> None:
+        """File a job into ``done/`` or ``failed/`` and record its one terminal state.
 
         Filing comes first, so that whoever sees the end (journal, status) finds the files.
         A file that cannot be filed (an OSError) is left where it is and logged, and the end
@@ -453,8 +453,7 @@ class Daemon:
         restart, before the end that lets it go was ever recorded.
         """
         done = status == "done"
-        filed = self._file(path, job_id, done, None if done else f"{status}: {reason}",
-                           summary)
+        self._file(path, job_id, done, None if done else f"{status}: {reason}", summary)
         fields: dict[str, Any] = {"job": job_id, "name": name,
                                   "positions": dict(self.positions)}
         if reason:
@@ -465,18 +464,15 @@ class Daemon:
         self.last_results.append(self.journal.append(status, **fields))
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
-        return filed
 
     def _file(self, path: str, job_id: str, done: bool, note: str | None,
-              summary: Mapping[str, Any] | None) -> bool:
-        """Spool.finish, an OSError logged instead of raised; whether it was filed."""
+              summary: Mapping[str, Any] | None) -> None:
+        """Spool.finish, an OSError logged instead of raised."""
         try:
             self.spool.finish(path, job_id=job_id, done=done, note=note, result=summary)
         except OSError as exc:
             log.error("job %s: cannot file %s into %s/ (%s); left where it is", job_id,
                       self._relative(path), "done" if done else "failed", exc)
-            return False
-        return True
 
     # -- holding the queue ----------------------------------------------------------------------
 
