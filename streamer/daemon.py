@@ -34,7 +34,7 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
-from profiles.errors import CfstreamError, InputError
+from profiles.errors import CfstreamError, ConfigError, InputError
 from profiles.validate import finite_real
 from streamer import control
 from streamer.config import Config, read_config
@@ -333,8 +333,8 @@ class Daemon:
         else it stays in ``incoming/``, and this process never looks at it again."""
         why = "not a regular file" if not arrival.regular else (
             f"cannot be moved into queue/: {exc.strerror or exc}")
-        self.reject(job_id, arrival.name, arrival.path,
-                    f"{spool_name(job_id, arrival.name)}: {why}")
+        refusal = ConfigError(spool_name(job_id, arrival.name), why)  # worded as _admit's
+        self.reject(job_id, arrival.name, arrival.path, str(refusal))
         if os.path.lexists(arrival.path):  # not filed: still in incoming/
             self._left_alone.add((arrival.name, arrival.changed_ns))
             log.warning("incoming/%s is ignored until the daemon restarts", arrival.name)
