@@ -350,7 +350,7 @@ class CanDrive(Drive):
         except OwnFramesRefused as exc:
             raise ConfigError("--log-can", f"the traffic log records the frames we send as the "
                                            f"bus hands them back, and {s.bus_name} cannot "
-                                           f"({exc.reason}): the log would miss our "
+                                           f"({exc}): the log would miss our "
                                            f"half of the traffic") from None
 
     def _configure(self) -> None:

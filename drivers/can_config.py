@@ -168,7 +168,7 @@ class CanSettings:
             if not receive_own_messages:
                 raise self._unopened(exc) from None
             self.open_bus().shutdown()  # DriveError if the bus does not open without either
-            raise OwnFramesRefused(self.describe(), str(exc)) from None
+            raise OwnFramesRefused(str(exc)) from None
         except (can.CanError, OSError, ValueError) as exc:
             raise self._unopened(exc) from None
 
@@ -182,11 +182,8 @@ class CanSettings:
 
 class OwnFramesRefused(DriveError):
     """The bus opens, but its interface cannot hand back the frames sent through it
-    (python-can's ``receive_own_messages``); ``reason`` is python-can's."""
-
-    def __init__(self, where: str, reason: str) -> None:
-        super().__init__(f"{where}: cannot hand back the frames sent on it: {reason}")
-        self.reason = reason
+    (python-can's ``receive_own_messages``); the message is python-can's reason, which the
+    CAN driver words as a ``--log-can`` refusal."""
 
 
 def parse_can_settings(settings: Mapping[str, Any], *, period: float, key: str) -> CanSettings:
