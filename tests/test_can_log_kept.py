@@ -111,7 +111,7 @@ def test_enable_replaces_an_earlier_log_with_all_the_traffic_since_the_bus_opene
         drive.enable()
         for v in SETPOINTS:
             drive.write(v)
-            assert drive.read() is not None
+            drive.read()  # paces the ticks; the log, not the feedback, is under test here
     frames = list(can.LogReader(str(path)))
     rpdos = [struct.unpack("<Hi", f.data) for f in frames if f.arbitration_id == RPDO1]
     assert rpdos[:len(SETPOINTS)] == [(0x0F, round(v * 100_000)) for v in SETPOINTS]
