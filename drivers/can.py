@@ -76,7 +76,6 @@ from drivers.cia402 import (
 from drivers.emulator import DriveEmulator, emulator_for, plant_stepper
 from profiles.errors import ConfigError, DriveError
 from sim.stepper import CraneStepper
-from streamer.durable import check_writable
 
 logger = logging.getLogger(__name__)
 
@@ -183,9 +182,11 @@ class _Recorder(can.Listener):
 
 
 def _check_log_path(path: str) -> None:
-    """Refuse (ConfigError naming ``--log-can``) a traffic log python-can has no logger for, or
-    that could not be written, without creating or truncating it: python-can's own dispatch
-    by suffix is asked, on a file of the same name in a directory of its own."""
+    """Refuse (ConfigError naming ``--log-can``) a traffic log python-can has no logger for,
+    without creating or truncating it: python-can's own dispatch by suffix is asked, on a
+    file of the same name in a directory of its own. Whether ``path`` itself can be written
+    is the caller's to check (streamer.axes, for every axis before any is enabled); here, a
+    file that cannot be made fails the first enable, before anything is sent to the drive."""
     with tempfile.TemporaryDirectory(prefix="cfstream-log-can-") as directory:
         try:
             can.Logger(os.path.join(directory, os.path.basename(path))).stop()
@@ -193,7 +194,6 @@ def _check_log_path(path: str) -> None:
             raise ConfigError("--log-can", f"{exc} (use .asc, .blf or .log)") from None
         except OSError as exc:  # a name the file system refuses (too long)
             raise ConfigError("--log-can", f"cannot write {path}: {exc.strerror}") from None
-    check_writable(path, "--log-can")
 
 
 class _CountingNetwork(canopen.Network):

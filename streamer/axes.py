@@ -9,6 +9,7 @@ from collections.abc import Iterator, Sequence
 from drivers.base import Drive, create_drive
 from profiles.errors import ConfigError
 from streamer.config import Config
+from streamer.durable import check_writable
 
 
 @contextlib.contextmanager
@@ -20,8 +21,9 @@ def open_drives(config: Config, axes: Sequence[str] | None = None, *,
 
     Each drive validates its own settings here (ConfigError naming the key path and the
     config file, like the config's own errors, before anything is enabled). ``traffic_log``
-    (``--log-can``) is passed to every drive's ``record_traffic`` before enabling; with
-    several axes each gets ``<log>.<axis>`` unless there is only one. On exit every drive is
+    (``--log-can``) is passed to every drive's ``record_traffic`` and checked writable before
+    any drive is enabled; with several axes each gets ``<log>.<axis>`` unless there is only
+    one. On exit every drive is
     disabled and closed.
     """
     names = list(config.axes) if axes is None else list(axes)
@@ -36,8 +38,9 @@ def open_drives(config: Config, axes: Sequence[str] | None = None, *,
             drives[name] = stack.enter_context(drive)
         for name, drive in drives.items():
             if traffic_log is not None:
-                drive.record_traffic(traffic_log if len(drives) == 1
-                                     else f"{traffic_log}.{name}")
+                path = traffic_log if len(drives) == 1 else f"{traffic_log}.{name}"
+                drive.record_traffic(path)  # refuses a drive with no bus, a suffix unknown
+                check_writable(path, "--log-can")  # every axis's, before any is enabled
         if enable:
             for drive in drives.values():
                 drive.enable()

@@ -63,11 +63,15 @@ def test_a_format_whose_writer_is_not_installed_is_refused_and_the_file_kept(
     assert path.read_bytes() == EARLIER
 
 
-def test_a_path_that_is_a_directory_is_refused_naming_log_can(tmp_path):
+def test_a_path_that_is_a_directory_is_refused_naming_log_can_before_any_enable(tmp_path,
+                                                                                capsys):
     directory = tmp_path / "bus.log"
     directory.mkdir()
-    with build() as drive, pytest.raises(ConfigError, match=r"^--log-can: .*is a directory"):
-        drive.record_traffic(str(directory))
+    code = main(["run", str(_job(tmp_path, "target: 1.0\nvelocity_limit: 0.2\n")), "--config",
+                 str(_config(tmp_path)), "--speed", "fast", "--log-can", str(directory)])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    assert err.splitlines() == [f"cfstream run: --log-can: {directory} is a directory"]
 
 
 def test_an_interface_that_cannot_hand_back_our_frames_keeps_the_file(tmp_path, monkeypatch):
@@ -143,15 +147,25 @@ def test_a_log_that_cannot_be_made_at_enable_refuses_it_before_any_sdo(tmp_path,
     assert "traffic log not written" in caplog.text
 
 
-def test_cfstream_run_refused_at_plan_time_keeps_an_earlier_log(tmp_path, capsys):
+def _config(tmp_path):
+    """The virtual-bus CAN config on a channel of its own."""
     tree = yaml.safe_load(CAN_VIRTUAL_CONFIG.read_text())
     tree["axes"]["trolley"]["drive"]["channel"] = unique_channel()
     config = tmp_path / "config.yaml"
     config.write_text(yaml.safe_dump(tree))
-    job = tmp_path / "far.yaml"
-    job.write_text("axis: trolley\ntarget: 40.0\nvelocity_limit: 0.5\n")  # beyond v_max
+    return config
+
+
+def _job(tmp_path, move):
+    job = tmp_path / "job.yaml"
+    job.write_text("axis: trolley\n" + move)
+    return job
+
+
+def test_cfstream_run_refused_at_plan_time_keeps_an_earlier_log(tmp_path, capsys):
+    job = _job(tmp_path, "target: 40.0\nvelocity_limit: 0.5\n")  # beyond v_max
     path = earlier_log(tmp_path)
-    code = main(["run", str(job), "--config", str(config), "--speed", "fast",
+    code = main(["run", str(job), "--config", str(_config(tmp_path)), "--speed", "fast",
                  "--log-can", str(path)])
     out, err = capsys.readouterr()
     assert code == 2 and out == "" and len(err.splitlines()) == 1 and "v_max" in err
