@@ -51,7 +51,7 @@ from streamer.journal import (
 from streamer.motion import MotionWorker, Outcome
 from streamer.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from streamer.runner import Progress, prepare
-from streamer.spool import Arrival, QueuedJob, Spool, spool_name
+from streamer.spool import Arrival, FiledEnd, QueuedJob, Spool, spool_name
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -266,7 +266,13 @@ class Daemon:
     # -- start-up recovery --------------------------------------------------------------------
 
     def _recover(self) -> None:
-        """Rebuild the state from the journal; an interrupted job is aborted, never resumed."""
+        """Rebuild the state from the journal; an interrupted job is aborted, never resumed.
+
+        A job is filed before its end is journalled (see :meth:`terminal`): one that a crash
+        left filed, wholly or in part, without its end in the journal ends as filed instead
+        (:meth:`_end_as_filed`), and so does a job filed into ``failed/`` before the journal
+        had any record of it (rejected on arrival), whose id is then not given again.
+        """
         records, skipped = read_records(self.journal.path)
         if skipped:
             log.warning("journal: skipped %d unreadable line(s) (torn by a power loss?)",
@@ -278,7 +284,11 @@ class Daemon:
         self.last_results.extend(dict(history.record) for history in state.results())
         for history in state.unfinished():
             path = os.path.join(self.state_dir, history.file or "")
-            if history.state in MOVING_EVENTS:
+            filed = self.spool.filed_end(path, history.job) if history.file else None
+            if filed is not None and filed.status in TERMINAL_EVENTS:
+                self._end_as_filed(history.job, history.name, path, filed,
+                                   started=history.state in MOVING_EVENTS)
+            elif history.state in MOVING_EVENTS:
                 reason = ("the daemon stopped during the move (crash or power loss); "
                           "not resumed")
                 self.terminal("aborted", history.job, history.name, path, reason)
@@ -289,6 +299,15 @@ class Daemon:
             else:
                 self.terminal("failed", history.job, history.name, path,
                                "its spool file is missing")
+        for name in self.spool.failed_jobs():  # ids from the journal's next one on: unrecorded
+            job_id = name.partition("-")[0]
+            if job_id.isdigit() and int(job_id) >= state.next_id:
+                path = os.path.join(self.spool.failed, name)
+                filed = self.spool.filed_end(path, job_id)
+                if filed is not None and filed.status in TERMINAL_EVENTS:
+                    self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed,
+                                       started=False)
+        self.next_id = max(self.next_id, self.spool.highest_id() + 1)
         known = {history.file for history in state.jobs.values()}
         for name in sorted(os.listdir(self.spool.queue)):  # queued before the journal said so
             path = os.path.join(self.spool.queue, name)
@@ -301,6 +320,20 @@ class Daemon:
         if self.positions_restored:
             log.info("last known positions from the journal: %s", _format_positions(
                 self.positions))
+
+    def _end_as_filed(self, job_id: str, name: str, path: str, filed: FiledEnd, *,
+                      started: bool) -> None:
+        """Journal the end of a job that the daemon stopped after filing (or while filing)
+        and before journalling it, as the filed note or result says, and hold the queue as
+        that end did (a job that ``started`` and ended neither ``done`` nor ``rejected``).
+        Filing it again completes what was cut short."""
+        log.warning("job %s %s was filed as %s before the daemon stopped; journalling that",
+                    job_id, name, filed.status)
+        if filed.result is not None:
+            self.positions.update(_result_positions(filed.result))
+        self.terminal(filed.status, job_id, name, path, filed.reason, filed.result)
+        if started and filed.status not in ("done", "rejected"):
+            self.hold(f"{filed.status}: {filed.reason} (job {job_id} {name})")
 
     def _requeue(self, job_id: str, path: str) -> None:
         try:
@@ -447,7 +480,8 @@ class Daemon:
                   summary: Mapping[str, Any] | None = None) -> None:
         """File a job into ``done/`` or ``failed/`` and record its one terminal state.
 
-        Filing comes first, so that whoever sees the end (journal, status) finds the files.
+        Filing comes first, so that whoever sees the end (journal, status) finds the files;
+        a restart after a crash between the two takes the end from the files (:meth:`_recover`).
         A file that cannot be filed (an OSError) is left where it is and logged, and the end
         journalled all the same: crashing instead would meet the same job again at every
         restart, before the end that lets it go was ever recorded.

@@ -65,6 +65,16 @@ class QueuedJob:
 
 
 @dataclass(frozen=True)
+class FiledEnd:
+    """How a job ended, as filed: its terminal state, the reason, and its result (None for
+    a job that never moved)."""
+
+    status: str
+    reason: str
+    result: dict[str, Any] | None
+
+
+@dataclass(frozen=True)
 class Arrival:
     """A file found in ``incoming/``: its change time (ns) and whether it is a regular file
     (else a directory, a symlink, ...), as seen when ``incoming/`` was scanned."""
@@ -109,6 +119,21 @@ def spool_name(job_id: str, name: str) -> str:
     """The spool's name for job ``job_id`` from a file called ``name``: ``<id>-<name>``,
     with ``name`` shortened so that everything beside it fits in NAME_MAX bytes."""
     return f"{job_id}-{shortened(name, NAME_MAX - _ADDED_BYTES - len(job_id) - 1)}"
+
+
+def _filed_name(path: str, job_id: str) -> str:
+    """The name job ``job_id``, its file at ``path``, is filed under: ``<id>-<name>``."""
+    return spool_name(job_id, os.path.basename(path).removeprefix(f"{job_id}-"))
+
+
+def _read_result(path: str) -> dict[str, Any] | None:
+    """A filed result (written whole: see durable.write_atomically); None when missing."""
+    try:
+        with open(path, "rb") as handle:
+            result = json.loads(handle.read())
+    except (OSError, ValueError):  # missing, or not as written (an edit by hand, say)
+        return None
+    return result if isinstance(result, dict) else None
 
 
 class Spool:
@@ -174,18 +199,55 @@ class Spool:
     def finish(self, path: str, *, job_id: str, done: bool, note: str | None = None,
                result: Mapping[str, Any] | None = None) -> str:
         """Move job ``job_id``'s file to ``done/`` or ``failed/`` as ``<id>-<name>``
-        (whether or not it went through ``queue/``), its note and result beside it."""
+        (whether or not it went through ``queue/``), its note and result beside it.
+
+        The note (``failed/``) or the result (``done/``) is written first: from then on
+        :meth:`filed_end` finds how the job ended, should the daemon die before its
+        journal says so. Doing it again completes a filing cut short and changes nothing
+        else.
+        """
         target = self.done if done else self.failed
-        name = spool_name(job_id, os.path.basename(path).removeprefix(f"{job_id}-"))
-        final = os.path.join(target, name)
+        final = os.path.join(target, _filed_name(path, job_id))
+        if note is not None:  # a name's undecodable bytes as escapes, as in the log
+            write_atomically(f"{final}.error", (note + "\n").encode(errors="backslashreplace"))
         if result is not None:
             write_atomically(f"{final}.result.json",
                               (json.dumps(result, indent=2, sort_keys=True) + "\n").encode())
-        if note is not None:  # a name's undecodable bytes as escapes, as in the log
-            write_atomically(f"{final}.error", (note + "\n").encode(errors="backslashreplace"))
         if os.path.lexists(path):
-            self._move(path, target, name)
+            self._move(path, target, os.path.basename(final))
         return final
+
+    def filed_end(self, path: str, job_id: str) -> FiledEnd | None:
+        """How job ``job_id`` (its file at ``path`` before) ended, as :meth:`finish` has
+        begun to file it; None when it has not."""
+        name = _filed_name(path, job_id)
+        result = _read_result(os.path.join(self.done, f"{name}.result.json"))
+        if result is not None:
+            return FiledEnd("done", str(result.get("reason") or ""), result)
+        try:
+            with open(os.path.join(self.failed, f"{name}.error"), "rb") as handle:
+                note = handle.read().decode(errors="replace").removesuffix("\n")
+        except OSError:  # missing (or unreadable: then it cannot tell)
+            return None
+        status, _, reason = note.partition(": ")
+        return FiledEnd(status, reason,
+                        _read_result(os.path.join(self.failed, f"{name}.result.json")))
+
+    def failed_jobs(self) -> list[str]:
+        """The names of the job files in ``failed/`` (with their note beside them), sorted."""
+        names = set(os.listdir(self.failed))
+        return sorted(name for name in names if f"{name}.error" in names)
+
+    def highest_id(self) -> int:
+        """The highest job id a name in ``queue/``, ``done/`` or ``failed/`` carries; 0 when
+        none does."""
+        ids = [0]
+        for directory in (self.queue, self.done, self.failed):
+            for name in os.listdir(directory):
+                head = name.partition("-")[0]
+                if head.isdigit():
+                    ids.append(int(head))
+        return max(ids)
 
     def _move(self, path: str, directory: str, name: str) -> str:
         final = os.path.join(directory, name)

@@ -8,7 +8,15 @@ import pytest
 
 from profiles.errors import ConfigError
 from streamer.schema import MAX_FILE_BYTES
-from streamer.spool import NAME_MAX, Spool, is_temporary, safe_name, shortened, spool_name
+from streamer.spool import (
+    NAME_MAX,
+    FiledEnd,
+    Spool,
+    is_temporary,
+    safe_name,
+    shortened,
+    spool_name,
+)
 
 
 def _drop(spool, name, text="axis: trolley\ndistance: 1.0\n"):
@@ -147,3 +155,30 @@ def test_a_job_file_gone_before_it_is_read_is_a_read_error_not_a_bug(tmp_path):
     with pytest.raises(ConfigError) as refused:
         spool.read(os.path.join(spool.queue, "000001-gone.yaml"))
     assert refused.value.key == "000001-gone.yaml" and "cannot read the job" in str(refused.value)
+
+
+def test_filed_end_reads_back_what_finish_filed(tmp_path):
+    """What the daemon's start-up takes a job's end from when a crash came between filing it
+    and journalling its end (tests/test_daemon_crash_points.py runs the real crash)."""
+    spool = Spool(str(tmp_path))
+    queued = [os.path.join(spool.queue, f"00000{i}-j.yaml") for i in (1, 2, 3)]
+    for path in queued:
+        with open(path, "w") as handle:
+            handle.write("axis: trolley\n")
+    assert [spool.filed_end(path, f"00000{i}") for i, path in enumerate(queued, 1)] == [
+        None] * 3  # not filed yet
+    result = {"status": "done", "duration": float("nan"), "axes": {"trolley": {"position": 1}}}
+    spool.finish(queued[0], job_id="000001", done=True, result=result)
+    spool.finish(queued[1], job_id="000002", done=False, note="tripped: lag: 0.2 m",
+                 result={"status": "tripped"})
+    spool.finish(queued[2], job_id="000003", done=False, note="cancelled: by request")
+    done = spool.filed_end(queued[0], "000001")
+    assert (done.status, done.reason, done.result["axes"]) == ("done", "", result["axes"])
+    assert spool.filed_end(queued[1], "000002") == FiledEnd("tripped", "lag: 0.2 m",
+                                                            {"status": "tripped"})
+    assert spool.filed_end(queued[2], "000003") == FiledEnd("cancelled", "by request", None)
+    assert spool.failed_jobs() == ["000002-j.yaml", "000003-j.yaml"]
+    assert spool.highest_id() == 3
+    with open(os.path.join(spool.done, "000001-j.yaml.result.json"), "w") as handle:
+        handle.write("{torn")  # not as finish writes it: no end can be read from it
+    assert spool.filed_end(queued[0], "000001") is None

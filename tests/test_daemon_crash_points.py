@@ -1,0 +1,150 @@
+"""A kill -9 at the daemon's crash points: the restart reports what happened, not a guess.
+
+A job is filed into ``done/`` or ``failed/`` before its end is journalled. The daemon here
+kills itself (SIGKILL) right between the two, or in the middle of the filing, and the next
+daemon on the same state directory must journal the end the files record: the job is not
+reported ``aborted`` (or its file ``missing``), its note is not overwritten, the queue goes on
+or holds as that end says, and no job id is given twice.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from test_daemon_harness import REPO, SHORT_JOB, DaemonProcess
+
+from streamer.control import DaemonUnreachable
+
+#: the daemon kills itself instead of journalling its first EVENT record
+KILLED_AT_EVENT = '''
+import os, signal
+import streamer.journal
+_append = streamer.journal.Journal.append
+def _append_or_die(self, event, **fields):
+    if event == EVENT:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _append(self, event, **fields)
+streamer.journal.Journal.append = _append_or_die
+'''
+
+#: the daemon kills itself when it moves a job file into done/ or failed/ (its note or result
+#: already written beside where it goes)
+KILLED_WHILE_FILING = '''
+import os, signal
+import streamer.spool
+_move = streamer.spool.Spool._move
+def _move_or_die(self, path, directory, name):
+    if directory in (self.done, self.failed):
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _move(self, path, directory, name)
+streamer.spool.Spool._move = _move_or_die
+'''
+
+
+def _killed_at(event: str) -> str:
+    return KILLED_AT_EVENT.replace("EVENT", repr(event))
+
+
+def _killed(daemon: DaemonProcess) -> None:
+    assert daemon.wait_exit() == -9, daemon.log()
+    daemon.notify.close()
+
+
+def _queued(daemon: DaemonProcess, *names: str, distance: float) -> list[str]:
+    """Jobs ``names`` queued before the first starts (the queue held meanwhile)."""
+    daemon.request("stop")
+    jobs = [daemon.submit(SHORT_JOB.format(distance=distance), name)["job"] for name in names]
+    assert daemon.request("resume")["released"] is True
+    return jobs
+
+
+def _listing(daemon: DaemonProcess, directory: str) -> list[str]:
+    return sorted(p.name for p in (daemon.state_dir / directory).iterdir())
+
+
+@pytest.mark.parametrize("patch", [_killed_at("done"), KILLED_WHILE_FILING],
+                         ids=["before-journal", "while-filing"])
+def test_a_job_killed_after_it_ended_done_is_done_and_the_queue_goes_on(daemons, patch):
+    first = daemons(patch=patch).start()
+    ended, waiting = _queued(first, "ended.yaml", "waiting.yaml", distance=0.1)
+    _killed(first)
+    assert first.events_of(ended)[-1] in ("started", "progress")  # its end not journalled
+    assert first.events_of(waiting) == ["accepted"]
+
+    second = daemons().start()
+    end = second.wait_terminal(ended)
+    assert end["event"] == "done", end  # was: aborted, and the queue held
+    result = json.loads((second.state_dir / "done" / f"{ended}-ended.yaml.result.json"
+                         ).read_text())
+    assert result["status"] == "done"
+    assert end["positions"]["trolley"] == result["axes"]["trolley"]["position"]
+    assert end["duration"] == result["duration"]
+    assert second.wait_terminal(waiting)["event"] == "done"  # no resume needed
+    started = next(r for r in second.journal()
+                   if r.get("job") == waiting and r["event"] == "started")
+    assert started["positions"]["trolley"] == pytest.approx(
+        result["axes"]["trolley"]["position"], abs=1e-9)  # restored from the result
+    assert _listing(second, "done") == [f"{ended}-ended.yaml", f"{ended}-ended.yaml.result.json",
+                                        f"{waiting}-waiting.yaml",
+                                        f"{waiting}-waiting.yaml.result.json"]
+    assert _listing(second, "failed") == [] and _listing(second, "queue") == []
+    assert second.request("status")["held"] is None
+
+
+@pytest.mark.parametrize("patch", [_killed_at("tripped"), KILLED_WHILE_FILING],
+                         ids=["before-journal", "while-filing"])
+def test_a_job_killed_after_it_tripped_is_tripped_and_holds_the_queue(daemons, patch):
+    lagging = (REPO / "config.yaml").read_text().replace("lag: 0.0 ", "lag: 1.0 ")
+    first = daemons(patch=patch, config_text=lagging).start()
+    tripping, waiting = _queued(first, "tripping.yaml", "waiting.yaml", distance=0.3)
+    _killed(first)
+    note = first.state_dir / "failed" / f"{tripping}-tripping.yaml.error"
+    assert note.read_text().startswith("tripped: ")  # filed before the kill
+
+    second = daemons().start()
+    end = second.wait_terminal(tripping)
+    assert end["event"] == "tripped" and "following" in end["reason"], end  # was: aborted
+    assert note.read_text() == f"tripped: {end['reason']}\n"  # was overwritten: aborted
+    status = second.request("status")
+    assert status["held"] == f"tripped: {end['reason']} (job {tripping} tripping)"
+    assert [q["job"] for q in status["queue"]] == [waiting]
+    assert second.events_of(waiting) == ["accepted"]
+    assert (second.state_dir / "failed" / f"{tripping}-tripping.yaml").exists()
+
+
+def test_a_job_killed_after_it_was_dropped_from_the_queue_keeps_its_reason(daemons):
+    first = daemons(patch=_killed_at("cancelled")).start()
+    first.request("stop")  # held: the job stays queued until it is dropped
+    dropped = first.submit(SHORT_JOB.format(distance=0.1), "dropped.yaml")["job"]
+    with pytest.raises(DaemonUnreachable):  # it died handling the request: no reply
+        first.request("cancel", job=dropped)
+    _killed(first)
+
+    second = daemons().start()
+    end = second.wait_terminal(dropped)
+    assert end["event"] == "cancelled", end  # was: failed, "its spool file is missing"
+    assert end["reason"] == "dropped from the queue by request"
+    assert (second.state_dir / "failed" / f"{dropped}-dropped.yaml.error").read_text() == (
+        "cancelled: dropped from the queue by request\n")
+    assert second.request("status")["held"] == "stopped by request"
+
+
+def test_an_arrival_killed_after_it_was_rejected_is_journalled_and_its_id_not_reused(
+        daemons):
+    first = daemons(patch=_killed_at("rejected")).start()
+    first.drop("typo.yaml", "axis: trolley\ndistanse: 1\n")
+    _killed(first)
+    assert first.events_of("000001") == []  # no record at all: it was refused on arrival
+    filed = first.state_dir / "failed" / "000001-typo.yaml"
+    assert filed.exists()
+
+    second = daemons().start()
+    end = second.wait_terminal("000001")
+    assert end["event"] == "rejected" and "distanse" in end["reason"], end  # was: lost
+    assert (filed.parent / f"{filed.name}.error").read_text() == f"rejected: {end['reason']}\n"
+    again = second.submit("axis: trolley\ndistanse: 1\n", "typo.yaml")
+    assert again["ok"] is False and "job 000002 rejected" in again["error"], again  # not 000001
+    assert [r["job"] for r in second.request("status")["last_results"]] == ["000001", "000002"]
+    assert filed.exists() and (filed.parent / f"{filed.name}.error").read_text() == (
+        f"rejected: {end['reason']}\n")  # not replaced by the next job of that name
