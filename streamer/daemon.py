@@ -42,6 +42,7 @@ from streamer.daemon_requests import ControlRequests
 from streamer.jobs import Job, parse_job_text
 from streamer.journal import (
     COMPACT_BYTES,
+    HOLDING_EVENTS,
     MOVING_EVENTS,
     TERMINAL_EVENTS,
     Journal,
@@ -325,14 +326,14 @@ class Daemon:
                       started: bool) -> None:
         """Journal the end of a job that the daemon stopped after filing (or while filing)
         and before journalling it, as the filed note or result says, and hold the queue as
-        that end did (a job that ``started`` and ended neither ``done`` nor ``rejected``).
+        that end did (HOLDING_EVENTS, after the job ``started``).
         Filing it again completes what was cut short."""
         log.warning("job %s %s was filed as %s before the daemon stopped; journalling that",
                     job_id, name, filed.status)
         if filed.result is not None:
             self.positions.update(_result_positions(filed.result))
         self.terminal(filed.status, job_id, name, path, filed.reason, filed.result)
-        if started and filed.status not in ("done", "rejected"):
+        if started and filed.status in HOLDING_EVENTS:
             self.hold(f"{filed.status}: {filed.reason} (job {job_id} {name})")
 
     def _requeue(self, job_id: str, path: str) -> None:

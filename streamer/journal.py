@@ -9,7 +9,9 @@ A torn line is skipped when read, and the next append starts on a fresh line.
 
 ``replay`` turns the records into what a restarting daemon needs: the jobs still unfinished
 (a job left ``started`` was interrupted and is recorded ``aborted``, never resumed), the last
-known axis positions, whether the queue is held, and the next job id.
+known axis positions, whether the queue is held, and the next job id. A move's end other than
+``done`` or ``rejected`` holds the queue by itself, worded as the ``held`` record written
+right after it, which a crash may have kept from the file.
 
 The file would grow by a few lines per job for as long as the daemon lives, and every start
 replays all of it, so :meth:`Journal.compact` rewrites it (the daemon does so when idle and the
@@ -40,6 +42,8 @@ log = logging.getLogger(__name__)
 TERMINAL_EVENTS = frozenset({"done", "tripped", "cancelled", "aborted", "rejected", "failed"})
 #: events that mean the job's move had begun
 MOVING_EVENTS = frozenset({"started", "progress"})
+#: the ends of a job that had begun moving that hold the queue
+HOLDING_EVENTS = TERMINAL_EVENTS - {"done", "rejected"}
 #: a journal past this size (bytes) is compacted when the daemon is idle: about 15 000 short
 #: jobs or 2 200 15-second moves (measured: 0.5 KiB and 3.7 KiB each, progress every 0.5 s);
 #: a synthetic journal of 25 000 plain jobs is 8.5 MiB and is read and replayed in 0.47 s
@@ -222,6 +226,10 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
             known = state.jobs[job] = JobHistory(job, str(record.get("name", job)),
                                                  record.get("file"), event, record)
         elif not known.finished:  # a terminal event is final; anything after it is ignored
+            if known.state in MOVING_EVENTS and event in HOLDING_EVENTS:
+                # the queue is held from here, as the ``held`` record that follows says: a
+                # crash can come before it is written
+                state.held = f"{event}: {record.get('reason', '')} (job {job} {known.name})"
             known.state, known.record = event, record
             known.file = record.get("file", known.file)
         if known.finished and not was_finished:

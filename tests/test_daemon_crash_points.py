@@ -148,3 +148,23 @@ def test_an_arrival_killed_after_it_was_rejected_is_journalled_and_its_id_not_re
     assert [r["job"] for r in second.request("status")["last_results"]] == ["000001", "000002"]
     assert filed.exists() and (filed.parent / f"{filed.name}.error").read_text() == (
         f"rejected: {end['reason']}\n")  # not replaced by the next job of that name
+
+
+def test_a_move_cancelled_then_killed_before_the_hold_is_journalled_still_holds(daemons):
+    """The end is journalled, then ``held``: a kill between them let the next job run by
+    itself after the restart, with nobody having looked at the machine."""
+    first = daemons(patch=_killed_at("held"), speed="realtime").start()
+    moving = first.submit(SHORT_JOB.format(distance=0.3), "moving.yaml")["job"]
+    waiting = first.submit(SHORT_JOB.format(distance=0.1), "waiting.yaml")["job"]
+    first.wait_event(moving, "progress", timeout=10)
+    first.request("cancel")
+    _killed(first)
+    assert [r["event"] for r in first.journal()][-1] == "cancelled"
+
+    second = daemons().start()
+    status = second.request("status")
+    assert status["held"] == "cancelled: cancelled by request (job 000001 moving)", status
+    assert [q["job"] for q in status["queue"]] == [waiting]
+    assert second.events_of(waiting) == ["accepted"]  # was: started and done
+    assert second.request("resume")["released"] is True
+    assert second.wait_terminal(waiting)["event"] == "done"

@@ -203,3 +203,23 @@ def test_a_hand_edited_nan_is_skipped_like_a_torn_line(tmp_path):
                     '{"event": "done", "job": "000002", "duration": 1.5}\n')
     records, skipped = read_records(str(path))
     assert skipped == 1 and [r["job"] for r in records] == ["000002"]
+
+
+def test_a_move_that_ended_other_than_done_holds_the_queue_without_its_held_record():
+    """The daemon journals a move's end, then ``held``: a crash between the two left a
+    journal whose replay let the queue go on after a trip (the next job ran by itself)."""
+    moved = [{"event": "accepted", "job": "000001", "name": "a"},
+             {"event": "started", "job": "000001"}]
+    tripped = {"event": "tripped", "job": "000001", "reason": "following error"}
+    held = "tripped: following error (job 000001 a)"  # the daemon's own wording
+    assert replay([*moved, tripped]).held == held
+    assert replay([*moved, tripped, {"event": "held", "reason": held}]).held == held
+    assert replay([*moved, tripped, {"event": "released"}]).held is None
+    for event in ("cancelled", "failed", "aborted"):
+        assert replay([*moved, {"event": event, "job": "000001"}]).held == (
+            f"{event}:  (job 000001 a)")
+    for event in ("done", "rejected"):  # rejected after started: refused before motion
+        assert replay([*moved, {"event": event, "job": "000001"}]).held is None
+    queued = [moved[0], {"event": "cancelled", "job": "000001", "reason": "dropped"}]
+    assert replay(queued).held is None  # it never moved
+    assert replay([*moved, {"event": "done", "job": "000001"}, tripped]).held is None  # final
