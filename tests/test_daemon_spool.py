@@ -182,3 +182,21 @@ def test_filed_end_reads_back_what_finish_filed(tmp_path):
     with open(os.path.join(spool.done, "000001-j.yaml.result.json"), "w") as handle:
         handle.write("{torn")  # not as finish writes it: no end can be read from it
     assert spool.filed_end(queued[0], "000001") is None
+
+
+def test_a_symlink_swapped_in_after_the_scan_is_refused_once_moved(tmp_path):
+    """A writer may swap its file in incoming/ (group-writable) for a symlink between the
+    scan and the move: what is checked is the entry moved into queue/, where only the daemon
+    may write, so nothing can be swapped between that check and the read."""
+    spool = Spool(str(tmp_path))
+    secret = tmp_path / "secret.yaml"
+    secret.write_text("axis: trolley\ndistance: 1.0\n")
+    _drop(spool, "job.yaml")
+    [arrival] = spool.arrivals()
+    assert arrival.regular
+    os.unlink(arrival.path)
+    os.symlink(secret, arrival.path)
+    queued = spool.enqueue(arrival.path, "000001")
+    assert os.path.islink(queued)  # the link itself was moved, not what it points to
+    with pytest.raises(ConfigError, match="not a regular file"):
+        spool.read(queued)
