@@ -28,7 +28,8 @@ same zero-vibration on-off problem solved numerically, side by side.
    one second to the next, and a ratio of two medians taken at different moments would
    carry that change. Printed per case: median times, the speed ratios SLSQP / closed form
    against both peers, and the duration ratio SLSQP / closed form (below 1: the optimizer
-   found a shorter command than the closed form's structure). The last lines say PASS or MISS per target.
+   found a shorter command than the closed form's structure). The last lines say PASS or
+   MISS per target.
 
     .venv/bin/python bench/bench_profiles.py [--repeats 2100] [--optimizer-repeats 4] [--rounds 7]
 """
