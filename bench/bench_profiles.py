@@ -24,12 +24,12 @@ same zero-vibration on-off problem solved numerically, side by side.
      magnitude faster, not three.
 
    The closed form and the two peers take turns over several rounds, and each speed ratio
-   is the median of the ratios within a round: this machine's speed changes by half from
-   one second to the next, and a ratio of two medians taken at different moments would
-   carry that change. Printed per case: median times, the speed ratios SLSQP / closed form
-   against both peers, and the duration ratio SLSQP / closed form (below 1: the optimizer
-   found a shorter command than the closed form's structure). The last lines say PASS or
-   MISS per target.
+   is the median over the rounds of the ratio within each round: this machine's speed
+   changes by half from one second to the next, and a ratio of two medians taken at
+   different moments would carry that change. Printed per case: median times, the speed
+   ratios SLSQP / closed form against both peers, and the duration ratio SLSQP / closed
+   form (below 1: the optimizer found a shorter command than the closed form's structure).
+   The last lines say PASS or MISS per target.
 
     .venv/bin/python bench/bench_profiles.py [--repeats 2100] [--optimizer-repeats 4] [--rounds 7]
 """
@@ -93,8 +93,17 @@ def paired_rounds(
     """Time each ``(run, repeats)`` in turn, ``rounds`` times over: the median over the rounds
     of each one's median time (s), and of each one's time relative to the first's in the same
     round. Shared machines change speed by half within seconds; taking turns puts both sides
-    of a ratio under the same conditions."""
-    per_round = [[median_seconds(run, repeats) for run, repeats in runs] for _ in range(rounds)]
+    of a ratio under the same conditions. The order rotates from round to round, so that
+    none always comes first (after idle) or after another."""
+    per_round = []
+    indices = list(range(len(runs)))
+    for k in range(rounds):
+        first = k % len(runs)
+        row = [0.0] * len(runs)
+        for i in indices[first:] + indices[:first]:
+            run, repeats = runs[i]
+            row[i] = median_seconds(run, repeats)
+        per_round.append(row)
     times = tuple(statistics.median(column) for column in zip(*per_round, strict=True))
     ratios = tuple(statistics.median(row[i] / row[0] for row in per_round)
                    for i in range(len(runs)))
@@ -175,6 +184,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=7,
                         help="rounds in which the closed form and the optimizers take turns")
     args = parser.parse_args()
+    if not 1 <= args.rounds <= args.repeats or args.optimizer_repeats < 1:
+        parser.error("needs 1 <= --rounds <= --repeats and --optimizer-repeats >= 1")
 
     print("1+3. two-mode planning: closed form vs scipy SLSQP on the same pulse structure")
     print(f"{'':<11} {'-- median time per plan --':^47} {'-- speed ratio --':^17} "

@@ -133,7 +133,7 @@ def two_mode_command(
         return assemble(delays, TWO_MODE_WIDTH, fuel, alpha, distance)
     times = (0.0, tau, t3, t3 + tau, t5, t5 + tau, t7, t7 + tau,
              t9, t9 + tau, s6, s6 + tau, s7, s7 + tau, s8, end)
-    return OnOffCommand(times, _TWO_MODE_LEVELS[1 if distance > 0 else -1], alpha)
+    return OnOffCommand(times, _TWO_MODE_LEVELS[1 if distance > 0 else -1], float(alpha))
 
 
 def two_mode_branch(w1: float, w2: float, fuel: float) -> Branch:
