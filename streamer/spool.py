@@ -182,7 +182,7 @@ class Spool:
         if not name.endswith(JOB_SUFFIXES):
             raise ConfigError(name, f"not a job file name (expected {' or '.join(JOB_SUFFIXES)})")
         try:
-            return read_text(path, "job")
+            return read_text(path, "job", follow_symlinks=False)  # a link swapped in: refused
         except ConfigError as exc:
             raise ConfigError(name, exc.reason) from None
 

@@ -245,6 +245,31 @@ def test_a_directory_is_refused_as_such(tmp_path):
     assert error.reason == "job is a directory, not a regular file"
 
 
+def test_a_symlink_is_followed_unless_told_not_to(tmp_path):
+    target = tmp_path / "real.yaml"
+    target.write_text("axis: trolley\n")
+    link = tmp_path / "link.yaml"
+    link.symlink_to(target)
+    assert read_text(link, "config") == "axis: trolley\n"
+    error = refusal(lambda: read_text(link, "job", follow_symlinks=False))
+    assert error.key == str(link) and error.reason == "job is a symbolic link, not a regular file"
+
+
+def test_a_symlink_swapped_in_after_the_check_is_refused_at_the_open(tmp_path, monkeypatch):
+    """The check sees a regular file (os.stat patched: the swap comes right after it);
+    O_NOFOLLOW still refuses the link at the open, and its target is never read."""
+    secret = tmp_path / "secret"
+    secret.write_text("not for the spool\n")
+    link = tmp_path / "job.yaml"
+    link.symlink_to(secret)
+    regular = os.stat(__file__)
+    real_stat = os.stat
+    monkeypatch.setattr(os, "stat", lambda path, *a, **k: regular if str(path) == str(link)
+                        else real_stat(path, *a, **k))
+    error = refusal(lambda: read_text(link, "job", follow_symlinks=False))
+    assert error.reason == "job is a symbolic link, not a regular file"
+
+
 # -- default job names ------------------------------------------------------------------------
 
 @pytest.mark.parametrize(
