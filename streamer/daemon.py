@@ -52,7 +52,7 @@ from streamer.journal import (
 from streamer.motion import MotionWorker, Outcome
 from streamer.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from streamer.runner import Progress, prepare
-from streamer.spool import Arrival, FiledEnd, QueuedJob, Spool, spool_name
+from streamer.spool import Arrival, FiledEnd, QueuedJob, Spool, job_id_of, spool_name
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -271,8 +271,11 @@ class Daemon:
 
         A job is filed before its end is journalled (see :meth:`terminal`): one that a crash
         left filed, wholly or in part, without its end in the journal ends as filed instead
-        (:meth:`_end_as_filed`), and so does a job filed into ``failed/`` before the journal
-        had any record of it (rejected on arrival), whose id is then not given again.
+        (:meth:`_end_as_filed`), and so does a job rejected into ``failed/`` on arrival
+        before the journal had any record of it. That trusts what is filed under a job's
+        ``<id>-<name>`` to be its own, so no id is given twice: not one the journal has
+        seen (compaction keeps the next id), nor one a name in ``done/`` or ``failed/``
+        carries (a job file moved back into ``queue/`` by hand gets a new id).
         """
         records, skipped = read_records(self.journal.path)
         if skipped:
@@ -286,7 +289,7 @@ class Daemon:
         for history in state.unfinished():
             path = os.path.join(self.state_dir, history.file or "")
             filed = self.spool.filed_end(path, history.job) if history.file else None
-            if filed is not None and filed.status in TERMINAL_EVENTS:
+            if filed is not None:
                 self._end_as_filed(history.job, history.name, path, filed,
                                    started=history.state in MOVING_EVENTS)
             elif history.state in MOVING_EVENTS:
@@ -300,27 +303,34 @@ class Daemon:
             else:
                 self.terminal("failed", history.job, history.name, path,
                                "its spool file is missing")
-        for name in self.spool.failed_jobs():  # ids from the journal's next one on: unrecorded
-            job_id = name.partition("-")[0]
-            if job_id.isdigit() and int(job_id) >= state.next_id:
-                path = os.path.join(self.spool.failed, name)
-                filed = self.spool.filed_end(path, job_id)
-                if filed is not None and filed.status in TERMINAL_EVENTS:
-                    self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed,
-                                       started=False)
+        self._journal_unrecorded_rejections(state.next_id)
+        filed_ids = self.spool.filed_ids()
         self.next_id = max(self.next_id, self.spool.highest_id() + 1)
         known = {history.file for history in state.jobs.values()}
         for name in sorted(os.listdir(self.spool.queue)):  # queued before the journal said so
             path = os.path.join(self.spool.queue, name)
             if not name.startswith(".") and self._relative(path) not in known:
-                job_id = name.partition("-")[0]
-                if not job_id.isdigit() or job_id in state.jobs:
-                    job_id = self.new_id()
+                job_id = job_id_of(name)
+                if job_id is None or int(job_id) < state.next_id or int(job_id) in filed_ids:
+                    job_id = self.new_id()  # seen before: what is filed under it is not this job's
                 self.next_id = max(self.next_id, int(job_id) + 1)
                 self._admit(path, name, job_id=job_id)
         if self.positions_restored:
             log.info("last known positions from the journal: %s", _format_positions(
                 self.positions))
+
+    def _journal_unrecorded_rejections(self, next_id: int) -> None:
+        """Journal the jobs a crash left rejected into ``failed/`` on arrival before the
+        journal had a record of them: their ids are ``next_id`` (the journal's next) on."""
+        for name in self.spool.failed_jobs():
+            job_id = job_id_of(name)
+            if job_id is None or int(job_id) < next_id:
+                continue
+            path = os.path.join(self.spool.failed, name)
+            filed = self.spool.filed_end(path, job_id)
+            if filed is not None and filed.status == "rejected":
+                self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed,
+                                   started=False)
 
     def _end_as_filed(self, job_id: str, name: str, path: str, filed: FiledEnd, *,
                       started: bool) -> None:
@@ -635,14 +645,18 @@ def _refuse_reload(exc: Exception, doing: str) -> None:
 def _job_source(path: str) -> str:
     """The source a job is validated under: its spool name without the ``<id>-`` prefix."""
     name = os.path.basename(path)
-    head, _, rest = name.partition("-")
-    return rest if head.isdigit() and rest else name
+    _, _, rest = name.partition("-")
+    return rest if job_id_of(name) is not None and rest else name
 
 
 def _result_positions(summary: Mapping[str, Any]) -> dict[str, float]:
-    """The axes' final positions in a result; an axis that never reported one is left out."""
-    return {str(axis): position for axis, a in summary.get("axes", {}).items()
-            if (position := finite_real(a.get("position"))) is not None}
+    """The axes' final positions in a result; an axis that never reported one is left out,
+    and so is anything not shaped as the runner writes it (a result read back from disk)."""
+    axes = summary.get("axes")
+    if not isinstance(axes, Mapping):
+        return {}
+    return {str(axis): position for axis, a in axes.items()
+            if isinstance(a, Mapping) and (position := finite_real(a.get("position"))) is not None}
 
 
 def _progress_positions(progress: Progress) -> dict[str, float]:

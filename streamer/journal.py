@@ -234,7 +234,7 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
             known.file = record.get("file", known.file)
         if known.finished and not was_finished:
             state.ended.append(job)
-        if job.isdigit():
+        if job.isascii() and job.isdigit():  # int() takes other digits ('²') it cannot read
             state.next_id = max(state.next_id, int(job) + 1)
     return state
 

@@ -33,6 +33,7 @@ from typing import Any
 from profiles.errors import ConfigError
 from streamer.durable import fsync_directory, write_atomically
 from streamer.jobs import NOT_IN_NAME, Job
+from streamer.journal import TERMINAL_EVENTS
 from streamer.schema import read_text
 
 JOB_SUFFIXES = (".yaml", ".yml")
@@ -121,6 +122,16 @@ def spool_name(job_id: str, name: str) -> str:
     return f"{job_id}-{shortened(name, NAME_MAX - _ADDED_BYTES - len(job_id) - 1)}"
 
 
+#: The states a note in ``failed/`` can give (``done`` is filed as a result in ``done/``).
+FAILED_STATES = TERMINAL_EVENTS - {"done"}
+
+
+def job_id_of(name: str) -> str | None:
+    """The job id a spool name ``<id>-<name>`` starts with (ASCII digits), else None."""
+    head, dash, _ = name.partition("-")
+    return head if dash and head.isascii() and head.isdigit() else None
+
+
 def _filed_name(path: str, job_id: str) -> str:
     """The name job ``job_id``, its file at ``path``, is filed under: ``<id>-<name>``."""
     return spool_name(job_id, os.path.basename(path).removeprefix(f"{job_id}-"))
@@ -204,7 +215,8 @@ class Spool:
         The note (``failed/``) or the result (``done/``) is written first: from then on
         :meth:`filed_end` finds how the job ended, should the daemon die before its
         journal says so. Doing it again completes a filing cut short and changes nothing
-        else.
+        else. A failed job's result comes after its note: a kill between the two leaves the
+        end known (and journalled so on restart) but the result lost.
         """
         target = self.done if done else self.failed
         final = os.path.join(target, _filed_name(path, job_id))
@@ -219,7 +231,13 @@ class Spool:
 
     def filed_end(self, path: str, job_id: str) -> FiledEnd | None:
         """How job ``job_id`` (its file at ``path`` before) ended, as :meth:`finish` has
-        begun to file it; None when it has not."""
+        begun to file it; None when it has not, or when the files do not read as the daemon
+        writes them (a ``done`` only as a result in ``done/``, a note only as
+        ``<status>: <reason>`` with a status of ``failed_states``): then nothing is known.
+
+        Job ids are never given twice (see the daemon's recovery), so what is filed under
+        ``<id>-<name>`` is this job's own.
+        """
         name = _filed_name(path, job_id)
         result = _read_result(os.path.join(self.done, f"{name}.result.json"))
         if result is not None:
@@ -229,7 +247,9 @@ class Spool:
                 note = handle.read().decode(errors="replace").removesuffix("\n")
         except OSError:  # missing (or unreadable: then it cannot tell)
             return None
-        status, _, reason = note.partition(": ")
+        status, colon, reason = note.partition(": ")
+        if not colon or status not in FAILED_STATES:
+            return None
         return FiledEnd(status, reason,
                         _read_result(os.path.join(self.failed, f"{name}.result.json")))
 
@@ -238,16 +258,17 @@ class Spool:
         names = set(os.listdir(self.failed))
         return sorted(name for name in names if f"{name}.error" in names)
 
+    def filed_ids(self) -> set[int]:
+        """The job ids the names in ``done/`` and ``failed/`` carry."""
+        return {int(job_id) for directory in (self.done, self.failed)
+                for name in os.listdir(directory) if (job_id := job_id_of(name)) is not None}
+
     def highest_id(self) -> int:
         """The highest job id a name in ``queue/``, ``done/`` or ``failed/`` carries; 0 when
         none does."""
-        ids = [0]
-        for directory in (self.queue, self.done, self.failed):
-            for name in os.listdir(directory):
-                head = name.partition("-")[0]
-                if head.isdigit():
-                    ids.append(int(head))
-        return max(ids)
+        queued = {int(job_id) for name in os.listdir(self.queue)
+                  if (job_id := job_id_of(name)) is not None}
+        return max(queued | self.filed_ids(), default=0)
 
     def _move(self, path: str, directory: str, name: str) -> str:
         final = os.path.join(directory, name)

@@ -168,3 +168,94 @@ def test_a_move_cancelled_then_killed_before_the_hold_is_journalled_still_holds(
     assert second.events_of(waiting) == ["accepted"]  # was: started and done
     assert second.request("resume")["released"] is True
     assert second.wait_terminal(waiting)["event"] == "done"
+
+
+def _stale_setup(state, stale_end: str) -> None:
+    """A journal that has seen ids up to 000011 (older ones compacted away), the note or
+    result of an old 000001-again.yaml still filed, and that job's file moved back into
+    queue/ by hand to run it again."""
+    state.mkdir(parents=True)
+    (state / "journal.jsonl").write_text("".join(json.dumps(
+        {"ts": "2026-01-01T00:00:00.000Z", "job": "000011", "name": "j", **r}) + "\n" for r in (
+            {"event": "accepted", "file": "queue/000011-j.yaml"}, {"event": "done"})))
+    for directory in ("done", "failed", "queue"):
+        (state / directory).mkdir()
+    if stale_end == "done":
+        (state / "done" / "000001-again.yaml.result.json").write_text(json.dumps(
+            {"status": "done", "axes": {"trolley": {"position": 9.0}}}))
+    else:
+        (state / "failed" / "000001-again.yaml.error").write_text("rejected: a typo\n")
+    (state / "queue" / "000001-again.yaml").write_text(SHORT_JOB.format(distance=0.3))
+
+
+@pytest.mark.parametrize("stale_end", ["done", "rejected"])
+def test_an_old_id_in_queue_gets_a_new_one_so_an_interrupted_move_is_aborted_not_the_old_end(
+        daemons, tmp_path, stale_end):
+    """What is filed under an old <id>-<name> is not a re-run's: the re-run gets a new id, and
+    a kill mid-move is reported aborted, holding the queue (was: the old end, unheld)."""
+    _stale_setup(tmp_path / "state", stale_end)
+    first = daemons(patch=_killed_at("progress"), speed="realtime").start()
+    _killed(first)  # mid-move: at its first progress record
+    assert [r["job"] for r in first.journal() if r["event"] == "started"] == ["000012"]
+
+    second = daemons().start()
+    end = second.wait_terminal("000012")
+    assert end["event"] == "aborted", end
+    status = second.request("status")
+    assert status["held"] is not None and status["held"].startswith("aborted: job 000012")
+    assert status["positions"].get("trolley") != 9.0  # not the old result's
+    assert second.events_of("000001") == []  # the old job is not journalled again
+    assert (tmp_path / "state" / "failed" / "000012-000001-again.yaml").exists()
+
+
+@pytest.mark.parametrize("note", ["done: by hand", "tripped", "Tripped: odd case"])
+def test_a_note_the_daemon_never_writes_tells_nothing(tmp_path, note):
+    from streamer.spool import Spool
+
+    spool = Spool(str(tmp_path))
+    (tmp_path / "failed" / "000001-j.yaml.error").write_text(note + "\n")
+    assert spool.filed_end(str(tmp_path / "queue" / "000001-j.yaml"), "000001") is None
+
+
+def test_names_with_other_digits_and_odd_results_do_not_stop_the_start(daemons, tmp_path):
+    """'²' is a digit to str.isdigit but not to int(); a result not shaped as the runner
+    writes it gives no positions instead of an exception."""
+    state = tmp_path / "state"
+    state.mkdir()
+    for directory in ("done", "failed", "queue"):
+        (state / directory).mkdir()
+    (state / "done" / "²-notes.txt").write_text("x")
+    (state / "journal.jsonl").write_text("".join(json.dumps(
+        {"ts": "2026-01-01T00:00:00.000Z", "job": "000001", "name": "odd", **r}) + "\n" for r in (
+            {"event": "accepted", "file": "queue/000001-odd.yaml"}, {"event": "started"})))
+    (state / "done" / "000001-odd.yaml.result.json").write_text(
+        json.dumps({"status": "done", "axes": {"trolley": 5}}))
+    daemon = daemons().start()
+    assert daemon.wait_terminal("000001")["event"] == "done"
+    assert daemon.submit(SHORT_JOB.format(distance=0.1))["job"] == "000002"
+
+
+#: the daemon kills itself as it writes a failed job's result (its note already written)
+KILLED_BEFORE_A_FAILED_RESULT = '''
+import os, signal
+import streamer.spool
+_write = streamer.spool.write_atomically
+def _write_or_die(path, data, *args, **kwargs):
+    if path.endswith(".result.json") and os.sep + "failed" + os.sep in path:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _write(path, data, *args, **kwargs)
+streamer.spool.write_atomically = _write_or_die
+'''
+
+
+def test_a_trip_killed_between_its_note_and_its_result_is_still_a_trip(daemons):
+    """The note comes first, so the end is known (the result is what the kill loses)."""
+    lagging = (REPO / "config.yaml").read_text().replace("lag: 0.0 ", "lag: 1.0 ")
+    first = daemons(patch=KILLED_BEFORE_A_FAILED_RESULT, config_text=lagging).start()
+    tripping = first.submit(SHORT_JOB.format(distance=0.3), "tripping.yaml")["job"]
+    _killed(first)
+
+    second = daemons().start()
+    end = second.wait_terminal(tripping)
+    assert end["event"] == "tripped" and "following" in end["reason"], end
+    assert second.request("status")["held"].startswith("tripped: ")

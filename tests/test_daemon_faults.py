@@ -127,8 +127,10 @@ def test_a_bug_validating_a_submitted_job_is_exit_2_and_leaves_no_poison(daemons
 
 
 def test_a_bug_validating_a_job_met_again_at_start_up_rejects_it(daemons, tmp_path):
-    """A queued file whose validation raises (the orphan a crashing submit left behind,
-    or one accepted before) is rejected at start-up instead of crashing every restart."""
+    """A queued file whose validation raises (an orphan the journal has no record of, or
+    one accepted before) is rejected at start-up instead of crashing every restart. The
+    orphan's id is below the journal's next one, so it gets a new id (ids are never given
+    twice: what is filed under an old one is not this file's)."""
     queue = tmp_path / "state" / "queue"
     queue.mkdir(parents=True)
     (queue / "000001-poison-orphan.yaml").write_text(SHORT_JOB.format(distance=0.1))
@@ -137,7 +139,7 @@ def test_a_bug_validating_a_job_met_again_at_start_up_rejects_it(daemons, tmp_pa
         {"ts": "2026-01-01T00:00:00.000Z", "event": "accepted", "job": "000002",
          "name": "poison-accepted", "file": "queue/000002-poison-accepted.yaml"}) + "\n")
     daemon = daemons(patch=POISONED_PARSER).start()
-    assert OVERFLOW in _rejected_into_failed(daemon, "000001", "poison-orphan.yaml")
+    assert OVERFLOW in _rejected_into_failed(daemon, "000003", "000001-poison-orphan.yaml")
     assert OVERFLOW in _rejected_into_failed(daemon, "000002", "poison-accepted.yaml")
     assert daemon.events_of("000002") == ["accepted", "rejected"]
     assert not list(queue.iterdir())
