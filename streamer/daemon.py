@@ -304,20 +304,34 @@ class Daemon:
                 self.terminal("failed", history.job, history.name, path,
                                "its spool file is missing")
         self._journal_unrecorded_rejections(state.next_id)
-        filed_ids = self.spool.filed_ids()
         self.next_id = max(self.next_id, self.spool.highest_id() + 1)
-        known = {history.file for history in state.jobs.values()}
-        for name in sorted(os.listdir(self.spool.queue)):  # queued before the journal said so
-            path = os.path.join(self.spool.queue, name)
-            if not name.startswith(".") and self._relative(path) not in known:
-                job_id = job_id_of(name)
-                if job_id is None or int(job_id) < state.next_id or int(job_id) in filed_ids:
-                    job_id = self.new_id()  # seen before: what is filed under it is not this job's
-                self.next_id = max(self.next_id, int(job_id) + 1)
-                self._admit(path, name, job_id=job_id)
+        self._admit_unrecorded(state.next_id, {history.file for history in state.jobs.values()})
         if self.positions_restored:
             log.info("last known positions from the journal: %s", _format_positions(
                 self.positions))
+
+    def _admit_unrecorded(self, next_id: int, known: set[str | None]) -> None:
+        """Admit the files in ``queue/`` the journal does not know (queued, or rejected
+        while being filed, just before a crash: their ids are ``next_id``, the journal's
+        next, on). One with an id given before gets a new id: what is filed under the old
+        one is not its own."""
+        filed_ids = self.spool.filed_ids()
+        for name in sorted(os.listdir(self.spool.queue)):
+            path = os.path.join(self.spool.queue, name)
+            if name.startswith(".") or self._relative(path) in known:
+                continue
+            job_id = job_id_of(name)
+            fresh = job_id is not None and int(job_id) >= next_id
+            filed = self.spool.filed_end(path, job_id) if fresh else None
+            if filed is not None and filed.status == "rejected":
+                self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed,
+                                   started=False)
+                continue
+            if not fresh or int(job_id) in filed_ids:
+                job_id = self.new_id()
+                log.warning("queue/%s carries an id given before: it is job %s", name, job_id)
+            self.next_id = max(self.next_id, int(job_id) + 1)
+            self._admit(path, name, job_id=job_id)
 
     def _journal_unrecorded_rejections(self, next_id: int) -> None:
         """Journal the jobs a crash left rejected into ``failed/`` on arrival before the

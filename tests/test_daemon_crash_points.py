@@ -259,3 +259,52 @@ def test_a_trip_killed_between_its_note_and_its_result_is_still_a_trip(daemons):
     end = second.wait_terminal(tripping)
     assert end["event"] == "tripped" and "following" in end["reason"], end
     assert second.request("status")["held"].startswith("tripped: ")
+
+
+def _spool(state):
+    state.mkdir(parents=True, exist_ok=True)
+    for directory in ("done", "failed", "queue"):
+        (state / directory).mkdir(exist_ok=True)
+    return state
+
+
+def test_files_the_journal_never_recorded_end_as_filed_or_keep_their_ids(daemons, tmp_path):
+    """No journal yet: a job queued just before a kill keeps its id and runs; one killed
+    while its rejection was filed (the note written, the file still in queue/) is journalled
+    rejected under its own id; only rejections are journalled from failed/ (a trip note
+    there, with nothing that started it, tells nothing)."""
+    state = _spool(tmp_path / "state")
+    (state / "queue" / "000001-ok.yaml").write_text(SHORT_JOB.format(distance=0.1))
+    (state / "queue" / "000002-typo.yaml").write_text("axis: trolley\ndistanse: 1\n")
+    (state / "failed" / "000002-typo.yaml.error").write_text("rejected: distanse: unknown\n")
+    (state / "failed" / "000003-x.yaml").write_text(SHORT_JOB.format(distance=0.1))
+    (state / "failed" / "000003-x.yaml.error").write_text("tripped: by hand\n")
+    daemon = daemons().start()
+    assert daemon.wait_terminal("000001")["event"] == "done"
+    assert daemon.events_of("000002") == ["rejected"]
+    assert (state / "failed" / "000002-typo.yaml").exists()
+    assert daemon.events_of("000003") == []
+    assert daemon.submit(SHORT_JOB.format(distance=0.1))["job"] == "000004"
+    assert sorted(p.name for p in (state / "failed").iterdir()) == [
+        "000002-typo.yaml", "000002-typo.yaml.error", "000003-x.yaml", "000003-x.yaml.error"]
+
+
+def test_a_started_job_filed_rejected_is_rejected_and_an_odd_result_gives_no_positions(
+        daemons, tmp_path):
+    state = _spool(tmp_path / "state")
+    (state / "journal.jsonl").write_text("".join(json.dumps(
+        {"ts": "2026-01-01T00:00:00.000Z", **r}) + "\n" for r in (
+            {"event": "accepted", "job": "000001", "name": "j", "file": "queue/000001-j.yaml"},
+            {"event": "started", "job": "000001", "name": "j"},
+            {"event": "accepted", "job": "000002", "name": "k", "file": "queue/000002-k.yaml"},
+            {"event": "started", "job": "000002", "name": "k"})))
+    (state / "failed" / "000001-j.yaml").write_text("axis: trolley\n")
+    (state / "failed" / "000001-j.yaml.error").write_text(
+        "rejected: refused before motion: target: beyond the travel\n")
+    (state / "done" / "000002-k.yaml").write_text(SHORT_JOB.format(distance=0.1))
+    (state / "done" / "000002-k.yaml.result.json").write_text(
+        json.dumps({"status": "done", "axes": 5}))
+    daemon = daemons().start()
+    assert daemon.wait_terminal("000001")["event"] == "rejected"
+    assert daemon.wait_terminal("000002")["event"] == "done"
+    assert daemon.request("status")["held"] is None  # nothing moved that needs looking at
