@@ -9,7 +9,9 @@ journalled the same way whichever door it came through.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -58,7 +60,14 @@ class ControlRequests:
         except InputError as exc:
             d.reject(job_id, name, path, str(exc))
             return control.refusal(f"job {job_id} rejected: {exc.reason}", key=exc.key)
-        item = d.accept(QueuedJob(job_id, job, path), via="socket")
+        try:
+            item = d.accept(QueuedJob(job_id, job, path), via="socket")
+        except OSError as exc:  # not journalled: it must not run after a restart either
+            with contextlib.suppress(OSError):
+                os.unlink(path)
+            log.error("job %s not queued: the journal could not record it (%s)", job_id, exc)
+            return control.refusal(f"job {job_id} not queued: the journal could not record "
+                                   f"it ({exc.strerror or exc})")
         return {"ok": True, "job": item.job_id, "name": item.name,
                 "position": len(d.queue), "held": d.held}
 

@@ -385,3 +385,31 @@ def test_drives_that_fail_after_opening_are_closed_before_the_old_ones_reopen(tm
     assert events == ["open old", "close old", "open new", "close new", "open old again"]
     assert daemon._drives_cm is not None and daemon.drives["trolley"].name == "old again"
     daemon._close_drives()
+
+
+#: the journal cannot record an accepted job (a full or failing disk)
+JOURNAL_REFUSES_ACCEPTED = '''
+import errno
+import streamer.journal
+_append = streamer.journal.Journal.append
+def _append_or_fail(self, event, **fields):
+    if event == "accepted":
+        raise OSError(errno.ENOSPC, "No space left on device")
+    return _append(self, event, **fields)
+streamer.journal.Journal.append = _append_or_fail
+'''
+
+
+def test_a_submit_the_journal_cannot_record_is_refused_and_never_runs(daemons):
+    """The client is told it was not queued, so it must not run after a restart either
+    (its file in queue/ was: the restart admitted it as unrecorded and moved the axis)."""
+    first = daemons(patch=JOURNAL_REFUSES_ACCEPTED).start()
+    reply = first.submit(SHORT_JOB.format(distance=0.1), "lost.yaml")
+    assert reply["ok"] is False and "not queued" in reply["error"], reply
+    assert list((first.state_dir / "queue").iterdir()) == []
+    first.close()
+
+    second = daemons().start()
+    status = second.request("status")
+    assert status["queue"] == [] and status["current"] is None, status
+    assert second.events_of("000001") == []
