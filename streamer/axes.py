@@ -23,8 +23,7 @@ def open_drives(config: Config, axes: Sequence[str] | None = None, *,
     config file, like the config's own errors, before anything is enabled). ``traffic_log``
     (``--log-can``) is passed to every drive's ``record_traffic`` and checked writable before
     any drive is enabled; with several axes each gets ``<log>.<axis>`` unless there is only
-    one. On exit every drive is
-    disabled and closed.
+    one. On exit every drive is disabled and closed.
     """
     names = list(config.axes) if axes is None else list(axes)
     with contextlib.ExitStack() as stack:

@@ -320,14 +320,10 @@ class Daemon:
             path = os.path.join(self.spool.queue, name)
             if name.startswith(".") or self._relative(path) in known:
                 continue
-            job_id = job_id_of(name)
-            fresh = job_id is not None and int(job_id) >= next_id
-            filed = self.spool.filed_end(path, job_id) if fresh else None
-            if filed is not None and filed.status == "rejected":
-                self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed,
-                                   started=False)
+            if self._ended_rejected(path, next_id):
                 continue
-            if not fresh or int(job_id) in filed_ids:
+            job_id = job_id_of(name)
+            if job_id is None or int(job_id) < next_id or int(job_id) in filed_ids:
                 job_id = self.new_id()
                 log.warning("queue/%s carries an id given before: it is job %s", name, job_id)
             self.next_id = max(self.next_id, int(job_id) + 1)
@@ -337,14 +333,21 @@ class Daemon:
         """Journal the jobs a crash left rejected into ``failed/`` on arrival before the
         journal had a record of them: their ids are ``next_id`` (the journal's next) on."""
         for name in self.spool.failed_jobs():
-            job_id = job_id_of(name)
-            if job_id is None or int(job_id) < next_id:
-                continue
-            path = os.path.join(self.spool.failed, name)
-            filed = self.spool.filed_end(path, job_id)
-            if filed is not None and filed.status == "rejected":
-                self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed,
-                                   started=False)
+            self._ended_rejected(os.path.join(self.spool.failed, name), next_id)
+
+    def _ended_rejected(self, path: str, next_id: int) -> bool:
+        """Journal ``path``'s job as its filed rejection, if its id is one the journal has
+        not seen (``next_id`` on) and its rejection was filed (wholly, or its note only);
+        whether it was."""
+        name = os.path.basename(path)
+        job_id = job_id_of(name)
+        if job_id is None or int(job_id) < next_id:
+            return False
+        filed = self.spool.filed_end(path, job_id)
+        if filed is None or filed.status != "rejected":
+            return False
+        self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed, started=False)
+        return True
 
     def _end_as_filed(self, job_id: str, name: str, path: str, filed: FiledEnd, *,
                       started: bool) -> None:

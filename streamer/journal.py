@@ -202,6 +202,12 @@ def _no_constant(name: str) -> float:
     raise ValueError(f"{name} is not strict JSON")
 
 
+def is_job_id(text: str) -> bool:
+    """Whether ``text`` is a job id: ASCII digits (str.isdigit alone takes '²', which int()
+    cannot read)."""
+    return text.isascii() and text.isdigit()
+
+
 def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
     """Fold journal records into the state a restarting daemon resumes from (pure)."""
     state = Replay()
@@ -234,7 +240,7 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
             known.file = record.get("file", known.file)
         if known.finished and not was_finished:
             state.ended.append(job)
-        if job.isascii() and job.isdigit():  # int() takes other digits ('²') it cannot read
+        if is_job_id(job):
             state.next_id = max(state.next_id, int(job) + 1)
     return state
 

@@ -33,7 +33,7 @@ from typing import Any
 from profiles.errors import ConfigError
 from streamer.durable import fsync_directory, write_atomically
 from streamer.jobs import NOT_IN_NAME, Job
-from streamer.journal import TERMINAL_EVENTS
+from streamer.journal import TERMINAL_EVENTS, is_job_id
 from streamer.schema import read_text
 
 JOB_SUFFIXES = (".yaml", ".yml")
@@ -129,7 +129,7 @@ FAILED_STATES = TERMINAL_EVENTS - {"done"}
 def job_id_of(name: str) -> str | None:
     """The job id a spool name ``<id>-<name>`` starts with (ASCII digits), else None."""
     head, dash, _ = name.partition("-")
-    return head if dash and head.isascii() and head.isdigit() else None
+    return head if dash and is_job_id(head) else None
 
 
 def _filed_name(path: str, job_id: str) -> str:
@@ -233,7 +233,7 @@ class Spool:
         """How job ``job_id`` (its file at ``path`` before) ended, as :meth:`finish` has
         begun to file it; None when it has not, or when the files do not read as the daemon
         writes them (a ``done`` only as a result in ``done/``, a note only as
-        ``<status>: <reason>`` with a status of ``failed_states``): then nothing is known.
+        ``<status>: <reason>`` with a status of FAILED_STATES): then nothing is known.
 
         Job ids are never given twice (see the daemon's recovery), so what is filed under
         ``<id>-<name>`` is this job's own.

@@ -15,6 +15,7 @@ import pytest
 from test_daemon_harness import REPO, SHORT_JOB, DaemonProcess
 
 from streamer.control import DaemonUnreachable
+from streamer.spool import Spool
 
 #: the daemon kills itself instead of journalling its first EVENT record
 KILLED_AT_EVENT = '''
@@ -210,8 +211,6 @@ def test_an_old_id_in_queue_gets_a_new_one_so_an_interrupted_move_is_aborted_not
 
 @pytest.mark.parametrize("note", ["done: by hand", "tripped", "Tripped: odd case"])
 def test_a_note_the_daemon_never_writes_tells_nothing(tmp_path, note):
-    from streamer.spool import Spool
-
     spool = Spool(str(tmp_path))
     (tmp_path / "failed" / "000001-j.yaml.error").write_text(note + "\n")
     assert spool.filed_end(str(tmp_path / "queue" / "000001-j.yaml"), "000001") is None
