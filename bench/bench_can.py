@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import threading
 import time
 from collections.abc import Callable
 
-# One BLAS thread, as cfstream runs (streamer/__init__.py): set before numpy loads OpenBLAS.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
+
+# isort: split
 
 from drivers.base import Drive
 from drivers.can import CanDrive

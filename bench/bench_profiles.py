@@ -38,14 +38,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import statistics
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-# One BLAS thread, as cfstream runs (streamer/__init__.py): set before numpy loads OpenBLAS.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
+
+# isort: split
 
 import numpy as np
 from scipy.optimize import minimize

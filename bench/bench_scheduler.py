@@ -37,15 +37,15 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
-import os
 import statistics
 import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-# One BLAS thread, as cfstream runs (streamer/__init__.py): set before numpy loads OpenBLAS.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
+
+# isort: split
 
 import can
 import numpy as np

@@ -8,8 +8,13 @@ import sys
 
 import pytest
 
-pytestmark = pytest.mark.skipif(not os.path.isdir("/proc/self/task"),
-                                reason="counts threads in /proc/self/task (Linux)")
+pytestmark = [
+    pytest.mark.skipif(not os.path.isdir("/proc/self/task"),
+                       reason="counts threads in /proc/self/task (Linux)"),
+    # On one CPU OpenBLAS starts no workers, so one thread would prove nothing.
+    pytest.mark.skipif((os.cpu_count() or 1) < 2,
+                       reason="OpenBLAS starts one thread per CPU; this machine has one"),
+]
 
 #: Threads of a fresh interpreter after importing ``first`` and then numpy.
 COUNT = "import {first}, numpy, os; print(len(os.listdir('/proc/self/task')))"
@@ -29,8 +34,6 @@ def test_importing_streamer_first_leaves_numpy_single_threaded() -> None:
     assert threads_after("streamer", None) == 1
 
 
-@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="OpenBLAS starts one thread per CPU; "
-                                                       "this machine has one")
 def test_without_streamer_openblas_starts_workers_and_an_explicit_setting_wins() -> None:
     # The baseline the first test is measured against, and OPENBLAS_NUM_THREADS respected.
     assert threads_after("sys", None) > 1
