@@ -207,10 +207,11 @@ def cpu_per_cycle(seconds: float, setups: Mapping[str, RealtimeOptions],
 
     names = ("realtime", "fast", "bare", "python-can")
     samples = {setup: {name: [] for name in names} for setup in setups}
+    configs = {setup: bench_config(0.001, options) for setup, options in setups.items()}
+    jobs = {setup: long_job(config, seconds) for setup, config in configs.items()}
     for _ in range(runs):
         for setup, options in setups.items():
-            config = bench_config(0.001, options)
-            job = long_job(config, seconds)
+            config, job = configs[setup], jobs[setup]
             for speed in ("realtime", "fast"):
                 with open_drives(config) as drives:
                     start = time.process_time()
@@ -224,14 +225,14 @@ def cpu_per_cycle(seconds: float, setups: Mapping[str, RealtimeOptions],
                     clock.sleep_until(t0 + k * 1_000_000)
                 samples[setup]["bare"].append((time.process_time() - start) / cycles * 1e6)
                 samples[setup]["python-can"].append(python_can_cpu_per_frame(seconds))
-    figures = {}
+    by_setup = {}
     for setup, by_name in samples.items():
         own = [total - bare for total, bare in zip(by_name["realtime"], by_name["bare"],
                                                    strict=True)]
-        figures[setup] = {"own": statistics.median(own),
-                          "spread": (min(by_name["realtime"]), max(by_name["realtime"])),
-                          **{name: statistics.median(values) for name, values in by_name.items()}}
-    return figures
+        by_setup[setup] = {"own": statistics.median(own),
+                           "spread": (min(by_name["realtime"]), max(by_name["realtime"])),
+                           **{name: statistics.median(values) for name, values in by_name.items()}}
+    return by_setup
 
 
 def latency_refusal() -> str | None:
