@@ -7,7 +7,6 @@ import contextlib
 from collections.abc import Iterator, Sequence
 
 from drivers.base import Drive, create_drive
-from profiles.errors import ConfigError
 from streamer.config import Config
 from streamer.durable import check_writable
 
@@ -30,10 +29,8 @@ def open_drives(config: Config, axes: Sequence[str] | None = None, *,
         drives: dict[str, Drive] = {}
         for name in names:
             axis = config.axes[name]
-            try:
+            with config.naming_the_file():
                 drive = create_drive(axis.drive, period=config.period, key=f"{axis.key}.drive")
-            except ConfigError as exc:  # the driver knows the key path, not the file
-                raise ConfigError(exc.key, f"{exc.reason} ({config.source})") from None
             drives[name] = stack.enter_context(drive)
         for name, drive in drives.items():
             if traffic_log is not None:

@@ -49,7 +49,8 @@ def emulators_from(config: Config) -> dict[str, tuple[CanSettings, CraneStepper]
         if axis.drive.get("kind") != "can" or "emulator" not in drive:
             continue
         key = f"{axis.key or f'axes.{name}'}.drive"
-        settings = parse_can_settings(drive, period=config.period, key=key)
+        with config.naming_the_file():
+            settings = parse_can_settings(drive, period=config.period, key=key)
         if settings.emulator.in_process:
             continue  # `cfstream run` starts that one itself
         if settings.interface == "virtual":
@@ -59,8 +60,10 @@ def emulators_from(config: Config) -> dict[str, tuple[CanSettings, CraneStepper]
                                                   "(e.g. socketcan on vcan0), or set "
                                                   "emulator.in_process: true for cfstream run "
                                                   "to start it itself")
-        found[name] = (settings, plant_stepper(settings.emulator.plant, period=config.period,
-                                               key=f"{key}.emulator.plant"))
+        with config.naming_the_file():
+            found[name] = (settings, plant_stepper(settings.emulator.plant,
+                                                   period=config.period,
+                                                   key=f"{key}.emulator.plant"))
     if not found:
         raise ConfigError("axes", "no CAN drive with an emulator section (in_process: false) "
                                   f"in {config.source}")

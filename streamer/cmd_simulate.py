@@ -137,7 +137,9 @@ def _crane(args: argparse.Namespace, config: Config | None, axis: str,
         plant_settings = _plant_settings(settings)
         if plant_settings is not None:
             key = f"{config.axes[axis].key}.drive"
-            stepper = PlantDrive.from_settings(plant_settings, period=period, key=key).stepper
+            with config.naming_the_file():
+                stepper = PlantDrive.from_settings(plant_settings, period=period,
+                                                   key=key).stepper
             params, drive, nonlinear = stepper.params, stepper.drive, stepper.nonlinear
         else:
             drive = DriveModel(accel_limit=config.axes[axis].a_max)

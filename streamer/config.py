@@ -28,9 +28,10 @@ it, which is still before anything moves. New drivers therefore need no change h
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -93,6 +94,16 @@ class Config:
     realtime: RealtimeOptions = field(default_factory=RealtimeOptions)
     watchdog: WatchdogLimits = field(default_factory=WatchdogLimits)
     source: str = "<config>"
+
+    @contextlib.contextmanager
+    def naming_the_file(self) -> Iterator[None]:
+        """Add the config file to a ConfigError raised inside, as the config's own errors
+        carry it: a driver checks its axis's drive section itself and knows the key path,
+        not the file."""
+        try:
+            yield
+        except ConfigError as exc:
+            raise ConfigError(exc.key, f"{exc.reason} ({self.source})") from None
 
 
 def load_config(path: str | Path) -> Config:

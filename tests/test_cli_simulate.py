@@ -167,3 +167,17 @@ def test_an_unwritable_plot_is_refused_before_any_work(capsys, tmp_path, monkeyp
 def test_a_flag_of_the_other_plant_is_refused_not_ignored(capsys, argv, key):
     code, _, err = run(capsys, "simulate", *argv)
     assert code == 2 and err.startswith(f"cfstream simulate: {key}:")
+
+
+@pytest.mark.parametrize("command", ["simulate", "run"])
+def test_a_bad_drive_setting_names_its_key_path_and_the_config_file(capsys, tmp_path, command):
+    """The driver checks its section and knows the key path; the file is added as the
+    config's own errors carry it, whichever command reads the section."""
+    config = tmp_path / "config.yaml"
+    config.write_text((ROOT / "config.yaml").read_text().replace("lag: 0.0 ", "lag: -1.0 "))
+    job = ROOT / "examples" / "jobs" / "trolley-4m.yaml"
+    fast = ["--speed", "fast"] if command == "run" else []
+    code, out, err = run(capsys, command, str(job), "--config", str(config), *fast)
+    assert code == 2 and out == ""
+    (line,) = err.strip().splitlines()
+    assert "axes.trolley.drive.lag:" in line and line.endswith(f"({config})")
