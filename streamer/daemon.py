@@ -100,7 +100,7 @@ class Daemon:
         self.worker = MotionWorker(run_job, self.pinger, self._wake, speed)
         self.requests = ControlRequests(self)
         self.drives: Mapping[str, Any] = {}
-        self._drives_cm: contextlib.AbstractContextManager[Any] | None = None
+        self._drives_cm: contextlib.ExitStack | None = None
         self.queue: list[QueuedJob] = []
         self.current: QueuedJob | None = None
         self.cancel_reason: str | None = None
@@ -198,24 +198,22 @@ class Daemon:
         return config, hashlib.sha256(text.encode()).hexdigest()
 
     def _open_and_restore(self, config: Config) -> None:
-        """Open (and enable) the drives of ``config``, giving them the last known positions."""
-        cm = self._open_drives(config)
-        self.drives = cm.__enter__()
-        self._drives_cm = cm
-        try:
+        """Open (and enable) the drives of ``config``, giving them the last known positions;
+        a failure on the way disables and closes them again before anything else opens."""
+        with contextlib.ExitStack() as stack:
+            self.drives = stack.enter_context(self._open_drives(config))
+            stack.callback(setattr, self, "drives", {})  # forgotten as they close
             for axis, drive in self.drives.items():
                 restore = getattr(drive, "restore_position", None)
                 if axis in self.positions and restore is not None:
                     restore(self.positions[axis])
             self._read_positions()
-        except BaseException:  # disabled and closed again before anything else opens
-            self._close_drives()
-            raise
+            self._drives_cm = stack.pop_all()
 
     def _close_drives(self) -> None:
-        cm, self._drives_cm, self.drives = self._drives_cm, None, {}
+        cm, self._drives_cm = self._drives_cm, None
         if cm is not None:
-            cm.__exit__(None, None, None)
+            cm.close()
 
     def _read_positions(self) -> None:
         """Update the known positions from the drives' feedback (between moves)."""
