@@ -3,6 +3,7 @@ measurement behind the choice of the interval-mean rule."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -11,12 +12,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
+from profiles.errors import PlanError
 from profiles.onoff import OnOffCommand
 from profiles.planner import MoveRequest, plan
 from sim.crane import CraneParams, crane_linear_model, crane_modes
 from sim.drive_model import DriveModel
 from sim.metrics import sampling_effect
-from streamer.sampler import RULES, SAMPLER_RULE, align, setpoints
+from streamer.sampler import RULES, SAMPLER_RULE, align, interval_means, setpoints
 from streamer.watchdog import LIMIT_TOLERANCE
 
 moves = st.tuples(
@@ -76,6 +78,38 @@ def test_setpoints_are_read_only_and_align_pads_with_rest():
     assert len(a) == len(b) == len(long_)
     np.testing.assert_array_equal(a[: len(short)], short)
     assert not a[len(short):].any()
+    for padded in (a, b):  # read-only like the setpoints they come from
+        assert not padded.flags.writeable
+        with pytest.raises(ValueError):
+            padded[-1] = 1.0
+
+
+#: Ramp up 1 s, coast 2 s, ramp down 1 s.
+COMMAND = OnOffCommand((0.0, 1.0, 3.0, 4.0), (1, 0, -1, 0), 0.5)
+
+
+@pytest.mark.parametrize("grid", [
+    [0.0, 0.4, 0.8, 1.2],  # ends inside the command: the switch at 1.0 is in the last interval
+    [0.5, 1.5, 2.95, 3.05],  # uneven, the switch at 3.0 in the last interval
+    [0.0, 1.0, 2.0, 3.0, 4.0, 4.5],  # switches on grid points
+])
+def test_interval_means_are_exact_on_any_ascending_grid(grid):
+    t = np.array(grid)
+    exact = [quad(lambda s: float(COMMAND.velocity(s)), a, b, points=[1.0, 3.0, 4.0])[0]
+             / (b - a) for a, b in itertools.pairwise(t)]
+    np.testing.assert_allclose(interval_means(COMMAND, t), exact, atol=1e-12)
+
+
+@pytest.mark.parametrize("period", [0.0, -0.035, math.nan, math.inf])
+def test_a_period_that_is_not_positive_and_finite_is_refused(period):
+    with pytest.raises(PlanError) as refused:
+        setpoints(COMMAND, period)
+    assert refused.value.key == "period"
+
+
+def test_an_unknown_rule_is_refused_not_sampled_as_another():
+    with pytest.raises(ValueError, match="unknown sampler rule 'middle'"):
+        setpoints(COMMAND, 0.5, "middle")
 
 
 @pytest.mark.parametrize("profile", ["closed-form", "bang-coast-bang"])
