@@ -28,19 +28,19 @@ import threading
 import time
 from collections.abc import Callable
 
-import streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
+import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
 
 # isort: split
 
-from drivers.base import Drive
-from drivers.can import CanDrive
-from drivers.can_config import parse_can_settings
-from drivers.cia402 import RPDO_COMMAND, TPDO_POSITION, TPDO_POSITION_SWAY, TPDO_STATUS
-from drivers.emulator import DriveEmulator, plant_stepper
-from drivers.plant import PlantDrive
-from streamer.clock import MonotonicClock
-from streamer.config import RealtimeOptions
-from streamer.scheduler import Schedule, realtime_section
+from cfstream.drivers.base import Drive
+from cfstream.drivers.can import CanDrive
+from cfstream.drivers.can_config import parse_can_settings
+from cfstream.drivers.cia402 import RPDO_COMMAND, TPDO_POSITION, TPDO_POSITION_SWAY, TPDO_STATUS
+from cfstream.drivers.emulator import DriveEmulator, plant_stepper
+from cfstream.drivers.plant import PlantDrive
+from cfstream.streamer.config import RealtimeOptions
+from cfstream.streamer.loop.clock import MonotonicClock
+from cfstream.streamer.loop.scheduler import Schedule, realtime_section
 
 PLANT = {"accel_limit": 0.678}
 BITRATE = 1_000_000

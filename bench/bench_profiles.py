@@ -43,17 +43,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
+import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
 
 # isort: split
 
 import numpy as np
+from cfstream.profiles.closed_form import closed_form_two_mode
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.profiles.planner import MoveRequest, plan
+from cfstream.profiles.residual import residual, sensitivity_curve
 from scipy.optimize import minimize
-
-from profiles.closed_form import closed_form_two_mode
-from profiles.onoff import OnOffCommand
-from profiles.planner import MoveRequest, plan
-from profiles.residual import residual, sensitivity_curve
 
 
 @dataclass(frozen=True)

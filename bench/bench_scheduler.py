@@ -43,20 +43,19 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
+import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
 
 # isort: split
 
 import can
 import numpy as np
-
-from drivers.base import Drive, Feedback
-from drivers.plant import PlantDrive
-from streamer.clock import MonotonicClock
-from streamer.config import Config, RealtimeOptions, load_config
-from streamer.jobs import Job, parse_job_text
-from streamer.runner import run_job
-from streamer.scheduler import CPU_DMA_LATENCY, cpu_latency_held
+from cfstream.drivers.base import Drive, Feedback
+from cfstream.drivers.plant import PlantDrive
+from cfstream.streamer.config import Config, RealtimeOptions, load_config
+from cfstream.streamer.jobs import Job, parse_job_text
+from cfstream.streamer.loop.clock import MonotonicClock
+from cfstream.streamer.loop.runner import run_job
+from cfstream.streamer.loop.scheduler import CPU_DMA_LATENCY, cpu_latency_held
 
 REPO = Path(__file__).resolve().parent.parent
 CHANNEL = "cfstream-bench"
@@ -128,7 +127,7 @@ def bench_config(period: float, realtime: RealtimeOptions) -> Config:
 
 def long_job(config: Config, seconds: float) -> Job:
     """A closed-form trolley move lasting about ``seconds`` (at least)."""
-    from profiles.planner import plan
+    from cfstream.profiles.planner import plan
 
     v_max = config.axes["trolley"].v_max
     probe = parse_job_text("axis: trolley\ndistance: 1.0\n", config, "probe")
@@ -203,7 +202,7 @@ def cpu_per_cycle(seconds: float, setups: Mapping[str, RealtimeOptions],
     ``cpu_dma_latency`` is held for the bare loop and python-can's thread too, so that all
     three wake up the same way. ``own`` is the median over rounds of real time minus the bare
     loop, ``spread`` the real-time runs' range."""
-    from streamer.axes import open_drives
+    from cfstream.streamer.loop.axes import open_drives
 
     names = ("realtime", "fast", "bare", "python-can")
     samples = {setup: {name: [] for name in names} for setup in setups}
@@ -245,7 +244,7 @@ def latency_refusal() -> str | None:
 
 
 def held_latency(options: RealtimeOptions) -> contextlib.AbstractContextManager[None]:
-    """The PM QoS CPU latency of ``options`` held (streamer.scheduler), or nothing."""
+    """The PM QoS CPU latency of ``options`` held (cfstream.streamer.loop.scheduler), or nothing."""
     if options.cpu_dma_latency is None:
         return contextlib.nullcontext()
     return cpu_latency_held(options.cpu_dma_latency)

@@ -2,7 +2,7 @@
 
 1. The paper's crane, a closed-form move of about 60 s (19.5 m at 0.339 m/s, 0.678 m/s^2),
    sampled every 1 ms (60 000 samples):
-   - exact linear, batch: ``sim.simulate.simulate`` at every sample (target < 50 ms); peer:
+   - exact linear, batch: ``cfstream.sim.simulate.simulate`` at every sample (target < 50 ms); peer:
      ``scipy.signal.lsim`` on the same modal state space with a zero-order hold of a(t_k),
      exact except in the samples a switch falls inside; the largest difference is printed;
    - exact linear, stepper: ``CraneStepper.advance`` once per 1 ms setpoint (us per call);
@@ -10,7 +10,7 @@
      peer: ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-9) on the same equations between
      switches.
 2. A 200-point distance sweep (1.5 .. 20 m) of duration, max deflection, residual and final
-   error: one batched ``sim.metrics.evaluate`` against 200 single calls; medians and ratio.
+   error: one batched ``cfstream.sim.metrics.evaluate`` against 200 single calls; medians and ratio.
 
     .venv/bin/python bench/bench_sim.py [--repeats 5]
 """
@@ -22,21 +22,20 @@ import statistics
 import time
 from collections.abc import Callable
 
-import streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
+import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
 
 # isort: split
 
 import numpy as np
+from cfstream.profiles.planner import MoveRequest, plan
+from cfstream.sim.crane import CraneParams, crane_linear_model, crane_mode_shapes, crane_modes
+from cfstream.sim.drive_model import DriveModel
+from cfstream.sim.metrics import evaluate
+from cfstream.sim.nonlinear import CraneDynamics
+from cfstream.sim.simulate import command_input, simulate
+from cfstream.sim.stepper import CraneStepper
 from scipy.integrate import solve_ivp
 from scipy.signal import lsim
-
-from profiles.planner import MoveRequest, plan
-from sim.crane import CraneParams, crane_linear_model, crane_mode_shapes, crane_modes
-from sim.drive_model import DriveModel
-from sim.metrics import evaluate
-from sim.nonlinear import CraneDynamics
-from sim.simulate import command_input, simulate
-from sim.stepper import CraneStepper
 
 PARAMS = CraneParams()
 MODES = crane_modes(PARAMS)

@@ -13,7 +13,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
-from profiles.errors import ConfigError
+from cfstream.errors import ConfigError
 
 
 class Feedback(NamedTuple):
@@ -100,8 +100,8 @@ class Drive(ABC):
 
 #: name -> (module, class). New backends plug in here without touching the streamer.
 DRIVERS: dict[str, tuple[str, str]] = {
-    "plant": ("drivers.plant", "PlantDrive"),
-    "can": ("drivers.can", "CanDrive"),
+    "plant": ("cfstream.drivers.plant", "PlantDrive"),
+    "can": ("cfstream.drivers.can", "CanDrive"),
 }
 
 

@@ -44,10 +44,9 @@ import canopen
 from canopen.emcy import EmcyError
 from canopen.pdo import PdoMap
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
-
-from drivers.base import Drive, Feedback
-from drivers.can_config import CanSettings, OwnFramesRefused, parse_can_settings
-from drivers.cia402 import (
+from cfstream.drivers.base import Drive, Feedback
+from cfstream.drivers.can_config import CanSettings, OwnFramesRefused, parse_can_settings
+from cfstream.drivers.cia402 import (
     COMMUNICATION_CYCLE_PERIOD,
     CONTROLWORD,
     DEFLECTION_UNITS_PER_METRE,
@@ -73,9 +72,10 @@ from drivers.cia402 import (
     step_towards_enabled,
     tpdo_layouts,
 )
-from drivers.emulator import DriveEmulator, emulator_for, plant_stepper
-from profiles.errors import ConfigError, DriveError
-from sim.stepper import CraneStepper
+from cfstream.drivers.emulator import DriveEmulator, emulator_for, plant_stepper
+from cfstream.sim.stepper import CraneStepper
+
+from cfstream.errors import ConfigError, DriveError
 
 logger = logging.getLogger(__name__)
 
@@ -185,7 +185,7 @@ def _check_log_path(path: str) -> None:
     """Refuse (ConfigError naming ``--log-can``) a traffic log python-can has no logger for,
     without creating or truncating it: python-can's own dispatch by suffix is asked, on a
     file of the same name in a directory of its own. Whether ``path`` itself can be written
-    is the caller's to check (streamer.axes, for every axis before any is enabled); here, a
+    is the caller's to check (streamer.loop.axes, for every axis before any is enabled); here, a
     file that cannot be made fails the first enable, before anything is sent to the drive."""
     with tempfile.TemporaryDirectory(prefix="cfstream-log-can-") as directory:
         try:

@@ -41,10 +41,10 @@ from pathlib import Path
 from typing import Any
 
 import can
+from cfstream.drivers.cia402 import MODES
+from cfstream.profiles.validate import finite_real, shown
 
-from drivers.cia402 import MODES
-from profiles.errors import ConfigError, DriveError
-from profiles.validate import finite_real, shown
+from cfstream.errors import ConfigError, DriveError
 
 #: the EDS shipped with the package: the emulator's object dictionary, and the master's view
 #: of any drive that implements the CiA 402 objects it maps (override with ``eds:``)

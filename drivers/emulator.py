@@ -44,9 +44,8 @@ from typing import Any
 import can
 import canopen
 from canopen.sdo import SdoAbortedError
-
-from drivers.can_config import CanSettings, Scale
-from drivers.cia402 import (
+from cfstream.drivers.can_config import CanSettings, Scale
+from cfstream.drivers.cia402 import (
     COMMUNICATION_CYCLE_PERIOD,
     CONTROLWORD,
     DEFLECTION_UNITS_PER_METRE,
@@ -69,7 +68,7 @@ from drivers.cia402 import (
     next_state,
     saturate_i32,
 )
-from sim.stepper import CraneStepper
+from cfstream.sim.stepper import CraneStepper
 
 logger = logging.getLogger(__name__)
 
@@ -318,7 +317,7 @@ def plant_stepper(plant: Mapping[str, Any], *, period: float, key: str) -> Crane
     """The crane plant described by ``plant`` (the plant drive's keys: crane, accel_limit, ...),
     validated by the plant drive itself so that both drivers build the same plant from the
     same words; errors name ``key``."""
-    from drivers.plant import PlantDrive
+    from cfstream.drivers.plant import PlantDrive
 
     return PlantDrive.from_settings(plant, period=period, key=key).stepper
 

@@ -14,7 +14,7 @@ and :meth:`PlantDrive.drop_feedback`.
 Settings (the ``drive:`` section of an axis, ``kind: plant``)::
 
     crane: {cable_length: 3.8, ...}   # any sim.crane.CraneParams field; defaults: the paper's
-    accel_limit: 0.678                # m/s^2, sim.drive_model.DriveModel (required)
+    accel_limit: 0.678                # m/s^2, cfstream.sim.drive_model.DriveModel (required)
     lag: 0.0                          # s
     dead_time: 0.0                    # s
     nonlinear: false                  # true: the full nonlinear pendulum (RK4), slower
@@ -27,12 +27,13 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-from drivers.base import Drive, Feedback
-from profiles.errors import ConfigError, DriveError, ModelError
-from profiles.validate import finite_real, shown
-from sim.crane import CraneParams
-from sim.drive_model import DriveModel
-from sim.stepper import CraneStepper
+from cfstream.drivers.base import Drive, Feedback
+from cfstream.profiles.validate import finite_real, shown
+from cfstream.sim.crane import CraneParams
+from cfstream.sim.drive_model import DriveModel
+from cfstream.sim.stepper import CraneStepper
+
+from cfstream.errors import ConfigError, DriveError, ModelError
 
 _MODEL_KEYS = ("accel_limit", "lag", "dead_time")
 

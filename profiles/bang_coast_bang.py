@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from profiles.branches import coast_start, max_fuel
-from profiles.errors import PlanError
-from profiles.onoff import MERGE_TOLERANCE, OnOffCommand
-from profiles.validate import nonzero, positive, resolvable
+from cfstream.profiles.branches import coast_start, max_fuel
+from cfstream.profiles.onoff import MERGE_TOLERANCE, OnOffCommand
+from cfstream.profiles.validate import nonzero, positive, resolvable
+
+from cfstream.errors import PlanError
 
 
 def bang_coast_bang(fuel: float, alpha: float, distance: float) -> OnOffCommand:

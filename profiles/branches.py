@@ -24,7 +24,7 @@ import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
-from profiles.errors import PlanError
+from cfstream.errors import PlanError
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ def coast_start(fuel: float, alpha: float, distance: float) -> float:
     """t9 = 2 x_d / (alpha U), Eq. (13); ``distance`` is the magnitude of the move.
 
     Infinite when alpha U underflows to 0 (both tiny): the move never ends, and the builders
-    refuse it as an overflowing t9 (profiles.validate.finite_duration)."""
+    refuse it as an overflowing t9 (cfstream.profiles.validate.finite_duration)."""
     impulse = alpha * fuel
     return 2.0 * distance / impulse if impulse > 0.0 else math.inf
 

@@ -24,7 +24,7 @@ import math
 from collections.abc import Iterator
 from typing import NamedTuple
 
-from profiles.branches import (
+from cfstream.profiles.branches import (
     Branch,
     coast_start,
     fastest_within,
@@ -33,16 +33,17 @@ from profiles.branches import (
     largest_feasible,
     max_fuel,
 )
-from profiles.errors import PlanError
-from profiles.onoff import MERGE_TOLERANCE, OnOffCommand
-from profiles.pulse_train import assemble, odd_multiple_delay
-from profiles.validate import (
+from cfstream.profiles.onoff import MERGE_TOLERANCE, OnOffCommand
+from cfstream.profiles.pulse_train import assemble, odd_multiple_delay
+from cfstream.profiles.validate import (
     MIN_PULSE_FRACTION,
     half_periods,
     nonzero,
     positive,
     sorted_modes,
 )
+
+from cfstream.errors import PlanError
 
 #: Pulse width per unit fuel: two modes use 8 pulses (4 accelerating), one mode 4 (2).
 TWO_MODE_WIDTH = 1.0 / 8.0
@@ -55,7 +56,7 @@ class ClosedFormCommand(NamedTuple):
     ``multiples`` are the odd-multiple indices: (m, n) for two modes (t3 = (2m+1) T2/2,
     t5 = (2n+1) T1/2), (n,) for one mode. ``modes`` are the design modes (rad/s, ascending).
 
-    A NamedTuple rather than a frozen dataclass, as profiles.pulse_train.Factor is: as
+    A NamedTuple rather than a frozen dataclass, as cfstream.profiles.pulse_train.Factor is: as
     immutable, and a third of the cost to build (every closed-form plan builds one).
     """
 

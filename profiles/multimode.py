@@ -1,7 +1,7 @@
 """N-mode zero-vibration on-off commands, optionally robust per mode (beyond the paper).
 
 The accelerating impulse train is the convolution of two-impulse factors {0, d_j}, one per mode,
-d_j = (2k_j+1) T_j/2 (profiles.pulse_train): 2**F pulses of width U / 2**(F+1) start at the
+d_j = (2k_j+1) T_j/2 (cfstream.profiles.pulse_train): 2**F pulses of width U / 2**(F+1) start at the
 subset sums of the F delays, the decelerating train follows at t9 = 2 x_d / (alpha U), and
 
     duration = t9 + sum(d) + U / 2**(F+1)
@@ -48,7 +48,7 @@ import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
-from profiles.branches import (
+from cfstream.profiles.branches import (
     Branch,
     FuelChoice,
     coast_start,
@@ -58,10 +58,17 @@ from profiles.branches import (
     infeasible_fuel_error,
     max_fuel,
 )
-from profiles.errors import PlanError
-from profiles.onoff import OnOffCommand
-from profiles.pulse_train import Factor, assemble
-from profiles.validate import finite_duration, half_periods, nonzero, positive, sorted_modes
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.profiles.pulse_train import Factor, assemble
+from cfstream.profiles.validate import (
+    finite_duration,
+    half_periods,
+    nonzero,
+    positive,
+    sorted_modes,
+)
+
+from cfstream.errors import PlanError
 
 #: A factor cancels a mode w when |1 + exp(j w d)| = 2 |cos(w d / 2)| is at most this.
 SHARED_FACTOR_TOLERANCE = 1e-12

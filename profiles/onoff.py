@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from profiles.errors import PlanError
+from cfstream.errors import PlanError
 
 #: Two switch times closer than this (relative to the command's duration) are one switch.
 #: Merging them removes zero-length segments that appear when two pulses exactly touch.
@@ -112,7 +112,7 @@ class OnOffCommand:
         cls, starts: Sequence[float], width: float, signs: Sequence[int], alpha: float
     ) -> OnOffCommand:
         """:meth:`from_pulses` for pulses of one ``width`` whose ``starts`` (float) already
-        ascend, as a pulse train's do when built in order (profiles.pulse_train).
+        ascend, as a pulse train's do when built in order (cfstream.profiles.pulse_train).
 
         The planner builds one of these per command: knowing the order saves sorting, and
         with one width the last pulse ends last. A start before the previous pulse's end (by

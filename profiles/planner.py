@@ -15,21 +15,21 @@ from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
-
-from profiles.bang_coast_bang import bang_coast_bang
-from profiles.branches import max_fuel
-from profiles.closed_form import (
+from cfstream.profiles.bang_coast_bang import bang_coast_bang
+from cfstream.profiles.branches import max_fuel
+from cfstream.profiles.closed_form import (
     ClosedFormCommand,
     closed_form_single_mode,
     closed_form_two_mode,
     fastest_two_mode,
 )
-from profiles.errors import PlanError
-from profiles.multimode import multi_mode
-from profiles.onoff import OnOffCommand
-from profiles.pulse_train import Factor
-from profiles.residual import insensitivity, residual
-from profiles.validate import nonzero, positive, sorted_modes
+from cfstream.profiles.multimode import multi_mode
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.profiles.pulse_train import Factor
+from cfstream.profiles.residual import insensitivity, residual
+from cfstream.profiles.validate import nonzero, positive, sorted_modes
+
+from cfstream.errors import PlanError
 
 POLICIES = ("exact", "budget")
 

@@ -17,9 +17,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from profiles.branches import coast_start
-from profiles.onoff import OnOffCommand
-from profiles.validate import resolvable
+from cfstream.profiles.branches import coast_start
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.profiles.validate import resolvable
 
 
 class Factor(NamedTuple):
@@ -66,7 +66,7 @@ def assemble(
     ``width`` is the pulse width per unit fuel, 1 / 2**(F+1) for F delays, so the 2**(F+1)
     pulses use exactly U seconds of on-time.
     A move whose pulses are too short to place within its duration, or whose t9 overflows, is
-    refused (PlanError naming the fuel or the distance; profiles.validate.resolvable).
+    refused (PlanError naming the fuel or the distance; cfstream.profiles.validate.resolvable).
 
     >>> c = assemble((1.0,), 0.25, 2.0, 1.0, 4.0)
     >>> c.switch_times, c.levels

@@ -16,8 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from profiles.onoff import OnOffCommand
+from cfstream.profiles.onoff import OnOffCommand
 
 #: The paper's tolerable vibration level for insensitivity (fraction of a step's).
 TOLERANCE = 0.05
@@ -81,7 +80,7 @@ def sensitivity_curve(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(w / w0, V(w)) over ``points`` evenly spaced normalized frequencies in ``ratio_span``.
 
-    >>> from profiles.closed_form import closed_form_single_mode
+    >>> from cfstream.profiles.closed_form import closed_form_single_mode
     >>> c = closed_form_single_mode(1.0, 1.0, 1.0, 5.0).command
     >>> ratios, v = sensitivity_curve(c, 1.0, points=5)
     >>> ratios.tolist(), bool(v[2] < 1e-12)
@@ -170,7 +169,7 @@ def insensitivity(command: OnOffCommand, w0: float, level: float = TOLERANCE) ->
       acceleration phase: V is scanned from where that bound first exceeds the level, and
       crosses within about one 2 pi / t9 of it.
 
-    >>> from profiles.closed_form import closed_form_single_mode
+    >>> from cfstream.profiles.closed_form import closed_form_single_mode
     >>> c = closed_form_single_mode(1.0, 1.0, 1.0, 5.0).command
     >>> 0.0 < insensitivity(c, 1.0) < 0.5
     True

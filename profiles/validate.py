@@ -7,7 +7,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from profiles.errors import PlanError
+from cfstream.errors import PlanError
 
 
 def finite_real(value: Any) -> float | None:

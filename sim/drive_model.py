@@ -18,8 +18,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from profiles.errors import ModelError
-from sim.modal import Real
+from cfstream.sim.modal import Real
+
+from cfstream.errors import ModelError
 
 #: A switch closer than this (relative to the step) to the end of the step is at its end:
 #: it keeps rounding from creating zero-length segments.

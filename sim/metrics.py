@@ -1,10 +1,10 @@
 """Evaluation of a move, one function per measure; each works on a batch (arrays of shape
-(B,)) from sim.simulate's inputs and models.
+(B,)) from cfstream.sim.simulate's inputs and models.
 
 - move_duration:         when the rigid coordinate comes to rest
 - max_deflection:        largest |deflection| while moving (the transient)
 - residual_vibration:    amplitude of the free oscillation left after the move, from the
-                         modal state (sim.modal.oscillation_amplitude), not from a window
+                         modal state (cfstream.sim.modal.oscillation_amplitude), not from a window
 - final_position_error:  rest position minus the target
 - insensitivity_per_mode: 5 % insensitivity of each mode, from profiles' analytic V(w)
 - normalized_residual:   V(w) measured by simulation (the cross-check of the analytic one)
@@ -19,13 +19,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from profiles.errors import ModelError
-from profiles.onoff import OnOffCommand
-from profiles.residual import TOLERANCE, insensitivity
-from sim.drive_model import DriveModel
-from sim.modal import ModalModel
-from sim.simulate import (
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.profiles.residual import TOLERANCE, insensitivity
+from cfstream.sim.drive_model import DriveModel
+from cfstream.sim.modal import ModalModel
+from cfstream.sim.simulate import (
     ModeArrays,
     PiecewiseInput,
     command_input,
@@ -36,6 +34,8 @@ from sim.simulate import (
     setpoint_input,
     stack_models,
 )
+
+from cfstream.errors import ModelError
 
 #: A lagging drive never stops exactly; it has arrived when its remaining travel is below this.
 SETTLE_DISTANCE = 1e-4  # m
@@ -122,13 +122,13 @@ def final_position_error(inputs: PiecewiseInput, target: float | np.ndarray) -> 
 def insensitivity_per_mode(command: OnOffCommand, modes: Sequence[float],
                            level: float = TOLERANCE) -> tuple[float, ...]:
     """The ``level`` (5 %) insensitivity of each mode: the width, relative to w, of the band
-    around w where V <= level (profiles.residual.insensitivity)."""
+    around w where V <= level (cfstream.profiles.residual.insensitivity)."""
     return tuple(insensitivity(command, float(w), level) for w in modes)
 
 
 def normalized_residual(command: OnOffCommand, w: float | Sequence[float]) -> np.ndarray:
     """V(w) by simulation: the residual amplitude of a unit-gain mode at w, driven by the
-    command, divided by a step's (alpha / w^2). Cross-checks profiles.residual.residual."""
+    command, divided by a step's (alpha / w^2). Cross-checks cfstream.profiles.residual.residual."""
     w = np.atleast_1d(np.asarray(w, dtype=float))
     probe = ModalModel(tuple(w), 0.0, tuple(np.ones_like(w)), tuple(np.ones_like(w)))
     phasors = np.abs(final_free_phasors(stack_models(probe), command_input(command)))[0]
@@ -154,7 +154,7 @@ def evaluate(model: ModalModel | Sequence[ModalModel] | ModeArrays, inputs: Piec
 
 
 #: A sampler: (command, period, rule) -> setpoints v_k held for ``period`` from t_k = k period
-#: (the streamer's is streamer.sampler.setpoints; sim cannot import it, so it is passed in).
+#: (the streamer's is profiles.sampler.setpoints; sim cannot import it, so it is passed in).
 Sampler = Callable[[OnOffCommand, float, str], np.ndarray]
 
 
@@ -175,7 +175,7 @@ def sampling_effect(model: ModalModel, drive: DriveModel, command: OnOffCommand,
 
     Measured for the paper's crane (modes 1.4515, 2.6065 rad/s), 4 m at 0.339 m/s and
     0.678 m/s^2 (U = 1 s), Ts = 35 ms, ideal drive at 0.678 m/s^2 (hook residual sway;
-    final position error), with streamer.sampler.setpoints:
+    final position error), with cfstream.profiles.sampler.setpoints:
 
         rule        closed-form               bang-coast-bang
         continuous  1.3e-13 mm,  0            275.17 mm,  0

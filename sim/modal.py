@@ -6,7 +6,7 @@ driven by an acceleration a(t), plus decoupled modes scaled to unit input gain,
     eta_j'' + 2 zeta w_j eta_j' + w_j^2 eta_j = a(t),
 
 so a unit acceleration step leaves mode j oscillating with amplitude 1 / w_j^2: the
-normalization of profiles.residual's V(w). Outputs are linear in the modal coordinates.
+normalization of cfstream.profiles.residual's V(w). Outputs are linear in the modal coordinates.
 
 Over a segment where a(tau) = a_c + a_e exp(-r tau) (a constant acceleration, or the exponential
 approach of a first-order velocity loop, r = 1/lag) the solution is closed form: the particular
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from profiles.errors import ModelError
+from cfstream.errors import ModelError
 
 
 @dataclass(frozen=True)

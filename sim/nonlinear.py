@@ -2,7 +2,7 @@
 step classical Runge-Kutta (RK4) under a segment of trolley acceleration.
 
 The state is (theta1, theta2, theta1', theta2'). The optional modal damping enters as the
-linear viscous generalized force -C q' of sim.crane.crane_damping_matrix. A segment is
+linear viscous generalized force -C q' of cfstream.sim.crane.crane_damping_matrix. A segment is
 subdivided into equal RK4 steps no longer than ``max_step``; its input is smooth inside (the
 drive's switches are segment ends), so RK4 keeps its fourth order.
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from sim.crane import CraneParams, crane_damping_matrix
+from cfstream.sim.crane import CraneParams, crane_damping_matrix
 
 #: Default RK4 step (s). Against a 16x finer reference the hook offset error of the 4 m BCB
 #: crane move is 3.4e-10 m (tests/test_sim_crane.py bounds it by 1e-9 m).

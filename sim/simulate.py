@@ -17,11 +17,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.sim.drive_model import DriveLoop, DriveModel, Segment, rigid_motion
+from cfstream.sim.modal import ModalModel, advance_mode, free_phasor
 
-from profiles.errors import ModelError
-from profiles.onoff import OnOffCommand
-from sim.drive_model import DriveLoop, DriveModel, Segment, rigid_motion
-from sim.modal import ModalModel, advance_mode, free_phasor
+from cfstream.errors import ModelError
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,9 @@
 """The crane behind the drive model, advanced one held velocity setpoint at a time: what the
 streamer's in-process plant driver calls once per period.
 
-Linear model: the modal closed form of sim.modal (exact for any step, split where the drive
+Linear model: the modal closed form of cfstream.sim.modal (exact for any step, split where the drive
 switches); the rotation exp(lambda dt) of a full step is cached per dt. Nonlinear model: RK4
-of sim.nonlinear on each drive segment.
+of cfstream.sim.nonlinear on each drive segment.
 """
 
 from __future__ import annotations
@@ -13,11 +13,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from sim.crane import CraneParams, crane_linear_model, crane_mode_shapes
-from sim.drive_model import DriveLoop, DriveModel
-from sim.modal import advance_mode, oscillation_amplitude
-from sim.nonlinear import CraneDynamics
+from cfstream.sim.crane import CraneParams, crane_linear_model, crane_mode_shapes
+from cfstream.sim.drive_model import DriveLoop, DriveModel
+from cfstream.sim.modal import advance_mode, oscillation_amplitude
+from cfstream.sim.nonlinear import CraneDynamics
 
 
 class CraneStepper:

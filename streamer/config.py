@@ -22,7 +22,7 @@ key path), then trusted: the result is frozen dataclasses. The schema, with defa
         drive: {kind: plant, ...} # the Drive class named by `kind` validates the rest
 
 The drive section is checked here only for its ``kind`` (a registered driver); the driver's
-own keys are validated by its ``from_settings`` when :func:`streamer.axes.open_drives` builds
+own keys are validated by its ``from_settings`` when :func:`streamer.loop.axes.open_drives` builds
 it, which is still before anything moves. New drivers therefore need no change here.
 """
 
@@ -37,9 +37,10 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from drivers.base import DRIVERS
-from profiles.errors import ConfigError, ModelError
-from streamer.schema import Section, check_number, join, parse_yaml, read_text
+from cfstream.drivers.base import DRIVERS
+
+from cfstream.errors import ConfigError, ModelError
+from cfstream.schema import Section, check_number, join, parse_yaml, read_text
 
 #: The configuration used when none is named: the repository's, in the working directory.
 DEFAULT_CONFIG = "config.yaml"
@@ -59,7 +60,7 @@ class RealtimeOptions:
     cpu_affinity: tuple[int, ...] = ()
     mlockall: bool = False
     hold_gc: bool = False
-    #: us, the PM QoS CPU latency held while streaming (streamer.scheduler); None: not asked
+    #: us, the PM QoS CPU latency held while streaming (streamer.loop.scheduler); None: not asked
     cpu_dma_latency: int | None = None
 
 
@@ -193,7 +194,7 @@ def parse_modes(value: Any, key: str, source: str, period: float) -> tuple[float
     """Design modes in rad/s from a list (rad/s), ``{hz: [...]}`` or ``{crane: {...}}``.
 
     ``crane`` takes any field of :class:`sim.crane.CraneParams` (defaults: the paper's crane)
-    and derives the two pendulum frequencies with :func:`sim.crane.crane_modes`. Every mode
+    and derives the two pendulum frequencies with :func:`cfstream.sim.crane.crane_modes`. Every mode
     must lie below the Nyquist frequency pi / ``period`` of the setpoint stream: setpoints
     held for a period cannot shape a faster mode (and the planner's search over odd
     multiples grows with the frequency).
@@ -230,7 +231,7 @@ def check_below_nyquist(modes: Sequence[float], where: str, source: str,
 
 def crane_modes_from(section: Section) -> tuple[float, float]:
     """The crane's two pendulum modes (rad/s) from a ``crane:`` section of CraneParams keys."""
-    from sim.crane import CraneParams, crane_modes
+    from cfstream.sim.crane import CraneParams, crane_modes
 
     values = {f.name: section.number(f.name, f.default) for f in dataclasses.fields(CraneParams)}
     section.done()

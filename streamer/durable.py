@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 
-from profiles.errors import ConfigError
+from cfstream.errors import ConfigError
 
 
 def check_writable(path: str, option: str) -> None:

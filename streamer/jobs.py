@@ -6,7 +6,7 @@ streamed on the same tick)::
     name: trolley-4m              # optional; default: derived from the file's stem
     axis: trolley                 # an axis of the config
     distance: 4.0                 # m, relative; or `target: 4.0`, an absolute position
-    profile: closed-form          # default; any name in profiles.planner.PROFILES
+    profile: closed-form          # default; any name in cfstream.profiles.planner.PROFILES
     velocity_limit: 0.339         # m/s cap; or `fuel: 1.0` (s of on-time); default: v_max
     fuel_policy: budget           # optional: exact | budget (planner default otherwise)
     accel: 0.678                  # optional, m/s^2; default: the axis's a_max
@@ -34,9 +34,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from profiles.planner import POLICIES, PROFILES, MoveRequest
-from streamer.config import Config, parse_modes
-from streamer.schema import Section, join, parse_yaml, read_text
+from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
+from cfstream.streamer.config import Config, parse_modes
+
+from cfstream.schema import Section, join, parse_yaml, read_text
 
 DEFAULT_PROFILE = "closed-form"
 #: A job name is shown in logs and used by the daemon in file names: keep it plain.

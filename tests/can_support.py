@@ -16,16 +16,15 @@ from typing import Any
 
 import can
 import canopen
+import cfstream.drivers
 import numpy as np
 import yaml
 from can.interfaces.virtual import VirtualBus
-
-import drivers
-from drivers.can_config import SHIPPED_EDS
-from drivers.cia402 import FAULT_INJECTION, FAULT_INJECTION_DELAY
-from drivers.emulator import FAULT_CODES, Fault
-from streamer.config import Config, parse_config
-from streamer.runner import JobResult
+from cfstream.drivers.can_config import SHIPPED_EDS
+from cfstream.drivers.cia402 import FAULT_INJECTION, FAULT_INJECTION_DELAY
+from cfstream.drivers.emulator import FAULT_CODES, Fault
+from cfstream.streamer.config import Config, parse_config
+from cfstream.streamer.loop.runner import JobResult
 
 #: the tick period of the CAN tests (s): short, the I/O on the virtual bus is real-time
 PERIOD = 0.01
@@ -197,7 +196,7 @@ def inject_over_bus(bus: can.BusABC, node_id: int, fault: Fault, after_syncs: in
     """Arm ``fault`` in an emulator anywhere on ``bus`` by SDO, as a second master would."""
     network = canopen.Network(bus)
     network.NOTIFIER_CYCLE = 0.02
-    node = network.add_node(node_id, str(Path(drivers.__file__).with_name(SHIPPED_EDS)))
+    node = network.add_node(node_id, str(Path(cfstream.drivers.__file__).with_name(SHIPPED_EDS)))
     network.connect()
     try:
         node.sdo[FAULT_INJECTION_DELAY].raw = after_syncs

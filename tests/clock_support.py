@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from streamer.clock import VirtualClock
+from cfstream.streamer.loop.clock import VirtualClock
 
 
 class LateClock(VirtualClock):

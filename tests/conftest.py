@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
-
-from streamer.config import Config, load_config
+from cfstream.streamer.config import Config, load_config
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+# ``python -m pytest`` puts the working directory on sys.path, where the repository's folders
+# would import as generic top-level packages (``import profiles``): a stale import would then
+# pass here and fail once installed. Only the ``cfstream`` namespace may be importable.
+sys.path[:] = [entry for entry in sys.path if Path(entry or ".").resolve() != REPO_ROOT]
 
 
 @pytest.fixture(scope="session")
@@ -25,9 +30,9 @@ def crane_config() -> Config:
 
 @pytest.fixture
 def daemons(tmp_path):
-    """``make(**options)`` starts a daemon process on ``tmp_path`` (test_daemon_harness);
+    """``make(**options)`` starts a daemon process on ``tmp_path`` (daemon_support);
     every one started is closed after the test."""
-    from test_daemon_harness import DaemonProcess
+    from daemon_support import DaemonProcess
 
     started = []
 

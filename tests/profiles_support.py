@@ -6,10 +6,15 @@ import itertools
 import math
 import re
 
+import numpy as np
+import pytest
+from cfstream.profiles.multimode import pulse_width
+from cfstream.profiles.onoff import MERGE_TOLERANCE, OnOffCommand
+from cfstream.profiles.pulse_train import subset_sums
+from cfstream.profiles.residual import residual
 from hypothesis import strategies as st
 
-from profiles.errors import PlanError
-from profiles.onoff import MERGE_TOLERANCE, OnOffCommand
+from cfstream.errors import PlanError
 
 
 def switch_rounding(c: OnOffCommand) -> float:
@@ -42,3 +47,26 @@ def moves(draw, mode_count: int | tuple[int, int] = 2):
     alpha = draw(st.floats(0.1, 5.0))
     distance = draw(st.floats(0.5, 100.0)) * draw(st.sampled_from([1.0, -1.0]))
     return tuple(modes), fuel_below_bcb_limit(draw, distance, alpha), alpha, distance
+
+
+def check_command(mm, fuel: float, distance: float, *, exact: bool) -> None:
+    """Zero vibration, rest to rest at x_d, the fuel, and non-overlapping pulses."""
+    c = mm.command
+    assert np.max(residual(c, mm.modes)) < 1e-9
+    assert abs(c.final_velocity) <= 1e-9 * c.peak_velocity
+    assert c.distance == pytest.approx(distance, rel=1e-9)
+    if exact:
+        assert mm.fuel == fuel
+    else:
+        assert mm.fuel <= fuel
+    assert c.fuel == pytest.approx(mm.fuel, rel=1e-12, abs=switch_rounding(c))
+    starts = sorted(subset_sums(tuple(f.delay for f in mm.factors)))
+    gaps = np.diff(starts)
+    tau = pulse_width(len(mm.factors)) * mm.fuel
+    if exact:
+        assert np.all(gaps > tau)  # strictly apart, as the seed's Eq. (6)
+    else:
+        assert np.all(gaps >= tau * (1 - 1e-12))  # may touch at a branch top
+    for f in mm.factors:  # each factor's delay is an odd multiple of its mode's half period
+        assert f.delay == pytest.approx((2 * f.multiple + 1) * math.pi / f.mode, rel=1e-15)
+        assert f.mode in f.cancels

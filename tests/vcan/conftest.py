@@ -29,7 +29,7 @@ STARTUP_TIMEOUT = 300.0
 
 def _start_emulator(config_path: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "streamer.cli", "emulate", "--config",
+    return subprocess.Popen([sys.executable, "-m", "cfstream", "emulate", "--config",
                              str(config_path)], cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 

@@ -1,0 +1,301 @@
+"""The paper's numerical evaluation on the three-mass benchmark, Figs. 5-19, in simulation.
+
+Parameters as in the paper: w1 = sqrt(2) rad/s, alpha = 0.5, r = 4.4, x_d = 20; U = 5 s when
+x_d varies; x_d = 10 when U or r varies (U = 5 s when r varies). Equal unit masses, springs
+solved for the modes (cfstream.sim.three_mass), undamped. Deflection is x3 - x1; Figs. 6, 7 show the
+position of mass 3. Every figure function draws one PNG and returns its Entry for summary.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from cfstream.profiles.branches import largest_feasible
+from cfstream.profiles.closed_form import closed_form_two_mode, two_mode_branch
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.profiles.planner import MoveRequest, plan
+from cfstream.profiles.residual import TOLERANCE, residual, sensitivity_curve
+from cfstream.sim.metrics import evaluate, insensitivity_per_mode, normalized_residual
+from cfstream.sim.modal import ModalModel
+from cfstream.sim.plotting import plot_lines, plot_response
+from cfstream.sim.simulate import command_input, simulate
+from cfstream.sim.three_mass import ThreeMassParams, three_mass_linear_model
+
+from cfstream.errors import PlanError
+
+W1, ALPHA, RATIO, DISTANCE = math.sqrt(2.0), 0.5, 4.4, 20.0
+FUEL_FOR_DISTANCE_SWEEP, DISTANCE_FOR_SWEEPS = 5.0, 10.0
+
+
+@dataclass
+class Entry:
+    """One figure's line in summary.md: the paper's claim and what the simulation gives."""
+
+    figure: str
+    title: str
+    claim: str
+    ours: str
+    numbers: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Context:
+    """Where to write, how fine the sweeps are, and the progress callback."""
+
+    out: str
+    points: int
+    progress: Callable[[str], None]
+
+
+def benchmark(r: float = RATIO, w1: float = W1, w2: float | None = None) -> ModalModel:
+    """The three-mass chain with modes w1 and w2 (default r * w1)."""
+    w2 = r * w1 if w2 is None else w2
+    return three_mass_linear_model(ThreeMassParams.from_modes(w1, w2 / w1))
+
+
+def cf(distance: float, fuel: float, r: float = RATIO) -> OnOffCommand | None:
+    """The paper's closed-form command (exact fuel), None where the fuel is infeasible."""
+    try:
+        return plan("closed-form", MoveRequest(distance, ALPHA, (W1, r * W1), fuel=fuel)).command
+    except PlanError:
+        return None
+
+
+def bcb(distance: float, fuel: float) -> OnOffCommand | None:
+    """Bang-coast-bang with exactly ``fuel``, None where infeasible."""
+    try:
+        return plan("bang-coast-bang", MoveRequest(distance, ALPHA, (), fuel=fuel)).command
+    except PlanError:
+        return None
+
+
+def sweep(model: ModalModel | list[ModalModel], commands: list[OnOffCommand | None]) -> dict:
+    """Duration, max deflection and both insensitivities per command (NaN where None)."""
+    keep = [i for i, c in enumerate(commands) if c is not None]
+    out = {k: np.full(len(commands), np.nan) for k in ("duration", "max_deflection", "I1", "I2")}
+    if not keep:
+        return out
+    models = model if isinstance(model, list) else None
+    chosen = [commands[i] for i in keep]
+    batch_model = [models[i] for i in keep] if models else model
+    ev = evaluate(batch_model, command_input(chosen), np.array([c.distance for c in chosen]))
+    out["duration"][keep], out["max_deflection"][keep] = ev.duration, ev.max_deflection
+    for i, c in zip(keep, chosen, strict=True):
+        m = models[i] if models else model
+        out["I1"][i], out["I2"][i] = insensitivity_per_mode(c, m.frequencies)
+    return out
+
+
+def _png(ctx: Context, name: str) -> str:
+    return f"{ctx.out}/{name}.png"
+
+
+def fig5_switch_times(ctx: Context) -> Entry:
+    w2 = RATIO * W1
+    top = largest_feasible(lambda u: two_mode_branch(W1, w2, u), ALPHA, DISTANCE).fuel
+    fuels = np.linspace(0.02, top * (1 - 1e-6), 4 * ctx.points)
+    rows = []
+    for u in fuels:
+        t3, t5 = closed_form_two_mode(W1, w2, u, ALPHA, DISTANCE).delays
+        tau = u / 8
+        rows.append((tau, t3, t3 + tau, t5, t5 + tau, t3 + t5, t3 + t5 + tau,
+                     2 * DISTANCE / (ALPHA * u)))
+    rows = np.array(rows)
+    names = ("t2", "t3", "t4", "t5", "t6", "t7", "t8", "t9")
+    plot_lines(_png(ctx, "fig05_switch_times"), fuels, dict(zip(names, rows.T, strict=True)),
+               "fuel U (s)", "switch time (s)", "Fig. 5: CF switch times vs fuel (x_d = 20)",
+               ylim=(0.0, 2.5 * float(rows[:, 6].max())))  # t9 -> inf as U -> 0
+    jump = 4 * 2 * math.pi / w2  # t2 = t3 at m = 0: U/8 = T2/2
+    return Entry("5", "switch times vs fuel",
+                 "t2, t4 grow linearly; t3 jumps to 1.5 T2 when t2 reaches t3; t8 and t9 "
+                 "approach and meet at the largest usable fuel",
+                 f"t3 jumps from {0.5 * 2 * math.pi / w2:.3f} to {1.5 * 2 * math.pi / w2:.3f} s "
+                 f"at U = {jump:.3f} s (= 4 T2); t9 - t8 falls to "
+                 f"{rows[-1, 7] - rows[-1, 6]:.2e} s at the largest feasible U = {top:.4f} s",
+                 {"m_jump_fuel": jump, "largest_fuel": top})
+
+
+def _position_figure(ctx: Context, name: str, figure: str, build) -> dict[str, float]:
+    model = benchmark()
+    t = np.linspace(0.0, 60.0, 3000)
+    series, residuals = {}, {}
+    for u in (1.0, 3.0, 5.0):
+        c = build(DISTANCE, u)
+        series[f"U = {u:g} s"] = simulate(model, command_input(c), t).observed[0]
+        residuals[u] = float(evaluate(model, command_input(c), DISTANCE).residual_vibration[0])
+    plot_lines(_png(ctx, name), t, series, "t (s)", "x3 (units)",
+               f"Fig. {figure}: position of mass 3, x_d = 20")
+    return residuals
+
+
+def fig6_7_positions(ctx: Context) -> list[Entry]:
+    bcb_res = _position_figure(ctx, "fig06_bcb_positions", "6 (BCB)", bcb)
+    cf_res = _position_figure(ctx, "fig07_cf_positions", "7 (CF)", cf)
+    text = lambda r: ", ".join(f"U={u:g}: {v:.3g}" for u, v in r.items())  # noqa: E731
+    return [Entry("6", "mass 3 under BCB", "oscillation while moving and residual vibration "
+                  "at every fuel", f"residual x3 - x1 amplitude {text(bcb_res)} units"),
+            Entry("7", "mass 3 under CF", "no visible oscillation while coasting, no residual",
+                  f"residual amplitude {text(cf_res)} units (rounding)")]
+
+
+def _plot_duration_and_deflection(ctx: Context, x: np.ndarray, c: dict, b: dict,
+                                  xlabel: str, figs: tuple[str, str],
+                                  titles: tuple[str, str]) -> None:
+    """The two CF-vs-BCB figures every sweep draws: move duration and max deflection."""
+    plot_lines(_png(ctx, figs[0]), x, {"CF": c["duration"], "BCB": b["duration"]}, xlabel,
+               "duration (s)", titles[0])
+    plot_lines(_png(ctx, figs[1]), x, {"CF": c["max_deflection"], "BCB": b["max_deflection"]},
+               xlabel, "max |x3 - x1|", titles[1])
+
+
+def distance_sweep(ctx: Context) -> list[Entry]:
+    model = benchmark()
+    distances = np.linspace(6.0, 40.0, ctx.points)
+    u = FUEL_FOR_DISTANCE_SWEEP
+    c = sweep(model, [cf(d, u) for d in distances])
+    b = sweep(model, [bcb(d, u) for d in distances])
+    ctx.progress("  distance sweep evaluated")
+    _plot_duration_and_deflection(
+        ctx, distances, c, b, "x_d (units)",
+        ("fig08_duration_vs_distance", "fig09_deflection_vs_distance"),
+        ("Fig. 8: move duration vs distance (U = 5 s)",
+         "Fig. 9: max deflection vs distance (U = 5 s)"))
+    for k, fig in ((1, "12"), (2, "13")):
+        plot_lines(_png(ctx, f"fig{fig}_insensitivity{k}_vs_distance"), distances,
+                   {"CF": c[f"I{k}"], "BCB": b[f"I{k}"]}, "x_d (units)",
+                   f"5 % insensitivity, mode {k}",
+                   f"Fig. {fig}: mode-{k} 5 % insensitivity vs distance")
+    gap = c["duration"] - b["duration"]  # how much sooner BCB arrives
+    less = 1 - np.nanmean(c["max_deflection"]) / np.nanmean(b["max_deflection"])
+    spread = np.ptp(c["max_deflection"]) / np.mean(c["max_deflection"])
+    return [
+        Entry("8", "duration vs distance", "BCB about 2 s faster throughout",
+              f"BCB faster by {np.nanmin(gap):.2f} to {np.nanmax(gap):.2f} s "
+              f"(CF takes t9 + t3 + t5 + U/8, BCB t9 + U/2: a constant gap at fixed U)",
+              {"gap_mean": float(np.nanmean(gap))}),
+        Entry("9", "max deflection vs distance",
+              "CF averages 70 % less deflection; CF constant over distance",
+              f"CF {100 * less:.0f} % less on average (CF {np.nanmean(c['max_deflection']):.3f}"
+              f", BCB {np.nanmean(b['max_deflection']):.3f}); CF varies by "
+              f"{100 * spread:.2g} % over the sweep", {"cf_less": float(less)}),
+        Entry("12", "mode-1 insensitivity vs distance", "CF much more robust than BCB",
+              f"CF mean {np.nanmean(c['I1']):.4f}, BCB mean {np.nanmean(b['I1']):.4f}"),
+        Entry("13", "mode-2 insensitivity vs distance", "CF much more robust than BCB",
+              f"CF mean {np.nanmean(c['I2']):.4f}, BCB mean {np.nanmean(b['I2']):.4f}"),
+    ]
+
+
+def fig10_sensitivity(ctx: Context) -> Entry:
+    command = cf(DISTANCE, FUEL_FOR_DISTANCE_SWEEP)
+    modes = (W1, RATIO * W1)
+    series = {}
+    for k, w in enumerate(modes, 1):
+        ratio, v = sensitivity_curve(command, w, (0.5, 1.5), 1000)
+        series[f"mode {k} (w0 = {w:.3f})"] = v
+    plot_lines(_png(ctx, "fig10_sensitivity"), ratio, series, "w / w0", "V (fraction of a "
+               "step's vibration)", "Fig. 10: CF sensitivity curves (x_d = 20, U = 5 s)",
+               hline=TOLERANCE)
+    widths = insensitivity_per_mode(command, modes)
+    probes = np.array([0.9, 0.97, 1.0, 1.03, 1.1]) * W1
+    simulated = normalized_residual(command, probes)
+    analytic = residual(command, probes)
+    return Entry("10", "sensitivity curve and 5 % insensitivity",
+                 "the width of the curve below 5 % is the insensitivity",
+                 f"I1 = {widths[0]:.4f}, I2 = {widths[1]:.4f}; V by simulation at w/w1 = "
+                 f"0.9..1.1 matches the analytic V within "
+                 f"{np.max(np.abs(simulated - analytic)):.1e}",
+                 {"I1": widths[0], "I2": widths[1]})
+
+
+def fig11_mode_errors(ctx: Context) -> Entry:
+    fuel = 3.0
+    plant = benchmark(w1=1.05 * W1, w2=0.95 * RATIO * W1)
+    t = np.linspace(0.0, 60.0, 4000)
+    rows, numbers = {}, {}
+    for name, build in (("CF", cf), ("BCB", bcb)):
+        inputs = command_input(build(DISTANCE, fuel))
+        rows[f"{name}: x3 - x1"] = simulate(plant, inputs, t).deflection[0]
+        ev = evaluate(plant, inputs, DISTANCE)
+        numbers[name] = (float(ev.max_deflection[0]), float(ev.residual_vibration[0]))
+    plot_response(_png(ctx, "fig11_mode_errors"), t, rows,
+                  "Fig. 11: deflection with +5 % w1, -5 % w2 (U = 3 s, x_d = 20)")
+    (cf_max, cf_res), (b_max, b_res) = numbers["CF"], numbers["BCB"]
+    return Entry("11", "deflection with +5 % / -5 % mode errors",
+                 "BCB: 2x the transient deflection and 4x the residual of CF",
+                 f"BCB/CF transient {b_max / cf_max:.2f}x ({b_max:.3f} vs {cf_max:.3f}), "
+                 f"residual {b_res / cf_res:.2f}x ({b_res:.3f} vs {cf_res:.3f})",
+                 {"transient_ratio": b_max / cf_max, "residual_ratio": b_res / cf_res})
+
+
+def fuel_sweep(ctx: Context) -> list[Entry]:
+    model = benchmark()
+    top = largest_feasible(lambda u: two_mode_branch(W1, RATIO * W1, u), ALPHA,
+                           DISTANCE_FOR_SWEEPS).fuel
+    fuels = np.linspace(0.25, top * (1 - 1e-6), ctx.points)
+    c = sweep(model, [cf(DISTANCE_FOR_SWEEPS, u) for u in fuels])
+    b = sweep(model, [bcb(DISTANCE_FOR_SWEEPS, u) for u in fuels])
+    ctx.progress("  fuel sweep evaluated")
+    _plot_duration_and_deflection(
+        ctx, fuels, c, b, "U (s)", ("fig14_duration_vs_fuel", "fig15_deflection_vs_fuel"),
+        ("Fig. 14: move duration vs fuel (x_d = 10)",
+         "Fig. 15: max deflection vs fuel (x_d = 10)"))
+    plot_lines(_png(ctx, "fig16_insensitivity_vs_fuel"), fuels,
+               {"CF mode 1": c["I1"], "CF mode 2": c["I2"]}, "U (s)", "5 % insensitivity",
+               "Fig. 16: CF 5 % insensitivity vs fuel (x_d = 10)")
+    gap = c["duration"] - b["duration"]
+    early, late = fuels < 4.0, fuels > 4.0
+    return [
+        Entry("14", "duration vs fuel", "BCB 2 to 3 s faster over the fuel range",
+              f"BCB faster by {np.nanmin(gap):.2f} to {np.nanmax(gap):.2f} s "
+              f"(U = {fuels[0]:.2f}..{fuels[-1]:.2f} s)"),
+        Entry("15", "max deflection vs fuel",
+              "BCB larger and strongly fuel dependent; CF drops slightly after U = 4 s",
+              f"CF mean {np.nanmean(c['max_deflection'][early]):.3f} below 4 s, "
+              f"{np.nanmean(c['max_deflection'][late]):.3f} above; BCB "
+              f"{np.nanmin(b['max_deflection']):.3f}..{np.nanmax(b['max_deflection']):.3f}"),
+        Entry("16", "CF insensitivity vs fuel",
+              "mode-1 insensitivity grows with fuel; mode-2 falls after U = 4 s",
+              f"I1 {np.nanmean(c['I1'][early]):.4f} (U < 4) -> {np.nanmean(c['I1'][late]):.4f}"
+              f" (U > 4); I2 {np.nanmean(c['I2'][early]):.4f} -> "
+              f"{np.nanmean(c['I2'][late]):.4f}"),
+    ]
+
+
+def ratio_sweep(ctx: Context) -> list[Entry]:
+    ratios = np.linspace(1.8, 8.0, ctx.points)
+    models = [benchmark(r) for r in ratios]
+    u = FUEL_FOR_DISTANCE_SWEEP
+    c = sweep(models, [cf(DISTANCE_FOR_SWEEPS, u, r) for r in ratios])
+    b = sweep(models, [bcb(DISTANCE_FOR_SWEEPS, u) for _ in ratios])
+    ctx.progress("  mode-ratio sweep evaluated")
+    _plot_duration_and_deflection(
+        ctx, ratios, c, b, "r = w2 / w1",
+        ("fig17_duration_vs_ratio", "fig18_deflection_vs_ratio"),
+        ("Fig. 17: move duration vs mode ratio (x_d = 10, U = 5 s)",
+         "Fig. 18: max deflection vs mode ratio"))
+    plot_lines(_png(ctx, "fig19_insensitivity_vs_ratio"), ratios,
+               {"CF mode 1": c["I1"], "CF mode 2": c["I2"]}, "r = w2 / w1",
+               "5 % insensitivity", "Fig. 19: CF 5 % insensitivity vs mode ratio")
+    better = ratios[c["I2"] > c["I1"]]
+    return [
+        Entry("17", "duration vs mode ratio", "BCB duration does not depend on r (the "
+              "sentence is cut in our copy)",
+              f"BCB {np.nanmin(b['duration']):.3f} s for every r; CF "
+              f"{np.nanmin(c['duration']):.2f}..{np.nanmax(c['duration']):.2f} s"),
+        Entry("18", "max deflection vs mode ratio",
+              "BCB considerably larger; weak dependence on r except at small r",
+              f"CF {np.nanmin(c['max_deflection']):.3f}..{np.nanmax(c['max_deflection']):.3f},"
+              f" BCB {np.nanmin(b['max_deflection']):.3f}..{np.nanmax(b['max_deflection']):.3f}"
+              " (r >= 1.8: equal masses need r >= sqrt(3))"),
+        Entry("19", "CF insensitivity vs mode ratio",
+              "mode 2 more robust than mode 1 for certain r",
+              f"I2 > I1 on {len(better)} of {len(ratios)} ratios"
+              + (f" (r = {better.min():.2f}..{better.max():.2f})" if len(better) else "")),
+    ]
+
+
+FIGURES = (fig5_switch_times, fig6_7_positions, distance_sweep, fig10_sensitivity,
+           fig11_mode_errors, fuel_sweep, ratio_sweep)

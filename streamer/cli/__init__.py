@@ -1,0 +1,1 @@
+"""The ``cfstream`` command line: one module per verb, and the arguments they share."""

@@ -1,0 +1,110 @@
+"""The daemon's motion thread: runs one job at a time and keeps the systemd watchdog fed.
+
+The supervisor hands a job over with :meth:`MotionWorker.start_job`; the thread runs it to its
+end and leaves an :class:`Outcome`, then wakes the supervisor. While a job runs, the runner's
+control loop calls ``on_cycle`` once per tick, which kicks the watchdog pinger and nothing
+else; between jobs the thread's idle wait kicks it. The runner's progress reports (immutable
+snapshots: fraction done, axis positions) are kept for the supervisor to read, lock-free.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+from cfstream.drivers.base import Drive
+from cfstream.streamer.config import Config
+from cfstream.streamer.daemon.notify import WatchdogPinger
+from cfstream.streamer.jobs import Job
+from cfstream.streamer.loop.runner import JobResult, Progress
+
+log = logging.getLogger(__name__)
+
+#: the idle wait's longest sleep when no watchdog is requested (s)
+IDLE_WAIT_S = 1.0
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How a job ended: the runner's result, or the error that ended it before a result."""
+
+    result: JobResult | None = None
+    error: BaseException | None = None
+
+
+@dataclass(frozen=True)
+class _Work:
+    job: Job
+    config: Config
+    drives: Mapping[str, Drive]
+
+
+RunJob = Callable[..., JobResult]
+
+
+class MotionWorker:
+    """The thread that moves the machine; ``run_job`` is the streamer's runner."""
+
+    def __init__(self, run_job: RunJob, pinger: WatchdogPinger, wake: Callable[[], None],
+                 speed: str) -> None:
+        self._run_job = run_job
+        self._pinger = pinger
+        self._wake = wake
+        self._speed = speed
+        self._inbox: queue.Queue[_Work | None] = queue.Queue(maxsize=1)
+        self._thread = threading.Thread(target=self._serve, name="motion", daemon=True)
+        self.cancel = threading.Event()
+        self.progress: Progress | None = None
+        self.outcome: Outcome | None = None
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def start_job(self, job: Job, config: Config, drives: Mapping[str, Drive]) -> None:
+        """Run ``job``; the thread must be idle (the previous outcome taken)."""
+        self.cancel.clear()
+        self.progress, self.outcome = None, None
+        self._inbox.put_nowait(_Work(job, config, drives))
+
+    def take_outcome(self) -> Outcome | None:
+        """The finished job's outcome, once; None while it runs or when there is none."""
+        outcome = self.outcome
+        if outcome is not None:  # never clear blindly: the thread may be setting it now
+            self.outcome = None
+        return outcome
+
+    def shutdown(self) -> None:
+        """End the thread; a job still running (the supervisor failed) is stopped first."""
+        self.cancel.set()
+        self._inbox.put(None)
+        self._thread.join()
+
+    def _serve(self) -> None:
+        while True:
+            # wait until the next ping is due, not a whole interval from now: after a job
+            # that ended late in an interval that would stretch the gap to the full WatchdogSec
+            self._pinger.kick()
+            wait_s = self._pinger.wait_s()
+            try:
+                work = self._inbox.get(timeout=IDLE_WAIT_S if wait_s is None else wait_s)
+            except queue.Empty:
+                continue
+            if work is None:
+                return
+            self.outcome = self._run(work)
+            self._wake()
+
+    def _run(self, work: _Work) -> Outcome:
+        try:
+            result = self._run_job(work.job, work.config, work.drives, speed=self._speed,
+                                   progress=self._on_progress, cancel=self.cancel,
+                                   on_cycle=self._pinger.kick)
+        except Exception as exc:  # the supervisor records it; the thread must live on
+            return Outcome(error=exc)
+        return Outcome(result=result)
+
+    def _on_progress(self, progress: Progress) -> None:
+        self.progress = progress  # immutable: the supervisor reads it without a lock

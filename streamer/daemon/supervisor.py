@@ -1,0 +1,693 @@
+"""The cfstream daemon's supervisor: intake, queue, journal, signals, control socket.
+
+Two threads. The supervisor (this module, the main thread) owns every piece of state and all
+I/O: it scans ``incoming/``, serves the control socket (its operations in
+:mod:`streamer.daemon.requests`), writes the journal, handles signals and reports to systemd.
+The motion thread (:mod:`streamer.daemon.motion`) runs one job at a time and feeds the systemd
+watchdog from the control loop. They meet at three points only: a job handed over, a cancel
+event, and an outcome (plus a read-only progress snapshot).
+
+Safety rules, which the journal makes survive a restart:
+
+- A job is validated when it arrives; an invalid one is rejected into ``failed/`` and never
+  reaches the drives.
+- Jobs run one at a time in arrival order, and the queue goes on only after a job ended
+  ``done``. Any other end (tripped, cancelled, stopped, shut down, failed, or aborted by a
+  crash) holds the queue, because the load is not where the next job expects it; a person
+  releases it with ``cfstream resume``.
+- A job found ``started`` in the journal at start-up was interrupted by a crash: it is
+  recorded ``aborted``, moved to ``failed/``, and never resumed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import fcntl
+import hashlib
+import logging
+import os
+import selectors
+import signal
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+from cfstream.profiles.validate import finite_real
+from cfstream.streamer.config import Config, read_config
+from cfstream.streamer.daemon import control
+from cfstream.streamer.daemon.journal import (
+    COMPACT_BYTES,
+    HOLDING_EVENTS,
+    MOVING_EVENTS,
+    TERMINAL_EVENTS,
+    Journal,
+    read_records,
+    replay,
+)
+from cfstream.streamer.daemon.motion import MotionWorker, Outcome
+from cfstream.streamer.daemon.notify import Notifier, WatchdogPinger, watchdog_period_ns
+from cfstream.streamer.daemon.requests import ControlRequests
+from cfstream.streamer.daemon.spool import (
+    Arrival,
+    FiledEnd,
+    QueuedJob,
+    Spool,
+    job_id_of,
+    spool_name,
+)
+from cfstream.streamer.jobs import Job, parse_job_text
+from cfstream.streamer.loop.runner import Progress, prepare
+
+from cfstream.errors import CfstreamError, ConfigError, InputError
+
+log = logging.getLogger("cfstream.daemon")
+
+JOURNAL_NAME = "journal.jsonl"
+LOCK_NAME = "daemon.lock"
+#: how often incoming/ is scanned (s)
+SPOOL_POLL_S = 0.2
+#: how often a running job's position is checkpointed into the journal (s)
+CHECKPOINT_S = 0.5
+#: finished jobs kept for ``status``
+LAST_RESULTS = 10
+_WAKE = b"\0"  # a byte on the wake pipe that is not a signal number
+
+
+class Daemon:
+    """One daemon serving one state directory (an exclusive lock keeps it that way).
+
+    Parameters
+    ----------
+    config_path
+        The configuration file; re-read on SIGHUP.
+    state_dir
+        Holds the spool, the control socket and the journal; it must exist by :meth:`run`
+        (``cfstream daemon`` checks and creates it, once the config is found valid).
+    speed
+        ``realtime`` or ``fast`` (virtual time), passed to the runner.
+    open_drives, run_job
+        The streamer's drive opener and runner (injected so the supervisor stays small).
+    environ
+        Where ``NOTIFY_SOCKET`` and ``WATCHDOG_USEC`` are read.
+    """
+
+    def __init__(self, config_path: str, state_dir: str, speed: str, *,
+                 open_drives: Callable[[Config], contextlib.AbstractContextManager[Any]],
+                 run_job: Callable[..., Any], environ: Mapping[str, str]) -> None:
+        self.config_path = config_path
+        self.config, self.config_digest = self._load_config()  # InputError: refused here
+        self.state_dir = state_dir
+        self.speed = speed
+        self._open_drives = open_drives
+        self.notifier = Notifier.from_environment(environ)
+        self.pinger = WatchdogPinger(self.notifier, watchdog_period_ns(environ, os.getpid()))
+        self.selector = selectors.DefaultSelector()
+        self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
+        self.worker = MotionWorker(run_job, self.pinger, self._wake, speed)
+        self.requests = ControlRequests(self)
+        self.drives: Mapping[str, Any] = {}
+        self._drives_cm: contextlib.ExitStack | None = None
+        self.queue: list[QueuedJob] = []
+        self.current: QueuedJob | None = None
+        self.cancel_reason: str | None = None
+        self.held: str | None = None
+        self.positions: dict[str, float] = {}
+        self.positions_restored = False
+        self.last_results: deque[dict[str, Any]] = deque(maxlen=LAST_RESULTS)
+        self.next_id = 1
+        self.stopping = False
+        self.reload_pending = False
+        self._status_sent = ""
+        self._next_scan = 0.0
+        self._next_checkpoint = 0.0
+        self._compact_above = COMPACT_BYTES
+        #: arrivals (name, change time) refused but not movable out of incoming/
+        self._left_alone: set[tuple[str, int]] = set()
+
+    # -- life cycle ---------------------------------------------------------------------------
+
+    def run(self) -> int:
+        """Serve until SIGTERM/SIGINT; 0 after a clean, controlled shutdown."""
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(self._exclusive_lock())
+            self.spool = Spool(self.state_dir)
+            self.journal = stack.enter_context(
+                Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
+            self._recover()
+            stack.callback(self._close_drives)
+            self._open_and_restore(self.config)
+            self.server = control.ControlServer(control.socket_path(self.state_dir),
+                                                self.requests.handle, self.selector)
+            stack.callback(self.server.close)
+            self.selector.register(self._wake_r, selectors.EVENT_READ, self._on_wake)
+            self._install_signals()
+            self.worker.start()
+            stack.callback(self.worker.shutdown)
+            self._admit_arrivals()
+            log.info("ready: %s, state in %s, config %s (%s speed)%s", self._status_text(),
+                     self.state_dir, self.config_path, self.speed,
+                     f", watchdog ping every {self.pinger.interval_s:.3g} s"
+                     if self.pinger.interval_s else "")
+            self.notifier.ready(self._status_text())
+            self._status_sent = self._status_text()
+            self._serve()
+        log.info("stopped: drives disabled")
+        return 0
+
+    def _serve(self) -> None:
+        while not (self.stopping and self.current is None):
+            self.pinger.heartbeat()
+            for key, mask in self.selector.select(self._select_timeout()):
+                key.data(mask)
+            self.server.expire()
+            outcome = self.worker.take_outcome()
+            if outcome is not None:
+                self._finish_current(outcome)
+            now = time.monotonic()
+            if now >= self._next_scan and not self.stopping:
+                self._next_scan = now + SPOOL_POLL_S
+                self._admit_arrivals()
+            if self.current is not None and now >= self._next_checkpoint:
+                self._next_checkpoint = now + CHECKPOINT_S
+                self._checkpoint()
+            if self.reload_pending and self.current is None and not self.stopping:
+                self._reload()
+            if self.current is None and self.journal.size > self._compact_above:
+                self._compact_journal()
+            self._start_next()
+            self._report_status()
+
+    def _select_timeout(self) -> float:
+        timeout = SPOOL_POLL_S
+        if self.pinger.interval_s is not None:
+            timeout = min(timeout, self.pinger.interval_s / 2)
+        return timeout
+
+    @contextlib.contextmanager
+    def _exclusive_lock(self) -> Iterator[None]:
+        fd = os.open(os.path.join(self.state_dir, LOCK_NAME),
+                     os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o640)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise CfstreamError(f"another daemon already serves {self.state_dir}") from None
+            yield
+        finally:
+            os.close(fd)
+
+    # -- configuration and drives -------------------------------------------------------------
+
+    def _load_config(self) -> tuple[Config, str]:
+        """The validated config and the sha256 of the very text validated (read once)."""
+        config, text = read_config(self.config_path)
+        return config, hashlib.sha256(text.encode()).hexdigest()
+
+    def _open_and_restore(self, config: Config) -> None:
+        """Open (and enable) the drives of ``config``, giving them the last known positions;
+        a failure on the way disables and closes them again before anything else opens."""
+        with contextlib.ExitStack() as stack:
+            self.drives = stack.enter_context(self._open_drives(config))
+            stack.callback(setattr, self, "drives", {})  # forgotten as they close
+            for axis, drive in self.drives.items():
+                restore = getattr(drive, "restore_position", None)
+                if axis in self.positions and restore is not None:
+                    restore(self.positions[axis])
+            self._read_positions()
+            self._drives_cm = stack.pop_all()
+
+    def _close_drives(self) -> None:
+        cm, self._drives_cm = self._drives_cm, None
+        if cm is not None:
+            cm.close()
+
+    def _read_positions(self) -> None:
+        """Update the known positions from the drives' feedback (between moves)."""
+        for axis, drive in self.drives.items():
+            feedback = drive.read()
+            if feedback is not None:
+                self.positions[axis] = float(feedback.position)
+
+    def _reload(self) -> None:
+        """SIGHUP: adopt the new config between jobs; an invalid one is refused, the old kept."""
+        self.reload_pending = False
+        try:
+            config, digest = self._load_config()
+        except Exception as exc:  # a bug in validation must not take the daemon down either
+            _refuse_reload(exc, "validating the configuration")
+            return
+        old = self.config
+        self._close_drives()
+        try:
+            self._open_and_restore(config)
+        except Exception as exc:
+            _refuse_reload(exc, "opening the drives")
+            self._open_and_restore(old)
+            return
+        self.config, self.config_digest = config, digest
+        log.info("configuration reloaded from %s (sha256 %s)", self.config_path, digest[:12])
+        for item in list(self.queue):  # jobs accepted under the old config must still fit
+            try:
+                self.queue[self.queue.index(item)] = dataclasses.replace(
+                    item, job=self.validate(item.path))
+            except InputError as exc:
+                self.queue.remove(item)
+                self.reject(item.job_id, item.name, item.path,
+                             f"invalid under the reloaded configuration: {exc}")
+
+    def _compact_journal(self) -> None:
+        """Compact the journal (between jobs: it reads and rewrites the whole file, which a
+        move's control loop should not compete with). A failure leaves the journal as it
+        was and is logged."""
+        try:
+            self.journal.compact(LAST_RESULTS)
+        except OSError as exc:
+            log.warning("journal: compaction failed (%s); tried again once it has doubled", exc)
+        # Next time at twice what is left (or the limit): a journal that stays large after
+        # compacting (many queued jobs), or that could not be compacted, is not rewritten on
+        # every pass of the loop.
+        self._compact_above = max(COMPACT_BYTES, 2 * self.journal.size)
+
+    # -- start-up recovery --------------------------------------------------------------------
+
+    def _recover(self) -> None:
+        """Rebuild the state from the journal; an interrupted job is aborted, never resumed.
+
+        A job is filed before its end is journalled (see :meth:`terminal`): one that a crash
+        left filed, wholly or in part, without its end in the journal ends as filed instead
+        (:meth:`_end_as_filed`), and so does a job rejected into ``failed/`` on arrival
+        before the journal had any record of it. That trusts what is filed under a job's
+        ``<id>-<name>`` to be its own, so no id is given twice: not one the journal has
+        seen (compaction keeps the next id), nor one a name in ``done/`` or ``failed/``
+        carries (a job file moved back into ``queue/`` by hand gets a new id).
+        """
+        records, skipped = read_records(self.journal.path)
+        if skipped:
+            log.warning("journal: skipped %d unreadable line(s) (torn by a power loss?)",
+                        skipped)
+        state = replay(records)
+        self.next_id, self.held = state.next_id, state.held
+        self.positions = dict(state.positions)
+        self.positions_restored = bool(self.positions)
+        self.last_results.extend(dict(history.record) for history in state.results())
+        for history in state.unfinished():
+            path = os.path.join(self.state_dir, history.file or "")
+            filed = self.spool.filed_end(path, history.job) if history.file else None
+            if filed is not None:
+                self._end_as_filed(history.job, history.name, path, filed,
+                                   started=history.state in MOVING_EVENTS)
+            elif history.state in MOVING_EVENTS:
+                reason = ("the daemon stopped during the move (crash or power loss); "
+                          "not resumed")
+                self.terminal("aborted", history.job, history.name, path, reason)
+                self.hold(f"aborted: job {history.job} {history.name} was interrupted; "
+                           "check the machine")
+            elif history.file and os.path.exists(path):
+                self._requeue(history.job, path)
+            else:
+                self.terminal("failed", history.job, history.name, path,
+                               "its spool file is missing")
+        self._journal_unrecorded_rejections(state.next_id)
+        self.next_id = max(self.next_id, self.spool.highest_id() + 1)
+        self._admit_unrecorded(state.next_id, {history.file for history in state.jobs.values()})
+        if self.positions_restored:
+            log.info("last known positions from the journal: %s", _format_positions(
+                self.positions))
+
+    def _admit_unrecorded(self, next_id: int, known: set[str | None]) -> None:
+        """Admit the files in ``queue/`` the journal does not know (queued, or rejected
+        while being filed, just before a crash: their ids are ``next_id``, the journal's
+        next, on). One with an id given before gets a new id: what is filed under the old
+        one is not its own."""
+        filed_ids = self.spool.filed_ids()
+        for name in sorted(os.listdir(self.spool.queue)):
+            path = os.path.join(self.spool.queue, name)
+            if name.startswith(".") or self._relative(path) in known:
+                continue
+            if self._ended_rejected(path, next_id):
+                continue
+            job_id = job_id_of(name)
+            if job_id is None or int(job_id) < next_id or int(job_id) in filed_ids:
+                job_id = self.new_id()
+                log.warning("queue/%s carries an id given before: it is job %s", name, job_id)
+            self.next_id = max(self.next_id, int(job_id) + 1)
+            self._admit(path, name, job_id=job_id)
+
+    def _journal_unrecorded_rejections(self, next_id: int) -> None:
+        """Journal the jobs a crash left rejected into ``failed/`` on arrival before the
+        journal had a record of them: their ids are ``next_id`` (the journal's next) on."""
+        for name in self.spool.failed_jobs():
+            self._ended_rejected(os.path.join(self.spool.failed, name), next_id)
+
+    def _ended_rejected(self, path: str, next_id: int) -> bool:
+        """Journal ``path``'s job as its filed rejection, if its id is one the journal has
+        not seen (``next_id`` on) and its rejection was filed (wholly, or its note only);
+        whether it was."""
+        name = os.path.basename(path)
+        job_id = job_id_of(name)
+        if job_id is None or int(job_id) < next_id:
+            return False
+        filed = self.spool.filed_end(path, job_id)
+        if filed is None or filed.status != "rejected":
+            return False
+        self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed, started=False)
+        return True
+
+    def _end_as_filed(self, job_id: str, name: str, path: str, filed: FiledEnd, *,
+                      started: bool) -> None:
+        """Journal the end of a job that the daemon stopped after filing (or while filing)
+        and before journalling it, as the filed note or result says, and hold the queue as
+        that end did (HOLDING_EVENTS, after the job ``started``).
+        Filing it again completes what was cut short."""
+        log.warning("job %s %s was filed as %s before the daemon stopped; journalling that",
+                    job_id, name, filed.status)
+        if filed.result is not None:
+            self.positions.update(_result_positions(filed.result))
+        self.terminal(filed.status, job_id, name, path, filed.reason, filed.result)
+        if started and filed.status in HOLDING_EVENTS:
+            self.hold(f"{filed.status}: {filed.reason} (job {job_id} {name})")
+
+    def _requeue(self, job_id: str, path: str) -> None:
+        try:
+            job = self.validate(path)
+        except InputError as exc:
+            self.reject(job_id, os.path.basename(path), path,
+                         f"invalid under the current configuration: {exc}")
+            return
+        self.queue.append(QueuedJob(job_id, job, path))
+        log.info("job %s %s still queued from before the restart", job_id, job.name)
+
+    # -- intake ---------------------------------------------------------------------------------
+
+    def _admit_arrivals(self) -> None:
+        for arrival in self.spool.arrivals():
+            if (arrival.name, arrival.changed_ns) in self._left_alone:
+                continue
+            try:
+                path = self.spool.enqueue(arrival.path, job_id := self.new_id())
+            except FileNotFoundError:  # its writer took it back since the scan
+                continue
+            except OSError as exc:
+                self._refuse_arrival(arrival, job_id, exc)
+                continue
+            self._admit(path, arrival.name, job_id=job_id)
+
+    def _refuse_arrival(self, arrival: Arrival, job_id: str, exc: OSError) -> None:
+        """Reject a file that cannot be moved into ``queue/`` (a directory that a daemon not
+        running as root may not rename, say) and file it into ``failed/`` if that works;
+        else it stays in ``incoming/``, and this process never looks at it again."""
+        why = "not a regular file" if not arrival.regular else (
+            f"cannot be moved into queue/: {exc.strerror or exc}")
+        refusal = ConfigError(spool_name(job_id, arrival.name), why)  # worded as _admit's
+        self.reject(job_id, arrival.name, arrival.path, str(refusal))
+        if os.path.lexists(arrival.path):  # not filed: still in incoming/
+            self._left_alone.add((arrival.name, arrival.changed_ns))
+            log.warning("incoming/%s is ignored until the daemon restarts", arrival.name)
+
+    def new_id(self) -> str:
+        """The next job id, ``000001`` onward (continued from the journal after a restart)."""
+        job_id, self.next_id = f"{self.next_id:06d}", self.next_id + 1
+        return job_id
+
+    def validate(self, path: str, text: str | None = None) -> Job:
+        """Read the job in ``path`` (unless its ``text`` is given), validate it and check its
+        plan against the limits (from the known positions); InputError for every refusal.
+
+        Any other exception is a bug in validation. It must not take the daemon down: a
+        restart would meet the same file again, and anyone who may submit could keep the
+        service down. It is logged with its traceback and refused like invalid input.
+        """
+        try:
+            job = parse_job_text(self.spool.read(path) if text is None else text,
+                                 self.config, _job_source(path))
+            prepare(job, self.config, self.positions)
+        except InputError:
+            raise
+        except Exception as exc:
+            name = os.path.basename(path)
+            log.error("job file %s: unexpected error while validating", name, exc_info=exc)
+            raise InputError(name, _unexpected(exc, "validating")) from exc
+        return job
+
+    def _admit(self, path: str, name: str, *, job_id: str) -> None:
+        """Validate a file in ``queue/`` and queue its job, or reject it into ``failed/``."""
+        try:
+            job = self.validate(path)
+        except InputError as exc:
+            self.reject(job_id, name, path, str(exc))
+            return
+        self.accept(QueuedJob(job_id, job, path), via="spool")
+
+    def accept(self, item: QueuedJob, via: str) -> QueuedJob:
+        """Journal a validated job ``accepted`` and queue it."""
+        self.journal.append("accepted", job=item.job_id, name=item.name,
+                            file=self._relative(item.path), via=via)
+        self.queue.append(item)
+        log.info("job %s accepted (%s), %d in queue", item.label(), via, len(self.queue))
+        return item
+
+    def reject(self, job_id: str, name: str, path: str, reason: str) -> None:
+        """File an invalid job into ``failed/`` with its reason and journal it ``rejected``
+        (see :meth:`terminal`)."""
+        self.terminal("rejected", job_id, name, path, reason)
+
+    def _relative(self, path: str) -> str:
+        return os.path.relpath(path, self.state_dir)
+
+    # -- running jobs ---------------------------------------------------------------------------
+
+    def _start_next(self) -> None:
+        if (self.current is not None or not self.queue or self.held is not None
+                or self.stopping or self.reload_pending):
+            return
+        item = self.current = self.queue.pop(0)
+        self.cancel_reason = None
+        self._read_positions()
+        self.positions_restored = False  # measured from here on
+        self.journal.append("started", job=item.job_id, name=item.name,
+                            positions=self.positions)
+        log.info("job %s started at %s", item.label(), _format_positions(self.positions))
+        self._next_checkpoint = time.monotonic() + CHECKPOINT_S
+        self.worker.start_job(item.job, self.config, self.drives)
+
+    def _checkpoint(self) -> None:
+        progress = self.worker.progress
+        if progress is None or self.current is None:
+            return
+        self.positions.update(_progress_positions(progress))
+        self.journal.append("progress", job=self.current.job_id,
+                            fraction=round(progress.fraction, 4), positions=self.positions)
+
+    def _finish_current(self, outcome: Outcome) -> None:
+        item, self.current = self.current, None
+        if item is None:
+            return
+        if outcome.error is not None:
+            self._finish_with_error(item, outcome.error)
+            return
+        result = outcome.result
+        summary = result.to_dict()
+        self.positions.update(_result_positions(summary))
+        status = str(summary.get("status", "failed"))
+        if status not in TERMINAL_EVENTS:
+            status = "failed"
+        reason = self.cancel_reason if status == "cancelled" and self.cancel_reason else (
+            summary.get("reason") or "")
+        self.terminal(status, item.job_id, item.name, item.path, reason, summary)
+        if status != "done":
+            self.hold(f"{status}: {reason} (job {item.label()})")
+
+    def _finish_with_error(self, item: QueuedJob, error: BaseException) -> None:
+        if isinstance(error, InputError):  # refused at plan time: nothing moved, no hold
+            self.terminal("rejected", item.job_id, item.name, item.path,
+                           f"refused before motion: {error}")
+            return
+        if not isinstance(error, CfstreamError):
+            log.error("job %s: unexpected error", item.label(), exc_info=error)
+        self._read_positions()
+        self.terminal("failed", item.job_id, item.name, item.path, str(error))
+        self.hold(f"failed: {error} (job {item.label()})")
+
+    def terminal(self, status: str, job_id: str, name: str, path: str, reason: str,
+                  summary: Mapping[str, Any] | None = None) -> None:
+        """File a job into ``done/`` or ``failed/`` and record its one terminal state.
+
+        Filing comes first, so that whoever sees the end (journal, status) finds the files;
+        a restart after a crash between the two takes the end from the files (:meth:`_recover`).
+        A file that cannot be filed (an OSError) is left where it is and logged, and the end
+        journalled all the same: crashing instead would meet the same job again at every
+        restart, before the end that lets it go was ever recorded.
+        """
+        done = status == "done"
+        self._file(path, job_id, done, None if done else f"{status}: {reason}", summary)
+        fields: dict[str, Any] = {"job": job_id, "name": name,
+                                  "positions": dict(self.positions)}
+        if reason:
+            fields["reason"] = reason
+        for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
+            if summary is not None and key in summary:  # strict JSON: no NaN in the journal
+                fields[key] = finite_real(summary[key])
+        self.last_results.append(self.journal.append(status, **fields))
+        level = logging.INFO if done else logging.WARNING
+        log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
+
+    def _file(self, path: str, job_id: str, done: bool, note: str | None,
+              summary: Mapping[str, Any] | None) -> None:
+        """Spool.finish, an OSError logged instead of raised."""
+        try:
+            self.spool.finish(path, job_id=job_id, done=done, note=note, result=summary)
+        except OSError as exc:
+            log.error("job %s: cannot file %s into %s/ (%s); left where it is", job_id,
+                      self._relative(path), "done" if done else "failed", exc)
+
+    # -- holding the queue ----------------------------------------------------------------------
+
+    def hold(self, reason: str) -> None:
+        """Hold the queue until ``cfstream resume`` (journalled: it survives a restart)."""
+        self.held = reason
+        self.journal.append("held", reason=reason)
+        log.warning("queue held: %s (release with `cfstream resume`)", reason)
+
+    def release(self) -> None:
+        """Release the held queue."""
+        self.held = None
+        self.journal.append("released")
+        log.info("queue released")
+
+    # -- signals --------------------------------------------------------------------------------
+
+    def _install_signals(self) -> None:
+        signal.set_wakeup_fd(self._wake_w, warn_on_full_buffer=False)
+        for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(signum, _ignore)  # the wakeup fd carries the signal to the loop
+
+    def _wake(self) -> None:
+        with contextlib.suppress(BlockingIOError):
+            os.write(self._wake_w, _WAKE)
+
+    def _on_wake(self, _mask: int) -> None:
+        try:
+            data = os.read(self._wake_r, 512)
+        except BlockingIOError:
+            return
+        for signum in data:
+            if signum in (signal.SIGTERM, signal.SIGINT):
+                self._shutdown(signal.Signals(signum).name)
+            elif signum == signal.SIGHUP:
+                log.info("SIGHUP: reloading the configuration %s",
+                         "after the current job" if self.current else "now")
+                self.reload_pending = True
+
+    def _shutdown(self, why: str) -> None:
+        if self.stopping:
+            log.info("%s: already stopping", why)
+            return
+        self.stopping = True
+        self.notifier.stopping("stopping")
+        if self.current is not None:
+            log.info("%s: controlled stop of job %s, then shutdown", why, self.current.label())
+            self.cancel_current(f"daemon shutdown ({why})")
+        else:
+            log.info("%s: shutting down", why)
+
+    def cancel_current(self, reason: str) -> None:
+        """Ask the running job for a controlled stop; it ends ``cancelled`` with ``reason``."""
+        self.cancel_reason = reason
+        self.worker.cancel.set()
+
+    # -- status ---------------------------------------------------------------------------------
+
+    def state(self) -> str:
+        """``stopping``, ``running``, ``held`` or ``idle``."""
+        if self.stopping:
+            return "stopping"
+        if self.current is not None:
+            return "running"
+        return "held" if self.held is not None else "idle"
+
+    def _status_text(self) -> str:
+        """The STATUS= line: idle, running <job> 42 %, tripped: <reason>, ..."""
+        state = self.state()
+        if state == "running" and self.current is not None:
+            progress = self.worker.progress
+            percent = 0 if progress is None else int(100 * progress.fraction)
+            return f"running {self.current.name} {percent} %"
+        if state == "held":
+            return f"{self.held}; queue held"
+        return state
+
+    def _report_status(self) -> None:
+        text = self._status_text()
+        if text != self._status_sent:
+            self._status_sent = text
+            self.notifier.status(text)
+
+    def snapshot(self) -> dict[str, Any]:
+        """What ``cfstream status`` shows."""
+        current = None
+        if self.current is not None:
+            progress = self.worker.progress
+            current = {"job": self.current.job_id, "name": self.current.name,
+                       "progress": 0.0 if progress is None else round(progress.fraction, 4)}
+            if progress is not None:
+                self.positions.update(_progress_positions(progress))
+        elif not self.stopping:
+            self._read_positions()
+        return {
+            "ok": True, "state": self.state(), "status": self._status_text(),
+            "held": self.held, "current": current,
+            "queue": [{"job": q.job_id, "name": q.name} for q in self.queue],
+            "last_results": list(self.last_results),
+            "positions": dict(self.positions), "positions_restored": self.positions_restored,
+            "config": {"path": self.config_path, "sha256": self.config_digest},
+            "speed": self.speed, "pid": os.getpid(),
+        }
+
+
+def _ignore(_signum: int, _frame: object) -> None:
+    """Signal handler that does nothing: the wakeup fd has already told the loop."""
+
+
+def _unexpected(exc: Exception, doing: str) -> str:
+    """One line saying honestly that ``exc`` is a bug met while ``doing``, not bad input."""
+    return (f"internal error while {doing}: {type(exc).__name__}: {' '.join(str(exc).split())}"
+            " (a bug; see the daemon's log)")
+
+
+def _refuse_reload(exc: Exception, doing: str) -> None:
+    """Log why a reload was refused; an unexpected error (a bug) with its traceback."""
+    if isinstance(exc, CfstreamError):
+        log.error("reload refused, keeping the old configuration: %s", exc)
+    else:
+        log.error("reload refused, keeping the old configuration: %s", _unexpected(exc, doing),
+                  exc_info=exc)
+
+
+def _job_source(path: str) -> str:
+    """The source a job is validated under: its spool name without the ``<id>-`` prefix."""
+    name = os.path.basename(path)
+    _, _, rest = name.partition("-")
+    return rest if job_id_of(name) is not None and rest else name
+
+
+def _result_positions(summary: Mapping[str, Any]) -> dict[str, float]:
+    """The axes' final positions in a result; an axis that never reported one is left out,
+    and so is anything not shaped as the runner writes it (a result read back from disk)."""
+    axes = summary.get("axes")
+    if not isinstance(axes, Mapping):
+        return {}
+    return {str(axis): position for axis, a in axes.items()
+            if isinstance(a, Mapping) and (position := finite_real(a.get("position"))) is not None}
+
+
+def _progress_positions(progress: Progress) -> dict[str, float]:
+    """The positions in a progress report; NaN (no feedback in that tick) is left out, so the
+    journal and the status reply (strict JSON) keep the last known one."""
+    return {axis: position for axis, state in progress.axes.items()
+            if (position := finite_real(state.position)) is not None}
+
+
+def _format_positions(positions: Mapping[str, float]) -> str:
+    return ", ".join(f"{axis} {x:.4f} m" for axis, x in positions.items()) or "no axes"

@@ -1,0 +1,486 @@
+"""Running a job: plan, sample, check, then stream the setpoints on the tick schedule.
+
+:func:`prepare` turns a validated job into setpoint sequences that passed the watchdog's
+plan-time check (a PlanError there means nothing moved). :func:`run_job` streams them to
+enabled drives, one loop on one clock: per cycle it waits for the tick, reads feedback, lets
+the watchdog judge, and writes one setpoint per axis, recording everything into arrays
+allocated before the move. Nothing in the loop logs or does file I/O; the CSV log
+(:mod:`streamer.loop.cycle_log`) is written after the move. Every way the loop can end while an
+axis moves (a trip, a cancel, a drive error, any exception, KeyboardInterrupt) ends in a
+controlled stop: the setpoints ramp to zero at a_max on the tick period.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import threading
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from cfstream.drivers.base import Drive
+from cfstream.profiles.planner import Plan, plan
+from cfstream.profiles.sampler import align, setpoints
+from cfstream.streamer.config import Config
+from cfstream.streamer.jobs import Job
+from cfstream.streamer.loop.clock import Clock, MonotonicClock, VirtualClock
+from cfstream.streamer.loop.cycle_log import CycleRecord, write_cycle_log
+from cfstream.streamer.loop.scheduler import Schedule, realtime_section
+from cfstream.streamer.loop.watchdog import AxisLimits, Watchdog
+
+from cfstream.errors import DriveError, PlanError
+from cfstream.schema import join
+
+log = logging.getLogger("cfstream.runner")
+
+SPEEDS = ("realtime", "fast")
+#: A target move this close to its target (m) needs no motion: the axis stays at rest.
+AT_TARGET = 1e-6
+#: After the last non-zero setpoint, how long zeros are sent until every axis reports rest
+#: (|velocity| <= cycle_log.REST_VELOCITY); a drive with a velocity-loop lag needs a moment.
+SETTLE_TIME = 2.0
+#: Command time between two progress reports (s); the callback runs inside the loop.
+PROGRESS_INTERVAL = 0.1
+#: Most ticks one move may take (9.7 h at 35 ms, 17 min at 1 ms). Bounds the memory of its
+#: setpoints and cycle records to about 100 MB per axis, and refuses a command that would
+#: run for days (a tiny fuel, accel or velocity limit) before anything is sampled.
+MAX_TICKS = 1_000_000
+
+
+@dataclass(frozen=True)
+class PreparedAxis:
+    """One axis of a prepared job: its plan and its checked setpoints."""
+
+    name: str
+    plan: Plan | None  # None: a target move already at its target (stays at rest)
+    start: float
+    target: float
+    setpoints: np.ndarray
+
+
+@dataclass(frozen=True)
+class PreparedJob:
+    """A job ready to stream: every axis's setpoints, padded to one tick count."""
+
+    job: Job
+    period: float
+    axes: tuple[PreparedAxis, ...]
+
+    @property
+    def ticks(self) -> int:
+        """Setpoints per axis (the last is 0.0)."""
+        return len(self.axes[0].setpoints)
+
+    @property
+    def planned_duration(self) -> float:
+        """The longest command's duration (s)."""
+        return max(a.plan.command.duration if a.plan else 0.0 for a in self.axes)
+
+    def starting_from(self, starts: Mapping[str, float]) -> PreparedJob:
+        """The same relative moves from the axes' positions ``starts`` (m): their setpoints
+        do not depend on where they start, only their start and target do. A target move
+        must be prepared again instead (ValueError)."""
+        if any(m.target is not None for m in self.job.moves):
+            raise ValueError("a target move is planned from its start: prepare it again")
+        axes = tuple(replace(a, start=(start := float(starts[a.name])),
+                             target=move.target_from(start))
+                     for a, move in zip(self.axes, self.job.moves, strict=True))
+        return replace(self, axes=axes)
+
+
+@dataclass(frozen=True)
+class AxisState:
+    """One axis in a progress report (m, m/s; deflection None without a sway sensor)."""
+
+    position: float
+    velocity: float
+    deflection: float | None
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where a running move is: ``fraction`` of the planned ticks, command time ``t`` (s)."""
+
+    fraction: float
+    t: float
+    duration: float
+    axes: Mapping[str, AxisState]
+
+
+@dataclass(frozen=True)
+class AxisResult:
+    """How one axis ended (m). ``position`` is the last one the drive reported,
+    ``position_time`` s after the move started; ``final_position_error`` is it minus the
+    target, signed as in ``cfstream simulate`` (negative: short of the target), and None
+    unless that report came in the final cycle (after lost feedback the axis went on moving
+    through the stop)."""
+
+    start: float
+    target: float
+    position: float | None
+    position_time: float | None
+    final_position_error: float | None
+    max_deflection: float | None
+    residual_vibration: float | None
+
+
+@dataclass(frozen=True)
+class JobResult:
+    """The outcome of a run: status ``done``, ``tripped`` or ``cancelled``, and the figures.
+
+    The figures are the worst over the axes: ``final_position_error`` is the signed error of
+    the axis furthest from its target, ``max_deflection`` and ``residual_vibration`` the
+    largest."""
+
+    job: str
+    status: str
+    reason: str | None
+    speed: str
+    planned_duration: float
+    duration: float
+    final_position_error: float | None
+    max_deflection: float | None
+    residual_vibration: float | None
+    timing: Mapping[str, float | int]
+    axes: Mapping[str, AxisResult]
+    warnings: tuple[str, ...] = ()
+    record: CycleRecord | None = field(default=None, repr=False, compare=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (keys fixed by DESIGN.md's run contract, plus per-axis detail)."""
+        return {
+            "job": self.job,
+            "status": self.status,
+            "reason": self.reason,
+            "speed": self.speed,
+            "planned_duration": self.planned_duration,
+            "duration": self.duration,
+            "final_position_error": self.final_position_error,
+            "max_deflection": self.max_deflection,
+            "residual_vibration": self.residual_vibration,
+            "timing": dict(self.timing),
+            "axes": {name: vars(a).copy() for name, a in self.axes.items()},
+            "warnings": list(self.warnings),
+        }
+
+    def to_json(self) -> str:
+        """:meth:`to_dict` as JSON text."""
+        return json.dumps(self.to_dict(), indent=2)
+
+
+def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None) -> PreparedJob:
+    """Plan and sample every move of ``job`` and check it against the limits.
+
+    ``starts`` gives each axis's position (m) for target moves (default 0). Raises PlanError
+    (exit 2) when a move cannot be planned or its setpoints would break a limit.
+    """
+    watchdog = Watchdog([AxisLimits.of(config.axes[m.axis]) for m in job.moves],
+                        config.watchdog, config.period)
+    planned = []
+    for move in job.moves:
+        start = float((starts or {}).get(move.axis, 0.0))
+        if move.target is not None and abs(move.target - start) <= AT_TARGET:
+            planned.append((move.axis, None, start, move.target_from(start), np.zeros(1)))
+            continue
+        try:
+            p = plan(move.profile, move.request(start))
+        except PlanError as exc:
+            if not move.key:
+                raise
+            raise PlanError(join(move.key, exc.key), exc.reason) from None
+        if p.command.duration > MAX_TICKS * config.period:
+            given = "distance" if move.distance is not None else "target"
+            raise PlanError(join(move.key, given) if move.key else given,
+                            f"the command takes {p.command.duration:.6g} s, more than "
+                            f"{MAX_TICKS} ticks of {config.period:g} s; nothing moved")
+        planned.append((move.axis, p, start, move.target_from(start),
+                        setpoints(p.command, config.period)))
+    padded = align([entry[4] for entry in planned])
+    for i, sequence in enumerate(padded):
+        watchdog.check_plan(i, sequence)
+    axes = tuple(PreparedAxis(name, p, start, target, seq)
+                 for (name, p, start, target, _), seq in zip(planned, padded, strict=True))
+    return PreparedJob(job=job, period=config.period, axes=axes)
+
+
+def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str = "realtime",
+            progress: Callable[[Progress], None] | None = None,
+            cancel: threading.Event | None = None, log_path: str | None = None,
+            on_cycle: Callable[[], None] | None = None,
+            clock: Clock | None = None) -> JobResult:
+    """Plan, check and stream ``job`` to the enabled ``drives`` (one per job axis).
+
+    Parameters
+    ----------
+    speed : {"realtime", "fast"}
+        ``fast`` runs the identical schedule on a virtual clock (no sleeping).
+    progress : callable, optional
+        Receives a :class:`Progress` about every PROGRESS_INTERVAL s of command time, from
+        inside the loop: it must be cheap (store it; print from another thread).
+    cancel : threading.Event, optional
+        Once set, the move ends in a controlled stop and the status is ``cancelled``.
+    log_path : str, optional
+        Write every cycle as CSV there after the move.
+    on_cycle : callable, optional
+        Called once per tick from the loop (e.g. a systemd watchdog ping); must be cheap.
+    clock : Clock, optional
+        Overrides the clock ``speed`` selects (tests inject a VirtualClock).
+
+    After a trip the drives are disabled; after ``done`` or ``cancelled`` they stay enabled.
+    A failure of the loop itself ends in a controlled stop too: a DriveError from any drive
+    call makes the result ``tripped``; any other exception (KeyboardInterrupt included) is
+    raised again once every axis has been ramped to zero at a_max and disabled.
+    """
+    return run_prepared(prepare(job, config, start_positions(job, drives)), config, drives,
+                        speed=speed, progress=progress, cancel=cancel, log_path=log_path,
+                        on_cycle=on_cycle, clock=clock)
+
+
+def start_positions(job: Job, drives: Mapping[str, Drive]) -> dict[str, float]:
+    """Each job axis's position (m) from its drive's feedback before the move; DriveError
+    when an axis has no drive or no feedback."""
+    missing = [m.axis for m in job.moves if m.axis not in drives]
+    if missing:
+        raise DriveError(f"no drive for axis {', '.join(missing)}")
+    starts = {}
+    for move in job.moves:
+        feedback = drives[move.axis].read()
+        if feedback is None:
+            raise DriveError(f"axis {move.axis}: no feedback before the move")
+        starts[move.axis] = feedback.position
+    return starts
+
+
+def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Drive], *,
+                 speed: str = "realtime", progress: Callable[[Progress], None] | None = None,
+                 cancel: threading.Event | None = None, log_path: str | None = None,
+                 on_cycle: Callable[[], None] | None = None,
+                 clock: Clock | None = None) -> JobResult:
+    """Stream an already prepared (and checked) job; the arguments are :func:`run_job`'s.
+
+    The setpoints are trusted to have passed :func:`prepare`; the watchdog still checks each
+    one before it leaves.
+    """
+    if speed not in SPEEDS:
+        raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
+    clock = clock or (MonotonicClock() if speed == "realtime" else VirtualClock())
+    stream = _Stream(prepared, config, [drives[a.name] for a in prepared.axes], clock)
+    section = (realtime_section(config.realtime) if speed == "realtime"
+               else contextlib.nullcontext([]))
+    with section as warnings:
+        stream.run(progress, cancel, on_cycle)
+    result = stream.result(speed, tuple(warnings))
+    if log_path is not None:
+        write_cycle_log(log_path, stream.record)
+    return result
+
+
+class _Stream:
+    """The loop's state for one move: schedule, watchdog, records."""
+
+    def __init__(self, prepared: PreparedJob, config: Config, drives: list[Drive],
+                 clock: Clock) -> None:
+        self.prepared = prepared
+        self.drives = drives
+        self.period = prepared.period
+        limits = [AxisLimits.of(config.axes[a.name]) for a in prepared.axes]
+        self.watchdog = Watchdog(limits, config.watchdog, self.period)
+        stop_ticks = max(math.ceil(a.v_max / (a.a_max * self.period)) for a in limits)
+        self.settle_ticks = math.ceil(SETTLE_TIME / self.period)
+        capacity = prepared.ticks + stop_ticks + self.settle_ticks + 3
+        self.schedule = Schedule(clock, self.period, capacity)
+        self.record = CycleRecord([a.name for a in prepared.axes], capacity, self.schedule)
+        self.status, self.reason = "done", None
+        self.sent = [0.0] * len(drives)
+
+    def run(self, progress: Callable[[Progress], None] | None,
+            cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
+        """Stream the move; after a trip, disable the drives once the stop has reached zero.
+
+        Whatever breaks the loop itself (a DriveError from any drive call, any other
+        exception, KeyboardInterrupt) ends in a controlled stop too, :meth:`_stop_after_failure`:
+        a DriveError makes the move ``tripped`` with the error as its reason; anything else
+        is raised again once the axes have been ramped to zero and disabled.
+        """
+        try:
+            self._loop(progress, cancel, on_cycle)
+        except DriveError as exc:
+            self.status, self.reason = "tripped", f"drive error: {exc}"
+            self._stop_after_failure()
+            return
+        except BaseException as exc:
+            self.status, self.reason = "tripped", f"{type(exc).__name__} in the control loop"
+            self._stop_after_failure()
+            raise
+        if self.status == "tripped":
+            self._disable_all()
+
+    def _loop(self, progress: Callable[[Progress], None] | None,
+              cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
+        """Stream until the last setpoint has been sent, or a stop has reached zero, and the
+        axes report rest (or SETTLE_TIME has passed since the last non-zero setpoint)."""
+        sequences = [a.setpoints.tolist() for a in self.prepared.axes]
+        ticks = self.prepared.ticks
+        axes = range(len(self.drives))
+        drives, watchdog, record, schedule = self.drives, self.watchdog, self.record, self.schedule
+        period = self.period
+        commanded = [a.start for a in self.prepared.axes]
+        at_rest = [0.0] * len(self.drives)
+        sent = self.sent  # the last setpoint handed to each drive, for a stop after a failure
+        last_v, last_k, moving_k = at_rest, -1, 0
+        every = max(1, round(PROGRESS_INTERVAL / period))
+        stopping = False
+        pending: str | None = None  # a drive error while writing, acted on next cycle
+        schedule.start()
+        while True:
+            k, skipped = schedule.wait()
+            c = schedule.cycles - 1
+            if on_cycle is not None:
+                on_cycle()
+            trip = pending
+            if skipped:
+                self._hold(skipped, last_v, commanded)
+                if trip is None and not stopping:
+                    trip = watchdog.check_ticks(k, skipped)
+            for i in axes:
+                feedback = drives[i].read()
+                record.feedback(c, i, feedback)
+                if trip is None and not stopping:
+                    trip = watchdog.check_feedback(i, feedback, drives[i].fault, commanded[i])
+            resting = not any(last_v)
+            if (resting and (stopping or k >= ticks)
+                    and (record.at_rest(c) or k - moving_k > self.settle_ticks)):
+                break
+            if not stopping and trip is None:
+                if cancel is not None and cancel.is_set():
+                    stopping, self.status, self.reason = True, "cancelled", "cancelled"
+                elif k >= ticks and not resting:
+                    trip = "ticks skipped past the end of the move"
+            if not stopping and trip is None:
+                values = at_rest if k >= ticks else [sequence[k] for sequence in sequences]
+                for i in axes:
+                    trip = trip or watchdog.check_setpoint(i, values[i], last_v[i], k - last_k)
+            if trip is not None and not stopping:
+                stopping, self.status, self.reason = True, "tripped", trip
+            if stopping:
+                values = [watchdog.stop_setpoint(i, last_v[i]) for i in axes]
+            pending = None
+            for i in axes:
+                sent[i] = values[i]
+                try:
+                    drives[i].write(values[i])
+                except DriveError as exc:
+                    pending = pending or f"axis {self.prepared.axes[i].name}: {exc}"
+                    # refused: the drive holds the previous setpoint, the stop starts there
+                    values = [*values[:i], last_v[i], *values[i + 1:]]
+                    sent[i] = values[i]
+                commanded[i] += values[i] * period
+                record.command(c, i, values[i])
+            if stopping:
+                pending = None
+            if any(values):
+                moving_k = k
+            last_v, last_k = values, k
+            if progress is not None and c % every == 0:
+                progress(self._progress(k, c))
+
+    def _stop_after_failure(self) -> None:
+        """The controlled stop when the loop itself failed: from the last setpoint each drive
+        was handed, one a_max Ts step toward zero per period on the same clock, then every
+        drive disabled. Kept apart from the loop (no records, no feedback, no callbacks), so
+        the part that broke is not needed. Best effort and not interruptible: a drive that
+        refuses a setpoint is still ramped and disabled with the others, and a second
+        Ctrl-C waits for the ramp (at most v_max / a_max s) instead of cutting it short."""
+        clock, period_ns = self.schedule.clock, self.schedule.period_ns
+        values = list(self.sent)
+        problems: list[BaseException] = []
+        deadline_ns = clock.now_ns()
+        while any(values):
+            values = [self.watchdog.stop_setpoint(i, v) for i, v in enumerate(values)]
+            deadline_ns += period_ns
+            while clock.now_ns() < deadline_ns:
+                _go_on_after(problems, clock.sleep_until, deadline_ns)
+            for drive, value in zip(self.drives, values, strict=True):
+                _go_on_after(problems, drive.write, value)
+        for drive in self.drives:
+            _go_on_after(problems, drive.disable)
+        if problems:
+            log.warning("during the stop after a failure (completed): %s",
+                        "; ".join(repr(p) for p in problems[:3]))
+
+    def _disable_all(self) -> None:
+        """Disable every drive, each one even if another refuses (DriveError logged)."""
+        for drive in self.drives:
+            try:
+                drive.disable()
+            except DriveError as exc:
+                log.warning("disabling a drive failed: %s", exc)
+
+    def _hold(self, skipped: int, last_v: list[float], commanded: list[float]) -> None:
+        """Skipped ticks: every drive kept its last setpoint through them; so does the
+        commanded position, and a simulated drive (``hold``) is told to do the same."""
+        for i, drive in enumerate(self.drives):
+            commanded[i] += last_v[i] * self.period * skipped
+            hold = getattr(drive, "hold", None)
+            if hold is not None:
+                hold(skipped)
+
+    def _progress(self, k: int, c: int) -> Progress:
+        states = {name: AxisState(*self.record.state(c, i))
+                  for i, name in enumerate(self.record.axes)}
+        return Progress(fraction=min(1.0, k / self.prepared.ticks), t=k * self.period,
+                        duration=self.prepared.planned_duration,
+                        axes=MappingProxyType(states))
+
+    def _elapsed(self, c: int) -> float:
+        """Seconds from the start of the move to when executed cycle ``c`` woke."""
+        return (self.schedule.wake_ns[c] - self.schedule.t0_ns) / 1e9
+
+    def result(self, speed: str, warnings: tuple[str, ...]) -> JobResult:
+        """The figures of the finished move."""
+        axes = {}
+        for i, prepared in enumerate(self.prepared.axes):
+            last = self.record.last_position(i)
+            position, c = last if last is not None else (None, None)
+            final = c is not None and c == self.schedule.cycles - 1
+            drive = self.drives[i]
+            sway = getattr(drive, "residual_sway", None)
+            axes[prepared.name] = AxisResult(
+                start=prepared.start, target=prepared.target, position=position,
+                position_time=None if c is None else self._elapsed(c),
+                final_position_error=position - prepared.target if final else None,
+                max_deflection=self.record.max_deflection(i),
+                residual_vibration=float(sway()) if callable(sway) else None)
+        schedule = self.schedule
+        duration = self._elapsed(schedule.cycles - 1)
+        return JobResult(
+            job=self.prepared.job.name, status=self.status, reason=self.reason, speed=speed,
+            planned_duration=self.prepared.planned_duration, duration=duration,
+            final_position_error=_max_or_none((a.final_position_error for a in axes.values()),
+                                               key=abs),
+            max_deflection=_max_or_none(a.max_deflection for a in axes.values()),
+            residual_vibration=_max_or_none(a.residual_vibration for a in axes.values()),
+            timing=MappingProxyType(schedule.timing()), axes=MappingProxyType(axes),
+            warnings=warnings, record=self.record)
+
+
+def _go_on_after(problems: list[BaseException], call: Callable[..., object],
+                 *args: object) -> None:
+    """``call(*args)``; whatever it raises (even KeyboardInterrupt) is kept in ``problems``
+    instead: a stop in progress is finished, not abandoned halfway."""
+    try:
+        call(*args)
+    except BaseException as exc:
+        problems.append(exc)
+
+
+def _max_or_none(values: Iterable[float | None],
+                 key: Callable[[float], float] | None = None) -> float | None:
+    """The largest of the known ``values`` (by ``key``), None if none is known."""
+    known = [v for v in values if v is not None]
+    return max(known, key=key) if known else None

@@ -1,0 +1,202 @@
+"""Harness for the daemon subprocess tests: a daemon process with a real notify socket.
+
+The daemon runs as ``python -m cfstream daemon`` with ``NOTIFY_SOCKET`` pointing at an
+AF_UNIX datagram socket bound here; a thread records every datagram with its arrival time.
+Holds no tests itself (the name makes it importable next to them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from cfstream.streamer.daemon.control import call
+from cfstream.streamer.daemon.journal import TERMINAL_EVENTS, read_records
+
+REPO = Path(__file__).resolve().parent.parent
+SHORT_JOB = "axis: trolley\ndistance: {distance}\n"
+
+
+class NotifyListener:
+    """A bound notify socket; ``messages`` is a list of (monotonic s, text)."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.messages: list[tuple[float, str]] = []
+        self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._socket.bind(path)
+        self._socket.settimeout(0.1)
+        self._running = True
+        self._thread = threading.Thread(target=self._receive, daemon=True)
+        self._thread.start()
+
+    def _receive(self) -> None:
+        while self._running:
+            try:
+                data = self._socket.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.messages.append((time.monotonic(), data.decode()))
+
+    def assignments(self) -> list[tuple[float, str]]:
+        """Every KEY=VALUE received, one per entry, with its arrival time."""
+        return [(t, line) for t, text in list(self.messages) for line in text.split("\n")]
+
+    def times_of(self, assignment: str) -> list[float]:
+        return [t for t, line in self.assignments() if line == assignment]
+
+    def statuses(self) -> list[str]:
+        return [line[len("STATUS="):] for _, line in self.assignments()
+                if line.startswith("STATUS=")]
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join()
+        self._socket.close()
+
+
+def raw_exchange(path: str, data: bytes) -> bytes:
+    """Send raw bytes to a control socket and return all it answers (a refusal may come
+    before everything is sent, and a reset may follow it)."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
+        conn.settimeout(10)
+        conn.connect(path)
+        with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+            conn.sendall(data)
+            conn.shutdown(socket.SHUT_WR)
+        reply = b""
+        with contextlib.suppress(ConnectionResetError):
+            while chunk := conn.recv(65536):
+                reply += chunk
+        return reply
+
+
+def wait_until(predicate: Callable[[], Any], timeout: float = 20.0, what: str = "") -> Any:
+    """Poll ``predicate`` until it returns something true; fail after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what or predicate}")
+
+
+class DaemonProcess:
+    """One daemon on ``state_dir`` with its own config file and notify socket.
+
+    ``patch`` is Python run in the daemon's process before the CLI starts (to monkeypatch
+    a function and make it fail on purpose).
+    """
+
+    def __init__(self, root: Path, *, state_dir: Path | None = None, speed: str = "fast",
+                 watchdog_usec: int | None = None, config_text: str | None = None,
+                 patch: str | None = None) -> None:
+        self.root = root
+        self.state_dir = state_dir or root / "state"
+        self.config_path = root / "config.yaml"
+        if config_text is None:
+            config_text = (REPO / "config.yaml").read_text()
+        if not self.config_path.exists():
+            self.config_path.write_text(config_text)
+        self.speed = speed
+        self.patch = patch
+        self.watchdog_usec = watchdog_usec
+        self.stderr_path = root / f"daemon-{time.monotonic_ns()}.log"
+        self.notify = NotifyListener(str(root / f"notify-{time.monotonic_ns() % 10**9}"))
+        self.process: subprocess.Popen[bytes] | None = None
+
+    def start(self, *, wait_ready: bool = True) -> DaemonProcess:
+        env = {**os.environ, "NOTIFY_SOCKET": self.notify.path, "PYTHONUNBUFFERED": "1"}
+        env.pop("STATE_DIRECTORY", None)
+        if self.watchdog_usec is not None:
+            env["WATCHDOG_USEC"] = str(self.watchdog_usec)
+        with open(self.stderr_path, "wb") as stderr:
+            self.process = subprocess.Popen(
+                [*self._interpreter(), "daemon", "--config",
+                 str(self.config_path), "--state-dir", str(self.state_dir),
+                 "--speed", self.speed],
+                cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=stderr, stderr=stderr)
+        if wait_ready:
+            wait_until(lambda: self.notify.times_of("READY=1") or self._died(), 30,
+                       "READY=1")
+            assert self.process.poll() is None, self.log()
+        return self
+
+    def _interpreter(self) -> list[str]:
+        if self.patch is None:
+            return [sys.executable, "-m", "cfstream"]
+        return [sys.executable, "-c", f"{self.patch}\nimport sys\n"
+                "from cfstream.streamer.cli.main import main\nsys.exit(main(sys.argv[1:]))"]
+
+    def _died(self) -> bool:
+        if self.process is not None and self.process.poll() is not None:
+            raise AssertionError(f"daemon exited {self.process.returncode}:\n{self.log()}")
+        return False
+
+    def log(self) -> str:
+        return self.stderr_path.read_text() if self.stderr_path.exists() else ""
+
+    def request(self, op: str, **fields: Any) -> dict[str, Any]:
+        return call(str(self.state_dir), {"op": op, **fields})
+
+    def submit(self, text: str, name: str = "job.yaml") -> dict[str, Any]:
+        return self.request("submit", text=text, name=name)
+
+    def drop(self, name: str, text: str) -> None:
+        """Write a job the documented way: elsewhere on the filesystem, then rename in."""
+        staging = self.state_dir / ".staging"  # short: ``name`` may be NAME_MAX bytes
+        staging.write_text(text)
+        os.rename(staging, self.state_dir / "incoming" / name)
+
+    def journal(self) -> list[dict[str, Any]]:
+        return read_records(str(self.state_dir / "journal.jsonl"))[0]
+
+    def events_of(self, job: str) -> list[str]:
+        return [r["event"] for r in self.journal() if r.get("job") == job]
+
+    def wait_terminal(self, job: str, timeout: float = 30.0) -> dict[str, Any]:
+        return self._wait_record(lambda r: r.get("job") == job
+                                 and r["event"] in TERMINAL_EVENTS, timeout,
+                                 f"a terminal event of job {job}")
+
+    def wait_event(self, job: str, event: str, timeout: float = 30.0) -> dict[str, Any]:
+        return self._wait_record(lambda r: r.get("job") == job and r["event"] == event,
+                                 timeout, f"{event} of job {job}")
+
+    def _wait_record(self, match: Callable[[dict[str, Any]], bool], timeout: float,
+                     what: str) -> dict[str, Any]:
+        def found():
+            record = next((r for r in self.journal() if match(r)), None)
+            return record if record is not None else self._died()
+        return wait_until(found, timeout, what)
+
+    def signal(self, signum: int) -> None:
+        assert self.process is not None
+        self.process.send_signal(signum)
+
+    def wait_exit(self, timeout: float = 20.0) -> int:
+        assert self.process is not None
+        return self.process.wait(timeout)
+
+    def close(self) -> None:
+        """End the daemon if the test left it running (SIGTERM, then SIGKILL), and the socket."""
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(15)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.notify.close()

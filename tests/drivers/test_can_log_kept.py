@@ -1,0 +1,172 @@
+"""``--log-can`` and an earlier log: a run refused before its drive is enabled (bad suffix, an
+interface that cannot hand back our frames, a target refused at plan time) leaves the file as
+it was; the file is made at enable, and then holds the traffic from the moment the bus opened."""
+
+from __future__ import annotations
+
+import logging
+import struct
+import time
+
+import can
+import can.io.mf4
+import pytest
+import yaml
+from can_support import (
+    CAN_VIRTUAL_CONFIG,
+    MULTICAST_LIKE_BACKEND,
+    NODE_ID,
+    PERIOD,
+    RPDO1,
+    SDO_REQUEST,
+    can_settings,
+    ids,
+    sniffer,
+    unique_channel,
+)
+from cfstream.drivers.can import CanDrive
+from cfstream.streamer.cli.main import main
+
+from cfstream.errors import ConfigError
+
+EARLIER = b"(1.0) vcan0 205#0F00000020A10700\n"  # a candump line from an earlier run
+SETPOINTS = (0.02, 0.04, 0.04) + (0.0,) * 8
+# SDO upload request (0x40) of position actual, 0x6064 sub 0: what position_at_rest asks
+POSITION_UPLOAD = bytes([0x40, 0x64, 0x60, 0x00])
+
+
+def earlier_log(tmp_path, name="bus.log"):
+    path = tmp_path / name
+    path.write_bytes(EARLIER)
+    return path
+
+
+def build(channel=None, **overrides):
+    settings = can_settings(channel or unique_channel(), **overrides)
+    return CanDrive.from_settings(settings, period=PERIOD, key="drive")
+
+
+def test_an_unknown_suffix_is_refused_and_the_file_kept(tmp_path):
+    path = earlier_log(tmp_path, "bus.unknown")
+    with build() as drive, pytest.raises(ConfigError, match=r"^--log-can: .*\.unknown"):
+        drive.record_traffic(str(path))
+    assert path.read_bytes() == EARLIER
+
+
+def test_a_format_whose_writer_is_not_installed_is_refused_and_the_file_kept(
+        tmp_path, monkeypatch):
+    # python-can's MF4 writer raises NotImplementedError without asammdf: it was a traceback
+    monkeypatch.setattr(can.io.mf4, "asammdf", None)
+    path = earlier_log(tmp_path, "bus.mf4")
+    with build() as drive, pytest.raises(ConfigError, match=r"^--log-can: .*asammdf"):
+        drive.record_traffic(str(path))
+    assert path.read_bytes() == EARLIER
+
+
+def test_a_path_that_is_a_directory_is_refused_naming_log_can_before_any_enable(tmp_path,
+                                                                                capsys):
+    directory = tmp_path / "bus.log"
+    directory.mkdir()
+    code = main(["run", str(_job(tmp_path, "target: 1.0\nvelocity_limit: 0.2\n")), "--config",
+                 str(_config(tmp_path)), "--speed", "fast", "--log-can", str(directory)])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    assert err.splitlines() == [f"cfstream run: --log-can: {directory} is a directory"]
+
+
+def test_an_interface_that_cannot_hand_back_our_frames_keeps_the_file(tmp_path, monkeypatch):
+    monkeypatch.setitem(can.interfaces.BACKENDS, "udp_multicast", MULTICAST_LIKE_BACKEND)
+    path = earlier_log(tmp_path)
+    with (build(interface="udp_multicast") as drive,
+          pytest.raises(ConfigError, match=r"^--log-can: the traffic log records")):
+        drive.record_traffic(str(path))
+    assert path.read_bytes() == EARLIER
+
+
+def test_a_drive_closed_before_enable_keeps_an_earlier_log(tmp_path):
+    # what a target job refused at plan time does: the bus is open, the position read by SDO
+    path = earlier_log(tmp_path)
+    with build() as drive:
+        drive.record_traffic(str(path))
+        assert drive.position_at_rest() == pytest.approx(0.0)
+        assert path.read_bytes() == EARLIER
+    assert path.read_bytes() == EARLIER
+
+
+def test_a_drive_closed_before_enable_writes_what_it_heard_to_a_new_log(tmp_path):
+    path = tmp_path / "bus.log"
+    with build() as drive:
+        drive.record_traffic(str(path))
+        drive.position_at_rest()
+        assert not path.exists()  # made at enable, or at close when there was no file
+    frames = list(can.LogReader(str(path)))
+    assert any(f.arbitration_id == SDO_REQUEST and bytes(f.data[:4]) == POSITION_UPLOAD
+               for f in frames)
+    assert RPDO1 not in ids(frames)
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
+def test_enable_replaces_an_earlier_log_with_all_the_traffic_since_the_bus_opened(
+        tmp_path, suffix):
+    path = earlier_log(tmp_path, f"bus{suffix}")
+    with build() as drive:
+        drive.record_traffic(str(path))
+        drive.position_at_rest()  # before enable: heard, kept in memory, written at enable
+        drive.enable()
+        for v in SETPOINTS:
+            drive.write(v)
+            drive.read()  # paces the ticks; the log, not the feedback, is under test here
+    frames = list(can.LogReader(str(path)))
+    rpdos = [struct.unpack("<Hi", f.data) for f in frames if f.arbitration_id == RPDO1]
+    assert rpdos[:len(SETPOINTS)] == [(0x0F, round(v * 100_000)) for v in SETPOINTS]
+    nmt = [bytes(f.data) for f in frames if f.arbitration_id == 0]
+    # PRE-OPERATIONAL for the position read, again at enable, OPERATIONAL, STOPPED at close
+    assert nmt == [bytes([0x80, NODE_ID])] * 2 + [bytes([0x01, NODE_ID]),
+                                                  bytes([0x02, NODE_ID])]
+    upload = next(i for i, f in enumerate(frames) if f.arbitration_id == SDO_REQUEST
+                  and bytes(f.data[:4]) == POSITION_UPLOAD)
+    assert upload < ids(frames).index(RPDO1)
+
+
+def test_a_log_that_cannot_be_made_at_enable_refuses_it_before_any_sdo(tmp_path, caplog):
+    directory = tmp_path / "logs"
+    directory.mkdir()
+    path = directory / "bus.log"
+    channel = unique_channel()
+    with sniffer(channel) as capture, build(channel) as drive:
+        drive.record_traffic(str(path))
+        directory.rmdir()  # gone between the check and enable
+        before = len(capture.snapshot())
+        with pytest.raises(ConfigError, match=r"^--log-can: cannot write .*bus\.log"):
+            drive.enable()
+        time.sleep(0.05)  # the sniffer hears a frame a moment after it is sent
+        assert SDO_REQUEST not in ids(capture.snapshot()[before:])  # nothing asked of it
+        with caplog.at_level(logging.WARNING, logger="cfstream.drivers.can"):
+            drive.close()
+    assert not directory.exists()
+    assert "traffic log not written" in caplog.text
+
+
+def _config(tmp_path):
+    """The virtual-bus CAN config on a channel of its own."""
+    tree = yaml.safe_load(CAN_VIRTUAL_CONFIG.read_text())
+    tree["axes"]["trolley"]["drive"]["channel"] = unique_channel()
+    config = tmp_path / "config.yaml"
+    config.write_text(yaml.safe_dump(tree))
+    return config
+
+
+def _job(tmp_path, move):
+    job = tmp_path / "job.yaml"
+    job.write_text("axis: trolley\n" + move)
+    return job
+
+
+def test_cfstream_run_refused_at_plan_time_keeps_an_earlier_log(tmp_path, capsys):
+    job = _job(tmp_path, "target: 40.0\nvelocity_limit: 0.5\n")  # beyond v_max
+    path = earlier_log(tmp_path)
+    code = main(["run", str(job), "--config", str(_config(tmp_path)), "--speed", "fast",
+                 "--log-can", str(path)])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == "" and len(err.splitlines()) == 1 and "v_max" in err
+    assert path.read_bytes() == EARLIER

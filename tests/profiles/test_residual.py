@@ -1,0 +1,162 @@
+"""Residual vibration V(w), sensitivity curves and the 5 % insensitivity."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from cfstream.profiles.bang_coast_bang import bang_coast_bang
+from cfstream.profiles.closed_form import closed_form_two_mode
+from cfstream.profiles.multimode import multi_mode
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.profiles.residual import insensitivity, residual, residual_on_grid, sensitivity_curve
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+from scipy.integrate import solve_ivp
+
+W1 = math.sqrt(2.0)
+W2 = 4.4 * W1
+
+
+def paper_command(fuel: float = 3.0) -> OnOffCommand:
+    return closed_form_two_mode(W1, W2, fuel, 0.5, 20.0).command
+
+
+def test_a_unit_step_leaves_unit_vibration_and_the_whole_command_counts():
+    step = OnOffCommand((0.0, 1e9), (1, 0), 1.0)  # a step, ended long after
+    assert residual(step, np.array([1e-9 * math.pi]))[0] == pytest.approx(2.0)
+    assert float(residual(step, 2.0 * math.pi * 1e-9)) < 1e-9
+    # A command accelerating without vibration but stopping abruptly: V counts the stop.
+    c = OnOffCommand((0.0, 1.0, 2.0, 3.0), (1, 0, -1, 0), 1.0)
+    amplitudes, times = c.steps()
+    w = 2.5
+    expected = abs(sum(a * np.exp(1j * w * t) for a, t in zip(amplitudes, times, strict=True)))
+    assert float(residual(c, w)) == pytest.approx(expected, rel=1e-14)
+
+
+def simulated_vibration(c: OnOffCommand, w: float) -> float:
+    """Amplitude a mode q'' = w^2 (u - q) is left with after the command u(t) (the levels),
+    integrated numerically segment by segment (scipy); a unit step leaves amplitude 1."""
+    state = np.zeros(2)
+    for start, end, level in zip(c.switch_times, c.switch_times[1:], c.levels, strict=False):
+        rhs = lambda _t, y, u=level: [y[1], w * w * (u - y[0])]  # noqa: E731
+        state = solve_ivp(rhs, (start, end), state, method="DOP853", rtol=1e-12,
+                          atol=1e-13).y[:, -1]
+    return float(math.hypot(state[0], state[1] / w))
+
+
+def test_residual_is_the_vibration_a_mode_is_left_with():
+    c = paper_command()
+    for w in (0.9, W1, 3.3, W2):
+        assert simulated_vibration(c, w) == pytest.approx(float(residual(c, w)), abs=1e-8)
+
+
+@settings(max_examples=40, deadline=None)
+@given(first=st.floats(0.01, 5.0), step=st.floats(1e-4, 0.1), count=st.integers(1, 3000),
+       fuel=st.floats(0.5, 5.0))
+def test_grid_evaluation_equals_the_direct_sum(first, step, count, fuel):
+    c = paper_command(fuel)
+    w = first + step * np.arange(count)
+    assert_allclose(residual_on_grid(c, first, step, count), residual(c, w), atol=1e-11)
+
+
+def test_sensitivity_curve_is_normalized_and_zero_at_the_design_modes():
+    c = paper_command()
+    for w0 in (W1, W2):
+        ratios, v = sensitivity_curve(c, w0, (0.5, 1.5), 10_001)
+        assert ratios[0] == 0.5 and ratios[-1] == 1.5 and len(v) == 10_001
+        assert v[5000] < 1e-9  # ratio 1
+        assert_allclose(v, residual(c, ratios * w0), atol=1e-11)
+
+
+def brute_force_insensitivity(c: OnOffCommand, w0: float) -> float:
+    ratios = np.linspace(1e-4, 3.0, 600_001)
+    ok = residual_on_grid(c, ratios[0] * w0, (ratios[1] - ratios[0]) * w0, len(ratios)) <= 0.05
+    centre = int(np.searchsorted(ratios, 1.0))
+    low = centre - int(np.argmin(ok[centre::-1])) + 1
+    high = centre + int(np.argmin(ok[centre:])) - 1
+    return ratios[high] - ratios[low]
+
+
+@pytest.mark.parametrize("robust", [(), (W1,), (W1, W2)])
+def test_insensitivity_matches_a_dense_scan(robust):
+    c = multi_mode([W1, W2], 3.0, 0.5, 20.0, robust=robust).command
+    for w0 in (W1, W2):
+        assert insensitivity(c, w0) == pytest.approx(brute_force_insensitivity(c, w0), abs=2e-5)
+
+
+def test_insensitivity_matches_a_dense_scan_without_a_coast():
+    # At the feasibility limit t9 = t8: the last accelerating pulse runs into the first
+    # decelerating one, so there is no separate acceleration phase to bound V by.
+    fuel = 8.640263795582609  # the largest fuel for the paper's case, x_d = 20
+    c = closed_form_two_mode(W1, W2, fuel, 0.5, 20.0).command
+    assert len(c.steps()[1]) % 2 == 1  # the two pulses merged
+    for w0 in (W1, W2):
+        assert insensitivity(c, w0) == pytest.approx(brute_force_insensitivity(c, w0), abs=2e-5)
+
+
+def test_insensitivity_is_normalized_by_the_mode_frequency():
+    # Scaling time by s scales every frequency by 1/s: the normalized width is unchanged.
+    c = paper_command()
+    s = 3.0
+    slower = OnOffCommand(tuple(s * t for t in c.switch_times), c.levels, c.alpha)
+    for w0 in (W1, W2):
+        assert insensitivity(slower, w0 / s) == pytest.approx(insensitivity(c, w0), rel=1e-9)
+
+
+def test_no_insensitivity_where_the_command_vibrates():
+    c = paper_command()
+    assert insensitivity(c, 0.8 * W2) == 0.0
+
+
+@settings(max_examples=30, deadline=None)
+@given(w0=st.floats(0.1, 10.0), fuel=st.floats(1e-2, 0.5), ratio=st.floats(1.5, 5.0))
+def test_residual_never_exceeds_frequency_times_fuel(w0, fuel, ratio):
+    # The bound insensitivity relies on: each on-segment of width h adds at most w h to V.
+    c = closed_form_two_mode(w0, ratio * w0, fuel, 1.0, 100.0).command
+    w = np.linspace(0.0, 20.0 * w0, 2001)
+    rounding = 4.0 * len(c.switch_times) * np.finfo(float).eps * (1.0 + w * c.duration)
+    assert np.all(residual(c, w) <= w * c.fuel * (1 + 1e-12) + rounding)
+
+
+def test_a_command_below_the_level_everywhere_has_the_whole_band():
+    # U = 1e-3 s: V <= w U <= 0.05 up to 50 rad/s, beyond 11 w0 for w0 = 1 and 4.4. Without
+    # the bound the scan would walk 11 w0 in steps of 0.25 / duration (duration 8e4 s).
+    c = closed_form_two_mode(1.0, 4.4, 1e-3, 0.5, 20.0).command
+    assert c.duration > 5e4
+    assert insensitivity(c, 1.0) == 11.0 and insensitivity(c, 4.4) == 11.0
+
+
+def envelope_band(c: OnOffCommand, w0: float) -> tuple[float, float]:
+    """Edges of the band around w0 where 2 |S(w)| <= 0.05, S the acceleration phase's step
+    transform, by a dense scan. The command is that phase and its negative t9 later, so
+    V = |S| |1 - exp(j w t9)| <= 2 |S|, with equality within every 2 pi / t9 in w."""
+    amplitudes, times = c.steps()
+    half = len(times) // 2
+    grid = w0 * np.linspace(0.0, 11.0, 220_001)
+    s = np.abs(np.exp(1j * np.multiply.outer(grid, times[:half])) @ amplitudes[:half])
+    ok = 2.0 * s <= 0.05
+    centre = int(np.searchsorted(grid, w0))
+    low = centre - int(np.argmin(ok[centre::-1])) + 1 if not ok[0:centre + 1].all() else 0
+    high = centre + int(np.argmin(ok[centre:])) - 1
+    return grid[low], grid[high]
+
+
+def test_a_very_long_command_has_the_band_of_its_envelope():
+    # 4e7 s of coast, more grid points than the scan allows at V's own resolution: V is
+    # scanned from where its bound 2 |S| first exceeds the level, and the band is that of the
+    # envelope to within the dense scan's step (5e-5 w0).
+    c = closed_form_two_mode(1.0, 4.4, 1.0, 0.5, 1e7).command
+    assert c.duration > 4e7
+    for w0 in (1.0, 4.4):
+        low, high = envelope_band(c, w0)
+        assert insensitivity(c, w0) == pytest.approx((high - low) / w0, abs=1e-4)
+
+
+def test_a_mode_far_below_one_over_the_fuel_has_the_whole_band_at_once():
+    # w0 = 1e-300 rad/s: V <= w U stays below 5 % far beyond 11 w0, so there is nothing to
+    # scan (a scan in steps of w0 / 100 would never reach 0.05 / U = 0.01 rad/s).
+    c = bang_coast_bang(5.0, 0.5, 20.0)
+    assert insensitivity(c, 1e-300) == 11.0

@@ -1,0 +1,221 @@
+"""The control socket protocol: one JSON request per connection, refusals that harm nothing."""
+
+from __future__ import annotations
+
+import os
+import selectors
+import socket
+import stat
+import threading
+import time
+
+import pytest
+from cfstream.streamer.daemon import control
+from cfstream.streamer.daemon.control import (
+    MAX_CLIENTS,
+    MAX_REQUEST_BYTES,
+    ControlServer,
+    DaemonUnreachable,
+    _peer_groups,
+    call,
+    peer_allowed,
+    resolve_state_dir,
+    socket_path,
+)
+from daemon_support import raw_exchange
+
+
+def _handler(request):
+    if request["op"] == "boom":
+        raise RuntimeError("a bug")
+    if request["op"] == "nan":
+        return {"ok": True, "position": float("nan")}  # strict JSON has no NaN
+    return {"ok": True, "echo": request}
+
+
+@pytest.fixture
+def server(tmp_path):
+    selector = selectors.DefaultSelector()
+    served = ControlServer(socket_path(str(tmp_path)), _handler, selector)
+    running = threading.Event()
+    running.set()
+
+    def loop():
+        while running.is_set():
+            for key, mask in selector.select(0.05):
+                key.data(mask)
+            served.expire()
+
+    thread = threading.Thread(target=loop, daemon=True)
+    thread.start()
+    yield served
+    running.clear()
+    thread.join()
+    served.close()
+
+
+def test_round_trip_and_socket_mode(server, tmp_path):
+    reply = call(str(tmp_path), {"op": "status", "x": [1, 2]})
+    assert reply == {"ok": True, "echo": {"op": "status", "x": [1, 2]}}
+    assert stat.S_IMODE(os.stat(server.path).st_mode) == 0o660
+
+
+@pytest.mark.parametrize(("data", "reason"), [
+    (b"not json\n", "not JSON"),
+    (b"[1, 2]\n", "JSON object"),
+    (b'{"op": 3}\n', "'op'"),
+    (b"\xff\xfe\n", "UTF-8"),
+    (b'{"op": "boom"}\n', "internal error"),
+    (b'{"op": "nan"}\n', "internal error"),
+])
+def test_malformed_requests_are_refused_and_the_server_goes_on(server, tmp_path, data,
+                                                                reason):
+    reply = raw_exchange(server.path, data)
+    assert b'"ok":false' in reply and reason.encode() in reply
+    assert call(str(tmp_path), {"op": "status"})["ok"]
+
+
+def test_a_large_request_is_refused_without_reading_it_all(server, tmp_path):
+    huge = b'{"op": "submit", "text": "' + b"x" * (4 * MAX_REQUEST_BYTES)
+    reply = raw_exchange(server.path, huge)
+    assert b"larger than" in reply
+    assert call(str(tmp_path), {"op": "status"})["ok"]
+
+
+def test_a_silent_client_does_not_block_others(server, tmp_path):
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as idle:
+        idle.connect(server.path)
+        idle.sendall(b'{"op": ')  # and then nothing
+        assert call(str(tmp_path), {"op": "status"})["ok"]
+
+
+def test_a_burst_of_clients_is_served_every_one(server, tmp_path):
+    """50 clients at once: 14 got "cannot reach the daemon ... Resource temporarily
+    unavailable" (one accept per pass, a backlog of 32, and no retry on EAGAIN)."""
+    barrier = threading.Barrier(50)
+    replies = []
+
+    def client(i):
+        barrier.wait()
+        try:
+            replies.append(call(str(tmp_path), {"op": "status", "i": i}))
+        except DaemonUnreachable as exc:
+            replies.append({"ok": False, "error": str(exc)})
+
+    threads = [threading.Thread(target=client, args=(i,)) for i in range(50)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert [r for r in replies if not r["ok"]] == []
+    assert sorted(r["echo"]["i"] for r in replies) == list(range(50))
+
+
+def test_the_server_accepts_every_pending_connection_up_to_its_limit(tmp_path):
+    selector = selectors.DefaultSelector()
+    served = ControlServer(socket_path(str(tmp_path)), _handler, selector)
+    waiting = [socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) for _ in range(MAX_CLIENTS + 8)]
+    try:
+        for conn in waiting:  # a backlog of 32 refused the 34th with EAGAIN
+            conn.setblocking(False)
+            conn.connect(served.path)
+        served._accept(selectors.EVENT_READ)  # one pass takes all it may (MAX_CLIENTS)
+        assert len(served.clients) == MAX_CLIENTS
+        assert served.listener not in [key.fileobj for key in selector.get_map().values()]
+        for client in list(served.clients)[:8]:
+            client.close()  # done: the listener is watched again
+        [(key, _)] = [(k, m) for k, m in selector.select(1) if k.fileobj is served.listener]
+        key.data(selectors.EVENT_READ)
+        assert len(served.clients) == MAX_CLIENTS
+    finally:
+        for conn in waiting:
+            conn.close()
+        served.close()
+    assert len(selector.get_map()) == 0  # closing unwatched the listener and every client
+
+
+def test_the_client_waits_while_the_backlog_is_full(tmp_path):
+    """A connect with a timeout fails at once with EAGAIN while the backlog is full: the
+    client tries again until its timeout."""
+    path = socket_path(str(tmp_path))
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as listener:
+        listener.bind(path)
+        listener.listen(0)
+        listener.settimeout(5)
+        backlog = []
+        while True:  # fill it
+            conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            conn.setblocking(False)
+            try:
+                conn.connect(path)
+            except BlockingIOError:
+                conn.close()
+                break
+            backlog.append(conn)
+
+        def serve_late():
+            time.sleep(0.3)
+            for _ in backlog:
+                listener.accept()[0].close()
+            conn, _ = listener.accept()
+            with conn:
+                conn.recv(65536)
+                conn.sendall(b'{"ok": true}\n')
+
+        thread = threading.Thread(target=serve_late)
+        thread.start()
+        try:
+            assert call(str(tmp_path), {"op": "status"}, timeout=5) == {"ok": True}
+        finally:
+            thread.join()
+            for conn in backlog:
+                conn.close()
+
+
+def test_more_idle_connections_than_the_limit_wait_their_turn(server, tmp_path, monkeypatch):
+    """Idle connections hold their places until they expire (REQUEST_TIMEOUT_S); one beyond
+    MAX_CLIENTS waits in the backlog, and is then served."""
+    monkeypatch.setattr(control, "REQUEST_TIMEOUT_S", 0.3)
+    idle = [socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) for _ in range(MAX_CLIENTS + 4)]
+    try:
+        for conn in idle:
+            conn.connect(server.path)
+        started = time.monotonic()
+        assert call(str(tmp_path), {"op": "status"}, timeout=5)["ok"]
+        assert time.monotonic() - started >= 0.25  # after the first idle ones expired
+        idle[0].settimeout(2)
+        assert b"not finished within" in idle[0].recv(65536)
+    finally:
+        for conn in idle:
+            conn.close()
+
+
+def test_no_daemon_is_reported_clearly(tmp_path):
+    with pytest.raises(DaemonUnreachable, match="cannot reach the daemon"):
+        call(str(tmp_path), {"op": "status"})
+
+
+def test_who_may_talk_to_the_daemon():
+    me = os.geteuid()
+    assert peer_allowed(0, 12345, os.getpid(), socket_gid=999)
+    assert peer_allowed(me, 12345, os.getpid(), socket_gid=999)
+    assert peer_allowed(54321, 999, os.getpid(), socket_gid=999)
+    # a stranger whose process has gone has no groups to offer
+    assert not peer_allowed(54321, 12345, 2 ** 22 + 1, socket_gid=999)
+    # supplementary groups from SO_PEERGROUPS decide without /proc (ProtectProc=invisible)
+    assert peer_allowed(54321, 12345, 2 ** 22 + 1, socket_gid=999, groups=(5, 999))
+    assert not peer_allowed(54321, 12345, os.getpid(), socket_gid=999, groups=(5,))
+
+
+def test_the_peers_supplementary_groups_come_from_the_socket():
+    a, b = socket.socketpair(socket.AF_UNIX)
+    with a, b:
+        groups = _peer_groups(a)
+    assert groups is not None  # Linux >= 4.13 on the architectures the constant is known for
+    assert set(groups) == set(os.getgroups())
+
+
+def test_state_dir_resolution():
+    assert resolve_state_dir("/x", {"STATE_DIRECTORY": "/y"}) == "/x"
+    assert resolve_state_dir(None, {"STATE_DIRECTORY": "/y:/z"}) == "/y"
+    assert resolve_state_dir(None, {}) == "/var/lib/cfstream"
