@@ -40,7 +40,8 @@ from cfstream.drivers.emulator import DriveEmulator, plant_stepper
 from cfstream.drivers.plant import PlantDrive
 from cfstream.streamer.config import RealtimeOptions
 from cfstream.streamer.loop.clock import MonotonicClock
-from cfstream.streamer.loop.scheduler import Schedule, realtime_section
+from cfstream.streamer.loop.realtime import realtime_section
+from cfstream.streamer.loop.scheduler import Schedule
 
 PLANT = {"accel_limit": 0.678}
 BITRATE = 1_000_000

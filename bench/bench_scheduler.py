@@ -54,8 +54,8 @@ from cfstream.drivers.plant import PlantDrive
 from cfstream.streamer.config import Config, RealtimeOptions, load_config
 from cfstream.streamer.jobs import Job, parse_job_text
 from cfstream.streamer.loop.clock import MonotonicClock
+from cfstream.streamer.loop.realtime import CPU_DMA_LATENCY, cpu_latency_held
 from cfstream.streamer.loop.runner import run_job
-from cfstream.streamer.loop.scheduler import CPU_DMA_LATENCY, cpu_latency_held
 
 REPO = Path(__file__).resolve().parent.parent
 CHANNEL = "cfstream-bench"
@@ -244,7 +244,7 @@ def latency_refusal() -> str | None:
 
 
 def held_latency(options: RealtimeOptions) -> contextlib.AbstractContextManager[None]:
-    """The PM QoS CPU latency of ``options`` held (cfstream.streamer.loop.scheduler), or nothing."""
+    """The PM QoS CPU latency of ``options`` held (cfstream.streamer.loop.realtime), or nothing."""
     if options.cpu_dma_latency is None:
         return contextlib.nullcontext()
     return cpu_latency_held(options.cpu_dma_latency)

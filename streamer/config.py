@@ -60,7 +60,7 @@ class RealtimeOptions:
     cpu_affinity: tuple[int, ...] = ()
     mlockall: bool = False
     hold_gc: bool = False
-    #: us, the PM QoS CPU latency held while streaming (streamer.loop.scheduler); None: not asked
+    #: us, the PM QoS CPU latency held while streaming (streamer.loop.realtime); None: not asked
     cpu_dma_latency: int | None = None
 
 

@@ -30,7 +30,8 @@ from cfstream.streamer.config import Config
 from cfstream.streamer.jobs import Job
 from cfstream.streamer.loop.clock import Clock, MonotonicClock, VirtualClock
 from cfstream.streamer.loop.cycle_log import CycleRecord, write_cycle_log
-from cfstream.streamer.loop.scheduler import Schedule, realtime_section
+from cfstream.streamer.loop.realtime import realtime_section
+from cfstream.streamer.loop.scheduler import Schedule
 from cfstream.streamer.loop.watchdog import AxisLimits, Watchdog
 
 from cfstream.errors import DriveError, PlanError

@@ -9,9 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from cfstream.streamer.config import RealtimeOptions
-from cfstream.streamer.loop import scheduler as scheduler_module
+from cfstream.streamer.loop import realtime as realtime_module
 from cfstream.streamer.loop.clock import VirtualClock
-from cfstream.streamer.loop.scheduler import STREAMING_TIMER_SLACK_NS, Schedule, realtime_section
+from cfstream.streamer.loop.realtime import STREAMING_TIMER_SLACK_NS, realtime_section
+from cfstream.streamer.loop.scheduler import Schedule
 from clock_support import LateClock
 
 PERIOD_NS = 35_000_000
@@ -88,17 +89,17 @@ class RecordingLibc:
 
     def prctl(self, option, value, *_):
         self.calls.append((option, value))
-        return self.slack if option == scheduler_module._PR_GET_TIMERSLACK else self.set_result
+        return self.slack if option == realtime_module._PR_GET_TIMERSLACK else self.set_result
 
 
 def test_the_timer_slack_is_asked_for_while_streaming_and_given_back_after(monkeypatch):
     libc = RecordingLibc()
-    monkeypatch.setattr(scheduler_module, "_libc", libc)
+    monkeypatch.setattr(realtime_module, "_libc", libc)
     with realtime_section(RealtimeOptions()) as warnings:
-        assert libc.calls == [(scheduler_module._PR_GET_TIMERSLACK, 0),
-                              (scheduler_module._PR_SET_TIMERSLACK, STREAMING_TIMER_SLACK_NS)]
+        assert libc.calls == [(realtime_module._PR_GET_TIMERSLACK, 0),
+                              (realtime_module._PR_SET_TIMERSLACK, STREAMING_TIMER_SLACK_NS)]
     assert warnings == []
-    assert libc.calls[-1] == (scheduler_module._PR_SET_TIMERSLACK, 50_000)
+    assert libc.calls[-1] == (realtime_module._PR_SET_TIMERSLACK, 50_000)
     assert len(libc.calls) == 3
 
 
@@ -106,11 +107,11 @@ def test_the_timer_slack_is_asked_for_while_streaming_and_given_back_after(monke
                          ids=["get-refused", "set-refused"])
 def test_a_timer_slack_never_changed_is_not_restored(monkeypatch, slack, set_result):
     libc = RecordingLibc(slack, set_result)
-    monkeypatch.setattr(scheduler_module, "_libc", libc)
+    monkeypatch.setattr(realtime_module, "_libc", libc)
     with realtime_section(RealtimeOptions()):
         pass
     assert all(value != slack for option, value in libc.calls
-               if option == scheduler_module._PR_SET_TIMERSLACK)
+               if option == realtime_module._PR_SET_TIMERSLACK)
     assert len(libc.calls) == (1 if slack < 0 else 2)
 
 

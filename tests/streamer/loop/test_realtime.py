@@ -1,0 +1,126 @@
+"""The OS real-time measures around a move: each one the OS refuses is a warning and the move
+goes on; the garbage collector and the PM QoS CPU latency are held only inside the section."""
+
+from __future__ import annotations
+
+import gc
+import logging
+import os
+import struct
+
+import pytest
+from cfstream.streamer.config import RealtimeOptions
+from cfstream.streamer.loop import realtime as realtime_module
+from cfstream.streamer.loop.realtime import realtime_section
+
+
+def test_refused_real_time_measures_warn_and_the_move_goes_on(monkeypatch, caplog):
+    def refuse(*_):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    monkeypatch.setattr(os, "sched_setaffinity", refuse)
+    options = RealtimeOptions(sched_fifo=True, priority=80, cpu_affinity=(1,))
+    with caplog.at_level(logging.WARNING, "cfstream.scheduler"), \
+            realtime_section(options) as warnings:
+        pass
+    assert len(warnings) == 2
+    assert any(w.startswith("realtime.sched_fifo: the OS refused SCHED_FIFO priority 80")
+               and "Operation not permitted" in w for w in warnings)
+    assert any(w.startswith("realtime.cpu_affinity:") for w in warnings)
+    assert [r.getMessage() for r in caplog.records] == warnings
+
+
+def test_mlockall_refusal_warns(monkeypatch):
+    class RefusingLibc:
+        def mlockall(self, flags):
+            return -1
+
+        def prctl(self, *args):
+            return 0
+
+    monkeypatch.setattr(realtime_module, "_libc", RefusingLibc)
+    with realtime_section(RealtimeOptions(mlockall=True)) as warnings:
+        pass
+    assert len(warnings) == 1 and warnings[0].startswith("realtime.mlockall:")
+
+
+def test_gc_is_held_during_the_section_and_restored_after():
+    assert gc.isenabled()
+    with realtime_section(RealtimeOptions(hold_gc=True)) as warnings:
+        assert not gc.isenabled()
+        assert gc.get_freeze_count() > 0
+    assert warnings == []
+    assert gc.isenabled()
+    assert gc.get_freeze_count() == 0
+
+
+def _open_files_named(path: str) -> int:
+    """How many of this process's descriptors are open on ``path``."""
+    fds = os.listdir("/proc/self/fd")
+    return sum(1 for fd in fds if _link(f"/proc/self/fd/{fd}") == path)
+
+
+def _link(path: str) -> str | None:
+    try:
+        return os.readlink(path)
+    except OSError:  # the descriptor listdir itself used, closed by now
+        return None
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads /proc/self/fd (Linux)")
+def test_cpu_dma_latency_is_written_held_open_and_released(monkeypatch, tmp_path):
+    device = tmp_path / "cpu_dma_latency"  # stands for the kernel's PM QoS file
+    device.write_bytes(b"")
+    monkeypatch.setattr(realtime_module, "CPU_DMA_LATENCY", str(device))
+    with realtime_section(RealtimeOptions(cpu_dma_latency=20)) as warnings:
+        assert _open_files_named(str(device)) == 1  # the request lasts while it is open
+        assert device.read_bytes() == struct.pack("=i", 20)  # the kernel's binary s32
+    assert warnings == []
+    assert _open_files_named(str(device)) == 0
+
+
+def test_cpu_dma_latency_refusal_warns_and_the_move_goes_on(monkeypatch, tmp_path):
+    monkeypatch.setattr(realtime_module, "CPU_DMA_LATENCY", str(tmp_path / "absent" / "x"))
+    with realtime_section(RealtimeOptions(cpu_dma_latency=0)) as warnings:
+        pass
+    assert len(warnings) == 1
+    assert warnings[0].startswith("realtime.cpu_dma_latency: the OS refused holding the CPU "
+                                  "wake-up latency at 0 us")
+    assert "No such file" in warnings[0]
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads /proc/self/fd (Linux)")
+def test_no_cpu_dma_latency_asked_opens_nothing(monkeypatch, tmp_path):
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    monkeypatch.setattr(realtime_module, "CPU_DMA_LATENCY", str(device))
+    with realtime_section(RealtimeOptions()) as warnings:
+        assert _open_files_named(str(device)) == 0
+    assert warnings == [] and device.read_bytes() == b""
+
+
+def _kernel_cpu_latency() -> int:
+    """The PM QoS CPU latency the kernel applies now (us): the smallest one held."""
+    fd = os.open(realtime_module.CPU_DMA_LATENCY, os.O_RDONLY)
+    try:
+        return struct.unpack("=i", os.read(fd, 4))[0]
+    finally:
+        os.close(fd)
+
+
+@pytest.mark.skipif(not os.access("/dev/cpu_dma_latency", os.R_OK | os.W_OK),
+                    reason="needs read and write access to /dev/cpu_dma_latency (root, or a "
+                           "udev rule as in deploy/cfstream.service)")
+def test_the_kernel_applies_the_cpu_latency_only_while_streaming():
+    before = _kernel_cpu_latency()
+    with realtime_section(RealtimeOptions(cpu_dma_latency=0)) as warnings:
+        assert _kernel_cpu_latency() == 0
+    assert warnings == []
+    assert _kernel_cpu_latency() == before
+
+
+def test_a_cpu_number_too_large_for_the_os_warns_instead_of_crashing():
+    with realtime_section(RealtimeOptions(cpu_affinity=(2**40,))) as warnings:
+        pass
+    assert len(warnings) == 1 and warnings[0].startswith("realtime.cpu_affinity: the OS refused")
