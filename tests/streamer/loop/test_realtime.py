@@ -1,5 +1,6 @@
 """The OS real-time measures around a move: each one the OS refuses is a warning and the move
-goes on; the garbage collector and the PM QoS CPU latency are held only inside the section."""
+goes on; the garbage collector, the PM QoS CPU latency and the timer slack are held only inside
+the section."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import struct
 import pytest
 from cfstream.streamer.config import RealtimeOptions
 from cfstream.streamer.loop import realtime as realtime_module
-from cfstream.streamer.loop.realtime import realtime_section
+from cfstream.streamer.loop.realtime import STREAMING_TIMER_SLACK_NS, realtime_section
 
 
 def test_refused_real_time_measures_warn_and_the_move_goes_on(monkeypatch, caplog):
@@ -124,3 +125,43 @@ def test_a_cpu_number_too_large_for_the_os_warns_instead_of_crashing():
     with realtime_section(RealtimeOptions(cpu_affinity=(2**40,))) as warnings:
         pass
     assert len(warnings) == 1 and warnings[0].startswith("realtime.cpu_affinity: the OS refused")
+
+
+# -- found by mutation testing: the timer slack asked for and given back ----------------------
+
+
+class RecordingLibc:
+    """prctl only: the timer slack is ``slack`` ns; records every call."""
+
+    def __init__(self, slack=50_000, set_result=0):
+        self.slack, self.set_result, self.calls = slack, set_result, []
+
+    def __call__(self):
+        return self
+
+    def prctl(self, option, value, *_):
+        self.calls.append((option, value))
+        return self.slack if option == realtime_module._PR_GET_TIMERSLACK else self.set_result
+
+
+def test_the_timer_slack_is_asked_for_while_streaming_and_given_back_after(monkeypatch):
+    libc = RecordingLibc()
+    monkeypatch.setattr(realtime_module, "_libc", libc)
+    with realtime_section(RealtimeOptions()) as warnings:
+        assert libc.calls == [(realtime_module._PR_GET_TIMERSLACK, 0),
+                              (realtime_module._PR_SET_TIMERSLACK, STREAMING_TIMER_SLACK_NS)]
+    assert warnings == []
+    assert libc.calls[-1] == (realtime_module._PR_SET_TIMERSLACK, 50_000)
+    assert len(libc.calls) == 3
+
+
+@pytest.mark.parametrize(("slack", "set_result"), [(-1, 0), (50_000, -1)],
+                         ids=["get-refused", "set-refused"])
+def test_a_timer_slack_never_changed_is_not_restored(monkeypatch, slack, set_result):
+    libc = RecordingLibc(slack, set_result)
+    monkeypatch.setattr(realtime_module, "_libc", libc)
+    with realtime_section(RealtimeOptions()):
+        pass
+    assert all(value != slack for option, value in libc.calls
+               if option == realtime_module._PR_SET_TIMERSLACK)
+    assert len(libc.calls) == (1 if slack < 0 else 2)

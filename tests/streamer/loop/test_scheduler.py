@@ -1,9 +1,11 @@
 """The tick schedule on a fake clock: absolute deadlines (no drift), lateness recorded per
-cycle, an overrun skipped and counted rather than burst."""
+cycle, an overrun skipped and counted rather than burst; the edges of a tick, the period and
+the records."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from cfstream.streamer.loop.clock import VirtualClock
 from cfstream.streamer.loop.scheduler import Schedule
 from clock_support import LateClock
@@ -11,6 +13,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 PERIOD_NS = 35_000_000
+#: a clock that does not start on a round number of periods
+ODD_START_NS = 1_000_000_007
 
 
 def test_deadlines_are_absolute_so_lateness_never_accumulates():
@@ -63,3 +67,95 @@ def test_skips_account_for_every_tick_and_cycles_never_share_a_period(stalls):
     own = schedule.wake_ns[:n] - (schedule.t0_ns + ticks * PERIOD_NS)
     assert np.all((own >= 0) & (own < PERIOD_NS))  # each cycle runs inside its tick's period
     assert np.all(schedule.lateness_ns() >= own)
+
+
+# -- found by mutation testing: the edges of a tick, the period and the records ----------------
+
+
+def test_waking_exactly_one_period_late_skips_to_the_next_tick():
+    """Tick 2 due at 2 Ts, woken at 3 Ts: that is tick 3's start. Sending tick 2 there would put
+    tick 2 and tick 3 on the wire at the same instant."""
+    clock = LateClock([0, 0, PERIOD_NS, 0], start_ns=ODD_START_NS)
+    schedule = Schedule(clock, 0.035, capacity=4)
+    schedule.start()
+    assert [schedule.wait() for _ in range(4)] == [(0, 0), (1, 0), (3, 1), (4, 0)]
+    assert schedule.skipped == 1
+    wake = schedule.wake_ns[:4] - schedule.t0_ns
+    assert list(wake) == [0, PERIOD_NS, 3 * PERIOD_NS, 4 * PERIOD_NS]
+    clock = LateClock([0, 0, PERIOD_NS - 1], start_ns=ODD_START_NS)
+    schedule = Schedule(clock, 0.035, capacity=3)
+    schedule.start()
+    assert [schedule.wait() for _ in range(3)] == [(0, 0), (1, 0), (2, 0)]  # just in time
+
+
+class EarlyClock(VirtualClock):
+    """Wakes each sleep up ``early`` ns before the deadline (the OS timer's resolution:
+    MonotonicClock's docstring allows it)."""
+
+    def __init__(self, early):
+        super().__init__(5_000_000_000)
+        self.early = early
+
+    def sleep_until(self, deadline_ns):
+        self._now_ns = max(self._now_ns, int(deadline_ns) - self.early)
+        return self._now_ns
+
+
+def test_an_early_wake_up_runs_its_own_tick_and_skips_nothing():
+    schedule = Schedule(EarlyClock(1_000), 0.035, capacity=4)
+    schedule.start()
+    assert [schedule.wait() for _ in range(4)] == [(0, 0), (1, 0), (2, 0), (3, 0)]
+    assert schedule.skipped == 0
+    assert list(schedule.lateness_ns()) == [0, -1_000, -1_000, -1_000]
+
+
+def test_skips_are_counted_from_the_start_of_the_move_not_from_clock_zero():
+    clock = LateClock([0, int(2.5 * PERIOD_NS), 0], start_ns=12_345_678_901)
+    schedule = Schedule(clock, 0.035, capacity=3)
+    schedule.start()
+    assert [schedule.wait() for _ in range(3)] == [(0, 0), (3, 2), (4, 0)]
+    assert schedule.skipped == 2
+
+
+def test_timing_reports_the_lateness_percentiles():
+    delays = np.arange(100) * 1000  # ns: 0 .. 99 us, one cycle each
+    schedule = Schedule(LateClock(delays.tolist(), start_ns=ODD_START_NS), 0.035, capacity=100)
+    schedule.start()
+    for _ in range(100):
+        schedule.wait()
+    timing = schedule.timing()
+    assert timing["late_p50_us"] == pytest.approx(np.percentile(delays, 50) / 1e3)  # 49.5
+    assert timing["late_p99_us"] == pytest.approx(np.percentile(delays, 99) / 1e3)  # 98.01
+    assert timing["late_max_us"] == 99.0
+    assert timing["missed"] == 0 and timing["cycles"] == 100
+
+
+@pytest.mark.parametrize("period", [0.0, 4e-10, -0.035])
+def test_a_period_under_half_a_nanosecond_is_refused(period):
+    with pytest.raises(ValueError, match="at least 1 ns"):
+        Schedule(VirtualClock(), period, capacity=4)
+
+
+def test_a_one_nanosecond_period_is_accepted_and_used():
+    clock = VirtualClock()
+    schedule = Schedule(clock, 1e-9, capacity=4)
+    assert schedule.period_ns == 1
+    schedule.start()
+    assert [schedule.wait() for _ in range(3)] == [(0, 0), (1, 0), (2, 0)]
+    assert schedule.deadline_ns(3) - schedule.t0_ns == 3
+
+
+def test_the_records_hold_exactly_capacity_cycles():
+    schedule = Schedule(VirtualClock(), 0.035, capacity=7)
+    assert schedule.tick.shape == (7,)
+    assert schedule.wake_ns.shape == (7,)
+
+
+def test_a_schedule_that_never_ran_a_cycle_reports_zeros():
+    schedule = Schedule(VirtualClock(), 0.035, capacity=3)
+    assert schedule.cycles == 0 and schedule.skipped == 0
+    assert schedule.lateness_ns().size == 0
+    assert schedule.timing() == {"late_p50_us": 0.0, "late_p99_us": 0.0, "late_max_us": 0.0,
+                                 "missed": 0, "cycles": 0}
+    schedule.start()
+    assert schedule.timing()["cycles"] == 0
