@@ -1,6 +1,7 @@
-"""Fuel-branch arithmetic that mutation testing found unpinned: the move duration the budget
-search ranks candidates by, feasibility at t9 = t8 exactly, t9 when alpha U underflows, and the
-largest feasible fuel when it lies below the branch holding U = 1."""
+"""Fuel-branch arithmetic (cfstream.profiles.branches), on the two-mode branches: the move
+duration the budget search ranks candidates by, feasibility at t9 = t8 exactly, t9 when alpha U
+underflows, the largest feasible fuel below the branch holding U = 1, and where the budget walk
+stops. Mutation testing found each of these unpinned by the builders' tests."""
 
 from __future__ import annotations
 
