@@ -1,5 +1,6 @@
 """OnOffCommand: exact evaluation checked against numerical integration (scipy), steps,
-pulse merging, the one-mode closed form and bang-coast-bang (Eq. 15)."""
+pulse merging, the one-mode closed form (its branches, budget and limit) and bang-coast-bang
+(Eq. 15)."""
 
 from __future__ import annotations
 
@@ -9,13 +10,17 @@ import math
 import numpy as np
 import pytest
 from cfstream.profiles.bang_coast_bang import bang_coast_bang
-from cfstream.profiles.closed_form import closed_form_single_mode
+from cfstream.profiles.closed_form import (
+    closed_form_single_mode,
+    single_mode_branch,
+    single_mode_branches,
+)
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.residual import residual
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
-from profiles_support import fuel_below_bcb_limit
+from profiles_support import fuel_below_bcb_limit, stated_limit
 from scipy.integrate import quad
 
 from cfstream.errors import PlanError
@@ -131,3 +136,77 @@ def test_bang_coast_bang_is_eq15(alpha, distance, data):
     assert_allclose(times, [0.0, fuel / 2.0, t3, t3 + fuel / 2.0], rtol=1e-14)
     mirrored = bang_coast_bang(fuel, alpha, -distance)
     assert mirrored.distance == pytest.approx(-distance, rel=1e-9)
+
+
+# -- found by mutation testing: the one-mode branches, budget policy and fuel limit ------------
+
+
+@pytest.mark.parametrize("w", [1.0, 2.0, 0.37])
+def test_one_mode_branches_tile_the_fuel_axis_at_odd_half_periods(w):
+    """Branch n: (2n-1) T/2 <= U/4 < (2n+1) T/2, delay (2n+1) T/2."""
+    T = 2.0 * math.pi / w
+    branches = list(itertools.islice(single_mode_branches(w), 5))
+    assert [b.key for b in branches] == [(n,) for n in range(5)]
+    assert branches[0].low == 0.0
+    for n, b in enumerate(branches):
+        if n:
+            assert b.low == pytest.approx(2 * (2 * n - 1) * T, rel=1e-15)
+            assert b.low == branches[n - 1].high
+        assert b.high == pytest.approx(2 * (2 * n + 1) * T, rel=1e-15)
+        assert b.c == pytest.approx((2 * n + 1) * T / 2, rel=1e-15)
+        assert b.width == 0.25
+        for fuel in (b.low * (1 + 1e-9) + 1e-12, 0.5 * (b.low + b.high), b.high * (1 - 1e-9)):
+            assert single_mode_branch(w, fuel) == b
+    assert single_mode_branch(w, branches[2].high * (1 + 1e-9)).key == (3,)
+
+
+def test_one_mode_budget_takes_the_top_of_a_lower_branch_when_faster():
+    """w = 1 rad/s, 100 m at 1 m/s^2, cap 13 s. The cap is on branch n = 1 (U/4 > T/2):
+    200/13 + 3 pi + 13/4 = 28.06 s. The top of branch 0, U = 2 T = 4 pi, has the two pulses
+    touching (one pulse of width T): 200/(4 pi) + 2 pi = 22.20 s."""
+    exact = closed_form_single_mode(1.0, 13.0, 1.0, 100.0)
+    assert exact.multiples == (1,)
+    assert exact.command.duration == pytest.approx(200 / 13 + 3 * math.pi + 13 / 4)
+    best = closed_form_single_mode(1.0, 13.0, 1.0, 100.0, budget=True)
+    assert best.multiples == (0,)
+    assert best.fuel == pytest.approx(4 * math.pi, rel=1e-12)
+    t9 = 200 / (4 * math.pi)
+    assert best.command.switch_times == pytest.approx((0.0, 2 * math.pi, t9, t9 + 2 * math.pi))
+    assert best.command.levels == (1, 0, -1, 0)
+    assert best.command.distance == pytest.approx(100.0, rel=1e-12)
+    assert float(residual(best.command, 1.0)) < 1e-9
+    mirrored = closed_form_single_mode(1.0, 13.0, 1.0, -100.0, budget=True)
+    assert mirrored.command.levels == (-1, 0, 1, 0)
+
+
+@pytest.mark.parametrize("cap", [0.5, 3.0, 12.0])
+def test_one_mode_budget_below_the_first_branch_top_uses_the_cap(cap):
+    best = closed_form_single_mode(1.0, cap, 1.0, 100.0, budget=True)
+    exact = closed_form_single_mode(1.0, cap, 1.0, 100.0)
+    assert best.fuel == cap and best.multiples == (0,)
+    assert best.command == exact.command
+
+
+def test_one_mode_budget_never_slower_than_an_exact_fuel_below_the_cap():
+    w, alpha, distance, cap = 2.0, 0.8, 60.0, 14.0
+    best = closed_form_single_mode(w, cap, alpha, distance, budget=True)
+    assert best.fuel <= cap
+    for fuel in [cap * k / 200 for k in range(1, 201)]:
+        try:
+            exact = closed_form_single_mode(w, fuel, alpha, distance)
+        except PlanError:
+            continue
+        assert best.command.duration <= exact.command.duration * (1 + 1e-12)
+
+
+@pytest.mark.parametrize(("w", "alpha", "distance", "fuel"),
+                         [(2.0, 1.0, 100.0, 19.0), (3.0, 0.5, 40.0, 17.0), (0.5, 2.0, 8.0, 3.9)])
+def test_one_mode_too_much_fuel_states_a_limit_that_works(w, alpha, distance, fuel):
+    with pytest.raises(PlanError) as refused:
+        closed_form_single_mode(w, fuel, alpha, distance)
+    assert refused.value.key == "fuel"
+    limit, just_under = stated_limit(refused.value)
+    works = limit * (1 - 1e-6) if just_under else limit
+    closed_form_single_mode(w, works, alpha, distance)
+    with pytest.raises(PlanError):
+        closed_form_single_mode(w, limit * 1.001, alpha, distance)

@@ -1,7 +1,9 @@
-"""The seed's two-mode closed form (Eqs. 3-14), its fuel branches, policies and limits."""
+"""The seed's two-mode closed form (Eqs. 3-14), its fuel branches and their ranges, policies
+and limits."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -11,7 +13,9 @@ from cfstream.profiles.closed_form import (
     TWO_MODE_WIDTH,
     closed_form_two_mode,
     fastest_two_mode,
+    two_mode_branch,
     two_mode_command,
+    two_mode_fuel_range,
     two_mode_multiples,
 )
 from cfstream.profiles.onoff import MERGE_TOLERANCE
@@ -235,3 +239,58 @@ def test_a_refused_move_is_refused_by_the_written_out_path_as_by_the_pulse_train
     for written, general in (too_short, overflow):
         assert isinstance(written, str) and written == general
     assert "fuel" in too_short[0] and "distance" in overflow[0]
+
+
+# -- found by mutation testing: each branch's fuel range, its m- and n-term lower ends ---------
+
+
+#: Mode pairs whose first branches have lower ends set by the m-term, 4 (2m-1) T2, and by the
+#: n-term, 4 (2n-1) T1 - 4 (2m+1) T2 (both kinds occur in the first six branches of each).
+MODE_PAIRS = [(1.0, 4.4), (1.0, 1.5), (0.7, 6.3), (2.0, 2.3)]
+
+
+def _branch_lows(w1: float, w2: float, count: int) -> list[tuple[tuple[int, int], float]]:
+    """The first ``count`` (m, n) in ascending fuel order with the fuel where each begins,
+    found from the multiples alone (bisection on two_mode_multiples, no range formula)."""
+    out, fuel = [], 0.0
+    key = two_mode_multiples(w1, w2, fuel)
+    out.append((key, 0.0))
+    while len(out) < count:
+        lo, hi = fuel, fuel + 1.0
+        while two_mode_multiples(w1, w2, hi) == key:
+            lo, hi = hi, 2.0 * hi + 1.0
+        for _ in range(200):  # the first fuel with other multiples than ``key``
+            mid = 0.5 * (lo + hi)
+            if not lo < mid < hi:
+                break
+            lo, hi = (mid, hi) if two_mode_multiples(w1, w2, mid) == key else (lo, mid)
+        fuel, key = hi, two_mode_multiples(w1, w2, hi)
+        out.append((key, fuel))
+    return out
+
+
+@pytest.mark.parametrize(("w1", "w2"), MODE_PAIRS)
+def test_the_two_mode_fuel_range_is_where_the_multiples_hold(w1, w2):
+    seen_m_term = seen_n_term = False
+    T1, T2 = 2.0 * math.pi / w1, 2.0 * math.pi / w2
+    starts = _branch_lows(w1, w2, 7)
+    for (key, start), (_, end) in itertools.pairwise(starts):
+        m, n = key
+        low, high = two_mode_fuel_range(w1, w2, m, n)
+        assert low == pytest.approx(start, rel=1e-12, abs=1e-12), key
+        assert high == pytest.approx(end, rel=1e-12), key
+        branch = two_mode_branch(w1, w2, 0.5 * (low + high))
+        assert (branch.low, branch.high, branch.key) == (low, high, key)
+        seen_m_term |= m >= 1 and low == pytest.approx(4 * (2 * m - 1) * T2, rel=1e-12)
+        seen_n_term |= n >= 1 and low == pytest.approx(
+            4 * (2 * n - 1) * T1 - 4 * (2 * m + 1) * T2, rel=1e-12)
+    assert seen_m_term and seen_n_term
+
+
+def test_a_two_mode_branch_above_the_first_does_not_start_at_zero():
+    """w = (1, 4.4) rad/s: branch (1, 0) starts at U = 4 T2 (t3 jumps to 3 T2 / 2 when U / 8
+    reaches T2 / 2), branch (1, 1) where t6 reaches t7: U = 4 T1 - 12 T2."""
+    T1, T2 = 2.0 * math.pi, 2.0 * math.pi / 4.4
+    assert two_mode_fuel_range(1.0, 4.4, 1, 0) == pytest.approx((4 * T2, 4 * T1 - 12 * T2))
+    assert two_mode_fuel_range(1.0, 4.4, 1, 1) == pytest.approx((4 * T1 - 12 * T2, 12 * T2))
+    assert two_mode_fuel_range(1.0, 1.5, 0, 1)[0] == pytest.approx(4 * T1 - 4 * (T1 / 1.5))
