@@ -119,7 +119,7 @@ class ControlRequests:
         if d.current is not None:
             return control.refusal(f"job {d.current.label()} is still stopping; try again")
         try:  # a person has now looked at the machine
-            for drive in d.drives.values():
+            for drive in d.machine.drives.values():
                 drive.enable()
         except CfstreamError as exc:
             return control.refusal(f"cannot enable the drives, queue still held: {exc}")

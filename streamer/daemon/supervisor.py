@@ -24,7 +24,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import fcntl
-import hashlib
 import logging
 import os
 import selectors
@@ -35,7 +34,6 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from cfstream.profiles.validate import finite_real
-from cfstream.streamer.config import Config, read_config
 from cfstream.streamer.daemon import control
 from cfstream.streamer.daemon.journal import (
     COMPACT_BYTES,
@@ -46,6 +44,7 @@ from cfstream.streamer.daemon.journal import (
     read_records,
     replay,
 )
+from cfstream.streamer.daemon.machine import Machine, OpenDrives
 from cfstream.streamer.daemon.motion import MotionWorker, Outcome
 from cfstream.streamer.daemon.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from cfstream.streamer.daemon.requests import ControlRequests
@@ -57,8 +56,9 @@ from cfstream.streamer.daemon.spool import (
     job_id_of,
     spool_name,
 )
-from cfstream.streamer.jobs import Job, parse_job_text
-from cfstream.streamer.loop.runner import Progress, prepare
+from cfstream.streamer.daemon.validation import validate_job
+from cfstream.streamer.jobs import Job
+from cfstream.streamer.loop.runner import Progress
 
 from cfstream.errors import CfstreamError, ConfigError, InputError
 
@@ -94,21 +94,17 @@ class Daemon:
     """
 
     def __init__(self, config_path: str, state_dir: str, speed: str, *,
-                 open_drives: Callable[[Config], contextlib.AbstractContextManager[Any]],
+                 open_drives: OpenDrives,
                  run_job: Callable[..., Any], environ: Mapping[str, str]) -> None:
-        self.config_path = config_path
-        self.config, self.config_digest = self._load_config()  # InputError: refused here
+        self.machine = Machine(config_path, open_drives)  # InputError: refused here
         self.state_dir = state_dir
         self.speed = speed
-        self._open_drives = open_drives
         self.notifier = Notifier.from_environment(environ)
         self.pinger = WatchdogPinger(self.notifier, watchdog_period_ns(environ, os.getpid()))
         self.selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
         self.worker = MotionWorker(run_job, self.pinger, self._wake, speed)
         self.requests = ControlRequests(self)
-        self.drives: Mapping[str, Any] = {}
-        self._drives_cm: contextlib.ExitStack | None = None
         self.queue: list[QueuedJob] = []
         self.current: QueuedJob | None = None
         self.cancel_reason: str | None = None
@@ -136,8 +132,8 @@ class Daemon:
             self.journal = stack.enter_context(
                 Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
             self._recover()
-            stack.callback(self._close_drives)
-            self._open_and_restore(self.config)
+            stack.callback(self.machine.close)
+            self.machine.open(self.positions)
             self.server = control.ControlServer(control.socket_path(self.state_dir),
                                                 self.requests.handle, self.selector)
             stack.callback(self.server.close)
@@ -147,7 +143,7 @@ class Daemon:
             stack.callback(self.worker.shutdown)
             self._admit_arrivals()
             log.info("ready: %s, state in %s, config %s (%s speed)%s", self._status_text(),
-                     self.state_dir, self.config_path, self.speed,
+                     self.state_dir, self.machine.config_path, self.speed,
                      f", watchdog ping every {self.pinger.interval_s:.3g} s"
                      if self.pinger.interval_s else "")
             self.notifier.ready(self._status_text())
@@ -198,56 +194,13 @@ class Daemon:
         finally:
             os.close(fd)
 
-    # -- configuration and drives -------------------------------------------------------------
-
-    def _load_config(self) -> tuple[Config, str]:
-        """The validated config and the sha256 of the very text validated (read once)."""
-        config, text = read_config(self.config_path)
-        return config, hashlib.sha256(text.encode()).hexdigest()
-
-    def _open_and_restore(self, config: Config) -> None:
-        """Open (and enable) the drives of ``config``, giving them the last known positions;
-        a failure on the way disables and closes them again before anything else opens."""
-        with contextlib.ExitStack() as stack:
-            self.drives = stack.enter_context(self._open_drives(config))
-            stack.callback(setattr, self, "drives", {})  # forgotten as they close
-            for axis, drive in self.drives.items():
-                restore = getattr(drive, "restore_position", None)
-                if axis in self.positions and restore is not None:
-                    restore(self.positions[axis])
-            self._read_positions()
-            self._drives_cm = stack.pop_all()
-
-    def _close_drives(self) -> None:
-        cm, self._drives_cm = self._drives_cm, None
-        if cm is not None:
-            cm.close()
-
-    def _read_positions(self) -> None:
-        """Update the known positions from the drives' feedback (between moves)."""
-        for axis, drive in self.drives.items():
-            feedback = drive.read()
-            if feedback is not None:
-                self.positions[axis] = float(feedback.position)
+    # -- configuration and journal -----------------------------------------------------------
 
     def _reload(self) -> None:
         """SIGHUP: adopt the new config between jobs; an invalid one is refused, the old kept."""
         self.reload_pending = False
-        try:
-            config, digest = self._load_config()
-        except Exception as exc:  # a bug in validation must not take the daemon down either
-            _refuse_reload(exc, "validating the configuration")
+        if not self.machine.reload(self.positions):
             return
-        old = self.config
-        self._close_drives()
-        try:
-            self._open_and_restore(config)
-        except Exception as exc:
-            _refuse_reload(exc, "opening the drives")
-            self._open_and_restore(old)
-            return
-        self.config, self.config_digest = config, digest
-        log.info("configuration reloaded from %s (sha256 %s)", self.config_path, digest[:12])
         for item in list(self.queue):  # jobs accepted under the old config must still fit
             try:
                 self.queue[self.queue.index(item)] = dataclasses.replace(
@@ -412,24 +365,9 @@ class Daemon:
         return job_id
 
     def validate(self, path: str, text: str | None = None) -> Job:
-        """Read the job in ``path`` (unless its ``text`` is given), validate it and check its
-        plan against the limits (from the known positions); InputError for every refusal.
-
-        Any other exception is a bug in validation. It must not take the daemon down: a
-        restart would meet the same file again, and anyone who may submit could keep the
-        service down. It is logged with its traceback and refused like invalid input.
-        """
-        try:
-            job = parse_job_text(self.spool.read(path) if text is None else text,
-                                 self.config, _job_source(path))
-            prepare(job, self.config, self.positions)
-        except InputError:
-            raise
-        except Exception as exc:
-            name = os.path.basename(path)
-            log.error("job file %s: unexpected error while validating", name, exc_info=exc)
-            raise InputError(name, _unexpected(exc, "validating")) from exc
-        return job
+        """The job in ``path`` (or its ``text``) validated under the config in force and the
+        known positions (see :func:`validate_job`)."""
+        return validate_job(self.spool, path, text, self.machine.config, self.positions)
 
     def _admit(self, path: str, name: str, *, job_id: str) -> None:
         """Validate a file in ``queue/`` and queue its job, or reject it into ``failed/``."""
@@ -464,13 +402,13 @@ class Daemon:
             return
         item = self.current = self.queue.pop(0)
         self.cancel_reason = None
-        self._read_positions()
+        self.machine.update_positions(self.positions)
         self.positions_restored = False  # measured from here on
         self.journal.append("started", job=item.job_id, name=item.name,
                             positions=self.positions)
         log.info("job %s started at %s", item.label(), _format_positions(self.positions))
         self._next_checkpoint = time.monotonic() + CHECKPOINT_S
-        self.worker.start_job(item.job, self.config, self.drives)
+        self.worker.start_job(item.job, self.machine.config, self.machine.drives)
 
     def _checkpoint(self) -> None:
         progress = self.worker.progress
@@ -506,7 +444,7 @@ class Daemon:
             return
         if not isinstance(error, CfstreamError):
             log.error("job %s: unexpected error", item.label(), exc_info=error)
-        self._read_positions()
+        self.machine.update_positions(self.positions)
         self.terminal("failed", item.job_id, item.name, item.path, str(error))
         self.hold(f"failed: {error} (job {item.label()})")
 
@@ -634,42 +572,20 @@ class Daemon:
             if progress is not None:
                 self.positions.update(_progress_positions(progress))
         elif not self.stopping:
-            self._read_positions()
+            self.machine.update_positions(self.positions)
         return {
             "ok": True, "state": self.state(), "status": self._status_text(),
             "held": self.held, "current": current,
             "queue": [{"job": q.job_id, "name": q.name} for q in self.queue],
             "last_results": list(self.last_results),
             "positions": dict(self.positions), "positions_restored": self.positions_restored,
-            "config": {"path": self.config_path, "sha256": self.config_digest},
+            "config": {"path": self.machine.config_path, "sha256": self.machine.config_digest},
             "speed": self.speed, "pid": os.getpid(),
         }
 
 
 def _ignore(_signum: int, _frame: object) -> None:
     """Signal handler that does nothing: the wakeup fd has already told the loop."""
-
-
-def _unexpected(exc: Exception, doing: str) -> str:
-    """One line saying honestly that ``exc`` is a bug met while ``doing``, not bad input."""
-    return (f"internal error while {doing}: {type(exc).__name__}: {' '.join(str(exc).split())}"
-            " (a bug; see the daemon's log)")
-
-
-def _refuse_reload(exc: Exception, doing: str) -> None:
-    """Log why a reload was refused; an unexpected error (a bug) with its traceback."""
-    if isinstance(exc, CfstreamError):
-        log.error("reload refused, keeping the old configuration: %s", exc)
-    else:
-        log.error("reload refused, keeping the old configuration: %s", _unexpected(exc, doing),
-                  exc_info=exc)
-
-
-def _job_source(path: str) -> str:
-    """The source a job is validated under: its spool name without the ``<id>-`` prefix."""
-    name = os.path.basename(path)
-    _, _, rest = name.partition("-")
-    return rest if job_id_of(name) is not None and rest else name
 
 
 def _result_positions(summary: Mapping[str, Any]) -> dict[str, float]:

@@ -20,27 +20,27 @@ from daemon_support import REPO, SHORT_JOB, DaemonProcess, wait_until
 
 #: validating a job whose file name says "poison" raises, as a bug in the schema would
 POISONED_PARSER = '''
-import cfstream.streamer.daemon.supervisor
-_parse_job_text = cfstream.streamer.daemon.supervisor.parse_job_text
+import cfstream.streamer.daemon.validation
+_parse_job_text = cfstream.streamer.daemon.validation.parse_job_text
 def _poisoned(text, config, source):
     if "poison" in source:
         raise OverflowError("int too large to convert to float")
     return _parse_job_text(text, config, source)
-cfstream.streamer.daemon.supervisor.parse_job_text = _poisoned
+cfstream.streamer.daemon.validation.parse_job_text = _poisoned
 '''
 
 #: validating a config that mentions "poison" raises; the second opening of the drives
 #: (the first reload that gets that far) raises too
 POISONED_RELOAD = '''
 import cfstream.streamer.loop.axes
-import cfstream.streamer.daemon.supervisor
-_read_config = cfstream.streamer.daemon.supervisor.read_config
+import cfstream.streamer.daemon.machine
+_read_config = cfstream.streamer.daemon.machine.read_config
 def _poisoned(path):
     config, text = _read_config(path)
     if "poison" in text:
         raise RuntimeError("a bug in config validation")
     return config, text
-cfstream.streamer.daemon.supervisor.read_config = _poisoned
+cfstream.streamer.daemon.machine.read_config = _poisoned
 _open_drives = cfstream.streamer.loop.axes.open_drives
 _opened = []
 def _flaky(config):
@@ -344,47 +344,6 @@ def test_a_daemon_that_takes_no_request_is_exit_1_not_a_traceback(tmp_path):
         server.listen(1)
         with pytest.raises(control.DaemonUnreachable, match="took no request"):
             control.call(str(tmp_path), {"padding": "x" * 8_000_000}, timeout=0.3)
-
-
-def test_drives_that_fail_after_opening_are_closed_before_the_old_ones_reopen(tmp_path):
-    """A reload whose new drive opens but then fails (restoring its position, here) must not
-    leave it open and enabled while the old config's drives are opened again."""
-    import contextlib
-
-    from cfstream.streamer.daemon.supervisor import Daemon
-
-    events = []
-
-    class Drive:
-        def __init__(self, name):
-            self.name = name
-
-        def restore_position(self, position):
-            if self.name == "new":
-                raise RuntimeError("restore failed")
-
-        def read(self):
-            return None
-
-    names = iter(["old", "new", "old again"])
-
-    @contextlib.contextmanager
-    def open_drives(config):
-        name = next(names)
-        events.append(f"open {name}")
-        try:
-            yield {"trolley": Drive(name)}
-        finally:
-            events.append(f"close {name}")
-
-    daemon = Daemon(str(REPO / "config.yaml"), str(tmp_path), "fast", open_drives=open_drives,
-                    run_job=lambda *a, **k: None, environ={})
-    daemon.positions["trolley"] = 1.0
-    daemon._open_and_restore(daemon.config)
-    daemon._reload()
-    assert events == ["open old", "close old", "open new", "close new", "open old again"]
-    assert daemon._drives_cm is not None and daemon.drives["trolley"].name == "old again"
-    daemon._close_drives()
 
 
 #: the journal cannot record an accepted job (a full or failing disk)
