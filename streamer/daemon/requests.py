@@ -2,8 +2,8 @@
 
 Each takes the parsed request (a JSON object with ``op``) and returns the reply; a refusal is
 ``control.refusal(...)`` with ``key`` naming the field at fault. They run on the supervisor's
-thread, between its other events, and act only through the
-:class:`~cfstream.streamer.daemon.supervisor.Daemon`'s own operations (accept, terminal, hold,
+thread, between its other events, and change the daemon's state only through
+:class:`~cfstream.streamer.daemon.state.DaemonState`'s operations (accept, terminal, hold,
 cancel_current, ...), so every state change is journalled the same way whichever door it came
 through.
 """
@@ -14,29 +14,40 @@ import contextlib
 import logging
 import os
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from cfstream.streamer.daemon import control
+from cfstream.streamer.daemon.machine import Machine
 from cfstream.streamer.daemon.spool import QueuedJob
+from cfstream.streamer.daemon.state import DaemonState
+from cfstream.streamer.jobs import Job
 
 from cfstream.errors import CfstreamError, InputError
-
-if TYPE_CHECKING:
-    from cfstream.streamer.daemon.supervisor import Daemon
 
 log = logging.getLogger("cfstream.daemon")
 
 Request = dict[str, Any]
 Reply = dict[str, Any]
+#: validates the job stored at a path from its text (InputError for a refusal)
+Validate = Callable[[str, str], Job]
 
 
 class ControlRequests:
-    """The operations of one daemon; :meth:`handle` is the control server's handler."""
+    """The operations on one daemon's ``state``; :meth:`handle` is the control server's
+    handler.
 
-    def __init__(self, daemon: Daemon) -> None:
-        self.daemon = daemon
+    ``machine`` holds the drives that ``resume`` enables again, ``validate`` is the intake's
+    validation of a submitted job, and ``status`` makes the reply to ``status`` (it reads
+    the motion thread's progress, which the state does not hold).
+    """
+
+    def __init__(self, state: DaemonState, machine: Machine, validate: Validate,
+                 status: Callable[[], Reply]) -> None:
+        self.state = state
+        self.machine = machine
+        self.validate = validate
         self.operations: dict[str, Callable[[Request], Reply]] = {
-            "status": lambda _request: daemon.snapshot(), "submit": self.submit,
+            "status": lambda _request: status(), "submit": self.submit,
             "cancel": self.cancel, "stop": self.stop, "resume": self.resume}
 
     def handle(self, request: Request) -> Reply:
@@ -49,21 +60,21 @@ class ControlRequests:
 
     def submit(self, request: Request) -> Reply:
         """Store, validate and queue a job sent as text; an invalid one goes to ``failed/``."""
-        d = self.daemon
+        state = self.state
         text, name = request.get("text"), request.get("name", "job.yaml")
         if not isinstance(text, str) or not isinstance(name, str):
             return control.refusal("submit needs 'text' and 'name' strings", key="text")
-        if d.stopping:
+        if state.stopping:
             return control.refusal("the daemon is stopping; submit again after it restarts")
-        job_id = d.new_id()
-        path = d.spool.write_submitted(text, name, job_id)
+        job_id = state.new_id()
+        path = state.spool.write_submitted(text, name, job_id)
         try:
-            job = d.validate(path, text)
+            job = self.validate(path, text)
         except InputError as exc:
-            d.reject(job_id, name, path, str(exc))
+            state.reject(job_id, name, path, str(exc))
             return control.refusal(f"job {job_id} rejected: {exc.reason}", key=exc.key)
         try:
-            item = d.accept(QueuedJob(job_id, job, path), via="socket")
+            item = state.accept(QueuedJob(job_id, job, path), via="socket")
         except OSError as exc:  # not journalled: it must not run after a restart either
             with contextlib.suppress(OSError):
                 os.unlink(path)
@@ -71,57 +82,57 @@ class ControlRequests:
             return control.refusal(f"job {job_id} not queued: the journal could not record "
                                    f"it ({exc.strerror or exc})")
         return {"ok": True, "job": item.job_id, "name": item.name,
-                "position": len(d.queue), "held": d.held}
+                "position": len(state.queue), "held": state.held}
 
     def cancel(self, request: Request) -> Reply:
         """Controlled stop of the running job (or of ``job`` when it runs), or drop ``job``
         from the queue."""
-        d = self.daemon
+        state = self.state
         wanted = request.get("job")
         if wanted is not None and not isinstance(wanted, str):
             return control.refusal("'job' must be a job id or name", key="JOB")
-        current = d.current
+        current = state.current
         if current is not None and wanted in (None, current.job_id, current.name):
-            d.cancel_current("cancelled by request")
+            state.cancel_current("cancelled by request")
             log.info("job %s: cancel requested, controlled stop", current.label())
             return {"ok": True, "job": current.job_id, "name": current.name,
                     "action": "stopping"}
         if wanted is None:
             return control.refusal("no job is running", key="JOB")
-        for item in d.queue:
+        for item in state.queue:
             if wanted in (item.job_id, item.name):
-                d.queue.remove(item)
-                d.terminal("cancelled", item.job_id, item.name, item.path,
-                           "dropped from the queue by request")
+                state.queue.remove(item)
+                state.terminal("cancelled", item.job_id, item.name, item.path,
+                               "dropped from the queue by request")
                 return {"ok": True, "job": item.job_id, "name": item.name,
                         "action": "dropped"}
         return control.refusal(f"no job {wanted!r} is running or queued", key="JOB")
 
     def stop(self, _request: Request) -> Reply:
         """Controlled stop of the running job now, and the queue held."""
-        d = self.daemon
-        current = d.current
+        state = self.state
+        current = state.current
         if current is not None:  # its end (cancelled) holds the queue
             log.info("stop requested: controlled stop of job %s", current.label())
-            d.cancel_current("stopped by request")
-        elif d.held is None:
-            d.hold("stopped by request")
+            state.cancel_current("stopped by request")
+        elif state.held is None:
+            state.hold("stopped by request")
         return {"ok": True, "stopping": None if current is None else current.job_id,
-                "held": d.held}
+                "held": state.held}
 
     def resume(self, _request: Request) -> Reply:
         """Release a held queue, enabling the drives again (a trip disabled them)."""
-        d = self.daemon
-        if d.stopping:
+        state = self.state
+        if state.stopping:
             return control.refusal("the daemon is stopping")
-        if d.held is None:
-            return {"ok": True, "released": False, "queue": len(d.queue)}
-        if d.current is not None:
-            return control.refusal(f"job {d.current.label()} is still stopping; try again")
+        if state.held is None:
+            return {"ok": True, "released": False, "queue": len(state.queue)}
+        if state.current is not None:
+            return control.refusal(f"job {state.current.label()} is still stopping; try again")
         try:  # a person has now looked at the machine
-            for drive in d.machine.drives.values():
+            for drive in self.machine.drives.values():
                 drive.enable()
         except CfstreamError as exc:
             return control.refusal(f"cannot enable the drives, queue still held: {exc}")
-        d.release()
-        return {"ok": True, "released": True, "queue": len(d.queue)}
+        state.release()
+        return {"ok": True, "released": True, "queue": len(state.queue)}

@@ -29,11 +29,9 @@ import os
 import selectors
 import signal
 import time
-from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
-from cfstream.profiles.validate import finite_real
 from cfstream.streamer.daemon import control
 from cfstream.streamer.daemon.journal import (
     COMPACT_BYTES,
@@ -56,9 +54,15 @@ from cfstream.streamer.daemon.spool import (
     job_id_of,
     spool_name,
 )
+from cfstream.streamer.daemon.state import (
+    LAST_RESULTS,
+    DaemonState,
+    format_positions,
+    progress_positions,
+    result_positions,
+)
 from cfstream.streamer.daemon.validation import validate_job
 from cfstream.streamer.jobs import Job
-from cfstream.streamer.loop.runner import Progress
 
 from cfstream.errors import CfstreamError, ConfigError, InputError
 
@@ -70,8 +74,6 @@ LOCK_NAME = "daemon.lock"
 SPOOL_POLL_S = 0.2
 #: how often a running job's position is checkpointed into the journal (s)
 CHECKPOINT_S = 0.5
-#: finished jobs kept for ``status``
-LAST_RESULTS = 10
 _WAKE = b"\0"  # a byte on the wake pipe that is not a signal number
 
 
@@ -104,16 +106,6 @@ class Daemon:
         self.selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
         self.worker = MotionWorker(run_job, self.pinger, self._wake, speed)
-        self.requests = ControlRequests(self)
-        self.queue: list[QueuedJob] = []
-        self.current: QueuedJob | None = None
-        self.cancel_reason: str | None = None
-        self.held: str | None = None
-        self.positions: dict[str, float] = {}
-        self.positions_restored = False
-        self.last_results: deque[dict[str, Any]] = deque(maxlen=LAST_RESULTS)
-        self.next_id = 1
-        self.stopping = False
         self.reload_pending = False
         self._status_sent = ""
         self._next_scan = 0.0
@@ -128,14 +120,14 @@ class Daemon:
         """Serve until SIGTERM/SIGINT; 0 after a clean, controlled shutdown."""
         with contextlib.ExitStack() as stack:
             stack.enter_context(self._exclusive_lock())
-            self.spool = Spool(self.state_dir)
-            self.journal = stack.enter_context(
-                Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
+            journal = stack.enter_context(Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
+            self.state = DaemonState(journal, Spool(self.state_dir), self.worker.cancel)
             self._recover()
             stack.callback(self.machine.close)
-            self.machine.open(self.positions)
+            self.machine.open(self.state.positions)
+            requests = ControlRequests(self.state, self.machine, self.validate, self.snapshot)
             self.server = control.ControlServer(control.socket_path(self.state_dir),
-                                                self.requests.handle, self.selector)
+                                                requests.handle, self.selector)
             stack.callback(self.server.close)
             self.selector.register(self._wake_r, selectors.EVENT_READ, self._on_wake)
             self._install_signals()
@@ -153,7 +145,7 @@ class Daemon:
         return 0
 
     def _serve(self) -> None:
-        while not (self.stopping and self.current is None):
+        while not (self.state.stopping and self.state.current is None):
             self.pinger.heartbeat()
             for key, mask in self.selector.select(self._select_timeout()):
                 key.data(mask)
@@ -162,15 +154,15 @@ class Daemon:
             if outcome is not None:
                 self._finish_current(outcome)
             now = time.monotonic()
-            if now >= self._next_scan and not self.stopping:
+            if now >= self._next_scan and not self.state.stopping:
                 self._next_scan = now + SPOOL_POLL_S
                 self._admit_arrivals()
-            if self.current is not None and now >= self._next_checkpoint:
+            if self.state.current is not None and now >= self._next_checkpoint:
                 self._next_checkpoint = now + CHECKPOINT_S
                 self._checkpoint()
-            if self.reload_pending and self.current is None and not self.stopping:
+            if self.reload_pending and self.state.current is None and not self.state.stopping:
                 self._reload()
-            if self.current is None and self.journal.size > self._compact_above:
+            if self.state.current is None and self.state.journal.size > self._compact_above:
                 self._compact_journal()
             self._start_next()
             self._report_status()
@@ -199,15 +191,15 @@ class Daemon:
     def _reload(self) -> None:
         """SIGHUP: adopt the new config between jobs; an invalid one is refused, the old kept."""
         self.reload_pending = False
-        if not self.machine.reload(self.positions):
+        if not self.machine.reload(self.state.positions):
             return
-        for item in list(self.queue):  # jobs accepted under the old config must still fit
+        for item in list(self.state.queue):  # jobs accepted under the old config must still fit
             try:
-                self.queue[self.queue.index(item)] = dataclasses.replace(
+                self.state.queue[self.state.queue.index(item)] = dataclasses.replace(
                     item, job=self.validate(item.path))
             except InputError as exc:
-                self.queue.remove(item)
-                self.reject(item.job_id, item.name, item.path,
+                self.state.queue.remove(item)
+                self.state.reject(item.job_id, item.name, item.path,
                              f"invalid under the reloaded configuration: {exc}")
 
     def _compact_journal(self) -> None:
@@ -215,13 +207,13 @@ class Daemon:
         move's control loop should not compete with). A failure leaves the journal as it
         was and is logged."""
         try:
-            self.journal.compact(LAST_RESULTS)
+            self.state.journal.compact(LAST_RESULTS)
         except OSError as exc:
             log.warning("journal: compaction failed (%s); tried again once it has doubled", exc)
         # Next time at twice what is left (or the limit): a journal that stays large after
         # compacting (many queued jobs), or that could not be compacted, is not rewritten on
         # every pass of the loop.
-        self._compact_above = max(COMPACT_BYTES, 2 * self.journal.size)
+        self._compact_above = max(COMPACT_BYTES, 2 * self.state.journal.size)
 
     # -- start-up recovery --------------------------------------------------------------------
 
@@ -236,63 +228,63 @@ class Daemon:
         seen (compaction keeps the next id), nor one a name in ``done/`` or ``failed/``
         carries (a job file moved back into ``queue/`` by hand gets a new id).
         """
-        records, skipped = read_records(self.journal.path)
+        records, skipped = read_records(self.state.journal.path)
         if skipped:
             log.warning("journal: skipped %d unreadable line(s) (torn by a power loss?)",
                         skipped)
         state = replay(records)
-        self.next_id, self.held = state.next_id, state.held
-        self.positions = dict(state.positions)
-        self.positions_restored = bool(self.positions)
-        self.last_results.extend(dict(history.record) for history in state.results())
+        self.state.next_id, self.state.held = state.next_id, state.held
+        self.state.positions = dict(state.positions)
+        self.state.positions_restored = bool(self.state.positions)
+        self.state.last_results.extend(dict(history.record) for history in state.results())
         for history in state.unfinished():
             path = os.path.join(self.state_dir, history.file or "")
-            filed = self.spool.filed_end(path, history.job) if history.file else None
+            filed = self.state.spool.filed_end(path, history.job) if history.file else None
             if filed is not None:
                 self._end_as_filed(history.job, history.name, path, filed,
                                    started=history.state in MOVING_EVENTS)
             elif history.state in MOVING_EVENTS:
                 reason = ("the daemon stopped during the move (crash or power loss); "
                           "not resumed")
-                self.terminal("aborted", history.job, history.name, path, reason)
-                self.hold(f"aborted: job {history.job} {history.name} was interrupted; "
+                self.state.terminal("aborted", history.job, history.name, path, reason)
+                self.state.hold(f"aborted: job {history.job} {history.name} was interrupted; "
                            "check the machine")
             elif history.file and os.path.exists(path):
                 self._requeue(history.job, path)
             else:
-                self.terminal("failed", history.job, history.name, path,
+                self.state.terminal("failed", history.job, history.name, path,
                                "its spool file is missing")
         self._journal_unrecorded_rejections(state.next_id)
-        self.next_id = max(self.next_id, self.spool.highest_id() + 1)
+        self.state.next_id = max(self.state.next_id, self.state.spool.highest_id() + 1)
         self._admit_unrecorded(state.next_id, {history.file for history in state.jobs.values()})
-        if self.positions_restored:
-            log.info("last known positions from the journal: %s", _format_positions(
-                self.positions))
+        if self.state.positions_restored:
+            log.info("last known positions from the journal: %s", format_positions(
+                self.state.positions))
 
     def _admit_unrecorded(self, next_id: int, known: set[str | None]) -> None:
         """Admit the files in ``queue/`` the journal does not know (queued, or rejected
         while being filed, just before a crash: their ids are ``next_id``, the journal's
         next, on). One with an id given before gets a new id: what is filed under the old
         one is not its own."""
-        filed_ids = self.spool.filed_ids()
-        for name in sorted(os.listdir(self.spool.queue)):
-            path = os.path.join(self.spool.queue, name)
-            if name.startswith(".") or self._relative(path) in known:
+        filed_ids = self.state.spool.filed_ids()
+        for name in sorted(os.listdir(self.state.spool.queue)):
+            path = os.path.join(self.state.spool.queue, name)
+            if name.startswith(".") or self.state.relative(path) in known:
                 continue
             if self._ended_rejected(path, next_id):
                 continue
             job_id = job_id_of(name)
             if job_id is None or int(job_id) < next_id or int(job_id) in filed_ids:
-                job_id = self.new_id()
+                job_id = self.state.new_id()
                 log.warning("queue/%s carries an id given before: it is job %s", name, job_id)
-            self.next_id = max(self.next_id, int(job_id) + 1)
+            self.state.next_id = max(self.state.next_id, int(job_id) + 1)
             self._admit(path, name, job_id=job_id)
 
     def _journal_unrecorded_rejections(self, next_id: int) -> None:
         """Journal the jobs a crash left rejected into ``failed/`` on arrival before the
         journal had a record of them: their ids are ``next_id`` (the journal's next) on."""
-        for name in self.spool.failed_jobs():
-            self._ended_rejected(os.path.join(self.spool.failed, name), next_id)
+        for name in self.state.spool.failed_jobs():
+            self._ended_rejected(os.path.join(self.state.spool.failed, name), next_id)
 
     def _ended_rejected(self, path: str, next_id: int) -> bool:
         """Journal ``path``'s job as its filed rejection, if its id is one the journal has
@@ -302,7 +294,7 @@ class Daemon:
         job_id = job_id_of(name)
         if job_id is None or int(job_id) < next_id:
             return False
-        filed = self.spool.filed_end(path, job_id)
+        filed = self.state.spool.filed_end(path, job_id)
         if filed is None or filed.status != "rejected":
             return False
         self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed, started=False)
@@ -317,29 +309,29 @@ class Daemon:
         log.warning("job %s %s was filed as %s before the daemon stopped; journalling that",
                     job_id, name, filed.status)
         if filed.result is not None:
-            self.positions.update(_result_positions(filed.result))
-        self.terminal(filed.status, job_id, name, path, filed.reason, filed.result)
+            self.state.positions.update(result_positions(filed.result))
+        self.state.terminal(filed.status, job_id, name, path, filed.reason, filed.result)
         if started and filed.status in HOLDING_EVENTS:
-            self.hold(f"{filed.status}: {filed.reason} (job {job_id} {name})")
+            self.state.hold(f"{filed.status}: {filed.reason} (job {job_id} {name})")
 
     def _requeue(self, job_id: str, path: str) -> None:
         try:
             job = self.validate(path)
         except InputError as exc:
-            self.reject(job_id, os.path.basename(path), path,
+            self.state.reject(job_id, os.path.basename(path), path,
                          f"invalid under the current configuration: {exc}")
             return
-        self.queue.append(QueuedJob(job_id, job, path))
+        self.state.queue.append(QueuedJob(job_id, job, path))
         log.info("job %s %s still queued from before the restart", job_id, job.name)
 
     # -- intake ---------------------------------------------------------------------------------
 
     def _admit_arrivals(self) -> None:
-        for arrival in self.spool.arrivals():
+        for arrival in self.state.spool.arrivals():
             if (arrival.name, arrival.changed_ns) in self._left_alone:
                 continue
             try:
-                path = self.spool.enqueue(arrival.path, job_id := self.new_id())
+                path = self.state.spool.enqueue(arrival.path, job_id := self.state.new_id())
             except FileNotFoundError:  # its writer took it back since the scan
                 continue
             except OSError as exc:
@@ -354,72 +346,42 @@ class Daemon:
         why = "not a regular file" if not arrival.regular else (
             f"cannot be moved into queue/: {exc.strerror or exc}")
         refusal = ConfigError(spool_name(job_id, arrival.name), why)  # worded as _admit's
-        self.reject(job_id, arrival.name, arrival.path, str(refusal))
+        self.state.reject(job_id, arrival.name, arrival.path, str(refusal))
         if os.path.lexists(arrival.path):  # not filed: still in incoming/
             self._left_alone.add((arrival.name, arrival.changed_ns))
             log.warning("incoming/%s is ignored until the daemon restarts", arrival.name)
 
-    def new_id(self) -> str:
-        """The next job id, ``000001`` onward (continued from the journal after a restart)."""
-        job_id, self.next_id = f"{self.next_id:06d}", self.next_id + 1
-        return job_id
-
     def validate(self, path: str, text: str | None = None) -> Job:
         """The job in ``path`` (or its ``text``) validated under the config in force and the
         known positions (see :func:`validate_job`)."""
-        return validate_job(self.spool, path, text, self.machine.config, self.positions)
+        return validate_job(self.state.spool, path, text, self.machine.config, self.state.positions)
 
     def _admit(self, path: str, name: str, *, job_id: str) -> None:
         """Validate a file in ``queue/`` and queue its job, or reject it into ``failed/``."""
         try:
             job = self.validate(path)
         except InputError as exc:
-            self.reject(job_id, name, path, str(exc))
+            self.state.reject(job_id, name, path, str(exc))
             return
-        self.accept(QueuedJob(job_id, job, path), via="spool")
-
-    def accept(self, item: QueuedJob, via: str) -> QueuedJob:
-        """Journal a validated job ``accepted`` and queue it."""
-        self.journal.append("accepted", job=item.job_id, name=item.name,
-                            file=self._relative(item.path), via=via)
-        self.queue.append(item)
-        log.info("job %s accepted (%s), %d in queue", item.label(), via, len(self.queue))
-        return item
-
-    def reject(self, job_id: str, name: str, path: str, reason: str) -> None:
-        """File an invalid job into ``failed/`` with its reason and journal it ``rejected``
-        (see :meth:`terminal`)."""
-        self.terminal("rejected", job_id, name, path, reason)
-
-    def _relative(self, path: str) -> str:
-        return os.path.relpath(path, self.state_dir)
+        self.state.accept(QueuedJob(job_id, job, path), via="spool")
 
     # -- running jobs ---------------------------------------------------------------------------
 
     def _start_next(self) -> None:
-        if (self.current is not None or not self.queue or self.held is not None
-                or self.stopping or self.reload_pending):
+        if not self.state.may_start_next() or self.reload_pending:
             return
-        item = self.current = self.queue.pop(0)
-        self.cancel_reason = None
-        self.machine.update_positions(self.positions)
-        self.positions_restored = False  # measured from here on
-        self.journal.append("started", job=item.job_id, name=item.name,
-                            positions=self.positions)
-        log.info("job %s started at %s", item.label(), _format_positions(self.positions))
+        self.machine.update_positions(self.state.positions)
+        item = self.state.start_next()
         self._next_checkpoint = time.monotonic() + CHECKPOINT_S
         self.worker.start_job(item.job, self.machine.config, self.machine.drives)
 
     def _checkpoint(self) -> None:
         progress = self.worker.progress
-        if progress is None or self.current is None:
-            return
-        self.positions.update(_progress_positions(progress))
-        self.journal.append("progress", job=self.current.job_id,
-                            fraction=round(progress.fraction, 4), positions=self.positions)
+        if progress is not None:
+            self.state.checkpoint(progress)
 
     def _finish_current(self, outcome: Outcome) -> None:
-        item, self.current = self.current, None
+        item = self.state.end_current()
         if item is None:
             return
         if outcome.error is not None:
@@ -427,72 +389,27 @@ class Daemon:
             return
         result = outcome.result
         summary = result.to_dict()
-        self.positions.update(_result_positions(summary))
+        self.state.positions.update(result_positions(summary))
         status = str(summary.get("status", "failed"))
         if status not in TERMINAL_EVENTS:
             status = "failed"
-        reason = self.cancel_reason if status == "cancelled" and self.cancel_reason else (
+        cancel_reason = self.state.cancel_reason
+        reason = cancel_reason if status == "cancelled" and cancel_reason else (
             summary.get("reason") or "")
-        self.terminal(status, item.job_id, item.name, item.path, reason, summary)
+        self.state.terminal(status, item.job_id, item.name, item.path, reason, summary)
         if status != "done":
-            self.hold(f"{status}: {reason} (job {item.label()})")
+            self.state.hold(f"{status}: {reason} (job {item.label()})")
 
     def _finish_with_error(self, item: QueuedJob, error: BaseException) -> None:
         if isinstance(error, InputError):  # refused at plan time: nothing moved, no hold
-            self.terminal("rejected", item.job_id, item.name, item.path,
+            self.state.terminal("rejected", item.job_id, item.name, item.path,
                            f"refused before motion: {error}")
             return
         if not isinstance(error, CfstreamError):
             log.error("job %s: unexpected error", item.label(), exc_info=error)
-        self.machine.update_positions(self.positions)
-        self.terminal("failed", item.job_id, item.name, item.path, str(error))
-        self.hold(f"failed: {error} (job {item.label()})")
-
-    def terminal(self, status: str, job_id: str, name: str, path: str, reason: str,
-                  summary: Mapping[str, Any] | None = None) -> None:
-        """File a job into ``done/`` or ``failed/`` and record its one terminal state.
-
-        Filing comes first, so that whoever sees the end (journal, status) finds the files;
-        a restart after a crash between the two takes the end from the files (:meth:`_recover`).
-        A file that cannot be filed (an OSError) is left where it is and logged, and the end
-        journalled all the same: crashing instead would meet the same job again at every
-        restart, before the end that lets it go was ever recorded.
-        """
-        done = status == "done"
-        self._file(path, job_id, done, None if done else f"{status}: {reason}", summary)
-        fields: dict[str, Any] = {"job": job_id, "name": name,
-                                  "positions": dict(self.positions)}
-        if reason:
-            fields["reason"] = reason
-        for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
-            if summary is not None and key in summary:  # strict JSON: no NaN in the journal
-                fields[key] = finite_real(summary[key])
-        self.last_results.append(self.journal.append(status, **fields))
-        level = logging.INFO if done else logging.WARNING
-        log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
-
-    def _file(self, path: str, job_id: str, done: bool, note: str | None,
-              summary: Mapping[str, Any] | None) -> None:
-        """Spool.finish, an OSError logged instead of raised."""
-        try:
-            self.spool.finish(path, job_id=job_id, done=done, note=note, result=summary)
-        except OSError as exc:
-            log.error("job %s: cannot file %s into %s/ (%s); left where it is", job_id,
-                      self._relative(path), "done" if done else "failed", exc)
-
-    # -- holding the queue ----------------------------------------------------------------------
-
-    def hold(self, reason: str) -> None:
-        """Hold the queue until ``cfstream resume`` (journalled: it survives a restart)."""
-        self.held = reason
-        self.journal.append("held", reason=reason)
-        log.warning("queue held: %s (release with `cfstream resume`)", reason)
-
-    def release(self) -> None:
-        """Release the held queue."""
-        self.held = None
-        self.journal.append("released")
-        log.info("queue released")
+        self.machine.update_positions(self.state.positions)
+        self.state.terminal("failed", item.job_id, item.name, item.path, str(error))
+        self.state.hold(f"failed: {error} (job {item.label()})")
 
     # -- signals --------------------------------------------------------------------------------
 
@@ -515,46 +432,26 @@ class Daemon:
                 self._shutdown(signal.Signals(signum).name)
             elif signum == signal.SIGHUP:
                 log.info("SIGHUP: reloading the configuration %s",
-                         "after the current job" if self.current else "now")
+                         "after the current job" if self.state.current else "now")
                 self.reload_pending = True
 
     def _shutdown(self, why: str) -> None:
-        if self.stopping:
+        if self.state.stopping:
             log.info("%s: already stopping", why)
             return
-        self.stopping = True
+        self.state.stopping = True
         self.notifier.stopping("stopping")
-        if self.current is not None:
-            log.info("%s: controlled stop of job %s, then shutdown", why, self.current.label())
-            self.cancel_current(f"daemon shutdown ({why})")
+        current = self.state.current
+        if current is not None:
+            log.info("%s: controlled stop of job %s, then shutdown", why, current.label())
+            self.state.cancel_current(f"daemon shutdown ({why})")
         else:
             log.info("%s: shutting down", why)
 
-    def cancel_current(self, reason: str) -> None:
-        """Ask the running job for a controlled stop; it ends ``cancelled`` with ``reason``."""
-        self.cancel_reason = reason
-        self.worker.cancel.set()
-
     # -- status ---------------------------------------------------------------------------------
 
-    def state(self) -> str:
-        """``stopping``, ``running``, ``held`` or ``idle``."""
-        if self.stopping:
-            return "stopping"
-        if self.current is not None:
-            return "running"
-        return "held" if self.held is not None else "idle"
-
     def _status_text(self) -> str:
-        """The STATUS= line: idle, running <job> 42 %, tripped: <reason>, ..."""
-        state = self.state()
-        if state == "running" and self.current is not None:
-            progress = self.worker.progress
-            percent = 0 if progress is None else int(100 * progress.fraction)
-            return f"running {self.current.name} {percent} %"
-        if state == "held":
-            return f"{self.held}; queue held"
-        return state
+        return self.state.status_text(self.worker.progress)
 
     def _report_status(self) -> None:
         text = self._status_text()
@@ -565,20 +462,21 @@ class Daemon:
     def snapshot(self) -> dict[str, Any]:
         """What ``cfstream status`` shows."""
         current = None
-        if self.current is not None:
+        if self.state.current is not None:
             progress = self.worker.progress
-            current = {"job": self.current.job_id, "name": self.current.name,
+            current = {"job": self.state.current.job_id, "name": self.state.current.name,
                        "progress": 0.0 if progress is None else round(progress.fraction, 4)}
             if progress is not None:
-                self.positions.update(_progress_positions(progress))
-        elif not self.stopping:
-            self.machine.update_positions(self.positions)
+                self.state.positions.update(progress_positions(progress))
+        elif not self.state.stopping:
+            self.machine.update_positions(self.state.positions)
         return {
-            "ok": True, "state": self.state(), "status": self._status_text(),
-            "held": self.held, "current": current,
-            "queue": [{"job": q.job_id, "name": q.name} for q in self.queue],
-            "last_results": list(self.last_results),
-            "positions": dict(self.positions), "positions_restored": self.positions_restored,
+            "ok": True, "state": self.state.phase(), "status": self._status_text(),
+            "held": self.state.held, "current": current,
+            "queue": [{"job": q.job_id, "name": q.name} for q in self.state.queue],
+            "last_results": list(self.state.last_results),
+            "positions": dict(self.state.positions),
+            "positions_restored": self.state.positions_restored,
             "config": {"path": self.machine.config_path, "sha256": self.machine.config_digest},
             "speed": self.speed, "pid": os.getpid(),
         }
@@ -586,24 +484,3 @@ class Daemon:
 
 def _ignore(_signum: int, _frame: object) -> None:
     """Signal handler that does nothing: the wakeup fd has already told the loop."""
-
-
-def _result_positions(summary: Mapping[str, Any]) -> dict[str, float]:
-    """The axes' final positions in a result; an axis that never reported one is left out,
-    and so is anything not shaped as the runner writes it (a result read back from disk)."""
-    axes = summary.get("axes")
-    if not isinstance(axes, Mapping):
-        return {}
-    return {str(axis): position for axis, a in axes.items()
-            if isinstance(a, Mapping) and (position := finite_real(a.get("position"))) is not None}
-
-
-def _progress_positions(progress: Progress) -> dict[str, float]:
-    """The positions in a progress report; NaN (no feedback in that tick) is left out, so the
-    journal and the status reply (strict JSON) keep the last known one."""
-    return {axis: position for axis, state in progress.axes.items()
-            if (position := finite_real(state.position)) is not None}
-
-
-def _format_positions(positions: Mapping[str, float]) -> str:
-    return ", ".join(f"{axis} {x:.4f} m" for axis, x in positions.items()) or "no axes"

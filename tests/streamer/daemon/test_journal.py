@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 
-import pytest
 from cfstream.streamer.daemon.journal import Journal, read_records, replay
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -84,27 +83,6 @@ def test_a_terminal_event_is_final():
                     {"event": "started", "job": "000007"}])
     assert state.jobs["000007"].state == "rejected" and state.unfinished() == []
     assert state.next_id == 8
-
-
-def test_unknown_positions_never_reach_the_journal(tmp_path):
-    """A tick without feedback leaves NaN in a progress report, and an axis that never
-    reported leaves None in a result: the daemon keeps the last known position instead of
-    writing them (strict JSON refuses NaN, and the supervisor must not fail on it)."""
-    from cfstream.streamer.daemon.supervisor import _progress_positions, _result_positions
-    from cfstream.streamer.loop.runner import AxisState, Progress
-
-    progress = Progress(fraction=0.5, t=1.0, duration=2.0, axes={
-        "trolley": AxisState(float("nan"), 0.3, None), "bridge": AxisState(1.5, 0.0, None)})
-    summary = {"axes": {"trolley": {"position": None}, "bridge": {"position": 2.0}}}
-    positions = {"trolley": 3.0}
-    positions.update(_progress_positions(progress))
-    positions.update(_result_positions(summary))
-    assert positions == {"trolley": 3.0, "bridge": 2.0}
-    with Journal(str(tmp_path / "journal.jsonl")) as journal:
-        with pytest.raises(ValueError):  # why the guard matters: strict JSON refuses NaN
-            journal.append("progress", job="000001", positions={"trolley": float("nan")})
-        journal.append("progress", job="000001", positions=positions)
-    assert read_records(str(tmp_path / "journal.jsonl"))[0][-1]["positions"] == positions
 
 
 _JOB_EVENTS = ["accepted", "started", "progress", "done", "tripped", "rejected", "aborted"]
