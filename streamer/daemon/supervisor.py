@@ -22,7 +22,6 @@ Safety rules, which the journal makes survive a restart:
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import fcntl
 import logging
 import os
@@ -33,6 +32,7 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from cfstream.streamer.daemon import control
+from cfstream.streamer.daemon.intake import Intake
 from cfstream.streamer.daemon.journal import (
     COMPACT_BYTES,
     HOLDING_EVENTS,
@@ -47,12 +47,10 @@ from cfstream.streamer.daemon.motion import MotionWorker, Outcome
 from cfstream.streamer.daemon.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from cfstream.streamer.daemon.requests import ControlRequests
 from cfstream.streamer.daemon.spool import (
-    Arrival,
     FiledEnd,
     QueuedJob,
     Spool,
     job_id_of,
-    spool_name,
 )
 from cfstream.streamer.daemon.state import (
     LAST_RESULTS,
@@ -61,10 +59,8 @@ from cfstream.streamer.daemon.state import (
     progress_positions,
     result_positions,
 )
-from cfstream.streamer.daemon.validation import validate_job
-from cfstream.streamer.jobs import Job
 
-from cfstream.errors import CfstreamError, ConfigError, InputError
+from cfstream.errors import CfstreamError, InputError
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -111,8 +107,6 @@ class Daemon:
         self._next_scan = 0.0
         self._next_checkpoint = 0.0
         self._compact_above = COMPACT_BYTES
-        #: arrivals (name, change time) refused but not movable out of incoming/
-        self._left_alone: set[tuple[str, int]] = set()
 
     # -- life cycle ---------------------------------------------------------------------------
 
@@ -120,12 +114,15 @@ class Daemon:
         """Serve until SIGTERM/SIGINT; 0 after a clean, controlled shutdown."""
         with contextlib.ExitStack() as stack:
             stack.enter_context(self._exclusive_lock())
+            spool = Spool(self.state_dir)
             journal = stack.enter_context(Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
-            self.state = DaemonState(journal, Spool(self.state_dir), self.worker.cancel)
+            self.state = DaemonState(journal, spool, self.worker.cancel)
+            self.intake = Intake(self.state, self.machine)
             self._recover()
             stack.callback(self.machine.close)
             self.machine.open(self.state.positions)
-            requests = ControlRequests(self.state, self.machine, self.validate, self.snapshot)
+            requests = ControlRequests(self.state, self.machine, self.intake.validate,
+                                       self.snapshot)
             self.server = control.ControlServer(control.socket_path(self.state_dir),
                                                 requests.handle, self.selector)
             stack.callback(self.server.close)
@@ -133,7 +130,7 @@ class Daemon:
             self._install_signals()
             self.worker.start()
             stack.callback(self.worker.shutdown)
-            self._admit_arrivals()
+            self.intake.admit_arrivals()
             log.info("ready: %s, state in %s, config %s (%s speed)%s", self._status_text(),
                      self.state_dir, self.machine.config_path, self.speed,
                      f", watchdog ping every {self.pinger.interval_s:.3g} s"
@@ -156,7 +153,7 @@ class Daemon:
             now = time.monotonic()
             if now >= self._next_scan and not self.state.stopping:
                 self._next_scan = now + SPOOL_POLL_S
-                self._admit_arrivals()
+                self.intake.admit_arrivals()
             if self.state.current is not None and now >= self._next_checkpoint:
                 self._next_checkpoint = now + CHECKPOINT_S
                 self._checkpoint()
@@ -191,16 +188,8 @@ class Daemon:
     def _reload(self) -> None:
         """SIGHUP: adopt the new config between jobs; an invalid one is refused, the old kept."""
         self.reload_pending = False
-        if not self.machine.reload(self.state.positions):
-            return
-        for item in list(self.state.queue):  # jobs accepted under the old config must still fit
-            try:
-                self.state.queue[self.state.queue.index(item)] = dataclasses.replace(
-                    item, job=self.validate(item.path))
-            except InputError as exc:
-                self.state.queue.remove(item)
-                self.state.reject(item.job_id, item.name, item.path,
-                             f"invalid under the reloaded configuration: {exc}")
+        if self.machine.reload(self.state.positions):
+            self.intake.revalidate_queue()
 
     def _compact_journal(self) -> None:
         """Compact the journal (between jobs: it reads and rewrites the whole file, which a
@@ -278,7 +267,7 @@ class Daemon:
                 job_id = self.state.new_id()
                 log.warning("queue/%s carries an id given before: it is job %s", name, job_id)
             self.state.next_id = max(self.state.next_id, int(job_id) + 1)
-            self._admit(path, name, job_id=job_id)
+            self.intake.admit(path, name, job_id=job_id)
 
     def _journal_unrecorded_rejections(self, next_id: int) -> None:
         """Journal the jobs a crash left rejected into ``failed/`` on arrival before the
@@ -316,54 +305,13 @@ class Daemon:
 
     def _requeue(self, job_id: str, path: str) -> None:
         try:
-            job = self.validate(path)
+            job = self.intake.validate(path)
         except InputError as exc:
             self.state.reject(job_id, os.path.basename(path), path,
                          f"invalid under the current configuration: {exc}")
             return
         self.state.queue.append(QueuedJob(job_id, job, path))
         log.info("job %s %s still queued from before the restart", job_id, job.name)
-
-    # -- intake ---------------------------------------------------------------------------------
-
-    def _admit_arrivals(self) -> None:
-        for arrival in self.state.spool.arrivals():
-            if (arrival.name, arrival.changed_ns) in self._left_alone:
-                continue
-            try:
-                path = self.state.spool.enqueue(arrival.path, job_id := self.state.new_id())
-            except FileNotFoundError:  # its writer took it back since the scan
-                continue
-            except OSError as exc:
-                self._refuse_arrival(arrival, job_id, exc)
-                continue
-            self._admit(path, arrival.name, job_id=job_id)
-
-    def _refuse_arrival(self, arrival: Arrival, job_id: str, exc: OSError) -> None:
-        """Reject a file that cannot be moved into ``queue/`` (a directory that a daemon not
-        running as root may not rename, say) and file it into ``failed/`` if that works;
-        else it stays in ``incoming/``, and this process never looks at it again."""
-        why = "not a regular file" if not arrival.regular else (
-            f"cannot be moved into queue/: {exc.strerror or exc}")
-        refusal = ConfigError(spool_name(job_id, arrival.name), why)  # worded as _admit's
-        self.state.reject(job_id, arrival.name, arrival.path, str(refusal))
-        if os.path.lexists(arrival.path):  # not filed: still in incoming/
-            self._left_alone.add((arrival.name, arrival.changed_ns))
-            log.warning("incoming/%s is ignored until the daemon restarts", arrival.name)
-
-    def validate(self, path: str, text: str | None = None) -> Job:
-        """The job in ``path`` (or its ``text``) validated under the config in force and the
-        known positions (see :func:`validate_job`)."""
-        return validate_job(self.state.spool, path, text, self.machine.config, self.state.positions)
-
-    def _admit(self, path: str, name: str, *, job_id: str) -> None:
-        """Validate a file in ``queue/`` and queue its job, or reject it into ``failed/``."""
-        try:
-            job = self.validate(path)
-        except InputError as exc:
-            self.state.reject(job_id, name, path, str(exc))
-            return
-        self.state.accept(QueuedJob(job_id, job, path), via="spool")
 
     # -- running jobs ---------------------------------------------------------------------------
 

@@ -1,0 +1,87 @@
+"""The daemon's intake: jobs arriving in ``incoming/`` are admitted into the queue or rejected.
+
+A job is validated when it arrives, under the config in force and from the known positions;
+an invalid one is rejected into ``failed/`` and never reaches the drives. Admitted jobs are
+validated again after a reload, since the new config may not fit them. A submit over the
+control socket and start-up recovery use the same validation (:meth:`Intake.validate`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+
+from cfstream.streamer.daemon.machine import Machine
+from cfstream.streamer.daemon.spool import Arrival, QueuedJob, spool_name
+from cfstream.streamer.daemon.state import DaemonState
+from cfstream.streamer.daemon.validation import validate_job
+from cfstream.streamer.jobs import Job
+
+from cfstream.errors import ConfigError, InputError
+
+log = logging.getLogger("cfstream.daemon")
+
+
+class Intake:
+    """Admits the jobs of one daemon's ``state`` under ``machine``'s config."""
+
+    def __init__(self, state: DaemonState, machine: Machine) -> None:
+        self.state = state
+        self.machine = machine
+        #: arrivals (name, change time) refused but not movable out of incoming/
+        self._left_alone: set[tuple[str, int]] = set()
+
+    def validate(self, path: str, text: str | None = None) -> Job:
+        """The job in ``path`` (or its ``text``) validated under the config in force and the
+        known positions (see :func:`~cfstream.streamer.daemon.validation.validate_job`)."""
+        return validate_job(self.state.spool, path, text, self.machine.config,
+                            self.state.positions)
+
+    def admit_arrivals(self) -> None:
+        """Move each file waiting in ``incoming/`` into ``queue/`` under a new job id, in
+        arrival order, and admit it (:meth:`admit`)."""
+        for arrival in self.state.spool.arrivals():
+            if (arrival.name, arrival.changed_ns) in self._left_alone:
+                continue
+            try:
+                path = self.state.spool.enqueue(arrival.path, job_id := self.state.new_id())
+            except FileNotFoundError:  # its writer took it back since the scan
+                continue
+            except OSError as exc:
+                self._refuse_arrival(arrival, job_id, exc)
+                continue
+            self.admit(path, arrival.name, job_id=job_id)
+
+    def _refuse_arrival(self, arrival: Arrival, job_id: str, exc: OSError) -> None:
+        """Reject a file that cannot be moved into ``queue/`` (a directory that a daemon not
+        running as root may not rename, say) and file it into ``failed/`` if that works;
+        else it stays in ``incoming/``, and this process never looks at it again."""
+        why = "not a regular file" if not arrival.regular else (
+            f"cannot be moved into queue/: {exc.strerror or exc}")
+        refusal = ConfigError(spool_name(job_id, arrival.name), why)  # worded as admit's
+        self.state.reject(job_id, arrival.name, arrival.path, str(refusal))
+        if os.path.lexists(arrival.path):  # not filed: still in incoming/
+            self._left_alone.add((arrival.name, arrival.changed_ns))
+            log.warning("incoming/%s is ignored until the daemon restarts", arrival.name)
+
+    def admit(self, path: str, name: str, *, job_id: str) -> None:
+        """Validate a file in ``queue/`` and queue its job, or reject it into ``failed/``."""
+        try:
+            job = self.validate(path)
+        except InputError as exc:
+            self.state.reject(job_id, name, path, str(exc))
+            return
+        self.state.accept(QueuedJob(job_id, job, path), via="spool")
+
+    def revalidate_queue(self) -> None:
+        """After a reload: validate the queued jobs again under the new config; one that no
+        longer fits is dropped from the queue and rejected."""
+        queue = self.state.queue
+        for item in list(queue):  # jobs accepted under the old config must still fit
+            try:
+                queue[queue.index(item)] = dataclasses.replace(item, job=self.validate(item.path))
+            except InputError as exc:
+                queue.remove(item)
+                self.state.reject(item.job_id, item.name, item.path,
+                                  f"invalid under the reloaded configuration: {exc}")
