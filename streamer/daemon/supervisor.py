@@ -35,27 +35,21 @@ from cfstream.streamer.daemon import control
 from cfstream.streamer.daemon.intake import Intake
 from cfstream.streamer.daemon.journal import (
     COMPACT_BYTES,
-    HOLDING_EVENTS,
-    MOVING_EVENTS,
     TERMINAL_EVENTS,
     Journal,
-    read_records,
-    replay,
 )
 from cfstream.streamer.daemon.machine import Machine, OpenDrives
 from cfstream.streamer.daemon.motion import MotionWorker, Outcome
 from cfstream.streamer.daemon.notify import Notifier, WatchdogPinger, watchdog_period_ns
+from cfstream.streamer.daemon.recovery import Recovery
 from cfstream.streamer.daemon.requests import ControlRequests
 from cfstream.streamer.daemon.spool import (
-    FiledEnd,
     QueuedJob,
     Spool,
-    job_id_of,
 )
 from cfstream.streamer.daemon.state import (
     LAST_RESULTS,
     DaemonState,
-    format_positions,
     progress_positions,
     result_positions,
 )
@@ -118,7 +112,7 @@ class Daemon:
             journal = stack.enter_context(Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
             self.state = DaemonState(journal, spool, self.worker.cancel)
             self.intake = Intake(self.state, self.machine)
-            self._recover()
+            Recovery(self.state, self.intake).recover()
             stack.callback(self.machine.close)
             self.machine.open(self.state.positions)
             requests = ControlRequests(self.state, self.machine, self.intake.validate,
@@ -203,115 +197,6 @@ class Daemon:
         # compacting (many queued jobs), or that could not be compacted, is not rewritten on
         # every pass of the loop.
         self._compact_above = max(COMPACT_BYTES, 2 * self.state.journal.size)
-
-    # -- start-up recovery --------------------------------------------------------------------
-
-    def _recover(self) -> None:
-        """Rebuild the state from the journal; an interrupted job is aborted, never resumed.
-
-        A job is filed before its end is journalled (see :meth:`terminal`): one that a crash
-        left filed, wholly or in part, without its end in the journal ends as filed instead
-        (:meth:`_end_as_filed`), and so does a job rejected into ``failed/`` on arrival
-        before the journal had any record of it. That trusts what is filed under a job's
-        ``<id>-<name>`` to be its own, so no id is given twice: not one the journal has
-        seen (compaction keeps the next id), nor one a name in ``done/`` or ``failed/``
-        carries (a job file moved back into ``queue/`` by hand gets a new id).
-        """
-        records, skipped = read_records(self.state.journal.path)
-        if skipped:
-            log.warning("journal: skipped %d unreadable line(s) (torn by a power loss?)",
-                        skipped)
-        state = replay(records)
-        self.state.next_id, self.state.held = state.next_id, state.held
-        self.state.positions = dict(state.positions)
-        self.state.positions_restored = bool(self.state.positions)
-        self.state.last_results.extend(dict(history.record) for history in state.results())
-        for history in state.unfinished():
-            path = os.path.join(self.state_dir, history.file or "")
-            filed = self.state.spool.filed_end(path, history.job) if history.file else None
-            if filed is not None:
-                self._end_as_filed(history.job, history.name, path, filed,
-                                   started=history.state in MOVING_EVENTS)
-            elif history.state in MOVING_EVENTS:
-                reason = ("the daemon stopped during the move (crash or power loss); "
-                          "not resumed")
-                self.state.terminal("aborted", history.job, history.name, path, reason)
-                self.state.hold(f"aborted: job {history.job} {history.name} was interrupted; "
-                           "check the machine")
-            elif history.file and os.path.exists(path):
-                self._requeue(history.job, path)
-            else:
-                self.state.terminal("failed", history.job, history.name, path,
-                               "its spool file is missing")
-        self._journal_unrecorded_rejections(state.next_id)
-        self.state.next_id = max(self.state.next_id, self.state.spool.highest_id() + 1)
-        self._admit_unrecorded(state.next_id, {history.file for history in state.jobs.values()})
-        if self.state.positions_restored:
-            log.info("last known positions from the journal: %s", format_positions(
-                self.state.positions))
-
-    def _admit_unrecorded(self, next_id: int, known: set[str | None]) -> None:
-        """Admit the files in ``queue/`` the journal does not know (queued, or rejected
-        while being filed, just before a crash: their ids are ``next_id``, the journal's
-        next, on). One with an id given before gets a new id: what is filed under the old
-        one is not its own."""
-        filed_ids = self.state.spool.filed_ids()
-        for name in sorted(os.listdir(self.state.spool.queue)):
-            path = os.path.join(self.state.spool.queue, name)
-            if name.startswith(".") or self.state.relative(path) in known:
-                continue
-            if self._ended_rejected(path, next_id):
-                continue
-            job_id = job_id_of(name)
-            if job_id is None or int(job_id) < next_id or int(job_id) in filed_ids:
-                job_id = self.state.new_id()
-                log.warning("queue/%s carries an id given before: it is job %s", name, job_id)
-            self.state.next_id = max(self.state.next_id, int(job_id) + 1)
-            self.intake.admit(path, name, job_id=job_id)
-
-    def _journal_unrecorded_rejections(self, next_id: int) -> None:
-        """Journal the jobs a crash left rejected into ``failed/`` on arrival before the
-        journal had a record of them: their ids are ``next_id`` (the journal's next) on."""
-        for name in self.state.spool.failed_jobs():
-            self._ended_rejected(os.path.join(self.state.spool.failed, name), next_id)
-
-    def _ended_rejected(self, path: str, next_id: int) -> bool:
-        """Journal ``path``'s job as its filed rejection, if its id is one the journal has
-        not seen (``next_id`` on) and its rejection was filed (wholly, or its note only);
-        whether it was."""
-        name = os.path.basename(path)
-        job_id = job_id_of(name)
-        if job_id is None or int(job_id) < next_id:
-            return False
-        filed = self.state.spool.filed_end(path, job_id)
-        if filed is None or filed.status != "rejected":
-            return False
-        self._end_as_filed(job_id, name.removeprefix(f"{job_id}-"), path, filed, started=False)
-        return True
-
-    def _end_as_filed(self, job_id: str, name: str, path: str, filed: FiledEnd, *,
-                      started: bool) -> None:
-        """Journal the end of a job that the daemon stopped after filing (or while filing)
-        and before journalling it, as the filed note or result says, and hold the queue as
-        that end did (HOLDING_EVENTS, after the job ``started``).
-        Filing it again completes what was cut short."""
-        log.warning("job %s %s was filed as %s before the daemon stopped; journalling that",
-                    job_id, name, filed.status)
-        if filed.result is not None:
-            self.state.positions.update(result_positions(filed.result))
-        self.state.terminal(filed.status, job_id, name, path, filed.reason, filed.result)
-        if started and filed.status in HOLDING_EVENTS:
-            self.state.hold(f"{filed.status}: {filed.reason} (job {job_id} {name})")
-
-    def _requeue(self, job_id: str, path: str) -> None:
-        try:
-            job = self.intake.validate(path)
-        except InputError as exc:
-            self.state.reject(job_id, os.path.basename(path), path,
-                         f"invalid under the current configuration: {exc}")
-            return
-        self.state.queue.append(QueuedJob(job_id, job, path))
-        log.info("job %s %s still queued from before the restart", job_id, job.name)
 
     # -- running jobs ---------------------------------------------------------------------------
 

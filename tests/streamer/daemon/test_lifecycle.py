@@ -1,4 +1,4 @@
-"""The daemon as a systemd service: notify protocol, signals, crash recovery, reload."""
+"""The daemon as a systemd service: notify protocol, signals, reload, compaction when idle."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import signal
 import statistics
 import time
 
-import pytest
 from daemon_support import REPO, SHORT_JOB, wait_until
 
 WATCHDOG_USEC = 200_000  # ask for a ping every 0.1 s
@@ -79,42 +78,6 @@ def test_sigterm_mid_move_is_a_controlled_stop_and_exit_0(daemons):
     # the pings kept coming from the control loop during the move
     assert max(_intervals(daemon.notify.times_of("WATCHDOG=1"))) < WATCHDOG_USEC / 1e6
     assert "controlled stop" in daemon.log()
-
-
-def test_sigkill_mid_move_then_restart_aborts_and_resumes_nothing(daemons):
-    first = daemons(speed="realtime").start()
-    moving = first.submit(SHORT_JOB.format(distance=0.3), "moving.yaml")["job"]
-    waiting = first.submit(SHORT_JOB.format(distance=0.1), "waiting.yaml")["job"]
-    checkpoint = first.wait_event(moving, "progress", timeout=10)
-    time.sleep(0.2)
-    first.signal(signal.SIGKILL)
-    first.wait_exit()
-    last_known = [r for r in first.journal() if "positions" in r][-1]["positions"]
-    assert last_known["trolley"] >= checkpoint["positions"]["trolley"] > 0.0
-
-    second = daemons(speed="fast").start()
-    aborted = second.wait_terminal(moving)
-    assert aborted["event"] == "aborted" and "not resumed" in aborted["reason"]
-    status = second.request("status")
-    assert status["state"] == "held" and "aborted" in status["held"]
-    assert status["positions"] == pytest.approx(last_known)
-    assert status["positions_restored"] is True
-    assert [q["job"] for q in status["queue"]] == [waiting]
-    assert "aborted" in (second.state_dir / "failed" / f"{moving}-moving.yaml.error").read_text()
-    time.sleep(0.3)  # nothing starts by itself
-    assert second.events_of(waiting) == ["accepted"]
-    assert second.events_of(moving) == ["accepted", "started",
-                                        *["progress"] * (len(second.events_of(moving)) - 3),
-                                        "aborted"]
-    assert any(s.startswith("aborted: job") for s in second.notify.statuses())
-
-    assert second.request("resume")["released"] is True
-    done = second.wait_terminal(waiting)
-    assert done["event"] == "done"
-    started = next(r for r in second.journal()
-                   if r.get("job") == waiting and r["event"] == "started")
-    assert started["positions"] == pytest.approx(last_known)  # continued from where it was
-    assert done["positions"]["trolley"] == pytest.approx(last_known["trolley"] + 0.1, abs=1e-3)
 
 
 def test_sighup_with_a_bad_config_keeps_the_old_one(daemons):

@@ -1,15 +1,18 @@
-"""A kill -9 at the daemon's crash points: the restart reports what happened, not a guess.
+"""Start-up recovery after a kill -9: the restart reports what happened, not a guess.
 
-A job is filed into ``done/`` or ``failed/`` before its end is journalled. The daemon here
-kills itself (SIGKILL) right between the two, or in the middle of the filing, and the next
-daemon on the same state directory must journal the end the files record: the job is not
-reported ``aborted`` (or its file ``missing``), its note is not overwritten, the queue goes on
-or holds as that end says, and no job id is given twice.
+A move killed midway is aborted, never resumed, and holds the queue. A job is filed into
+``done/`` or ``failed/`` before its end is journalled: the daemon here kills itself (SIGKILL)
+right between the two, or in the middle of the filing, and the next daemon on the same state
+directory must journal the end the files record: the job is not reported ``aborted`` (or its
+file ``missing``), its note is not overwritten, the queue goes on or holds as that end says,
+and no job id is given twice.
 """
 
 from __future__ import annotations
 
 import json
+import signal
+import time
 
 import pytest
 from cfstream.streamer.daemon.control import DaemonUnreachable
@@ -61,6 +64,42 @@ def _queued(daemon: DaemonProcess, *names: str, distance: float) -> list[str]:
 
 def _listing(daemon: DaemonProcess, directory: str) -> list[str]:
     return sorted(p.name for p in (daemon.state_dir / directory).iterdir())
+
+
+def test_sigkill_mid_move_then_restart_aborts_and_resumes_nothing(daemons):
+    first = daemons(speed="realtime").start()
+    moving = first.submit(SHORT_JOB.format(distance=0.3), "moving.yaml")["job"]
+    waiting = first.submit(SHORT_JOB.format(distance=0.1), "waiting.yaml")["job"]
+    checkpoint = first.wait_event(moving, "progress", timeout=10)
+    time.sleep(0.2)
+    first.signal(signal.SIGKILL)
+    first.wait_exit()
+    last_known = [r for r in first.journal() if "positions" in r][-1]["positions"]
+    assert last_known["trolley"] >= checkpoint["positions"]["trolley"] > 0.0
+
+    second = daemons(speed="fast").start()
+    aborted = second.wait_terminal(moving)
+    assert aborted["event"] == "aborted" and "not resumed" in aborted["reason"]
+    status = second.request("status")
+    assert status["state"] == "held" and "aborted" in status["held"]
+    assert status["positions"] == pytest.approx(last_known)
+    assert status["positions_restored"] is True
+    assert [q["job"] for q in status["queue"]] == [waiting]
+    assert "aborted" in (second.state_dir / "failed" / f"{moving}-moving.yaml.error").read_text()
+    time.sleep(0.3)  # nothing starts by itself
+    assert second.events_of(waiting) == ["accepted"]
+    assert second.events_of(moving) == ["accepted", "started",
+                                        *["progress"] * (len(second.events_of(moving)) - 3),
+                                        "aborted"]
+    assert any(s.startswith("aborted: job") for s in second.notify.statuses())
+
+    assert second.request("resume")["released"] is True
+    done = second.wait_terminal(waiting)
+    assert done["event"] == "done"
+    started = next(r for r in second.journal()
+                   if r.get("job") == waiting and r["event"] == "started")
+    assert started["positions"] == pytest.approx(last_known)  # continued from where it was
+    assert done["positions"]["trolley"] == pytest.approx(last_known["trolley"] + 0.1, abs=1e-3)
 
 
 @pytest.mark.parametrize("patch", [_killed_at("done"), KILLED_WHILE_FILING],
