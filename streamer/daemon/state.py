@@ -167,17 +167,6 @@ class DaemonState:
             return "running"
         return "held" if self.held is not None else "idle"
 
-    def status_text(self, progress: Progress | None) -> str:
-        """The STATUS= line: idle, running <job> 42 % (from the running job's ``progress``),
-        tripped: <reason>, ..."""
-        phase = self.phase()
-        if phase == "running" and self.current is not None:
-            percent = 0 if progress is None else int(100 * progress.fraction)
-            return f"running {self.current.name} {percent} %"
-        if phase == "held":
-            return f"{self.held}; queue held"
-        return phase
-
     def relative(self, path: str) -> str:
         """``path`` relative to the state directory, as the journal and the log name it."""
         return os.path.relpath(path, self.spool.root)

@@ -1,11 +1,23 @@
-"""The cfstream daemon's supervisor: intake, queue, journal, signals, control socket.
+"""The cfstream daemon's supervisor: the main loop, signals, the control socket, systemd.
 
 Two threads. The supervisor (this module, the main thread) owns every piece of state and all
-I/O: it scans ``incoming/``, serves the control socket (its operations in
-:mod:`streamer.daemon.requests`), writes the journal, handles signals and reports to systemd.
-The motion thread (:mod:`streamer.daemon.motion`) runs one job at a time and feeds the systemd
-watchdog from the control loop. They meet at three points only: a job handed over, a cancel
-event, and an outcome (plus a read-only progress snapshot).
+I/O; it wires the daemon's parts together and runs them from one loop:
+
+- :mod:`~cfstream.streamer.daemon.state`: the queue, the running job, the hold, the positions,
+  and the operations that change them, each journalled;
+- :mod:`~cfstream.streamer.daemon.recovery`: that state rebuilt from the journal and the spool
+  at start-up;
+- :mod:`~cfstream.streamer.daemon.intake`: ``incoming/`` scanned, each job admitted or
+  rejected;
+- :mod:`~cfstream.streamer.daemon.requests`: the control socket's operations;
+- :mod:`~cfstream.streamer.daemon.machine`: the config in force and its drives, swapped on
+  SIGHUP;
+- :mod:`~cfstream.streamer.daemon.handoff`: jobs handed to the motion thread and their ends
+  recorded.
+
+The motion thread (:mod:`~cfstream.streamer.daemon.motion`) runs one job at a time and feeds
+the systemd watchdog from the control loop. They meet at three points only: a job handed over,
+a cancel event, and an outcome (plus a read-only progress snapshot).
 
 Safety rules, which the journal makes survive a restart:
 
@@ -32,29 +44,18 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from cfstream.streamer.daemon import control
+from cfstream.streamer.daemon.handoff import MotionHandOff
 from cfstream.streamer.daemon.intake import Intake
-from cfstream.streamer.daemon.journal import (
-    COMPACT_BYTES,
-    TERMINAL_EVENTS,
-    Journal,
-)
+from cfstream.streamer.daemon.journal import COMPACT_BYTES, Journal
 from cfstream.streamer.daemon.machine import Machine, OpenDrives
-from cfstream.streamer.daemon.motion import MotionWorker, Outcome
+from cfstream.streamer.daemon.motion import MotionWorker
 from cfstream.streamer.daemon.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from cfstream.streamer.daemon.recovery import Recovery
 from cfstream.streamer.daemon.requests import ControlRequests
-from cfstream.streamer.daemon.spool import (
-    QueuedJob,
-    Spool,
-)
-from cfstream.streamer.daemon.state import (
-    LAST_RESULTS,
-    DaemonState,
-    progress_positions,
-    result_positions,
-)
+from cfstream.streamer.daemon.spool import Spool
+from cfstream.streamer.daemon.state import LAST_RESULTS, DaemonState, progress_positions
 
-from cfstream.errors import CfstreamError, InputError
+from cfstream.errors import CfstreamError
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -62,8 +63,6 @@ JOURNAL_NAME = "journal.jsonl"
 LOCK_NAME = "daemon.lock"
 #: how often incoming/ is scanned (s)
 SPOOL_POLL_S = 0.2
-#: how often a running job's position is checkpointed into the journal (s)
-CHECKPOINT_S = 0.5
 _WAKE = b"\0"  # a byte on the wake pipe that is not a signal number
 
 
@@ -99,7 +98,6 @@ class Daemon:
         self.reload_pending = False
         self._status_sent = ""
         self._next_scan = 0.0
-        self._next_checkpoint = 0.0
         self._compact_above = COMPACT_BYTES
 
     # -- life cycle ---------------------------------------------------------------------------
@@ -107,11 +105,12 @@ class Daemon:
     def run(self) -> int:
         """Serve until SIGTERM/SIGINT; 0 after a clean, controlled shutdown."""
         with contextlib.ExitStack() as stack:
-            stack.enter_context(self._exclusive_lock())
+            stack.enter_context(exclusive_lock(self.state_dir))
             spool = Spool(self.state_dir)
             journal = stack.enter_context(Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
             self.state = DaemonState(journal, spool, self.worker.cancel)
             self.intake = Intake(self.state, self.machine)
+            self.handoff = MotionHandOff(self.state, self.machine, self.worker)
             Recovery(self.state, self.intake).recover()
             stack.callback(self.machine.close)
             self.machine.open(self.state.positions)
@@ -141,21 +140,18 @@ class Daemon:
             for key, mask in self.selector.select(self._select_timeout()):
                 key.data(mask)
             self.server.expire()
-            outcome = self.worker.take_outcome()
-            if outcome is not None:
-                self._finish_current(outcome)
+            self.handoff.take_outcome()
             now = time.monotonic()
             if now >= self._next_scan and not self.state.stopping:
                 self._next_scan = now + SPOOL_POLL_S
                 self.intake.admit_arrivals()
-            if self.state.current is not None and now >= self._next_checkpoint:
-                self._next_checkpoint = now + CHECKPOINT_S
-                self._checkpoint()
+            self.handoff.checkpoint(now)
             if self.reload_pending and self.state.current is None and not self.state.stopping:
                 self._reload()
             if self.state.current is None and self.state.journal.size > self._compact_above:
                 self._compact_journal()
-            self._start_next()
+            if not self.reload_pending:
+                self.handoff.start_next()
             self._report_status()
 
     def _select_timeout(self) -> float:
@@ -163,19 +159,6 @@ class Daemon:
         if self.pinger.interval_s is not None:
             timeout = min(timeout, self.pinger.interval_s / 2)
         return timeout
-
-    @contextlib.contextmanager
-    def _exclusive_lock(self) -> Iterator[None]:
-        fd = os.open(os.path.join(self.state_dir, LOCK_NAME),
-                     os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o640)
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise CfstreamError(f"another daemon already serves {self.state_dir}") from None
-            yield
-        finally:
-            os.close(fd)
 
     # -- configuration and journal -----------------------------------------------------------
 
@@ -197,52 +180,6 @@ class Daemon:
         # compacting (many queued jobs), or that could not be compacted, is not rewritten on
         # every pass of the loop.
         self._compact_above = max(COMPACT_BYTES, 2 * self.state.journal.size)
-
-    # -- running jobs ---------------------------------------------------------------------------
-
-    def _start_next(self) -> None:
-        if not self.state.may_start_next() or self.reload_pending:
-            return
-        self.machine.update_positions(self.state.positions)
-        item = self.state.start_next()
-        self._next_checkpoint = time.monotonic() + CHECKPOINT_S
-        self.worker.start_job(item.job, self.machine.config, self.machine.drives)
-
-    def _checkpoint(self) -> None:
-        progress = self.worker.progress
-        if progress is not None:
-            self.state.checkpoint(progress)
-
-    def _finish_current(self, outcome: Outcome) -> None:
-        item = self.state.end_current()
-        if item is None:
-            return
-        if outcome.error is not None:
-            self._finish_with_error(item, outcome.error)
-            return
-        result = outcome.result
-        summary = result.to_dict()
-        self.state.positions.update(result_positions(summary))
-        status = str(summary.get("status", "failed"))
-        if status not in TERMINAL_EVENTS:
-            status = "failed"
-        cancel_reason = self.state.cancel_reason
-        reason = cancel_reason if status == "cancelled" and cancel_reason else (
-            summary.get("reason") or "")
-        self.state.terminal(status, item.job_id, item.name, item.path, reason, summary)
-        if status != "done":
-            self.state.hold(f"{status}: {reason} (job {item.label()})")
-
-    def _finish_with_error(self, item: QueuedJob, error: BaseException) -> None:
-        if isinstance(error, InputError):  # refused at plan time: nothing moved, no hold
-            self.state.terminal("rejected", item.job_id, item.name, item.path,
-                           f"refused before motion: {error}")
-            return
-        if not isinstance(error, CfstreamError):
-            log.error("job %s: unexpected error", item.label(), exc_info=error)
-        self.machine.update_positions(self.state.positions)
-        self.state.terminal("failed", item.job_id, item.name, item.path, str(error))
-        self.state.hold(f"failed: {error} (job {item.label()})")
 
     # -- signals --------------------------------------------------------------------------------
 
@@ -284,7 +221,16 @@ class Daemon:
     # -- status ---------------------------------------------------------------------------------
 
     def _status_text(self) -> str:
-        return self.state.status_text(self.worker.progress)
+        """The STATUS= line: idle, running <job> 42 %, tripped: <reason>, ..."""
+        phase = self.state.phase()
+        current = self.state.current
+        if phase == "running" and current is not None:
+            progress = self.worker.progress
+            percent = 0 if progress is None else int(100 * progress.fraction)
+            return f"running {current.name} {percent} %"
+        if phase == "held":
+            return f"{self.state.held}; queue held"
+        return phase
 
     def _report_status(self) -> None:
         text = self._status_text()
@@ -313,6 +259,22 @@ class Daemon:
             "config": {"path": self.machine.config_path, "sha256": self.machine.config_digest},
             "speed": self.speed, "pid": os.getpid(),
         }
+
+
+@contextlib.contextmanager
+def exclusive_lock(state_dir: str) -> Iterator[None]:
+    """Hold ``state_dir``'s lock file for as long as the context lasts; CfstreamError when
+    another daemon holds it (two daemons on one state directory would share its journal)."""
+    fd = os.open(os.path.join(state_dir, LOCK_NAME), os.O_RDWR | os.O_CREAT | os.O_CLOEXEC,
+                 0o640)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise CfstreamError(f"another daemon already serves {state_dir}") from None
+        yield
+    finally:
+        os.close(fd)
 
 
 def _ignore(_signum: int, _frame: object) -> None:
