@@ -40,7 +40,7 @@ import os
 import selectors
 import signal
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 from cfstream.streamer.daemon import control
@@ -48,7 +48,7 @@ from cfstream.streamer.daemon.handoff import MotionHandOff
 from cfstream.streamer.daemon.intake import Intake
 from cfstream.streamer.daemon.journal import COMPACT_BYTES, Journal
 from cfstream.streamer.daemon.machine import Machine, OpenDrives
-from cfstream.streamer.daemon.motion import MotionWorker
+from cfstream.streamer.daemon.motion import MotionWorker, RunJob
 from cfstream.streamer.daemon.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from cfstream.streamer.daemon.recovery import Recovery
 from cfstream.streamer.daemon.requests import ControlRequests
@@ -85,8 +85,7 @@ class Daemon:
     """
 
     def __init__(self, config_path: str, state_dir: str, speed: str, *,
-                 open_drives: OpenDrives,
-                 run_job: Callable[..., Any], environ: Mapping[str, str]) -> None:
+                 open_drives: OpenDrives, run_job: RunJob, environ: Mapping[str, str]) -> None:
         self.machine = Machine(config_path, open_drives)  # InputError: refused here
         self.state_dir = state_dir
         self.speed = speed
@@ -106,12 +105,13 @@ class Daemon:
         """Serve until SIGTERM/SIGINT; 0 after a clean, controlled shutdown."""
         with contextlib.ExitStack() as stack:
             stack.enter_context(exclusive_lock(self.state_dir))
+            # what lives in the state directory is opened once its lock is held
             spool = Spool(self.state_dir)
             journal = stack.enter_context(Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
             self.state = DaemonState(journal, spool, self.worker.cancel)
             self.intake = Intake(self.state, self.machine)
             self.handoff = MotionHandOff(self.state, self.machine, self.worker)
-            Recovery(self.state, self.intake).recover()
+            Recovery(self.state, self.intake).recover()  # before the drives: their positions
             stack.callback(self.machine.close)
             self.machine.open(self.state.positions)
             requests = ControlRequests(self.state, self.machine, self.intake.validate,
