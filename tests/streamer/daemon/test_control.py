@@ -1,13 +1,18 @@
-"""The control socket protocol: one JSON request per connection, refusals that harm nothing."""
+"""The control socket protocol: one JSON request per connection, refusals that harm nothing,
+and only the socket's group may talk to the daemon."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import selectors
+import shutil
 import socket
 import stat
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from cfstream.streamer.daemon import control
@@ -22,7 +27,7 @@ from cfstream.streamer.daemon.control import (
     resolve_state_dir,
     socket_path,
 )
-from daemon_support import raw_exchange
+from daemon_support import DaemonProcess, raw_exchange
 
 
 def _handler(request):
@@ -219,3 +224,57 @@ def test_state_dir_resolution():
     assert resolve_state_dir("/x", {"STATE_DIRECTORY": "/y"}) == "/x"
     assert resolve_state_dir(None, {"STATE_DIRECTORY": "/y:/z"}) == "/y"
     assert resolve_state_dir(None, {}) == "/var/lib/cfstream"
+
+
+def _as_stranger(path: str, groups: tuple[int, ...] = ()) -> str:
+    """Connect to ``path`` as uid/gid 65534 in a forked child, member of the supplementary
+    ``groups``; what happened, in a word."""
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: drop to nobody, try, report, and leave without cleanup
+        os.close(read)
+        try:
+            os.setgroups(list(groups))
+            os.setgid(65534)
+            os.setuid(65534)
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
+                conn.settimeout(5)
+                conn.connect(path)
+                with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+                    conn.sendall(b'{"op": "status"}\n')  # refused on sight: read why below
+                reply = conn.recv(65536)
+            word = b"refused-by-daemon" if b"permission denied" in reply else b"served"
+        except PermissionError:
+            word = b"refused-by-kernel"
+        except Exception as exc:
+            word = repr(exc).encode()
+        os.write(write, word)
+        os._exit(0)
+    os.close(write)
+    with os.fdopen(read, "rb") as pipe:
+        word = pipe.read().decode()
+    os.waitpid(pid, 0)
+    return word
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to become another user")
+def test_the_control_socket_refuses_a_client_without_permission(tmp_path):
+    world = Path(tempfile.mkdtemp(prefix="cfstream-perm-", dir="/tmp"))
+    try:
+        world.chmod(0o755)  # traversable by anyone: only the socket's own mode decides
+        daemon = DaemonProcess(tmp_path, state_dir=world / "state").start()
+        try:
+            (world / "state").chmod(0o755)
+            sock = str(world / "state" / "control.sock")
+            assert stat.S_IMODE(os.stat(sock).st_mode) == 0o660
+            assert _as_stranger(sock) == "refused-by-kernel"
+            # `usermod -aG cfstream alice`: a member of the socket's group is served
+            assert _as_stranger(sock, groups=(os.stat(sock).st_gid,)) == "served"
+            os.chmod(sock, 0o666)  # an administrator's mistake: the daemon still refuses
+            assert _as_stranger(sock) == "refused-by-daemon"
+            assert "refused pid" in daemon.log()
+            assert daemon.request("status")["ok"]
+        finally:
+            daemon.close()
+    finally:
+        shutil.rmtree(world)

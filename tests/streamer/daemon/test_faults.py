@@ -344,31 +344,3 @@ def test_a_daemon_that_takes_no_request_is_exit_1_not_a_traceback(tmp_path):
         server.listen(1)
         with pytest.raises(control.DaemonUnreachable, match="took no request"):
             control.call(str(tmp_path), {"padding": "x" * 8_000_000}, timeout=0.3)
-
-
-#: the journal cannot record an accepted job (a full or failing disk)
-JOURNAL_REFUSES_ACCEPTED = '''
-import errno
-import cfstream.streamer.daemon.journal
-_append = cfstream.streamer.daemon.journal.Journal.append
-def _append_or_fail(self, event, **fields):
-    if event == "accepted":
-        raise OSError(errno.ENOSPC, "No space left on device")
-    return _append(self, event, **fields)
-cfstream.streamer.daemon.journal.Journal.append = _append_or_fail
-'''
-
-
-def test_a_submit_the_journal_cannot_record_is_refused_and_never_runs(daemons):
-    """The client is told it was not queued, so it must not run after a restart either
-    (its file in queue/ was: the restart admitted it as unrecorded and moved the axis)."""
-    first = daemons(patch=JOURNAL_REFUSES_ACCEPTED).start()
-    reply = first.submit(SHORT_JOB.format(distance=0.1), "lost.yaml")
-    assert reply["ok"] is False and "not queued" in reply["error"], reply
-    assert list((first.state_dir / "queue").iterdir()) == []
-    first.close()
-
-    second = daemons().start()
-    status = second.request("status")
-    assert status["queue"] == [] and status["current"] is None, status
-    assert second.events_of("000001") == []

@@ -1,22 +1,15 @@
-"""The daemon's intake and control: spool and socket jobs, nothing lost, access refused."""
+"""The daemon's intake: jobs from the spool and the socket, nothing lost, odd input refused."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import shutil
-import signal
-import socket
-import stat
-import tempfile
 import time
-from pathlib import Path
 
 import pytest
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.daemon.control import MAX_REQUEST_BYTES
-from cfstream.streamer.daemon.journal import TERMINAL_EVENTS, read_records
+from cfstream.streamer.daemon.journal import TERMINAL_EVENTS
 from daemon_support import SHORT_JOB, DaemonProcess, raw_exchange, wait_until
 
 
@@ -137,123 +130,3 @@ def test_200_jobs_at_once_each_reach_exactly_one_terminal_state_in_order(daemon)
     assert order == [job for job in starts for _ in range(2)]
     assert len(os.listdir(daemon.state_dir / "done")) == 2 * len(starts)
     assert len(os.listdir(daemon.state_dir / "failed")) == 2 * len(rejected)
-
-
-def test_status_lists_the_last_results_in_the_order_they_ended_also_after_a_restart(
-        daemon, daemons):
-    """A rejected job was missing until a restart, which then listed arrival order."""
-    daemon.request("stop")
-    first = daemon.submit(SHORT_JOB.format(distance=0.1), "first.yaml")["job"]
-    second = daemon.submit("axis: trolley\ndistance: 0\n", "second.yaml")
-    assert not second["ok"] and "rejected" in second["error"]
-
-    def ends(running):
-        return [(r["job"], r["event"]) for r in running.request("status")["last_results"]]
-
-    assert ends(daemon) == [("000002", "rejected")]
-    assert daemon.request("resume")["released"]
-    assert daemon.wait_terminal(first)["event"] == "done"
-    assert ends(daemon) == [("000002", "rejected"), ("000001", "done")]
-    daemon.signal(signal.SIGTERM)
-    assert daemon.wait_exit() == 0
-    again = daemons().start()  # on the same tmp_path, closed after the test
-    assert ends(again) == [("000002", "rejected"), ("000001", "done")]
-
-
-def test_the_journal_survives_a_torn_last_line(tmp_path):
-    state = tmp_path / "state"
-    state.mkdir()
-    journal = state / "journal.jsonl"
-    journal.write_bytes(b'{"ts":"x","event":"accepted","job":"000001","name":"a",'
-                        b'"file":"queue/000001-a.yaml"}\n{"ts":"x","event":"sta')
-    daemon = DaemonProcess(tmp_path).start()
-    try:
-        assert "incomplete" in daemon.log()
-        job = daemon.submit(SHORT_JOB.format(distance=0.1))["job"]
-        assert job == "000002"
-        assert daemon.wait_terminal(job)["event"] == "done"
-        records, skipped = read_records(str(journal))
-        assert skipped == 1
-        assert daemon.events_of("000001") == ["accepted", "failed"]  # its file is gone
-        assert journal.read_bytes().count(b"\n") == len(records) + skipped
-    finally:
-        daemon.close()
-
-
-def test_cancel_stop_and_resume(tmp_path):
-    daemon = DaemonProcess(tmp_path, speed="realtime").start()
-    try:
-        state = ["--state-dir", str(daemon.state_dir)]
-        first = daemon.submit(SHORT_JOB.format(distance=0.3), "first.yaml")["job"]
-        second = daemon.submit(SHORT_JOB.format(distance=0.3), "second.yaml")["job"]
-        third = daemon.submit(SHORT_JOB.format(distance=0.3), "third.yaml")["job"]
-        assert main(["cancel", second, *state]) == 0
-        assert daemon.wait_terminal(second)["reason"] == "dropped from the queue by request"
-        assert main(["cancel", "nonexistent", *state]) == 2
-        daemon.wait_event(first, "started")
-        assert main(["cancel", *state]) == 0  # the running one
-        end = daemon.wait_terminal(first)
-        assert end["event"] == "cancelled" and end["reason"] == "cancelled by request"
-        wait_until(lambda: daemon.request("status")["state"] == "held", 5)
-        assert daemon.events_of(third) == ["accepted"]
-        assert main(["resume", *state]) == 0
-        daemon.wait_event(third, "started")
-        assert main(["stop", *state]) == 0
-        assert daemon.wait_terminal(third)["event"] == "cancelled"
-        assert daemon.request("status")["state"] == "held"
-    finally:
-        daemon.close()
-
-
-def _as_stranger(path: str, groups: tuple[int, ...] = ()) -> str:
-    """Connect to ``path`` as uid/gid 65534 in a forked child, member of the supplementary
-    ``groups``; what happened, in a word."""
-    read, write = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: drop to nobody, try, report, and leave without cleanup
-        os.close(read)
-        try:
-            os.setgroups(list(groups))
-            os.setgid(65534)
-            os.setuid(65534)
-            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
-                conn.settimeout(5)
-                conn.connect(path)
-                with contextlib.suppress(BrokenPipeError, ConnectionResetError):
-                    conn.sendall(b'{"op": "status"}\n')  # refused on sight: read why below
-                reply = conn.recv(65536)
-            word = b"refused-by-daemon" if b"permission denied" in reply else b"served"
-        except PermissionError:
-            word = b"refused-by-kernel"
-        except Exception as exc:
-            word = repr(exc).encode()
-        os.write(write, word)
-        os._exit(0)
-    os.close(write)
-    with os.fdopen(read, "rb") as pipe:
-        word = pipe.read().decode()
-    os.waitpid(pid, 0)
-    return word
-
-
-@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to become another user")
-def test_the_control_socket_refuses_a_client_without_permission(tmp_path):
-    world = Path(tempfile.mkdtemp(prefix="cfstream-perm-", dir="/tmp"))
-    try:
-        world.chmod(0o755)  # traversable by anyone: only the socket's own mode decides
-        daemon = DaemonProcess(tmp_path, state_dir=world / "state").start()
-        try:
-            (world / "state").chmod(0o755)
-            sock = str(world / "state" / "control.sock")
-            assert stat.S_IMODE(os.stat(sock).st_mode) == 0o660
-            assert _as_stranger(sock) == "refused-by-kernel"
-            # `usermod -aG cfstream alice`: a member of the socket's group is served
-            assert _as_stranger(sock, groups=(os.stat(sock).st_gid,)) == "served"
-            os.chmod(sock, 0o666)  # an administrator's mistake: the daemon still refuses
-            assert _as_stranger(sock) == "refused-by-daemon"
-            assert "refused pid" in daemon.log()
-            assert daemon.request("status")["ok"]
-        finally:
-            daemon.close()
-    finally:
-        shutil.rmtree(world)

@@ -16,6 +16,7 @@ import time
 
 import pytest
 from cfstream.streamer.daemon.control import DaemonUnreachable
+from cfstream.streamer.daemon.journal import read_records
 from cfstream.streamer.daemon.spool import Spool
 from daemon_support import REPO, SHORT_JOB, DaemonProcess
 
@@ -345,3 +346,23 @@ def test_a_started_job_filed_rejected_is_rejected_and_an_odd_result_gives_no_pos
     assert daemon.wait_terminal("000001")["event"] == "rejected"
     assert daemon.wait_terminal("000002")["event"] == "done"
     assert daemon.request("status")["held"] is None  # nothing moved that needs looking at
+
+
+def test_the_journal_survives_a_torn_last_line(tmp_path):
+    state = tmp_path / "state"
+    state.mkdir()
+    journal = state / "journal.jsonl"
+    journal.write_bytes(b'{"ts":"x","event":"accepted","job":"000001","name":"a",'
+                        b'"file":"queue/000001-a.yaml"}\n{"ts":"x","event":"sta')
+    daemon = DaemonProcess(tmp_path).start()
+    try:
+        assert "incomplete" in daemon.log()
+        job = daemon.submit(SHORT_JOB.format(distance=0.1))["job"]
+        assert job == "000002"
+        assert daemon.wait_terminal(job)["event"] == "done"
+        records, skipped = read_records(str(journal))
+        assert skipped == 1
+        assert daemon.events_of("000001") == ["accepted", "failed"]  # its file is gone
+        assert journal.read_bytes().count(b"\n") == len(records) + skipped
+    finally:
+        daemon.close()
