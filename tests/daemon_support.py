@@ -2,7 +2,9 @@
 
 The daemon runs as ``python -m cfstream daemon`` with ``NOTIFY_SOCKET`` pointing at an
 AF_UNIX datagram socket bound here; a thread records every datagram with its arrival time.
-Holds no tests itself (the name makes it importable next to them).
+Also helpers for the in-process tests of the daemon's parts (a job file queued on a
+:class:`~cfstream.streamer.daemon.state.DaemonState`, its journal read back). Holds no tests
+itself (the name makes it importable next to them).
 """
 
 from __future__ import annotations
@@ -21,6 +23,9 @@ from typing import Any
 
 from cfstream.streamer.daemon.control import call
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS, read_records
+from cfstream.streamer.daemon.spool import QueuedJob
+from cfstream.streamer.daemon.state import DaemonState
+from cfstream.streamer.jobs import Job
 
 REPO = Path(__file__).resolve().parent.parent
 SHORT_JOB = "axis: trolley\ndistance: {distance}\n"
@@ -200,3 +205,17 @@ class DaemonProcess:
                 self.process.kill()
                 self.process.wait()
         self.notify.close()
+
+
+def queued_file(state: DaemonState, name: str = "job.yaml") -> QueuedJob:
+    """A job file written into ``state``'s ``queue/`` under a new id, as a submit stores it
+    (not yet accepted; the job itself moves nothing)."""
+    job_id = state.new_id()
+    path = state.spool.write_submitted(SHORT_JOB.format(distance=0.1), name, job_id)
+    return QueuedJob(job_id, Job(name, ()), path)
+
+
+def journalled(state: DaemonState) -> list[dict[str, Any]]:
+    """``state``'s journal records, without their time stamps."""
+    records, _ = read_records(state.journal.path)
+    return [{key: value for key, value in record.items() if key != "ts"} for record in records]

@@ -1,11 +1,102 @@
-"""The control socket's requests: submit, status, cancel, stop and resume."""
+"""The control socket's requests: submit, status, cancel, stop and resume, on a daemon's state
+alone (in-process) and through a running daemon."""
 
 from __future__ import annotations
 
+import os
 import signal
+from types import SimpleNamespace
 
 from cfstream.streamer.cli.main import main
-from daemon_support import SHORT_JOB, DaemonProcess, wait_until
+from cfstream.streamer.daemon.requests import ControlRequests
+from cfstream.streamer.jobs import Job
+from daemon_support import SHORT_JOB, DaemonProcess, journalled, queued_file, wait_until
+
+from cfstream.errors import DriveError, InputError
+
+
+class _Drive:
+    def __init__(self, fails: bool = False) -> None:
+        self.fails = fails
+        self.enabled = 0
+
+    def enable(self):
+        if self.fails:
+            raise DriveError("no power stage")
+        self.enabled += 1
+
+
+def _validate(path, text):
+    if "distance: 0\n" in text:
+        raise InputError("distance", "must not be 0")
+    return Job(os.path.basename(path).partition("-")[2], ())
+
+
+def _requests(state, *drives):
+    machine = SimpleNamespace(drives={f"axis{i}": drive for i, drive in enumerate(drives)})
+    return ControlRequests(state, machine, _validate, lambda: {"ok": True, "state": "idle"})
+
+
+def test_requests_act_on_the_state_alone_and_unknown_ops_are_refused(state):
+    requests = _requests(state)
+    assert requests.handle({"op": "status"}) == {"ok": True, "state": "idle"}
+    refused = requests.handle({"op": "launch"})
+    assert refused["ok"] is False and refused["key"] == "op" and "submit" in refused["error"]
+
+
+def test_a_submit_is_queued_or_rejected_and_refused_while_stopping(state):
+    requests = _requests(state)
+    reply = requests.handle({"op": "submit", "text": SHORT_JOB.format(distance=0.1),
+                             "name": "good.yaml"})
+    assert reply == {"ok": True, "job": "000001", "name": "good.yaml", "position": 1,
+                     "held": None}
+    bad = requests.handle({"op": "submit", "text": "axis: trolley\ndistance: 0\n",
+                           "name": "bad.yaml"})
+    assert bad["ok"] is False and bad["key"] == "distance" and "000002 rejected" in bad["error"]
+    assert [r["event"] for r in journalled(state)] == ["accepted", "rejected"]
+    assert os.path.exists(os.path.join(state.spool.failed, "000002-bad.yaml.error"))
+    assert requests.handle({"op": "submit", "text": 1})["key"] == "text"
+    state.stopping = True
+    assert "stopping" in requests.handle({"op": "submit", "text": "x", "name": "x.yaml"})["error"]
+    assert state.next_id == 3  # no id given to what was refused before it was stored
+
+
+def test_cancel_drops_a_queued_job_or_stops_the_running_one(state):
+    requests = _requests(state)
+    first, second = (state.accept(queued_file(state, name), via="spool")
+                     for name in ("first.yaml", "second.yaml"))
+    assert requests.handle({"op": "cancel"})["key"] == "JOB"  # nothing runs
+    state.start_next()
+    assert requests.handle({"op": "cancel", "job": "second.yaml"})["action"] == "dropped"
+    assert state.queue == [] and journalled(state)[-1]["reason"] == (
+        "dropped from the queue by request")
+    assert requests.handle({"op": "cancel", "job": "nonexistent"})["key"] == "JOB"
+    reply = requests.handle({"op": "cancel", "job": first.job_id})
+    assert reply["action"] == "stopping" and state.cancel_reason == "cancelled by request"
+    assert journalled(state)[-1]["job"] == second.job_id  # the running one ends by itself
+
+
+def test_stop_holds_the_queue_and_resume_releases_it_once_the_drives_enable(state):
+    drive = _Drive()
+    requests = _requests(state, drive)
+    assert requests.handle({"op": "resume"}) == {"ok": True, "released": False, "queue": 0}
+    assert requests.handle({"op": "stop"}) == {"ok": True, "stopping": None,
+                                               "held": "stopped by request"}
+    assert journalled(state)[-1] == {"event": "held", "reason": "stopped by request"}
+    assert requests.handle({"op": "resume"}) == {"ok": True, "released": True, "queue": 0}
+    assert drive.enabled == 1 and state.held is None
+    state.hold("tripped: overspeed")
+    state.accept(queued_file(state), via="spool")
+    state.start_next()  # a job still stopping after its trip
+    assert "still stopping" in requests.handle({"op": "resume"})["error"]
+
+
+def test_a_drive_that_will_not_enable_keeps_the_queue_held(state):
+    requests = _requests(state, _Drive(fails=True))
+    state.hold("tripped: overspeed")
+    reply = requests.handle({"op": "resume"})
+    assert reply["ok"] is False and "no power stage" in reply["error"]
+    assert state.held == "tripped: overspeed" and journalled(state)[-1]["event"] == "held"
 
 
 def test_cancel_stop_and_resume(tmp_path):
