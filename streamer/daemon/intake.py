@@ -82,6 +82,5 @@ class Intake:
             try:
                 queue[queue.index(item)] = dataclasses.replace(item, job=self.validate(item.path))
             except InputError as exc:
-                queue.remove(item)
-                self.state.reject(item.job_id, item.name, item.path,
-                                  f"invalid under the reloaded configuration: {exc}")
+                self.state.drop(item, "rejected",
+                                f"invalid under the reloaded configuration: {exc}")

@@ -101,9 +101,7 @@ class ControlRequests:
             return control.refusal("no job is running", key="JOB")
         for item in state.queue:
             if wanted in (item.job_id, item.name):
-                state.queue.remove(item)
-                state.terminal("cancelled", item.job_id, item.name, item.path,
-                               "dropped from the queue by request")
+                state.drop(item, "cancelled", "dropped from the queue by request")
                 return {"ok": True, "job": item.job_id, "name": item.name,
                         "action": "dropped"}
         return control.refusal(f"no job {wanted!r} is running or queued", key="JOB")

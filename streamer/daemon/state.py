@@ -1,11 +1,12 @@
 """The daemon's state, and the operations that change it, each one journalled.
 
 The state is the queue, the running job, whether the queue is held (and why), the last
-finished jobs, the known axis positions and the next job id. Start-up recovery, the intake,
-the control requests and the motion hand-off all change it through the operations here
-only, so a change is journalled the same way whichever door it came through, and the journal
-replays to the same state after a restart (:mod:`~cfstream.streamer.daemon.recovery`).
-Everything runs on the supervisor's thread; the motion thread never touches the state.
+finished jobs, the known axis positions and the next job id. Start-up recovery rebuilds it
+from the journal (:mod:`~cfstream.streamer.daemon.recovery`); from then on the intake, the
+control requests and the motion hand-off change what the journal records through the
+operations here, which journal each change before they return, so a change is journalled the
+same way whichever door it came through and the journal replays to the same state after a
+restart. Everything runs on the supervisor's thread; the motion thread never touches it.
 """
 
 from __future__ import annotations
@@ -142,6 +143,11 @@ class DaemonState:
         except OSError as exc:
             log.error("job %s: cannot file %s into %s/ (%s); left where it is", job_id,
                       self.relative(path), "done" if done else "failed", exc)
+
+    def drop(self, item: QueuedJob, status: str, reason: str) -> None:
+        """Take a queued job off the queue, ending it ``status`` (see :meth:`terminal`)."""
+        self.queue.remove(item)
+        self.terminal(status, item.job_id, item.name, item.path, reason)
 
     # -- holding the queue ----------------------------------------------------------------------
 

@@ -5,12 +5,22 @@ from __future__ import annotations
 import json
 import os
 import time
+from types import SimpleNamespace
 
 import pytest
 from cfstream.streamer.cli.main import main
+from cfstream.streamer.config import load_config
 from cfstream.streamer.daemon.control import MAX_REQUEST_BYTES
+from cfstream.streamer.daemon.intake import Intake
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS
-from daemon_support import SHORT_JOB, DaemonProcess, raw_exchange, wait_until
+from daemon_support import (
+    SHORT_JOB,
+    DaemonProcess,
+    journalled,
+    queued_file,
+    raw_exchange,
+    wait_until,
+)
 
 
 @pytest.fixture
@@ -130,3 +140,30 @@ def test_200_jobs_at_once_each_reach_exactly_one_terminal_state_in_order(daemon)
     assert order == [job for job in starts for _ in range(2)]
     assert len(os.listdir(daemon.state_dir / "done")) == 2 * len(starts)
     assert len(os.listdir(daemon.state_dir / "failed")) == 2 * len(rejected)
+
+
+def test_a_reload_validates_the_queue_again_and_rejects_what_no_longer_fits(
+        state, repo_root, tmp_path):
+    """Jobs accepted under the old config are validated under the new one (in-process)."""
+    machine = SimpleNamespace(config=load_config(repo_root / "config.yaml"))
+    intake = Intake(state, machine)
+    for name in ("first.yaml", "second.yaml"):
+        stored = queued_file(state, name)
+        intake.admit(stored.path, name, job_id=stored.job_id)
+    before = list(state.queue)
+    intake.revalidate_queue()  # the same config: both still fit
+    assert [item.job_id for item in state.queue] == ["000001", "000002"]
+    assert all(a.job is not b.job for a, b in zip(before, state.queue, strict=True))
+    renamed = tmp_path / "renamed.yaml"
+    renamed.write_text((repo_root / "config.yaml").read_text().replace(
+        "  trolley:\n    limits:", "  bridge:\n    limits:"))
+    machine.config = load_config(renamed)
+    intake.revalidate_queue()
+    assert state.queue == []
+    ends = [r for r in journalled(state) if r["event"] == "rejected"]
+    assert [r["job"] for r in ends] == ["000001", "000002"]
+    assert all(r["reason"].startswith("invalid under the reloaded configuration: ")
+               for r in ends)
+    assert sorted(os.listdir(state.spool.failed)) == [
+        "000001-first.yaml", "000001-first.yaml.error",
+        "000002-second.yaml", "000002-second.yaml.error"]
