@@ -159,7 +159,7 @@ def test_a_job_file_gone_before_it_is_read_is_a_read_error_not_a_bug(tmp_path):
 
 def test_filed_end_reads_back_what_finish_filed(tmp_path):
     """What the daemon's start-up takes a job's end from when a crash came between filing it
-    and journalling its end (tests/test_daemon_crash_points.py runs the real crash)."""
+    and journalling its end (test_recovery.py runs the real crash)."""
     spool = Spool(str(tmp_path))
     queued = [os.path.join(spool.queue, f"00000{i}-j.yaml") for i in (1, 2, 3)]
     for path in queued:
