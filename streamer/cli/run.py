@@ -1,9 +1,9 @@
 """Run a move job on the configured drives, in real time (or fast, on virtual time).
 
 Exit codes: 0 done, 2 invalid input (nothing moved), 3 tripped (controlled stop carried out),
-130 cancelled by Ctrl-C, SIGTERM or SIGHUP (controlled stop carried out). The live progress
-line goes to stderr when it is a terminal, printed by its own thread a few times a second: the
-control loop only hands it the latest state.
+130 cancelled by Ctrl-C, SIGTERM or SIGHUP (controlled stop carried out). Nothing is powered
+before the job has passed its plan-time checks (:mod:`cfstream.streamer.loop.session`). The
+live progress line (:mod:`cfstream.streamer.cli.progress`) goes to stderr on a terminal.
 """
 
 from __future__ import annotations
@@ -13,28 +13,15 @@ import contextlib
 import signal
 import sys
 import threading
-from collections.abc import Iterator, Mapping
-from typing import TextIO
+from collections.abc import Iterator
 
-from cfstream.drivers.base import Drive
-from cfstream.streamer.cli.plan import add_command_arguments, job_from_args
-from cfstream.streamer.config import Config
+from cfstream.streamer.cli.args import add_command_arguments, job_from_args
+from cfstream.streamer.cli.progress import progress_line
 from cfstream.streamer.durable import check_writable
-from cfstream.streamer.jobs import Job
-from cfstream.streamer.loop.axes import open_drives
-from cfstream.streamer.loop.runner import (
-    SPEEDS,
-    JobResult,
-    PreparedJob,
-    Progress,
-    prepare,
-    run_prepared,
-    start_positions,
-)
+from cfstream.streamer.loop.runner import SPEEDS, JobResult, run_prepared
+from cfstream.streamer.loop.session import ready_job
 
 EXIT_DONE, EXIT_TRIPPED, EXIT_CANCELLED = 0, 3, 130
-#: Seconds between two refreshes of the live progress line.
-PROGRESS_REFRESH = 0.25
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -49,24 +36,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     config, job = job_from_args(args)
-    # Nothing is enabled until the job has passed its plan-time checks (a CAN drive's enable
-    # powers the motor and releases its brake). Relative moves plan the same from any
-    # position: they are planned before a drive is even opened. Target moves are planned from
-    # the positions the drives report while still unpowered (position_at_rest).
-    relative = all(move.target is None for move in job.moves)
-    prepared = prepare(job, config) if relative else None
     if args.log is not None:
         check_writable(args.log, "--log")
     cancel = threading.Event()
     live = sys.stderr.isatty() and not args.json
-    with (open_drives(config, [m.axis for m in job.moves], traffic_log=args.log_can,
-                      enable=False) as drives,
-          _signals_cancel(cancel), _progress_line(sys.stderr, live) as progress):
-        if prepared is None:
-            prepared = _plan_unpowered(job, config, drives)
-        for drive in drives.values():
-            drive.enable()
-        prepared = _at_measured_start(prepared, relative, job, config, drives)
+    # The signals cancel only once the drives are open (a Ctrl-C while opening them aborts).
+    with (ready_job(job, config, traffic_log=args.log_can) as (prepared, drives),
+          _signals_cancel(cancel), progress_line(sys.stderr, live) as progress):
         result = run_prepared(prepared, config, drives, speed=args.speed, progress=progress,
                               cancel=cancel, log_path=args.log)
     print(result.to_json() if args.json else format_summary(result))
@@ -74,28 +50,6 @@ def execute(args: argparse.Namespace) -> int:
         print(f"cfstream run: tripped: {result.reason}", file=sys.stderr)
         return EXIT_TRIPPED
     return EXIT_CANCELLED if result.status == "cancelled" else EXIT_DONE
-
-
-def _plan_unpowered(job: Job, config: Config, drives: Mapping[str, Drive]) -> PreparedJob | None:
-    """The job planned from the positions its drives report before they are enabled (a bad
-    target is refused with nothing powered); None when a drive can tell its position only
-    once enabled: the job is planned then."""
-    starts = {m.axis: drives[m.axis].position_at_rest() for m in job.moves}
-    if any(position is None for position in starts.values()):
-        return None
-    return prepare(job, config, starts)
-
-
-def _at_measured_start(prepared: PreparedJob | None, relative: bool, job: Job, config: Config,
-                       drives: Mapping[str, Drive]) -> PreparedJob:
-    """The job from where the enabled drives report their axes: a relative job's plan moved
-    there, a target job's kept if no axis has moved since it was planned, else planned now."""
-    starts = start_positions(job, drives)
-    if relative:
-        return prepared.starting_from(starts)
-    if prepared is not None and all(a.start == starts[a.name] for a in prepared.axes):
-        return prepared
-    return prepare(job, config, starts)
 
 
 def format_summary(result: JobResult) -> str:
@@ -146,41 +100,3 @@ def _signals_cancel(event: threading.Event) -> Iterator[None]:
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
-
-
-@contextlib.contextmanager
-def _progress_line(stream: TextIO, enabled: bool) -> Iterator[object]:
-    """Yield the runner's progress callback; a thread prints the latest state on ``stream``."""
-    if not enabled:
-        yield None
-        return
-    latest: list[Progress | None] = [None]
-    done = threading.Event()
-
-    def show() -> None:
-        while not done.wait(PROGRESS_REFRESH):
-            if latest[0] is not None:
-                stream.write("\r" + format_progress(latest[0]) + "\033[K")
-                stream.flush()
-        stream.write("\r\033[K")
-        stream.flush()
-
-    def keep(progress: Progress) -> None:  # called from the control loop: store only
-        latest[0] = progress
-
-    printer = threading.Thread(target=show, name="cfstream-progress", daemon=True)
-    printer.start()
-    try:
-        yield keep
-    finally:
-        done.set()
-        printer.join()
-
-
-def format_progress(p: Progress) -> str:
-    """One line: elapsed / total command time, then each axis's position, velocity, sway."""
-    parts = [f"{p.t:6.2f} / {p.duration:.2f} s"]
-    for name, s in p.axes.items():
-        sway = "" if s.deflection is None else f"  sway {s.deflection * 100:+5.1f} cm"
-        parts.append(f"{name} {s.position:8.4f} m  {s.velocity:+.3f} m/s{sway}")
-    return "   ".join(parts)

@@ -33,7 +33,7 @@ from cfstream.sim.plotting import check_plot_format, plot_response
 from cfstream.sim.simulate import PiecewiseInput, command_input, setpoint_input, simulate
 from cfstream.sim.stepper import CraneStepper, step_setpoints
 from cfstream.sim.three_mass import ThreeMassParams, three_mass_linear_model
-from cfstream.streamer.cli.plan import add_command_arguments, config_from_args, move_from_args
+from cfstream.streamer.cli.args import add_command_arguments, config_from_args, move_from_args
 from cfstream.streamer.config import Config
 from cfstream.streamer.durable import check_writable
 

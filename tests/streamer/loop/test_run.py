@@ -335,7 +335,8 @@ def test_log_can_on_the_plant_is_invalid_input(repo_root, capsys, tmp_path):
 
 
 def test_summary_and_progress_lines(crane_config):
-    from cfstream.streamer.cli.run import format_progress, format_summary
+    from cfstream.streamer.cli.progress import format_progress
+    from cfstream.streamer.cli.run import format_summary
 
     job = parse_job_text(DEMO, crane_config, "demo")
     seen = []
@@ -396,10 +397,11 @@ def test_a_signal_started_ignored_stays_ignored(crane_config):
 
 
 def test_a_refused_relative_job_never_opens_a_drive(repo_root, monkeypatch, capsys):
-    import cfstream.streamer.cli.run
+    import cfstream.streamer.loop.session
 
     opened = []
-    monkeypatch.setattr(cfstream.streamer.cli.run, "open_drives", lambda *a, **k: opened.append(a))
+    monkeypatch.setattr(cfstream.streamer.loop.session, "open_drives",
+                        lambda *a, **k: opened.append(a))
     code, out, err = run_cli(capsys, "run", str(repo_root / "examples/jobs/trolley-4m.yaml"),
                              "--config", str(repo_root / "config.yaml"), "--speed", "fast",
                              "--accel", "1.0")

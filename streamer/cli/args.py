@@ -1,0 +1,176 @@
+"""The arguments that describe a move, shared by plan, simulate and run, and the move, job
+and config they name (a JOB file, the config's axis, or the flags alone)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from cfstream.profiles.planner import POLICIES, PROFILES, Plan, plan
+from cfstream.profiles.validate import nonzero, positive, sorted_modes
+from cfstream.streamer.config import DEFAULT_CONFIG, Config, check_below_nyquist, load_config
+from cfstream.streamer.jobs import DEFAULT_PROFILE, Job, Move, load_job
+from cfstream.streamer.loop.runner import AT_TARGET
+
+from cfstream.errors import ConfigError, PlanError
+from cfstream.schema import join
+
+
+def add_command_arguments(parser: argparse.ArgumentParser, *, job_required: bool = False) -> None:
+    """The arguments that describe a move; shared by plan, simulate and run.
+
+    A JOB file (validated against the config) supplies the move; flags override its values.
+    Without a JOB or --config the flags alone describe the move (plan and simulate; ``run``
+    passes ``job_required``: it moves the drives a job's config names).
+    """
+    parser.add_argument("job", nargs=None if job_required else "?", metavar="JOB.yaml",
+                        help="move job file; the flags below override its values")
+    parser.add_argument("--config", metavar="FILE",
+                        help=f"configuration (default: ./{DEFAULT_CONFIG}"
+                             + (")" if job_required else " when a JOB is given)"))
+    parser.add_argument("--axis", metavar="NAME",
+                        help="the job's axis the flags apply to (needed when it moves several)"
+                        if job_required else "the axis the flags apply to (a job moving "
+                                             "several axes, or the config's axis without a job)")
+    parser.add_argument("--modes", type=float, nargs="+", metavar="W",
+                        help="design mode frequencies in rad/s")
+    fuel = parser.add_mutually_exclusive_group()
+    fuel.add_argument("--fuel", type=float, metavar="U", help="on-time in s (default: exact)")
+    fuel.add_argument("--velocity-limit", type=float, metavar="V",
+                      help="velocity cap in m/s, U <= 2V/accel (default: budget)")
+    parser.add_argument("--accel", type=float, metavar="A", help="acceleration level, m/s^2")
+    parser.add_argument("--distance", type=float, metavar="D", help="move distance, m")
+    parser.add_argument("--profile", choices=sorted(PROFILES),
+                        help=f"command profile (default: the job's, else {DEFAULT_PROFILE})")
+    parser.add_argument("--fuel-policy", choices=POLICIES,
+                        help="exact: use U; budget: fastest with U' <= U")
+    parser.add_argument("--robust", type=float, nargs="+", metavar="W", default=(),
+                        help="design modes (rad/s, among --modes) to make robust (ZVD-like)")
+
+
+def config_from_args(args: argparse.Namespace) -> Config | None:
+    """The configuration named by --config (./config.yaml when a JOB is given), else None."""
+    path = args.config or (DEFAULT_CONFIG if args.job else None)
+    return load_config(path) if path else None
+
+
+def job_from_args(args: argparse.Namespace) -> tuple[Config, Job]:
+    """The config and the JOB with the flags applied to its selected move (for ``run``, whose
+    parser requires the JOB)."""
+    config = config_from_args(args)
+    assert config is not None  # a JOB always brings a config
+    job = load_job(args.job, config)
+    if args.axis is None and not _overrides(args):
+        return config, job
+    chosen = _select(job, args.axis)  # an --axis the job does not move is refused
+    moves = tuple(_apply(move, args, config) if move is chosen else move for move in job.moves)
+    return config, dataclasses.replace(job, moves=moves)
+
+
+def move_from_args(args: argparse.Namespace) -> Move:
+    """The one move that plan and simulate work on: job, else config axis, else flags alone.
+
+    Flags override the job's values, the job the axis defaults. A job's ``target`` is taken
+    as a distance from 0 here (the axis is assumed at 0; ``run`` reads the drive's position).
+    """
+    config = config_from_args(args)
+    if config is None:
+        if args.axis is not None:
+            raise ConfigError("--axis", "names an axis of a JOB or --config; without them the "
+                                        "flags alone describe the move")
+        return _apply(_move_from_flags(args), args, None)
+    if args.job:
+        move = _apply(_select(load_job(args.job, config), args.axis), args, config)
+        if move.target is not None and abs(move.target) <= AT_TARGET:
+            raise PlanError(join(move.key, "target"),
+                            f"{move.target:g} m: plan and simulate start a target move at 0 m, "
+                            "so this one has nothing to move (run starts it from where the "
+                            "drive is)")
+        return move
+    name = args.axis or next(iter(config.axes))
+    if name not in config.axes:
+        raise ConfigError("--axis", f"unknown axis {name!r}; configured: {', '.join(config.axes)}")
+    if args.axis is None and len(config.axes) > 1:
+        raise ConfigError("--axis", f"the config has {len(config.axes)} axes; name one")
+    if args.distance is None:
+        raise PlanError("--distance", "is required")
+    axis = config.axes[name]
+    base = Move(axis=name, profile=DEFAULT_PROFILE, accel=axis.a_max, modes=axis.modes,
+                distance=args.distance, velocity_limit=axis.v_max)
+    return _apply(base, args, config)
+
+
+def plan_from_args(args: argparse.Namespace) -> Plan:
+    """The plan of :func:`move_from_args` with its resolved profile."""
+    move = move_from_args(args)
+    return plan(move.profile, move.request())
+
+
+def _move_from_flags(args: argparse.Namespace) -> Move:
+    for name in ("distance", "accel", "modes"):
+        if getattr(args, name) is None and not (name == "modes"
+                                                and args.profile == "bang-coast-bang"):
+            raise PlanError(f"--{name}", "is required")
+    if args.fuel is None and args.velocity_limit is None:
+        raise PlanError("--fuel", "give --fuel U or --velocity-limit V")
+    return Move(axis="", profile=DEFAULT_PROFILE, accel=args.accel, modes=(),
+                distance=args.distance)
+
+
+def _select(job: Job, axis: str | None) -> Move:
+    if axis is not None:
+        try:
+            return job.move_for(axis)
+        except KeyError:
+            raise ConfigError("--axis", f"the job does not move {axis!r}; it moves "
+                                        f"{', '.join(m.axis for m in job.moves)}") from None
+    if len(job.moves) > 1:
+        raise ConfigError("--axis", f"the job moves {len(job.moves)} axes "
+                                    f"({', '.join(m.axis for m in job.moves)}); name one")
+    return job.moves[0]
+
+
+_OVERRIDE_FLAGS = ("distance", "accel", "modes", "fuel", "velocity_limit", "fuel_policy",
+                   "robust", "profile")
+
+
+def _overrides(args: argparse.Namespace) -> bool:
+    return any(getattr(args, name) not in (None, ()) for name in _OVERRIDE_FLAGS)
+
+
+def _check_flag_values(args: argparse.Namespace) -> None:
+    """Refuse a bad number given on the command line naming its flag (the planner would name
+    its own parameter, ``fuel`` for ``--fuel``, and a job's key path for a job's value)."""
+    if args.distance is not None:
+        nonzero("--distance", args.distance)
+    for flag in ("fuel", "velocity_limit", "accel"):
+        if getattr(args, flag) is not None:
+            positive(f"--{flag.replace('_', '-')}", getattr(args, flag))
+    if args.modes:
+        sorted_modes(args.modes, "--modes")
+    for w in args.robust or ():
+        positive("--robust", w)
+
+
+def _apply(move: Move, args: argparse.Namespace, config: Config | None) -> Move:
+    """``move`` with every value given on the command line replaced. With a ``config``, modes
+    given as flags must lie below its stream's Nyquist frequency, as a job's must."""
+    _check_flag_values(args)
+    if config is not None:  # robust modes must be design modes, so these cover them too
+        check_below_nyquist(args.modes or (), "--modes", "command line", config.period)
+    changes: dict = {}
+    if args.distance is not None:
+        changes.update(distance=args.distance, target=None)
+    if args.fuel is not None:
+        changes.update(fuel=args.fuel, velocity_limit=None)
+    if args.velocity_limit is not None:
+        changes.update(velocity_limit=args.velocity_limit, fuel=None)
+    for flag, field_name in (("accel", "accel"), ("fuel_policy", "policy"),
+                             ("profile", "profile")):
+        if getattr(args, flag) is not None:
+            changes[field_name] = getattr(args, flag)
+    if args.modes:
+        changes["modes"] = tuple(args.modes)
+    if args.robust:
+        changes["robust_modes"] = tuple(args.robust)
+    return dataclasses.replace(move, **changes)
