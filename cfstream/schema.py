@@ -2,22 +2,18 @@
 
 Every error names the dotted key path at fault (``axes.trolley.limits.v_max: must be > 0``) and
 the file it came from. Only regular files are read (a FIFO would block the reader forever),
-size-limited, and parsed with PyYAML's safe loader only, made stricter (see
-:class:`StrictLoader`): a key given twice is an error, and plain scalars are typed by the YAML
-1.2 core schema, so ``1:30``, ``0x2``, ``1_0`` or ``yes`` stay text. The parsed tree is
-size-limited too (anchors and aliases could otherwise expand a small file into a huge tree).
-A :class:`Section` records which keys were read; ``done()`` rejects the rest, so a typo is an
-error rather than a silently ignored option (Klipper's ``check_unused``).
+size-limited (:mod:`cfstream.textfile`), and parsed with PyYAML's safe loader only, made
+stricter (see :class:`StrictLoader`): a key given twice is an error, and plain scalars are
+typed by the YAML 1.2 core schema, so ``1:30``, ``0x2``, ``1_0`` or ``yes`` stay text. The
+parsed tree is size-limited too (anchors and aliases could otherwise expand a small file into
+a huge tree). A :class:`Section` records which keys were read; ``done()`` rejects the rest, so
+a typo is an error rather than a silently ignored option (Klipper's ``check_unused``).
 """
 
 from __future__ import annotations
 
-import errno
-import os
 import re
-import stat
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import yaml
@@ -25,8 +21,11 @@ import yaml
 from cfstream.errors import ConfigError
 from cfstream.profiles.validate import finite_real, shown
 
-#: Largest config or job file accepted (bytes). A job is a few lines; a config a few dozen.
-MAX_FILE_BYTES = 64 * 1024
+# Reading needs no YAML: it lives apart so that ``cfstream submit`` reads a job without loading
+# the parser (the daemon validates it); re-exported for the readers of config and jobs.
+from cfstream.textfile import MAX_FILE_BYTES as MAX_FILE_BYTES
+from cfstream.textfile import read_text as read_text
+
 #: Largest parsed tree accepted (scalars + containers, aliases counted at every use).
 MAX_NODES = 20_000
 #: Longest integer accepted by the parser (digits). Far beyond any float (309 digits), so the
@@ -43,45 +42,6 @@ def join(path: str, key: str | int) -> str:
     if isinstance(key, int):
         return f"{path}[{key}]"
     return f"{path}.{key}" if path else key
-
-
-def read_text(path: str | Path, what: str, *, follow_symlinks: bool = True) -> str:
-    """The text of a config or job file, at most MAX_FILE_BYTES, UTF-8.
-
-    Anything but a regular file is refused before it is opened: reading a FIFO blocks until a
-    writer comes, and opening a device can act on it. The file is then opened non-blocking and
-    checked again, so one swapped in meanwhile cannot block the reader either. With
-    ``follow_symlinks=False`` a symbolic link is refused too, also one swapped in between the
-    check and the open (O_NOFOLLOW): the daemon reads its spool so.
-    """
-    flags = os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | (0 if follow_symlinks else os.O_NOFOLLOW)
-    try:
-        _require_regular(os.stat(path, follow_symlinks=follow_symlinks).st_mode, path, what)
-        with open(os.open(path, flags), "rb") as stream:
-            _require_regular(os.fstat(stream.fileno()).st_mode, path, what)
-            data = stream.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        if exc.errno == errno.ELOOP and not follow_symlinks:  # O_NOFOLLOW met a link
-            raise ConfigError(str(path), f"{what} is a symbolic link, not a regular file"
-                              ) from None
-        raise ConfigError(str(path), f"cannot read the {what}: {exc.strerror or exc}") from None
-    if len(data) > MAX_FILE_BYTES:
-        raise ConfigError(str(path), f"{what} is larger than {MAX_FILE_BYTES} bytes")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(str(path), f"{what} is not UTF-8 text (byte {exc.start})") from None
-
-
-_FILE_KINDS = {stat.S_IFIFO: "a FIFO", stat.S_IFDIR: "a directory", stat.S_IFSOCK: "a socket",
-               stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device",
-               stat.S_IFLNK: "a symbolic link"}
-
-
-def _require_regular(mode: int, path: str | Path, what: str) -> None:
-    if not stat.S_ISREG(mode):
-        kind = _FILE_KINDS.get(stat.S_IFMT(mode), "a special file")
-        raise ConfigError(str(path), f"{what} is {kind}, not a regular file")
 
 
 class StrictLoader(yaml.SafeLoader):

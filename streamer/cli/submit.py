@@ -7,7 +7,7 @@ import os
 
 from cfstream.streamer.daemon.client import add_state_dir_argument, request
 
-from cfstream.schema import read_text
+from cfstream.textfile import read_text
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
