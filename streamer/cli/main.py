@@ -1,7 +1,15 @@
-"""The ``cfstream`` command line: one subcommand per module, loaded on first use.
+"""The ``cfstream`` command line: one module per verb, imported only when that verb runs.
 
-Exit codes (DESIGN.md): 0 ok, 2 invalid input (one line naming the parameter, nothing moved),
-3 tripped (a controlled stop was carried out).
+The verbs and their one-line help are one static table (:data:`VERBS`, the first line of each
+verb module's docstring, checked by a test), so listing them, ``--help`` and ``--version``
+import no verb module, and a command line imports and configures only the verb it names: a
+client verb such as ``status`` starts without numpy, scipy or the drivers.
+
+``cfstream`` with no verb prints the help (usage and the verbs) on stderr and exits 2, a usage
+error, as git (1), ruff and argparse's own usage errors (2) do: a script that forgot its verb
+fails instead of passing. Exit codes (DESIGN.md): 0 ok, 1 a drive failed or the daemon is
+unreachable, 2 invalid input (one line naming the parameter, nothing moved), 3 tripped (a
+controlled stop was carried out), 130 cancelled.
 """
 
 from __future__ import annotations
@@ -11,29 +19,45 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
 from cfstream.streamer.logs import quiet_library_logs
 
+from cfstream import __version__
 from cfstream.errors import CfstreamError, InputError, WatchdogTrip
 
 EXIT_OK, EXIT_INVALID, EXIT_TRIPPED = 0, 2, 3
 #: As a shell reports a process ended by SIGPIPE (128 + 13).
 EXIT_BROKEN_PIPE = 141
 
-#: subcommand -> module providing ``configure(parser)`` and ``execute(args) -> int``.
-COMMANDS: dict[str, str] = {
-    "plan": "cfstream.streamer.cli.plan",
-    "simulate": "cfstream.streamer.cli.simulate",
-    "report": "cfstream.streamer.cli.report",
-    "run": "cfstream.streamer.cli.run",
-    "emulate": "cfstream.streamer.cli.emulate",
-    "daemon": "cfstream.streamer.cli.daemon",
-    "submit": "cfstream.streamer.cli.submit",
-    "status": "cfstream.streamer.cli.status",
-    "cancel": "cfstream.streamer.cli.cancel",
-    "stop": "cfstream.streamer.cli.stop",
-    "resume": "cfstream.streamer.cli.resume",
+#: verb -> its one-line help, the first line of the docstring of the verb's module
+#: ``cfstream.streamer.cli.<verb>``, which provides ``configure(parser)`` and
+#: ``execute(args) -> int``.
+VERBS: dict[str, str] = {
+    "plan": "Plan a move: print the on-off command's switch times, multiples and residuals.",
+    "simulate": "Simulate a move on a plant model: duration, max deflection, residual "
+                "vibration, final error.",
+    "report": "Reproduce the paper's evaluation in simulation: PNG figures (Figs. 5-19, 22-24) "
+              "and summary.md.",
+    "run": "Run a move job on the configured drives, in real time (or fast, on virtual time).",
+    "emulate": "Emulate the config's CAN drives (CiA 402 over the crane plant) until SIGTERM "
+               "or Ctrl-C.",
+    "daemon": "Run the job daemon: a systemd notify service executing YAML move jobs from a "
+              "spool.",
+    "submit": "Submit a job file to the daemon's queue (validated by the daemon on arrival).",
+    "status": "Show the daemon's state: current job and progress, queue, last results, axis "
+              "positions.",
+    "cancel": "Cancel a job: stop the running one (controlled stop) or drop a queued one.",
+    "stop": "Stop now: controlled stop of the running job, and hold the queue until "
+            "`cfstream resume`.",
+    "resume": "Release the daemon's held queue (after a stop, a trip, a cancel or a crash).",
 }
+
+DESCRIPTION = ("Closed-form on-off commands for flexible systems (cranes), streamed in real "
+               "time as velocity setpoints to a drive.")
+EPILOG = ("`cfstream COMMAND --help` describes a command. Exit codes: 0 ok, 1 a drive failed or "
+          "the daemon is unreachable, 2 invalid input (nothing moved; also no COMMAND), "
+          "3 tripped (controlled stop), 130 cancelled.")
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -43,25 +67,55 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(EXIT_INVALID, f"{self.prog}: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full parser, every subcommand configured by its own module."""
-    parser = _OneLineParser(prog="cfstream", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
-    for name, module_name in COMMANDS.items():
-        module = importlib.import_module(module_name)
-        doc = (module.__doc__ or "").strip().splitlines()
-        module.configure(sub.add_parser(name, help=doc[0] if doc else None,
-                                        description=doc[0] if doc else None))
+class _VerbsFormatter(argparse.HelpFormatter):
+    """argparse's help, the verbs listed under "commands:" without its extra "COMMAND" row."""
+
+    def _format_action(self, action: argparse.Action) -> str:
+        if isinstance(action, argparse._SubParsersAction):
+            return "".join(self._format_action(verb) for verb in action._get_subactions())
+        return super()._format_action(action)
+
+
+def verb_module(verb: str) -> ModuleType:
+    """The module implementing ``verb`` (imported now, if it was not yet)."""
+    return importlib.import_module(f"cfstream.streamer.cli.{verb}")
+
+
+def named_verb(argv: Sequence[str]) -> str | None:
+    """The verb a command line names: its first argument that is not an option (cfstream's
+    own options, ``--help`` and ``--version``, take no value); None without one."""
+    return next((arg for arg in argv if not arg.startswith("-")), None)
+
+
+def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
+    """The parser listing every verb; only ``verb``'s arguments are configured (its module
+    imported), the others' are not needed to parse a command line naming ``verb``."""
+    parser = _OneLineParser(prog="cfstream", description=DESCRIPTION, epilog=EPILOG,
+                            formatter_class=_VerbsFormatter)
+    parser.add_argument("--version", action="version", version=f"cfstream {__version__}",
+                        help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands",
+                                parser_class=_OneLineParser)
+    for name, summary in VERBS.items():
+        command = sub.add_parser(name, help=summary, description=summary)
+        if name == verb:
+            verb_module(name).configure(command)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    verb = named_verb(argv)
+    parser = build_parser(verb if verb in VERBS else None)
     try:
-        args = build_parser().parse_args(argv)
-    except SystemExit as exc:  # argparse: --help (0) or a bad argument (2, already reported)
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version (0) or a bad argument (2, already reported)
         return int(exc.code or 0)
-    module = importlib.import_module(COMMANDS[args.command])
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_INVALID
+    module = verb_module(args.command)
     quiet_library_logs()
     try:
         return int(module.execute(args))
