@@ -1,0 +1,301 @@
+"""Simulating a planned move on a plant model: what ``cfstream simulate`` and
+:func:`cfstream.simulate` report (DESIGN.md's simulate figures).
+
+The crane takes its geometry and drive model from a config's axis (the ``plant`` drive's
+settings, or the ``plant`` section of a drive emulating one), else the paper's. It is driven
+by the streamer's sampled setpoints (the config period, else the paper's 35 ms) through the
+drive model unless continuous; the continuous command's residual is reported beside. The
+three-mass benchmark is driven by the on-off force directly unless a period samples it; its
+springs are solved for the modes. The nonlinear crane is stepped through the setpoints as the
+plant drive steps it (RK4, no closed form); a config's ``nonlinear: true`` applies where it can
+(sampled, no plot), the exact linear model answers elsewhere, and ``model`` says which did.
+
+Errors name a parameter as the caller spells it (``names``; the command line passes its flags).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from cfstream.drivers.plant import PlantDrive
+from cfstream.profiles.planner import Plan
+from cfstream.profiles.sampler import RULES, SAMPLER_RULE, setpoints
+from cfstream.profiles.validate import positive
+from cfstream.sim.crane import CraneParams, crane_linear_model
+from cfstream.sim.drive_model import DriveModel
+from cfstream.sim.metrics import evaluate, residual_vibration
+from cfstream.sim.modal import ModalModel
+from cfstream.sim.plotting import check_plot_format, plot_response
+from cfstream.sim.simulate import PiecewiseInput, command_input, setpoint_input, simulate
+from cfstream.sim.stepper import CraneStepper, step_setpoints
+from cfstream.sim.three_mass import ThreeMassParams, three_mass_linear_model
+from cfstream.streamer.config import AxisConfig, Config
+from cfstream.streamer.durable import check_writable
+
+from cfstream.errors import ConfigError, InputError, ModelError, PlanError
+
+PLANTS = ("crane", "three-mass")
+#: The paper's sampling time, used for the crane when no config gives a period.
+PAPER_PERIOD = 0.035
+#: At most this many setpoints are simulated (a 40 km crane move at 35 ms has 3.4e6 and
+#: takes about 12 s); a tiny period would otherwise exhaust memory.
+MAX_SETPOINTS = 5_000_000
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """How a sampled command reached the plant: a setpoint every ``period`` s by the sampler's
+    ``rule``, through the drive's velocity loop ``drive``."""
+
+    period: float
+    rule: str
+    drive: DriveModel
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A simulated move: the figures, and the plan, plant and model that gave them.
+
+    ``duration`` (s) lasts until the plant's input ends; ``max_deflection`` (m) is the largest
+    deflection during the move, ``residual_vibration`` (m) the amplitude left after it, and
+    ``final_position_error`` (m) the final position minus the planned distance (negative:
+    short). ``model`` is ``linear`` (the exact linear model) or ``nonlinear`` (the crane's
+    double pendulum, stepped). ``sampling`` is None for the continuous command; with it,
+    ``residual_vibration_continuous`` is the continuous command's residual on the same plant.
+    """
+
+    plant: str
+    model: str
+    plan: Plan
+    plant_modes: tuple[float, ...]
+    duration: float
+    max_deflection: float
+    residual_vibration: float
+    final_position_error: float
+    sampling: Sampling | None = None
+    residual_vibration_continuous: float | None = None
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON-ready figures (``cfstream simulate --json``)."""
+        summary: dict[str, Any] = {
+            "plant": self.plant,
+            "model": self.model,
+            "profile": self.plan.profile,
+            "plant_modes": list(self.plant_modes),
+            "design_modes": list(self.plan.modes),
+            "command_duration": self.plan.command.duration,
+            "duration": self.duration,
+            "max_deflection": self.max_deflection,
+            "residual_vibration": self.residual_vibration,
+            "final_position_error": self.final_position_error,
+            "sampling": None,
+        }
+        if self.sampling is not None:
+            drive = self.sampling.drive
+            summary["sampling"] = {"period": self.sampling.period, "rule": self.sampling.rule,
+                                   "accel_limit": drive.accel_limit, "lag": drive.lag,
+                                   "dead_time": drive.dead_time}
+            summary["residual_vibration_continuous"] = self.residual_vibration_continuous
+        return summary
+
+
+def simulate_plan(plan: Plan, *, plant: str = "crane", config: Config | None = None,
+                  axis: str | None = None, period: float | None = None,
+                  continuous: bool = False, sampler: str = SAMPLER_RULE,
+                  payload_mass: float | None = None,
+                  plant_modes: Sequence[float] | None = None, nonlinear: bool = False,
+                  plot: str | None = None,
+                  names: Mapping[str, str] = MappingProxyType({})) -> Simulation:
+    """Simulate ``plan`` on ``plant`` (one of PLANTS); :func:`cfstream.simulate` documents the
+    parameters. ``names`` maps a parameter to how errors name it (default: its own name).
+
+    Raises an InputError (PlanError, ModelError, ConfigError) naming the parameter at fault; a
+    ``plot`` that could not be written is refused before the simulation runs.
+    """
+    name = _spelled(names)
+    _refuse_the_other_plants(plant, payload_mass, plant_modes, nonlinear, name)
+    if continuous and period is not None:
+        raise PlanError(name("period"), f"samples the command: drop {name('continuous')}")
+    if plot is not None:
+        check_writable(plot, name("plot"))
+        check_plot_format(plot, name("plot"))
+    if sampler not in RULES:
+        raise PlanError(name("sampler"), f"unknown rule {sampler!r}; known: {', '.join(RULES)}")
+    params: CraneParams | None = None
+    drive: DriveModel | None = None
+    stepped = False
+    period_name = name("period") if period is not None else "period"
+    if plant == "crane":
+        params, drive, period, nonlinear_plant = _crane(config, axis, plan.command.alpha,
+                                                        period, continuous, payload_mass, name)
+        model = crane_linear_model(params)
+        # The config's nonlinear plant applies where it can (sampled, no plot); there the
+        # exact linear model answers instead ("model" says which): only the request is refused.
+        stepped = nonlinear or (nonlinear_plant and period is not None and plot is None)
+    else:
+        model = _three_mass(plan, plant_modes, name)  # driven by the force unless sampled
+    if nonlinear and (period is None or plot is not None):
+        raise PlanError(name("nonlinear"), "is stepped through the sampled setpoints and has no "
+                                           f"plot: drop {name('continuous')} and {name('plot')}")
+    continuous_input = command_input(plan.command)
+    inputs: PiecewiseInput = continuous_input
+    sampling, held = None, None
+    if period is not None:
+        sampling = Sampling(_sample_period(plan, period, period_name), sampler,
+                            drive or DriveModel(accel_limit=plan.command.alpha))
+        held = setpoints(plan.command, sampling.period, sampler)
+        inputs = setpoint_input(held, sampling.period, sampling.drive)
+    if stepped:
+        assert params is not None and sampling is not None and held is not None
+        figures = _nonlinear(params, sampling, held, plan)
+    else:
+        figures = _linear(model, inputs, plan)
+    if plot is not None:
+        try:
+            _plot(plot, plant, model, inputs, plan, held, period)
+        except OSError as exc:
+            raise InputError(name("plot"), f"cannot write {exc.filename}: {exc.strerror}"
+                             ) from None
+    return Simulation(
+        plant=plant, plan=plan, plant_modes=tuple(model.frequencies), sampling=sampling,
+        residual_vibration_continuous=(None if sampling is None else float(
+            residual_vibration(model, continuous_input)[0])),
+        **figures)
+
+
+def _spelled(names: Mapping[str, str]) -> Callable[[str], str]:
+    """How errors name a parameter: as ``names`` spells it, else by its own name."""
+    return lambda parameter: names.get(parameter, parameter)
+
+
+def _refuse_the_other_plants(plant: str, payload_mass: float | None,
+                             plant_modes: Sequence[float] | None, nonlinear: bool,
+                             name: Callable[[str], str]) -> None:
+    """A parameter of the other plant would be silently ignored: refuse it instead."""
+    if plant not in PLANTS:
+        raise PlanError(name("plant"), f"unknown plant {plant!r}; known: {', '.join(PLANTS)}")
+    if plant == "crane" and plant_modes is not None:
+        raise PlanError(name("plant_modes"), f"is for the three-mass plant ({name('plant')} "
+                                             "three-mass); the crane's modes follow from its "
+                                             "geometry")
+    if plant == "three-mass" and nonlinear:
+        raise PlanError(name("nonlinear"), "only the crane has a nonlinear model")
+    if plant == "three-mass" and payload_mass is not None:
+        raise PlanError(name("payload_mass"), "is for the crane; the three-mass plant takes "
+                                              f"{name('plant_modes')}")
+
+
+def _crane(config: Config | None, axis: str | None, alpha: float, period: float | None,
+           continuous: bool, payload_mass: float | None,
+           name: Callable[[str], str]) -> tuple[CraneParams, DriveModel, float | None, bool]:
+    """The crane and drive model of the axis (the paper's without a config), the sampling
+    period (None: continuous) and whether the config's plant is the nonlinear one."""
+    params, drive = CraneParams(), DriveModel(accel_limit=alpha)
+    sampled, nonlinear = PAPER_PERIOD, False
+    if config is not None:
+        sampled = config.period
+        chosen = _axis(config, axis, name)
+        plant_settings = _plant_settings(chosen.drive)
+        if plant_settings is not None:
+            with config.naming_the_file():
+                stepper = PlantDrive.from_settings(plant_settings, period=config.period,
+                                                   key=f"{chosen.key}.drive").stepper
+            params, drive, nonlinear = stepper.params, stepper.drive, stepper.nonlinear
+        else:
+            drive = DriveModel(accel_limit=chosen.a_max)
+    if payload_mass is not None:
+        try:
+            params = CraneParams(**{**params.__dict__, "payload_mass": payload_mass})
+        except ModelError as exc:
+            raise ModelError(name("payload_mass"), exc.reason) from None
+    if continuous:
+        return params, drive, None, nonlinear
+    return params, drive, sampled if period is None else period, nonlinear
+
+
+def _axis(config: Config, axis: str | None, name: Callable[[str], str]) -> AxisConfig:
+    """The config's axis ``axis``; None names the only one."""
+    if axis is None:
+        if len(config.axes) != 1:
+            raise ConfigError(name("axis"), f"the config has {len(config.axes)} axes; name one")
+        axis = next(iter(config.axes))
+    if axis not in config.axes:
+        raise ConfigError(name("axis"), f"unknown axis {axis!r}; configured: "
+                                        f"{', '.join(config.axes)}")
+    return config.axes[axis]
+
+
+def _plant_settings(settings: Mapping[str, Any]) -> Mapping[str, Any] | None:
+    """The plant drive's settings of an axis: its drive section when ``kind: plant``, or the
+    ``plant`` section of a drive emulating one; None for a real drive."""
+    if settings.get("kind") == "plant":
+        return {k: v for k, v in settings.items() if k != "kind"}
+    nested = settings.get("plant")
+    return nested if isinstance(nested, Mapping) else None
+
+
+def _three_mass(plan: Plan, plant_modes: Sequence[float] | None,
+                name: Callable[[str], str]) -> ModalModel:
+    """The benchmark with equal unit masses and springs solved for the (true) modes."""
+    modes = tuple(plant_modes) if plant_modes else plan.modes
+    if len(modes) != 2:
+        raise PlanError(name("modes"), "the three-mass plant has two modes; give two "
+                                       f"(or {name('plant_modes')} W1 W2)")
+    key = name("plant_modes") if plant_modes else name("modes")
+    w1, w2 = sorted(positive(key, w) for w in modes)
+    try:
+        return three_mass_linear_model(ThreeMassParams.from_modes(w1, w2 / w1))
+    except ModelError as exc:  # its keys (w1, r) are the model's, not the caller's
+        raise ModelError(key, exc.reason) from None
+
+
+def _sample_period(plan: Plan, period: float, key: str) -> float:
+    """The sampling period, checked: positive, and few enough setpoints for the command."""
+    period = positive(key, period)
+    duration = plan.command.duration
+    count = duration / period + 1.0
+    if count > MAX_SETPOINTS:
+        raise PlanError(key, f"{period:g} s gives {count:.3g} setpoints for the "
+                             f"{duration:.6g} s command; at most {MAX_SETPOINTS:g} are "
+                             f"simulated (a period of at least "
+                             f"{duration / (MAX_SETPOINTS - 1):.3g} s)")
+    return period
+
+
+def _nonlinear(params: CraneParams, sampling: Sampling, held: np.ndarray,
+               plan: Plan) -> dict[str, Any]:
+    """The figures of the nonlinear crane, stepped through the setpoints."""
+    move = step_setpoints(CraneStepper(params, sampling.drive, nonlinear=True), held,
+                          sampling.period)
+    return {"model": "nonlinear", "duration": move.duration,
+            "max_deflection": move.max_deflection, "residual_vibration": move.residual_sway,
+            "final_position_error": move.position - plan.command.distance}
+
+
+def _linear(model: ModalModel, inputs: PiecewiseInput, plan: Plan) -> dict[str, Any]:
+    """The figures of the exact linear model."""
+    ev = evaluate(model, inputs, plan.command.distance)
+    return {"model": "linear", "duration": float(ev.duration[0]),
+            "max_deflection": float(ev.max_deflection[0]),
+            "residual_vibration": float(ev.residual_vibration[0]),
+            "final_position_error": float(ev.final_position_error[0])}
+
+
+def _plot(path: str, plant: str, model: ModalModel, inputs: PiecewiseInput, plan: Plan,
+          held: np.ndarray | None, period: float | None) -> None:
+    """Command, velocity, position and deflection of the linear model over the move and half
+    as long again (the sampled setpoints drawn as steps)."""
+    end = float(inputs.end[0])
+    t = np.linspace(0.0, end + 0.5 * (end + 1.0), 3000)
+    r = simulate(model, inputs, t)
+    steps = None if held is None or period is None else (np.arange(len(held)) * period, held)
+    plot_response(path, t, {
+        "accel (m/s²)": r.acceleration[0],
+        "velocity (m/s)": r.velocity[0],
+        "position (m)": r.position[0],
+        "deflection (m)": r.deflection[0],
+    }, f"{plan.profile}: a {plan.command.distance:g} move on the {plant}", setpoints=steps)
