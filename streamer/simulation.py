@@ -16,7 +16,7 @@ Errors name a parameter as the caller spells it (``names``; the command line pas
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
@@ -70,7 +70,7 @@ class Simulation:
 
     plant: str
     model: str
-    plan: Plan
+    plan: Plan = field(repr=False)
     plant_modes: tuple[float, ...]
     duration: float
     max_deflection: float

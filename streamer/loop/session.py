@@ -15,7 +15,6 @@ from collections.abc import Callable, Iterator, Mapping
 
 from cfstream.drivers.base import Drive
 from cfstream.streamer.config import Config
-from cfstream.streamer.durable import check_writable
 from cfstream.streamer.jobs import Job
 from cfstream.streamer.loop.axes import open_drives
 from cfstream.streamer.loop.runner import (
@@ -53,10 +52,7 @@ def run_configured(job: Job, config: Config, *, speed: str = "realtime",
                    cancel: threading.Event | None = None, log_path: str | None = None,
                    traffic_log: str | None = None) -> JobResult:
     """Run ``job`` on the drives ``config`` names: :func:`ready_job`, then
-    :func:`~cfstream.streamer.loop.runner.run_prepared` with these arguments. A ``log_path``
-    that could not be written is refused (ConfigError naming ``log_path``) before anything."""
-    if log_path is not None:
-        check_writable(log_path, "log_path")
+    :func:`~cfstream.streamer.loop.runner.run_prepared` with these arguments."""
     with ready_job(job, config, traffic_log=traffic_log) as (prepared, drives):
         return run_prepared(prepared, config, drives, speed=speed, progress=progress,
                             cancel=cancel, log_path=log_path)
