@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from typing import Any
 
 from cfstream.profiles.planner import POLICIES, PROFILES, Plan, plan
 from cfstream.profiles.validate import nonzero, positive, sorted_modes
@@ -158,7 +159,7 @@ def _apply(move: Move, args: argparse.Namespace, config: Config | None) -> Move:
     _check_flag_values(args)
     if config is not None:  # robust modes must be design modes, so these cover them too
         check_below_nyquist(args.modes or (), "--modes", "command line", config.period)
-    changes: dict = {}
+    changes: dict[str, Any] = {}
     if args.distance is not None:
         changes.update(distance=args.distance, target=None)
     if args.fuel is not None:

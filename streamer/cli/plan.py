@@ -24,15 +24,14 @@ def _factor_rows(p: Plan) -> list[str]:
 
 def _mode_rows(p: Plan) -> list[str]:
     """One row per design mode: residual V(w) and 5 % insensitivity (robust: before/after)."""
-    robust = p.without_robust is not None
-    head = "mode (rad/s)      V(w)  5% insens." + ("  without robust" if robust else "")
+    plain = p.without_robust
+    head = "mode (rad/s)      V(w)  5% insens." + ("  without robust" if plain else "")
     rows = ["", head]
-    plain = p.without_robust.insensitivities if robust else (None,) * len(p.modes)
-    for w, v, width, before in zip(p.modes, p.residuals, p.insensitivities, plain,
-                                   strict=True):
+    before = plain.insensitivities if plain else (None,) * len(p.modes)
+    for w, v, width, was in zip(p.modes, p.residuals, p.insensitivities, before, strict=True):
         mark = "  (robust)" if w in p.robust_modes else ""
         row = f"{w:12.6g}  {v:8.1e}  {width:10.4f}"
-        rows.append(row + (f"  {before:14.4f}" if robust else "") + mark)
+        rows.append(row + (f"  {was:14.4f}" if was is not None else "") + mark)
     return rows
 
 
