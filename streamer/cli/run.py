@@ -40,9 +40,9 @@ def execute(args: argparse.Namespace) -> int:
         check_writable(args.log, "--log")
     cancel = threading.Event()
     live = sys.stderr.isatty() and not args.json
-    # The signals cancel only once the drives are open (a Ctrl-C while opening them aborts).
-    with (ready_job(job, config, traffic_log=args.log_can) as (prepared, drives),
-          _signals_cancel(cancel), progress_line(sys.stderr, live) as progress):
+    with (ready_job(job, config, traffic_log=args.log_can,
+                    once_open=_signals_cancel(cancel)) as (prepared, drives),
+          progress_line(sys.stderr, live) as progress):
         result = run_prepared(prepared, config, drives, speed=args.speed, progress=progress,
                               cancel=cancel, log_path=args.log)
     print(result.to_json() if args.json else format_summary(result))

@@ -3,8 +3,9 @@ nothing is powered until the job has passed its plan-time checks.
 
 A CAN drive's enable powers the motor and releases its brake, so the order is: plan and check
 (a relative job before any drive is opened; a target job from the positions the drives report
-while still unpowered), enable, then plan again only if an axis is not where it was planned
-from. The drives are disabled and closed on the way out, whatever happens in between.
+while still unpowered), enable, then start from the positions the enabled drives report (a
+relative job's setpoints do not depend on its start; a target job is planned again only if an
+axis has moved). The drives are disabled and closed on the way out, whatever happens.
 """
 
 from __future__ import annotations
@@ -28,18 +29,21 @@ from cfstream.streamer.loop.runner import (
 
 
 @contextlib.contextmanager
-def ready_job(job: Job, config: Config, *,
-              traffic_log: str | None = None) -> Iterator[tuple[PreparedJob, dict[str, Drive]]]:
+def ready_job(job: Job, config: Config, *, traffic_log: str | None = None,
+              once_open: contextlib.AbstractContextManager[object] | None = None,
+              ) -> Iterator[tuple[PreparedJob, dict[str, Drive]]]:
     """Yield ``(prepared, drives)``: ``job`` planned and checked from where its axes are, and
     their drives opened and enabled; on exit the drives are disabled and closed.
 
     A job that cannot be planned or breaks a limit raises PlanError with no drive enabled (a
-    relative job, with none even opened). ``traffic_log`` is open_drives's.
+    relative job, with none even opened). ``traffic_log`` is open_drives's. ``once_open`` is
+    entered once the drives are open, before any is enabled, and left before they are closed
+    (``cfstream run``'s signal handlers: a Ctrl-C while opening aborts, later it stops).
     """
     relative = all(move.target is None for move in job.moves)
     prepared = prepare(job, config) if relative else None
-    with open_drives(config, [m.axis for m in job.moves], traffic_log=traffic_log,
-                     enable=False) as drives:
+    with (open_drives(config, [m.axis for m in job.moves], traffic_log=traffic_log,
+                      enable=False) as drives, once_open or contextlib.nullcontext()):
         if prepared is None:
             prepared = _plan_unpowered(job, config, drives)
         for drive in drives.values():
