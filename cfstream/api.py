@@ -93,7 +93,7 @@ def plan(*, distance: float, accel: float, modes: Sequence[float] = (),
     accel : float
         Acceleration level alpha (m/s^2) of the on pulses.
     modes : sequence of float
-        Design mode frequencies (rad/s, ascending) the command cancels; ``bang-coast-bang``
+        Design mode frequencies (rad/s, distinct) the command cancels; ``bang-coast-bang``
         needs none.
     fuel, velocity_limit : float, optional
         Exactly one: the on-time U (s), or a velocity cap V (m/s, U <= 2 V / accel).
