@@ -88,17 +88,17 @@ class EchoDrive(Drive):
         return cls(PlantDrive.from_settings(settings, period=period, key=key),
                    can.Bus(interface="virtual", channel=CHANNEL))
 
-    def close(self) -> None:
+    def _close(self) -> None:
         self.plant.close()
         self.bus.shutdown()
 
-    def enable(self) -> None:
+    def _enable(self) -> None:
         self.plant.enable()
 
-    def disable(self) -> None:
+    def _disable(self) -> None:
         self.plant.disable()
 
-    def write(self, velocity: float) -> None:
+    def _write(self, velocity: float) -> None:
         # The frame first: it stands for the setpoint leaving on the bus; the plant is the
         # drive and crane on the far side, whose simulation a real bus would not wait for.
         self.bus.send(can.Message(arbitration_id=0x200, is_extended_id=False,
@@ -109,7 +109,7 @@ class EchoDrive(Drive):
     def hold(self, ticks: int) -> None:
         self.plant.hold(ticks)
 
-    def read(self) -> Feedback | None:
+    def _read(self) -> Feedback | None:
         return self.plant.read()
 
     @property

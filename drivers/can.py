@@ -36,7 +36,7 @@ import struct
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import can
@@ -44,7 +44,7 @@ import canopen
 from canopen.emcy import EmcyError
 from canopen.pdo import PdoMap
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
-from cfstream.drivers.base import Drive, Feedback
+from cfstream.drivers.base import Drive, DriveState, Feedback
 from cfstream.drivers.can_config import CanSettings, OwnFramesRefused, parse_can_settings
 from cfstream.drivers.cia402 import (
     COMMUNICATION_CYCLE_PERIOD,
@@ -222,7 +222,6 @@ class CanDrive(Drive):
         self._node: canopen.RemoteNode | None = None
         self._emulator: DriveEmulator | None = None
         self._rpdo: PdoMap | None = None
-        self._enabled = False
         self._fault: str | None = None
         self._drops_in_a_row = 0
         self._missing_in_a_row = 0
@@ -253,11 +252,18 @@ class CanDrive(Drive):
         """The in-process emulator (``emulator: {in_process: true}``) once enabled."""
         return self._emulator
 
+    def describe(self) -> str:
+        return self.settings.describe()
+
     @property
-    def residual_sway(self) -> Callable[[], float] | None:
+    def reports_sway(self) -> bool:
+        """With ``sway_sensor``: TPDO2 carries the hook's deflection."""
+        return self.settings.sway_sensor
+
+    def residual_sway(self) -> float | None:
         """The emulated plant's residual sway (m) when the emulator runs in-process (its plant
         is then known to this process), else None: a real drive cannot know it."""
-        return None if self._emulator is None else self._emulator.stepper.residual_sway
+        return None if self._emulator is None else self._emulator.stepper.residual_sway()
 
     def record_traffic(self, path: str) -> None:
         """Record every frame on the bus to ``path`` with python-can's logger for its suffix
@@ -267,16 +273,15 @@ class CanDrive(Drive):
         any drive of the job is enabled. The file itself is created (or truncated) at the first
         enable, holding the frames heard since the bus opened; a drive closed without being
         enabled leaves an existing file as it was, and writes what it heard to a new one."""
-        if self._network is not None:
+        if self.state is not DriveState.OPENED:
             raise DriveError("record_traffic must be called before enable")
         _check_log_path(path)
         self._recorder = _Recorder(path)
-        self._connect()
+        self.connect()
 
     # -- enable ---------------------------------------------------------------------------------
 
-    def enable(self) -> None:
-        self._connect()
+    def _enable(self) -> None:
         if self._recorder is not None and not self._recorder.started:
             try:  # the first point after which the drive may move: the log's file is made
                 self._recorder.start()
@@ -295,15 +300,14 @@ class CanDrive(Drive):
             raise
         self._prime_feedback()
         self._last_heartbeat = time.monotonic()
-        self._enabled = True
 
     def position_at_rest(self) -> float:
         """Position actual (0x6064) by SDO in NMT PRE-OPERATIONAL, before any power-up: the
         drive stays as it is (SWITCH ON DISABLED after boot), only its position is read.
         Never while enabled: PRE-OPERATIONAL would take the drive out of a move."""
-        if self._enabled:
+        if self.enabled:
             raise DriveError(f"{self.settings.describe()}: position_at_rest while enabled")
-        self._connect()
+        self.connect()
         s = self.settings
         self._node.nmt.state = "PRE-OPERATIONAL"  # a drive left STOPPED answers no SDO
         try:
@@ -322,9 +326,7 @@ class CanDrive(Drive):
                           f"response within {s.sdo_timeout:g} s, {heard})")
 
     def _connect(self) -> None:
-        """Open the bus and the canopen network (once: later calls find it open)."""
-        if self._network is not None:
-            return
+        """Open the bus and the canopen network (and start the in-process emulator)."""
         s = self.settings
         if self._emulated_plant is not None:
             self._emulator = emulator_for(s, self._emulated_plant)
@@ -460,10 +462,8 @@ class CanDrive(Drive):
 
     # -- every tick -----------------------------------------------------------------------------
 
-    def write(self, velocity: float) -> None:
+    def _write(self, velocity: float) -> None:
         """One RPDO (enable operation + target velocity), then one SYNC."""
-        if not self._enabled:
-            raise DriveError(f"{self.settings.describe()}: setpoint written while disabled")
         units = saturate_i32(velocity * self.settings.scale.velocity_per_mps)
         self._tick(Command.ENABLE_OPERATION, units)
 
@@ -493,7 +493,7 @@ class CanDrive(Drive):
                     return False
                 time.sleep(_RETRY_INTERVAL)
 
-    def read(self) -> Feedback | None:
+    def _read(self) -> Feedback | None:
         """This tick's feedback, or None if both TPDOs did not arrive within feedback_wait."""
         s = self.settings
         with self._feedback:
@@ -502,7 +502,7 @@ class CanDrive(Drive):
             deflection = self._deflection
         if not arrived:
             self._missing_in_a_row += 1
-            if self._enabled and self._missing_in_a_row * s.period >= s.feedback_timeout:
+            if self.enabled and self._missing_in_a_row * s.period >= s.feedback_timeout:
                 self._set_fault(f"no TPDO for {self._missing_in_a_row} ticks "
                                 f"(feedback_timeout {s.feedback_timeout:g} s)")
             return None
@@ -516,7 +516,7 @@ class CanDrive(Drive):
 
     @property
     def fault(self) -> str | None:
-        if self._fault is None and self._enabled:
+        if self._fault is None and self.enabled:
             silent = time.monotonic() - self._last_heartbeat
             if silent > self.settings.heartbeat_timeout:
                 self._set_fault(f"no heartbeat for {silent:.3f} s (heartbeat_timeout "
@@ -539,7 +539,7 @@ class CanDrive(Drive):
         self._heartbeat_heard.set()
         if nmt_state == 5:
             self._operational_seen = True
-        elif self._enabled and self._operational_seen:
+        elif self.enabled and self._operational_seen:
             name = canopen.nmt.NMT_STATES.get(nmt_state, str(nmt_state))
             self._set_fault(f"node left NMT OPERATIONAL (heartbeat reports {name})")
 
@@ -557,7 +557,7 @@ class CanDrive(Drive):
             self._status, self._velocity = status, velocity
             self._status_frames += 1
             self._feedback.notify_all()
-        if not self._enabled:
+        if not self.enabled:
             return
         if status & FAULT_BIT:
             self._set_fault(f"drive fault (statusword 0x{status:04X})")
@@ -592,13 +592,10 @@ class CanDrive(Drive):
 
     # -- disable --------------------------------------------------------------------------------
 
-    def disable(self) -> None:
+    def _disable(self) -> None:
         """Quick stop if still moving (keeping SYNC going while the drive ramps down), else
-        disable operation; then NMT STOPPED. Best effort and idempotent: a drive that does
-        not answer is logged, not raised, so a controlled stop always completes."""
-        was_enabled, self._enabled = self._enabled, False
-        if self._network is None or not was_enabled:
-            return
+        disable operation; then NMT STOPPED. Best effort: a drive that does not answer is
+        logged, not raised, so a controlled stop always completes."""
         if self.tx_dropped:
             logger.warning("%s: %d ticks dropped since the bus was opened (transmit queue full)",
                            self.settings.describe(), self.tx_dropped)
@@ -622,7 +619,7 @@ class CanDrive(Drive):
         deadline = time.monotonic() + self.settings.state_timeout
         while time.monotonic() < deadline:
             self._tick(Command.QUICK_STOP, 0)
-            feedback = self.read()
+            feedback = self._read()
             if feedback is not None and decode_state(feedback.status) not in (
                     State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
                 return
@@ -630,24 +627,20 @@ class CanDrive(Drive):
         raise DriveError(f"{self.settings.describe()}: quick stop did not complete within "
                          f"{self.settings.state_timeout:g} s")
 
-    def close(self) -> None:
-        """Disable, stop the bus reader (closing the traffic log), shut the bus down."""
-        try:
-            self.disable()
-        finally:
-            if self._network is not None:
-                if self._recorder is not None and not self._recorder.started:
-                    self._recorder.start_if_new()  # closed before any enable
-                if self._recorder is not None and self._recorder.started:
-                    # the reader may still hold our last frames
-                    missing = self._recorder.wait_for_own(self._network.sent,
-                                                          _LOG_FLUSH_TIMEOUT)
-                    if missing:
-                        logger.warning("%s: the traffic log may lack the last %d frames sent",
-                                       self.settings.describe(), missing)
-                self._network.disconnect()  # stops the listeners, the recorder among them
-                self._network = None
-            self._recorder = None
-            if self._emulator is not None:
-                self._emulator.stop()
-                self._emulator = None
+    def _close(self) -> None:
+        """Stop the bus reader (closing the traffic log), shut the bus down."""
+        if self._network is not None:
+            if self._recorder is not None and not self._recorder.started:
+                self._recorder.start_if_new()  # closed before any enable
+            if self._recorder is not None and self._recorder.started:
+                # the reader may still hold our last frames
+                missing = self._recorder.wait_for_own(self._network.sent, _LOG_FLUSH_TIMEOUT)
+                if missing:
+                    logger.warning("%s: the traffic log may lack the last %d frames sent",
+                                   self.settings.describe(), missing)
+            self._network.disconnect()  # stops the listeners, the recorder among them
+            self._network = None
+        self._recorder = None
+        if self._emulator is not None:
+            self._emulator.stop()
+            self._emulator = None

@@ -46,7 +46,6 @@ class PlantDrive(Drive):
     def __init__(self, stepper: CraneStepper, period: float) -> None:
         self.stepper = stepper
         self.period = float(period)
-        self._enabled = False
         self._fault: str | None = None
         self._feedback_dropped = False
         self._setpoint = 0.0
@@ -89,35 +88,23 @@ class PlantDrive(Drive):
         return cls(CraneStepper(params, drive_model, nonlinear=nonlinear, position=position),
                    period)
 
-    # -- the Drive interface ------------------------------------------------------------------
+    # -- the Drive hooks ----------------------------------------------------------------------
 
-    def enable(self) -> None:
+    def _enable(self) -> None:
         if self._fault is not None:
             raise DriveError(f"plant drive cannot enable: {self._fault}")
-        self._enabled = True
 
-    def disable(self) -> None:
-        self._enabled = False
+    def _disable(self) -> None:
+        """Nothing to switch off: the simulated drive just takes no more setpoints."""
 
-    def write(self, velocity: float) -> None:
+    def _write(self, velocity: float) -> None:
         """Hold ``velocity`` for one period through the drive model and the crane."""
-        if not self._enabled:
-            raise DriveError("plant drive: setpoint written while disabled")
         self._setpoint = float(velocity)
         self.stepper.advance(self._setpoint, self.period)
         self._feedback = self._sample()
 
-    def hold(self, ticks: int) -> None:
-        """Keep the last setpoint for ``ticks`` more periods: ticks the streamer skipped."""
-        if self._enabled and ticks > 0:
-            self.stepper.advance(self._setpoint, ticks * self.period)
-            self._feedback = self._sample()
-
-    def read(self) -> Feedback | None:
+    def _read(self) -> Feedback | None:
         return None if self._feedback_dropped else self._feedback
-
-    def position_at_rest(self) -> float:
-        return self.stepper.position
 
     def _sample(self) -> Feedback:
         """The crane's state now: trolley position and velocity, hook deflection."""
@@ -127,6 +114,27 @@ class PlantDrive(Drive):
     def fault(self) -> str | None:
         return self._fault
 
+    @property
+    def reports_sway(self) -> bool:
+        """Always: the simulated hook's deflection is known."""
+        return True
+
+    # -- optional abilities (cfstream.drivers.base.Supports*) ---------------------------------
+
+    def hold(self, ticks: int) -> None:
+        """Keep the last setpoint for ``ticks`` more periods: ticks the streamer skipped."""
+        if self.enabled and ticks > 0:
+            self.stepper.advance(self._setpoint, ticks * self.period)
+            self._feedback = self._sample()
+
+    def residual_sway(self) -> float:
+        """Amplitude (m) of the hook's swing left if the trolley stays at rest from now."""
+        return self.stepper.residual_sway()
+
+    def position_at_rest(self) -> float:
+        """Where the simulated trolley stands, enabled or not."""
+        return self.stepper.position
+
     def restore_position(self, position: float) -> None:
         """Continue from ``position`` (m), at rest: the simulated crane restarts with the
         daemon, the journal remembers where the trolley was."""
@@ -134,15 +142,6 @@ class PlantDrive(Drive):
         self.stepper = CraneStepper(s.params, s.drive, nonlinear=s.nonlinear,
                                     position=position)
         self._feedback = self._sample()
-
-    @property
-    def enabled(self) -> bool:
-        """Whether the drive follows setpoints."""
-        return self._enabled
-
-    def residual_sway(self) -> float:
-        """Amplitude (m) of the hook's swing left if the trolley stays at rest from now."""
-        return self.stepper.residual_sway()
 
     # -- fault hooks for tests ----------------------------------------------------------------
 

@@ -21,7 +21,8 @@ key path), then trusted: the result is frozen dataclasses. The schema, with defa
         modes: [1.45, 2.61]       # rad/s, below pi/period; or {hz: [...]} or {crane: {...}}
         drive: {kind: plant, ...} # the Drive class named by `kind` validates the rest
 
-The drive section is checked here only for its ``kind`` (a registered driver); the driver's
+The drive section is checked here only for its ``kind`` (a built-in driver or an installed
+``cfstream.drivers`` entry point, :mod:`cfstream.drivers.registry`); the driver's
 own keys are validated by its ``from_settings`` when :func:`streamer.loop.axes.open_drives` builds
 it, which is still before anything moves. New drivers therefore need no change here.
 """
@@ -37,7 +38,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from cfstream.drivers.base import DRIVERS
+from cfstream.drivers.registry import drive_kinds, is_drive_kind
 
 from cfstream.errors import ConfigError, ModelError
 from cfstream.schema import Section, check_number, join, parse_yaml, read_text
@@ -182,7 +183,9 @@ def _axis(section: Section, name: str, period: float) -> AxisConfig:
     modes = parse_modes(section.raw("modes"), join(section.path, "modes"), section.source,
                         period)
     drive = section.section("drive", required=True)
-    kind = drive.text("kind", choices=tuple(DRIVERS))
+    kind = drive.text("kind")
+    if not is_drive_kind(kind):
+        raise drive.error("kind", f"must be one of {', '.join(drive_kinds())}, got {kind!r}")
     settings = {key: drive.raw(key) for key in drive.names()}
     settings["kind"] = kind
     section.done()

@@ -23,7 +23,7 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-from cfstream.drivers.base import Drive
+from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual
 from cfstream.profiles.planner import Plan, plan
 from cfstream.profiles.sampler import align, setpoints
 from cfstream.streamer.config import Config
@@ -298,6 +298,7 @@ class _Stream:
         self.record = CycleRecord([a.name for a in prepared.axes], capacity, self.schedule)
         self.status, self.reason = "done", None
         self.sent = [0.0] * len(drives)
+        self.held = [drive for drive in drives if isinstance(drive, SupportsHold)]
 
     def run(self, progress: Callable[[Progress], None] | None,
             cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
@@ -424,12 +425,11 @@ class _Stream:
 
     def _hold(self, skipped: int, last_v: list[float], commanded: list[float]) -> None:
         """Skipped ticks: every drive kept its last setpoint through them; so does the
-        commanded position, and a simulated drive (``hold``) is told to do the same."""
-        for i, drive in enumerate(self.drives):
+        commanded position, and a simulated drive (SupportsHold) is told to do the same."""
+        for i in range(len(self.drives)):
             commanded[i] += last_v[i] * self.period * skipped
-            hold = getattr(drive, "hold", None)
-            if hold is not None:
-                hold(skipped)
+        for drive in self.held:
+            drive.hold(skipped)
 
     def _progress(self, k: int, c: int) -> Progress:
         states = {name: AxisState(*self.record.state(c, i))
@@ -450,13 +450,13 @@ class _Stream:
             position, c = last if last is not None else (None, None)
             final = c is not None and c == self.schedule.cycles - 1
             drive = self.drives[i]
-            sway = getattr(drive, "residual_sway", None)
             axes[prepared.name] = AxisResult(
                 start=prepared.start, target=prepared.target, position=position,
                 position_time=None if c is None else self._elapsed(c),
                 final_position_error=position - prepared.target if final else None,
                 max_deflection=self.record.max_deflection(i),
-                residual_vibration=float(sway()) if callable(sway) else None)
+                residual_vibration=(drive.residual_sway()
+                                    if isinstance(drive, SupportsResidual) else None))
         schedule = self.schedule
         duration = self._elapsed(schedule.cycles - 1)
         return JobResult(

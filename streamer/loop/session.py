@@ -14,7 +14,7 @@ import contextlib
 import threading
 from collections.abc import Callable, Iterator, Mapping
 
-from cfstream.drivers.base import Drive
+from cfstream.drivers.base import Drive, SupportsPositionAtRest
 from cfstream.streamer.config import Config
 from cfstream.streamer.jobs import Job
 from cfstream.streamer.loop.axes import open_drives
@@ -65,10 +65,14 @@ def run_configured(job: Job, config: Config, *, speed: str = "realtime",
 def _plan_unpowered(job: Job, config: Config, drives: Mapping[str, Drive]) -> PreparedJob | None:
     """The job planned from the positions its drives report before they are enabled (a bad
     target is refused with nothing powered); None when a drive can tell its position only
-    once enabled: the job is planned then."""
-    at_rest = {m.axis: drives[m.axis].position_at_rest() for m in job.moves}
-    starts = {axis: position for axis, position in at_rest.items() if position is not None}
-    return prepare(job, config, starts) if len(starts) == len(at_rest) else None
+    once enabled (no SupportsPositionAtRest): the job is planned then."""
+    starts = {}
+    for move in job.moves:
+        drive = drives[move.axis]
+        if not isinstance(drive, SupportsPositionAtRest):
+            return None
+        starts[move.axis] = drive.position_at_rest()
+    return prepare(job, config, starts)
 
 
 def _at_measured_start(prepared: PreparedJob | None, relative: bool, job: Job, config: Config,
