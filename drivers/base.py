@@ -12,7 +12,7 @@ Required
         opened: an unknown or bad one raises ConfigError naming ``f"{key}.{name}"``.
     ``_enable()``
         Power up until the drive follows setpoints; raise DriveError saying why not, leaving
-        nothing powered. Also called on an enabled drive (below): it must be harmless at rest.
+        nothing powered. Called only when not enabled.
     ``_disable()``
         Stop following setpoints and remove power from the motion. Best effort: log what
         fails instead of raising, so that a controlled stop always completes.
@@ -53,10 +53,9 @@ Lifecycle (:class:`DriveState`; the base keeps it, hooks need not check it)::
 - ``write`` is refused (DriveError) unless ENABLED; ``read`` unless ENABLED or DISABLED (before
   the first enable a drive has reported nothing: the position at rest is the ability's).
   ``disable`` and ``close`` are idempotent and harmless in any state.
-- ``enable`` on an ENABLED drive runs ``_enable`` again: a re-enable at rest (the daemon's
-  resume after a stop does it; a CAN drive clears a latched fault that way). Whatever
-  ``_enable`` raises, the state stays as it was (a drive that was enabled still gets its
-  ``_disable`` at ``disable``/``close``).
+- ``enable`` on an ENABLED drive re-enables it: ``disable``, then enabled afresh (the daemon's
+  resume after a stop does it; a CAN drive clears a latched fault that way). When
+  ``_enable`` raises, the drive stays READY or DISABLED: nothing follows setpoints.
 - ``disable`` sets DISABLED before calling ``_disable``: from then on no setpoint is taken,
   and the drive's own threads, which see ``enabled`` False, stop judging the motion.
 
@@ -193,8 +192,10 @@ class Drive(ABC):
             raise self._refused("connect")
 
     def enable(self) -> None:
-        """-> ENABLED (connecting first if needed); DriveError, state unchanged, if not."""
+        """-> ENABLED, connecting first or disabling first if needed; on DriveError the drive
+        stays READY or DISABLED."""
         self.connect()
+        self.disable()
         self._enable()
         self._state = DriveState.ENABLED
 

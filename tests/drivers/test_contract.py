@@ -156,8 +156,9 @@ class Hooks(Drive):
 
 
 def test_the_base_calls_each_hook_once_in_its_state():
-    """Connect once, enable again on an enabled drive, disable only an enabled one and seeing
-    it disabled already (its threads stop judging the motion), close once, after disabling."""
+    """Connect once; enable again on an enabled drive by disabling it first; disable only an
+    enabled one, which sees itself disabled already (its threads stop judging the motion);
+    close once, after disabling."""
     drive = Hooks()
     drive.enable()
     drive.enable()
@@ -166,8 +167,8 @@ def test_the_base_calls_each_hook_once_in_its_state():
     drive.disable()
     drive.close()
     drive.close()
-    assert drive.calls == ["connect", "enable (ready)", "enable (enabled)", "write",
-                           "disable (disabled)", "close (closed)"]
+    assert drive.calls == ["connect", "enable (ready)", "disable (disabled)", "enable (disabled)",
+                           "write", "disable (disabled)", "close (closed)"]
     never_enabled = Hooks()
     never_enabled.close()
     assert never_enabled.calls == ["close (closed)"]
@@ -192,7 +193,7 @@ def test_the_context_manager_closes(drive):
     assert drive.state is DriveState.CLOSED
 
 
-def test_a_refused_enable_leaves_the_state_as_it_was():
+def test_a_refused_enable_leaves_nothing_enabled():
     with plant_drive() as plant:
         plant.connect()
         plant.inject_fault("overtemperature")
@@ -203,8 +204,8 @@ def test_a_refused_enable_leaves_the_state_as_it_was():
         plant.enable()
         plant.inject_fault("overtemperature")
         with pytest.raises(DriveError, match="cannot enable"):
-            plant.enable()
-        assert plant.state is DriveState.ENABLED  # its disable is still due
+            plant.enable()  # a re-enable: disabled first, then refused
+        assert plant.state is DriveState.DISABLED
     settings = can_settings(unique_channel(), sdo_timeout=0.05)
     del settings["emulator"]  # nobody answers at the node id
     with CanDrive.from_settings(settings, period=PERIOD, key="drive") as nobody:
