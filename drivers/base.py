@@ -62,10 +62,11 @@ Lifecycle (:class:`DriveState`; the base keeps it, hooks need not check it)::
 Threading and real time: the public methods are called from one thread, the streamer's loop.
 A drive's own threads (a bus reader) may read ``state``/``enabled`` and must not call them.
 ``_write``, ``_read``, ``fault`` and ``hold`` run inside the loop every tick: they never block on
-I/O (``_read`` may wait a bounded time, well under one period, for this tick's answer), never
-log, and allocate little. Report trouble through ``fault`` (latched until the next enable);
-raise DriveError only for a setpoint that could not be handed over at all (it counts as not
-taken). ``connect``, ``enable``, ``disable`` and ``close`` may block, each wait bounded.
+I/O (``_read`` may wait a bounded time, well under one period, for this tick's answer), log
+nothing but a fault once, and allocate little. Report trouble through ``fault`` (latched until
+the next enable); raise DriveError from them only when the drive cannot go on at all (the loop
+then trips and ramps down; a refused setpoint counts as not taken). ``connect``, ``enable``,
+``disable`` and ``close`` may block, each wait bounded by a timeout.
 
 Registering: built-ins are listed in :data:`cfstream.drivers.registry.DRIVERS`. A third-party
 drive is an entry point in the ``cfstream.drivers`` group of its distribution, named by the
