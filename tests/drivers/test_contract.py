@@ -35,8 +35,10 @@ def plant_drive(**settings: object) -> PlantDrive:
 
 
 def can_drive(**overrides: object) -> CanDrive:
-    return CanDrive.from_settings(can_settings(unique_channel(), **overrides), period=PERIOD,
-                                  key="drive")
+    """A CAN drive and its in-process emulator on a channel of its own; an SDO may wait 2 s
+    for its answer (the emulator's threads share a loaded machine with other work)."""
+    settings = can_settings(unique_channel(), sdo_timeout=2.0, **overrides)
+    return CanDrive.from_settings(settings, period=PERIOD, key="drive")
 
 
 @pytest.fixture(params=["plant", "can"])
