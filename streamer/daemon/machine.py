@@ -14,6 +14,7 @@ import logging
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from cfstream.drivers.base import SupportsRestorePosition
 from cfstream.streamer.config import Config, read_config
 from cfstream.streamer.daemon.validation import internal_error
 
@@ -56,9 +57,8 @@ class Machine:
             self.drives = stack.enter_context(self._open_drives(config))
             stack.callback(setattr, self, "drives", {})  # forgotten as they close
             for axis, drive in self.drives.items():
-                restore = getattr(drive, "restore_position", None)
-                if axis in positions and restore is not None:
-                    restore(positions[axis])
+                if axis in positions and isinstance(drive, SupportsRestorePosition):
+                    drive.restore_position(positions[axis])
             self.update_positions(positions)
             self._drives_cm = stack.pop_all()
 
