@@ -41,7 +41,9 @@ from typing import Any
 from cfstream.drivers.registry import drive_kinds, is_drive_kind
 
 from cfstream.errors import ConfigError, ModelError
-from cfstream.schema import Section, check_number, join, parse_yaml, read_text
+from cfstream.schema import Section, check_number
+from cfstream.textfile import read_text
+from cfstream.yamlfile import join, parse_yaml
 
 #: The configuration used when none is named: the repository's, in the working directory.
 DEFAULT_CONFIG = "config.yaml"

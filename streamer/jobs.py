@@ -37,7 +37,9 @@ from typing import Any
 from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
 from cfstream.streamer.config import Config, parse_modes
 
-from cfstream.schema import Section, join, parse_yaml, read_text
+from cfstream.schema import Section
+from cfstream.textfile import read_text
+from cfstream.yamlfile import join, parse_yaml
 
 DEFAULT_PROFILE = "closed-form"
 #: A job name is shown in logs and used by the daemon in file names: keep it plain.

@@ -14,7 +14,7 @@ from cfstream.streamer.jobs import DEFAULT_PROFILE, Job, Move, load_job
 from cfstream.streamer.loop.runner import AT_TARGET
 
 from cfstream.errors import ConfigError, PlanError
-from cfstream.schema import join
+from cfstream.yamlfile import join
 
 
 def add_command_arguments(parser: argparse.ArgumentParser, *, job_required: bool = False) -> None:

@@ -35,7 +35,7 @@ from cfstream.streamer.durable import fsync_directory, write_atomically
 from cfstream.streamer.jobs import NOT_IN_NAME, Job
 
 from cfstream.errors import ConfigError
-from cfstream.schema import read_text
+from cfstream.textfile import read_text
 
 JOB_SUFFIXES = (".yaml", ".yml")
 TEMPORARY_SUFFIXES = (".tmp", ".part", ".partial", ".swp", "~")

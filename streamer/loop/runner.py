@@ -35,7 +35,7 @@ from cfstream.streamer.loop.scheduler import Schedule
 from cfstream.streamer.loop.watchdog import AxisLimits, Watchdog
 
 from cfstream.errors import DriveError, PlanError
-from cfstream.schema import join
+from cfstream.yamlfile import join
 
 log = logging.getLogger("cfstream.runner")
 

@@ -14,7 +14,8 @@ from cfstream.streamer.config import parse_config
 from cfstream.streamer.jobs import parse_job_text
 
 from cfstream.errors import ConfigError
-from cfstream.schema import MAX_FILE_BYTES, parse_yaml
+from cfstream.textfile import MAX_FILE_BYTES
+from cfstream.yamlfile import parse_yaml
 
 BASE = {
     "period": 0.035,

@@ -15,7 +15,8 @@ from cfstream.streamer.config import parse_config
 from cfstream.streamer.jobs import load_job, parse_job_text
 
 from cfstream.errors import ConfigError
-from cfstream.schema import MAX_INT_DIGITS, parse_yaml, read_text
+from cfstream.textfile import read_text
+from cfstream.yamlfile import MAX_INT_DIGITS, parse_yaml
 
 CONFIG_TEXT = """\
 period: 0.035

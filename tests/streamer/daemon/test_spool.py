@@ -16,7 +16,7 @@ from cfstream.streamer.daemon.spool import (
 )
 
 from cfstream.errors import ConfigError
-from cfstream.schema import MAX_FILE_BYTES
+from cfstream.textfile import MAX_FILE_BYTES
 
 
 def _drop(spool, name, text="axis: trolley\ndistance: 1.0\n"):
