@@ -14,6 +14,8 @@ raise and catch the same classes without importing upward.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 
 class CfstreamError(Exception):
     """Base of every error cfstream raises on purpose."""
@@ -29,7 +31,15 @@ class InputError(CfstreamError):
 
 
 class ConfigError(InputError):
-    """A configuration or job file is invalid; ``key`` is the dotted key path."""
+    """A configuration or job file is invalid; ``key`` is the dotted key path.
+
+    ``others``: the further errors found in the same validation, each a ConfigError (the CLI
+    reports the first, in one line; a notebook may list them all).
+    """
+
+    def __init__(self, key: str, message: str, others: Iterable[ConfigError] = ()) -> None:
+        super().__init__(key, message)
+        self.others = tuple(others)
 
 
 class PlanError(InputError):

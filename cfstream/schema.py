@@ -1,167 +1,290 @@
-"""Validating parsed config and job files key by key (reading them: :mod:`cfstream.yamlfile`).
+"""The one validator of config, job and drive settings: pydantic models, one error formatter.
 
-Every error names the dotted key path at fault (``axes.trolley.limits.v_max: must be > 0``) and
-the file it came from. A :class:`Section` records which keys were read; ``done()`` rejects the
-rest, so a typo is an error rather than a silently ignored option (Klipper's ``check_unused``).
+Every mapping of a file is a :class:`Section` model: strict types (``"1"`` is no number, ``true``
+no integer), unknown keys refused (Klipper's ``check_unused``: a typo is an error, not an
+ignored option), frozen. A missing mapping or an empty one (``realtime:``) takes every default.
+Each key states its description and unit once (:func:`setting`); the reference in
+docs/reference/ and the JSON Schema files are generated from them (``cfstream.streamer.reference``).
+
+:func:`validate` turns pydantic's errors into the project's :class:`ConfigError`, worded as
+before pydantic: the dotted key path at fault and the file (``axes.trolley.limits.v_max: must
+be > 0, got -1 (config.yaml)``). The first error is the message (the CLI prints one line, exit
+code 2); the others ride along in ``others``. An unknown key comes first, so that a typo is
+reported as itself, not as the missing key it was meant to be.
+
+Reading and parsing the file is :mod:`cfstream.textfile`'s and :mod:`cfstream.yamlfile`'s job,
+neither of which imports pydantic.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any
+import functools
+import types
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    GetCoreSchemaHandler,
+    GetJsonSchemaHandler,
+    Tag,
+    TypeAdapter,
+    ValidationError,
+    ValidationInfo,
+    model_validator,
+)
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import PydanticCustomError, PydanticUndefined, core_schema
 
 from cfstream.errors import ConfigError
-from cfstream.profiles.validate import finite_real, shown
 from cfstream.yamlfile import join
 
-#: Largest magnitude of a whole-number key (the C int the OS calls and Python's containers take).
+#: Largest magnitude of a whole-number key (the C int the OS calls and Python's containers take):
+#: every ``int`` key states bounds within it (a test checks that none is left unbounded).
 MAX_WHOLE = 2**31 - 1
+#: The error type of the checks written here and in the models (worded by their own message).
+CHECK = "cfstream"
 
-_REQUIRED = object()
 
+class Section(BaseModel):
+    """One mapping of a config, job or drive section: the base of every model.
 
-class Section:
-    """One mapping of a config or job file under validation.
-
-    Parameters
-    ----------
-    value : Any
-        The parsed YAML value expected to be a mapping with string keys.
-    path : str
-        Its dotted key path ("" for the top level).
-    source : str
-        The file (or other origin) it came from, quoted in every error.
+    Strict (no coercion), unknown keys refused, frozen, no infinities or NaN. ``null`` or an
+    empty mapping stands for a section of defaults; keys must be text.
     """
 
-    def __init__(self, value: Any, path: str, source: str) -> None:
-        self.path, self.source = path, source
-        if value is None:
-            value = {}
-        if not isinstance(value, Mapping):
-            raise self._error(path, f"must be a mapping, got {_kind(value)}")
+    model_config = ConfigDict(strict=True, extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _mapping(cls, value: Any) -> Any:
+        return mapping(value)
+
+    @classmethod
+    def known_keys(cls) -> list[str]:
+        """The keys this section takes, sorted (named when an unknown one is refused)."""
+        return sorted(cls.model_fields)
+
+
+def mapping(value: Any) -> Any:
+    """A parsed mapping as a dict whose keys are text, None as an empty one; anything else as
+    it is, for pydantic to refuse as "must be a mapping"."""
+    if value is None:
+        return {}
+    if isinstance(value, Mapping):
         for name in value:
             if not isinstance(name, str):
-                raise self._error(join(path, str(name)), "keys must be text")
-        self._items: dict[str, Any] = dict(value)
-        self._used: set[str] = set()
+                raise problem("keys must be text", str(name))
+        return dict(value)
+    return value
 
-    def _error(self, key: str, message: str) -> ConfigError:
-        return ConfigError(key or self.source, f"{message} ({self.source})" if key else message)
 
-    def error(self, name: str, message: str) -> ConfigError:
-        """A ConfigError naming the key ``name`` of this section."""
-        return self._error(join(self.path, name), message)
+def setting(description: str, default: Any = PydanticUndefined, *, unit: str | None = None,
+            derived: str | None = None, **constraints: Any) -> Any:
+    """A key's ``Field``: its description and unit (written once: the generated reference and
+    JSON Schema show them), default (none: required) and bounds (``gt=0``, ``le=99``...).
+    ``derived`` words a default that follows from other values (``"period / 2"``); the key's
+    default is then None, filled in by the code that knows them."""
+    extra = {name: value for name, value in (("unit", unit), ("derived", derived)) if value}
+    return Field(default, description=description, json_schema_extra=extra or None,
+                 **constraints)
 
-    def has(self, name: str) -> bool:
-        return name in self._items
 
-    def names(self) -> list[str]:
-        """The keys present, in file order (for mappings keyed by user names, like axes)."""
-        return list(self._items)
+class _NotNull:
+    """Marks ``X | None`` as a key that may be left out (None: its default is derived, e.g. from
+    the axis) but not given as null: ``distance:`` without a value is refused, not taken for
+    "no distance". Validated, and shown in the JSON Schema, as ``X``."""
 
-    def raw(self, name: str, default: Any = _REQUIRED) -> Any:
-        """The value of ``name`` unchecked (marks it read); ``default`` when absent."""
-        self._used.add(name)
-        if name in self._items:
-            return self._items[name]
-        if default is _REQUIRED:
-            raise self.error(name, "is required")
-        return default
+    def __get_pydantic_core_schema__(self, source: Any,
+                                     handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
+        (kind,) = [arg for arg in get_args(source) if arg is not type(None)]
+        return handler(kind)
 
-    def number(self, name: str, default: Any = _REQUIRED, *, above: float | None = None,
-               at_least: float | None = None, at_most: float | None = None,
-               nonzero: bool = False) -> float:
-        """A finite real number with optional bounds."""
-        value = self.raw(name, default)
-        if value is default and name not in self._items:
-            return value
-        return check_number(value, join(self.path, name), self.source, above=above,
-                            at_least=at_least, at_most=at_most, nonzero=nonzero)
 
-    def integer(self, name: str, default: Any = _REQUIRED, *, at_least: int = -MAX_WHOLE,
-                at_most: int = MAX_WHOLE) -> int:
-        """A whole number within bounds (by default +-MAX_WHOLE: a count of ticks, a CPU, a
-        priority; a larger one would overflow a C integer wherever it is used)."""
-        value = self.raw(name, default)
-        if value is default and name not in self._items:
-            return value
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(name, f"must be a whole number, got {_kind(value)}")
-        if value < at_least:
-            raise self.error(name, f"must be >= {at_least}, got {_kind(value)}")
-        if value > at_most:
-            raise self.error(name, f"must be <= {at_most}, got {_kind(value)}")
+#: ``Annotated[float | None, NOT_NULL] = None``: optional, but never null (:class:`_NotNull`).
+NOT_NULL = _NotNull()
+
+#: Non-empty text.
+Text = Annotated[str, Field(min_length=1)]
+#: A non-empty list of positive numbers (frequencies, in the unit the key states).
+Frequencies = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=1)]
+
+
+def problem(message: str, *at: str | int) -> PydanticCustomError:
+    """The error a model's own check raises: ``message`` about the key ``at`` (a key path
+    relative to the model: ``problem("is moved twice", "moves", 1, "axis")``)."""
+    return PydanticCustomError(CHECK, "{message}", {"message": message, "at": at})
+
+
+class OneOf:
+    """``Annotated[str, OneOf(values)]``: text that must be one of ``values`` (an enum in the
+    JSON Schema; the values are read when the model is built)."""
+
+    def __init__(self, values: Iterable[str]) -> None:
+        self.values = tuple(values)
+
+    def __get_pydantic_core_schema__(self, source: Any,
+                                     handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
+        return core_schema.no_info_after_validator_function(self._check, handler(source))
+
+    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema,
+                                     handler: GetJsonSchemaHandler) -> JsonSchemaValue:
+        return {**handler(schema), "enum": list(self.values)}
+
+    def _check(self, value: str) -> str:
+        if value not in self.values:
+            raise problem(f"must be one of {', '.join(self.values)}, got {value!r}")
         return value
 
-    def flag(self, name: str, default: bool) -> bool:
-        """A YAML boolean (true/false)."""
-        value = self.raw(name, default)
-        if not isinstance(value, bool):
-            raise self.error(name, f"must be true or false, got {_kind(value)}")
-        return value
 
-    def text(self, name: str, default: Any = _REQUIRED,
-             choices: Sequence[str] | None = None) -> str:
-        """A string, optionally one of ``choices``."""
-        value = self.raw(name, default)
-        if value is default and name not in self._items:
-            return value
-        if not isinstance(value, str) or not value:
-            raise self.error(name, f"must be non-empty text, got {_kind(value)}")
-        if choices is not None and value not in choices:
-            raise self.error(name, f"must be one of {', '.join(choices)}, got {value!r}")
-        return value
-
-    def section(self, name: str, required: bool = False) -> Section:
-        """The nested mapping ``name`` (empty when absent and not required)."""
-        return Section(self.raw(name, _REQUIRED if required else None), join(self.path, name),
-                       self.source)
-
-    def items_list(self, name: str) -> list[Any]:
-        """The YAML sequence ``name`` (required, non-empty)."""
-        value = self.raw(name)
-        if not isinstance(value, list) or not value:
-            raise self.error(name, f"must be a non-empty list, got {_kind(value)}")
-        return value
-
-    def only(self, *names: str) -> None:
-        """Reject, before reading anything, a key not among ``names`` (a typo is reported as
-        itself, not as the missing key it was meant to be)."""
-        for name in self._items:
-            if name not in names:
-                raise self.error(name, f"unknown key (known here: {', '.join(sorted(names))})")
-
-    def done(self) -> None:
-        """Reject every key that was never read: unknown keys are errors."""
-        unknown = [name for name in self._items if name not in self._used]
-        if unknown:
-            known = ", ".join(sorted(self._used)) or "none"
-            raise self.error(unknown[0], f"unknown key (known here: {known})")
+def tagged(value: Any, tags: Sequence[str]) -> str | None:
+    """The tag of a mapping with exactly one of ``tags``' keys (a section given in one of
+    several forms, ``{hz: [...]}`` or ``{crane: {...}}``), else None."""
+    if not isinstance(value, Mapping):
+        return None
+    given = [tag for tag in tags if tag in value]
+    return given[0] if len(given) == 1 else None
 
 
-def check_number(value: Any, key: str, source: str, *, above: float | None = None,
-                 at_least: float | None = None, at_most: float | None = None,
-                 nonzero: bool = False) -> float:
-    """``value`` as a float if it is a finite number inside the bounds, else ConfigError."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(key, f"must be a number, got {_kind(value)} ({source})")
-    number = finite_real(value)  # None also for an integer beyond the float range
-    if number is None:
-        problem = "must be finite"
-    elif above is not None and not number > above:
-        problem = f"must be > {above:g}"
-    elif at_least is not None and number < at_least:
-        problem = f"must be >= {at_least:g}"
-    elif at_most is not None and number > at_most:
-        problem = f"must be <= {at_most:g}"
-    elif nonzero and number == 0.0:
-        problem = "must not be zero"
+def context(info: ValidationInfo, name: str) -> Any:
+    """The value ``name`` that :func:`validate` was given as context for a model's checks."""
+    values = info.context or {}
+    if name not in values:
+        raise TypeError(f"validated without {name!r} in the context")
+    return values[name]
+
+
+M = TypeVar("M")
+
+
+def validate(kind: type[M] | Any, tree: Any, *, key: str = "", source: str | None = None,
+             context: Mapping[str, Any] | None = None) -> M:
+    """``tree`` (parsed YAML) validated as ``kind`` (a Section or an annotated type), or the
+    ConfigError naming the first error's key path under ``key`` and, when given, the file
+    ``source``; ``context`` reaches the models' checks (the config a job is checked against,
+    a drive's period)."""
+    try:
+        return _adapter(kind).validate_python(tree, strict=True, context=context)
+    except ValidationError as exc:
+        errors = sorted(exc.errors(include_url=False), key=lambda e: e["type"] != "extra_forbidden")
+        first, *others = (_config_error(kind, error, key, source) for error in errors)
+        raise ConfigError(first.key, first.reason, others) from None
+
+
+@functools.cache
+def _adapter(kind: Any) -> TypeAdapter[Any]:
+    return TypeAdapter(kind)
+
+
+def _config_error(kind: Any, error: Any, key: str, source: str | None) -> ConfigError:
+    """One pydantic error as a ConfigError: key path and message as the file's reader words it."""
+    parts, section = _locate(kind, error["loc"])
+    path = key
+    for part in (*parts, *(error.get("ctx") or {}).get("at", ())):  # a check's key: a file path
+        path = join(path, part)
+    message = _message(error, section)
+    if not path:
+        return ConfigError(source or "", message)
+    return ConfigError(path, f"{message} ({source})" if source else message)
+
+
+def _message(error: Any, section: type[Section] | None) -> str:
+    kind, value, ctx = error["type"], error["input"], error.get("ctx") or {}
+    if kind == CHECK:
+        return str(error["msg"])
+    if kind == "missing":
+        return "is required"
+    if kind == "extra_forbidden":
+        known = ", ".join(section.known_keys()) if section else "none"
+        return f"unknown key (known here: {known})"
+    if isinstance(value, int) and not isinstance(value, bool) and _beyond_float(value):
+        wording = "must be finite"  # whatever the bound: no float holds it
+    elif kind in _BOUNDS:
+        wording = f"must be {_BOUNDS[kind]} {_bound(ctx[_BOUND_KEYS[kind]])}"
     else:
-        return number
-    raise ConfigError(key, f"{problem}, got {_kind(value)} ({source})")
+        wording = _WORDS.get(kind) or error["msg"]
+    return f"{wording}, got {describe(value)}"
 
 
-def _kind(value: Any) -> str:
+def _beyond_float(value: int) -> bool:
+    try:
+        float(value)
+    except OverflowError:
+        return True
+    return False
+
+
+def _bound(value: float) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+_BOUNDS = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<",
+           "less_than_equal": "<="}
+_BOUND_KEYS = {"greater_than": "gt", "greater_than_equal": "ge", "less_than": "lt",
+               "less_than_equal": "le"}
+#: pydantic's error types in the project's words (``, got <the value>`` follows).
+_WORDS = {
+    "finite_number": "must be finite", "float_type": "must be a number",
+    "int_type": "must be a whole number", "bool_type": "must be true or false",
+    "string_type": "must be non-empty text", "string_too_short": "must be non-empty text",
+    "model_type": "must be a mapping", "dict_type": "must be a mapping",
+    "list_type": "must be a non-empty list", "too_short": "must be a non-empty list",
+}
+
+
+def _locate(kind: Any, loc: Sequence[str | int]) -> tuple[list[str | int], type[Section] | None]:
+    """The key path that pydantic's ``loc`` names in ``kind`` (the tags of a section given in
+    one of several forms taken out), and the Section holding its last key."""
+    parts: list[str | int] = []
+    section = None
+    for part in loc:
+        kind = _unwrapped(kind)
+        forms = _forms(kind)
+        if forms is not None:  # ``part`` is the tag naming the form; not a key of the file
+            kind = forms.get(str(part))
+            continue
+        section = kind if isinstance(kind, type) and issubclass(kind, Section) else None
+        if section is not None:
+            field = section.model_fields.get(str(part))
+            kind = field.annotation if field is not None else None
+        elif get_origin(kind) in (list, tuple):
+            kind = get_args(kind)[0]
+        elif get_origin(kind) is dict:
+            kind, part = get_args(kind)[1], str(part)
+        else:
+            kind = None
+        parts.append(part)
+    return parts, section
+
+
+def _unwrapped(kind: Any) -> Any:
+    """``kind`` without Annotated's metadata and without ``| None``."""
+    while True:
+        if get_origin(kind) is Annotated:
+            kind = get_args(kind)[0]
+        elif get_origin(kind) in (Union, types.UnionType) and type(None) in get_args(kind):
+            rest = [arg for arg in get_args(kind) if arg is not type(None)]
+            kind = rest[0] if len(rest) == 1 else Union[tuple(rest)]  # noqa: UP007
+        else:
+            return kind
+
+
+def _forms(kind: Any) -> dict[str, Any] | None:
+    """The members of a union of tagged forms by tag, or None when ``kind`` is not one."""
+    if get_origin(kind) not in (Union, types.UnionType):
+        return None
+    forms = {}
+    for member in get_args(kind):
+        tags = [m for m in getattr(member, "__metadata__", ()) if isinstance(m, Tag)]
+        if not tags:
+            return None
+        forms[tags[0].tag] = member
+    return forms
+
+
+def describe(value: Any) -> str:
     """A short description of a parsed YAML value for error messages."""
     if value is None:
         return "nothing"
@@ -173,3 +296,13 @@ def _kind(value: Any) -> str:
         kind = {dict: "a mapping", list: "a list"}[type(value)]
         return kind if value else kind.replace("a ", "an empty ", 1)
     return shown(value)
+
+
+def shown(value: Any) -> str:
+    """``repr(value)`` for an error message, at most 40 characters; a longer integer as its
+    digit count (cut short, it would read as a smaller number)."""
+    text = repr(value)
+    if isinstance(value, int) and len(text) > 40:
+        return f"an integer of {len(text.lstrip('-'))} digits"
+    return text[:40]
+

@@ -72,7 +72,7 @@ from cfstream.drivers.cia402 import (
     step_towards_enabled,
     tpdo_layouts,
 )
-from cfstream.drivers.emulator import DriveEmulator, emulator_for, plant_stepper
+from cfstream.drivers.emulator import DriveEmulator, emulator_for
 from cfstream.sim.stepper import CraneStepper
 
 from cfstream.errors import ConfigError, DriveError
@@ -242,9 +242,7 @@ class CanDrive(Drive):
     def from_settings(cls, settings: Mapping[str, Any], *, period: float, key: str) -> CanDrive:
         can_settings = parse_can_settings(settings, period=period, key=key)
         emulator = can_settings.emulator
-        plant = None
-        if emulator is not None and emulator.in_process:
-            plant = plant_stepper(emulator.plant, period=period, key=f"{key}.emulator.plant")
+        plant = emulator.plant.stepper() if emulator is not None and emulator.in_process else None
         return cls(can_settings, plant)
 
     @property

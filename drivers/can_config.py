@@ -1,35 +1,11 @@
 """Settings of a CAN drive (the ``drive:`` mapping of an axis with ``kind: can``), validated.
 
-One parser for the CAN driver and the drive emulator, so both ends of the bus read the same
-node id, scale and bus from one config. Every error names its key path (``axes.x.drive.scale``)
-and unknown keys are rejected, so a typo never silently falls back to a default. Keys, with
-defaults (Ts is the streamer's period)::
-
-    interface: socketcan          # any of python-can's interfaces (required)
-    channel: vcan0                # interface channel, or the virtual bus's name (required)
-    bitrate: 1000000              # bit/s, passed to interfaces that set it
-    protocol: cia402              # the only one
-    node_id: 5                    # 1-127 (required)
-    mode: csv                     # csv: cyclic synchronous velocity (9); pv: profile velocity (3)
-    scale:                        # required, one of:
-      counts_per_metre: 100000    #   velocity in counts/s, position in counts
-      # gear_ratio: 12.5          #   or velocity in motor rpm: motor revs per wheel rev,
-      # wheel_diameter: 0.25      #   m, and encoder counts per motor rev for the position;
-      # counts_per_rev: 4096      #   rpm per m/s = 60 gear_ratio / (pi wheel_diameter)
-    heartbeat_period: 0.1         # s, written to 0x1017
-    heartbeat_timeout: 0.3        # s without a heartbeat = fault (3 heartbeat periods)
-    feedback_wait: Ts/2           # s, the longest read() waits for a tick's TPDOs
-    feedback_timeout: 5 Ts        # s of ticks in a row without TPDOs = fault
-    sdo_timeout: 0.3              # s per SDO response
-    state_timeout: 0.5            # s per state-machine step at enable and disable
-    tx_retry_time: Ts/4           # s a full transmit queue is retried within a tick (< Ts)
-    tx_drop_limit: 3              # ticks in a row that could not be sent = fault
-    fault_reset: false            # reset a drive found in FAULT at enable
-    sway_sensor: false            # TPDO2 also carries 0x2000, the hook deflection (um)
-    eds: <drivers/cia402_drive.eds>   # the drive's EDS
-    emulator:                     # only for the drive emulator (drivers/emulator.py)
-      in_process: false           # true: the driver starts it itself, on its own connection
-      plant: {accel_limit: 0.678} # the plant drive's keys (crane, accel_limit, lag, ...)
+One schema (:class:`CanSection`, listed in docs/reference/config.md) for the CAN driver and the
+drive emulator, so both ends of the bus read the same node id, scale and bus from one config.
+Every error names its key path (``axes.x.drive.scale``) and unknown keys are refused, so a typo
+never silently falls back to a default. Times are in s; where a default follows from the
+streamer's period Ts (feedback_wait Ts/2, tx_retry_time Ts/4, feedback_timeout 5 Ts), the period
+reaches the checks as the validation's context. :class:`CanSettings` is what the driver uses.
 """
 
 from __future__ import annotations
@@ -38,24 +14,31 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, TypeVar
 
 import can
 from cfstream.drivers.cia402 import MODES
-from cfstream.profiles.validate import finite_real, shown
+from cfstream.drivers.plant_settings import PlantSection
+from pydantic import AfterValidator, BeforeValidator, ValidationInfo, model_validator
 
-from cfstream.errors import ConfigError, DriveError
+from cfstream.errors import DriveError
+from cfstream.schema import (
+    NOT_NULL,
+    OneOf,
+    Section,
+    Text,
+    context,
+    describe,
+    problem,
+    setting,
+    validate,
+)
 
 #: the EDS shipped with the package: the emulator's object dictionary, and the master's view
 #: of any drive that implements the CiA 402 objects it maps (override with ``eds:``)
 SHIPPED_EDS = "cia402_drive.eds"
-
-_KEYS = ("interface", "channel", "bitrate", "protocol", "node_id", "mode", "scale",
-         "heartbeat_period", "heartbeat_timeout", "feedback_wait", "feedback_timeout",
-         "sdo_timeout", "state_timeout", "tx_retry_time", "tx_drop_limit", "fault_reset",
-         "sway_sensor", "eds", "emulator")
-_SCALE_KEYS = ("counts_per_metre", "gear_ratio", "wheel_diameter", "counts_per_rev")
-_EMULATOR_KEYS = ("in_process", "plant")
+#: the gear form of ``scale``, as an alternative to counts_per_metre
+GEAR_KEYS = ("gear_ratio", "wheel_diameter", "counts_per_rev")
 
 
 @dataclass(frozen=True)
@@ -70,45 +53,6 @@ class Scale:
     velocity_per_mps: float
     counts_per_metre: float
     velocity_unit: str
-
-    @staticmethod
-    def from_settings(settings: object, key: str) -> Scale:
-        """Either ``counts_per_metre`` alone (velocity in counts/s), or ``gear_ratio`` (motor
-        revolutions per wheel revolution) + ``wheel_diameter`` (m) + ``counts_per_rev``
-        (encoder counts per motor revolution), velocity in motor rpm:
-        rpm per m/s = 60 gear_ratio / (pi wheel_diameter)."""
-        if not isinstance(settings, Mapping):
-            raise ConfigError(key, "is required: give counts_per_metre, or gear_ratio, "
-                                   "wheel_diameter and counts_per_rev")
-        _reject_unknown(settings, _SCALE_KEYS, key)
-        gear_keys = ("gear_ratio", "wheel_diameter", "counts_per_rev")
-        if "counts_per_metre" in settings:
-            extra = [name for name in gear_keys if name in settings]
-            if extra:
-                raise ConfigError(f"{key}.{extra[0]}", "give either counts_per_metre or "
-                                                       "gear_ratio/wheel_diameter/counts_per_rev")
-            counts = _positive(settings, "counts_per_metre", key)
-            return Scale(counts, counts, "counts/s")
-        missing = [name for name in gear_keys if name not in settings]
-        if missing:
-            raise ConfigError(f"{key}.{missing[0]}", "is required (or give counts_per_metre)")
-        ratio, diameter, per_rev = (_positive(settings, name, key) for name in gear_keys)
-        wheel_revs_per_metre = 1.0 / (math.pi * diameter)
-        return Scale(60.0 * ratio * wheel_revs_per_metre,
-                     per_rev * ratio * wheel_revs_per_metre, "rpm")
-
-
-@dataclass(frozen=True)
-class EmulatorSettings:
-    """Where the CiA 402 drive emulator for this axis runs, and the plant behind it.
-
-    ``in_process``: the CAN driver starts the emulator itself on its own bus connection
-    (python-can's virtual bus); otherwise ``cfstream emulate`` runs it as a separate process.
-    ``plant``: the crane plant, same keys as the plant drive's settings.
-    """
-
-    in_process: bool
-    plant: Mapping[str, Any]
 
 
 @dataclass(frozen=True)
@@ -132,7 +76,7 @@ class CanSettings:
     fault_reset: bool
     sway_sensor: bool
     eds: str
-    emulator: EmulatorSettings | None
+    emulator: EmulatorSection | None
     period: float
 
     @property
@@ -186,112 +130,150 @@ class OwnFramesRefused(DriveError):
     CAN driver words as a ``--log-can`` refusal."""
 
 
+class ScaleSection(Section):
+    """Either ``counts_per_metre`` alone (velocity in counts/s), or the gear form, velocity in
+    motor rpm: rpm per m/s = 60 gear_ratio / (pi wheel_diameter)."""
+
+    counts_per_metre: Annotated[float | None, NOT_NULL] = setting(
+        "position (0x6064) counts per metre; velocity (0x60FF, 0x606C) in counts/s", None,
+        unit="counts/m", gt=0)
+    gear_ratio: Annotated[float | None, NOT_NULL] = setting(
+        "motor revolutions per wheel revolution", None, gt=0)
+    wheel_diameter: Annotated[float | None, NOT_NULL] = setting(
+        "diameter of the wheel that drives the axis", None, unit="m", gt=0)
+    counts_per_rev: Annotated[float | None, NOT_NULL] = setting(
+        "encoder counts per motor revolution", None, unit="counts", gt=0)
+
+    @model_validator(mode="after")
+    def _one_form(self) -> ScaleSection:
+        given = self.model_fields_set
+        if "counts_per_metre" in given:
+            extra = [name for name in GEAR_KEYS if name in given]
+            if extra:
+                raise problem("give either counts_per_metre or "
+                              "gear_ratio/wheel_diameter/counts_per_rev", extra[0])
+        else:
+            missing = [name for name in GEAR_KEYS if name not in given]
+            if missing:
+                raise problem("is required (or give counts_per_metre)", missing[0])
+        return self
+
+    def scale(self) -> Scale:
+        """The conversion these settings describe."""
+        if self.counts_per_metre is not None:
+            return Scale(self.counts_per_metre, self.counts_per_metre, "counts/s")
+        ratio, diameter, per_rev = (float(getattr(self, name)) for name in GEAR_KEYS)
+        wheel_revs_per_metre = 1.0 / (math.pi * diameter)
+        return Scale(60.0 * ratio * wheel_revs_per_metre,
+                     per_rev * ratio * wheel_revs_per_metre, "rpm")
+
+
+class EmulatorSection(Section):
+    """Where the CiA 402 drive emulator for this axis runs (drivers/emulator.py), and the plant
+    behind it."""
+
+    in_process: bool = setting("true: the CAN driver starts the emulator itself, on its own "
+                               "connection to the bus (python-can's virtual bus); false: "
+                               "`cfstream emulate` runs it as a separate process", False)
+    plant: PlantSection = setting("the crane plant behind the emulated drive: the plant "
+                                  "drive's keys")
+
+
+def _interface(name: str) -> str:
+    if name not in can.interfaces.VALID_INTERFACES:
+        raise problem(f"unknown python-can interface {name!r}; known: "
+                      f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
+    return name
+
+
+def _channel(value: Any) -> Any:
+    if isinstance(value, bool) or not isinstance(value, str | int) or value == "":
+        raise problem(f"must be non-empty text or a number (e.g. vcan0, or a virtual bus "
+                      f"name), got {describe(value)}")
+    return value
+
+
+Seconds = Annotated[float | None, NOT_NULL]
+
+
+class CanSection(Section):
+    """``kind: can``: a CiA 402 drive on a CAN bus, through python-can and canopen."""
+
+    interface: Annotated[Text, AfterValidator(_interface)] = setting(
+        "python-can interface: socketcan, virtual, pcan, kvaser, ...")
+    channel: Annotated[str | int, BeforeValidator(_channel)] = setting(
+        "interface channel (vcan0, can0), or the virtual bus's name")
+    bitrate: int = setting("passed to interfaces that set it (SocketCAN: `ip link`)",
+                             1_000_000, unit="bit/s", ge=10_000, le=8_000_000)
+    protocol: Annotated[str, OneOf(["cia402"])] = setting("the drive's protocol", "cia402")
+    node_id: int = setting("the drive's CANopen node id", ge=1, le=127)
+    mode: Annotated[str, OneOf(MODES)] = setting(
+        "csv: cyclic synchronous velocity (0x6060 = 9); pv: profile velocity (3)", "csv")
+    scale: ScaleSection = setting("SI to drive units")
+    heartbeat_period: float = setting("the drive's heartbeat, written to 0x1017 (in ms)", 0.1,
+                                      unit="s", ge=0.001, le=65.535)
+    heartbeat_timeout: Seconds = setting("without a heartbeat for this long: a drive fault",
+                                         None, unit="s", gt=0, derived="3 heartbeat_period")
+    feedback_wait: Seconds = setting("the longest a tick waits for the drive's TPDOs "
+                                     "(< period)", None, unit="s", gt=0, derived="period / 2")
+    feedback_timeout: Seconds = setting("ticks in a row without TPDOs for this long: a fault "
+                                        "(>= period)", None, unit="s", gt=0,
+                                        derived="5 period")
+    sdo_timeout: float = setting("per SDO response", 0.3, unit="s", gt=0)
+    state_timeout: float = setting("per state-machine step at enable and disable", 0.5,
+                                   unit="s", gt=0)
+    tx_retry_time: Seconds = setting("a full transmit queue is retried within a tick for this "
+                                     "long (< period)", None, unit="s", gt=0,
+                                     derived="period / 4")
+    tx_drop_limit: int = setting("ticks in a row whose frames could not be sent: a fault",
+                                   3, ge=1, le=1000)
+    fault_reset: bool = setting("reset a drive found in FAULT at enable", False)
+    sway_sensor: bool = setting("TPDO2 also carries 0x2000, the hook's deflection (um)", False)
+    eds: Annotated[str | None, NOT_NULL] = setting(
+        "path of the drive's EDS file", None, min_length=1,
+        derived=f"the {SHIPPED_EDS} shipped in cfstream/drivers")
+    emulator: EmulatorSection | None = setting("a drive emulator instead of a drive (none: a "
+                                               "real drive answers)", None)
+
+    @model_validator(mode="after")
+    def _timing(self, info: ValidationInfo) -> CanSection:
+        period: float = context(info, "period")
+        if self.heartbeat_timeout is not None and self.heartbeat_timeout <= self.heartbeat_period:
+            raise problem(f"must exceed heartbeat_period ({self.heartbeat_period:g} s)",
+                          "heartbeat_timeout")
+        if self.feedback_wait is not None and self.feedback_wait >= period:
+            raise problem(f"must be shorter than the period ({period:g} s)", "feedback_wait")
+        if self.tx_retry_time is not None and self.tx_retry_time >= period:
+            # a send retried past the tick would overrun the loop
+            raise problem(f"must be shorter than the period ({period:g} s)", "tx_retry_time")
+        if self.feedback_timeout is not None and self.feedback_timeout < period:
+            raise problem(f"must be at least the period ({period:g} s)", "feedback_timeout")
+        return self
+
+    def settings(self, period: float) -> CanSettings:
+        """The settings the driver uses, the defaults that follow from ``period`` filled in."""
+        return CanSettings(
+            interface=self.interface, channel=self.channel, bitrate=self.bitrate,
+            node_id=self.node_id, mode=MODES[self.mode], scale=self.scale.scale(),
+            heartbeat_period=self.heartbeat_period,
+            heartbeat_timeout=_given(self.heartbeat_timeout, 3.0 * self.heartbeat_period),
+            feedback_wait=_given(self.feedback_wait, 0.5 * period),
+            feedback_timeout=_given(self.feedback_timeout, 5.0 * period),
+            sdo_timeout=self.sdo_timeout, state_timeout=self.state_timeout,
+            tx_retry_time=_given(self.tx_retry_time, 0.25 * period),
+            tx_drop_limit=self.tx_drop_limit, fault_reset=self.fault_reset,
+            sway_sensor=self.sway_sensor,
+            eds=_given(self.eds, str(Path(__file__).with_name(SHIPPED_EDS))),
+            emulator=self.emulator, period=period)
+
+
+T = TypeVar("T")
+
+
+def _given(value: T | None, default: T) -> T:
+    return default if value is None else value
+
+
 def parse_can_settings(settings: Mapping[str, Any], *, period: float, key: str) -> CanSettings:
     """Validate a ``kind: can`` drive section; ``period`` is the streamer's tick (s)."""
-    _reject_unknown(settings, _KEYS, key)
-    interface = settings.get("interface")
-    if interface not in can.interfaces.VALID_INTERFACES:
-        raise ConfigError(f"{key}.interface",
-                          f"unknown python-can interface {interface!r}; known: "
-                          f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
-    channel = settings.get("channel")
-    if not isinstance(channel, str | int) or isinstance(channel, bool) or channel == "":
-        raise ConfigError(f"{key}.channel", "is required (e.g. vcan0, or a virtual bus name)")
-    protocol = settings.get("protocol", "cia402")
-    if protocol != "cia402":
-        raise ConfigError(f"{key}.protocol", f"unknown protocol {protocol!r}; known: cia402")
-    mode_name = settings.get("mode", "csv")
-    if mode_name not in MODES:
-        raise ConfigError(f"{key}.mode", f"must be one of {', '.join(MODES)}, got {mode_name!r}")
-    if "node_id" not in settings:
-        raise ConfigError(f"{key}.node_id", "is required (1-127)")
-    node_id = _integer(settings, "node_id", key, 1, 127)
-    heartbeat_period = _positive(settings, "heartbeat_period", key, 0.1)
-    heartbeat_timeout = _positive(settings, "heartbeat_timeout", key, 3.0 * heartbeat_period)
-    if heartbeat_timeout <= heartbeat_period:
-        raise ConfigError(f"{key}.heartbeat_timeout",
-                          f"must exceed heartbeat_period ({heartbeat_period:g} s)")
-    if not 0.001 <= heartbeat_period <= 65.535:
-        raise ConfigError(f"{key}.heartbeat_period", "must be 0.001-65.535 s (0x1017 in ms)")
-    feedback_wait = _positive(settings, "feedback_wait", key, 0.5 * period)
-    if feedback_wait >= period:
-        raise ConfigError(f"{key}.feedback_wait", f"must be shorter than the period ({period:g} s)")
-    tx_retry_time = _positive(settings, "tx_retry_time", key, 0.25 * period)
-    if tx_retry_time >= period:  # a send retried past the tick would overrun the loop
-        raise ConfigError(f"{key}.tx_retry_time", f"must be shorter than the period ({period:g} s)")
-    feedback_timeout = _positive(settings, "feedback_timeout", key, 5.0 * period)
-    if feedback_timeout < period:
-        raise ConfigError(f"{key}.feedback_timeout", f"must be at least the period ({period:g} s)")
-    return CanSettings(
-        interface=interface,
-        channel=channel,
-        bitrate=_integer(settings, "bitrate", key, 10_000, 8_000_000, 1_000_000),
-        node_id=node_id,
-        mode=MODES[mode_name],
-        scale=Scale.from_settings(settings.get("scale"), f"{key}.scale"),
-        heartbeat_period=heartbeat_period,
-        heartbeat_timeout=heartbeat_timeout,
-        feedback_wait=feedback_wait,
-        feedback_timeout=feedback_timeout,
-        sdo_timeout=_positive(settings, "sdo_timeout", key, 0.3),
-        state_timeout=_positive(settings, "state_timeout", key, 0.5),
-        tx_retry_time=tx_retry_time,
-        tx_drop_limit=_integer(settings, "tx_drop_limit", key, 1, 1000, 3),
-        fault_reset=_boolean(settings, "fault_reset", key, False),
-        sway_sensor=_boolean(settings, "sway_sensor", key, False),
-        eds=_eds_path(settings, key),
-        emulator=_emulator(settings.get("emulator"), f"{key}.emulator"),
-        period=period,
-    )
-
-
-def _emulator(settings: object, key: str) -> EmulatorSettings | None:
-    if settings is None:
-        return None
-    if not isinstance(settings, Mapping):
-        raise ConfigError(key, "must be a mapping (in_process, plant)")
-    _reject_unknown(settings, _EMULATOR_KEYS, key)
-    plant = settings.get("plant", {})
-    if not isinstance(plant, Mapping):
-        raise ConfigError(f"{key}.plant", "must be a mapping (the plant drive's keys)")
-    return EmulatorSettings(_boolean(settings, "in_process", key, False), dict(plant))
-
-
-def _eds_path(settings: Mapping[str, Any], key: str) -> str:
-    if "eds" not in settings:
-        return str(Path(__file__).with_name(SHIPPED_EDS))
-    path = settings["eds"]
-    if not isinstance(path, str) or not path:
-        raise ConfigError(f"{key}.eds", "must be the path of the drive's EDS file")
-    return path
-
-
-def _reject_unknown(settings: Mapping[str, Any], known: tuple[str, ...], key: str) -> None:
-    for name in settings:
-        if name not in known:
-            raise ConfigError(f"{key}.{name}", f"unknown key; known: {', '.join(known)}")
-
-
-def _positive(settings: Mapping[str, Any], name: str, key: str,
-              default: float | None = None) -> float:
-    value = settings.get(name, default)
-    number = finite_real(value)
-    if number is None or number <= 0.0:
-        raise ConfigError(f"{key}.{name}", f"must be a positive finite number, got "
-                                           f"{shown(value)}")
-    return number
-
-
-def _integer(settings: Mapping[str, Any], name: str, key: str, low: int, high: int,
-             default: int | None = None) -> int:
-    value = settings.get(name, default)
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ConfigError(f"{key}.{name}", f"must be an integer in {low}-{high}, got {value!r}")
-    return value
-
-
-def _boolean(settings: Mapping[str, Any], name: str, key: str, default: bool) -> bool:
-    value = settings.get(name, default)
-    if not isinstance(value, bool):
-        raise ConfigError(f"{key}.{name}", f"must be true or false, got {value!r}")
-    return value
+    return validate(CanSection, settings, key=key, context={"period": period}).settings(period)

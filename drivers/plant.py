@@ -11,31 +11,21 @@ small fault hooks let tests exercise the watchdog: :meth:`PlantDrive.inject_faul
 fault; the simulated drive keeps following setpoints, so the controlled stop stays observable)
 and :meth:`PlantDrive.drop_feedback`.
 
-Settings (the ``drive:`` section of an axis, ``kind: plant``)::
-
-    crane: {cable_length: 3.8, ...}   # any sim.crane.CraneParams field; defaults: the paper's
-    accel_limit: 0.678                # m/s^2, cfstream.sim.drive_model.DriveModel (required)
-    lag: 0.0                          # s
-    dead_time: 0.0                    # s
-    nonlinear: false                  # true: the full nonlinear pendulum (RK4), slower
-    position: 0.0                     # m, where the trolley starts
+Settings (the ``drive:`` section of an axis, ``kind: plant``): :class:`PlantSection`, listed
+in docs/reference/config.md.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
 from cfstream.drivers.base import Drive, Feedback
-from cfstream.profiles.validate import finite_real, shown
-from cfstream.sim.crane import CraneParams
-from cfstream.sim.drive_model import DriveModel
+from cfstream.drivers.plant_settings import PlantSection
 from cfstream.sim.stepper import CraneStepper
 
-from cfstream.errors import ConfigError, DriveError, ModelError
-
-_MODEL_KEYS = ("accel_limit", "lag", "dead_time")
+from cfstream.errors import DriveError
+from cfstream.schema import validate
 
 
 class PlantDrive(Drive):
@@ -54,39 +44,8 @@ class PlantDrive(Drive):
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any], *, period: float,
                       key: str) -> PlantDrive:
-        known = ("crane", *_MODEL_KEYS, "nonlinear", "position")
-        for name in settings:
-            if name not in known:
-                raise ConfigError(f"{key}.{name}", f"unknown key (known here: "
-                                                   f"{', '.join(known)})")
-        crane_settings = settings.get("crane", {})
-        if not isinstance(crane_settings, Mapping):
-            raise ConfigError(f"{key}.crane", "must be a mapping of CraneParams fields")
-        fields = {f.name for f in dataclasses.fields(CraneParams)}
-        for name in crane_settings:
-            if name not in fields:
-                raise ConfigError(f"{key}.crane.{name}",
-                                  f"unknown key (known here: {', '.join(sorted(fields))})")
-        if "accel_limit" not in settings:
-            raise ConfigError(f"{key}.accel_limit", "is required")
-        crane = {name: _number(value, f"{key}.crane.{name}")
-                 for name, value in crane_settings.items()}
-        model = {name: _number(settings[name], f"{key}.{name}")
-                 for name in _MODEL_KEYS if name in settings}
-        nonlinear = settings.get("nonlinear", False)
-        if not isinstance(nonlinear, bool):
-            raise ConfigError(f"{key}.nonlinear", "must be true or false")
-        position = _number(settings.get("position", 0.0), f"{key}.position")
-        try:
-            params = CraneParams(**crane)
-        except ModelError as exc:
-            raise ConfigError(f"{key}.crane.{exc.key}", exc.reason) from None
-        try:
-            drive_model = DriveModel(**model)
-        except ModelError as exc:
-            raise ConfigError(f"{key}.{exc.key}", exc.reason) from None
-        return cls(CraneStepper(params, drive_model, nonlinear=nonlinear, position=position),
-                   period)
+        plant = validate(PlantSection, settings, key=key)
+        return cls(plant.stepper(), period)
 
     # -- the Drive hooks ----------------------------------------------------------------------
 
@@ -153,9 +112,3 @@ class PlantDrive(Drive):
         """Make :meth:`read` return None (feedback lost) until called with False."""
         self._feedback_dropped = dropped
 
-
-def _number(value: Any, key: str) -> float:
-    number = finite_real(value)
-    if number is None:
-        raise ConfigError(key, f"must be a finite number, got {shown(value)}")
-    return number

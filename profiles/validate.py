@@ -22,15 +22,6 @@ def finite_real(value: Any) -> float | None:
     return number if math.isfinite(number) else None
 
 
-def shown(value: Any) -> str:
-    """``repr(value)`` for an error message, at most 40 characters; a longer integer as its
-    digit count (cut short, it would read as a smaller number)."""
-    text = repr(value)
-    if isinstance(value, int) and len(text) > 40:
-        return f"an integer of {len(text.lstrip('-'))} digits"
-    return text[:40]
-
-
 def positive(name: str, value: float) -> float:
     """Return ``value`` as float if finite and > 0, else raise PlanError naming ``name``."""
     value = float(value)

@@ -1,20 +1,14 @@
 """The streamer configuration: tick period, real-time options, watchdog limits and axes.
 
-Loaded once, validated completely at load time (unknown keys are errors, every error names its
-key path), then trusted: the result is frozen dataclasses. The schema, with defaults::
+Loaded once, validated completely at load time by the schema below (unknown keys are errors,
+every error names its key path; every key, with its unit, default and bounds, is listed in
+docs/reference/config.md, generated from the schema), then trusted: the result is frozen
+dataclasses. In short::
 
     period: 0.035                 # s, the tick period (required; 0.1 ms .. 1 s)
-    realtime:                     # all off by default; each warns when the OS refuses
-      sched_fifo: false           # SCHED_FIFO at `priority` (1..99) while streaming
-      priority: 50
-      cpu_affinity: []            # CPUs to pin the streaming thread to; [] leaves it free
-      mlockall: false             # lock all memory (no page faults in the loop)
-      hold_gc: false              # freeze and disable the garbage collector during motion
-      cpu_dma_latency: null       # us: hold the CPUs' wake-up latency at most this (PM QoS)
-    watchdog:
-      missed_limit: 5             # trip when more than this many deadlines were missed ...
-      missed_window: 50           # ... within the last this many ticks
-      feedback_timeout: 3         # trip after this many ticks in a row without feedback
+    realtime: {sched_fifo: false, priority: 50, cpu_affinity: [], mlockall: false,
+               hold_gc: false, cpu_dma_latency: null}     # all off by default
+    watchdog: {missed_limit: 5, missed_window: 50, feedback_timeout: 3}   # ticks
     axes:
       trolley:                    # any name; jobs refer to axes by it
         limits: {v_max: 0.339, a_max: 0.678, following_error: 0.05}   # m/s, m/s^2, m
@@ -22,26 +16,46 @@ key path), then trusted: the result is frozen dataclasses. The schema, with defa
         drive: {kind: plant, ...} # the Drive class named by `kind` validates the rest
 
 The drive section is checked here only for its ``kind`` (a built-in driver or an installed
-``cfstream.drivers`` entry point, :mod:`cfstream.drivers.registry`); the driver's
-own keys are validated by its ``from_settings`` when :func:`streamer.loop.axes.open_drives` builds
-it, which is still before anything moves. New drivers therefore need no change here.
+``cfstream.drivers`` entry point, :mod:`cfstream.drivers.registry`); the driver's own keys are
+validated by its ``from_settings`` (with the driver's own schema) when
+:func:`cfstream.streamer.loop.axes.open_drives` builds it, which is still before anything
+moves. New drivers therefore need no change here.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Annotated, Any
 
+from cfstream.drivers.plant_settings import CraneSection
 from cfstream.drivers.registry import drive_kinds, is_drive_kind
+from pydantic import (
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    field_validator,
+    model_validator,
+)
 
-from cfstream.errors import ConfigError, ModelError
-from cfstream.schema import Section, check_number
+from cfstream.errors import ConfigError
+from cfstream.schema import (
+    CHECK,
+    MAX_WHOLE,
+    Frequencies,
+    Section,
+    mapping,
+    problem,
+    setting,
+    tagged,
+    validate,
+)
 from cfstream.textfile import read_text
 from cfstream.yamlfile import join, parse_yaml
 
@@ -107,7 +121,9 @@ class Config:
         try:
             yield
         except ConfigError as exc:
-            raise ConfigError(exc.key, f"{exc.reason} ({self.source})") from None
+            raise ConfigError(exc.key, f"{exc.reason} ({self.source})",
+                              [ConfigError(o.key, f"{o.reason} ({self.source})")
+                               for o in exc.others]) from None
 
 
 def load_config(path: str | Path) -> Config:
@@ -124,129 +140,190 @@ def read_config(path: str | Path) -> tuple[Config, str]:
 
 def parse_config(mapping: Any, source: str) -> Config:
     """Validate an already parsed configuration tree; ``source`` is quoted in errors."""
-    top = Section(mapping, "", source)
-    period = top.number("period", above=0.0, at_least=MIN_PERIOD, at_most=1.0)
-    realtime = _realtime(top.section("realtime"))
-    watchdog = _watchdog(top.section("watchdog"))
-    axes_section = top.section("axes", required=True)
-    if not axes_section.names():
-        raise top.error("axes", "at least one axis is needed")
-    axes = {name: _axis(axes_section.section(name), name, period)
-            for name in axes_section.names()}
-    axes_section.done()
-    top.done()
-    return Config(period=period, axes=MappingProxyType(axes), realtime=realtime,
-                  watchdog=watchdog, source=source)
+    return validate(ConfigFile, mapping, source=source).config(source)
 
 
-def _realtime(section: Section) -> RealtimeOptions:
-    cpus = section.raw("cpu_affinity", [])
-    if not isinstance(cpus, list):
-        raise section.error("cpu_affinity", "must be a list of CPU numbers")
-    for i, cpu in enumerate(cpus):
-        check_number(cpu, join(join(section.path, "cpu_affinity"), i), section.source,
-                     at_least=0)
-        if isinstance(cpu, float):
-            raise section.error(f"cpu_affinity[{i}]", "must be a whole number")
-    latency = section.raw("cpu_dma_latency", None)  # absent or null: not asked for
-    options = RealtimeOptions(
-        sched_fifo=section.flag("sched_fifo", False),
-        priority=section.integer("priority", 50, at_least=1, at_most=99),
-        cpu_affinity=tuple(cpus),
-        mlockall=section.flag("mlockall", False),
-        hold_gc=section.flag("hold_gc", False),
-        cpu_dma_latency=None if latency is None else section.integer(
-            "cpu_dma_latency", at_least=0, at_most=MAX_CPU_DMA_LATENCY_US),
-    )
-    section.done()
-    return options
+# -- the schema ---------------------------------------------------------------------------------
+
+class RealtimeSection(Section):
+    """OS real-time measures for the streaming loop: each is off unless configured, and logs a
+    warning when the OS refuses it."""
+
+    sched_fifo: bool = setting("SCHED_FIFO at `priority` while streaming (needs CAP_SYS_NICE "
+                               "or an rtprio limit)", RealtimeOptions.sched_fifo)
+    priority: int = setting("the SCHED_FIFO priority", RealtimeOptions.priority, ge=1, le=99)
+    cpu_affinity: list[Annotated[int, Field(ge=0, le=MAX_WHOLE)]] = setting(
+        "CPUs to pin the streaming thread to; [] leaves it free",
+        list(RealtimeOptions.cpu_affinity))
+    mlockall: bool = setting("lock all memory: no page faults in the loop (needs a memlock "
+                             "limit)", RealtimeOptions.mlockall)
+    hold_gc: bool = setting("freeze and disable Python's garbage collector during a move",
+                            RealtimeOptions.hold_gc)
+    cpu_dma_latency: Annotated[int, Field(ge=0, le=MAX_CPU_DMA_LATENCY_US)] | None = setting(
+        "while streaming, hold the CPUs' wake-up latency at most this (PM QoS; 0: idle CPUs "
+        "poll; needs write access to /dev/cpu_dma_latency); null: not asked",
+        RealtimeOptions.cpu_dma_latency, unit="us")
+
+    def options(self) -> RealtimeOptions:
+        return RealtimeOptions(**{**self.model_dump(), "cpu_affinity": tuple(self.cpu_affinity)})
 
 
-def _watchdog(section: Section) -> WatchdogLimits:
-    limits = WatchdogLimits(
-        missed_limit=section.integer("missed_limit", WatchdogLimits.missed_limit, at_least=0),
-        missed_window=section.integer("missed_window", WatchdogLimits.missed_window,
-                                      at_least=1),
-        feedback_timeout=section.integer("feedback_timeout", WatchdogLimits.feedback_timeout,
-                                         at_least=1),
-    )
-    if limits.missed_limit >= limits.missed_window:
-        raise section.error("missed_limit", f"must be < missed_window ({limits.missed_window})")
-    section.done()
-    return limits
+class WatchdogSection(Section):
+    """When the watchdog trips on timing and feedback (counts of ticks)."""
+
+    missed_limit: int = setting("trip when more than this many deadlines are missed ...",
+                                WatchdogLimits.missed_limit, ge=0, le=MAX_WHOLE)
+    missed_window: int = setting("... within the last this many ticks",
+                                 WatchdogLimits.missed_window, ge=1, le=MAX_WHOLE)
+    feedback_timeout: int = setting("trip after this many ticks in a row without drive "
+                                    "feedback", WatchdogLimits.feedback_timeout, ge=1,
+                                    le=MAX_WHOLE)
+
+    @model_validator(mode="after")
+    def _limit_within_window(self) -> WatchdogSection:
+        if self.missed_limit >= self.missed_window:
+            raise problem(f"must be < missed_window ({self.missed_window})", "missed_limit")
+        return self
+
+    def limits(self) -> WatchdogLimits:
+        return WatchdogLimits(**self.model_dump())
 
 
-def _axis(section: Section, name: str, period: float) -> AxisConfig:
-    limits = section.section("limits", required=True)
-    v_max = limits.number("v_max", above=0.0)
-    a_max = limits.number("a_max", above=0.0)
-    following_error = limits.number("following_error", 0.05, above=0.0)
-    limits.done()
-    modes = parse_modes(section.raw("modes"), join(section.path, "modes"), section.source,
-                        period)
-    drive = section.section("drive", required=True)
-    kind = drive.text("kind")
-    if not is_drive_kind(kind):
-        raise drive.error("kind", f"must be one of {', '.join(drive_kinds())}, got {kind!r}")
-    settings = {key: drive.raw(key) for key in drive.names()}
-    settings["kind"] = kind
-    section.done()
-    return AxisConfig(name=name, v_max=v_max, a_max=a_max, following_error=following_error,
-                      modes=modes, drive=MappingProxyType(settings), key=section.path)
+class LimitsSection(Section):
+    """An axis's limits: the planned setpoints are checked against them, the watchdog trips
+    on them while moving."""
+
+    v_max: float = setting("velocity limit", unit="m/s", gt=0)
+    a_max: float = setting("acceleration limit; also a job's default acceleration",
+                           unit="m/s^2", gt=0)
+    following_error: float = setting("|position - commanded position| that trips the "
+                                     "watchdog", 0.05, unit="m", gt=0)
 
 
-def parse_modes(value: Any, key: str, source: str, period: float) -> tuple[float, ...]:
-    """Design modes in rad/s from a list (rad/s), ``{hz: [...]}`` or ``{crane: {...}}``.
+class HzModes(Section):
+    """Design modes given in Hz."""
 
-    ``crane`` takes any field of :class:`sim.crane.CraneParams` (defaults: the paper's crane)
-    and derives the two pendulum frequencies with :func:`cfstream.sim.crane.crane_modes`. Every mode
-    must lie below the Nyquist frequency pi / ``period`` of the setpoint stream: setpoints
-    held for a period cannot shape a faster mode (and the planner's search over odd
-    multiples grows with the frequency).
-    """
-    if isinstance(value, list):
-        modes, where = _mode_list(value, key, source), f"{key}[{{}}]"
-    else:
-        section = Section(value, key, source)
-        given = [name for name in ("hz", "crane") if section.has(name)]
-        if len(given) != 1:
-            raise ConfigError(key, f"give a list in rad/s, or exactly one of hz, crane "
-                                   f"({source})")
-        if given[0] == "hz":
-            hz = _mode_list(section.raw("hz"), join(key, "hz"), source)
-            modes, where = tuple(math.tau * f for f in hz), f"{join(key, 'hz')}[{{}}]"
-        else:
-            modes, where = crane_modes_from(section.section("crane")), key
-        section.done()
-    check_below_nyquist(modes, where, source, period)
-    return modes
+    hz: Frequencies = setting("the mode frequencies", unit="Hz")
+
+
+class CraneModes(Section):
+    """Design modes derived from a crane's geometry: its two pendulum modes."""
+
+    crane: CraneSection = setting("the crane (any subset of its keys; the paper's by default)")
+
+
+def _modes_form(value: Any) -> str | None:
+    return "rad/s" if isinstance(value, list) else tagged(value, ("hz", "crane"))
+
+
+#: Design modes: a list in rad/s, ``{hz: [...]}``, or ``{crane: {...}}``.
+Modes = Annotated[
+    Annotated[Frequencies, Tag("rad/s")] | Annotated[HzModes, Tag("hz")]
+    | Annotated[CraneModes, Tag("crane")],
+    Discriminator(_modes_form, custom_error_type=CHECK,
+                  custom_error_message="give a list in rad/s, or exactly one of hz, crane"),
+]
+#: What the key ``modes`` says, once (config and job alike).
+MODES_HELP = ("a list in rad/s, {hz: [...]}, or {crane: {...}} (the crane's two pendulum "
+              "modes); each below the Nyquist frequency pi/period")
+
+
+def mode_values(modes: HzModes | CraneModes | list[float]) -> tuple[float, ...]:
+    """Design modes in rad/s, whichever form gave them."""
+    if isinstance(modes, HzModes):
+        return tuple(math.tau * f for f in modes.hz)
+    if isinstance(modes, CraneModes):
+        return modes.crane.modes()
+    return tuple(modes)
+
+
+def check_modes(modes: HzModes | CraneModes | list[float], period: float,
+                *at: str | int) -> None:
+    """Refuse, at the key path ``at`` of the modes (at the mode itself where it was listed), a
+    mode at or above the Nyquist frequency pi / ``period`` of the setpoint stream: setpoints
+    held for a period cannot shape a faster mode (and the planner's search over odd multiples
+    grows with the frequency)."""
+    for i, w in enumerate(mode_values(modes)):
+        if (reason := _above_nyquist(w, period)) is not None:
+            where = (*at, "hz", i) if isinstance(modes, HzModes) else (
+                at if isinstance(modes, CraneModes) else (*at, i))
+            raise problem(reason, *where)
 
 
 def check_below_nyquist(modes: Sequence[float], where: str, source: str,
                         period: float) -> None:
     """Refuse (ConfigError at ``where``, formatted with the mode's index when it has a ``{}``)
-    a mode at or above the Nyquist frequency pi / ``period`` of the setpoint stream."""
-    nyquist = math.pi / period
+    a mode at or above the Nyquist frequency (:func:`check_modes`) given outside a file."""
     for i, w in enumerate(modes):
-        if w >= nyquist:
-            raise ConfigError(where.format(i), f"mode {w:.6g} rad/s is not below the Nyquist "
-                                               f"frequency pi/period = {nyquist:.6g} rad/s "
-                                               f"({source})")
+        if (reason := _above_nyquist(w, period)) is not None:
+            raise ConfigError(where.format(i), f"{reason} ({source})")
 
 
-def crane_modes_from(section: Section) -> tuple[float, float]:
-    """The crane's two pendulum modes (rad/s) from a ``crane:`` section of CraneParams keys."""
-    from cfstream.sim.crane import CraneParams, crane_modes
-
-    values = {f.name: section.number(f.name, f.default) for f in dataclasses.fields(CraneParams)}
-    section.done()
-    try:
-        return crane_modes(CraneParams(**values))
-    except ModelError as exc:
-        raise section.error(exc.key, exc.reason) from None
+def _above_nyquist(w: float, period: float) -> str | None:
+    nyquist = math.pi / period
+    if w < nyquist:
+        return None
+    return f"mode {w:.6g} rad/s is not below the Nyquist frequency pi/period = {nyquist:.6g} rad/s"
 
 
-def _mode_list(value: Any, key: str, source: str) -> tuple[float, ...]:
-    if not isinstance(value, list) or not value:
-        raise ConfigError(key, f"must be a non-empty list of frequencies ({source})")
-    return tuple(check_number(w, join(key, i), source, above=0.0) for i, w in enumerate(value))
+class DriveSection(Section):
+    """An axis's drive: ``kind`` names the driver, whose own schema takes the other keys."""
+
+    model_config = ConfigDict(extra="allow")
+
+    kind: str = setting("the driver: plant, can, or an installed `cfstream.drivers` entry "
+                        "point")
+
+    @field_validator("kind")
+    @classmethod
+    def _registered(cls, kind: str) -> str:
+        if not is_drive_kind(kind):
+            raise problem(f"must be one of {', '.join(drive_kinds())}, got {kind!r}")
+        return kind
+
+    def settings(self) -> dict[str, Any]:
+        """The section as given, for the driver to validate."""
+        return {"kind": self.kind, **(self.model_extra or {})}
+
+
+class AxisSection(Section):
+    """One axis: its limits, the modes its commands are designed for, and its drive."""
+
+    limits: LimitsSection = setting("the axis's limits")
+    modes: Modes = setting(MODES_HELP, unit="rad/s")
+    drive: DriveSection = setting("the axis's drive")
+
+
+def _axes(value: Any) -> Any:
+    value = mapping(value)
+    if value == {}:
+        raise problem("at least one axis is needed")
+    return value
+
+
+class ConfigFile(Section):
+    """A config file: the tick period, the real-time options, the watchdog and the axes."""
+
+    period: float = setting("the tick period: one setpoint per axis per period", unit="s",
+                            ge=MIN_PERIOD, le=1.0)
+    realtime: RealtimeSection = setting("OS real-time measures", RealtimeSection())
+    watchdog: WatchdogSection = setting("when the watchdog trips", WatchdogSection())
+    axes: Annotated[dict[str, AxisSection], BeforeValidator(_axes)] = setting(
+        "the axes, by a name of your choice (jobs refer to an axis by it)")
+
+    @model_validator(mode="after")
+    def _modes_below_nyquist(self) -> ConfigFile:
+        for name, axis in self.axes.items():
+            check_modes(axis.modes, self.period, "axes", name, "modes")
+        return self
+
+    def config(self, source: str) -> Config:
+        """The validated configuration, ``source`` being the file it came from."""
+        axes = {name: AxisConfig(
+            name=name, v_max=axis.limits.v_max, a_max=axis.limits.a_max,
+            following_error=axis.limits.following_error, modes=mode_values(axis.modes),
+            drive=MappingProxyType(axis.drive.settings()), key=join("axes", name))
+            for name, axis in self.axes.items()}
+        return Config(period=self.period, axes=MappingProxyType(axes),
+                      realtime=self.realtime.options(), watchdog=self.watchdog.limits(),
+                      source=source)

@@ -1,7 +1,8 @@
 """Move jobs: what to move, how far, with which command, validated against the config.
 
 A job moves one axis (its keys at the top level) or several at once (a ``moves`` list, all
-streamed on the same tick)::
+streamed on the same tick); every key is listed in docs/reference/jobs.md, generated from the
+schema below::
 
     name: trolley-4m              # optional; default: derived from the file's stem
     axis: trolley                 # an axis of the config
@@ -23,21 +24,43 @@ characters becomes ``-``, leading characters up to the first letter or digit are
 the rest is cut to 64 characters, so ``my job!.yaml`` is ``my-job-`` and ``.hidden.yaml`` is
 ``hidden``; ``job`` when nothing is left (or the text came from no file).
 
-Validation is complete at load time (unknown keys, key paths as ``moves[1].distance``); limits
-are not checked here but by the watchdog against the sampled setpoints (plan-time refusal).
+Validation is complete at load time (unknown keys, key paths as ``moves[1].distance``; the
+config reaches the checks as the validation's context: its axes, and its period for the
+modes); limits are not checked here but by the watchdog against the sampled setpoints
+(plan-time refusal).
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
-from cfstream.streamer.config import Config, parse_modes
+from cfstream.streamer.config import MODES_HELP, Config, Modes, check_modes, mode_values
+from pydantic import (
+    AfterValidator,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
-from cfstream.schema import Section
+from cfstream.schema import (
+    NOT_NULL,
+    OneOf,
+    Section,
+    Text,
+    context,
+    problem,
+    setting,
+    shown,
+    validate,
+)
 from cfstream.textfile import read_text
 from cfstream.yamlfile import join, parse_yaml
 
@@ -46,9 +69,6 @@ DEFAULT_PROFILE = "closed-form"
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 #: Runs of characters that may not appear in a name (or in a spool file name).
 NOT_IN_NAME = re.compile(r"[^A-Za-z0-9._-]+")
-#: The keys of one move (at the top level of a single-axis job, or in each ``moves`` item).
-MOVE_KEYS = ("axis", "distance", "target", "profile", "fuel", "velocity_limit", "fuel_policy",
-             "accel", "modes", "robust")
 
 @dataclass(frozen=True)
 class Move:
@@ -115,26 +135,12 @@ def parse_job_text(text: str, config: Config, source: str) -> Job:
 
 def parse_job(mapping: Any, config: Config, source: str) -> Job:
     """Validate an already parsed job tree."""
-    top = Section(mapping, "", source)
-    top.only("name", *(("moves",) if top.has("moves") else MOVE_KEYS))
-    name = top.text("name", default_name(source))
-    if not NAME_PATTERN.fullmatch(name):
-        raise top.error("name", "must be 1-64 letters, digits, '.', '_' or '-', "
-                                "starting with a letter or digit")
-    if top.has("moves"):
-        raw_moves = top.items_list("moves")
-        moves = [_move(Section(raw, join("moves", i), source), config)
-                 for i, raw in enumerate(raw_moves)]
+    file = validate(JobFile, mapping, source=source, context={"config": config})
+    if isinstance(file, MovesJob):
+        moves = tuple(move.move(config, join("moves", i)) for i, move in enumerate(file.moves))
     else:
-        moves = [_move(top, config)]
-    seen: set[str] = set()
-    for move in moves:
-        if move.axis in seen:
-            raise top.error(join(move.key, "axis") if move.key else "axis",
-                            f"axis {move.axis!r} is moved twice")
-        seen.add(move.axis)
-    top.done()
-    return Job(name=name, moves=tuple(moves), source=source)
+        moves = (file.move(config, ""),)
+    return Job(name=file.name or default_name(source), moves=moves, source=source)
 
 
 def default_name(source: str) -> str:
@@ -143,56 +149,113 @@ def default_name(source: str) -> str:
     return NOT_IN_NAME.sub("-", stem).lstrip("._-")[:64] or "job"
 
 
-def _move(section: Section, config: Config) -> Move:
-    if section.path:
-        section.only(*MOVE_KEYS)
-    axis_name = section.text("axis")
-    if axis_name not in config.axes:
-        raise section.error("axis", f"unknown axis {axis_name!r}; configured: "
-                                    f"{', '.join(config.axes)}")
-    axis = config.axes[axis_name]
-    exactly_one(section, "distance", "target")
-    at_most_one(section, "fuel", "velocity_limit")
-    fuel = section.number("fuel", None, above=0.0)
-    velocity_limit = section.number("velocity_limit", None, above=0.0)
-    if fuel is None and velocity_limit is None:
-        velocity_limit = axis.v_max
-    modes = axis.modes
-    if section.has("modes"):
-        modes = parse_modes(section.raw("modes"), join(section.path, "modes"), section.source,
-                            config.period)
-    robust = ()
-    if section.has("robust"):
-        robust = parse_modes(section.raw("robust"), join(section.path, "robust"),
-                             section.source, config.period)
-    move = Move(
-        axis=axis_name,
-        profile=section.text("profile", DEFAULT_PROFILE, choices=tuple(PROFILES)),
-        accel=section.number("accel", axis.a_max, above=0.0),
-        modes=modes,
-        distance=section.number("distance", None, nonzero=True),
-        target=section.number("target", None),
-        fuel=fuel,
-        velocity_limit=velocity_limit,
-        policy=section.text("fuel_policy", None, choices=POLICIES),
-        robust_modes=robust,
-        key=section.path,
-    )
-    if section.path:  # a list item; the top-level form is checked with the job's own keys
-        section.done()
-    return move
+# -- the schema ---------------------------------------------------------------------------------
+
+def _nonzero(distance: float) -> float:
+    if distance == 0.0:
+        raise problem(f"must not be zero, got {shown(distance)}")
+    return distance
 
 
-def exactly_one(section: Section, *names: str) -> None:
-    """Require exactly one of ``names`` in ``section``."""
-    given = [name for name in names if section.has(name)]
-    if len(given) != 1:
-        raise section.error(given[1] if given else names[0],
-                            f"give exactly one of {', '.join(names)}")
+def _plain(name: str) -> str:
+    if not NAME_PATTERN.fullmatch(name):
+        raise problem("must be 1-64 letters, digits, '.', '_' or '-', starting with a letter "
+                      "or digit")
+    return name
 
 
-def at_most_one(section: Section, *names: str) -> None:
-    """Allow at most one of ``names`` in ``section``."""
-    given = [name for name in names if section.has(name)]
-    if len(given) > 1:
-        raise section.error(given[1], f"give at most one of {', '.join(names)}")
+class MoveSection(Section):
+    """One axis's move: exactly one of distance and target, at most one of fuel and
+    velocity_limit; what is left out comes from the axis's config."""
+
+    axis: Text = setting("the axis to move: a name under the config's axes")
+    distance: Annotated[float | None, NOT_NULL, AfterValidator(_nonzero)] = setting(
+        "how far to move, relative, either sign (or give target)", None, unit="m")
+    target: Annotated[float | None, NOT_NULL] = setting(
+        "where to move, absolute (or give distance)", None, unit="m")
+    profile: Annotated[str, OneOf(PROFILES)] = setting("the command's shape", DEFAULT_PROFILE)
+    fuel: Annotated[float | None, NOT_NULL] = setting(
+        "the command's on-time (or give velocity_limit)", None, unit="s", gt=0)
+    velocity_limit: Annotated[float | None, NOT_NULL] = setting(
+        "the command's velocity cap (or give fuel)", None, unit="m/s", gt=0,
+        derived="the axis's v_max, unless fuel is given")
+    fuel_policy: Annotated[str | None, NOT_NULL, OneOf(POLICIES)] = setting(
+        "how the fuel is spent: exactly, or within a budget", None, derived="the planner's")
+    accel: Annotated[float | None, NOT_NULL] = setting(
+        "the command's acceleration", None, unit="m/s^2", gt=0, derived="the axis's a_max")
+    modes: Annotated[Modes | None, NOT_NULL] = setting(
+        f"design modes: {MODES_HELP}", None, unit="rad/s", derived="the axis's modes")
+    robust: Annotated[Modes | None, NOT_NULL] = setting(
+        "design modes to make robust (same forms as modes)", None, unit="rad/s")
+
+    @field_validator("axis")
+    @classmethod
+    def _configured(cls, axis: str, info: ValidationInfo) -> str:
+        axes = context(info, "config").axes
+        if axis not in axes:
+            raise problem(f"unknown axis {axis!r}; configured: {', '.join(axes)}")
+        return axis
+
+    @model_validator(mode="after")
+    def _consistent(self, info: ValidationInfo) -> MoveSection:
+        ends = [name for name in ("distance", "target") if name in self.model_fields_set]
+        if len(ends) != 1:
+            raise problem("give exactly one of distance, target", ends[1] if ends else "distance")
+        if self.fuel is not None and self.velocity_limit is not None:
+            raise problem("give at most one of fuel, velocity_limit", "velocity_limit")
+        period = context(info, "config").period
+        for name in ("modes", "robust"):
+            if (modes := getattr(self, name)) is not None:
+                check_modes(modes, period, name)
+        return self
+
+    def move(self, config: Config, key: str) -> Move:
+        """The move, the axis's defaults filled in; ``key`` is its key path in the job."""
+        axis = config.axes[self.axis]
+        velocity_limit = self.velocity_limit
+        if self.fuel is None and velocity_limit is None:
+            velocity_limit = axis.v_max
+        return Move(
+            axis=self.axis, profile=self.profile,
+            accel=axis.a_max if self.accel is None else self.accel,
+            modes=axis.modes if self.modes is None else mode_values(self.modes),
+            distance=self.distance, target=self.target, fuel=self.fuel,
+            velocity_limit=velocity_limit, policy=self.fuel_policy,
+            robust_modes=() if self.robust is None else mode_values(self.robust), key=key)
+
+
+#: The job's own ``name`` key, in both forms.
+Name = Annotated[str | None, NOT_NULL, AfterValidator(_plain)]
+NAME_HELP = "shown in logs and used in the daemon's file names"
+
+
+class SingleMoveJob(MoveSection):
+    """A job that moves one axis: the move's keys at the top level."""
+
+    name: Name = setting(NAME_HELP, None, min_length=1, derived="the file's stem")
+
+
+class MovesJob(Section):
+    """A job that moves several axes at once, on the same tick: one move per axis."""
+
+    name: Name = setting(NAME_HELP, None, min_length=1, derived="the file's stem")
+    moves: Annotated[list[MoveSection], Field(min_length=1)] = setting(
+        "the moves, each with the keys of a single move; distinct axes")
+
+    @model_validator(mode="after")
+    def _distinct_axes(self) -> MovesJob:
+        seen: set[str] = set()
+        for i, move in enumerate(self.moves):
+            if move.axis in seen:
+                raise problem(f"axis {move.axis!r} is moved twice", "moves", i, "axis")
+            seen.add(move.axis)
+        return self
+
+
+def _job_form(value: Any) -> str:
+    return "moves" if isinstance(value, Mapping) and "moves" in value else "move"
+
+
+#: A job file: one move at the top level, or a ``moves`` list.
+JobFile = Annotated[Annotated[SingleMoveJob, Tag("move")] | Annotated[MovesJob, Tag("moves")],
+                    Discriminator(_job_form)]

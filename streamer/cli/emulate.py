@@ -19,7 +19,7 @@ import threading
 from collections.abc import Iterator, Mapping
 
 from cfstream.drivers.can_config import CanSettings, parse_can_settings
-from cfstream.drivers.emulator import emulator_for, plant_stepper
+from cfstream.drivers.emulator import emulator_for
 from cfstream.sim.stepper import CraneStepper
 from cfstream.streamer.config import DEFAULT_CONFIG, Config, load_config
 
@@ -52,8 +52,9 @@ def emulators_from(config: Config) -> dict[str, tuple[CanSettings, CraneStepper]
         key = f"{axis.key or f'axes.{name}'}.drive"
         with config.naming_the_file():
             settings = parse_can_settings(drive, period=config.period, key=key)
-        if settings.emulator.in_process:
-            continue  # `cfstream run` starts that one itself
+        emulator = settings.emulator
+        if emulator is None or emulator.in_process:
+            continue  # `emulator: null`, or `cfstream run` starts that one itself
         if settings.interface == "virtual":
             raise ConfigError(f"{key}.interface", "python-can's virtual bus never leaves its "
                                                   "process, so no other process could reach "
@@ -61,10 +62,7 @@ def emulators_from(config: Config) -> dict[str, tuple[CanSettings, CraneStepper]
                                                   "(e.g. socketcan on vcan0), or set "
                                                   "emulator.in_process: true for cfstream run "
                                                   "to start it itself")
-        with config.naming_the_file():
-            found[name] = (settings, plant_stepper(settings.emulator.plant,
-                                                   period=config.period,
-                                                   key=f"{key}.emulator.plant"))
+        found[name] = (settings, emulator.plant.stepper())
     if not found:
         raise ConfigError("axes", "no CAN drive with an emulator section (in_process: false) "
                                   f"in {config.source}")

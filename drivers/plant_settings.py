@@ -1,0 +1,75 @@
+"""Settings of the ``plant`` drive, and of the crane it simulates (also the config's
+``modes: {crane: ...}`` and the CAN emulator's ``plant:``): one schema for the three places a
+crane is described, so all of them read the same words.
+
+Defaults and bounds are those of :class:`cfstream.sim.crane.CraneParams` and
+:class:`cfstream.sim.drive_model.DriveModel`; a rule the schema cannot state (a lag shorter
+than the model can integrate) is the model's own, reported at its key.
+"""
+
+from __future__ import annotations
+
+from cfstream.sim.crane import CraneParams, crane_modes
+from cfstream.sim.drive_model import DriveModel
+from cfstream.sim.stepper import CraneStepper
+from pydantic import model_validator
+
+from cfstream.errors import ModelError
+from cfstream.schema import Section, problem, setting
+
+
+class CraneSection(Section):
+    """The double pendulum under the trolley: geometry and masses; the paper's by default."""
+
+    cable_length: float = setting("trolley pivot to hook (l1)", CraneParams.cable_length,
+                                  unit="m", gt=0)
+    rigging_length: float = setting("hook to payload (l2)", CraneParams.rigging_length,
+                                    unit="m", gt=0)
+    hook_mass: float = setting("hook mass (m1)", CraneParams.hook_mass, unit="kg", gt=0)
+    payload_mass: float = setting("payload mass (m2)", CraneParams.payload_mass, unit="kg",
+                                  gt=0)
+    gravity: float = setting("gravitational acceleration", CraneParams.gravity, unit="m/s^2",
+                             gt=0)
+    damping_ratio: float = setting("modal damping of both modes", CraneParams.damping_ratio,
+                                   ge=0, lt=1)
+
+    def params(self) -> CraneParams:
+        """The crane as the simulation takes it."""
+        return CraneParams(**self.model_dump())
+
+    def modes(self) -> tuple[float, float]:
+        """Its two pendulum frequencies (rad/s, ascending)."""
+        return crane_modes(self.params())
+
+
+class PlantSection(Section):
+    """``kind: plant``: the crane simulated in-process behind its drive's velocity loop, each
+    setpoint held for one period."""
+
+    crane: CraneSection = setting("the crane carried (any subset of its keys)",
+                                  CraneSection())
+    accel_limit: float = setting("the drive's acceleration limit: a skipped tick is caught up "
+                                 "at this rate", unit="m/s^2", gt=0)
+    lag: float = setting("velocity-loop time constant (0: an ideal rate-limited follower)",
+                         DriveModel.lag, unit="s", ge=0)
+    dead_time: float = setting("transport delay of the setpoint", DriveModel.dead_time,
+                               unit="s", ge=0)
+    nonlinear: bool = setting("simulate the full nonlinear pendulum (RK4; slower)", False)
+    position: float = setting("where the trolley starts", 0.0, unit="m")
+
+    @model_validator(mode="after")
+    def _drive_model_accepts(self) -> PlantSection:
+        try:
+            self.drive_model()
+        except ModelError as exc:
+            raise problem(exc.reason, exc.key) from None
+        return self
+
+    def drive_model(self) -> DriveModel:
+        """The drive's velocity loop as the simulation takes it."""
+        return DriveModel(accel_limit=self.accel_limit, lag=self.lag, dead_time=self.dead_time)
+
+    def stepper(self) -> CraneStepper:
+        """The plant these settings describe, at rest at ``position``, ready to step."""
+        return CraneStepper(self.crane.params(), self.drive_model(), nonlinear=self.nonlinear,
+                            position=self.position)
