@@ -19,10 +19,11 @@ from typing import Annotated, Any, TypeVar
 import can
 from cfstream.drivers.cia402 import MODES
 from cfstream.drivers.plant_settings import PlantSection
-from pydantic import AfterValidator, BeforeValidator, ValidationInfo, model_validator
+from pydantic import AfterValidator, BeforeValidator, Field, ValidationInfo, model_validator
 
 from cfstream.errors import DriveError
 from cfstream.schema import (
+    MAX_WHOLE,
     NOT_NULL,
     OneOf,
     Section,
@@ -187,8 +188,10 @@ def _interface(name: str) -> str:
 
 
 def _channel(value: Any) -> Any:
-    if isinstance(value, bool) or not isinstance(value, str | int) or value == "":
-        raise problem(f"must be non-empty text or a number (e.g. vcan0, or a virtual bus "
+    """Text or a whole number, refused here as one error (the union would word one per type)."""
+    if isinstance(value, bool) or not isinstance(value, str | int) or value == "" or (
+            isinstance(value, int) and abs(value) > MAX_WHOLE):
+        raise problem(f"must be non-empty text or a whole number (e.g. vcan0, or a virtual bus "
                       f"name), got {describe(value)}")
     return value
 
@@ -201,7 +204,8 @@ class CanSection(Section):
 
     interface: Annotated[Text, AfterValidator(_interface)] = setting(
         "python-can interface: socketcan, virtual, pcan, kvaser, ...")
-    channel: Annotated[str | int, BeforeValidator(_channel)] = setting(
+    channel: Annotated[str | Annotated[int, Field(ge=-MAX_WHOLE, le=MAX_WHOLE)],
+                       BeforeValidator(_channel)] = setting(
         "interface channel (vcan0, can0), or the virtual bus's name")
     bitrate: int = setting("passed to interfaces that set it (SocketCAN: `ip link`)",
                              1_000_000, unit="bit/s", ge=10_000, le=8_000_000)

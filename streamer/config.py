@@ -309,7 +309,8 @@ class ConfigFile(Section):
     realtime: RealtimeSection = setting("OS real-time measures", RealtimeSection())
     watchdog: WatchdogSection = setting("when the watchdog trips", WatchdogSection())
     axes: Annotated[dict[str, AxisSection], BeforeValidator(_axes)] = setting(
-        "the axes, by a name of your choice (jobs refer to an axis by it)")
+        "the axes, by a name of your choice (jobs refer to an axis by it)",
+        min_length=1)  # refused first by _axes, in its words; this shows in the JSON Schema
 
     @model_validator(mode="after")
     def _modes_below_nyquist(self) -> ConfigFile:
