@@ -21,7 +21,7 @@ from __future__ import annotations
 import functools
 import types
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
+from typing import Annotated, Any, TypeVar, Union, get_args, get_origin, overload
 
 from pydantic import (
     BaseModel,
@@ -35,6 +35,7 @@ from pydantic import (
     ValidationInfo,
     model_validator,
 )
+from pydantic.config import JsonDict
 from pydantic.json_schema import JsonSchemaValue
 from pydantic_core import PydanticCustomError, PydanticUndefined, core_schema
 
@@ -87,7 +88,8 @@ def setting(description: str, default: Any = PydanticUndefined, *, unit: str | N
     JSON Schema show them), default (none: required) and bounds (``gt=0``, ``le=99``...).
     ``derived`` words a default that follows from other values (``"period / 2"``); the key's
     default is then None, filled in by the code that knows them."""
-    extra = {name: value for name, value in (("unit", unit), ("derived", derived)) if value}
+    extra: JsonDict = {name: value for name, value in (("unit", unit), ("derived", derived))
+                       if value}
     return Field(default, description=description, json_schema_extra=extra or None,
                  **constraints)
 
@@ -156,11 +158,17 @@ def context(info: ValidationInfo, name: str) -> Any:
     return values[name]
 
 
-M = TypeVar("M")
+S = TypeVar("S", bound=Section)
 
 
-def validate(kind: type[M] | Any, tree: Any, *, key: str = "", source: str | None = None,
-             context: Mapping[str, Any] | None = None) -> M:
+@overload
+def validate(kind: type[S], tree: Any, *, key: str = "", source: str | None = None,
+             context: Mapping[str, Any] | None = None) -> S: ...
+@overload
+def validate(kind: Any, tree: Any, *, key: str = "", source: str | None = None,
+             context: Mapping[str, Any] | None = None) -> Any: ...
+def validate(kind: Any, tree: Any, *, key: str = "", source: str | None = None,
+             context: Mapping[str, Any] | None = None) -> Any:
     """``tree`` (parsed YAML) validated as ``kind`` (a Section or an annotated type), or the
     ConfigError naming the first error's key path under ``key`` and, when given, the file
     ``source``; ``context`` reaches the models' checks (the config a job is checked against,

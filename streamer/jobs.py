@@ -92,12 +92,21 @@ class Move:
 
     def distance_from(self, start: float) -> float:
         """The signed distance to travel from ``start`` (m)."""
-        return self.distance if self.distance is not None else float(self.target) - start
+        if self.distance is not None:
+            return self.distance
+        return self._target() - start
 
     def target_from(self, start: float) -> float:
         """Where the axis is to end from ``start`` (m): the target as given (not the start
         plus a planned distance, whose rounding would report a target of 0 as -2e-16)."""
-        return float(self.target) if self.target is not None else start + self.distance
+        if self.target is not None or self.distance is None:
+            return self._target()
+        return start + self.distance
+
+    def _target(self) -> float:
+        if self.target is None:
+            raise ValueError(f"the move of {self.axis!r} has neither a distance nor a target")
+        return float(self.target)
 
     def request(self, start: float = 0.0) -> MoveRequest:
         """The planner's request for this move, the axis starting at ``start`` (m)."""
@@ -135,7 +144,8 @@ def parse_job_text(text: str, config: Config, source: str) -> Job:
 
 def parse_job(mapping: Any, config: Config, source: str) -> Job:
     """Validate an already parsed job tree."""
-    file = validate(JobFile, mapping, source=source, context={"config": config})
+    file: SingleMoveJob | MovesJob = validate(JobFile, mapping, source=source,
+                                              context={"config": config})
     if isinstance(file, MovesJob):
         moves = tuple(move.move(config, join("moves", i)) for i, move in enumerate(file.moves))
     else:

@@ -42,7 +42,7 @@ _GENERATED = ("Generated from the schema by `python -m cfstream.streamer.referen
 
 def config_schema() -> dict[str, Any]:
     """The JSON Schema of a config file; a drive's keys are its driver's (by ``kind``)."""
-    roots = [ConfigFile, *DRIVE_SETTINGS.values()]
+    roots: list[type[Section]] = [ConfigFile, *DRIVE_SETTINGS.values()]
     _, top = models_json_schema([(model, "validation") for model in roots])
     defs = top["$defs"]
     drive = defs["DriveSection"]
@@ -57,14 +57,17 @@ def config_schema() -> dict[str, Any]:
         drive["allOf"].append({"if": {"properties": {"kind": {"const": kind}},
                                       "required": ["kind"]},
                                "then": {"$ref": f"#/$defs/{name}"}})
-    return _tidy({"$schema": _DIALECT, **defs.pop("ConfigFile"), "$defs": defs})
+    schema: dict[str, Any] = _tidy({"$schema": _DIALECT, **defs.pop("ConfigFile"), "$defs": defs})
+    return schema
 
 
 def job_schema() -> dict[str, Any]:
     """The JSON Schema of a job file."""
-    schema = TypeAdapter(JobFile).json_schema()
-    return _tidy({"$schema": _DIALECT, "title": "cfstream job",
-                  "description": "One move at the top level, or several in `moves`.", **schema})
+    schema: dict[str, Any] = _tidy({
+        "$schema": _DIALECT, "title": "cfstream job",
+        "description": "One move at the top level, or several in `moves`.",
+        **TypeAdapter(JobFile).json_schema()})
+    return schema
 
 
 def _tidy(node: Any) -> Any:
@@ -177,7 +180,7 @@ def _default(prop: dict[str, Any], required: bool) -> str:
     if required:
         return "required"
     if "derived" in prop:
-        return prop["derived"]
+        return str(prop["derived"])
     if "default" not in prop:
         return ""
     if isinstance(prop["default"], dict):
