@@ -196,7 +196,8 @@ def _channel(value: Any) -> Any:
     return value
 
 
-Seconds = Annotated[float | None, NOT_NULL]
+#: A time (s) whose default follows from the period or the heartbeat: left out, not null.
+DerivedSeconds = Annotated[float | None, NOT_NULL]
 
 
 class CanSection(Section):
@@ -216,19 +217,21 @@ class CanSection(Section):
     scale: ScaleSection = setting("SI to drive units")
     heartbeat_period: float = setting("the drive's heartbeat, written to 0x1017 (in ms)", 0.1,
                                       unit="s", ge=0.001, le=65.535)
-    heartbeat_timeout: Seconds = setting("without a heartbeat for this long: a drive fault",
-                                         None, unit="s", gt=0, derived="3 heartbeat_period")
-    feedback_wait: Seconds = setting("the longest a tick waits for the drive's TPDOs "
-                                     "(< period)", None, unit="s", gt=0, derived="period / 2")
-    feedback_timeout: Seconds = setting("ticks in a row without TPDOs for this long: a fault "
-                                        "(>= period)", None, unit="s", gt=0,
-                                        derived="5 period")
+    heartbeat_timeout: DerivedSeconds = setting(
+        "without a heartbeat for this long: a drive fault", None, unit="s", gt=0,
+        derived="3 heartbeat_period")
+    feedback_wait: DerivedSeconds = setting(
+        "the longest a tick waits for the drive's TPDOs (< period)", None, unit="s", gt=0,
+        derived="period / 2")
+    feedback_timeout: DerivedSeconds = setting(
+        "ticks in a row without TPDOs for this long: a fault (>= period)", None, unit="s",
+        gt=0, derived="5 period")
     sdo_timeout: float = setting("per SDO response", 0.3, unit="s", gt=0)
     state_timeout: float = setting("per state-machine step at enable and disable", 0.5,
                                    unit="s", gt=0)
-    tx_retry_time: Seconds = setting("a full transmit queue is retried within a tick for this "
-                                     "long (< period)", None, unit="s", gt=0,
-                                     derived="period / 4")
+    tx_retry_time: DerivedSeconds = setting(
+        "a full transmit queue is retried within a tick for this long (< period)", None,
+        unit="s", gt=0, derived="period / 4")
     tx_drop_limit: int = setting("ticks in a row whose frames could not be sent: a fault",
                                    3, ge=1, le=1000)
     fault_reset: bool = setting("reset a drive found in FAULT at enable", False)
