@@ -190,7 +190,7 @@ def _default(prop: dict[str, Any], required: bool) -> str:
 
 def _bounds(prop: dict[str, Any]) -> str:
     bounds = [f"{symbol} {prop[name]}" for name, symbol in _LIMITS if name in prop]
-    if prop.get("minItems") == 1 or prop.get("minLength") == 1:
+    if 1 in (prop.get("minItems"), prop.get("minLength"), prop.get("minProperties")):
         bounds.append("non-empty")
     return ", ".join(bounds)
 
