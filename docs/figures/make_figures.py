@@ -1,0 +1,86 @@
+"""Draw README's figure: hook sway of the paper's 4 m crane move, closed-form vs bang-coast-bang.
+
+Both jobs (examples/jobs/trolley-4m.yaml and trolley-4m-bcb.yaml) are planned against
+config.yaml, sampled into the 35 ms setpoints `cfstream run` streams, and passed through the
+config's plant drive model and the exact linear crane model: what `cfstream simulate` reports,
+drawn over time and for a while after the move, where the residual sway shows.
+
+    .venv/bin/python docs/figures/make_figures.py     # writes sway-closed-form-vs-bcb.png
+
+Needs the [plot] extra (matplotlib).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from cfstream.drivers.plant import PlantDrive
+from cfstream.profiles.planner import plan
+from cfstream.profiles.sampler import setpoints
+from cfstream.sim.crane import crane_linear_model
+from cfstream.sim.metrics import evaluate
+from cfstream.sim.plotting import pyplot
+from cfstream.sim.simulate import setpoint_input, simulate
+from cfstream.streamer.config import load_config
+from cfstream.streamer.jobs import load_job
+
+ROOT = Path(__file__).resolve().parents[2]
+OUT = Path(__file__).resolve().parent / "sway-closed-form-vs-bcb.png"
+JOBS = (("trolley-4m.yaml", "closed-form", "tab:blue"),
+        ("trolley-4m-bcb.yaml", "bang-coast-bang", "tab:red"))
+#: Drawn until this time (s): the slower move (15.3 s) and some seconds of what remains.
+T_END = 25.0
+
+
+def sway(job_file: str) -> dict:
+    """The job's planned move through the config's plant: time, trolley velocity, hook sway
+    (m) and the simulate figures (arrival, residual sway, max sway)."""
+    config = load_config(ROOT / "config.yaml")
+    move = load_job(ROOT / "examples" / "jobs" / job_file, config).moves[0]
+    command = plan(move.profile, move.request()).command
+    drive = {k: v for k, v in config.axes[move.axis].drive.items() if k != "kind"}
+    stepper = PlantDrive.from_settings(drive, period=config.period, key="drive").stepper
+    inputs = setpoint_input(setpoints(command, config.period), config.period, stepper.drive)
+    model = crane_linear_model(stepper.params)
+    t = np.linspace(0.0, T_END, 5001)
+    response = simulate(model, inputs, t)
+    figures = evaluate(model, inputs, command.distance)
+    return {"t": t, "velocity": response.velocity[0], "sway": response.deflection[0],
+            "arrival": float(figures.duration[0]),
+            "residual": float(figures.residual_vibration[0]),
+            "max": float(figures.max_deflection[0])}
+
+
+def main() -> None:
+    plt = pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 6.0),
+                                      gridspec_kw={"height_ratios": [1, 2]})
+    for job_file, label, colour in JOBS:
+        r = sway(job_file)
+        residual = (f"{r['residual'] * 1e3:.4f} mm" if r["residual"] < 1e-3
+                    else f"{r['residual'] * 100:.1f} cm")
+        top.plot(r["t"], r["velocity"], color=colour, lw=1.2, label=label)
+        bottom.plot(r["t"], r["sway"] * 100, color=colour, lw=1.2,
+                    label=f"{label}: at rest at {r['arrival']:.1f} s, max sway "
+                          f"{r['max'] * 100:.1f} cm, residual {residual}")
+        for ax in (top, bottom):
+            ax.axvline(r["arrival"], color=colour, lw=0.8, ls=":")
+    top.set_ylabel("trolley velocity (m/s)")
+    top.legend(loc="upper right", fontsize=8)
+    bottom.set_ylabel("hook sway (cm)")
+    bottom.set_xlabel("time (s)   (dotted: the trolley stops at 4 m)")
+    bottom.set_ylim(-32, 32)
+    bottom.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=8, frameon=False)
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+        ax.set_xlim(0.0, T_END)
+    fig.suptitle("The paper's crane, trolley moved 4 m: 35 ms setpoints, simulated plant")
+    fig.tight_layout()
+    fig.savefig(OUT, dpi=110)
+    plt.close(fig)
+    print(OUT.relative_to(ROOT))
+
+
+if __name__ == "__main__":
+    main()
