@@ -1,5 +1,5 @@
 # cfstream default configuration: the crane of Sung & Singhose's experiments (Sec. V).
-# One trolley axis on the in-process crane plant (drivers/plant.py); see README "Config".
+# One trolley axis on the in-process crane plant (drivers/plant.py); see docs/input-files.md.
 
 period: 0.035            # s: the paper's 35 ms sampling time
 

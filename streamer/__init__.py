@@ -3,7 +3,7 @@
 Importing it (every ``cfstream`` command does, before numpy is loaded) asks OpenBLAS for one
 thread, unless ``OPENBLAS_NUM_THREADS`` is already set: the matrices here are small, and
 BLAS worker threads spinning on another core would compete with the streaming thread (the
-figures are in README, "Timing"). The benchmarks import it first for the same reason.
+figures are in docs/timing.md). The benchmarks import it first for the same reason.
 """
 
 import os

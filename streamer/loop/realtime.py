@@ -62,9 +62,10 @@ def cpu_latency_held(microseconds: int) -> Iterator[None]:
     the file cannot be opened or written: it needs root or a udev rule, see deploy/).
 
     At 0 an idle CPU polls instead of halting: a wake-up then costs neither the exit from
-    the halt nor, in a virtual machine, the host's rescheduling of the virtual CPU (README
-    "Timing" has the figures: at 1 kHz about 40 % less CPU per cycle and p99 lateness). But no
-    CPU rests while it is held, so cfstream holds it only while a move streams.
+    the halt nor, in a virtual machine, the host's rescheduling of the virtual CPU
+    (docs/timing.md has the figures: at 1 kHz about 40 % less CPU per cycle and p99
+    lateness). But no CPU rests while it is held, so cfstream holds it only while a move
+    streams.
     """
     fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
     try:
