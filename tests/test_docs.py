@@ -9,6 +9,8 @@ afterwards). When a ``text`` block follows an ``sh`` block directly, its lines m
 the block's output (stdout and stderr) in that order, numbers equal to the last digit shown,
 except the figures of lines that start with a label in VOLATILE (timing of this machine).
 
+A ``pycon`` block (the Python API's example) runs as a doctest in a fresh copy too.
+
 Commands that cannot run here are listed in NOT_RUN with the reason; a listed one that the
 docs no longer show fails, and so does one that looks like it cannot run (UNRUNNABLE_WORDS)
 but is not listed. Commands are split at `` && `` first, so an install step can be listed
@@ -17,6 +19,7 @@ while the move after it runs.
 
 from __future__ import annotations
 
+import doctest
 import math
 import os
 import re
@@ -147,6 +150,10 @@ def _parse(doc: Path) -> list[Block]:
 
 
 BLOCKS = [block for doc in DOCS for block in _parse(doc)]
+#: (doc, line, text) of every ``pycon`` block.
+PYCON = [(str(doc.relative_to(ROOT)), doc.read_text().count("\n", 0, m.start()) + 1,
+          m.group(2)) for doc in DOCS for m in FENCE.finditer(doc.read_text())
+         if m.group(1) == "pycon"]
 
 
 def _all_parts() -> list[str]:
@@ -279,6 +286,17 @@ def test_doc_commands(block: Block, block_results: dict[str, Future]) -> None:
                              + "\n".join(missing) + f"\n--- actual output:\n{output}")
 
 
+@pytest.mark.parametrize(("doc", "line", "text"), PYCON, ids=[f"{d}:{n}" for d, n, _ in PYCON])
+def test_doc_python_examples(doc: str, line: int, text: str, tmp_path: Path,
+                             monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(_copy_repository(tmp_path))
+    test = doctest.DocTestParser().get_doctest(text, {}, f"{doc}:{line}", doc, line)
+    report: list[str] = []
+    result = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS).run(test, out=report.append)
+    assert result.attempted >= 2
+    assert result.failed == 0, "".join(report)
+
+
 def test_every_not_run_command_is_still_shown() -> None:
     shown = set(_all_parts())
     stale = [command for command in NOT_RUN if command not in shown]
@@ -333,5 +351,6 @@ def test_relative_links_lead_somewhere(doc: Path) -> None:
 def test_docs_show_commands() -> None:
     """The parser finds the docs' commands (a broken fence pattern would pass everything)."""
     assert len(BLOCKS) >= 20
+    assert PYCON and all(">>> import cfstream" in text for _, _, text in PYCON)
     assert any("cfstream run examples/jobs/my-crane-out.yaml" in c.text
                for b in BLOCKS for c in b.commands)
