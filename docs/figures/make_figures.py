@@ -16,14 +16,12 @@ from pathlib import Path
 
 import numpy as np
 from cfstream.drivers.plant import PlantDrive
-from cfstream.profiles.planner import plan
 from cfstream.profiles.sampler import setpoints
 from cfstream.sim.crane import crane_linear_model
-from cfstream.sim.metrics import evaluate
 from cfstream.sim.plotting import pyplot
 from cfstream.sim.simulate import setpoint_input, simulate
-from cfstream.streamer.config import load_config
-from cfstream.streamer.jobs import load_job
+
+import cfstream
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = Path(__file__).resolve().parent / "sway-closed-form-vs-bcb.png"
@@ -34,22 +32,23 @@ T_END = 25.0
 
 
 def sway(job_file: str) -> dict:
-    """The job's planned move through the config's plant: time, trolley velocity, hook sway
-    (m) and the simulate figures (arrival, residual sway, max sway)."""
-    config = load_config(ROOT / "config.yaml")
-    move = load_job(ROOT / "examples" / "jobs" / job_file, config).moves[0]
-    command = plan(move.profile, move.request()).command
+    """The job's planned move through the config's plant: time, trolley velocity and hook
+    sway (m) over T_END, and the figures `cfstream simulate` reports (the public API's:
+    arrival, residual sway, max sway)."""
+    config = cfstream.load_config(ROOT / "config.yaml")
+    move = cfstream.load_job(ROOT / "examples" / "jobs" / job_file, config).moves[0]
+    planned = cfstream.plan_move(move)
+    figures = cfstream.simulate(planned, config=config)
+    # The time series the API does not return: the same setpoints through the same plant.
     drive = {k: v for k, v in config.axes[move.axis].drive.items() if k != "kind"}
     stepper = PlantDrive.from_settings(drive, period=config.period, key="drive").stepper
-    inputs = setpoint_input(setpoints(command, config.period), config.period, stepper.drive)
-    model = crane_linear_model(stepper.params)
+    inputs = setpoint_input(setpoints(planned.command, config.period), config.period,
+                            stepper.drive)
     t = np.linspace(0.0, T_END, 5001)
-    response = simulate(model, inputs, t)
-    figures = evaluate(model, inputs, command.distance)
+    response = simulate(crane_linear_model(stepper.params), inputs, t)
     return {"t": t, "velocity": response.velocity[0], "sway": response.deflection[0],
-            "arrival": float(figures.duration[0]),
-            "residual": float(figures.residual_vibration[0]),
-            "max": float(figures.max_deflection[0])}
+            "arrival": figures.duration, "residual": figures.residual_vibration,
+            "max": figures.max_deflection}
 
 
 def main() -> None:
