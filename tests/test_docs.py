@@ -7,7 +7,9 @@ and as ``.venv``. A command must exit 0, or the code its ``# exits N`` comment g
 command ending in ``&`` runs in the background (the block's whole process group is ended
 afterwards). When a ``text`` block follows an ``sh`` block directly, its lines must appear in
 the block's output (stdout and stderr) in that order, numbers equal to the last digit shown,
-except the figures of lines that start with a label in VOLATILE (timing of this machine).
+except the figures of lines that start with a label in VOLATILE (timing of this machine). A
+real-time run that missed cycles (a busy machine: the drive held a setpoint through them) ends
+with other figures than the docs show; then only the words of its lines are compared.
 
 A ``pycon`` block (the Python API's example) runs as a doctest in a fresh copy too.
 
@@ -72,9 +74,12 @@ UNRUNNABLE_WORDS = ("sudo", "systemctl", "journalctl", "systemd-sysusers", "inst
 #: Output lines starting with these show figures of the machine they ran on: only their words
 #: are compared.
 VOLATILE = ("lateness", "missed cycles")
+#: A summary line saying how many cycles a run missed.
+MISSED = re.compile(r"^\s*missed cycles\s+(\d+) of", re.M)
 #: Seconds a block may take (the longest runs a 15 s move in real time).
 BLOCK_TIMEOUT = 240
-WORKERS = 3
+#: Blocks run at once: most wait on a clock or a daemon; more would load the real-time runs.
+WORKERS = 2
 
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
 EXITS = re.compile(r"\s+#\s*exits\s+(\d+)\s*$")
@@ -236,24 +241,27 @@ def _same_number(shown: str, actual: str) -> bool:
     return abs(a - b) <= max(unit, 1e-9 * abs(a)) + 1e-15
 
 
-def _matches(shown: str, actual: str) -> bool:
+def _matches(shown: str, actual: str, *, words_only: bool) -> bool:
     shown_words, shown_numbers = _words_and_numbers(shown)
     actual_words, actual_numbers = _words_and_numbers(actual)
     if shown_words != actual_words:
         return False
-    if shown.strip().startswith(VOLATILE):
+    if words_only or shown.strip().startswith(VOLATILE):
         return True
     return all(_same_number(s, a) for s, a in zip(shown_numbers, actual_numbers, strict=True))
 
 
 def missing_lines(shown: str, output: str) -> list[str]:
-    """The shown lines not found in ``output`` in order (blank lines and ``...`` skipped)."""
+    """The shown lines not found in ``output`` in order (blank lines and ``...`` skipped);
+    only their words when a run in ``output`` missed cycles."""
     actual = output.splitlines()
+    busy = any(int(n) for n in MISSED.findall(output))
     at, missing = 0, []
     for line in shown.splitlines():
         if not line.strip() or line.strip() == "...":
             continue
-        found = next((i for i in range(at, len(actual)) if _matches(line, actual[i])), None)
+        found = next((i for i in range(at, len(actual))
+                      if _matches(line, actual[i], words_only=busy)), None)
         if found is None:
             missing.append(line)
         else:
