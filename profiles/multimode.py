@@ -106,7 +106,7 @@ class MultiModeCommand:
 
 def pulse_width(factor_count: int) -> float:
     """Pulse width per unit fuel for F factors: 2**(F+1) pulses share the fuel U."""
-    return 1.0 / 2 ** (factor_count + 1)
+    return 1.0 / 2.0 ** (factor_count + 1)
 
 
 def cancelled_modes(delay: float, modes: Sequence[float], owner: int) -> tuple[int, ...]:

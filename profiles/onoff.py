@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from numpy.typing import NDArray
 
 from cfstream.errors import PlanError
 
@@ -82,7 +83,9 @@ class OnOffCommand:
             raise PlanError("alpha", "must be a positive finite number")
 
     @cached_property
-    def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _segments(
+        self,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Per segment: start time, acceleration, and velocity and position at its start."""
         t = np.asarray(self.switch_times, dtype=float)
         a = self.alpha * np.asarray(self.levels, dtype=float)
@@ -95,7 +98,7 @@ class OnOffCommand:
 
     @classmethod
     def from_pulses(
-        cls, starts: np.ndarray, widths: np.ndarray, signs: np.ndarray, alpha: float
+        cls, starts: Iterable[float], widths: Iterable[float], signs: Iterable[int], alpha: float
     ) -> OnOffCommand:
         """Build a command from rectangular pulses (start, width, sign +1/-1), in any order.
 
@@ -165,7 +168,7 @@ class OnOffCommand:
 
     # -- evaluation over arrays of t ---------------------------------------------------------
 
-    def _locate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _locate(self, t: np.ndarray | float) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         times = self._segments[0]
         # Before the start: rest at 0. After the end the level is 0, so the last segment's
         # polynomial holds on (constant velocity, which is 0 for a rest-to-rest command).

@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from cfstream.profiles.bang_coast_bang import bang_coast_bang
@@ -55,13 +56,13 @@ class MoveRequest:
     def fuel_and_policy(self) -> tuple[float, str]:
         """The fuel U (s) this request names, and the policy that applies to it."""
         alpha = positive("accel", self.alpha)
-        if (self.fuel is None) == (self.velocity_limit is None):
-            raise PlanError("fuel", "give exactly one of a fuel or a velocity limit")
-        if self.fuel is not None:
+        if self.fuel is not None and self.velocity_limit is None:
             fuel, default = positive("fuel", self.fuel), "exact"
-        else:
+        elif self.velocity_limit is not None and self.fuel is None:
             fuel = 2.0 * positive("velocity-limit", self.velocity_limit) / alpha
             default = "budget"
+        else:
+            raise PlanError("fuel", "give exactly one of a fuel or a velocity limit")
         policy = self.policy or default
         if policy not in POLICIES:
             raise PlanError("fuel-policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
@@ -108,11 +109,11 @@ class Plan:
         """5 % insensitivity at each design mode (band width / mode frequency)."""
         return tuple(insensitivity(self.command, w) for w in self.modes)
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         """The JSON-ready description: DESIGN.md's plan contract keys, then the factors and
         the per-mode 5 % insensitivity (with and without robustness, when asked for)."""
         c = self.command
-        extra: dict = {
+        extra: dict[str, Any] = {
             "factors": [{"name": f.name, "mode": f.mode, "multiple": f.multiple,
                          "delay": f.delay, "cancels": list(f.cancels)} for f in self.factors],
             "insensitivity": list(self.insensitivities),

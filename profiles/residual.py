@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from cfstream.profiles.onoff import OnOffCommand
+from numpy.typing import NDArray
 
 #: The paper's tolerable vibration level for insensitivity (fraction of a step's).
 TOLERANCE = 0.05
@@ -47,7 +48,8 @@ def residual(command: OnOffCommand, w: np.ndarray | float) -> np.ndarray:
 def _magnitudes(amplitudes: np.ndarray, times: np.ndarray, w: np.ndarray | float) -> np.ndarray:
     """|sum_i A_i exp(j w t_i)| at each frequency of ``w`` (directly, one phase per step)."""
     phase = np.multiply.outer(w, times)
-    return np.hypot(np.cos(phase) @ amplitudes, np.sin(phase) @ amplitudes)
+    magnitudes: np.ndarray = np.hypot(np.cos(phase) @ amplitudes, np.sin(phase) @ amplitudes)
+    return magnitudes
 
 
 def residual_on_grid(command: OnOffCommand, w_first: float, w_step: float,
@@ -64,13 +66,13 @@ def residual_on_grid(command: OnOffCommand, w_first: float, w_step: float,
 
 
 def _magnitudes_on_grid(amplitudes: np.ndarray, times: np.ndarray, w_first: float,
-                        w_step: float, count: int) -> np.ndarray:
+                        w_step: float, count: int) -> NDArray[np.float64]:
     """|sum_i A_i exp(j w t_i)| on the grid of :func:`residual_on_grid`."""
     block = max(1, math.isqrt(count))
     blocks = -(-count // block)
     inner = np.exp(1j * np.multiply.outer(w_first + w_step * np.arange(block), times))
     outer = np.exp(1j * np.multiply.outer(w_step * block * np.arange(blocks), times))
-    sums = outer @ (inner * amplitudes).T
+    sums: NDArray[np.complex128] = outer @ (inner * amplitudes).T
     return np.abs(sums.ravel()[:count])
 
 
@@ -186,10 +188,11 @@ def insensitivity(command: OnOffCommand, w0: float, level: float = TOLERANCE) ->
     def edge(start: float, limit: float) -> float | None:
         sign = 1.0 if limit > start else -1.0
         if envelope is not None:
-            start = _band_edge(envelope, start, sign * max(envelope.grid_step(w0), coarsest),
-                               limit, level)
-            if start is None:
+            bound_edge = _band_edge(envelope, start,
+                                    sign * max(envelope.grid_step(w0), coarsest), limit, level)
+            if bound_edge is None:
                 return None
+            start = bound_edge
         # V at its own resolution for _MAX_SCAN_POINTS steps (the crossing right after the
         # envelope's is within them), then on the coarsened grid.
         step = sign * v.grid_step(w0)
