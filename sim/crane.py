@@ -98,4 +98,5 @@ def crane_damping_matrix(params: CraneParams) -> np.ndarray:
     mass, stiffness, _ = crane_matrices(params)
     lam, phi = generalized_eigh(stiffness, mass)
     left = mass @ phi
-    return left @ np.diag(2.0 * params.damping_ratio * np.sqrt(lam)) @ left.T
+    damping: np.ndarray = left @ np.diag(2.0 * params.damping_ratio * np.sqrt(lam)) @ left.T
+    return damping

@@ -16,8 +16,9 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple, overload
 
+import numpy as np
 from cfstream.sim.modal import Real
 
 from cfstream.errors import ModelError
@@ -69,8 +70,15 @@ class Segment(NamedTuple):
     velocity: float
 
 
+@overload
+def rigid_motion(x: float, v: float, h: float, accel: float, decay_accel: float, lag: float,
+                 expm1: Callable[[float], float] = ...) -> tuple[float, float]: ...
+@overload
+def rigid_motion(x: np.ndarray, v: np.ndarray, h: Real, accel: Real, decay_accel: Real,
+                 lag: float, expm1: Callable[[Real], Real] = ...
+                 ) -> tuple[np.ndarray, np.ndarray]: ...
 def rigid_motion(x: Real, v: Real, h: Real, accel: Real, decay_accel: Real, lag: float,
-                 expm1: Callable = math.expm1) -> tuple[Real, Real]:
+                 expm1: Callable[[Any], Real] = math.expm1) -> tuple[Real, Real]:
     """Trolley (x, v) after h s of a(tau) = accel + decay_accel exp(-tau/lag), closed form;
     elementwise on floats or (with ``expm1=np.expm1``) arrays."""
     x_new = x + v * h + 0.5 * accel * h * h

@@ -34,6 +34,7 @@ from cfstream.sim.simulate import (
     setpoint_input,
     stack_models,
 )
+from numpy.typing import NDArray
 
 from cfstream.errors import ModelError
 
@@ -109,14 +110,15 @@ def residual_vibration(model: ModalModel | Sequence[ModalModel] | ModeArrays,
     Undamped, the deflection comes arbitrarily close to it and never exceeds it."""
     modes = _modes(model)
     phasors = np.abs(final_free_phasors(modes, inputs))
-    return np.sum(np.abs(modes.deflection_gains) * phasors, axis=-1)
+    amplitudes: np.ndarray = np.sum(np.abs(modes.deflection_gains) * phasors, axis=-1)
+    return amplitudes
 
 
 def final_position_error(inputs: PiecewiseInput, target: float | np.ndarray) -> np.ndarray:
     """Rest position of the rigid coordinate minus ``target`` (m). Behind a lagging drive the
     rest position includes the tail's remaining travel v * lag."""
-    rest = inputs.position[:, -1] + inputs.velocity[:, -1] * inputs.lag
-    return rest - np.asarray(target, dtype=float)
+    rest: NDArray[np.float64] = inputs.position[:, -1] + inputs.velocity[:, -1] * inputs.lag
+    return rest - np.asarray(target, dtype=np.float64)
 
 
 def insensitivity_per_mode(command: OnOffCommand, modes: Sequence[float],
@@ -129,10 +131,11 @@ def insensitivity_per_mode(command: OnOffCommand, modes: Sequence[float],
 def normalized_residual(command: OnOffCommand, w: float | Sequence[float]) -> np.ndarray:
     """V(w) by simulation: the residual amplitude of a unit-gain mode at w, driven by the
     command, divided by a step's (alpha / w^2). Cross-checks cfstream.profiles.residual.residual."""
-    w = np.atleast_1d(np.asarray(w, dtype=float))
-    probe = ModalModel(tuple(w), 0.0, tuple(np.ones_like(w)), tuple(np.ones_like(w)))
-    phasors = np.abs(final_free_phasors(stack_models(probe), command_input(command)))[0]
-    return phasors * w * w / command.alpha
+    ws = np.atleast_1d(np.asarray(w, dtype=np.float64))
+    probe = ModalModel(tuple(ws), 0.0, tuple(np.ones_like(ws)), tuple(np.ones_like(ws)))
+    phasors: NDArray[np.float64] = np.abs(final_free_phasors(stack_models(probe),
+                                                             command_input(command)))[0]
+    return phasors * ws * ws / command.alpha
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ import cmath
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, overload
 
 import numpy as np
 
@@ -75,15 +76,31 @@ Real = float | np.ndarray
 Complex = complex | np.ndarray
 
 
+@overload
+def free_phasor(eta: float, deta: float, w: float, zeta: float, wd: float) -> complex: ...
+@overload
+def free_phasor(eta: np.ndarray, deta: Real, w: Real, zeta: float, wd: Real) -> np.ndarray: ...
+@overload
+def free_phasor(eta: Real, deta: Real, w: Real, zeta: float, wd: Real) -> Complex: ...
 def free_phasor(eta: Real, deta: Real, w: Real, zeta: float, wd: Real) -> Complex:
     """The complex amplitude c of the free response eta(tau) = Re(c exp(lambda tau)) that
     starts from (eta, deta); |c| is the mode's oscillation amplitude (its envelope at tau=0)."""
     return eta - 1j * (deta + zeta * w * eta) / wd
 
 
+@overload
+def advance_mode(eta: float, deta: float, h: float, accel: float, decay_accel: float,
+                 decay_rate: float, w: float, zeta: float, pole: complex,
+                 exp: Callable[[complex], complex] = ..., rotation: complex | None = ...
+                 ) -> tuple[float, float]: ...
+@overload
+def advance_mode(eta: np.ndarray, deta: np.ndarray, h: Real, accel: Real, decay_accel: Real,
+                 decay_rate: float, w: Real, zeta: float, pole: Complex,
+                 exp: Callable[[Complex], Complex] = ..., rotation: Complex | None = ...
+                 ) -> tuple[np.ndarray, np.ndarray]: ...
 def advance_mode(eta: Real, deta: Real, h: Real, accel: Real, decay_accel: Real,
                  decay_rate: float, w: Real, zeta: float, pole: Complex,
-                 exp: Callable = cmath.exp, rotation: Complex | None = None
+                 exp: Callable[[Any], Complex] = cmath.exp, rotation: Complex | None = None
                  ) -> tuple[Real, Real]:
     """(eta, eta') of one mode after ``h`` seconds of a(tau) = accel + decay_accel e^(-r tau).
 
@@ -92,6 +109,7 @@ def advance_mode(eta: Real, deta: Real, h: Real, accel: Real, decay_accel: Real,
     """
     w2 = w * w
     rest = accel / w2
+    decay_amp: Real = 0.0  # no decaying part (read only when decay_rate is non-zero)
     if decay_rate:
         decay_amp = decay_accel / (decay_rate * decay_rate - 2.0 * zeta * w * decay_rate + w2)
         e0, de0 = eta - rest - decay_amp, deta + decay_rate * decay_amp

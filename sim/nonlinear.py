@@ -10,6 +10,7 @@ drive's switches are segment ends), so RK4 keeps its fourth order.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 from cfstream.sim.crane import CraneParams, crane_damping_matrix
 
@@ -64,8 +65,8 @@ class CraneDynamics:
             k2 = f(_axpy(state, 0.5 * h, k1), am)
             k3 = f(_axpy(state, 0.5 * h, k2), am)
             k4 = f(_axpy(state, h, k3), a1)
-            state = tuple(s + h / 6.0 * (p + 2.0 * q + 2.0 * r + u)
-                          for s, p, q, r, u in zip(state, k1, k2, k3, k4, strict=True))
+            state = _state(s + h / 6.0 * (p + 2.0 * q + 2.0 * r + u)
+                           for s, p, q, r, u in zip(state, k1, k2, k3, k4, strict=True))
         return state
 
     def energy(self, state: State) -> float:
@@ -79,4 +80,10 @@ class CraneDynamics:
 
 
 def _axpy(state: State, h: float, slope: State) -> State:
-    return tuple(s + h * d for s, d in zip(state, slope, strict=True))
+    return _state(s + h * d for s, d in zip(state, slope, strict=True))
+
+
+def _state(values: Iterable[float]) -> State:
+    """The four values, in order, as a State (the arithmetic above runs over generators)."""
+    th1, th2, w1, w2 = values
+    return th1, th2, w1, w2

@@ -20,6 +20,7 @@ import numpy as np
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.sim.drive_model import DriveLoop, DriveModel, Segment, rigid_motion
 from cfstream.sim.modal import ModalModel, advance_mode, free_phasor
+from numpy.typing import NDArray
 
 from cfstream.errors import ModelError
 
@@ -132,7 +133,8 @@ def setpoint_input(setpoints: np.ndarray | Sequence[np.ndarray], period: float,
     n = max(len(track) for track in tracks)
     # Pad by repeating the last (open-ended) segment: zero-length copies change nothing.
     arrays = np.array([track + [track[-1]] * (n - len(track)) for track in tracks])
-    return PiecewiseInput(*np.moveaxis(arrays, -1, 0), lag=drive.lag)
+    starts, accel, decay_accel, position, velocity = np.moveaxis(arrays, -1, 0)
+    return PiecewiseInput(starts, accel, decay_accel, position, velocity, lag=drive.lag)
 
 
 def _drive_segments(setpoints: np.ndarray, period: float,
@@ -163,7 +165,8 @@ def _drive_segments(setpoints: np.ndarray, period: float,
 # -- simulation --------------------------------------------------------------------------------
 
 
-def modal_states(modes: ModeArrays, inputs: PiecewiseInput) -> tuple[np.ndarray, np.ndarray]:
+def modal_states(modes: ModeArrays,
+                 inputs: PiecewiseInput) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(eta, eta') at every segment start, shape (B, n, J), starting from rest."""
     b, n = inputs.starts.shape
     j = modes.frequencies.shape[1]

@@ -33,7 +33,8 @@ class CraneStepper:
         self._eta = [0.0] * len(self._modes)
         self._deta = [0.0] * len(self._modes)
         self._rotations: dict[float, tuple[complex, ...]] = {}
-        self._no_rotations = (None,) * len(self._modes)  # a partial step: advance_mode's exp
+        # a partial step: advance_mode's exp
+        self._no_rotations: tuple[complex | None, ...] = (None,) * len(self._modes)
         self._decay_rate = drive.decay_rate
         self._dynamics = CraneDynamics(params) if nonlinear else None
         self._angles: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)

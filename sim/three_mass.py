@@ -48,7 +48,7 @@ class ThreeMassParams:
     def from_modes(cls, w1: float, r: float, masses: tuple[float, float, float] = (1.0, 1.0, 1.0),
                    damping_ratio: float = 0.0) -> ThreeMassParams:
         """The chain with these masses whose modes are w1 and r * w1 (three_mass_springs)."""
-        return cls(tuple(masses), three_mass_springs(masses, w1, r), damping_ratio)
+        return cls((*masses,), three_mass_springs(masses, w1, r), damping_ratio)
 
 
 def minimum_mode_ratio(masses: tuple[float, float, float]) -> float:
