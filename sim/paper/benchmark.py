@@ -56,36 +56,48 @@ def benchmark(r: float = RATIO, w1: float = W1, w2: float | None = None) -> Moda
     return three_mass_linear_model(ThreeMassParams.from_modes(w1, w2 / w1))
 
 
+def cf_command(distance: float, fuel: float, r: float = RATIO) -> OnOffCommand:
+    """The paper's closed-form command (exact fuel); PlanError where the fuel is infeasible."""
+    return plan("closed-form", MoveRequest(distance, ALPHA, (W1, r * W1), fuel=fuel)).command
+
+
+def bcb_command(distance: float, fuel: float) -> OnOffCommand:
+    """Bang-coast-bang with exactly ``fuel``; PlanError where infeasible."""
+    return plan("bang-coast-bang", MoveRequest(distance, ALPHA, (), fuel=fuel)).command
+
+
 def cf(distance: float, fuel: float, r: float = RATIO) -> OnOffCommand | None:
-    """The paper's closed-form command (exact fuel), None where the fuel is infeasible."""
+    """:func:`cf_command`, None where the fuel is infeasible (a sweep's NaN)."""
     try:
-        return plan("closed-form", MoveRequest(distance, ALPHA, (W1, r * W1), fuel=fuel)).command
+        return cf_command(distance, fuel, r)
     except PlanError:
         return None
 
 
 def bcb(distance: float, fuel: float) -> OnOffCommand | None:
-    """Bang-coast-bang with exactly ``fuel``, None where infeasible."""
+    """:func:`bcb_command`, None where the fuel is infeasible (a sweep's NaN)."""
     try:
-        return plan("bang-coast-bang", MoveRequest(distance, ALPHA, (), fuel=fuel)).command
+        return bcb_command(distance, fuel)
     except PlanError:
         return None
 
 
-def sweep(model: ModalModel | list[ModalModel], commands: list[OnOffCommand | None]) -> dict:
-    """Duration, max deflection and both insensitivities per command (NaN where None)."""
-    keep = [i for i, c in enumerate(commands) if c is not None]
+def sweep(model: ModalModel | list[ModalModel],
+          commands: list[OnOffCommand | None]) -> dict[str, np.ndarray]:
+    """Duration, max deflection and both insensitivities per command (NaN where None);
+    ``model`` is one for every command or one per command."""
+    feasible = [(i, c) for i, c in enumerate(commands) if c is not None]
+    keep = [i for i, _ in feasible]
+    chosen = [c for _, c in feasible]
     out = {k: np.full(len(commands), np.nan) for k in ("duration", "max_deflection", "I1", "I2")}
     if not keep:
         return out
-    models = model if isinstance(model, list) else None
-    chosen = [commands[i] for i in keep]
-    batch_model = [models[i] for i in keep] if models else model
+    per_command = model if isinstance(model, list) else [model] * len(commands)
+    batch_model = [per_command[i] for i in keep] if isinstance(model, list) else model
     ev = evaluate(batch_model, command_input(chosen), np.array([c.distance for c in chosen]))
     out["duration"][keep], out["max_deflection"][keep] = ev.duration, ev.max_deflection
-    for i, c in zip(keep, chosen, strict=True):
-        m = models[i] if models else model
-        out["I1"][i], out["I2"][i] = insensitivity_per_mode(c, m.frequencies)
+    for i, c in feasible:
+        out["I1"][i], out["I2"][i] = insensitivity_per_mode(c, per_command[i].frequencies)
     return out
 
 
@@ -103,25 +115,27 @@ def fig5_switch_times(ctx: Context) -> Entry:
         tau = u / 8
         rows.append((tau, t3, t3 + tau, t5, t5 + tau, t3 + t5, t3 + t5 + tau,
                      2 * DISTANCE / (ALPHA * u)))
-    rows = np.array(rows)
+    table = np.array(rows)
     names = ("t2", "t3", "t4", "t5", "t6", "t7", "t8", "t9")
-    plot_lines(_png(ctx, "fig05_switch_times"), fuels, dict(zip(names, rows.T, strict=True)),
+    plot_lines(_png(ctx, "fig05_switch_times"), fuels, dict(zip(names, table.T, strict=True)),
                "fuel U (s)", "switch time (s)", "Fig. 5: CF switch times vs fuel (x_d = 20)",
-               ylim=(0.0, 2.5 * float(rows[:, 6].max())))  # t9 -> inf as U -> 0
+               ylim=(0.0, 2.5 * float(table[:, 6].max())))  # t9 -> inf as U -> 0
     jump = 4 * 2 * math.pi / w2  # t2 = t3 at m = 0: U/8 = T2/2
     return Entry("5", "switch times vs fuel",
                  "t2, t4 grow linearly; t3 jumps to 1.5 T2 when t2 reaches t3; t8 and t9 "
                  "approach and meet at the largest usable fuel",
                  f"t3 jumps from {0.5 * 2 * math.pi / w2:.3f} to {1.5 * 2 * math.pi / w2:.3f} s "
                  f"at U = {jump:.3f} s (= 4 T2); t9 - t8 falls to "
-                 f"{rows[-1, 7] - rows[-1, 6]:.2e} s at the largest feasible U = {top:.4f} s",
+                 f"{table[-1, 7] - table[-1, 6]:.2e} s at the largest feasible U = {top:.4f} s",
                  {"m_jump_fuel": jump, "largest_fuel": top})
 
 
-def _position_figure(ctx: Context, name: str, figure: str, build) -> dict[str, float]:
+def _position_figure(ctx: Context, name: str, figure: str,
+                     build: Callable[[float, float], OnOffCommand]) -> dict[float, float]:
     model = benchmark()
     t = np.linspace(0.0, 60.0, 3000)
-    series, residuals = {}, {}
+    series: dict[str, np.ndarray] = {}
+    residuals: dict[float, float] = {}
     for u in (1.0, 3.0, 5.0):
         c = build(DISTANCE, u)
         series[f"U = {u:g} s"] = simulate(model, command_input(c), t).observed[0]
@@ -132,16 +146,20 @@ def _position_figure(ctx: Context, name: str, figure: str, build) -> dict[str, f
 
 
 def fig6_7_positions(ctx: Context) -> list[Entry]:
-    bcb_res = _position_figure(ctx, "fig06_bcb_positions", "6 (BCB)", bcb)
-    cf_res = _position_figure(ctx, "fig07_cf_positions", "7 (CF)", cf)
-    text = lambda r: ", ".join(f"U={u:g}: {v:.3g}" for u, v in r.items())  # noqa: E731
+    bcb_res = _position_figure(ctx, "fig06_bcb_positions", "6 (BCB)", bcb_command)
+    cf_res = _position_figure(ctx, "fig07_cf_positions", "7 (CF)", cf_command)
+
+    def text(residuals: dict[float, float]) -> str:
+        return ", ".join(f"U={u:g}: {v:.3g}" for u, v in residuals.items())
+
     return [Entry("6", "mass 3 under BCB", "oscillation while moving and residual vibration "
                   "at every fuel", f"residual x3 - x1 amplitude {text(bcb_res)} units"),
             Entry("7", "mass 3 under CF", "no visible oscillation while coasting, no residual",
                   f"residual amplitude {text(cf_res)} units (rounding)")]
 
 
-def _plot_duration_and_deflection(ctx: Context, x: np.ndarray, c: dict, b: dict,
+def _plot_duration_and_deflection(ctx: Context, x: np.ndarray, c: dict[str, np.ndarray],
+                                  b: dict[str, np.ndarray],
                                   xlabel: str, figs: tuple[str, str],
                                   titles: tuple[str, str]) -> None:
     """The two CF-vs-BCB figures every sweep draws: move duration and max deflection."""
@@ -189,12 +207,12 @@ def distance_sweep(ctx: Context) -> list[Entry]:
 
 
 def fig10_sensitivity(ctx: Context) -> Entry:
-    command = cf(DISTANCE, FUEL_FOR_DISTANCE_SWEEP)
+    command = cf_command(DISTANCE, FUEL_FOR_DISTANCE_SWEEP)
     modes = (W1, RATIO * W1)
-    series = {}
-    for k, w in enumerate(modes, 1):
-        ratio, v = sensitivity_curve(command, w, (0.5, 1.5), 1000)
-        series[f"mode {k} (w0 = {w:.3f})"] = v
+    curves = [sensitivity_curve(command, w, (0.5, 1.5), 1000) for w in modes]
+    ratio = curves[0][0]  # the same w / w0 grid for both modes
+    series = {f"mode {k} (w0 = {w:.3f})": v
+              for k, (w, (_, v)) in enumerate(zip(modes, curves, strict=True), 1)}
     plot_lines(_png(ctx, "fig10_sensitivity"), ratio, series, "w / w0", "V (fraction of a "
                "step's vibration)", "Fig. 10: CF sensitivity curves (x_d = 20, U = 5 s)",
                hline=TOLERANCE)
@@ -214,8 +232,9 @@ def fig11_mode_errors(ctx: Context) -> Entry:
     fuel = 3.0
     plant = benchmark(w1=1.05 * W1, w2=0.95 * RATIO * W1)
     t = np.linspace(0.0, 60.0, 4000)
-    rows, numbers = {}, {}
-    for name, build in (("CF", cf), ("BCB", bcb)):
+    rows: dict[str, np.ndarray] = {}
+    numbers: dict[str, tuple[float, float]] = {}
+    for name, build in (("CF", cf_command), ("BCB", bcb_command)):
         inputs = command_input(build(DISTANCE, fuel))
         rows[f"{name}: x3 - x1"] = simulate(plant, inputs, t).deflection[0]
         ev = evaluate(plant, inputs, DISTANCE)
@@ -297,5 +316,6 @@ def ratio_sweep(ctx: Context) -> list[Entry]:
     ]
 
 
-FIGURES = (fig5_switch_times, fig6_7_positions, distance_sweep, fig10_sensitivity,
-           fig11_mode_errors, fuel_sweep, ratio_sweep)
+FIGURES: tuple[Callable[[Context], Entry | list[Entry]], ...] = (
+    fig5_switch_times, fig6_7_positions, distance_sweep, fig10_sensitivity, fig11_mode_errors,
+    fuel_sweep, ratio_sweep)

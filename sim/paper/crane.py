@@ -10,7 +10,7 @@ U = 1 s the CF move takes 15.29 s and BCB 12.30 s, matching the paper's "BCB arr
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from cfstream.profiles.onoff import OnOffCommand
@@ -113,4 +113,5 @@ def _png(ctx: Context, name: str) -> str:
     return f"{ctx.out}/{name}.png"
 
 
-FIGURES = (fig22_hook_response, fig23_payload_change, fig24_max_deflection)
+FIGURES: tuple[Callable[[Context, Sampler, str], Entry | list[Entry]], ...] = (
+    fig22_hook_response, fig23_payload_change, fig24_max_deflection)

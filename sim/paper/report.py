@@ -6,6 +6,7 @@ figures (cfstream.sim.paper.crane, Figs. 22-24) and writes, for each, the paper'
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from pathlib import Path
 
@@ -29,8 +30,9 @@ def write_report(out: str | Path, sampler: Sampler, rule: str, *, points: int = 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ctx = Context(str(out), points, progress)
-    steps = [(f.__name__, lambda f=f: f(ctx)) for f in benchmark.FIGURES]
-    steps += [(f.__name__, lambda f=f: f(ctx, sampler, rule)) for f in crane.FIGURES]
+    steps: list[tuple[str, Callable[[], Entry | list[Entry]]]] = [
+        (f.__name__, functools.partial(f, ctx)) for f in benchmark.FIGURES]
+    steps += [(f.__name__, functools.partial(f, ctx, sampler, rule)) for f in crane.FIGURES]
     entries: list[Entry] = []
     for i, (name, run) in enumerate(steps, 1):
         progress(f"[{i}/{len(steps)}] {name}")
