@@ -75,7 +75,7 @@ def cpu_latency_held(microseconds: int) -> Iterator[None]:
         os.close(fd)
 
 
-def _refused(warnings: list[str], key: str, what: str, exc: OSError | str) -> None:
+def _refused(warnings: list[str], key: str, what: str, exc: Exception | str) -> None:
     reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
     message = f"realtime.{key}: the OS refused {what} ({reason}); streaming without it"
     warnings.append(message)

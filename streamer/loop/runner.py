@@ -182,7 +182,7 @@ def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None)
     """
     watchdog = Watchdog([AxisLimits.of(config.axes[m.axis]) for m in job.moves],
                         config.watchdog, config.period)
-    planned = []
+    planned: list[tuple[str, Plan | None, float, float, np.ndarray]] = []
     for move in job.moves:
         start = float((starts or {}).get(move.axis, 0.0))
         if move.target is not None and abs(move.target - start) <= AT_TARGET:
@@ -271,8 +271,8 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
         raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
     clock = clock or (MonotonicClock() if speed == "realtime" else VirtualClock())
     stream = _Stream(prepared, config, [drives[a.name] for a in prepared.axes], clock)
-    section = (realtime_section(config.realtime) if speed == "realtime"
-               else contextlib.nullcontext([]))
+    section: contextlib.AbstractContextManager[list[str]] = (
+        realtime_section(config.realtime) if speed == "realtime" else contextlib.nullcontext([]))
     with section as warnings:
         stream.run(progress, cancel, on_cycle)
     result = stream.result(speed, tuple(warnings))
@@ -296,7 +296,8 @@ class _Stream:
         capacity = prepared.ticks + stop_ticks + self.settle_ticks + 3
         self.schedule = Schedule(clock, self.period, capacity)
         self.record = CycleRecord([a.name for a in prepared.axes], capacity, self.schedule)
-        self.status, self.reason = "done", None
+        self.status: str = "done"
+        self.reason: str | None = None
         self.sent = [0.0] * len(drives)
         self.held = [drive for drive in drives if isinstance(drive, SupportsHold)]
 
@@ -363,8 +364,8 @@ class _Stream:
                     stopping, self.status, self.reason = True, "cancelled", "cancelled"
                 elif k >= ticks and not resting:
                     trip = "ticks skipped past the end of the move"
+            values = at_rest if k >= ticks else [sequence[k] for sequence in sequences]
             if not stopping and trip is None:
-                values = at_rest if k >= ticks else [sequence[k] for sequence in sequences]
                 for i in axes:
                     trip = trip or watchdog.check_setpoint(i, values[i], last_v[i], k - last_k)
             if trip is not None and not stopping:
@@ -440,7 +441,8 @@ class _Stream:
 
     def _elapsed(self, c: int) -> float:
         """Seconds from the start of the move to when executed cycle ``c`` woke."""
-        return (self.schedule.wake_ns[c] - self.schedule.t0_ns) / 1e9
+        elapsed: float = (self.schedule.wake_ns[c] - self.schedule.t0_ns) / 1e9
+        return elapsed
 
     def result(self, speed: str, warnings: tuple[str, ...]) -> JobResult:
         """The figures of the finished move."""
@@ -448,12 +450,13 @@ class _Stream:
         for i, prepared in enumerate(self.prepared.axes):
             last = self.record.last_position(i)
             position, c = last if last is not None else (None, None)
-            final = c is not None and c == self.schedule.cycles - 1
             drive = self.drives[i]
             axes[prepared.name] = AxisResult(
                 start=prepared.start, target=prepared.target, position=position,
                 position_time=None if c is None else self._elapsed(c),
-                final_position_error=position - prepared.target if final else None,
+                final_position_error=(position - prepared.target
+                                      if position is not None and c == self.schedule.cycles - 1
+                                      else None),
                 max_deflection=self.record.max_deflection(i),
                 residual_vibration=(drive.residual_sway()
                                     if isinstance(drive, SupportsResidual) else None))
