@@ -43,7 +43,8 @@ from typing import Any
 
 import can
 import canopen
-from canopen.sdo import SdoAbortedError
+from canopen.objectdictionary import ODVariable
+from canopen.sdo import SdoAbortedError, SdoVariable
 from cfstream.drivers.can_config import CanSettings, Scale
 from cfstream.drivers.cia402 import (
     COMMUNICATION_CYCLE_PERIOD,
@@ -207,7 +208,7 @@ class DriveEmulator:
         self._tpdos_dropped = False
         if self._heartbeat_stopped:
             self._heartbeat_stopped = False
-            self.node.nmt.start_heartbeat(self.node.sdo[PRODUCER_HEARTBEAT_TIME].raw)
+            self.node.nmt.start_heartbeat(self._integer(PRODUCER_HEARTBEAT_TIME))
 
     # -- object dictionary ----------------------------------------------------------------------
 
@@ -242,11 +243,24 @@ class DriveEmulator:
             fault = _FAULTS_BY_CODE.get(od.decode_raw(data))
             if fault is None:
                 raise SdoAbortedError(_ABORT_VALUE_RANGE)
-            self.schedule(fault, self.node.sdo[FAULT_INJECTION_DELAY].raw)
+            self.schedule(fault, self._integer(FAULT_INJECTION_DELAY))
+
+    def _integer(self, index: int) -> int:
+        """The value of object ``index``, an integer variable of the drive's EDS (canopen
+        types an entry as a variable, array or record, and a value as any data type)."""
+        variable = self.node.sdo[index]
+        if not isinstance(variable, SdoVariable):
+            raise TypeError(f"object 0x{index:04X} is not a variable in the EDS")
+        return int(variable.raw)
 
     def _mode(self) -> int:
         stored = self.node.data_store.get(MODES_OF_OPERATION, {}).get(0)
-        return self.node.object_dictionary[MODES_OF_OPERATION].decode_raw(stored) if stored else 0
+        if not stored:
+            return 0
+        variable = self.node.object_dictionary[MODES_OF_OPERATION]
+        if not isinstance(variable, ODVariable):
+            raise TypeError(f"object 0x{MODES_OF_OPERATION:04X} is not a variable in the EDS")
+        return int(variable.decode_raw(stored))
 
     def _apply_controlword(self, controlword: int) -> None:
         new_state = next_state(self.state, controlword, self._controlword)
@@ -265,7 +279,8 @@ class DriveEmulator:
             return
         self.syncs += 1
         self._apply_faults()
-        for rpdo in self.node.rpdo.map.values():
+        # canopen types PdoBase.map Optional; RPDO and TPDO set it when they are made.
+        for rpdo in self.node.rpdo.map.values():  # type: ignore[union-attr]
             if rpdo.enabled and rpdo.is_received:  # takes effect at this SYNC
                 rpdo.is_received = False
                 for variable in rpdo.map:
@@ -273,14 +288,14 @@ class DriveEmulator:
         self._advance_plant()
         if self._tpdos_dropped:
             return
-        for tpdo in self.node.tpdo.map.values():
+        for tpdo in self.node.tpdo.map.values():  # type: ignore[union-attr]  # (as above)
             if tpdo.enabled and tpdo.trans_type is not None and tpdo.trans_type <= 240:
                 for variable in tpdo.map:
                     variable.set_data(self.node.get_data(variable.index, variable.subindex))
                 tpdo.transmit()
 
     def _advance_plant(self) -> None:
-        cycle_us = self.node.sdo[COMMUNICATION_CYCLE_PERIOD].raw
+        cycle_us = self._integer(COMMUNICATION_CYCLE_PERIOD)
         if cycle_us == 0:
             logger.warning("node %d: SYNC without a communication cycle period (0x1006 = 0): "
                            "the plant does not move", self.node.id)
