@@ -86,7 +86,7 @@ class Notifier:
 
     def send(self, *assignments: str) -> bool:
         """Send ``KEY=VALUE`` assignments in one datagram; True when it left."""
-        if self._socket is None:
+        if self._socket is None or self.address is None:  # (both are None, or neither)
             return False
         try:
             self._socket.sendto("\n".join(assignments).encode(), self.address)
