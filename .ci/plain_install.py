@@ -24,10 +24,15 @@ REPO = Path(__file__).resolve().parent.parent
 
 # Not part of a build: copying them would only slow the copy (or, for build/, install stale
 # files that setuptools' in-tree build directory keeps after their source was deleted).
-_NOT_COPIED = shutil.ignore_patterns(
-    ".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", ".*_cache", ".hypothesis",
-    "out", "report",
-)
+_NOT_COPIED_AT_ROOT = frozenset((".git", ".venv", "build", "dist", "out", "report"))
+_NOT_COPIED = shutil.ignore_patterns("__pycache__", "*.egg-info", ".*_cache", ".hypothesis")
+
+
+def _not_copied(folder: str, names: list[str]) -> set[str]:
+    ignored = set(_NOT_COPIED(folder, names))
+    if Path(folder) == REPO:
+        ignored |= _NOT_COPIED_AT_ROOT.intersection(names)
+    return ignored
 
 
 def install(target: Path) -> None:
@@ -37,7 +42,7 @@ def install(target: Path) -> None:
     """
     with tempfile.TemporaryDirectory(prefix="cfstream-src.") as tmp:
         source = Path(tmp) / "src"
-        shutil.copytree(REPO, source, ignore=_NOT_COPIED)
+        shutil.copytree(REPO, source, ignore=_not_copied)
         subprocess.run(
             [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
              "--no-build-isolation", "--no-warn-script-location", "--target", str(target),
