@@ -69,3 +69,13 @@ def test_emulate_refuses_the_virtual_bus_out_of_process_by_key_path(tmp_path):
 def test_emulate_refuses_a_config_without_an_out_of_process_emulator(capsys):
     assert main(["emulate", "--config", str(CAN_VIRTUAL_CONFIG)]) == 2
     assert "in_process: false" in capsys.readouterr().err
+
+
+def test_emulate_reads_an_empty_emulator_section_as_none(tmp_path, capsys):
+    # "emulator:" with no value parses as None: the same as no emulator section
+    tree = yaml.safe_load(CAN_VIRTUAL_CONFIG.read_text())
+    tree["axes"]["trolley"]["drive"]["emulator"] = None
+    config = tmp_path / "config.yaml"
+    config.write_text(yaml.safe_dump(tree))
+    assert main(["emulate", "--config", str(config)]) == 2
+    assert "no CAN drive with an emulator section (in_process: false)" in capsys.readouterr().err
