@@ -73,6 +73,7 @@ from cfstream.drivers.cia402 import (
     tpdo_layouts,
 )
 from cfstream.drivers.emulator import DriveEmulator, emulator_for
+from cfstream.drivers.sdo import read_integer, write_integer
 from cfstream.sim.stepper import CraneStepper
 
 from cfstream.errors import ConfigError, DriveError
@@ -159,19 +160,22 @@ class _Recorder(can.Listener):
         return max(0, count - self._own_heard)
 
     def _write(self) -> None:
+        writer = self._logger
+        if writer is None:  # (the thread is started once the writer is open)
+            return
         while (msg := self._queue.get()) is not None:
             if self._without_channel:
                 msg = copy.copy(msg)
                 msg.channel = None
             try:
-                self._logger.on_message_received(msg)
+                writer.on_message_received(msg)
             except (ValueError, struct.error):
                 self._unwritten += 1
 
     def stop(self) -> None:
         """Write what is queued, then close the file (idempotent: canopen and the notifier
         may both stop their listeners; never started, it has no file and writes nothing)."""
-        if not self._thread.is_alive():
+        if not self._thread.is_alive() or self._logger is None:  # (alive: it has the writer)
             return
         self._queue.put(None)
         self._thread.join()
@@ -203,7 +207,7 @@ class _CountingNetwork(canopen.Network):
 
     sent = 0
 
-    def send_message(self, can_id: int, data: bytes | bytearray, remote: bool = False) -> None:
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         super().send_message(can_id, data, remote)
         self.sent += 1
 
@@ -218,10 +222,10 @@ class CanDrive(Drive):
         self._emulated_plant = emulated_plant
         self.tx_dropped = 0  # ticks whose RPDO or SYNC could not be queued
         self._recorder: _Recorder | None = None
-        self._network: canopen.Network | None = None
+        self._network: _CountingNetwork | None = None
         self._node: canopen.RemoteNode | None = None
         self._emulator: DriveEmulator | None = None
-        self._rpdo: PdoMap | None = None
+        self._rpdo_cob_id: int | None = None
         self._fault: str | None = None
         self._drops_in_a_row = 0
         self._missing_in_a_row = 0
@@ -290,11 +294,11 @@ class CanDrive(Drive):
         self._drops_in_a_row = self._missing_in_a_row = 0
         self._operational_seen = False
         self._configure()
-        self._node.nmt.state = "OPERATIONAL"
+        self._remote.nmt.state = "OPERATIONAL"
         try:
             self._power_up()
         except DriveError:
-            self._node.nmt.state = "STOPPED"  # the drive answered SDO: it hears this too
+            self._remote.nmt.state = "STOPPED"  # the drive answered SDO: it hears this too
             raise
         self._prime_feedback()
         self._last_heartbeat = time.monotonic()
@@ -307,9 +311,9 @@ class CanDrive(Drive):
             raise DriveError(f"{self.settings.describe()}: position_at_rest while enabled")
         self.connect()
         s = self.settings
-        self._node.nmt.state = "PRE-OPERATIONAL"  # a drive left STOPPED answers no SDO
+        self._remote.nmt.state = "PRE-OPERATIONAL"  # a drive left STOPPED answers no SDO
         try:
-            counts = self._node.sdo[POSITION_ACTUAL].raw
+            counts = read_integer(self._remote.sdo, POSITION_ACTUAL)
         except SdoCommunicationError:
             raise self._no_answer() from None
         except SdoAbortedError as exc:
@@ -319,9 +323,16 @@ class CanDrive(Drive):
     def _no_answer(self) -> DriveError:
         """The error for a node that answered no SDO (the first one asked of it)."""
         s = self.settings
-        heard = "a heartbeat was seen earlier" if self._node.nmt.timestamp else "no heartbeat"
+        heard = "a heartbeat was seen earlier" if self._remote.nmt.timestamp else "no heartbeat"
         return DriveError(f"{s.describe()}: no drive answers at this node id (no SDO "
                           f"response within {s.sdo_timeout:g} s, {heard})")
+
+    @property
+    def _remote(self) -> canopen.RemoteNode:
+        """The drive's node, once :meth:`_connect` has made it."""
+        if self._node is None:
+            raise DriveError(f"{self.settings.describe()}: used before the bus was opened")
+        return self._node
 
     def _connect(self) -> None:
         """Open the bus and the canopen network (and start the in-process emulator)."""
@@ -332,7 +343,9 @@ class CanDrive(Drive):
         network = _CountingNetwork(self._open_bus())
         network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
         if self._recorder is not None:  # receiving our own frames too: canopen ignores them
-            network.listeners.append(self._recorder)
+            # canopen types its listener list by its own first entry; python-can's Notifier
+            # takes any can.Listener
+            network.listeners.append(self._recorder)  # type: ignore[arg-type]
         node = canopen.RemoteNode(s.node_id, s.eds)
         node.sdo.RESPONSE_TIMEOUT = s.sdo_timeout
         network.add_node(node)
@@ -355,11 +368,11 @@ class CanDrive(Drive):
 
     def _configure(self) -> None:
         """Pre-operational: heartbeat, presence, mode, cycle period, PDO mappings."""
-        s, node = self.settings, self._node
+        s, node = self.settings, self._remote
         node.nmt.state = "PRE-OPERATIONAL"
         self._heartbeat_heard.clear()
         try:
-            node.sdo[PRODUCER_HEARTBEAT_TIME].raw = s.heartbeat_ms
+            write_integer(node.sdo, PRODUCER_HEARTBEAT_TIME, s.heartbeat_ms)
         except SdoCommunicationError:
             raise self._no_answer() from None
         except SdoAbortedError as exc:
@@ -372,7 +385,7 @@ class CanDrive(Drive):
         self._sdo_write(COMMUNICATION_CYCLE_PERIOD, s.cycle_period_us, "cycle period")
         self._sdo_write(TARGET_VELOCITY, 0, "target velocity")
         try:
-            self._rpdo = self._map_pdo(node.rpdo, RPDO_COMMAND, RPDO_BASE)
+            self._rpdo_cob_id = self._map_pdo(node.rpdo, RPDO_COMMAND, RPDO_BASE).cob_id
             status, position = tpdo_layouts(s.sway_sensor)
             self._map_pdo(node.tpdo, status, TPDO_BASE).add_callback(self._on_status)
             self._map_pdo(node.tpdo, position, TPDO_BASE).add_callback(self._on_position)
@@ -382,7 +395,8 @@ class CanDrive(Drive):
     def _map_pdo(self, pdos: canopen.pdo.PdoBase, layout: PdoLayout,
                  base: tuple[int, ...]) -> PdoMap:
         """Write one PDO's communication and mapping parameters by SDO (canopen's PdoMap)."""
-        pdo = pdos.map[layout.number]
+        # canopen types PdoBase.map Optional; RPDO and TPDO set it when they are made.
+        pdo = pdos.map[layout.number]  # type: ignore[index]
         pdo.clear()
         pdo.callbacks.clear()
         for entry in layout.entries:
@@ -434,10 +448,11 @@ class CanDrive(Drive):
     def _prime_feedback(self) -> None:
         """Read the feedback objects once by SDO, so that :meth:`read` has the position at
         rest before the first tick (the streamer starts the move from it)."""
-        s, sdo = self.settings, self._node.sdo
+        s, sdo = self.settings, self._remote.sdo
         try:
-            velocity, position = sdo[VELOCITY_ACTUAL].raw, sdo[POSITION_ACTUAL].raw
-            deflection = sdo[HOOK_DEFLECTION].raw if s.sway_sensor else None
+            velocity = read_integer(sdo, VELOCITY_ACTUAL)
+            position = read_integer(sdo, POSITION_ACTUAL)
+            deflection = read_integer(sdo, HOOK_DEFLECTION) if s.sway_sensor else None
         except (SdoCommunicationError, SdoAbortedError) as exc:
             raise DriveError(f"{s.describe()}: reading the actual values failed: {exc}") from None
         with self._feedback:
@@ -446,14 +461,14 @@ class CanDrive(Drive):
 
     def _read_state(self) -> State:
         try:
-            self._status = self._node.sdo[STATUSWORD].raw
+            self._status = read_integer(self._remote.sdo, STATUSWORD)
             return decode_state(self._status)
         except (SdoCommunicationError, SdoAbortedError, UnknownStatus) as exc:
             raise DriveError(f"{self.settings.describe()}: statusword: {exc}") from None
 
     def _sdo_write(self, index: int, value: int, what: str) -> None:
         try:
-            self._node.sdo[index].raw = value
+            write_integer(self._remote.sdo, index, value)
         except (SdoCommunicationError, SdoAbortedError) as exc:
             raise DriveError(f"{self.settings.describe()}: SDO write of {what} "
                              f"(0x{index:04X} = {value}) failed: {exc}") from None
@@ -468,7 +483,9 @@ class CanDrive(Drive):
     def _tick(self, controlword: int, units: int) -> None:
         payload = RPDO_COMMAND.payload.pack(controlword, units)
         self._last_setpoint = units
-        if self._send(self._rpdo.cob_id, payload) and self._send(SYNC_COB_ID, b""):
+        if self._rpdo_cob_id is None:
+            raise DriveError(f"{self.settings.describe()}: setpoint before the RPDO was mapped")
+        if self._send(self._rpdo_cob_id, payload) and self._send(SYNC_COB_ID, b""):
             with self._feedback:
                 self._syncs += 1
             self._drops_in_a_row = 0
@@ -479,12 +496,15 @@ class CanDrive(Drive):
             self._set_fault(f"transmit queue full: {self._drops_in_a_row} ticks in a row "
                             f"could not be sent")
 
-    def _send(self, cob_id: int, data: bytes | bytearray) -> bool:
+    def _send(self, cob_id: int, data: bytes) -> bool:
         """Queue one frame, retrying a full queue (ENOBUFS) for ``tx_retry_time``."""
+        network = self._network
+        if network is None:
+            raise DriveError(f"{self.settings.describe()}: frame sent before the bus was opened")
         deadline = time.monotonic() + self.settings.tx_retry_time
         while True:
             try:
-                self._network.send_message(cob_id, data)
+                network.send_message(cob_id, data)
                 return True
             except can.CanOperationError:
                 if time.monotonic() >= deadline:
@@ -603,7 +623,7 @@ class CanDrive(Drive):
         except DriveError as exc:
             logger.warning("%s", exc)
         try:
-            self._node.nmt.state = "STOPPED"
+            self._remote.nmt.state = "STOPPED"
         except can.CanError as exc:
             logger.warning("%s: NMT stop not sent: %s", self.settings.describe(), exc)
 

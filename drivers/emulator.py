@@ -44,7 +44,7 @@ from typing import Any
 import can
 import canopen
 from canopen.objectdictionary import ODVariable
-from canopen.sdo import SdoAbortedError, SdoVariable
+from canopen.sdo import SdoAbortedError
 from cfstream.drivers.can_config import CanSettings, Scale
 from cfstream.drivers.cia402 import (
     COMMUNICATION_CYCLE_PERIOD,
@@ -69,6 +69,7 @@ from cfstream.drivers.cia402 import (
     next_state,
     saturate_i32,
 )
+from cfstream.drivers.sdo import read_integer
 from cfstream.sim.stepper import CraneStepper
 
 logger = logging.getLogger(__name__)
@@ -208,7 +209,7 @@ class DriveEmulator:
         self._tpdos_dropped = False
         if self._heartbeat_stopped:
             self._heartbeat_stopped = False
-            self.node.nmt.start_heartbeat(self._integer(PRODUCER_HEARTBEAT_TIME))
+            self.node.nmt.start_heartbeat(read_integer(self.node.sdo, PRODUCER_HEARTBEAT_TIME))
 
     # -- object dictionary ----------------------------------------------------------------------
 
@@ -243,15 +244,7 @@ class DriveEmulator:
             fault = _FAULTS_BY_CODE.get(od.decode_raw(data))
             if fault is None:
                 raise SdoAbortedError(_ABORT_VALUE_RANGE)
-            self.schedule(fault, self._integer(FAULT_INJECTION_DELAY))
-
-    def _integer(self, index: int) -> int:
-        """The value of object ``index``, an integer variable of the drive's EDS (canopen
-        types an entry as a variable, array or record, and a value as any data type)."""
-        variable = self.node.sdo[index]
-        if not isinstance(variable, SdoVariable):
-            raise TypeError(f"object 0x{index:04X} is not a variable in the EDS")
-        return int(variable.raw)
+            self.schedule(fault, read_integer(self.node.sdo, FAULT_INJECTION_DELAY))
 
     def _mode(self) -> int:
         stored = self.node.data_store.get(MODES_OF_OPERATION, {}).get(0)
@@ -295,7 +288,7 @@ class DriveEmulator:
                 tpdo.transmit()
 
     def _advance_plant(self) -> None:
-        cycle_us = self._integer(COMMUNICATION_CYCLE_PERIOD)
+        cycle_us = read_integer(self.node.sdo, COMMUNICATION_CYCLE_PERIOD)
         if cycle_us == 0:
             logger.warning("node %d: SYNC without a communication cycle period (0x1006 = 0): "
                            "the plant does not move", self.node.id)
