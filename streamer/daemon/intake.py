@@ -44,8 +44,9 @@ class Intake:
         for arrival in self.state.spool.arrivals():
             if (arrival.name, arrival.changed_ns) in self._left_alone:
                 continue
+            job_id = self.state.new_id()
             try:
-                path = self.state.spool.enqueue(arrival.path, job_id := self.state.new_id())
+                path = self.state.spool.enqueue(arrival.path, job_id)
             except FileNotFoundError:  # its writer took it back since the scan
                 continue
             except OSError as exc:
