@@ -1,6 +1,7 @@
 """The plain install (``pip install .``, not editable) as .ci/check-install checks it: the
 cfstream namespace alone, every module installed and importable from outside the repository,
-py.typed and the EDS files there; and each way an install can be wrong is reported."""
+its version as the metadata says, py.typed and the EDS files there; and each way an install
+can be wrong is reported."""
 
 import shutil
 import subprocess
@@ -45,6 +46,11 @@ def _module_failing_import(site: Path) -> None:
     (site / "cfstream" / "streamer" / "logs.py").write_text("raise ImportError('probe')\n")
 
 
+def _version_unlike_the_metadata(site: Path) -> None:
+    init = site / "cfstream" / "__init__.py"
+    init.write_text(init.read_text().replace("__version__ = ", "__version__ = '0.0.0' or ", 1))
+
+
 @pytest.mark.parametrize(("doctor", "reported"), [
     (_generic_package, ["a top-level 'profiles' besides cfstream", "import profiles works"]),
     (lambda site: (site / "cfstream" / "py.typed").unlink(),
@@ -56,8 +62,10 @@ def _module_failing_import(site: Path) -> None:
     (lambda site: (site / "cfstream" / "streamer" / "ghost.py").write_text(""),
      ["cfstream/streamer/ghost.py is installed but not in the repository"]),
     (_module_failing_import, ["import cfstream.streamer.logs fails: ImportError('probe')"]),
+    (_version_unlike_the_metadata, ["cfstream.__version__ is 0.0.0, the metadata's",
+                                    "python -m cfstream --version printed 'cfstream 0.0.0'"]),
 ], ids=["generic-top-level", "no-py.typed", "no-eds", "missing-subpackage", "stale-module",
-        "import-error"])
+        "import-error", "version"])
 def test_a_wrong_install_is_reported(site: Path, tmp_path: Path,
                                      doctor: Callable[[Path], None],
                                      reported: list[str]) -> None:
