@@ -46,6 +46,12 @@ def _module_failing_import(site: Path) -> None:
     (site / "cfstream" / "streamer" / "logs.py").write_text("raise ImportError('probe')\n")
 
 
+def _entry_point_to_nothing(site: Path) -> None:
+    (entry_points,) = site.glob("cfstream-*.dist-info/entry_points.txt")
+    entry_points.write_text(entry_points.read_text().replace(
+        "[cfstream.drivers]\n", "[cfstream.drivers]\nghost = cfstream.drivers.ghost:Ghost\n"))
+
+
 def _version_unlike_the_metadata(site: Path) -> None:
     init = site / "cfstream" / "__init__.py"
     init.write_text(init.read_text().replace("__version__ = ", "__version__ = '0.0.0' or ", 1))
@@ -62,10 +68,12 @@ def _version_unlike_the_metadata(site: Path) -> None:
     (lambda site: (site / "cfstream" / "streamer" / "ghost.py").write_text(""),
      ["cfstream/streamer/ghost.py is installed but not in the repository"]),
     (_module_failing_import, ["import cfstream.streamer.logs fails: ImportError('probe')"]),
+    (_entry_point_to_nothing, ["entry point cfstream.drivers: ghost = cfstream.drivers.ghost:"
+                               "Ghost does not load: ModuleNotFoundError"]),
     (_version_unlike_the_metadata, ["cfstream.__version__ is 0.0.0, the metadata's",
                                     "python -m cfstream --version printed 'cfstream 0.0.0'"]),
 ], ids=["generic-top-level", "no-py.typed", "no-eds", "missing-subpackage", "stale-module",
-        "import-error", "version"])
+        "import-error", "entry-point", "version"])
 def test_a_wrong_install_is_reported(site: Path, tmp_path: Path,
                                      doctor: Callable[[Path], None],
                                      reported: list[str]) -> None:
