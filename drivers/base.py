@@ -43,6 +43,9 @@ below); a caller checks ``isinstance(drive, SupportsX)`` and calls it, never ``g
                                from the daemon's journal after a restart (at rest)
     SupportsTrafficLog         ``record_traffic(path)``: record the bus traffic (``--log-can``);
                                called while OPENED, before any I/O
+    SupportsVirtualTime        ``use_virtual_time(virtual)``: told before each move whether the
+                               loop's clock is virtual (``--speed fast``), for a drive whose
+                               ``_read`` waits on the wall clock for an answer from elsewhere
     =========================  ================================================================
 
 Lifecycle (:class:`DriveState`; the base keeps it, hooks need not check it)::
@@ -62,11 +65,13 @@ Lifecycle (:class:`DriveState`; the base keeps it, hooks need not check it)::
 Threading and real time: the public methods are called from one thread, the streamer's loop.
 A drive's own threads (a bus reader) may read ``state``/``enabled`` and must not call them.
 ``_write``, ``_read``, ``fault`` and ``hold`` run inside the loop every tick: they never block on
-I/O (``_read`` may wait a bounded time, well under one period, for this tick's answer), log
-nothing but a fault once, and allocate little. Report trouble through ``fault`` (latched until
-the next enable); raise DriveError from them only when the drive cannot go on at all (the loop
-then trips and ramps down; a refused setpoint counts as not taken). ``connect``, ``enable``,
-``disable`` and ``close`` may block, each wait bounded by a timeout.
+I/O (``_read`` may wait a bounded time, well under one period, for this tick's answer; on
+virtual time, where a tick has no wall-clock length, as long as the drive gives its node to
+show it is alive: SupportsVirtualTime), log nothing but a fault once, and allocate little.
+Report trouble through ``fault`` (latched until the next enable); raise DriveError from them
+only when the drive cannot go on at all (the loop then trips and ramps down; a refused
+setpoint counts as not taken). ``connect``, ``enable``, ``disable`` and ``close`` may block,
+each wait bounded by a timeout.
 
 Registering: built-ins are listed in :data:`cfstream.drivers.registry.DRIVERS`. A third-party
 drive is an entry point in the ``cfstream.drivers`` group of its distribution, named by the
@@ -285,3 +290,14 @@ class SupportsTrafficLog(Protocol):
     def record_traffic(self, path: str) -> None:
         """Record the bus traffic to ``path``; called while OPENED. ConfigError naming
         ``--log-can`` for a path or a bus that cannot be recorded."""
+
+
+@runtime_checkable
+class SupportsVirtualTime(Protocol):
+    """A drive whose feedback comes from another thread or process and is waited for on the
+    wall clock (a bus drive). On virtual time (``--speed fast``) a tick has no wall-clock
+    length: such a drive waits for each tick's answer instead of a share of a tick, so that
+    a node the OS schedules late (``cfstream emulate``, another process) is not lost feedback."""
+
+    def use_virtual_time(self, virtual: bool) -> None:
+        """Whether the coming move runs on virtual time (told before its first tick)."""

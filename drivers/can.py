@@ -9,7 +9,8 @@ FAULT is reset first only when ``fault_reset`` is set).
 
 Every tick, :meth:`CanDrive.write` sends exactly one RPDO (controlword + target velocity) and
 then one SYNC; the drive answers with two TPDOs (statusword + velocity actual, position actual
-[+ hook deflection]) which :meth:`CanDrive.read` waits for, at most ``feedback_wait``. A fault
+[+ hook deflection]) which :meth:`CanDrive.read` waits for, at most ``feedback_wait`` (on
+virtual time, ``--speed fast``, longer: see :meth:`CanDrive._read`). A fault
 (:attr:`CanDrive.fault`, latched until the next enable) is: no heartbeat for
 ``heartbeat_timeout``, a heartbeat reporting the node out of NMT OPERATIONAL, no TPDO for
 ``feedback_timeout``, an EMCY (its code is logged), the statusword's fault bit or the drive
@@ -229,6 +230,7 @@ class CanDrive(Drive):
         self._fault: str | None = None
         self._drops_in_a_row = 0
         self._missing_in_a_row = 0
+        self._virtual_time = False  # see use_virtual_time and _read
         self._operational_seen = False
         self._last_heartbeat = 0.0
         self._heartbeat_heard = threading.Event()
@@ -511,11 +513,28 @@ class CanDrive(Drive):
                     return False
                 time.sleep(_RETRY_INTERVAL)
 
+    def use_virtual_time(self, virtual: bool) -> None:
+        """Whether the coming move runs on virtual time: how long :meth:`_read` waits."""
+        self._virtual_time = virtual
+
     def _read(self) -> Feedback | None:
-        """This tick's feedback, or None if both TPDOs did not arrive within feedback_wait."""
+        """This tick's feedback, or None if both TPDOs did not arrive within feedback_wait.
+
+        On virtual time (:meth:`use_virtual_time`, ``--speed fast``) a tick has no wall-clock
+        length, so the answer to the last SYNC is waited for as long as this drive gives the
+        node to show it is alive, ``heartbeat_timeout``: a drive (or ``cfstream emulate``) in
+        another process that the OS did not schedule within ``feedback_wait`` is not lost
+        feedback there, and a loaded machine must not trip a fast run. Once a tick's TPDOs are
+        missing, the next ticks wait ``feedback_wait`` again, so a node that stopped sending
+        them trips after one long wait, not one per tick. In real time the wall-clock bound
+        is the tick's own: a TPDO later than ``feedback_wait`` is lost feedback.
+        """
         s = self.settings
+        wait = s.feedback_wait
+        if self._virtual_time and not self._missing_in_a_row:
+            wait = max(wait, s.heartbeat_timeout)
         with self._feedback:
-            arrived = self._feedback.wait_for(self._answered, s.feedback_wait)
+            arrived = self._feedback.wait_for(self._answered, wait)
             status, velocity, position = self._status, self._velocity, self._position
             deflection = self._deflection
         if not arrived:

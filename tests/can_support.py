@@ -20,6 +20,7 @@ import cfstream.drivers
 import numpy as np
 import yaml
 from can.interfaces.virtual import VirtualBus
+from cfstream.drivers.can import CanDrive
 from cfstream.drivers.can_config import SHIPPED_EDS
 from cfstream.drivers.cia402 import FAULT_INJECTION, FAULT_INJECTION_DELAY
 from cfstream.drivers.emulator import FAULT_CODES, Fault
@@ -89,12 +90,25 @@ def can_settings(channel: str, **overrides: Any) -> dict[str, Any]:
         "node_id": NODE_ID,
         "scale": {"counts_per_metre": COUNTS_PER_METRE},
         "heartbeat_period": 0.02,
+        # the test machine is shared: a heartbeat a loaded machine delays is no fault here
+        # (the tests of the lost heartbeat set their own timeout)
+        "heartbeat_timeout": 1.0,
         "feedback_wait": 0.9 * PERIOD,  # the test machine is shared: allow for load
         "sway_sensor": True,
         "emulator": {"in_process": True, "plant": dict(PLANT)},
     }
     settings.update(overrides)
     return settings
+
+
+def hand_driven(settings: dict[str, Any], period: float = PERIOD) -> CanDrive:
+    """A CAN drive for a test that writes and reads its ticks itself, with no clock: on
+    virtual time, so that each read waits for its tick's TPDOs (up to heartbeat_timeout)
+    instead of a wall-clock share of a tick, which a loaded machine may not give the
+    emulator's thread. How long a read waits in real time is test_can_timing's."""
+    drive = CanDrive.from_settings(settings, period=period, key="drive")
+    drive.use_virtual_time(True)
+    return drive
 
 
 class Capture(can.Listener):

@@ -3,7 +3,9 @@
 The scheduler asks a clock two things, the time now and to sleep until an absolute deadline
 (which answers with the time it woke), both in monotonic nanoseconds (``now_ns``,
 ``deadline_ns``). Swapping the clock is the only difference between real time and fast mode:
-the schedule, the loop and the watchdog are the same.
+the schedule, the loop and the watchdog are the same. A clock also says whether it is
+``virtual``: the runner tells the drives, so that one whose feedback comes from another thread
+or process waits for it instead of giving it a wall-clock tick that virtual time does not have.
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ from typing import Protocol
 
 class Clock(Protocol):
     """What the scheduler needs of a clock (monotonic nanoseconds)."""
+
+    #: True when time passes only by sleeping (no wall-clock length to a tick)
+    virtual: bool
 
     def now_ns(self) -> int:
         """The time now."""
@@ -32,6 +37,8 @@ class MonotonicClock:
     only up to the OS's timer resolution; the scheduler measures the lateness either way.
     """
 
+    virtual = False
+
     def now_ns(self) -> int:
         return time.monotonic_ns()
 
@@ -48,6 +55,8 @@ class VirtualClock:
 
     ``advance`` moves time on by itself: a test's way to make one cycle take too long.
     """
+
+    virtual = True
 
     def __init__(self, start_ns: int = 0) -> None:
         self._now_ns = int(start_ns)

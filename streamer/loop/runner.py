@@ -23,7 +23,7 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual
+from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual, SupportsVirtualTime
 from cfstream.profiles.planner import Plan, plan
 from cfstream.profiles.sampler import align, setpoints
 from cfstream.streamer.config import Config
@@ -265,11 +265,16 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
     """Stream an already prepared (and checked) job; the arguments are :func:`run_job`'s.
 
     The setpoints are trusted to have passed :func:`prepare`; the watchdog still checks each
-    one before it leaves.
+    one before it leaves. A drive that waits for its feedback on the wall clock
+    (SupportsVirtualTime) is told before the first tick whether the clock is virtual.
     """
     if speed not in SPEEDS:
         raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
     clock = clock or (MonotonicClock() if speed == "realtime" else VirtualClock())
+    for axis in prepared.axes:
+        drive = drives[axis.name]
+        if isinstance(drive, SupportsVirtualTime):
+            drive.use_virtual_time(clock.virtual)
     stream = _Stream(prepared, config, [drives[a.name] for a in prepared.axes], clock)
     section: contextlib.AbstractContextManager[list[str]] = (
         realtime_section(config.realtime) if speed == "realtime" else contextlib.nullcontext([]))

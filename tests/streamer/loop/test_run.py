@@ -292,7 +292,7 @@ def test_a_relative_job_prepared_once_starts_where_the_drive_is(repo_root, tmp_p
     assert abs(axis["position"] - 0.75) < 1e-3
 
 
-def test_realtime_smoke(crane_config):
+def test_realtime_smoke(crane_config, monkeypatch):
     """A short real move on the wall clock: it takes at least its planned time, ends done.
 
     The missed-deadline limit is relaxed: a shared CI machine may stall the test for longer
@@ -302,9 +302,14 @@ def test_realtime_smoke(crane_config):
         crane_config.watchdog, missed_limit=49, missed_window=50))
     text = "axis: trolley\ndistance: 0.05\nprofile: bang-coast-bang\nfuel: 0.4\n"
     job = parse_job_text(text, config, "short")
-    progress = []
+    progress, virtual = [], []
     with open_drives(config) as drives:
+        # the plant answers at once and has no such ability: the test gives it one
+        monkeypatch.setattr(drives["trolley"], "use_virtual_time", virtual.append,
+                            raising=False)
         result = run_job(job, config, drives, speed="realtime", progress=progress.append)
+        run_job(job, config, drives, speed="fast")
+    assert virtual == [False, True]  # each drive is told which clock runs the move
     assert result.status == "done", result.reason
     assert result.duration >= result.planned_duration
     assert result.duration < result.planned_duration + 2.0
