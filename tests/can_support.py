@@ -126,7 +126,7 @@ class Capture(can.Listener):
         with self._lock:
             return list(self.frames)
 
-    def until(self, can_id: int, data: bytes | None = None, timeout: float = 2.0,
+    def until(self, can_id: int, data: bytes | None = None, timeout: float = 10.0,
               count: int = 1) -> list[can.Message]:
         """The frames once ``count`` with ``can_id`` (and ``data``) have arrived: the sniffer
         hears the bus a little after the sender returns."""
@@ -186,12 +186,32 @@ CAN_VIRTUAL_CONFIG = REPO / "examples" / "config-can-virtual.yaml"
 TROLLEY_JOB = REPO / "examples" / "jobs" / "trolley-4m.yaml"
 
 
-def can_config(channel: str, **drive_overrides: Any) -> Config:
-    """examples/config-can-virtual.yaml on its own virtual channel, drive keys overridden."""
+def can_tree(channel: str, **drive_overrides: Any) -> dict[str, Any]:
+    """examples/config-can-virtual.yaml on its own virtual channel, drive keys overridden, as
+    a tree (parse_config's input)."""
     tree = yaml.safe_load(CAN_VIRTUAL_CONFIG.read_text())
     drive = tree["axes"]["trolley"]["drive"]
     drive.update(channel=channel, **drive_overrides)
-    return parse_config(tree, str(CAN_VIRTUAL_CONFIG))
+    return tree
+
+
+def can_config(channel: str, **drive_overrides: Any) -> Config:
+    """:func:`can_tree`, parsed."""
+    return parse_config(can_tree(channel, **drive_overrides), str(CAN_VIRTUAL_CONFIG))
+
+
+def heartbeat_alone(tree: dict[str, Any]) -> dict[str, Any]:
+    """Config ``tree`` (a trolley on a CAN drive) for a test of the lost heartbeat, which runs
+    in real time (heartbeats are). There a loaded machine may delay the drive's TPDOs, or the
+    loop's ticks, past the watchdog's lost-feedback and missed-deadline limits before the
+    heartbeat's own timeout runs out, and the move would trip for another reason. Those
+    limits are moved out of the way (1000 ticks; each has its own tests), so that nothing
+    but the heartbeat can trip it, whatever the scheduling."""
+    ticks = 1000
+    tree["watchdog"] = {"missed_limit": ticks - 1, "missed_window": ticks,
+                        "feedback_timeout": ticks}
+    tree["axes"]["trolley"]["drive"]["feedback_timeout"] = ticks * tree["period"]
+    return tree
 
 
 def assert_controlled_stop(result: JobResult, config: Config) -> None:

@@ -18,6 +18,9 @@ from can_support import (
     assert_controlled_stop,
     can_config,
     can_settings,
+    can_tree,
+    hand_driven,
+    heartbeat_alone,
     ids,
     inject_over_bus,
     sniffer,
@@ -27,6 +30,7 @@ from cfstream.drivers.can import CanDrive
 from cfstream.drivers.can_config import parse_can_settings
 from cfstream.drivers.cia402 import State
 from cfstream.drivers.emulator import INJECTED_EMCY_CODE, Fault, emulator_for, plant_stepper
+from cfstream.streamer.config import Config, parse_config
 from cfstream.streamer.jobs import load_job
 from cfstream.streamer.loop.axes import open_drives
 from cfstream.streamer.loop.runner import prepare, run_job
@@ -37,8 +41,8 @@ from cfstream.errors import DriveError
 FAULT_AT_SYNC = 20
 
 
-def run_with_fault(fault: Fault, speed: str, **drive_overrides):
-    config = can_config(unique_channel(), **drive_overrides)
+def run_with_fault(fault: Fault, speed: str, config: Config | None = None):
+    config = config or can_config(unique_channel())
     job = load_job(TROLLEY_JOB, config)
     with open_drives(config) as drives:
         drive = drives["trolley"]
@@ -64,9 +68,11 @@ def test_injected_fault_ends_in_a_controlled_stop(fault, reason, caplog):
 
 
 def test_lost_heartbeat_ends_in_a_controlled_stop():
-    # heartbeats are real time: run the move in real time, the fault strikes early
-    config, result, _ = run_with_fault(Fault.HEARTBEAT, "realtime", heartbeat_period=0.02,
-                                       heartbeat_timeout=0.07)
+    # heartbeats are real time: run the move in real time, the fault strikes early, and
+    # nothing else may trip it on a loaded machine (heartbeat_alone)
+    tree = can_tree(unique_channel(), heartbeat_period=0.02, heartbeat_timeout=0.07)
+    config, result, _ = run_with_fault(Fault.HEARTBEAT, "realtime",
+                                       parse_config(heartbeat_alone(tree), "heartbeat test"))
     assert_controlled_stop(result, config)
     assert "no heartbeat" in result.reason
 
@@ -105,11 +111,11 @@ class _FullQueue:
 
 def test_a_full_transmit_queue_is_retried_then_counted_then_a_fault():
     channel = unique_channel()
-    # 3 failures take 0.6 ms of retrying; 8 ms of retry time (under the 10 ms period) leaves
-    # room for a stalled machine (with 2 ms a loaded machine now and then dropped the tick)
-    drive = CanDrive.from_settings(can_settings(channel, tx_retry_time=0.008, tx_drop_limit=2),
-                                   period=PERIOD, key="drive")
-    with drive:
+    # 3 failures take 0.6 ms of retrying; 80 ms of retry time (under a 100 ms period) leaves
+    # room for a loaded machine, whose 0.2 ms pauses between retries may each take many ms
+    # (with 2 ms, and then 8 ms under a 10 ms period, it now and then dropped the tick)
+    settings = can_settings(channel, tx_retry_time=0.08, tx_drop_limit=2)
+    with hand_driven(settings, period=0.1) as drive:
         drive.enable()
         full = _FullQueue(drive._network.bus, failures=3)  # shorter than the retry time
         drive.write(0.01)
@@ -146,7 +152,7 @@ def test_a_drive_in_fault_is_reset_at_enable_only_when_asked():
     plain = {name: value for name, value in with_emulator.items() if name != "emulator"}
     settings = parse_can_settings(with_emulator, period=PERIOD, key="drive")
     with emulator_for(settings, plant_stepper(PLANT, period=PERIOD, key="plant")) as emulator:
-        with CanDrive.from_settings(plain, period=PERIOD, key="drive") as drive:
+        with hand_driven(plain) as drive:
             drive.enable()
             emulator.schedule(Fault.FAULT_BIT, 1)
             drive.write(0.0)
@@ -157,8 +163,7 @@ def test_a_drive_in_fault_is_reset_at_enable_only_when_asked():
               pytest.raises(DriveError, match="set fault_reset: true")):
             again.enable()
         assert emulator.state is State.FAULT
-        with CanDrive.from_settings({**plain, "fault_reset": True}, period=PERIOD,
-                                    key="drive") as resetting:
+        with hand_driven({**plain, "fault_reset": True}) as resetting:
             resetting.enable()
             assert emulator.state is State.OPERATION_ENABLED
             resetting.write(0.01)
@@ -175,23 +180,35 @@ def _ticks_answered(drive: CanDrive, ticks: int) -> list[bool]:
     return answered
 
 
-@pytest.mark.parametrize("fault", [Fault.TPDO, Fault.HEARTBEAT])
-def test_a_struck_communication_fault_ends_when_a_master_starts_over(fault):
+def _ticks_until_fault(drive: CanDrive, most: int = 1000) -> str:
+    """Tick, one per period, until the drive reports a fault (at most ``most`` ticks, 10 s
+    and more: a deadline far beyond the fault's own timeout); the fault."""
+    for _ in range(most):
+        drive.write(0.0)
+        drive.read()
+        if drive.fault is not None:
+            return drive.fault
+        time.sleep(PERIOD)
+    raise AssertionError(f"no fault within {most} ticks")
+
+
+@pytest.mark.parametrize(("fault", "detected"), [(Fault.TPDO, "no TPDO for"),
+                                                 (Fault.HEARTBEAT, "no heartbeat for")])
+def test_a_struck_communication_fault_ends_when_a_master_starts_over(fault, detected):
     # One emulator serves many master sessions (cfstream emulate): a fault struck in one
     # session must not trip the next; one armed before a session still strikes in it.
-    with_emulator = can_settings(unique_channel(), heartbeat_timeout=0.07)
+    with_emulator = can_settings(unique_channel())
     plain = {name: value for name, value in with_emulator.items() if name != "emulator"}
     settings = parse_can_settings(with_emulator, period=PERIOD, key="drive")
     with emulator_for(settings, plant_stepper(PLANT, period=PERIOD, key="plant")) as emulator:
-        with CanDrive.from_settings(plain, period=PERIOD, key="drive") as first:
+        with hand_driven(plain) as first:
             first.enable()
             emulator.schedule(fault, 1)
-            _ticks_answered(first, 10)  # 0.1 s: a heartbeat is missed after 0.07 s
-            assert first.fault is not None
-        with CanDrive.from_settings(plain, period=PERIOD, key="drive") as second:
+            assert detected in _ticks_until_fault(first)
+        with hand_driven(plain) as second:
             second.enable()
             assert all(_ticks_answered(second, 10)) and second.fault is None
         emulator.schedule(Fault.TPDO, 3)  # armed between sessions
-        with CanDrive.from_settings(plain, period=PERIOD, key="drive") as third:
+        with hand_driven(plain) as third:
             third.enable()
             assert _ticks_answered(third, 3) == [True, True, False]

@@ -28,12 +28,12 @@ from can_support import (
     UPLOAD_REQUEST,
     can_settings,
     expected_enable_writes,
+    hand_driven,
     ids,
     sdo_downloads,
     sniffer,
     unique_channel,
 )
-from cfstream.drivers.can import CanDrive
 from numpy.testing import assert_allclose
 
 
@@ -41,7 +41,7 @@ from numpy.testing import assert_allclose
 def bus():
     channel = unique_channel()
     with sniffer(channel) as capture:
-        drive = CanDrive.from_settings(can_settings(channel), period=PERIOD, key="drive")
+        drive = hand_driven(can_settings(channel))
         try:
             yield drive, capture
         finally:
@@ -167,8 +167,7 @@ def test_disable_while_moving_quick_stops_with_sync_until_the_drive_is_down(bus)
 def test_profile_velocity_mode_is_configured_and_followed():
     channel = unique_channel()
     with (sniffer(channel) as capture,
-          CanDrive.from_settings(can_settings(channel, mode="pv"), period=PERIOD,
-                                 key="drive") as drive):
+          hand_driven(can_settings(channel, mode="pv")) as drive):
         drive.enable()
         for _ in range(10):  # 0.02 m/s is reached within a period at 0.678 m/s^2
             drive.write(0.02)

@@ -15,6 +15,7 @@ from can_support import (
     PERIOD,
     TROLLEY_JOB,
     can_settings,
+    hand_driven,
     ids,
     sniffer,
     unique_channel,
@@ -30,13 +31,12 @@ SETPOINTS = (0.02, 0.04, 0.04) + (0.0,) * 8  # at rest again after 0.04 / 0.678 
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".log"])
 def test_recorded_traffic_holds_both_directions(tmp_path, suffix):
     path = tmp_path / f"traffic{suffix}"
-    with CanDrive.from_settings(can_settings(unique_channel()), period=PERIOD,
-                                key="drive") as drive:
+    with hand_driven(can_settings(unique_channel())) as drive:
         drive.record_traffic(str(path))
         drive.enable()
         for v in SETPOINTS:
             drive.write(v)
-            drive.read()  # paces the ticks; a tick's feedback may be late on a loaded machine
+            drive.read()  # paces the ticks
     frames = list(can.LogReader(str(path)))
     cob_ids = [f.arbitration_id for f in frames]
     rpdos = [struct.unpack("<Hi", f.data) for f in frames if f.arbitration_id == 0x200 + NODE_ID]
@@ -53,12 +53,12 @@ def test_blf_records_a_bus_whose_name_ends_in_a_large_number(tmp_path):
     # 1234567 does not fit, which used to end the recording at its first frame.
     path = tmp_path / "traffic.blf"
     channel = f"{unique_channel()}-1234567"
-    with CanDrive.from_settings(can_settings(channel), period=PERIOD, key="drive") as drive:
+    with hand_driven(can_settings(channel)) as drive:
         drive.record_traffic(str(path))
         drive.enable()
         for v in SETPOINTS:
             drive.write(v)
-            drive.read()  # paces the ticks; a tick's feedback may be late on a loaded machine
+            drive.read()  # paces the ticks
     rpdos = [struct.unpack("<Hi", f.data) for f in can.LogReader(str(path))
              if f.arbitration_id == 0x200 + NODE_ID]
     assert rpdos[:len(SETPOINTS)] == [(0x0F, round(v * 100_000)) for v in SETPOINTS]

@@ -16,15 +16,14 @@ from can_support import (
     CAN_VIRTUAL_CONFIG,
     MULTICAST_LIKE_BACKEND,
     NODE_ID,
-    PERIOD,
     RPDO1,
     SDO_REQUEST,
     can_settings,
+    hand_driven,
     ids,
     sniffer,
     unique_channel,
 )
-from cfstream.drivers.can import CanDrive
 from cfstream.streamer.cli.main import main
 
 from cfstream.errors import ConfigError
@@ -42,8 +41,7 @@ def earlier_log(tmp_path, name="bus.log"):
 
 
 def build(channel=None, **overrides):
-    settings = can_settings(channel or unique_channel(), **overrides)
-    return CanDrive.from_settings(settings, period=PERIOD, key="drive")
+    return hand_driven(can_settings(channel or unique_channel(), **overrides))
 
 
 def test_an_unknown_suffix_is_refused_and_the_file_kept(tmp_path):
