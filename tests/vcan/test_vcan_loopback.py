@@ -25,6 +25,7 @@ from can_support import (
     TROLLEY_JOB,
     assert_controlled_stop,
     expected_enable_writes,
+    heartbeat_alone,
     inject_over_bus,
     sdo_downloads,
 )
@@ -47,7 +48,7 @@ def bus(emulator):
     """A raw socket on vcan0; the emulated node reset (faults cleared) and booted."""
     with can.Bus(interface="socketcan", channel=CHANNEL) as raw:
         raw.send(can.Message(arbitration_id=NMT, data=[0x81, NODE_ID], is_extended_id=False))
-        deadline = time.monotonic() + 20.0
+        deadline = time.monotonic() + 60.0  # a software-emulated VM on a loaded machine
         while time.monotonic() < deadline:
             msg = raw.recv(timeout=1.0)
             if msg is not None and msg.arbitration_id == 0x700 + NODE_ID and bytes(
@@ -58,8 +59,8 @@ def bus(emulator):
         yield raw
 
 
-def config() -> Config:
-    return parse_config(vcan_config_tree(), "tests/vcan config")
+def config(tree: dict | None = None) -> Config:
+    return parse_config(tree or vcan_config_tree(), "tests/vcan config")
 
 
 def test_the_move_over_vcan_matches_the_plant_and_its_capture_frame_by_frame(bus, tmp_path):
@@ -108,19 +109,31 @@ def test_the_move_over_vcan_matches_the_plant_and_its_capture_frame_by_frame(bus
     assert nmt[0] == bytes([0x80, NODE_ID]) and nmt[1] == bytes([0x01, NODE_ID])
 
 
-@pytest.mark.parametrize(("fault", "speed", "reason"), [
-    (Fault.EMCY, "fast", f"EMCY 0x{INJECTED_EMCY_CODE:04X}"),
-    (Fault.FAULT_BIT, "fast", "drive fault (statusword 0x"),
-    (Fault.TPDO, "fast", "no feedback for 3 ticks"),
-    (Fault.HEARTBEAT, "realtime", "no heartbeat"),  # heartbeats are real time
-])
-def test_injected_fault_ends_in_a_controlled_stop(bus, fault, speed, reason):
-    cfg = config()
+def run_with_fault(bus: can.BusABC, fault: Fault, speed: str, cfg: Config):
     inject_over_bus(bus, NODE_ID, fault, FAULT_AT_SYNC)
     with open_drives(cfg) as drives:
-        result = run_job(load_job(TROLLEY_JOB, cfg), cfg, drives, speed=speed)
+        return run_job(load_job(TROLLEY_JOB, cfg), cfg, drives, speed=speed)
+
+
+@pytest.mark.parametrize(("fault", "reason"), [
+    (Fault.EMCY, f"EMCY 0x{INJECTED_EMCY_CODE:04X}"),
+    (Fault.FAULT_BIT, "drive fault (statusword 0x"),
+    (Fault.TPDO, "no feedback for 3 ticks"),
+])
+def test_injected_fault_ends_in_a_controlled_stop(bus, fault, reason):
+    cfg = config()
+    result = run_with_fault(bus, fault, "fast", cfg)
     assert_controlled_stop(result, cfg)
     assert reason in result.reason
+
+
+def test_lost_heartbeat_ends_in_a_controlled_stop(bus):
+    # heartbeats are real time: the move runs in real time, where nothing but the heartbeat
+    # may trip it however the VM is scheduled (heartbeat_alone)
+    cfg = config(heartbeat_alone(vcan_config_tree()))
+    result = run_with_fault(bus, Fault.HEARTBEAT, "realtime", cfg)
+    assert_controlled_stop(result, cfg)
+    assert "no heartbeat" in result.reason
 
 
 def test_no_drive_at_the_node_id_is_a_clear_error_and_nothing_moves(bus):

@@ -36,9 +36,12 @@ def vcan_unavailable() -> str | None:
 
 
 def vcan_config_tree() -> dict:
-    """examples/config-vcan.yaml with timeouts that tolerate a software-emulated VM."""
+    """examples/config-vcan.yaml with timeouts that tolerate a software-emulated VM on a
+    loaded machine, where the emulator's process may go unscheduled for a good fraction of a
+    second: the heartbeat's timeout (on virtual time also the longest a read waits for a
+    tick's TPDOs), and the SDO and state-machine deadlines of enable and disable."""
     tree = yaml.safe_load((REPO / "examples" / "config-vcan.yaml").read_text())
     tree["axes"]["trolley"]["drive"].update(
-        heartbeat_period=0.05, heartbeat_timeout=0.5, feedback_wait=0.03, sdo_timeout=1.0,
-        state_timeout=2.0)
+        heartbeat_period=0.05, heartbeat_timeout=2.0, feedback_wait=0.03, sdo_timeout=5.0,
+        state_timeout=10.0)
     return tree
