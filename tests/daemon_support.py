@@ -1,10 +1,10 @@
 """Harness for the daemon subprocess tests: a daemon process with a real notify socket.
 
 The daemon runs as ``python -m cfstream daemon`` with ``NOTIFY_SOCKET`` pointing at an
-AF_UNIX datagram socket bound here; a thread records every datagram with its arrival time.
-Also helpers for the in-process tests of the daemon's parts (a job file queued on a
-:class:`~cfstream.streamer.daemon.state.DaemonState`, its journal read back). Holds no tests
-itself (the name makes it importable next to them).
+AF_UNIX datagram socket bound here; a thread records every datagram with the time the daemon
+sent it (the kernel's stamp). Also helpers for the in-process tests of the daemon's parts (a
+job file queued on a :class:`~cfstream.streamer.daemon.state.DaemonState`, its journal read
+back). Holds no tests itself (the name makes it importable next to them).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import contextlib
 import os
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -21,6 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import yaml
 from cfstream.streamer.daemon.control import call
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS, read_records
 from cfstream.streamer.daemon.spool import QueuedJob
@@ -29,15 +31,22 @@ from cfstream.streamer.jobs import Job
 
 REPO = Path(__file__).resolve().parent.parent
 SHORT_JOB = "axis: trolley\ndistance: {distance}\n"
+#: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS; not in Python's socket module): the kernel stamps
+#: each datagram (CLOCK_REALTIME, a struct timespec) as it is sent to the socket
+_SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
 
 
 class NotifyListener:
-    """A bound notify socket; ``messages`` is a list of (monotonic s, text)."""
+    """A bound notify socket; ``messages`` is a list of (monotonic s, text), the time being
+    when the daemon sent the datagram: the kernel's stamp, not when this thread got to read
+    it, which a loaded machine may delay by more than the pacing the tests measure."""
 
     def __init__(self, path: str) -> None:
         self.path = path
         self.messages: list[tuple[float, str]] = []
         self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._socket.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
         self._socket.bind(path)
         self._socket.settimeout(0.1)
         self._running = True
@@ -47,15 +56,16 @@ class NotifyListener:
     def _receive(self) -> None:
         while self._running:
             try:
-                data = self._socket.recv(4096)
+                data, ancillary, _, _ = self._socket.recvmsg(
+                    4096, socket.CMSG_SPACE(_TIMESPEC.size))
             except TimeoutError:
                 continue
             except OSError:
                 return
-            self.messages.append((time.monotonic(), data.decode()))
+            self.messages.append((_sent_at(ancillary), data.decode()))
 
     def assignments(self) -> list[tuple[float, str]]:
-        """Every KEY=VALUE received, one per entry, with its arrival time."""
+        """Every KEY=VALUE received, one per entry, with the time it was sent."""
         return [(t, line) for t, text in list(self.messages) for line in text.split("\n")]
 
     def times_of(self, assignment: str) -> list[float]:
@@ -69,6 +79,15 @@ class NotifyListener:
         self._running = False
         self._thread.join()
         self._socket.close()
+
+
+def _sent_at(ancillary: list[tuple[int, int, bytes]]) -> float:
+    """The monotonic time (s) of a datagram's kernel stamp: now, less the stamp's age on the
+    real-time clock it was taken from."""
+    [stamp] = [data for level, kind, data in ancillary
+               if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS]
+    seconds, nanoseconds = _TIMESPEC.unpack(stamp[:_TIMESPEC.size])
+    return time.monotonic() - (time.time_ns() - seconds * 10**9 - nanoseconds) / 1e9
 
 
 def raw_exchange(path: str, data: bytes) -> bytes:
@@ -98,11 +117,23 @@ def wait_until(predicate: Callable[[], Any], timeout: float = 20.0, what: str = 
     raise AssertionError(f"timed out waiting for {what or predicate}")
 
 
+def realtime_config_text() -> str:
+    """config.yaml for a daemon streaming in real time, which the tests do to have a move
+    lasting long enough to interrupt: with the missed-deadline limit out of the way (999 of
+    1000 ticks), since a loaded machine may stall the daemon for more ticks than the default
+    accepts, and those tests are about signals, kills and requests mid-move, not about that
+    limit (tests/streamer/loop has its own)."""
+    tree = yaml.safe_load((REPO / "config.yaml").read_text())
+    tree["watchdog"].update(missed_limit=999, missed_window=1000)
+    return yaml.safe_dump(tree)
+
+
 class DaemonProcess:
     """One daemon on ``state_dir`` with its own config file and notify socket.
 
-    ``patch`` is Python run in the daemon's process before the CLI starts (to monkeypatch
-    a function and make it fail on purpose).
+    The config is ``config_text``, by default config.yaml (:func:`realtime_config_text` with
+    ``speed="realtime"``). ``patch`` is Python run in the daemon's process before the CLI
+    starts (to monkeypatch a function and make it fail on purpose).
     """
 
     def __init__(self, root: Path, *, state_dir: Path | None = None, speed: str = "fast",
@@ -112,7 +143,8 @@ class DaemonProcess:
         self.state_dir = state_dir or root / "state"
         self.config_path = root / "config.yaml"
         if config_text is None:
-            config_text = (REPO / "config.yaml").read_text()
+            config_text = (realtime_config_text() if speed == "realtime"
+                           else (REPO / "config.yaml").read_text())
         if not self.config_path.exists():
             self.config_path.write_text(config_text)
         self.speed = speed

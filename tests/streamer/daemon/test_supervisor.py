@@ -10,29 +10,43 @@ import time
 
 from daemon_support import REPO, SHORT_JOB, wait_until
 
-WATCHDOG_USEC = 200_000  # ask for a ping every 0.1 s
+#: Ask for a ping every 0.5 s. The pings' times are the daemon's (the kernel stamps them as
+#: they are sent), but the daemon itself may be scheduled late on a loaded machine: the pacing
+#: is measured in intervals long enough for that lateness (tens of ms, now and then more) to
+#: be small beside what each test tells apart (0.1 s intervals failed under load).
+WATCHDOG_USEC = 1_000_000
+INTERVAL = WATCHDOG_USEC / 2e6
 
 
 def _intervals(times):
     return [b - a for a, b in itertools.pairwise(times)]
 
 
+def _pings(daemon, count):
+    """The times of the daemon's watchdog pings once there are ``count`` (a generous
+    deadline)."""
+    def enough():
+        pings = daemon.notify.times_of("WATCHDOG=1")
+        return pings if len(pings) >= count else None
+    return wait_until(enough, count * INTERVAL + 20, f"{count} watchdog pings")
+
+
 def test_notify_ready_status_watchdog_and_stopping(daemons):
     daemon = daemons(watchdog_usec=WATCHDOG_USEC).start()
     ready = next(text for _, text in daemon.notify.messages if text.startswith("READY=1"))
     assert ready == "READY=1\nSTATUS=idle"
-    time.sleep(1.0)  # idle: pings from the motion thread's idle wait
+    _pings(daemon, 4)  # idle: pings from the motion thread's idle wait
     reply = daemon.submit(SHORT_JOB.format(distance=0.2), "a.yaml")
     assert daemon.wait_terminal(reply["job"])["event"] == "done"
-    time.sleep(0.3)
+    _pings(daemon, len(daemon.notify.times_of("WATCHDOG=1")) + 2)  # idle again
     daemon.signal(signal.SIGTERM)
     assert daemon.wait_exit() == 0
     pings = daemon.notify.times_of("WATCHDOG=1")
     gaps = _intervals(pings)
-    assert len(pings) >= 9, pings
-    # half of WATCHDOG_USEC, loosely: a loaded 2-core CI machine may be late, never early
-    assert 0.08 <= statistics.median(gaps) <= 0.14, gaps
-    assert min(gaps) >= 0.09, gaps
+    assert len(pings) >= 6, pings
+    # half of WATCHDOG_USEC: a loaded machine may delay a ping, nothing makes one early
+    assert 0.8 * INTERVAL <= statistics.median(gaps) <= 1.4 * INTERVAL, gaps
+    assert min(gaps) >= 0.9 * INTERVAL, gaps
     assert max(gaps) < WATCHDOG_USEC / 1e6, gaps  # never a gap systemd would act on
     stopping = daemon.notify.times_of("STOPPING=1")
     assert len(stopping) == 1 and stopping[0] >= pings[-1] - 0.2
@@ -43,18 +57,15 @@ def test_a_job_ending_late_in_an_interval_does_not_stretch_the_pings(daemons):
     """After a job, the idle wait began a whole interval from the job's end instead of from
     the last ping: gaps up to the full WatchdogSec (4.998-5.000 s at WatchdogSec=5)."""
     daemon = daemons(watchdog_usec=WATCHDOG_USEC).start()
-    interval = WATCHDOG_USEC / 2e6
     first = None
     for _ in range(8):
-        seen = len(daemon.notify.times_of("WATCHDOG=1"))
-        ping = wait_until(lambda seen=seen: daemon.notify.times_of("WATCHDOG=1")[seen:],
-                          5)[0]
+        ping = _pings(daemon, len(daemon.notify.times_of("WATCHDOG=1")) + 1)[-1]
         first = first or ping
-        time.sleep(max(0.0, ping + 0.7 * interval - time.monotonic()))
+        time.sleep(max(0.0, ping + 0.7 * INTERVAL - time.monotonic()))
         job = daemon.submit(SHORT_JOB.format(distance=0.01))["job"]  # fast: a few ms
         assert daemon.wait_terminal(job)["event"] == "done"
     gaps = _intervals([t for t in daemon.notify.times_of("WATCHDOG=1") if t >= first])
-    assert max(gaps) < 1.5 * interval, gaps  # they were 1.7-1.8 intervals
+    assert max(gaps) < 1.5 * INTERVAL, gaps  # they were 1.7-1.8 intervals
 
 
 def test_sigterm_mid_move_is_a_controlled_stop_and_exit_0(daemons):
@@ -63,6 +74,7 @@ def test_sigterm_mid_move_is_a_controlled_stop_and_exit_0(daemons):
     daemon.wait_event(job, "progress", timeout=10)
     wait_until(lambda: any(s.startswith("running slow ") and s.endswith(" %")
                            for s in daemon.notify.statuses()), 5, "STATUS=running ... %")
+    _pings(daemon, len(daemon.notify.times_of("WATCHDOG=1")) + 2)  # from the control loop
     daemon.signal(signal.SIGTERM)
     assert daemon.wait_exit(timeout=10) == 0, daemon.log()
     end = daemon.wait_terminal(job)
