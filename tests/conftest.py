@@ -16,6 +16,18 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [entry for entry in sys.path if Path(entry or ".").resolve() != REPO_ROOT]
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Run hypothesis without its per-example deadline (200 ms of wall clock): a loaded
+    machine stalls an example past it with no bug in sight, and hypothesis reports that as a
+    failure ("Unreliable test timings"). Only where its plugin is on: tests/vcan/run turns it
+    off (its imports cost seconds in the VM)."""
+    if config.pluginmanager.has_plugin("hypothesispytest"):
+        from hypothesis import settings
+
+        settings.register_profile("cfstream", deadline=None)
+        settings.load_profile("cfstream")
+
+
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     """The repository's top directory (config.yaml, examples/)."""
