@@ -204,25 +204,35 @@ def heartbeat_alone(tree: dict[str, Any]) -> dict[str, Any]:
     """Config ``tree`` (a trolley on a CAN drive) for a test of the lost heartbeat, which runs
     in real time (heartbeats are). There a loaded machine may delay the drive's TPDOs, or the
     loop's ticks, past the watchdog's lost-feedback and missed-deadline limits before the
-    heartbeat's own timeout runs out, and the move would trip for another reason. Those
-    limits are moved out of the way (1000 ticks; each has its own tests), so that nothing
-    but the heartbeat can trip it, whatever the scheduling."""
+    heartbeat's own timeout runs out, and the move would trip for another reason; so may the
+    following error, as the emulated trolley moves only at SYNCs and a skipped tick sends
+    none while the commanded position goes on. Those limits are moved out of the way (1000
+    ticks, 100 m; each has its own tests), so that nothing but the heartbeat can trip the
+    move, whatever the scheduling."""
     ticks = 1000
     tree["watchdog"] = {"missed_limit": ticks - 1, "missed_window": ticks,
                         "feedback_timeout": ticks}
-    tree["axes"]["trolley"]["drive"]["feedback_timeout"] = ticks * tree["period"]
+    axis = tree["axes"]["trolley"]
+    axis["limits"]["following_error"] = 100.0
+    axis["drive"]["feedback_timeout"] = ticks * tree["period"]
     return tree
 
 
 def assert_controlled_stop(result: JobResult, config: Config) -> None:
-    """The move tripped and ended at rest, every setpoint step within a_max Ts: the watchdog's
-    ramp, not a jump to zero."""
+    """The move tripped and ended at rest, every setpoint step within a_max Ts per tick: the
+    watchdog's ramp, not a jump to zero. (Per tick: in real time a cycle after ticks a loaded
+    machine made the loop skip moves on by the ticks it covers, as the watchdog allows; on
+    virtual time every cycle is one tick.)"""
     assert result.status == "tripped", result.reason
     axis = config.axes["trolley"]
-    v = result.record.v_cmd[:result.record.cycles, 0]
-    v = v[~np.isnan(v)]  # the last cycle only reads
+    record = result.record
+    v, ticks = record.v_cmd[:record.cycles, 0], record.schedule.tick[:record.cycles]
+    sent = ~np.isnan(v)  # the last cycle only reads
+    v, ticks = v[sent], ticks[sent]
     assert v[-1] == 0.0
-    assert np.all(np.abs(np.diff(v, prepend=0.0)) <= axis.a_max * config.period * (1 + 1e-9))
+    covered = np.diff(ticks, prepend=ticks[0] - 1)
+    assert np.all(np.abs(np.diff(v, prepend=0.0))
+                  <= axis.a_max * config.period * covered * (1 + 1e-9))
     assert result.axes["trolley"].position < result.axes["trolley"].target - 0.5
 
 
