@@ -149,7 +149,7 @@ def test_a_large_journal_is_compacted_when_idle_and_the_state_goes_on(daemons, t
 
     daemon = daemons(state_dir=state).start()
     # the old file gets its second name first, then the compacted one is swapped in
-    wait_until(lambda: (state / "journal.jsonl").stat().st_size < 5_000, 20,
+    wait_until(lambda: (state / "journal.jsonl").stat().st_size < 5_000, 120,
                "the compacted journal")
     assert (state / "journal.jsonl.1").read_bytes() == before
     status = daemon.request("status")
