@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from can_support import PERIOD, PLANT, can_settings, unique_channel
+from can_support import PERIOD, PLANT, can_settings, hand_driven, unique_channel
 from cfstream.drivers.base import (
     Drive,
     DriveState,
@@ -18,6 +18,7 @@ from cfstream.drivers.base import (
     SupportsResidual,
     SupportsRestorePosition,
     SupportsTrafficLog,
+    SupportsVirtualTime,
 )
 from cfstream.drivers.can import CanDrive
 from cfstream.drivers.emulator import Fault
@@ -27,7 +28,7 @@ from cfstream.streamer.loop.axes import open_drives
 from cfstream.errors import ConfigError, DriveError
 
 ABILITIES = (SupportsHold, SupportsResidual, SupportsPositionAtRest, SupportsRestorePosition,
-             SupportsTrafficLog)
+             SupportsTrafficLog, SupportsVirtualTime)
 
 
 def plant_drive(**settings: object) -> PlantDrive:
@@ -36,9 +37,9 @@ def plant_drive(**settings: object) -> PlantDrive:
 
 def can_drive(**overrides: object) -> CanDrive:
     """A CAN drive and its in-process emulator on a channel of its own; an SDO may wait 2 s
-    for its answer (the emulator's threads share a loaded machine with other work)."""
-    settings = can_settings(unique_channel(), sdo_timeout=2.0, **overrides)
-    return CanDrive.from_settings(settings, period=PERIOD, key="drive")
+    for its answer (the emulator's threads share a loaded machine with other work), and a
+    read waits for its tick's answer (written and read by hand: can_support.hand_driven)."""
+    return hand_driven(can_settings(unique_channel(), sdo_timeout=2.0, **overrides))
 
 
 @pytest.fixture(params=["plant", "can"])
@@ -230,7 +231,8 @@ def test_a_can_re_enable_clears_a_latched_fault():
 
 def test_the_plant_declares_what_a_simulated_drive_can():
     with plant_drive() as plant:
-        assert [isinstance(plant, a) for a in ABILITIES] == [True, True, True, True, False]
+        assert [isinstance(plant, a) for a in ABILITIES] == [True, True, True, True, False,
+                                                             False]
         assert plant.reports_sway
         plant.enable()
         assert moves(plant).deflection is not None
@@ -242,7 +244,8 @@ def test_the_plant_declares_what_a_simulated_drive_can():
 @pytest.mark.parametrize("sway_sensor", [True, False])
 def test_the_can_drive_declares_a_bus_and_its_emulated_plant(sway_sensor):
     with can_drive(sway_sensor=sway_sensor) as drive:
-        assert [isinstance(drive, a) for a in ABILITIES] == [False, True, True, False, True]
+        assert [isinstance(drive, a) for a in ABILITIES] == [False, True, True, False, True,
+                                                             True]
         assert drive.reports_sway is sway_sensor
         assert drive.residual_sway() is None  # no emulator running yet
         drive.enable()
