@@ -218,11 +218,12 @@ class CanSection(Section):
     heartbeat_period: float = setting("the drive's heartbeat, written to 0x1017 (in ms)", 0.1,
                                       unit="s", ge=0.001, le=65.535)
     heartbeat_timeout: DerivedSeconds = setting(
-        "without a heartbeat for this long: a drive fault", None, unit="s", gt=0,
+        "without a heartbeat for this long: a drive fault; with --speed fast also the longest "
+        "a tick waits for the drive's TPDOs", None, unit="s", gt=0,
         derived="3 heartbeat_period")
     feedback_wait: DerivedSeconds = setting(
-        "the longest a tick waits for the drive's TPDOs (< period)", None, unit="s", gt=0,
-        derived="period / 2")
+        "in real time, the longest a tick waits for the drive's TPDOs (< period)", None,
+        unit="s", gt=0, derived="period / 2")
     feedback_timeout: DerivedSeconds = setting(
         "ticks in a row without TPDOs for this long: a fault (>= period)", None, unit="s",
         gt=0, derived="5 period")
