@@ -7,9 +7,11 @@ and as ``.venv``. A command must exit 0, or the code its ``# exits N`` comment g
 command ending in ``&`` runs in the background (the block's whole process group is ended
 afterwards). When a ``text`` block follows an ``sh`` block directly, its lines must appear in
 the block's output (stdout and stderr) in that order, numbers equal to the last digit shown,
-except the figures of lines that start with a label in VOLATILE (timing of this machine). A
-real-time run that missed cycles (a busy machine: the drive held a setpoint through them) ends
-with other figures than the docs show; then only the words of its lines are compared.
+except the figures of lines that start with a label in VOLATILE (timing of this machine) and
+a real-time run's measured duration (at least its planned one: the last cycle wakes up as
+late as the machine lets it, milliseconds under load). A real-time run that missed cycles (a
+busy machine: the drive held a setpoint through them) ends with other figures than the docs
+show; then only the words of its lines are compared.
 
 A ``pycon`` block (the Python API's example) runs as a doctest in a fresh copy too.
 
@@ -74,6 +76,8 @@ UNRUNNABLE_WORDS = ("sudo", "systemctl", "journalctl", "systemd-sysusers", "inst
 #: Output lines starting with these show figures of the machine they ran on: only their words
 #: are compared.
 VOLATILE = ("lateness", "missed cycles")
+#: A real-time run's duration line: its first figure is measured on this machine's clock.
+REALTIME_DURATION = re.compile(r"^\s*duration\s.*\(planned .*, realtime\)\s*$")
 #: A summary line saying how many cycles a run missed.
 MISSED = re.compile(r"^\s*missed cycles\s+(\d+) of", re.M)
 #: Seconds a block may take (the longest runs a 15 s move in real time).
@@ -248,6 +252,9 @@ def _matches(shown: str, actual: str, *, words_only: bool) -> bool:
         return False
     if words_only or shown.strip().startswith(VOLATILE):
         return True
+    if REALTIME_DURATION.match(shown):  # measured, then planned
+        return (float(actual_numbers[0]) >= float(actual_numbers[1])
+                and _same_number(shown_numbers[1], actual_numbers[1]))
     return all(_same_number(s, a) for s, a in zip(shown_numbers, actual_numbers, strict=True))
 
 
