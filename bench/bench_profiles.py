@@ -48,11 +48,12 @@ import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfst
 # isort: split
 
 import numpy as np
+from scipy.optimize import minimize
+
 from cfstream.profiles.closed_form import closed_form_two_mode
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.residual import residual, sensitivity_curve
-from scipy.optimize import minimize
 
 
 @dataclass(frozen=True)

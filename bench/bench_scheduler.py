@@ -49,6 +49,7 @@ import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfst
 
 import can
 import numpy as np
+
 from cfstream.drivers.base import Drive, Feedback
 from cfstream.drivers.plant import PlantDrive
 from cfstream.streamer.config import Config, RealtimeOptions, load_config

@@ -27,6 +27,9 @@ import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfst
 # isort: split
 
 import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.signal import lsim
+
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_mode_shapes, crane_modes
 from cfstream.sim.drive_model import DriveModel
@@ -34,8 +37,6 @@ from cfstream.sim.metrics import evaluate
 from cfstream.sim.nonlinear import CraneDynamics
 from cfstream.sim.simulate import command_input, simulate
 from cfstream.sim.stepper import CraneStepper
-from scipy.integrate import solve_ivp
-from scipy.signal import lsim
 
 PARAMS = CraneParams()
 MODES = crane_modes(PARAMS)

@@ -45,6 +45,7 @@ import canopen
 from canopen.emcy import EmcyError
 from canopen.pdo import PdoMap
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
+
 from cfstream.drivers.base import Drive, DriveState, Feedback
 from cfstream.drivers.can_config import CanSettings, OwnFramesRefused, parse_can_settings
 from cfstream.drivers.cia402 import (
@@ -75,9 +76,8 @@ from cfstream.drivers.cia402 import (
 )
 from cfstream.drivers.emulator import DriveEmulator, emulator_for
 from cfstream.drivers.sdo import read_integer, write_integer
-from cfstream.sim.stepper import CraneStepper
-
 from cfstream.errors import ConfigError, DriveError
+from cfstream.sim.stepper import CraneStepper
 
 logger = logging.getLogger(__name__)
 

@@ -17,10 +17,10 @@ from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import can
-from cfstream.drivers.cia402 import MODES
-from cfstream.drivers.plant_settings import PlantSection
 from pydantic import AfterValidator, BeforeValidator, Field, ValidationInfo, model_validator
 
+from cfstream.drivers.cia402 import MODES
+from cfstream.drivers.plant_settings import PlantSection
 from cfstream.errors import DriveError
 from cfstream.schema import (
     MAX_WHOLE,

@@ -45,6 +45,7 @@ import can
 import canopen
 from canopen.objectdictionary import ODVariable
 from canopen.sdo import SdoAbortedError
+
 from cfstream.drivers.can_config import CanSettings, Scale
 from cfstream.drivers.cia402 import (
     COMMUNICATION_CYCLE_PERIOD,

@@ -22,10 +22,9 @@ from typing import Any
 
 from cfstream.drivers.base import Drive, Feedback
 from cfstream.drivers.plant_settings import PlantSection
-from cfstream.sim.stepper import CraneStepper
-
 from cfstream.errors import DriveError
 from cfstream.schema import validate
+from cfstream.sim.stepper import CraneStepper
 
 
 class PlantDrive(Drive):

@@ -9,13 +9,13 @@ than the model can integrate) is the model's own, reported at its key.
 
 from __future__ import annotations
 
-from cfstream.sim.crane import CraneParams, crane_modes
-from cfstream.sim.drive_model import DriveModel
-from cfstream.sim.stepper import CraneStepper
 from pydantic import model_validator
 
 from cfstream.errors import ModelError
 from cfstream.schema import Section, problem, setting
+from cfstream.sim.crane import CraneParams, crane_modes
+from cfstream.sim.drive_model import DriveModel
+from cfstream.sim.stepper import CraneStepper
 
 
 class CraneSection(Section):

@@ -16,7 +16,6 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from cfstream.drivers.base import Drive
-
 from cfstream.errors import ConfigError
 
 if TYPE_CHECKING:

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
+from cfstream.errors import PlanError
 from cfstream.profiles.branches import coast_start, max_fuel
 from cfstream.profiles.onoff import MERGE_TOLERANCE, OnOffCommand
 from cfstream.profiles.validate import nonzero, positive, resolvable
-
-from cfstream.errors import PlanError
 
 
 def bang_coast_bang(fuel: float, alpha: float, distance: float) -> OnOffCommand:

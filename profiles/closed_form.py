@@ -24,6 +24,7 @@ import math
 from collections.abc import Iterator
 from typing import NamedTuple
 
+from cfstream.errors import PlanError
 from cfstream.profiles.branches import (
     Branch,
     coast_start,
@@ -42,8 +43,6 @@ from cfstream.profiles.validate import (
     positive,
     sorted_modes,
 )
-
-from cfstream.errors import PlanError
 
 #: Pulse width per unit fuel: two modes use 8 pulses (4 accelerating), one mode 4 (2).
 TWO_MODE_WIDTH = 1.0 / 8.0

@@ -48,6 +48,7 @@ import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
+from cfstream.errors import PlanError
 from cfstream.profiles.branches import (
     Branch,
     FuelChoice,
@@ -67,8 +68,6 @@ from cfstream.profiles.validate import (
     positive,
     sorted_modes,
 )
-
-from cfstream.errors import PlanError
 
 #: A factor cancels a mode w when |1 + exp(j w d)| = 2 |cos(w d / 2)| is at most this.
 SHARED_FACTOR_TOLERANCE = 1e-12

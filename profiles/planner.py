@@ -16,6 +16,8 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
+
+from cfstream.errors import PlanError
 from cfstream.profiles.bang_coast_bang import bang_coast_bang
 from cfstream.profiles.branches import max_fuel
 from cfstream.profiles.closed_form import (
@@ -29,8 +31,6 @@ from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.pulse_train import Factor
 from cfstream.profiles.residual import insensitivity, residual
 from cfstream.profiles.validate import nonzero, positive, sorted_modes
-
-from cfstream.errors import PlanError
 
 POLICIES = ("exact", "budget")
 

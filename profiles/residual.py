@@ -16,8 +16,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from cfstream.profiles.onoff import OnOffCommand
 from numpy.typing import NDArray
+
+from cfstream.profiles.onoff import OnOffCommand
 
 #: The paper's tolerable vibration level for insensitivity (fraction of a step's).
 TOLERANCE = 0.05

@@ -43,6 +43,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.validate import positive
 

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple, overload
 
 import numpy as np
-from cfstream.sim.modal import Real
 
 from cfstream.errors import ModelError
+from cfstream.sim.modal import Real
 
 #: A switch closer than this (relative to the step) to the end of the step is at its end:
 #: it keeps rounding from creating zero-length segments.

@@ -19,6 +19,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
+
+from cfstream.errors import ModelError
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.residual import TOLERANCE, insensitivity
 from cfstream.sim.drive_model import DriveModel
@@ -34,9 +37,6 @@ from cfstream.sim.simulate import (
     setpoint_input,
     stack_models,
 )
-from numpy.typing import NDArray
-
-from cfstream.errors import ModelError
 
 #: A lagging drive never stops exactly; it has arrived when its remaining travel is below this.
 SETTLE_DISTANCE = 1e-4  # m

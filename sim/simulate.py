@@ -17,12 +17,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from cfstream.profiles.onoff import OnOffCommand
-from cfstream.sim.drive_model import DriveLoop, DriveModel, Segment, rigid_motion
-from cfstream.sim.modal import ModalModel, advance_mode, free_phasor
 from numpy.typing import NDArray
 
 from cfstream.errors import ModelError
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.sim.drive_model import DriveLoop, DriveModel, Segment, rigid_motion
+from cfstream.sim.modal import ModalModel, advance_mode, free_phasor
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_mode_shapes
 from cfstream.sim.drive_model import DriveLoop, DriveModel
 from cfstream.sim.modal import advance_mode, oscillation_amplitude

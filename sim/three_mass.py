@@ -22,9 +22,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from cfstream.sim.modal import ModalModel, generalized_eigh
 
 from cfstream.errors import ModelError
+from cfstream.sim.modal import ModalModel, generalized_eigh
 
 
 @dataclass(frozen=True)

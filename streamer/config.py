@@ -32,8 +32,6 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Annotated, Any
 
-from cfstream.drivers.plant_settings import CraneSection
-from cfstream.drivers.registry import drive_kinds, is_drive_kind
 from pydantic import (
     BeforeValidator,
     ConfigDict,
@@ -44,6 +42,8 @@ from pydantic import (
     model_validator,
 )
 
+from cfstream.drivers.plant_settings import CraneSection
+from cfstream.drivers.registry import drive_kinds, is_drive_kind
 from cfstream.errors import ConfigError
 from cfstream.schema import (
     CHECK,

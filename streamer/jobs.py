@@ -38,8 +38,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
-from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
-from cfstream.streamer.config import MODES_HELP, Config, Modes, check_modes, mode_values
 from pydantic import (
     AfterValidator,
     Discriminator,
@@ -50,6 +48,7 @@ from pydantic import (
     model_validator,
 )
 
+from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
 from cfstream.schema import (
     NOT_NULL,
     OneOf,
@@ -61,6 +60,7 @@ from cfstream.schema import (
     shown,
     validate,
 )
+from cfstream.streamer.config import MODES_HELP, Config, Modes, check_modes, mode_values
 from cfstream.textfile import read_text
 from cfstream.yamlfile import join, parse_yaml
 

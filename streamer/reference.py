@@ -20,14 +20,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from cfstream.drivers.can_config import CanSection
-from cfstream.drivers.plant_settings import PlantSection
-from cfstream.streamer.config import ConfigFile
-from cfstream.streamer.jobs import JobFile
 from pydantic import TypeAdapter
 from pydantic.json_schema import models_json_schema
 
+from cfstream.drivers.can_config import CanSection
+from cfstream.drivers.plant_settings import PlantSection
 from cfstream.schema import Section
+from cfstream.streamer.config import ConfigFile
+from cfstream.streamer.jobs import JobFile
 
 #: The settings schema of each built-in driver, by its ``kind``.
 DRIVE_SETTINGS: dict[str, type[Section]] = {"plant": PlantSection, "can": CanSection}

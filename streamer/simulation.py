@@ -21,7 +21,9 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+
 from cfstream.drivers.plant import PlantDrive
+from cfstream.errors import ConfigError, InputError, ModelError, PlanError
 from cfstream.profiles.planner import Plan
 from cfstream.profiles.sampler import RULES, SAMPLER_RULE, setpoints
 from cfstream.profiles.validate import positive
@@ -35,8 +37,6 @@ from cfstream.sim.stepper import CraneStepper, step_setpoints
 from cfstream.sim.three_mass import ThreeMassParams, three_mass_linear_model
 from cfstream.streamer.config import AxisConfig, Config
 from cfstream.streamer.durable import check_writable
-
-from cfstream.errors import ConfigError, InputError, ModelError, PlanError
 
 PLANTS = ("crane", "three-mass")
 #: The paper's sampling time, used for the crane when no config gives a period.

@@ -16,10 +16,11 @@ from typing import Any
 
 import can
 import canopen
-import cfstream.drivers
 import numpy as np
 import yaml
 from can.interfaces.virtual import VirtualBus
+
+import cfstream.drivers
 from cfstream.drivers.can import CanDrive
 from cfstream.drivers.can_config import SHIPPED_EDS
 from cfstream.drivers.cia402 import FAULT_INJECTION, FAULT_INJECTION_DELAY

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from cfstream.streamer.config import Config, load_config
 
 REPO_ROOT = Path(__file__).resolve().parent.parent

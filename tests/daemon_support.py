@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
 from cfstream.streamer.daemon.control import call
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS, read_records
 from cfstream.streamer.daemon.spool import QueuedJob

@@ -8,13 +8,13 @@ import re
 
 import numpy as np
 import pytest
+from hypothesis import strategies as st
+
+from cfstream.errors import PlanError
 from cfstream.profiles.multimode import pulse_width
 from cfstream.profiles.onoff import MERGE_TOLERANCE, OnOffCommand
 from cfstream.profiles.pulse_train import subset_sums
 from cfstream.profiles.residual import residual
-from hypothesis import strategies as st
-
-from cfstream.errors import PlanError
 
 
 def switch_rounding(c: OnOffCommand) -> float:

@@ -12,14 +12,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-import cfstream.streamer.loop.session
 import pytest
-from cfstream.streamer.cli.main import main
-from cfstream.streamer.loop.axes import open_drives
 
 import cfstream
 import cfstream.api
+import cfstream.streamer.loop.session
 from cfstream.errors import ConfigError, InputError, ModelError, PlanError
+from cfstream.streamer.cli.main import main
+from cfstream.streamer.loop.axes import open_drives
 
 ROOT = Path(__file__).resolve().parents[1]
 JOB = ROOT / "examples" / "jobs" / "trolley-4m.yaml"

@@ -8,13 +8,13 @@ import sys
 from typing import Annotated
 
 import pytest
-from cfstream.drivers.plant import PlantDrive
-from cfstream.streamer.config import parse_config
-from cfstream.streamer.jobs import parse_job_text
 from pydantic import ValidationError
 
+from cfstream.drivers.plant import PlantDrive
 from cfstream.errors import ConfigError
 from cfstream.schema import NOT_NULL, Section, setting, validate
+from cfstream.streamer.config import parse_config
+from cfstream.streamer.jobs import parse_job_text
 
 CONFIG = {"period": 0.035,
           "axes": {"trolley": {"limits": {"v_max": 0.339, "a_max": 0.678}, "modes": [1.45],

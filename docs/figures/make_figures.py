@@ -15,13 +15,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
+import cfstream
 from cfstream.drivers.plant import PlantDrive
 from cfstream.profiles.sampler import setpoints
 from cfstream.sim.crane import crane_linear_model
 from cfstream.sim.plotting import pyplot
 from cfstream.sim.simulate import setpoint_input, simulate
-
-import cfstream
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = Path(__file__).resolve().parent / "sway-closed-form-vs-bcb.png"

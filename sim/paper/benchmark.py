@@ -13,6 +13,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from cfstream.errors import PlanError
 from cfstream.profiles.branches import largest_feasible
 from cfstream.profiles.closed_form import closed_form_two_mode, two_mode_branch
 from cfstream.profiles.onoff import OnOffCommand
@@ -23,8 +25,6 @@ from cfstream.sim.modal import ModalModel
 from cfstream.sim.plotting import plot_lines, plot_response
 from cfstream.sim.simulate import command_input, simulate
 from cfstream.sim.three_mass import ThreeMassParams, three_mass_linear_model
-
-from cfstream.errors import PlanError
 
 W1, ALPHA, RATIO, DISTANCE = math.sqrt(2.0), 0.5, 4.4, 20.0
 FUEL_FOR_DISTANCE_SWEEP, DISTANCE_FOR_SWEEPS = 5.0, 10.0

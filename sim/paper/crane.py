@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes

@@ -7,13 +7,12 @@ import argparse
 import dataclasses
 from typing import Any
 
+from cfstream.errors import ConfigError, PlanError
 from cfstream.profiles.planner import POLICIES, PROFILES, Plan, plan
 from cfstream.profiles.validate import nonzero, positive, sorted_modes
 from cfstream.streamer.config import DEFAULT_CONFIG, Config, check_below_nyquist, load_config
 from cfstream.streamer.jobs import DEFAULT_PROFILE, Job, Move, load_job
 from cfstream.streamer.loop.runner import AT_TARGET
-
-from cfstream.errors import ConfigError, PlanError
 from cfstream.yamlfile import join
 
 

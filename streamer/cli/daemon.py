@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 
-from cfstream.streamer.daemon import control
-
 from cfstream.errors import InputError
+from cfstream.streamer.daemon import control
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -20,10 +20,9 @@ from collections.abc import Iterator, Mapping
 
 from cfstream.drivers.can_config import CanSettings, parse_can_settings
 from cfstream.drivers.emulator import emulator_for
+from cfstream.errors import ConfigError
 from cfstream.sim.stepper import CraneStepper
 from cfstream.streamer.config import DEFAULT_CONFIG, Config, load_config
-
-from cfstream.errors import ConfigError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -21,10 +21,9 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from cfstream.streamer.logs import quiet_library_logs
-
 from cfstream import __version__
 from cfstream.errors import CfstreamError, InputError, WatchdogTrip
+from cfstream.streamer.logs import quiet_library_logs
 
 EXIT_OK, EXIT_INVALID, EXIT_TRIPPED = 0, 2, 3
 #: As a shell reports a process ended by SIGPIPE (128 + 13).

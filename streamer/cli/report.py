@@ -9,10 +9,9 @@ import argparse
 import sys
 import time
 
+from cfstream.errors import InputError
 from cfstream.profiles.sampler import SAMPLER_RULE, setpoints
 from cfstream.sim.paper.report import FULL_POINTS, write_report
-
-from cfstream.errors import InputError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

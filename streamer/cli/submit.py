@@ -6,7 +6,6 @@ import argparse
 import os
 
 from cfstream.streamer.daemon.client import add_state_dir_argument, request
-
 from cfstream.textfile import read_text
 
 

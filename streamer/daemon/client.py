@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from cfstream.streamer.daemon import control
-
 from cfstream.errors import CfstreamError, InputError
+from cfstream.streamer.daemon import control
 
 
 def add_state_dir_argument(parser: argparse.ArgumentParser) -> None:

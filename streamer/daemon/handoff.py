@@ -17,14 +17,13 @@ from __future__ import annotations
 import logging
 import time
 
+from cfstream.errors import CfstreamError, InputError
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS
 from cfstream.streamer.daemon.machine import Machine
 from cfstream.streamer.daemon.motion import MotionWorker
 from cfstream.streamer.daemon.spool import QueuedJob
 from cfstream.streamer.daemon.state import DaemonState, result_positions
 from cfstream.streamer.loop.runner import JobResult
-
-from cfstream.errors import CfstreamError, InputError
 
 log = logging.getLogger("cfstream.daemon")
 

@@ -12,13 +12,12 @@ import dataclasses
 import logging
 import os
 
+from cfstream.errors import ConfigError, InputError
 from cfstream.streamer.daemon.machine import Machine
 from cfstream.streamer.daemon.spool import Arrival, QueuedJob, spool_name
 from cfstream.streamer.daemon.state import DaemonState
 from cfstream.streamer.daemon.validation import validate_job
 from cfstream.streamer.jobs import Job
-
-from cfstream.errors import ConfigError, InputError
 
 log = logging.getLogger("cfstream.daemon")
 

@@ -15,10 +15,9 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from cfstream.drivers.base import SupportsRestorePosition
+from cfstream.errors import CfstreamError
 from cfstream.streamer.config import Config, read_config
 from cfstream.streamer.daemon.validation import internal_error
-
-from cfstream.errors import CfstreamError
 
 log = logging.getLogger("cfstream.daemon")
 

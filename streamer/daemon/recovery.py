@@ -12,12 +12,11 @@ from __future__ import annotations
 import logging
 import os
 
+from cfstream.errors import InputError
 from cfstream.streamer.daemon.intake import Intake
 from cfstream.streamer.daemon.journal import HOLDING_EVENTS, MOVING_EVENTS, read_records, replay
 from cfstream.streamer.daemon.spool import FiledEnd, QueuedJob, job_id_of
 from cfstream.streamer.daemon.state import DaemonState, format_positions, result_positions
-
-from cfstream.errors import InputError
 
 log = logging.getLogger("cfstream.daemon")
 

@@ -16,13 +16,12 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+from cfstream.errors import CfstreamError, InputError
 from cfstream.streamer.daemon import control
 from cfstream.streamer.daemon.machine import Machine
 from cfstream.streamer.daemon.spool import QueuedJob
 from cfstream.streamer.daemon.state import DaemonState
 from cfstream.streamer.jobs import Job
-
-from cfstream.errors import CfstreamError, InputError
 
 log = logging.getLogger("cfstream.daemon")
 

@@ -30,11 +30,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from cfstream.errors import ConfigError
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS, is_job_id
 from cfstream.streamer.durable import fsync_directory, write_atomically
 from cfstream.streamer.jobs import NOT_IN_NAME, Job
-
-from cfstream.errors import ConfigError
 from cfstream.textfile import read_text
 
 JOB_SUFFIXES = (".yaml", ".yml")

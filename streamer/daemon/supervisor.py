@@ -43,6 +43,7 @@ import time
 from collections.abc import Iterator, Mapping
 from typing import Any
 
+from cfstream.errors import CfstreamError
 from cfstream.streamer.daemon import control
 from cfstream.streamer.daemon.handoff import MotionHandOff
 from cfstream.streamer.daemon.intake import Intake
@@ -54,8 +55,6 @@ from cfstream.streamer.daemon.recovery import Recovery
 from cfstream.streamer.daemon.requests import ControlRequests
 from cfstream.streamer.daemon.spool import Spool
 from cfstream.streamer.daemon.state import LAST_RESULTS, DaemonState, progress_positions
-
-from cfstream.errors import CfstreamError
 
 log = logging.getLogger("cfstream.daemon")
 

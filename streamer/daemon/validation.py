@@ -11,12 +11,11 @@ import logging
 import os
 from collections.abc import Mapping
 
+from cfstream.errors import InputError
 from cfstream.streamer.config import Config
 from cfstream.streamer.daemon.spool import Spool, job_id_of
 from cfstream.streamer.jobs import Job, parse_job_text
 from cfstream.streamer.loop.runner import prepare
-
-from cfstream.errors import InputError
 
 log = logging.getLogger("cfstream.daemon")
 

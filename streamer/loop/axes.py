@@ -8,10 +8,9 @@ from collections.abc import Iterator, Sequence
 
 from cfstream.drivers.base import Drive, SupportsTrafficLog
 from cfstream.drivers.registry import create_drive
+from cfstream.errors import ConfigError
 from cfstream.streamer.config import Config
 from cfstream.streamer.durable import check_writable
-
-from cfstream.errors import ConfigError
 
 
 @contextlib.contextmanager

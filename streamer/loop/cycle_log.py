@@ -15,6 +15,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+
 from cfstream.drivers.base import Feedback
 from cfstream.streamer.loop.scheduler import Schedule
 

@@ -23,7 +23,9 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+
 from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual, SupportsVirtualTime
+from cfstream.errors import DriveError, PlanError
 from cfstream.profiles.planner import Plan, plan
 from cfstream.profiles.sampler import align, setpoints
 from cfstream.streamer.config import Config
@@ -33,8 +35,6 @@ from cfstream.streamer.loop.cycle_log import CycleRecord, write_cycle_log
 from cfstream.streamer.loop.realtime import realtime_section
 from cfstream.streamer.loop.scheduler import Schedule
 from cfstream.streamer.loop.watchdog import AxisLimits, Watchdog
-
-from cfstream.errors import DriveError, PlanError
 from cfstream.yamlfile import join
 
 log = logging.getLogger("cfstream.runner")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import array
 
 import numpy as np
+
 from cfstream.streamer.loop.clock import Clock
 
 

@@ -24,10 +24,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from cfstream.drivers.base import Feedback
-from cfstream.streamer.config import AxisConfig, WatchdogLimits
 
+from cfstream.drivers.base import Feedback
 from cfstream.errors import PlanError
+from cfstream.streamer.config import AxisConfig, WatchdogLimits
 
 #: Relative slack on |v| <= v_max and |dv| <= a_max Ts (rounding of exact evaluation only).
 LIMIT_TOLERANCE = 1e-9

@@ -7,10 +7,10 @@ import math
 import can
 import pytest
 from can_support import PERIOD, can_settings, unique_channel
-from cfstream.drivers.can import CanDrive
-from cfstream.drivers.registry import create_drive
 from numpy.testing import assert_allclose
 
+from cfstream.drivers.can import CanDrive
+from cfstream.drivers.registry import create_drive
 from cfstream.errors import ConfigError
 
 KEY = "axes.trolley.drive"

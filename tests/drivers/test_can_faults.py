@@ -26,16 +26,16 @@ from can_support import (
     sniffer,
     unique_channel,
 )
+
 from cfstream.drivers.can import CanDrive
 from cfstream.drivers.can_config import parse_can_settings
 from cfstream.drivers.cia402 import State
 from cfstream.drivers.emulator import INJECTED_EMCY_CODE, Fault, emulator_for, plant_stepper
+from cfstream.errors import DriveError
 from cfstream.streamer.config import Config, parse_config
 from cfstream.streamer.jobs import load_job
 from cfstream.streamer.loop.axes import open_drives
 from cfstream.streamer.loop.runner import prepare, run_job
-
-from cfstream.errors import DriveError
 
 #: the move is 0.0-15.3 s; faults strike at 0.7 s (SYNC 20), at full acceleration
 FAULT_AT_SYNC = 20

@@ -20,10 +20,10 @@ from can_support import (
     sniffer,
     unique_channel,
 )
-from cfstream.drivers.can import CanDrive
-from cfstream.streamer.cli.main import main
 
+from cfstream.drivers.can import CanDrive
 from cfstream.errors import ConfigError
+from cfstream.streamer.cli.main import main
 
 SETPOINTS = (0.02, 0.04, 0.04) + (0.0,) * 8  # at rest again after 0.04 / 0.678 s
 

@@ -24,9 +24,9 @@ from can_support import (
     sniffer,
     unique_channel,
 )
-from cfstream.streamer.cli.main import main
 
 from cfstream.errors import ConfigError
+from cfstream.streamer.cli.main import main
 
 EARLIER = b"(1.0) vcan0 205#0F00000020A10700\n"  # a candump line from an earlier run
 SETPOINTS = (0.02, 0.04, 0.04) + (0.0,) * 8

@@ -7,13 +7,13 @@ import json
 
 import pytest
 from can_support import CAN_VIRTUAL_CONFIG, REPO, TROLLEY_JOB, can_config, unique_channel
+
+from cfstream.errors import DriveError
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.config import load_config
 from cfstream.streamer.jobs import load_job
 from cfstream.streamer.loop.axes import open_drives
 from cfstream.streamer.loop.runner import run_job
-
-from cfstream.errors import DriveError
 
 
 def run(config, **kwargs):

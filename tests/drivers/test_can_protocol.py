@@ -5,6 +5,9 @@ from __future__ import annotations
 import struct
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
 from cfstream.drivers.cia402 import (
     RPDO_COMMAND,
     TPDO_POSITION_SWAY,
@@ -18,8 +21,6 @@ from cfstream.drivers.cia402 import (
     saturate_i32,
     step_towards_enabled,
 )
-from hypothesis import given
-from hypothesis import strategies as st
 
 # CiA 402-2 Table "State coding": statusword bits 6,5,3,2,1,0 per state ('x' = don't care),
 # written out from the standard independently of the module's mask table.

@@ -19,6 +19,7 @@ from can_support import (
     hand_driven,
     unique_channel,
 )
+
 from cfstream.drivers.can import CanDrive
 from cfstream.drivers.emulator import Fault
 from cfstream.streamer.jobs import parse_job_text

@@ -9,6 +9,7 @@ import math
 
 import pytest
 from can_support import PERIOD, PLANT, can_settings, hand_driven, unique_channel
+
 from cfstream.drivers.base import (
     Drive,
     DriveState,
@@ -23,9 +24,8 @@ from cfstream.drivers.base import (
 from cfstream.drivers.can import CanDrive
 from cfstream.drivers.emulator import Fault
 from cfstream.drivers.plant import PlantDrive
-from cfstream.streamer.loop.axes import open_drives
-
 from cfstream.errors import ConfigError, DriveError
+from cfstream.streamer.loop.axes import open_drives
 
 ABILITIES = (SupportsHold, SupportsResidual, SupportsPositionAtRest, SupportsRestorePosition,
              SupportsTrafficLog, SupportsVirtualTime)

@@ -15,13 +15,13 @@ from pathlib import Path
 
 import pytest
 import yaml
+
 from cfstream.drivers.plant import PlantDrive
 from cfstream.drivers.registry import DRIVERS, GROUP, create_drive, drive_kinds
+from cfstream.errors import ConfigError
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.config import parse_config
 from cfstream.streamer.loop.axes import open_drives
-
-from cfstream.errors import ConfigError
 
 KEY = "axes.trolley.drive"
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 
 import pytest
-from cfstream.profiles.bang_coast_bang import bang_coast_bang
 from hypothesis import given
 from hypothesis import strategies as st
 
 from cfstream.errors import PlanError
+from cfstream.profiles.bang_coast_bang import bang_coast_bang
 
 
 @given(distance=st.floats(1e-3, 1e3), alpha=st.floats(1e-2, 10.0))

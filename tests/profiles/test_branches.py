@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 
 import pytest
+
+from cfstream.errors import PlanError
 from cfstream.profiles import branches as branches_module
 from cfstream.profiles.branches import (
     Branch,
@@ -18,8 +20,6 @@ from cfstream.profiles.branches import (
 )
 from cfstream.profiles.closed_form import closed_form_two_mode, fastest_two_mode, two_mode_branch
 from cfstream.profiles.planner import MoveRequest, plan
-
-from cfstream.errors import PlanError
 
 
 def test_duration_is_t9_plus_the_delays_plus_the_pulse_width():

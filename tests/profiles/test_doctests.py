@@ -6,8 +6,9 @@ import doctest
 import importlib
 import pkgutil
 
-import cfstream.profiles
 import pytest
+
+import cfstream.profiles
 
 MODULES = sorted(info.name for info in
                  pkgutil.iter_modules(cfstream.profiles.__path__, "cfstream.profiles."))

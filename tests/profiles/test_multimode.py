@@ -7,6 +7,11 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import event, given, settings
+from hypothesis import strategies as st
+from profiles_support import check_command, moves, stated_limit
+
+from cfstream.errors import PlanError
 from cfstream.profiles import multimode
 from cfstream.profiles.closed_form import (
     closed_form_single_mode,
@@ -14,11 +19,6 @@ from cfstream.profiles.closed_form import (
     fastest_two_mode,
 )
 from cfstream.profiles.multimode import MAX_FACTORS, multi_mode
-from hypothesis import event, given, settings
-from hypothesis import strategies as st
-from profiles_support import check_command, moves, stated_limit
-
-from cfstream.errors import PlanError
 
 W1 = math.sqrt(2.0)
 W2 = 4.4 * W1

@@ -9,6 +9,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+from profiles_support import fuel_below_bcb_limit, stated_limit
+from scipy.integrate import quad
+
+from cfstream.errors import PlanError
 from cfstream.profiles.bang_coast_bang import bang_coast_bang
 from cfstream.profiles.closed_form import (
     closed_form_single_mode,
@@ -17,13 +24,6 @@ from cfstream.profiles.closed_form import (
 )
 from cfstream.profiles.onoff import MERGE_TOLERANCE, OnOffCommand
 from cfstream.profiles.residual import residual
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from numpy.testing import assert_allclose
-from profiles_support import fuel_below_bcb_limit, stated_limit
-from scipy.integrate import quad
-
-from cfstream.errors import PlanError
 
 
 @st.composite

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import pytest
-from cfstream.profiles.planner import PROFILES, MoveRequest, plan
 
 from cfstream.errors import PlanError
+from cfstream.profiles.planner import PROFILES, MoveRequest, plan
 
 W1 = math.sqrt(2.0)
 W2 = 4.4 * W1

@@ -7,6 +7,11 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+from scipy.integrate import solve_ivp
+
 from cfstream.profiles.bang_coast_bang import bang_coast_bang
 from cfstream.profiles.closed_form import closed_form_single_mode, closed_form_two_mode
 from cfstream.profiles.multimode import multi_mode
@@ -18,10 +23,6 @@ from cfstream.profiles.residual import (
     residual_on_grid,
     sensitivity_curve,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from numpy.testing import assert_allclose
-from scipy.integrate import solve_ivp
 
 W1 = math.sqrt(2.0)
 W2 = 4.4 * W1

@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 import pytest
-from cfstream.profiles.multimode import multi_mode
-from cfstream.profiles.residual import insensitivity, residual
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from profiles_support import check_command, moves
 
 from cfstream.errors import PlanError
+from cfstream.profiles.multimode import multi_mode
+from cfstream.profiles.residual import insensitivity, residual
 
 W1 = math.sqrt(2.0)
 W2 = 4.4 * W1

@@ -8,6 +8,11 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import quad
+
+from cfstream.errors import PlanError
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.sampler import RULES, SAMPLER_RULE, align, interval_means, setpoints
@@ -15,11 +20,6 @@ from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
 from cfstream.sim.drive_model import DriveModel
 from cfstream.sim.metrics import sampling_effect
 from cfstream.streamer.loop.watchdog import LIMIT_TOLERANCE
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from scipy.integrate import quad
-
-from cfstream.errors import PlanError
 
 moves = st.tuples(
     st.sampled_from(["closed-form", "bang-coast-bang"]),

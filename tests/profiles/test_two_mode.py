@@ -8,6 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+from profiles_support import fuel_below_bcb_limit, stated_limit, switch_rounding
+
+from cfstream.errors import PlanError
 from cfstream.profiles import branches
 from cfstream.profiles.closed_form import (
     TWO_MODE_WIDTH,
@@ -21,12 +27,6 @@ from cfstream.profiles.closed_form import (
 from cfstream.profiles.onoff import MERGE_TOLERANCE
 from cfstream.profiles.pulse_train import assemble, odd_multiple_delay
 from cfstream.profiles.residual import residual
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from numpy.testing import assert_allclose
-from profiles_support import fuel_below_bcb_limit, stated_limit, switch_rounding
-
-from cfstream.errors import PlanError
 
 W1 = math.sqrt(2.0)
 W2 = 4.4 * W1

@@ -6,16 +6,16 @@ import math
 
 import numpy as np
 import pytest
-from cfstream.profiles.planner import MoveRequest, plan
-from cfstream.sim.crane import CraneParams, crane_linear_model, crane_matrices, crane_modes
-from cfstream.sim.drive_model import DriveLoop, DriveModel
-from cfstream.sim.nonlinear import MAX_STEP, CraneDynamics
-from cfstream.sim.stepper import CraneStepper
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from cfstream.errors import ModelError
+from cfstream.profiles.planner import MoveRequest, plan
+from cfstream.sim.crane import CraneParams, crane_linear_model, crane_matrices, crane_modes
+from cfstream.sim.drive_model import DriveLoop, DriveModel
+from cfstream.sim.nonlinear import MAX_STEP, CraneDynamics
+from cfstream.sim.stepper import CraneStepper
 
 cranes = st.builds(
     CraneParams,

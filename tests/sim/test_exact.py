@@ -8,6 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.residual import residual
@@ -17,11 +23,6 @@ from cfstream.sim.metrics import evaluate, residual_vibration
 from cfstream.sim.modal import advance_mode
 from cfstream.sim.simulate import command_input, setpoint_input, simulate
 from cfstream.sim.stepper import CraneStepper
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from numpy.testing import assert_allclose
-from scipy.integrate import solve_ivp
-from scipy.linalg import expm
 
 CRANE = CraneParams()
 MODEL = crane_linear_model(CRANE)

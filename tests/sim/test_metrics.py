@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
+
+from cfstream.errors import ModelError
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.residual import TOLERANCE, residual
 from cfstream.profiles.sampler import setpoints
@@ -22,9 +25,6 @@ from cfstream.sim.metrics import (
 )
 from cfstream.sim.modal import ModalModel
 from cfstream.sim.simulate import command_input, setpoint_input, simulate
-from numpy.testing import assert_allclose
-
-from cfstream.errors import ModelError
 
 MODEL = crane_linear_model(CraneParams())
 MODES = crane_modes(CraneParams())

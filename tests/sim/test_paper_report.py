@@ -6,6 +6,7 @@ from __future__ import annotations
 import builtins
 
 import pytest
+
 from cfstream.streamer.cli.main import main
 
 FIGURES = (5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 22, 23, 24)

@@ -6,6 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from cfstream.errors import ModelError
 from cfstream.sim.modal import ModalModel
 from cfstream.sim.three_mass import (
     ThreeMassParams,
@@ -15,11 +20,6 @@ from cfstream.sim.three_mass import (
     three_mass_modes,
     three_mass_springs,
 )
-from hypothesis import assume, given, settings
-from hypothesis import strategies as st
-from numpy.testing import assert_allclose
-
-from cfstream.errors import ModelError
 
 masses = st.tuples(*[st.floats(0.2, 5.0)] * 3)
 

@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 import yaml
+
+from cfstream.errors import ConfigError
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.config import parse_config
 from cfstream.streamer.jobs import parse_job_text
-
-from cfstream.errors import ConfigError
 from cfstream.textfile import MAX_FILE_BYTES
 from cfstream.yamlfile import parse_yaml
 

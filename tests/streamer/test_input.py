@@ -10,11 +10,11 @@ import threading
 
 import pytest
 import yaml
+
+from cfstream.errors import ConfigError
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.config import parse_config
 from cfstream.streamer.jobs import load_job, parse_job_text
-
-from cfstream.errors import ConfigError
 from cfstream.textfile import read_text
 from cfstream.yamlfile import MAX_INT_DIGITS, parse_yaml
 

@@ -10,10 +10,10 @@ import sys
 import jsonschema
 import pytest
 import yaml
-from cfstream.drivers.registry import DRIVERS
-from cfstream.streamer.reference import DRIVE_SETTINGS, documents, main, stale
 
+from cfstream.drivers.registry import DRIVERS
 from cfstream.schema import MAX_WHOLE
+from cfstream.streamer.reference import DRIVE_SETTINGS, documents, main, stale
 
 
 def test_the_committed_reference_is_what_the_schema_gives(repo_root):

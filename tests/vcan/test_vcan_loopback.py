@@ -29,15 +29,15 @@ from can_support import (
     inject_over_bus,
     sdo_downloads,
 )
+from vcan_support import CHANNEL, REPO, vcan_config_tree
+
 from cfstream.drivers.can import CanDrive
 from cfstream.drivers.emulator import INJECTED_EMCY_CODE, Fault
+from cfstream.errors import DriveError
 from cfstream.streamer.config import Config, load_config, parse_config
 from cfstream.streamer.jobs import load_job
 from cfstream.streamer.loop.axes import open_drives
 from cfstream.streamer.loop.runner import run_job
-from vcan_support import CHANNEL, REPO, vcan_config_tree
-
-from cfstream.errors import DriveError
 
 FAULT_AT_SYNC = 20
 BOOT_UP = bytes([0x00])

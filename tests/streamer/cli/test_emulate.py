@@ -10,6 +10,7 @@ import sys
 
 import yaml
 from can_support import CAN_VIRTUAL_CONFIG, MULTICAST_LIKE_BACKEND, REPO
+
 from cfstream.streamer.cli.main import main
 
 #: ``cfstream emulate`` with ``interface: udp_multicast`` served by can_support's

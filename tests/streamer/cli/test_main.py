@@ -9,11 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import cfstream.streamer.cli
 import pytest
-from cfstream.streamer.cli.main import VERBS, main
 
 import cfstream
+import cfstream.streamer.cli
+from cfstream.streamer.cli.main import VERBS, main
 
 ROOT = Path(__file__).resolve().parents[3]
 JOB = ROOT / "examples" / "jobs" / "trolley-4m.yaml"

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from cfstream.streamer.cli.main import main
 
 

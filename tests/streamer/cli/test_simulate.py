@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import pytest
+
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.config import load_config
 

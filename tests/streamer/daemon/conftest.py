@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 
 import pytest
+
 from cfstream.streamer.daemon.journal import Journal
 from cfstream.streamer.daemon.spool import Spool
 from cfstream.streamer.daemon.state import DaemonState

@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 
 import pytest
+from daemon_support import DaemonProcess, raw_exchange
+
 from cfstream.streamer.daemon import control
 from cfstream.streamer.daemon.control import (
     MAX_CLIENTS,
@@ -27,7 +29,6 @@ from cfstream.streamer.daemon.control import (
     resolve_state_dir,
     socket_path,
 )
-from daemon_support import DaemonProcess, raw_exchange
 
 
 def _handler(request):

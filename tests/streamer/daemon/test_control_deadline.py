@@ -7,6 +7,7 @@ import threading
 import time
 
 import pytest
+
 from cfstream.streamer.daemon.control import DaemonUnreachable, call, socket_path
 
 

@@ -13,10 +13,11 @@ import time
 from pathlib import Path
 
 import pytest
+from daemon_support import REPO, SHORT_JOB, DaemonProcess, wait_until
+
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS
 from cfstream.streamer.daemon.supervisor import SPOOL_POLL_S
-from daemon_support import REPO, SHORT_JOB, DaemonProcess, wait_until
 
 #: validating a job whose file name says "poison" raises, as a bug in the schema would
 POISONED_PARSER = '''
@@ -319,9 +320,8 @@ def test_an_invalid_submit_is_exit_2_even_without_a_daemon(tmp_path, capsys):
 def test_a_state_dir_this_user_cannot_write_is_refused(tmp_path, monkeypatch):
     """Root passes any permission check, so the test asks os.access to say no (it is what
     the daemon asks); before, the lock file's PermissionError was a traceback."""
-    from cfstream.streamer.cli.daemon import state_directory
-
     from cfstream.errors import InputError
+    from cfstream.streamer.cli.daemon import state_directory
 
     real_access = os.access
     monkeypatch.setattr(os, "access", lambda path, mode: False if str(path) == str(tmp_path)

@@ -8,13 +8,13 @@ import threading
 from types import SimpleNamespace
 
 import pytest
+from daemon_support import journalled, queued_file
+
+from cfstream.errors import DriveError, PlanError
 from cfstream.streamer.daemon.handoff import CHECKPOINT_S, MotionHandOff
 from cfstream.streamer.daemon.motion import Outcome
 from cfstream.streamer.daemon.state import DaemonState
 from cfstream.streamer.loop.runner import AxisState, Progress
-from daemon_support import journalled, queued_file
-
-from cfstream.errors import DriveError, PlanError
 
 
 class _Worker:

@@ -8,11 +8,6 @@ import time
 from types import SimpleNamespace
 
 import pytest
-from cfstream.streamer.cli.main import main
-from cfstream.streamer.config import load_config
-from cfstream.streamer.daemon.control import MAX_REQUEST_BYTES
-from cfstream.streamer.daemon.intake import Intake
-from cfstream.streamer.daemon.journal import TERMINAL_EVENTS
 from daemon_support import (
     SHORT_JOB,
     DaemonProcess,
@@ -21,6 +16,12 @@ from daemon_support import (
     raw_exchange,
     wait_until,
 )
+
+from cfstream.streamer.cli.main import main
+from cfstream.streamer.config import load_config
+from cfstream.streamer.daemon.control import MAX_REQUEST_BYTES
+from cfstream.streamer.daemon.intake import Intake
+from cfstream.streamer.daemon.journal import TERMINAL_EVENTS
 
 
 @pytest.fixture

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import json
 
-from cfstream.streamer.daemon.journal import Journal, read_records, replay
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from cfstream.streamer.daemon.journal import Journal, read_records, replay
 
 
 def test_records_are_appended_as_one_json_line_each(tmp_path):

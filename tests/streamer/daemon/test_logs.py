@@ -7,6 +7,7 @@ import os
 import sys
 
 import pytest
+
 from cfstream.streamer.logs import configure_logging, quiet_library_logs
 
 

@@ -7,6 +7,7 @@ import os
 import socket
 
 import pytest
+
 from cfstream.streamer.daemon.notify import (
     Notifier,
     WatchdogPinger,

@@ -15,10 +15,11 @@ import signal
 import time
 
 import pytest
+from daemon_support import REPO, SHORT_JOB, DaemonProcess
+
 from cfstream.streamer.daemon.control import DaemonUnreachable
 from cfstream.streamer.daemon.journal import read_records
 from cfstream.streamer.daemon.spool import Spool
-from daemon_support import REPO, SHORT_JOB, DaemonProcess
 
 #: the daemon kills itself instead of journalling its first EVENT record
 KILLED_AT_EVENT = '''

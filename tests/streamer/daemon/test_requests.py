@@ -7,12 +7,12 @@ import os
 import signal
 from types import SimpleNamespace
 
-from cfstream.streamer.cli.main import main
-from cfstream.streamer.daemon.requests import ControlRequests
-from cfstream.streamer.jobs import Job
 from daemon_support import SHORT_JOB, DaemonProcess, journalled, queued_file, wait_until
 
 from cfstream.errors import DriveError, InputError
+from cfstream.streamer.cli.main import main
+from cfstream.streamer.daemon.requests import ControlRequests
+from cfstream.streamer.jobs import Job
 
 
 class _Drive:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 
 import pytest
+
+from cfstream.errors import ConfigError
 from cfstream.streamer.daemon.spool import (
     NAME_MAX,
     FiledEnd,
@@ -14,8 +16,6 @@ from cfstream.streamer.daemon.spool import (
     shortened,
     spool_name,
 )
-
-from cfstream.errors import ConfigError
 from cfstream.textfile import MAX_FILE_BYTES
 
 

@@ -8,10 +8,11 @@ import threading
 from pathlib import Path
 
 import pytest
+from daemon_support import journalled, queued_file
+
 from cfstream.streamer.daemon.journal import Journal, read_records, replay
 from cfstream.streamer.daemon.state import DaemonState, progress_positions, result_positions
 from cfstream.streamer.loop.runner import AxisState, Progress
-from daemon_support import journalled, queued_file
 
 
 def test_unknown_positions_never_reach_the_journal(tmp_path):

@@ -8,13 +8,13 @@ import contextlib
 
 import numpy as np
 import pytest
+
 from cfstream.drivers.plant import PlantDrive
+from cfstream.errors import DriveError
 from cfstream.streamer.jobs import parse_job_text
 from cfstream.streamer.loop.axes import open_drives
 from cfstream.streamer.loop.runner import run_job
 from cfstream.streamer.loop.watchdog import LIMIT_TOLERANCE
-
-from cfstream.errors import DriveError
 
 TS, A_MAX, V_MAX = 0.035, 0.678, 0.339
 DEMO = "axis: trolley\ndistance: 4.0\n"

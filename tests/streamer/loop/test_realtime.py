@@ -10,6 +10,7 @@ import os
 import struct
 
 import pytest
+
 from cfstream.streamer.config import RealtimeOptions
 from cfstream.streamer.loop import realtime as realtime_module
 from cfstream.streamer.loop.realtime import STREAMING_TIMER_SLACK_NS, realtime_section

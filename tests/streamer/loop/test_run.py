@@ -13,6 +13,7 @@ import threading
 import numpy as np
 import pytest
 import yaml
+
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.config import parse_config
 from cfstream.streamer.jobs import parse_job_text

@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from cfstream.streamer.loop.clock import VirtualClock
-from cfstream.streamer.loop.scheduler import Schedule
 from clock_support import LateClock
 from hypothesis import given
 from hypothesis import strategies as st
+
+from cfstream.streamer.loop.clock import VirtualClock
+from cfstream.streamer.loop.scheduler import Schedule
 
 PERIOD_NS = 35_000_000
 #: a clock that does not start on a round number of periods

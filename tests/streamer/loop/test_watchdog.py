@@ -7,13 +7,13 @@ import math
 
 import numpy as np
 import pytest
-from cfstream.drivers.base import Feedback
-from cfstream.streamer.config import WatchdogLimits
-from cfstream.streamer.loop.watchdog import LIMIT_TOLERANCE, AxisLimits, Watchdog
 from hypothesis import given
 from hypothesis import strategies as st
 
+from cfstream.drivers.base import Feedback
 from cfstream.errors import PlanError
+from cfstream.streamer.config import WatchdogLimits
+from cfstream.streamer.loop.watchdog import LIMIT_TOLERANCE, AxisLimits, Watchdog
 
 TS = 0.035
 V_MAX, A_MAX = 0.339, 0.678
