@@ -1,8 +1,8 @@
 """Move jobs: what to move, how far, with which command, validated against the config.
 
-A job moves one axis (its keys at the top level) or several at once (a ``moves`` list, all
-streamed on the same tick); every key is listed in docs/reference/jobs.md, generated from the
-schema below::
+A job moves one axis (its keys at the top level), several at once (a ``moves`` list, all
+streamed on the same tick), or runs a sequence of ``steps``, each one such move, such a group or
+a dwell; every key is listed in docs/reference/jobs.md, generated from the schema below::
 
     name: trolley-4m              # optional; default: derived from the file's stem
     axis: trolley                 # an axis of the config
@@ -17,6 +17,15 @@ schema below::
     moves:                        # instead of the single-move keys above
       - {axis: trolley, distance: 2.0}
       - {axis: hoist, distance: -0.5}
+
+    steps:                        # instead of both: one after the other, as one job
+      - {axis: trolley, distance: 12.0}
+      - {dwell: 2.0}              # s at rest (every axis of the job held at zero)
+      - moves: [{axis: trolley, target: 0.0}, {axis: hoist, target: 0.0}]
+
+A step is exactly one of a move (the single-move keys), a ``moves`` group and a ``dwell``; a
+step holds no steps (one level only). The axes carry their position and sway from one step to
+the next: a target is reached from where the step before left the axis.
 
 A ``name`` given is used as it is, and refused unless it matches :data:`NAME_PATTERN`. Without
 one the file's stem is made into such a name (:func:`default_name`): each run of other
@@ -50,6 +59,7 @@ from pydantic import (
 
 from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
 from cfstream.schema import (
+    CHECK,
     NOT_NULL,
     OneOf,
     Section,
@@ -117,12 +127,24 @@ class Move:
 
 
 @dataclass(frozen=True)
+class Step:
+    """One step of a job of steps: ``moves`` streamed together (distinct axes), or a
+    ``dwell`` of that many seconds at rest (``moves`` empty). ``key`` is its key path."""
+
+    moves: tuple[Move, ...] = ()
+    dwell: float | None = None
+    key: str = ""
+
+
+@dataclass(frozen=True)
 class Job:
-    """A validated job: a name and one move per axis (distinct axes)."""
+    """A validated job: a name and one move per axis (distinct axes), or, for a job of
+    steps, ``steps`` (then ``moves`` is empty: each step has its own)."""
 
     name: str
     moves: tuple[Move, ...]
     source: str = "<job>"
+    steps: tuple[Step, ...] = ()
 
     def move_for(self, axis: str) -> Move:
         """The move of ``axis`` (KeyError when the job does not move it)."""
@@ -130,6 +152,16 @@ class Job:
             if move.axis == axis:
                 return move
         raise KeyError(axis)
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        """Every axis the job moves, in the order they first appear."""
+        moves = self.moves or [m for step in self.steps for m in step.moves]
+        return tuple(dict.fromkeys(m.axis for m in moves))
+
+    def step_job(self, step: Step) -> Job:
+        """A move step of this job as a plain job of its own (same name and source)."""
+        return Job(name=self.name, moves=step.moves, source=self.source)
 
 
 def load_job(path: str | Path, config: Config) -> Job:
@@ -144,13 +176,15 @@ def parse_job_text(text: str, config: Config, source: str) -> Job:
 
 def parse_job(mapping: Any, config: Config, source: str) -> Job:
     """Validate an already parsed job tree."""
-    file: SingleMoveJob | MovesJob = validate(JobFile, mapping, source=source,
-                                              context={"config": config})
+    file: SingleMoveJob | MovesJob | StepsJob = validate(JobFile, mapping, source=source,
+                                                         context={"config": config})
+    name = file.name or default_name(source)
+    if isinstance(file, StepsJob):
+        steps = tuple(step.step(config, join("steps", i)) for i, step in enumerate(file.steps))
+        return Job(name=name, moves=(), source=source, steps=steps)
     if isinstance(file, MovesJob):
-        moves = tuple(move.move(config, join("moves", i)) for i, move in enumerate(file.moves))
-    else:
-        moves = (file.move(config, ""),)
-    return Job(name=file.name or default_name(source), moves=moves, source=source)
+        return Job(name=name, moves=file.group(config, ""), source=source)
+    return Job(name=name, moves=(file.move(config, ""),), source=source)
 
 
 def default_name(source: str) -> str:
@@ -245,15 +279,14 @@ class SingleMoveJob(MoveSection):
     name: Name = setting(NAME_HELP, None, min_length=1, derived="the file's stem")
 
 
-class MovesJob(Section):
-    """A job that moves several axes at once, on the same tick: one move per axis."""
+class MovesGroup(Section):
+    """Several axes moved at once, on the same tick: one move per axis."""
 
-    name: Name = setting(NAME_HELP, None, min_length=1, derived="the file's stem")
     moves: Annotated[list[MoveSection], Field(min_length=1)] = setting(
         "the moves, each with the keys of a single move; distinct axes")
 
     @model_validator(mode="after")
-    def _distinct_axes(self) -> MovesJob:
+    def _distinct_axes(self) -> MovesGroup:
         seen: set[str] = set()
         for i, move in enumerate(self.moves):
             if move.axis in seen:
@@ -261,11 +294,100 @@ class MovesJob(Section):
             seen.add(move.axis)
         return self
 
+    def group(self, config: Config, key: str) -> tuple[Move, ...]:
+        """The moves, defaults filled in; ``key`` is the group's key path in the job."""
+        return tuple(move.move(config, join(join(key, "moves"), i))
+                     for i, move in enumerate(self.moves))
+
+
+class NamedJob(Section):
+    """The job's own ``name`` key (first in the tables of the forms that derive from it)."""
+
+    name: Name = setting(NAME_HELP, None, min_length=1, derived="the file's stem")
+
+
+class MovesJob(MovesGroup, NamedJob):
+    """A job that moves several axes at once, on the same tick: one move per axis."""
+
+
+class MoveStep(MoveSection):
+    """A step that moves one axis: the keys of a single move."""
+
+    def step(self, config: Config, key: str) -> Step:
+        return Step(moves=(self.move(config, key),), key=key)
+
+
+class MovesStep(MovesGroup):
+    """A step that moves several axes at once: a ``moves`` group."""
+
+    def step(self, config: Config, key: str) -> Step:
+        return Step(moves=self.group(config, key), key=key)
+
+
+class DwellStep(Section):
+    """A step at rest: every axis of the job is held at zero velocity for ``dwell``."""
+
+    dwell: float = setting("how long to wait at rest", unit="s", gt=0)
+
+    def step(self, config: Config, key: str) -> Step:
+        return Step(dwell=self.dwell, key=key)
+
+
+#: What tells the forms of a step apart: exactly one of these keys.
+STEP_FORMS = {"axis": "move", "moves": "moves", "dwell": "dwell"}
+
+
+def _step_form(value: Any) -> str | None:
+    """The form of a step (by :data:`STEP_FORMS`; None: pydantic refuses it as no form)."""
+    if not isinstance(value, Mapping):
+        return None
+    return next((form for key, form in STEP_FORMS.items() if key in value), None)
+
+
+#: One step of a job of steps: a single move, a ``moves`` group or a ``dwell``.
+StepSection = Annotated[
+    Annotated[MoveStep, Tag("move")] | Annotated[MovesStep, Tag("moves")]
+    | Annotated[DwellStep, Tag("dwell")],
+    Discriminator(_step_form, custom_error_type=CHECK,
+                  custom_error_message="give a move (axis: ...), a moves group (moves: "
+                                       "[...]) or a dwell (dwell: S)"),
+]
+
+
+class StepsJob(NamedJob):
+    """A job of steps: moves, groups and dwells one after the other, as one job (the axes
+    carry their position and sway from step to step)."""
+
+    steps: Annotated[list[StepSection], Field(min_length=1)] = setting(
+        "the steps in order, each exactly one of: a single move's keys, a `moves` group, "
+        "`dwell: S`")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_form_per_step(cls, value: Any) -> Any:
+        """Refuse, in words and at its key, a step that holds steps or mixes the forms
+        (pydantic would call the stray key unknown)."""
+        steps = value.get("steps") if isinstance(value, Mapping) else None
+        for i, step in enumerate(steps if isinstance(steps, list) else ()):
+            if not isinstance(step, Mapping):
+                continue
+            if "steps" in step:
+                raise problem("a step cannot hold steps (one level of steps only)",
+                              "steps", i, "steps")
+            forms = [key for key in STEP_FORMS if key in step]
+            if len(forms) > 1:
+                raise problem("a step is exactly one of a move (axis), a moves group or a "
+                              f"dwell; this one mixes {' and '.join(forms)}", "steps", i,
+                              forms[1])
+        return value
+
 
 def _job_form(value: Any) -> str:
+    if isinstance(value, Mapping) and "steps" in value:
+        return "steps"
     return "moves" if isinstance(value, Mapping) and "moves" in value else "move"
 
 
-#: A job file: one move at the top level, or a ``moves`` list.
-JobFile = Annotated[Annotated[SingleMoveJob, Tag("move")] | Annotated[MovesJob, Tag("moves")],
-                    Discriminator(_job_form)]
+#: A job file: one move at the top level, a ``moves`` list, or a list of ``steps``.
+JobFile = Annotated[Annotated[SingleMoveJob, Tag("move")] | Annotated[MovesJob, Tag("moves")]
+                    | Annotated[StepsJob, Tag("steps")], Discriminator(_job_form)]
