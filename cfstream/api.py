@@ -48,7 +48,7 @@ from cfstream.streamer import jobs as _jobs
 from cfstream.streamer.config import Config
 from cfstream.streamer.durable import check_writable
 from cfstream.streamer.jobs import DEFAULT_PROFILE, Job, Move
-from cfstream.streamer.loop import runner as _runner
+from cfstream.streamer.loop import sequence as _sequence
 from cfstream.streamer.loop.runner import JobResult, Progress
 from cfstream.streamer.loop.session import run_configured
 from cfstream.streamer.simulation import Sampling, Simulation, simulate_plan
@@ -276,5 +276,5 @@ def run_job(job: Job, config: Config, *, speed: str = "realtime",
     if traffic_log is not None:
         raise InputError("traffic_log", "records the config's drives that run_job opens; "
                                         "given drives record their own (record_traffic)")
-    return _runner.run_job(job, config, drives, speed=speed, progress=progress, cancel=cancel,
+    return _sequence.run_job(job, config, drives, speed=speed, progress=progress, cancel=cancel,
                            log_path=log_path)

@@ -60,3 +60,8 @@ class WatchdogTrip(CfstreamError):
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
         self.reason = reason
+
+
+class SwayError(CfstreamError):
+    """A move may not start: its load sways more than the axis's residual_tolerance and no
+    cancelling motion can be planned (nothing moved). The message names the amplitude."""

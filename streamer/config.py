@@ -14,6 +14,7 @@ dataclasses. In short::
         limits: {v_max: 0.339, a_max: 0.678, following_error: 0.05}   # m/s, m/s^2, m
         modes: [1.45, 2.61]       # rad/s, below pi/period; or {hz: [...]} or {crane: {...}}
         drive: {kind: plant, ...} # the Drive class named by `kind` validates the rest
+        residual_tolerance: 0.005 # m, the sway a move may start and end with
 
 The drive section is checked here only for its ``kind`` (a built-in driver or an installed
 ``cfstream.drivers`` entry point, :mod:`cfstream.drivers.registry`); the driver's own keys are
@@ -64,6 +65,12 @@ DEFAULT_CONFIG = "config.yaml"
 #: Shortest tick period accepted (s). Python's loop takes tens of microseconds per cycle; a
 #: shorter period would miss every deadline and trip at the start of each move.
 MIN_PERIOD = 1e-4
+#: The sway (m) an axis may carry at the start and the end of a move: 0.5 cm. The paper's
+#: 4 m move, sampled at 35 ms, leaves 0.00065 cm on the linear and on the nonlinear crane
+#: (measured), so a shaped move is never reported swaying; a load stopped by an a_max ramp
+#: carries 20-37 cm, far above it; and half a centimetre is well inside what a load is
+#: placed to by hand. Above it a move first cancels the sway (streamer.loop.sequence).
+DEFAULT_RESIDUAL_TOLERANCE = 0.005
 #: Largest PM QoS CPU latency (us) the kernel takes: its "no constraint" default, 2000 s.
 MAX_CPU_DMA_LATENCY_US = 2_000_000_000
 
@@ -101,6 +108,7 @@ class AxisConfig:
     modes: tuple[float, ...]
     drive: Mapping[str, Any]
     key: str = ""  # key path of the axis section, for errors raised later (drive settings)
+    residual_tolerance: float = DEFAULT_RESIDUAL_TOLERANCE  # m, see the constant
 
 
 @dataclass(frozen=True)
@@ -292,6 +300,10 @@ class AxisSection(Section):
     limits: LimitsSection = setting("the axis's limits")
     modes: Modes = setting(MODES_HELP, unit="rad/s")
     drive: DriveSection = setting("the axis's drive")
+    residual_tolerance: float = setting(
+        "the sway a move may start and end with: above it a move first cancels it, and a "
+        "move ending above it is reported swaying (sway_exceeded)",
+        DEFAULT_RESIDUAL_TOLERANCE, unit="m", gt=0)
 
 
 def _axes(value: Any) -> Any:
@@ -323,7 +335,8 @@ class ConfigFile(Section):
         axes = {name: AxisConfig(
             name=name, v_max=axis.limits.v_max, a_max=axis.limits.a_max,
             following_error=axis.limits.following_error, modes=mode_values(axis.modes),
-            drive=MappingProxyType(axis.drive.settings()), key=join("axes", name))
+            drive=MappingProxyType(axis.drive.settings()), key=join("axes", name),
+            residual_tolerance=axis.residual_tolerance)
             for name, axis in self.axes.items()}
         return Config(period=self.period, axes=MappingProxyType(axes),
                       realtime=self.realtime.options(), watchdog=self.watchdog.limits(),

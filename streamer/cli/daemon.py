@@ -46,7 +46,7 @@ def execute(args: argparse.Namespace) -> int:
     from cfstream.streamer.daemon.supervisor import Daemon
     from cfstream.streamer.logs import configure_logging
     from cfstream.streamer.loop.axes import open_drives
-    from cfstream.streamer.loop.runner import run_job
+    from cfstream.streamer.loop.sequence import run_job
 
     configure_logging()
     daemon = Daemon(os.path.abspath(args.config), control.resolve_state_dir(args.state_dir),

@@ -13,12 +13,14 @@ import contextlib
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
+from typing import Any
 
 from cfstream.streamer.cli.args import add_command_arguments, job_from_args
 from cfstream.streamer.cli.progress import progress_line
 from cfstream.streamer.durable import check_writable
-from cfstream.streamer.loop.runner import SPEEDS, JobResult, run_prepared
+from cfstream.streamer.loop.runner import SPEEDS, JobResult
+from cfstream.streamer.loop.sequence import run_sequence
 from cfstream.streamer.loop.session import ready_job
 
 EXIT_DONE, EXIT_TRIPPED, EXIT_CANCELLED = 0, 3, 130
@@ -43,7 +45,7 @@ def execute(args: argparse.Namespace) -> int:
     with (ready_job(job, config, traffic_log=args.log_can,
                     once_open=_signals_cancel(cancel)) as (prepared, drives),
           progress_line(sys.stderr, live) as progress):
-        result = run_prepared(prepared, config, drives, speed=args.speed, progress=progress,
+        result = run_sequence(prepared, config, drives, speed=args.speed, progress=progress,
                               cancel=cancel, log_path=args.log)
     print(result.to_json() if args.json else format_summary(result))
     if result.status == "tripped":
@@ -55,7 +57,9 @@ def execute(args: argparse.Namespace) -> int:
 def format_summary(result: JobResult) -> str:
     """The human-readable end-of-run summary."""
     t = result.timing
-    lines = [f"{result.job}: {result.status}" + (f" ({result.reason})" if result.reason else ""),
+    swaying = ", still swaying" if result.sway_exceeded else ""
+    lines = [f"{result.job}: {result.status}{swaying}"
+             + (f" ({result.reason})" if result.reason else ""),
              f"  duration        {result.duration:.3f} s (planned {result.planned_duration:.3f} s,"
              f" {result.speed})"]
     for name, axis in result.axes.items():
@@ -66,14 +70,49 @@ def format_summary(result: JobResult) -> str:
             position += f" (its last feedback, at {axis.position_time:.3f} s)"
         lines.append(f"  {name:<15} at {position} (target {axis.target + 0.0:.4f} m), "
                      f"error {error}")  # + 0.0: a target of -0.0 prints as 0.0000
+    if result.sway_cancel is not None:
+        lines += _cancel_lines(result.sway_cancel)
+    lines += [_step_line(step) for step in result.steps]
     lines.append(f"  max sway        {_cm(result.max_deflection, 'no sway sensor')}")
+    tolerances = [a.residual_tolerance for a in result.axes.values()
+                  if a.sway_exceeded and a.residual_tolerance is not None]
+    above = f" (above the residual_tolerance {min(tolerances) * 100:.3f} cm)" if tolerances else ""
     lines.append(f"  residual sway   "
-                 f"{_cm(result.residual_vibration, 'known only for a simulated plant')}")
+                 f"{_cm(result.residual_vibration, 'known only for a simulated plant')}{above}")
     lines.append(f"  lateness        p50 {t['late_p50_us']:.0f} us, p99 {t['late_p99_us']:.0f} us,"
                  f" max {t['late_max_us']:.0f} us")
     lines.append(f"  missed cycles   {t['missed']} of {t['cycles'] + t['missed']}")
     lines += [f"  warning: {w}" for w in result.warnings]
     return "\n".join(lines)
+
+
+def _cancel_lines(cancel: Mapping[str, Any], indent: str = "  ") -> list[str]:
+    """The cancelling motion that ran before a move: per axis the sway before and after."""
+    return [f"{indent}sway cancelled  {name} {a['amplitude_before'] * 100:.3f} cm -> "
+            f"{a['amplitude_after'] * 100:.3f} cm, moved "
+            f"{_m(a['position_change'])} in {cancel['duration']:.3f} s"
+            for name, a in cancel["axes"].items()]
+
+
+def _step_line(step: Mapping[str, Any]) -> str:
+    """One step of a job of steps: what it was, how it ended, how far it got."""
+    what = f"dwell {step['dwell']:g} s" if step["kind"] == "dwell" else step["kind"]
+    head = f"  step {step['step']:<2} {step['key']:<10} {what}: {step['status']}"
+    if step["status"] == "not-run":
+        return head
+    if step["status"] != "done":
+        head += f" at {100 * step['reached']:.0f} %"
+    if step.get("sway_exceeded"):
+        head += ", still swaying"
+    at = ", ".join(f"{name} {_m(a['position'])}" for name, a in (step.get("axes") or {}).items())
+    duration = f", {step['duration']:.3f} s" if "duration" in step else ""
+    cancelled = "".join("\n" + line for line in _cancel_lines(step["sway_cancel"], "    ")
+                        ) if step.get("sway_cancel") else ""
+    return head + (f", {at}" if at else "") + duration + cancelled
+
+
+def _m(value: float | None) -> str:
+    return "unknown" if value is None else f"{value:+.4f} m"
 
 
 def _cm(value: float | None, missing: str) -> str:

@@ -35,8 +35,16 @@ def format_status(status: Mapping[str, Any]) -> str:
         reason = f": {result['reason']}" if result.get("reason") else ""
         duration = f" {result['duration']:.2f} s" if "duration" in result else ""
         lines.append(f"{'last' if i == 0 else '':<10} {result['job']} {result['name']} "
-                     f"{result['event']}{duration}{reason}")
+                     f"{result['event']}{_swaying(result)}{duration}{reason}")
     return "\n".join(lines)
+
+
+def _swaying(result: Mapping[str, Any]) -> str:
+    """`` swaying (1.234 cm)`` after a job that ended with sway above its tolerance."""
+    if not result.get("sway_exceeded"):
+        return ""
+    sway = result.get("residual_vibration")
+    return " swaying" + (f" ({sway * 100:.3f} cm)" if isinstance(sway, float) else "")
 
 
 def execute(args: argparse.Namespace) -> int:

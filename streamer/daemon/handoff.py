@@ -9,7 +9,9 @@ runs on the supervisor's thread.
 Jobs run one at a time in arrival order, and the queue goes on only after a job ended
 ``done``. Any other end of a move (tripped, cancelled, stopped, shut down, failed) holds the
 queue, because the load is not where the next job expects it; a person releases it with
-``cfstream resume``.
+``cfstream resume``. So does a load that sways above its axis's residual_tolerance in a way
+no cancelling motion can calm (:func:`~cfstream.streamer.loop.sequence.sway_refusal`): the
+next job stays queued, and the hold names the amplitude.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from cfstream.streamer.daemon.motion import MotionWorker
 from cfstream.streamer.daemon.spool import QueuedJob
 from cfstream.streamer.daemon.state import DaemonState, result_positions
 from cfstream.streamer.loop.runner import JobResult
+from cfstream.streamer.loop.sequence import sway_refusal
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -46,9 +49,23 @@ class MotionHandOff:
         if not self.state.may_start_next():
             return
         self.machine.update_positions(self.state.positions)
+        refusal = self._sway_refusal(self.state.queue[0])
+        if refusal is not None:
+            self.state.hold(f"{refusal} (job {self.state.queue[0].label()} waits)")
+            return
         item = self.state.start_next()
         self._next_checkpoint = time.monotonic() + CHECKPOINT_S
-        self.worker.start_job(item.job, self.machine.config, self.machine.drives)
+        self.worker.start_job(item.job, self.machine.config, self.machine.drives,
+                              self.machine.sway)
+
+    def _sway_refusal(self, item: QueuedJob) -> str | None:
+        """Why ``item`` may not start into the sway its axes carry; None when it may. A
+        check that fails (no feedback, say) is left to the job, whose run fails the same."""
+        try:
+            return sway_refusal(item.job, self.machine.config, self.machine.drives,
+                                self.machine.sway)
+        except CfstreamError:
+            return None
 
     def checkpoint(self, now: float) -> None:
         """Journal the running job's progress, once every CHECKPOINT_S (``now`` on the

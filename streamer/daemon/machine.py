@@ -3,7 +3,10 @@
 The two change together: a reload (SIGHUP, between jobs) closes the old drives, opens the new
 config's and adopts the new config only once they are open and restored; a config or drives
 that fail are refused and the old ones opened again. Drives are always given the last known
-axis positions when they open, and the positions are read back from them between moves.
+axis positions when they open, and the positions are read back from them between moves. The
+axes' sway tracker (:class:`~cfstream.streamer.loop.sway.SwayTracker`) lives as long as the
+machine: a job starts from the sway the one before left, and a reload keeps it for every axis
+whose modes it does not change.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from cfstream.drivers.base import SupportsRestorePosition
 from cfstream.errors import CfstreamError
 from cfstream.streamer.config import Config, read_config
 from cfstream.streamer.daemon.validation import internal_error
+from cfstream.streamer.loop.sway import SwayTracker
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -36,6 +40,7 @@ class Machine:
         self.config_path = config_path
         self._open_drives = open_drives
         self.config, self.config_digest = self._load_config()  # InputError: refused here
+        self.sway = SwayTracker(self.config)
         self.drives: Mapping[str, Any] = {}
         self._drives_cm: contextlib.ExitStack | None = None
 
@@ -93,6 +98,7 @@ class Machine:
             self._open_and_restore(old, positions)
             return False
         self.config, self.config_digest = config, digest
+        self.sway = self.sway.reconfigured(config)
         log.info("configuration reloaded from %s (sha256 %s)", self.config_path, digest[:12])
         return True
 

@@ -20,6 +20,7 @@ from cfstream.streamer.config import Config
 from cfstream.streamer.daemon.notify import WatchdogPinger
 from cfstream.streamer.jobs import Job
 from cfstream.streamer.loop.runner import JobResult, Progress
+from cfstream.streamer.loop.sway import SwayTracker
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +41,7 @@ class _Work:
     job: Job
     config: Config
     drives: Mapping[str, Drive]
+    sway: SwayTracker
 
 
 RunJob = Callable[..., JobResult]
@@ -63,11 +65,13 @@ class MotionWorker:
     def start(self) -> None:
         self._thread.start()
 
-    def start_job(self, job: Job, config: Config, drives: Mapping[str, Drive]) -> None:
-        """Run ``job``; the thread must be idle (the previous outcome taken)."""
+    def start_job(self, job: Job, config: Config, drives: Mapping[str, Drive],
+                  sway: SwayTracker) -> None:
+        """Run ``job`` (``sway``: the drives' sway tracker, the thread's until the job ends);
+        the thread must be idle (the previous outcome taken)."""
         self.cancel.clear()
         self.progress, self.outcome = None, None
-        self._inbox.put_nowait(_Work(job, config, drives))
+        self._inbox.put_nowait(_Work(job, config, drives, sway))
 
     def take_outcome(self) -> Outcome | None:
         """The finished job's outcome, once; None while it runs or when there is none."""
@@ -101,7 +105,7 @@ class MotionWorker:
         try:
             result = self._run_job(work.job, work.config, work.drives, speed=self._speed,
                                    progress=self._on_progress, cancel=self.cancel,
-                                   on_cycle=self._pinger.kick)
+                                   on_cycle=self._pinger.kick, sway=work.sway)
         except Exception as exc:  # the supervisor records it; the thread must live on
             return Outcome(error=exc)
         return Outcome(result=result)

@@ -131,6 +131,8 @@ class DaemonState:
         for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
             if summary is not None and key in summary:  # strict JSON: no NaN in the journal
                 fields[key] = finite_real(summary[key])
+        if summary is not None and summary.get("sway_exceeded"):  # done, the load not calm
+            fields["sway_exceeded"] = True
         self.last_results.append(self.journal.append(status, **fields))
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")

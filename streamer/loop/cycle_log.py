@@ -85,22 +85,41 @@ class CycleRecord:
 def write_cycle_log(path: str, record: CycleRecord) -> None:
     """Write ``record`` as CSV: k, t, planned_send, actual_send (s from the start) and per
     axis v_cmd, position, velocity, deflection (prefixed ``axis.`` when there are several)."""
-    schedule = record.schedule
-    n = record.cycles
-    period_s = schedule.period_ns / 1e9
-    names = [field if len(record.axes) == 1 else f"{axis}.{field}"
-             for axis in record.axes for field in _FIELDS]
-    columns = [getattr(record, field) for field in _FIELDS]
+    write_cycle_logs(path, [("", record)], record.axes)
+
+
+def write_cycle_logs(path: str, runs: Sequence[tuple[str, CycleRecord]],
+                     axes: Sequence[str]) -> None:
+    """Write several runs of the loop on one clock (a job's steps, a cancelling motion) as
+    one CSV, as :func:`write_cycle_log` does for one: columns for each of ``axes`` (empty in a
+    run without the axis), k and t counted on from the first run's start, the times from
+    its start, and with several runs a last column ``step``: each run's label."""
+    names = [field if len(axes) == 1 else f"{axis}.{field}"
+             for axis in axes for field in _FIELDS]
+    labelled = len(runs) > 1
+    t0_ns = runs[0][1].schedule.t0_ns if runs else 0
     with open(path, "w", newline="", encoding="utf-8") as stream:
         writer = csv.writer(stream)
-        writer.writerow(["k", "t", "planned_send", "actual_send", *names])
-        for c in range(n):
-            k = int(schedule.tick[c])
-            row = [k, repr(k * period_s), repr(k * schedule.period_ns / 1e9),
-                   repr((int(schedule.wake_ns[c]) - schedule.t0_ns) / 1e9)]
-            for i in range(len(record.axes)):
-                row += [_cell(column[c, i]) for column in columns]
-            writer.writerow(row)
+        writer.writerow(["k", "t", "planned_send", "actual_send", *names,
+                         *(["step"] if labelled else [])])
+        k0 = 0
+        for label, record in runs:
+            schedule = record.schedule
+            period_s = schedule.period_ns / 1e9
+            columns = [getattr(record, field) for field in _FIELDS]
+            where = [record.axes.index(axis) if axis in record.axes else None for axis in axes]
+            for c in range(record.cycles):
+                k = int(schedule.tick[c])
+                row: list[object] = [
+                    k0 + k, repr((k0 + k) * period_s),
+                    repr((schedule.deadline_ns(k) - t0_ns) / 1e9),
+                    repr((int(schedule.wake_ns[c]) - t0_ns) / 1e9)]
+                for i in where:
+                    row += (["" for _ in columns] if i is None
+                            else [_cell(column[c, i]) for column in columns])
+                writer.writerow([*row, *([label] if labelled else [])])
+            if record.cycles:
+                k0 += int(schedule.tick[record.cycles - 1]) + 1
 
 
 def _cell(value: float) -> str:

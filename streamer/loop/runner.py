@@ -17,7 +17,7 @@ import json
 import logging
 import math
 import threading
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
@@ -79,8 +79,10 @@ class PreparedJob:
 
     @property
     def planned_duration(self) -> float:
-        """The longest command's duration (s)."""
-        return max(a.plan.command.duration if a.plan else 0.0 for a in self.axes)
+        """The longest command's duration (s); an axis without a plan (at its target, a
+        dwell, a cancelling motion) takes as long as its setpoints."""
+        return max(a.plan.command.duration if a.plan else (len(a.setpoints) - 1) * self.period
+                   for a in self.axes)
 
     def starting_from(self, starts: Mapping[str, float]) -> PreparedJob:
         """The same relative moves from the axes' positions ``starts`` (m): their setpoints
@@ -128,6 +130,12 @@ class AxisResult:
     final_position_error: float | None
     max_deflection: float | None
     residual_vibration: float | None
+    #: m, the sway the axis may end with (its config's); None where sway is not judged
+    residual_tolerance: float | None = None
+    #: m, the sway the streamed setpoints left in the axis's design modes (its modal model)
+    sway_estimate: float | None = None
+    #: it ended swaying more than residual_tolerance (measured where the drive can tell)
+    sway_exceeded: bool = False
 
 
 @dataclass(frozen=True)
@@ -151,6 +159,9 @@ class JobResult:
     axes: Mapping[str, AxisResult]
     warnings: tuple[str, ...] = ()
     record: CycleRecord | None = field(default=None, repr=False, compare=False)
+    sway_exceeded: bool = False
+    sway_cancel: Mapping[str, Any] | None = None
+    steps: tuple[Mapping[str, Any], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (keys fixed by DESIGN.md's run contract, plus per-axis detail)."""
@@ -167,6 +178,9 @@ class JobResult:
             "timing": dict(self.timing),
             "axes": {name: vars(a).copy() for name, a in self.axes.items()},
             "warnings": list(self.warnings),
+            "sway_exceeded": self.sway_exceeded,
+            "sway_cancel": None if self.sway_cancel is None else dict(self.sway_cancel),
+            **({"steps": [dict(step) for step in self.steps]} if self.steps else {}),
         }
 
     def to_json(self) -> str:
@@ -180,8 +194,6 @@ def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None)
     ``starts`` gives each axis's position (m) for target moves (default 0). Raises PlanError
     (exit 2) when a move cannot be planned or its setpoints would break a limit.
     """
-    watchdog = Watchdog([AxisLimits.of(config.axes[m.axis]) for m in job.moves],
-                        config.watchdog, config.period)
     planned: list[tuple[str, Plan | None, float, float, np.ndarray]] = []
     for move in job.moves:
         start = float((starts or {}).get(move.axis, 0.0))
@@ -201,6 +213,16 @@ def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None)
                             f"{MAX_TICKS} ticks of {config.period:g} s; nothing moved")
         planned.append((move.axis, p, start, move.target_from(start),
                         setpoints(p.command, config.period)))
+    return checked(job, config, planned)
+
+
+def checked(job: Job, config: Config,
+            planned: Sequence[tuple[str, Plan | None, float, float, np.ndarray]]
+            ) -> PreparedJob:
+    """``(axis, plan, start, target, setpoints)`` per axis padded to one tick count and
+    checked against the axes' limits (PlanError naming the axis when one breaks them)."""
+    watchdog = Watchdog([AxisLimits.of(config.axes[entry[0]]) for entry in planned],
+                        config.watchdog, config.period)
     padded = align([entry[4] for entry in planned])
     for i, sequence in enumerate(padded):
         watchdog.check_plan(i, sequence)
@@ -242,18 +264,34 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
                         on_cycle=on_cycle, clock=clock)
 
 
+def started_at(prepared: PreparedJob, config: Config,
+               starts: Mapping[str, float]) -> PreparedJob:
+    """``prepared`` from the axes' positions ``starts`` (m): a relative job's setpoints moved
+    there, a target job's kept if no axis is elsewhere than planned, else planned again
+    (PlanError if it cannot be); a job without moves (a dwell) only takes the positions."""
+    if not prepared.job.moves:
+        return replace(prepared, axes=tuple(
+            replace(a, start=(start := float(starts[a.name])), target=start)
+            for a in prepared.axes))
+    if all(m.target is None for m in prepared.job.moves):
+        return prepared.starting_from(starts)
+    if all(a.start == starts[a.name] for a in prepared.axes):
+        return prepared
+    return prepare(prepared.job, config, starts)
+
+
 def start_positions(job: Job, drives: Mapping[str, Drive]) -> dict[str, float]:
     """Each job axis's position (m) from its drive's feedback before the move; DriveError
     when an axis has no drive or no feedback."""
-    missing = [m.axis for m in job.moves if m.axis not in drives]
+    missing = [axis for axis in job.axes if axis not in drives]
     if missing:
         raise DriveError(f"no drive for axis {', '.join(missing)}")
     starts = {}
-    for move in job.moves:
-        feedback = drives[move.axis].read()
+    for axis in job.axes:
+        feedback = drives[axis].read()
         if feedback is None:
-            raise DriveError(f"axis {move.axis}: no feedback before the move")
-        starts[move.axis] = feedback.position
+            raise DriveError(f"axis {axis}: no feedback before the move")
+        starts[axis] = feedback.position
     return starts
 
 
@@ -470,10 +508,10 @@ class _Stream:
         return JobResult(
             job=self.prepared.job.name, status=self.status, reason=self.reason, speed=speed,
             planned_duration=self.prepared.planned_duration, duration=duration,
-            final_position_error=_max_or_none((a.final_position_error for a in axes.values()),
+            final_position_error=max_or_none((a.final_position_error for a in axes.values()),
                                                key=abs),
-            max_deflection=_max_or_none(a.max_deflection for a in axes.values()),
-            residual_vibration=_max_or_none(a.residual_vibration for a in axes.values()),
+            max_deflection=max_or_none(a.max_deflection for a in axes.values()),
+            residual_vibration=max_or_none(a.residual_vibration for a in axes.values()),
             timing=MappingProxyType(schedule.timing()), axes=MappingProxyType(axes),
             warnings=warnings, record=self.record)
 
@@ -488,7 +526,7 @@ def _go_on_after(problems: list[BaseException], call: Callable[..., object],
         problems.append(exc)
 
 
-def _max_or_none(values: Iterable[float | None],
+def max_or_none(values: Iterable[float | None],
                  key: Callable[[float], float] | None = None) -> float | None:
     """The largest of the known ``values`` (by ``key``), None if none is known."""
     known = [v for v in values if v is not None]

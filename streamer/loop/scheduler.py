@@ -12,6 +12,7 @@ into arrays allocated before the move, so the loop allocates nothing to measure 
 from __future__ import annotations
 
 import array
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -93,14 +94,21 @@ class Schedule:
 
     def timing(self) -> dict[str, float | int]:
         """Lateness percentiles (us) and the count of skipped (missed) ticks."""
-        late = self.lateness_ns() / 1e3
-        if late.size == 0:
-            return {"late_p50_us": 0.0, "late_p99_us": 0.0, "late_max_us": 0.0,
-                    "missed": self.skipped, "cycles": 0}
-        return {
-            "late_p50_us": float(np.percentile(late, 50)),
-            "late_p99_us": float(np.percentile(late, 99)),
-            "late_max_us": float(late.max()),
-            "missed": int(self.skipped),
-            "cycles": int(self.cycles),
-        }
+        return timing_of([self])
+
+
+def timing_of(schedules: Sequence[Schedule]) -> dict[str, float | int]:
+    """:meth:`Schedule.timing` over the cycles of several schedules together (the runs of a
+    job of steps)."""
+    late = np.concatenate([s.lateness_ns() for s in schedules] or [np.zeros(0)]) / 1e3
+    missed = sum(s.skipped for s in schedules)
+    if late.size == 0:
+        return {"late_p50_us": 0.0, "late_p99_us": 0.0, "late_max_us": 0.0,
+                "missed": missed, "cycles": 0}
+    return {
+        "late_p50_us": float(np.percentile(late, 50)),
+        "late_p99_us": float(np.percentile(late, 99)),
+        "late_max_us": float(late.max()),
+        "missed": int(missed),
+        "cycles": int(late.size),
+    }

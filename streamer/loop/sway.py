@@ -1,0 +1,132 @@
+"""Each axis's sway across moves: what the streamed setpoints left in its design modes, and
+what its drive measures where it can.
+
+A :class:`SwayTracker` lives as long as the drives do (one ``cfstream run``: a job and its
+steps; the daemon: every job between two reloads). After each run of the loop it takes in the
+setpoints streamed (the cycle record) through the axis's modal model
+(:mod:`cfstream.profiles.sway`); before a move it answers how much the load sways and plans the
+small motion that cancels it. Where the drive reports the sway (SupportsResidual), the
+measured amplitude decides whether the axis sways; the phase, which a cancel needs, is always
+the model's.
+
+A simulated drive (SupportsHold: its clock is the count of setpoints) does not swing between
+runs, nor does anything on virtual time; a real axis swings on, so its modes are turned by the
+wall-clock time since its last setpoint before they are read.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual
+from cfstream.profiles import sway as modal
+from cfstream.streamer.config import AxisConfig, Config
+from cfstream.streamer.loop.cycle_log import CycleRecord
+
+
+@dataclass(frozen=True)
+class AxisSway:
+    """How much one axis sways now (m): the model's ``estimate``, the drive's ``measured``
+    (None where it cannot tell) and the ``tolerance`` it is held to."""
+
+    axis: str
+    estimate: float
+    measured: float | None
+    tolerance: float
+
+    @property
+    def amplitude(self) -> float:
+        """The measured amplitude where there is one, else the estimate."""
+        return self.estimate if self.measured is None else self.measured
+
+    @property
+    def exceeded(self) -> bool:
+        """Whether the axis sways more than its tolerance."""
+        return self.amplitude > self.tolerance
+
+    def describe(self) -> str:
+        """``trolley sways 1.234 cm (measured), above its residual_tolerance 0.500 cm``."""
+        how = "estimated" if self.measured is None else "measured"
+        return (f"{self.axis} sways {self.amplitude * 100:.3f} cm ({how}), above its "
+                f"residual_tolerance {self.tolerance * 100:.3f} cm")
+
+
+class _Axis:
+    """One axis's modal state: the phasors at its design modes and the velocity held."""
+
+    def __init__(self, config: AxisConfig) -> None:
+        self.config = config
+        self.phasors = np.zeros(len(config.modes), dtype=complex)
+        self.velocity = 0.0
+        self.free_since_ns: int | None = None  # swinging freely on the wall clock since
+
+
+class SwayTracker:
+    """The sway state of every axis of ``config`` (see the module's docstring)."""
+
+    def __init__(self, config: Config) -> None:
+        self.period = config.period
+        self._axes = {name: _Axis(axis) for name, axis in config.axes.items()}
+
+    def reconfigured(self, config: Config) -> SwayTracker:
+        """A tracker for a new config that keeps the state of each axis whose modes and
+        period are unchanged (a reload does not calm the load)."""
+        new = SwayTracker(config)
+        if config.period == self.period:
+            for name, axis in new._axes.items():
+                old = self._axes.get(name)
+                if old is not None and old.config.modes == axis.config.modes:
+                    new._axes[name] = old
+                    old.config = axis.config
+        return new
+
+    def observe(self, record: CycleRecord, drives: Mapping[str, Drive], virtual: bool) -> None:
+        """Take in the setpoints of one run of the loop (``record``; the drives it streamed
+        to, by axis); ``virtual``: it ran on virtual time."""
+        n = record.cycles
+        if n == 0:
+            return
+        ticks = record.schedule.tick[:n]
+        for i, name in enumerate(record.axes):
+            axis = self._axes[name]
+            self._turn(axis)
+            sent = record.v_cmd[: n, i]
+            held = ~np.isnan(sent)  # the final cycle only reads
+            axis.phasors = modal.advance(axis.phasors, axis.config.modes, sent[held],
+                                         ticks[held], int(ticks[-1]), self.period,
+                                         axis.velocity)
+            if held.any():
+                axis.velocity = float(sent[held][-1])
+            real = not virtual and not isinstance(drives[name], SupportsHold)
+            axis.free_since_ns = time.monotonic_ns() if real else None
+
+    def state(self, name: str, drive: Drive) -> AxisSway:
+        """How much axis ``name`` sways now."""
+        axis = self._axes[name]
+        self._turn(axis)
+        measured = drive.residual_sway() if isinstance(drive, SupportsResidual) else None
+        return AxisSway(name, modal.amplitude(axis.phasors), measured,
+                        axis.config.residual_tolerance)
+
+    def cancel(self, name: str) -> np.ndarray | None:
+        """The setpoints that bring axis ``name``'s modes to rest from where they are, within
+        its limits (:func:`cfstream.profiles.sway.cancel_setpoints`); None when there are none
+        (the model knows no sway to cancel, or none within reach)."""
+        axis = self._axes[name]
+        self._turn(axis)
+        if modal.amplitude(axis.phasors) == 0.0:
+            return None
+        return modal.cancel_setpoints(axis.phasors, axis.config.modes, self.period,
+                                      axis.config.v_max, axis.config.a_max)
+
+    def _turn(self, axis: _Axis) -> None:
+        """A real axis at rest has swung on since its last setpoint: turn its phasors."""
+        if axis.free_since_ns is not None:
+            now = time.monotonic_ns()
+            axis.phasors = modal.rotate(axis.phasors, axis.config.modes,
+                                        (now - axis.free_since_ns) / 1e9)
+            axis.free_since_ns = now
