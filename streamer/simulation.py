@@ -299,3 +299,74 @@ def _plot(path: str, plant: str, model: ModalModel, inputs: PiecewiseInput, plan
         "position (m)": r.position[0],
         "deflection (m)": r.deflection[0],
     }, f"{plan.profile}: a {plan.command.distance:g} move on the {plant}", setpoints=steps)
+
+
+@dataclass(frozen=True)
+class StepSetpoints:
+    """One step of a job of steps, for one axis: its ``setpoints`` (zeros where the axis
+    rests: a dwell, a step moving other axes) and the position it is planned to end at (m)."""
+
+    key: str
+    kind: str
+    setpoints: np.ndarray
+    target: float
+
+
+@dataclass(frozen=True)
+class SteppedSimulation:
+    """A job of steps simulated on one axis's crane, its state carried from step to step:
+    the whole job's figures (as :class:`Simulation`'s) and one summary per step."""
+
+    axis: str
+    model: str
+    plant_modes: tuple[float, ...]
+    period: float
+    steps: tuple[Mapping[str, Any], ...]
+    duration: float
+    max_deflection: float
+    residual_vibration: float
+    final_position_error: float
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON-ready figures (``cfstream simulate --json`` of a job of steps)."""
+        return {"plant": "crane", "model": self.model, "axis": self.axis,
+                "plant_modes": list(self.plant_modes), "period": self.period,
+                "duration": self.duration, "max_deflection": self.max_deflection,
+                "residual_vibration": self.residual_vibration,
+                "final_position_error": self.final_position_error,
+                "steps": [dict(step) for step in self.steps]}
+
+
+def simulate_steps(steps: Sequence[StepSetpoints], *, config: Config, axis: str,
+                   start: float = 0.0, payload_mass: float | None = None,
+                   nonlinear: bool = False,
+                   names: Mapping[str, str] = MappingProxyType({})) -> SteppedSimulation:
+    """Simulate ``steps`` one after the other on the crane of ``config``'s ``axis`` (its plant
+    drive's geometry and drive model), from ``start`` (m) at rest: the setpoints at the
+    config's period, each step's last one held until the drive loop settles (as the runner
+    waits for rest), and the crane's position and sway carried into the next step. Linear
+    (exact) unless ``nonlinear`` or the config's plant says so."""
+    name = _spelled(names)
+    chosen = _axis(config, axis, name)
+    params, drive, _, nonlinear_plant = _crane(config, axis, chosen.a_max, None, False,
+                                               payload_mass, name)
+    stepper = CraneStepper(params, drive, nonlinear=nonlinear or nonlinear_plant,
+                           position=start)
+    summaries, peak, moved = [], 0.0, None
+    for i, step in enumerate(steps):
+        began = stepper.time
+        moved = step_setpoints(stepper, step.setpoints, config.period)
+        peak = max(peak, moved.max_deflection)
+        summaries.append({"step": i + 1, "key": step.key, "kind": step.kind,
+                          "duration": moved.duration - began,
+                          "max_deflection": moved.max_deflection,
+                          "residual_vibration": moved.residual_sway,
+                          "position": moved.position, "target": step.target,
+                          "final_position_error": moved.position - step.target})
+    assert moved is not None, "a job has at least one step"
+    return SteppedSimulation(
+        axis=chosen.name, model="nonlinear" if stepper.nonlinear else "linear",
+        plant_modes=tuple(crane_linear_model(params).frequencies), period=config.period,
+        steps=tuple(summaries), duration=moved.duration, max_deflection=peak,
+        residual_vibration=moved.residual_sway,
+        final_position_error=moved.position - steps[-1].target)

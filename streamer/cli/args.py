@@ -62,9 +62,33 @@ def job_from_args(args: argparse.Namespace) -> tuple[Config, Job]:
     job = load_job(args.job, config)
     if args.axis is None and not _overrides(args):
         return config, job
+    if job.steps:
+        _refuse_overrides(args)
+        return config, job
     chosen = _select(job, args.axis)  # an --axis the job does not move is refused
     moves = tuple(_apply(move, args, config) if move is chosen else move for move in job.moves)
     return config, dataclasses.replace(job, moves=moves)
+
+
+def steps_from_args(args: argparse.Namespace) -> tuple[Config, Job, str] | None:
+    """The config, the JOB and the axis to show when the JOB is a job of steps (plan and
+    simulate show one axis at a time, as for a job of several axes); None for any other.
+
+    A flag that changes a move is refused: it would not say which step's move it changes."""
+    config = config_from_args(args)
+    if config is None or not args.job:
+        return None
+    job = load_job(args.job, config)
+    if not job.steps:
+        return None
+    _refuse_overrides(args)
+    if args.axis is not None and args.axis not in job.axes:
+        raise ConfigError("--axis", f"the job does not move {args.axis!r}; it moves "
+                                    f"{', '.join(job.axes)}")
+    if args.axis is None and len(job.axes) > 1:
+        raise ConfigError("--axis", f"the job moves {len(job.axes)} axes "
+                                    f"({', '.join(job.axes)}); name one")
+    return config, job, args.axis or job.axes[0]
 
 
 def move_from_args(args: argparse.Namespace) -> Move:
@@ -136,6 +160,14 @@ _OVERRIDE_FLAGS = ("distance", "accel", "modes", "fuel", "velocity_limit", "fuel
 
 def _overrides(args: argparse.Namespace) -> bool:
     return any(getattr(args, name) not in (None, ()) for name in _OVERRIDE_FLAGS)
+
+
+def _refuse_overrides(args: argparse.Namespace) -> None:
+    """Refuse a flag that changes a move, for a job of steps: which step's would it be?"""
+    for name in _OVERRIDE_FLAGS:
+        if getattr(args, name) not in (None, ()):
+            raise ConfigError("--" + name.replace("_", "-"),
+                              "changes one move; a job of steps is changed in its file")
 
 
 def _check_flag_values(args: argparse.Namespace) -> None:

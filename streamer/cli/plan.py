@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from cfstream.profiles.planner import Plan
-from cfstream.streamer.cli.args import add_command_arguments, plan_from_args
+from cfstream.streamer.cli.args import add_command_arguments, plan_from_args, steps_from_args
+from cfstream.streamer.cli.stepwise import AxisStep, axis_steps, describe
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -62,6 +64,29 @@ def format_plan(p: Plan) -> str:
 
 
 def execute(args: argparse.Namespace) -> int:
+    stepwise = steps_from_args(args)
+    if stepwise is not None:
+        config, job, axis = stepwise
+        steps = axis_steps(job, config, axis)
+        print(json.dumps({"axis": axis, "steps": [_step_summary(s) for s in steps]}, indent=2)
+              if args.json else "\n\n".join(_step_table(s, axis) for s in steps))
+        return 0
     result = plan_from_args(args)
     print(json.dumps(result.summary(), indent=2) if args.json else format_plan(result))
     return 0
+
+
+def _step_summary(step: AxisStep) -> dict[str, Any]:
+    """One step of a job of steps in ``plan --json``: where the axis starts and is to end,
+    and the plan's summary (none while the axis rests)."""
+    entry: dict[str, Any] = {"step": step.index + 1, "key": step.step.key, "kind": step.kind,
+                             "start": step.start, "target": step.target}
+    if step.step.dwell is not None:
+        entry["dwell"] = step.step.dwell
+    return {**entry, "plan": None if step.plan is None else step.plan.summary()}
+
+
+def _step_table(step: AxisStep, axis: str) -> str:
+    """One step of a job of steps as ``plan`` prints it."""
+    head = describe(step, axis)
+    return head if step.plan is None else f"{head}\n{format_plan(step.plan)}"

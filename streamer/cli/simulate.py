@@ -20,10 +20,19 @@ import argparse
 import json
 from typing import Any
 
+from cfstream.errors import PlanError
 from cfstream.profiles.planner import plan
 from cfstream.profiles.sampler import RULES, SAMPLER_RULE
-from cfstream.streamer.cli.args import add_command_arguments, config_from_args, move_from_args
-from cfstream.streamer.simulation import PLANTS, simulate_plan
+from cfstream.streamer.cli.args import (
+    add_command_arguments,
+    config_from_args,
+    move_from_args,
+    steps_from_args,
+)
+from cfstream.streamer.cli.stepwise import axis_steps
+from cfstream.streamer.config import Config
+from cfstream.streamer.jobs import Job
+from cfstream.streamer.simulation import PLANTS, simulate_plan, simulate_steps
 
 #: How the simulation's errors name its parameters: by this command's flags.
 FLAGS = {parameter: "--" + parameter.replace("_", "-")
@@ -58,6 +67,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def execute(args: argparse.Namespace) -> int:
+    stepwise = steps_from_args(args)
+    if stepwise is not None:
+        return _simulate_steps(args, *stepwise)
     move = move_from_args(args)
     result = simulate_plan(
         plan(move.profile, move.request()), plant=args.plant, config=config_from_args(args),
@@ -67,6 +79,43 @@ def execute(args: argparse.Namespace) -> int:
     summary = result.summary()
     print(json.dumps(summary, indent=2) if args.json else _table(summary))
     return 0
+
+
+#: What a job of steps is not simulated with: it runs on the crane, sampled as ``run`` samples.
+_NOT_FOR_STEPS = (("plant", "crane"), ("period", None), ("continuous", False),
+                  ("sampler", SAMPLER_RULE), ("plant_modes", None), ("plot", None))
+
+
+def _simulate_steps(args: argparse.Namespace, config: Config, job: Job, axis: str) -> int:
+    """``simulate`` of a job of steps: the axis's crane stepped through every step, its
+    position and sway carried from one to the next."""
+    for parameter, default in _NOT_FOR_STEPS:
+        if getattr(args, parameter) != default:
+            raise PlanError(FLAGS[parameter], "a job of steps is simulated on the crane, "
+                                              "sampled at the config's period as run streams it")
+    result = simulate_steps([s.setpoints_for() for s in axis_steps(job, config, axis)],
+                            config=config, axis=axis, payload_mass=args.payload_mass,
+                            nonlinear=args.nonlinear, names=FLAGS)
+    summary = result.summary()
+    print(json.dumps(summary, indent=2) if args.json else _steps_table(summary))
+    return 0
+
+
+def _steps_table(summary: dict[str, Any]) -> str:
+    """A job of steps' simulation as ``cfstream simulate`` prints it."""
+    lines = [f"plant                 crane, {summary['model']} "
+             f"(modes {', '.join(f'{w:.5g}' for w in summary['plant_modes'])} rad/s), "
+             f"axis {summary['axis']}, sampled {summary['period'] * 1e3:g} ms"]
+    for s in summary["steps"]:
+        lines.append(f"step {s['step']:<3} {s['key']:<10} {s['kind']:<6} at "
+                     f"{s['position']:9.4f} m  {s['duration']:8.3f} s  max deflection "
+                     f"{s['max_deflection'] * 1e3:8.3f} mm  residual "
+                     f"{s['residual_vibration'] * 1e3:.4f} mm")
+    lines += [f"duration              {summary['duration']:.4f} s",
+              f"max deflection        {summary['max_deflection'] * 1e3:.3f} mm",
+              f"residual vibration    {summary['residual_vibration'] * 1e3:.4f} mm",
+              f"final position error  {summary['final_position_error'] * 1e3:.4f} mm"]
+    return "\n".join(lines)
 
 
 def _table(summary: dict[str, Any]) -> str:

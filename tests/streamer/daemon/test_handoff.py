@@ -26,7 +26,7 @@ class _Worker:
         self.progress: Progress | None = None
         self.outcome: Outcome | None = None
 
-    def start_job(self, job, config, drives):
+    def start_job(self, job, config, drives, sway):
         self.started.append(job)
 
     def take_outcome(self):
@@ -38,7 +38,7 @@ class _Machine:
     """Drives that read the trolley at 2.0 m, counting the reads."""
 
     def __init__(self) -> None:
-        self.config, self.drives = "the config", {}
+        self.config, self.drives, self.sway = "the config", {}, "the sway tracker"
         self.reads = 0
 
     def update_positions(self, positions):
