@@ -170,17 +170,21 @@ class _Sequence:
         before = 0
         for i, (step, planned) in enumerate(zip(self.sequence.steps, self.sequence.prepared,
                                                 strict=True)):
-            report = _offset(progress, before, planned.ticks, total,
-                             self.sequence.planned_duration, planned.period)
-            end = self._step(i, step, planned, report, cancel, on_cycle)
+            # a cancelling motion before the step reports the job as at the step's start
+            reports = [_offset(progress, before, ticks, total, self.sequence.planned_duration,
+                               planned.period) for ticks in (planned.ticks, 0)]
+            end = self._step(i, step, planned, reports, cancel, on_cycle)
             self.ends.append(end)
             before += planned.ticks
             if end.status != "done":
                 return
 
     def _step(self, i: int, step: Step, planned: PreparedJob,
-              report: Callable[[Progress], None] | None, cancel: threading.Event | None,
-              on_cycle: Callable[[], None] | None) -> _StepEnd:
+              reports: Sequence[Callable[[Progress], None] | None],
+              cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> _StepEnd:
+        """Run step ``i`` (``reports``: the progress callbacks of its move and of a cancelling
+        motion before it)."""
+        report, calming = reports
         label = str(i + 1)
         try:
             current = started_at(planned, self.config,
@@ -193,7 +197,7 @@ class _Sequence:
                             f"cannot be planned from where the axes are: {exc}")
         cancelled: Mapping[str, Any] | None = None
         if step.moves:
-            cancelled, refusal = self._calm(current, f"{label}:cancel", report, cancel,
+            cancelled, refusal = self._calm(current, f"{label}:cancel", calming, cancel,
                                             on_cycle)
             if refusal is not None:
                 if not self.runs:
