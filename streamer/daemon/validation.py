@@ -15,7 +15,7 @@ from cfstream.errors import InputError
 from cfstream.streamer.config import Config
 from cfstream.streamer.daemon.spool import Spool, job_id_of
 from cfstream.streamer.jobs import Job, parse_job_text
-from cfstream.streamer.loop.runner import prepare
+from cfstream.streamer.loop.sequence import prepare_sequence
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -23,8 +23,8 @@ log = logging.getLogger("cfstream.daemon")
 def validate_job(spool: Spool, path: str, text: str | None, config: Config,
                  positions: Mapping[str, float]) -> Job:
     """Read the job in ``path`` (unless its ``text`` is given), validate it under ``config``
-    and check its plan against the limits (from the known ``positions``); InputError for
-    every refusal.
+    and check its plan (every step) against the limits (from the known ``positions``);
+    InputError for every refusal.
 
     Any other exception is a bug in validation. It must not take the daemon down: a
     restart would meet the same file again, and anyone who may submit could keep the
@@ -33,7 +33,7 @@ def validate_job(spool: Spool, path: str, text: str | None, config: Config,
     try:
         job = parse_job_text(spool.read(path) if text is None else text, config,
                              _job_source(path))
-        prepare(job, config, positions)
+        prepare_sequence(job, config, positions)
     except InputError:
         raise
     except Exception as exc:
