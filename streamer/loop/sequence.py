@@ -266,8 +266,12 @@ class _Sequence:
         with one result per step."""
         if not self.sequence.job.steps:
             end = self.ends[0]
-            assert end.result is not None  # a plain job's one step refused only by raising
-            return replace(end.result, sway_cancel=end.cancel)
+            if end.result is not None:
+                return replace(end.result, sway_cancel=end.cancel)
+            # the move never started after its cancelling motion, the only run (a plain
+            # job's move refused before anything ran raised SwayError instead)
+            return replace(self.runs[-1][1], status=end.status, reason=end.reason,
+                           sway_cancel=end.cancel)
         return _whole(self.sequence, self.ends, self.runs, self.speed)
 
 

@@ -18,7 +18,7 @@ from cfstream.streamer.cli.main import VERBS, main
 ROOT = Path(__file__).resolve().parents[3]
 JOB = ROOT / "examples" / "jobs" / "trolley-4m.yaml"
 #: The CLI's modules that are not verbs.
-SUPPORT = {"main", "args", "progress"}
+SUPPORT = {"main", "args", "progress", "stepwise"}
 #: What a client verb has no use for: the math, the drives' buses, the validator, plotting.
 HEAVY = {"numpy", "scipy", "pydantic", "can", "canopen", "yaml", "matplotlib"}
 
