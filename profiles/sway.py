@@ -42,9 +42,10 @@ def advance(phasors: np.ndarray, modes: Sequence[float], velocities: np.ndarray,
     v = np.asarray(velocities, dtype=float)
     dv = np.diff(np.concatenate(([v_before], v)))
     ahead = (end_tick - np.asarray(ticks, dtype=float)) * period
-    kicks = (-1j * (np.exp(1j * np.multiply.outer(w, ahead)) @ dv)) / w
-    result: np.ndarray = np.asarray(phasors, dtype=complex) * np.exp(1j * w * end_tick * period)
-    return result + kicks
+    kicks: np.ndarray = (-1j * (np.exp(1j * np.multiply.outer(w, ahead)) @ dv)) / w
+    turned: np.ndarray = np.asarray(phasors, dtype=complex) * np.exp(1j * w * end_tick * period)
+    result: np.ndarray = turned + kicks
+    return result
 
 
 def rotate(phasors: np.ndarray, modes: Sequence[float], seconds: float) -> np.ndarray:
@@ -119,7 +120,7 @@ def _cancel(c: np.ndarray, w: np.ndarray, period: float, v_max: float, a_max: fl
     bounds = [(-speed, speed)] * n + [(0.0, speed)] * n
     result = linprog(np.concatenate((np.zeros(n), np.full(n, period))), A_ub=upper,
                      b_ub=b_upper, A_eq=eq, b_eq=b_eq, bounds=bounds, method="highs")
-    if result.status != 0:
+    if result.status != 0 or result.x is None:
         return None
     found: np.ndarray = result.x[:n]
     return found
