@@ -1,0 +1,296 @@
+"""A shaped stop: the fastest sampled deceleration to rest that leaves no sway at the modes.
+
+The load's modes are seen through the setpoints the way the sampler's commands are: setpoint
+v_k, sent at t_k = k Ts, is a velocity step of v_k - v_{k-1} at t_k, i.e. an acceleration
+impulse, and each mode (unit input gain, as in cfstream.sim.modal)
+
+    eta'' + 2 zeta w eta' + w^2 eta = a(t)
+
+takes it as a jump of eta' by the step. Between ticks a mode oscillates freely, so its state
+is one complex phasor c with eta(tau) = Re(c exp(lambda tau)), lambda = -zeta w + j w_d
+(sim.modal.free_phasor); a step dv adds -j dv / w_d to c and a tick multiplies c by
+R = exp(lambda Ts). This model is exact for the setpoints, and a drive that follows them
+linearly (first-order hold, a velocity-loop lag, a dead time) only filters the same motion
+through a fixed LTI filter: a sequence that leaves every phasor at zero leaves the real load
+at rest too, once the filter has settled. (A drive that reaches a small step sooner than Ts,
+as a rate-limited loop does, departs from it slightly; sim.stepper measures by how much.)
+
+:class:`SwayState` carries the phasors tick by tick (the streamer feeds it every setpoint it
+sends); :func:`shaped_stop` plans from one. With u_0 .. u_{N-1} the stop's setpoints and
+u_N = 0 (rest from then on), the phasor after the last step is
+
+    R^N (c - j/w_d (sum_{i<N} u_i (R - 1) R^{-i-1} - v_0))
+
+with v_0 the setpoint sent before the stop, so "no sway at mode j" is two linear equations
+in u (real and imaginary part), and the limits |u_i| <= v_max, |u_i - u_{i-1}| <= a_max Ts
+(from v_0, and down to u_N = 0) are linear inequalities. Whether N ticks suffice is a linear
+program's feasibility (scipy's HiGHS); a plan of N ticks extended by a zero is a plan of
+N + 1, so feasibility is monotone in N and the fewest ticks are found by a doubling search
+from the ramp's ceil(|v_0| / (a_max Ts)), then bisection. The LP itself is the
+well-kept tool for this; only its setup is written here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cfstream.profiles.validate import positive
+
+#: The LP plans inside the limits shrunk by this (relative), so that HiGHS's feasibility
+#: tolerance (FEASIBILITY, absolute) cannot put a setpoint above a limit the watchdog checks
+#: to 1e-9 (relative): 1e-7 of a_max Ts = 0.0237 m/s is 2.4e-9 m/s, above 1e-10.
+MARGIN = 1e-7
+#: HiGHS's primal feasibility tolerance (m/s): the error allowed in the equalities, i.e. a
+#: residual velocity of this order in a mode, 1e-10 m/s / 1.45 rad/s = 0.07 nm of sway.
+FEASIBILITY = 1e-10
+#: Most ticks a stop may take (about 35 s at 35 ms): bounds the LP's size and time.
+MAX_TICKS = 1000
+#: Periods of the slowest mode a stop may take beyond the ramp's time, by default: a sway
+#: that needs more is not stopped by shaping (the caller ramps instead, and says so).
+HORIZON_PERIODS = 3.0
+
+
+@dataclass(frozen=True)
+class StopModes:
+    """The modes the stop shapes, sampled at the tick period.
+
+    Parameters
+    ----------
+    frequencies : tuple of float
+        Undamped natural frequencies w_j (rad/s), each below pi / period.
+    damping_ratio : float
+        Modal damping ratio zeta of every mode, 0 <= zeta < 1.
+    period : float
+        The tick period Ts (s).
+    """
+
+    frequencies: tuple[float, ...]
+    damping_ratio: float
+    period: float
+    poles: np.ndarray = field(init=False, repr=False, compare=False)
+    rotation: np.ndarray = field(init=False, repr=False, compare=False)
+    step_gain: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        positive("period", self.period)
+        if not self.frequencies:
+            raise ValueError("at least one mode is needed")
+        for w in self.frequencies:
+            if not (math.isfinite(w) and 0.0 < w < math.pi / self.period):
+                raise ValueError(f"mode {w!r} rad/s must be positive and below pi/period")
+        if not 0.0 <= self.damping_ratio < 1.0:
+            raise ValueError(f"damping_ratio must be in [0, 1), got {self.damping_ratio!r}")
+        undamped = np.asarray(self.frequencies, dtype=float)
+        wd = undamped * math.sqrt(1.0 - self.damping_ratio**2)
+        poles = -self.damping_ratio * undamped + 1j * wd
+        object.__setattr__(self, "poles", poles)
+        object.__setattr__(self, "rotation", np.exp(poles * self.period))
+        object.__setattr__(self, "step_gain", -1j / wd)
+
+
+class SwayState:
+    """The modal phasors the setpoints sent so far have put into the load, tick by tick.
+
+    Starts at rest (or from given phasors). :meth:`send` takes each setpoint as it leaves:
+    its step from the previous one, then one tick of free motion. ``phasors`` are then the
+    modes' state at the next tick, before that tick's setpoint.
+    """
+
+    def __init__(self, modes: StopModes, phasors: np.ndarray | None = None,
+                 velocity: float = 0.0) -> None:
+        self.modes = modes
+        self.velocity = float(velocity)  #: the last setpoint sent (m/s)
+        # plain Python complex numbers: one setpoint per tick costs less than numpy's calls
+        self._rotation = [complex(r) for r in modes.rotation]
+        self._gain = [complex(g) for g in modes.step_gain]
+        self._state = ([0j] * len(self._rotation) if phasors is None
+                       else [complex(c) for c in phasors])
+
+    def send(self, setpoint: float, ticks: int = 1) -> None:
+        """Setpoint ``setpoint`` leaves now and is held ``ticks`` ticks."""
+        step = setpoint - self.velocity
+        self.velocity = setpoint
+        state = self._state
+        for j, (r, g) in enumerate(zip(self._rotation, self._gain, strict=True)):
+            state[j] = (state[j] + g * step) * (r if ticks == 1 else r**ticks)
+
+    def current(self) -> np.ndarray:
+        """The phasors now (a copy)."""
+        phasors: np.ndarray = np.array(self._state, dtype=complex)
+        return phasors
+
+    def amplitudes(self) -> np.ndarray:
+        """|c_j| per mode: each mode's oscillation amplitude if the velocity were held."""
+        amplitudes: np.ndarray = np.abs(self.current())
+        return amplitudes
+
+
+@dataclass(frozen=True)
+class ShapedStop:
+    """A planned stop: setpoints u_0 .. u_{N-1} and the closing 0.0, and what they do."""
+
+    setpoints: np.ndarray  #: read-only; the last is exactly 0.0
+    displacement: float  #: m, sum of the setpoints times Ts (the position change)
+    residual: tuple[float, ...]  #: |phasor| per mode left at rest (numerical precision)
+
+    @property
+    def ticks(self) -> int:
+        """Ticks until the setpoint is 0 (the length without the closing 0.0)."""
+        return len(self.setpoints) - 1
+
+
+@dataclass(frozen=True)
+class NoShapedStop:
+    """Why no shaped stop was found; the caller ramps instead."""
+
+    reason: str
+
+
+def shaped_stop(modes: StopModes, phasors: np.ndarray, v0: float, v_max: float,
+                a_max: float, *, horizon: float | None = None) -> ShapedStop | NoShapedStop:
+    """The fastest setpoints from ``v0`` (the last one sent) to rest that leave every mode's
+    phasor at zero, within |v| <= v_max and |dv| <= a_max Ts per tick.
+
+    ``phasors`` is the modes' state now (:class:`SwayState`), before this tick's setpoint;
+    v0 = 0 with non-zero phasors cancels a sway from rest. ``horizon`` (s) bounds the stop's
+    duration (default: the ramp's time plus HORIZON_PERIODS periods of the slowest mode,
+    at most MAX_TICKS ticks); a stop that needs longer is a :class:`NoShapedStop`.
+
+    >>> m = StopModes((1.4515, 2.6065), 0.0, 0.035)
+    >>> stop = shaped_stop(m, np.zeros(2, dtype=complex), 0.339, 0.339, 0.678)
+    >>> stop.ticks > 0.339 / (0.678 * 0.035), max(stop.residual) < 1e-9
+    (True, True)
+    """
+    v_max, a_max = positive("v_max", v_max), positive("a_max", a_max)
+    if not (math.isfinite(v0) and abs(v0) <= v_max * (1.0 + 1e-9)):
+        return NoShapedStop(f"velocity {v0!r} m/s is beyond v_max {v_max:g} m/s")
+    phasors = np.asarray(phasors, dtype=complex)
+    if phasors.shape != (len(modes.frequencies),) or not np.all(np.isfinite(phasors)):
+        return NoShapedStop("the sway state is not one finite phasor per mode")
+    period = modes.period
+    ramp = math.ceil(abs(v0) / (a_max * period) - 1e-9)
+    if horizon is None:
+        horizon = ramp * period + HORIZON_PERIODS * math.tau / min(modes.frequencies)
+    limit = min(MAX_TICKS, max(ramp, math.floor(horizon / period + 1e-9)))
+    program = _StopProgram(modes, phasors, v0, v_max * (1.0 - MARGIN),
+                           a_max * period * (1.0 - MARGIN), limit)
+    if v0 == 0.0 and not np.any(phasors):
+        return program.result(np.zeros(0))
+    ticks = program.fewest(max(ramp, 1))
+    while ticks is not None and program.over_v_max(ticks) and not program.fully_bounded:
+        # Cancelling the sway would need a speed beyond v_max (a stop from the plateau, say):
+        # bound the velocity over a stop of up to twice as many ticks, and search again.
+        program.bound_velocity(min(program.limit, 2 * ticks))
+        ticks = program.fewest(ticks)
+    if ticks is None:
+        return NoShapedStop(f"no stop within {limit * period:.3g} s cancels the sway (modes "
+                            f"{', '.join(f'{w:.4g}' for w in modes.frequencies)} rad/s, "
+                            f"|phasors| {', '.join(f'{abs(c):.3g}' for c in phasors)}, "
+                            f"from {v0:.4g} m/s)")
+    return program.result(program.velocities(ticks))
+
+
+class _StopProgram:
+    """The LP of a stop (module docstring) over the velocity steps d_0 .. d_limit, one HiGHS
+    model for every N: a stop of N ticks fixes d_i = 0 for i > N (a bound change), and each
+    solve starts from the last basis (dual simplex, warm), so a search costs a few ms."""
+
+    def __init__(self, modes: StopModes, phasors: np.ndarray, v0: float, v_max: float,
+                 step: float, limit: int) -> None:
+        import highspy  # imported where used: it is not needed unless a move is stopped
+
+        self._highspy = highspy
+        self.modes, self.phasors, self.v0 = modes, phasors, v0
+        self.v_max, self.step, self.limit = v_max, step, limit
+        self.highs = highspy.Highs()  # type: ignore[no-untyped-call]  # highspy's untyped
+        self.highs.setOptionValue("output_flag", False)
+        self.highs.setOptionValue("primal_feasibility_tolerance", FEASIBILITY)
+        count = limit + 1
+        # sum_i d_i = -v0 (at rest after the last step); sum_i d_i R^-i = -c / g per mode
+        powers = modes.rotation[:, None] ** -np.arange(count, dtype=float)[None, :]
+        rows = np.vstack([np.ones(count), powers.real, powers.imag])
+        target = -phasors / modes.step_gain
+        rhs = np.concatenate([[-v0], target.real, target.imag])
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = count, len(rows)
+        lp.col_cost_ = np.zeros(count)
+        lp.col_lower_, lp.col_upper_ = np.full(count, -step), np.full(count, step)
+        lp.row_lower_, lp.row_upper_ = rhs, rhs
+        matrix = lp.a_matrix_
+        matrix.format_ = highspy.MatrixFormat.kColwise
+        matrix.start_ = np.arange(0, len(rows) * (count + 1), len(rows), dtype=np.int32)
+        matrix.index_ = np.tile(np.arange(len(rows), dtype=np.int32), count)
+        matrix.value_ = rows.T.ravel()
+        self.highs.passModel(lp)
+        self._columns = np.arange(count, dtype=np.int32)
+        self._bounded = 0  # velocities v_0 .. v_{_bounded - 1} are bounded by rows
+
+    def fewest(self, start: int) -> int | None:
+        """The fewest ticks N >= ``start`` of a feasible stop (None: not within the limit):
+        doubling from ``start``, then bisection."""
+        low, high = start - 1, min(start, self.limit)
+        while not self._feasible(high):
+            if high >= self.limit:
+                return None
+            low, high = high, min(self.limit, 2 * high)
+        while high - low > 1:
+            middle = (low + high) // 2
+            if self._feasible(middle):
+                high = middle
+            else:
+                low = middle
+        self._feasible(high)  # leave the solution of N = high in the model
+        return high
+
+    def _feasible(self, ticks: int) -> bool:
+        upper = np.where(self._columns <= ticks, self.step, 0.0)
+        self.highs.changeColsBounds(len(upper), self._columns, -upper, upper)
+        self.highs.run()
+        return bool(self.highs.getModelStatus() == self._highspy.HighsModelStatus.kOptimal)
+
+    def velocities(self, ticks: int) -> np.ndarray:
+        """u_0 .. u_{ticks-1} of the solution in the model (steps clipped to the limits their
+        solve kept to within FEASIBILITY)."""
+        steps = np.clip(np.asarray(self.highs.getSolution().col_value[:ticks], dtype=float),
+                        -self.step, self.step)
+        velocities: np.ndarray = np.clip(self.v0 + np.cumsum(steps), -self.v_max, self.v_max)
+        return velocities
+
+    def over_v_max(self, ticks: int) -> bool:
+        """Whether the solution in the model goes beyond v_max (which the model lacks) by
+        more than HiGHS's tolerance."""
+        steps = np.asarray(self.highs.getSolution().col_value[:ticks], dtype=float)
+        return bool(np.any(np.abs(self.v0 + np.cumsum(steps)) > self.v_max + 10 * FEASIBILITY))
+
+    @property
+    def fully_bounded(self) -> bool:
+        """Whether every velocity has its v_max rows (a violation left is HiGHS's rounding)."""
+        return self._bounded > self.limit
+
+    def bound_velocity(self, last: int) -> None:
+        """Add |v0 + d_0 + .. + d_i| <= v_max for each i <= ``last`` not bounded yet
+        (cumulative sums: dense rows, added only where needed)."""
+        first = self._bounded
+        if last < first:
+            last = self.limit  # the search went past the rows added: bound them all
+        i = np.arange(first, last + 1, dtype=np.int32)
+        starts = (i * (i + 1) - first * (first + 1)) // 2  # row i holds columns 0 .. i
+        index = np.concatenate([np.arange(k + 1, dtype=np.int32) for k in i])
+        self.highs.addRows(len(i), np.full(len(i), -self.v_max - self.v0),
+                           np.full(len(i), self.v_max - self.v0), len(index), starts, index,
+                           np.ones(len(index)))
+        self._bounded = last + 1
+
+    def result(self, values: np.ndarray) -> ShapedStop:
+        """The plan of the setpoints ``values``, with its displacement and residuals."""
+        sway = SwayState(self.modes, self.phasors, self.v0)
+        for v in values:
+            sway.send(float(v))
+        sway.send(0.0, 0)
+        sequence = np.append(values, 0.0)
+        sequence.flags.writeable = False
+        return ShapedStop(sequence, float(np.sum(values)) * self.modes.period,
+                          tuple(float(a) for a in sway.amplitudes()))
