@@ -16,18 +16,16 @@ at rest too, once the filter has settled. (A drive that reaches a small step soo
 as a rate-limited loop does, departs from it slightly; sim.stepper measures by how much.)
 
 :class:`SwayState` carries the phasors tick by tick (the streamer feeds it every setpoint it
-sends); :func:`shaped_stop` plans from one. With u_0 .. u_{N-1} the stop's setpoints and
-u_N = 0 (rest from then on), the phasor after the last step is
-
-    R^N (c - j/w_d (sum_{i<N} u_i (R - 1) R^{-i-1} - v_0))
-
-with v_0 the setpoint sent before the stop, so "no sway at mode j" is two linear equations
-in u (real and imaginary part), and the limits |u_i| <= v_max, |u_i - u_{i-1}| <= a_max Ts
-(from v_0, and down to u_N = 0) are linear inequalities. Whether N ticks suffice is a linear
-program's feasibility (scipy's HiGHS); a plan of N ticks extended by a zero is a plan of
-N + 1, so feasibility is monotone in N and the fewest ticks are found by a doubling search
-from the ramp's ceil(|v_0| / (a_max Ts)), then bisection. The LP itself is the
-well-kept tool for this; only its setup is written here.
+sends); :func:`shaped_stop` plans from one. The stop's setpoints u_0 .. u_{N-1}, then u_N = 0
+(rest from then on), are v_0 (the last setpoint sent) plus the steps d_0 .. d_N, and the
+phasor after the last step is R^N (c + g sum_i d_i R^-i), g = -j / w_d. So "at rest with no
+sway" is linear: sum_i d_i = -v_0, and sum_i d_i R^-i = -c / g per mode (real and imaginary
+part), with |d_i| <= a_max Ts as bounds and |u_i| <= v_max as rows (added only when a plan
+needs them: a stop rarely speeds up). Whether N ticks suffice is that linear program's
+feasibility (HiGHS, through highspy: one model for every N, each N a change of bounds,
+each solve warm-started from the last basis, a few milliseconds in all). A plan of N ticks
+followed by a zero is one of N + 1, so feasibility is monotone in N, and the fewest ticks
+are found by doubling from the ramp's ceil(|v_0| / (a_max Ts)), then bisection.
 """
 
 from __future__ import annotations
