@@ -312,7 +312,7 @@ def cancel_motion(current: PreparedJob, config: Config, sway: SwayTracker,
             found = sway.cancel(axis.name)
             if found is None:
                 return None, (f"{state.describe()}; no motion within its limits cancels it")
-            setpoints = found
+            setpoints = np.array(found.setpoints)
         travel = float(setpoints.sum()) * config.period
         planned.append((axis.name, None, axis.start, axis.start + travel, setpoints))
     try:
