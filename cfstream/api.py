@@ -257,7 +257,12 @@ def run_job(job: Job, config: Config, *, speed: str = "realtime",
     -------
     JobResult
         ``status`` (done, tripped or cancelled), the figures and the timing; ``to_dict()`` is
-        ``cfstream run --json``.
+        ``cfstream run --json``. A job of steps runs every step on the same drives (``steps``:
+        one result per step); ``sway_exceeded`` and ``sway_cancel`` say how the load's sway
+        was found and left (docs/cli.md). Each call starts a new model of the axes' sway:
+        on given drives after a stopped move, a simulated plant's measured sway that the new
+        model cannot explain refuses the move (SwayError, nothing moved), as the daemon,
+        which keeps the model from job to job, would hold its queue.
 
     Examples
     --------
