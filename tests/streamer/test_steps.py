@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from cfstream.errors import ConfigError
@@ -71,3 +73,41 @@ def test_a_flag_that_changes_one_move_is_refused_for_a_job_of_steps(tmp_path, ca
         assert main([verb, str(job), "--config", str(repo_root / "config.yaml"), *flag]) == 2
         err = capsys.readouterr().err
         assert f"{flag[0]}: changes one move; a job of steps is changed in its file" in err
+
+
+def _json_of(capsys, *argv):
+    assert main(list(argv)) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_plan_shows_every_step_from_where_the_one_before_leaves_the_axis(repo_root, capsys):
+    job = repo_root / "examples/jobs/trolley-there-and-back.yaml"
+    plan = _json_of(capsys, "plan", str(job), "--json")
+    out, dwell, home = plan["steps"]
+    assert plan["axis"] == "trolley"
+    assert (out["start"], out["target"], out["plan"]["distance"]) == (0.0, 4.0, 4.0)
+    assert dwell["kind"] == "dwell" and dwell["dwell"] == 2.0 and dwell["plan"] is None
+    assert (home["start"], home["target"], home["plan"]["distance"]) == (4.0, 0.0, -4.0)
+
+
+def test_simulate_carries_the_crane_from_step_to_step(repo_root, capsys):
+    job = repo_root / "examples/jobs/trolley-there-and-back.yaml"
+    simulation = _json_of(capsys, "simulate", str(job), "--json")
+    out, dwell, home = simulation["steps"]
+    assert out["position"] == pytest.approx(4.0, abs=1e-5)
+    assert dwell["position"] == out["position"]  # at rest: nothing moved
+    assert dwell["residual_vibration"] == pytest.approx(out["residual_vibration"])  # undamped
+    assert home["position"] == pytest.approx(0.0, abs=1e-5)
+    assert simulation["duration"] == pytest.approx(sum(s["duration"] for s in simulation["steps"]))
+    assert simulation["residual_vibration"] < 1e-4 and simulation["model"] == "linear"
+    assert abs(simulation["final_position_error"]) < 1e-5
+    nonlinear = _json_of(capsys, "simulate", str(job), "--json", "--nonlinear")
+    assert nonlinear["model"] == "nonlinear" and nonlinear["residual_vibration"] < 1e-4
+
+
+@pytest.mark.parametrize("flag", [["--plant", "three-mass"], ["--continuous"],
+                                  ["--period", "0.01"]])
+def test_simulate_refuses_what_a_job_of_steps_is_not_run_with(repo_root, capsys, flag):
+    job = repo_root / "examples/jobs/trolley-there-and-back.yaml"
+    assert main(["simulate", str(job), *flag]) == 2
+    assert f"{flag[0]}: a job of steps is simulated on the crane" in capsys.readouterr().err
