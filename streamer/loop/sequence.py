@@ -162,6 +162,7 @@ class _Sequence:
         self.clock = clock
         self.runs: list[tuple[str, JobResult]] = []  # (label, result) of every loop run
         self.ends: list[_StepEnd] = []
+        self._unplanned = ""  # why the last step could not be planned from where it starts
 
     def run(self, progress: Callable[[Progress], None] | None,
             cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
@@ -186,15 +187,9 @@ class _Sequence:
         motion before it)."""
         report, calming = reports
         label = str(i + 1)
-        try:
-            current = started_at(planned, self.config,
-                                 start_positions(planned.job if planned.job.moves else
-                                                 self.sequence.job, self.drives))
-        except PlanError as exc:
-            if not self.runs:
-                raise
-            return _StepEnd(None, None, 0.0, "tripped",
-                            f"cannot be planned from where the axes are: {exc}")
+        current = self._from_here(planned)
+        if current is None:
+            return _StepEnd(None, None, 0.0, "tripped", self._unplanned)
         cancelled: Mapping[str, Any] | None = None
         if step.moves:
             cancelled, refusal = self._calm(current, f"{label}:cancel", calming, cancel,
@@ -207,11 +202,25 @@ class _Sequence:
                 return _StepEnd(None, cancelled, 0.0, str(cancelled["status"]),
                                 f"while cancelling the sway: {cancelled['reason']}")
             if cancelled is not None:  # the cancel moved the axes: start from there
-                current = started_at(current, self.config,
-                                     start_positions(current.job, self.drives))
+                current = self._from_here(current)
+                if current is None:
+                    return _StepEnd(None, cancelled, 0.0, "tripped", self._unplanned)
         result = self._run(label, current, report, cancel, on_cycle)
         return _StepEnd(result, cancelled, _reached(result, current), result.status,
                         result.reason)
+
+    def _from_here(self, planned: PreparedJob) -> PreparedJob | None:
+        """``planned`` from where the drives report its axes (a dwell: every job axis); None
+        when it cannot be planned from there once something has moved (the reason is kept in
+        ``_unplanned``); before that, the PlanError is raised: nothing moved."""
+        job = planned.job if planned.job.moves else self.sequence.job
+        try:
+            return started_at(planned, self.config, start_positions(job, self.drives))
+        except PlanError as exc:
+            if not self.runs:
+                raise
+            self._unplanned = f"cannot be planned from where the axes are: {exc}"
+            return None
 
     def _run(self, label: str, prepared: PreparedJob,
              report: Callable[[Progress], None] | None, cancel: threading.Event | None,
