@@ -15,6 +15,7 @@ import yaml
 
 from cfstream.errors import SwayError
 from cfstream.streamer.cli.main import main
+from cfstream.streamer.cli.run import format_summary
 from cfstream.streamer.config import parse_config
 from cfstream.streamer.jobs import parse_job_text
 from cfstream.streamer.loop.axes import open_drives
@@ -95,6 +96,10 @@ def test_a_trip_in_step_2_of_3_ends_the_job_there(crane_config):
                      "reason": None, "reached": 0.0}
     position = result.axes["trolley"].position
     assert 1.0 < position < 2.0  # where the stop in step 2 left it, not the job's target 0
+    summary = format_summary(result)
+    assert summary.startswith("trip: tripped, still swaying (step 2 of 3 (steps[1]): ")
+    assert f"step 2  steps[1]   move: tripped at {100 * second['reached']:.0f} %" in summary
+    assert "step 3  steps[2]   move: not-run" in summary
     assert result.axes["trolley"].target == pytest.approx(0.0, abs=1e-5)
 
 
