@@ -20,10 +20,11 @@ sends); :func:`shaped_stop` plans from one. The stop's setpoints u_0 .. u_{N-1},
 (rest from then on), are v_0 (the last setpoint sent) plus the steps d_0 .. d_N, and the
 phasor after the last step is R^N (c + g sum_i d_i R^-i), g = -j / w_d. So "at rest with no
 sway" is linear: sum_i d_i = -v_0, and sum_i d_i R^-i = -c / g per mode (real and imaginary
-part), with |d_i| <= a_max Ts as bounds and |u_i| <= v_max as rows (added only when a plan
-needs them: a stop rarely speeds up). Whether N ticks suffice is that linear program's
-feasibility (HiGHS, through highspy: one model for every N, each N a change of bounds,
-each solve warm-started from the last basis, a few milliseconds in all). A plan of N ticks
+part), with |d_i| <= a_max Ts as bounds and |u_i| <= v_max as rows (added only when a
+plan needs them: from the plateau a stop may want to speed up first). Whether N ticks
+suffice is that linear program's feasibility (HiGHS, through highspy: one model for every
+N, each N a change of bounds, each solve warm-started from the last basis, a few
+milliseconds in all). A plan of N ticks
 followed by a zero is one of N + 1, so feasibility is monotone in N, and the fewest ticks
 are found by doubling from the ramp's ceil(|v_0| / (a_max Ts)), then bisection.
 """
@@ -35,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cfstream.errors import PlanError
 from cfstream.profiles.validate import positive
 
 #: The LP plans inside the limits shrunk by this (relative), so that HiGHS's feasibility
@@ -44,6 +46,13 @@ MARGIN = 1e-7
 #: HiGHS's primal feasibility tolerance (m/s): the error allowed in the equalities, i.e. a
 #: residual velocity of this order in a mode, 1e-10 m/s / 1.45 rad/s = 0.07 nm of sway.
 FEASIBILITY = 1e-10
+#: Modal amplitude (m) a stop may leave per mode, by default: what the sampled command of a
+#: move run to its end leaves in this model anyway (the paper's 4 m move: 1.5e-6 and 3.5e-6;
+#: hook sway gains 0.73 and 0.27, so at most 0.001 cm of hook sway). Asking for exactly zero
+#: (tolerance=0) near the end of a move makes the fastest stop chatter for a few ticks to
+#: cancel that rounding, and the chatter's small steps are followed less exactly by a
+#: rate-limited drive than the rounding it cancels (0.05 cm measured, against 0.0006 cm).
+TOLERANCE = 1e-5
 #: Most ticks a stop may take (about 35 s at 35 ms): bounds the LP's size and time.
 MAX_TICKS = 1000
 #: Periods of the slowest mode a stop may take beyond the ramp's time, by default: a sway
@@ -148,9 +157,11 @@ class NoShapedStop:
 
 
 def shaped_stop(modes: StopModes, phasors: np.ndarray, v0: float, v_max: float,
-                a_max: float, *, horizon: float | None = None) -> ShapedStop | NoShapedStop:
+                a_max: float, *, horizon: float | None = None,
+                tolerance: float = TOLERANCE) -> ShapedStop | NoShapedStop:
     """The fastest setpoints from ``v0`` (the last one sent) to rest that leave every mode's
-    phasor at zero, within |v| <= v_max and |dv| <= a_max Ts per tick.
+    phasor within ``tolerance`` (m, TOLERANCE by default; 0: zero to numerical precision),
+    within |v| <= v_max and |dv| <= a_max Ts per tick.
 
     ``phasors`` is the modes' state now (:class:`SwayState`), before this tick's setpoint;
     v0 = 0 with non-zero phasors cancels a sway from rest. ``horizon`` (s) bounds the stop's
@@ -159,7 +170,7 @@ def shaped_stop(modes: StopModes, phasors: np.ndarray, v0: float, v_max: float,
 
     >>> m = StopModes((1.4515, 2.6065), 0.0, 0.035)
     >>> stop = shaped_stop(m, np.zeros(2, dtype=complex), 0.339, 0.339, 0.678)
-    >>> stop.ticks > 0.339 / (0.678 * 0.035), max(stop.residual) < 1e-9
+    >>> stop.ticks > 0.339 / (0.678 * 0.035), max(stop.residual) <= TOLERANCE
     (True, True)
     """
     v_max, a_max = positive("v_max", v_max), positive("a_max", a_max)
@@ -169,19 +180,17 @@ def shaped_stop(modes: StopModes, phasors: np.ndarray, v0: float, v_max: float,
     if phasors.shape != (len(modes.frequencies),) or not np.all(np.isfinite(phasors)):
         return NoShapedStop("the sway state is not one finite phasor per mode")
     period = modes.period
-    ramp = math.ceil(abs(v0) / (a_max * period) - 1e-9)
-    if horizon is None:
-        horizon = ramp * period + HORIZON_PERIODS * math.tau / min(modes.frequencies)
-    limit = min(MAX_TICKS, max(ramp, math.floor(horizon / period + 1e-9)))
+    ramp = _ramp_ticks(v0, a_max, period)
+    limit = _tick_limit(modes, ramp, horizon)
     program = _StopProgram(modes, phasors, v0, v_max * (1.0 - MARGIN),
-                           a_max * period * (1.0 - MARGIN), limit)
-    if v0 == 0.0 and not np.any(phasors):
+                           a_max * period * (1.0 - MARGIN), limit, tolerance)
+    if v0 == 0.0 and np.all(np.abs(phasors) <= tolerance):
         return program.result(np.zeros(0))
     ticks = program.fewest(max(ramp, 1))
-    while ticks is not None and program.over_v_max(ticks) and not program.fully_bounded:
-        # Cancelling the sway would need a speed beyond v_max (a stop from the plateau, say):
-        # bound the velocity over a stop of up to twice as many ticks, and search again.
-        program.bound_velocity(min(program.limit, 2 * ticks))
+    while ticks is not None and (over := program.over_v_max(ticks)).size:
+        # Cancelling the sway this fast would need a speed beyond v_max (from the plateau,
+        # say): bound the velocity where the plan broke it, and search again from there.
+        program.bound_velocity(over)
         ticks = program.fewest(ticks)
     if ticks is None:
         return NoShapedStop(f"no stop within {limit * period:.3g} s cancels the sway (modes "
@@ -191,13 +200,32 @@ def shaped_stop(modes: StopModes, phasors: np.ndarray, v0: float, v_max: float,
     return program.result(program.velocities(ticks))
 
 
+def longest_stop(modes: StopModes, v_max: float, a_max: float) -> int:
+    """The most ticks a :func:`shaped_stop` with the default horizon takes, from any velocity
+    within v_max (the streamer sizes its records by it)."""
+    return _tick_limit(modes, _ramp_ticks(v_max, a_max, modes.period), None) + 1
+
+
+def _ramp_ticks(v0: float, a_max: float, period: float) -> int:
+    """Steps of the a_max ramp from v0 to rest: its setpoints, the closing 0.0 included."""
+    return math.ceil(abs(v0) / (a_max * period) - 1e-9)
+
+
+def _tick_limit(modes: StopModes, ramp: int, horizon: float | None) -> int:
+    """The most ticks a stop may take: ``horizon`` s, by default the ramp's ``ramp`` ticks
+    plus HORIZON_PERIODS periods of the slowest mode; at most MAX_TICKS, at least the ramp."""
+    if horizon is None:
+        horizon = ramp * modes.period + HORIZON_PERIODS * math.tau / min(modes.frequencies)
+    return min(MAX_TICKS, max(ramp, math.floor(horizon / modes.period + 1e-9)))
+
+
 class _StopProgram:
     """The LP of a stop (module docstring) over the velocity steps d_0 .. d_limit, one HiGHS
     model for every N: a stop of N ticks fixes d_i = 0 for i > N (a bound change), and each
     solve starts from the last basis (dual simplex, warm), so a search costs a few ms."""
 
     def __init__(self, modes: StopModes, phasors: np.ndarray, v0: float, v_max: float,
-                 step: float, limit: int) -> None:
+                 step: float, limit: int, tolerance: float) -> None:
         import highspy  # imported where used: it is not needed unless a move is stopped
 
         self._highspy = highspy
@@ -206,17 +234,23 @@ class _StopProgram:
         self.highs = highspy.Highs()  # type: ignore[no-untyped-call]  # highspy's untyped
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("primal_feasibility_tolerance", FEASIBILITY)
+        # each solve starts from the last basis; presolving again costs more than it saves
+        self.highs.setOptionValue("presolve", "off")
         count = limit + 1
         # sum_i d_i = -v0 (at rest after the last step); sum_i d_i R^-i = -c / g per mode
         powers = modes.rotation[:, None] ** -np.arange(count, dtype=float)[None, :]
         rows = np.vstack([np.ones(count), powers.real, powers.imag])
         target = -phasors / modes.step_gain
         rhs = np.concatenate([[-v0], target.real, target.imag])
+        # |real|, |imaginary| <= tolerance / sqrt(2) in phasor units keeps |phasor| within it
+        slack = np.concatenate([[0.0], np.full(2 * len(phasors),
+                                               tolerance / math.sqrt(2.0))])
+        slack[1:] *= np.tile(1.0 / np.abs(modes.step_gain), 2)
         lp = highspy.HighsLp()
         lp.num_col_, lp.num_row_ = count, len(rows)
         lp.col_cost_ = np.zeros(count)
         lp.col_lower_, lp.col_upper_ = np.full(count, -step), np.full(count, step)
-        lp.row_lower_, lp.row_upper_ = rhs, rhs
+        lp.row_lower_, lp.row_upper_ = rhs - slack, rhs + slack
         matrix = lp.a_matrix_
         matrix.format_ = highspy.MatrixFormat.kColwise
         matrix.start_ = np.arange(0, len(rows) * (count + 1), len(rows), dtype=np.int32)
@@ -224,7 +258,7 @@ class _StopProgram:
         matrix.value_ = rows.T.ravel()
         self.highs.passModel(lp)
         self._columns = np.arange(count, dtype=np.int32)
-        self._bounded = 0  # velocities v_0 .. v_{_bounded - 1} are bounded by rows
+        self._bounded = np.zeros(count, dtype=bool)  # velocities bounded by a row
 
     def fewest(self, start: int) -> int | None:
         """The fewest ticks N >= ``start`` of a feasible stop (None: not within the limit):
@@ -257,30 +291,22 @@ class _StopProgram:
         velocities: np.ndarray = np.clip(self.v0 + np.cumsum(steps), -self.v_max, self.v_max)
         return velocities
 
-    def over_v_max(self, ticks: int) -> bool:
-        """Whether the solution in the model goes beyond v_max (which the model lacks) by
-        more than HiGHS's tolerance."""
+    def over_v_max(self, ticks: int) -> np.ndarray:
+        """The ticks where the solution in the model goes beyond v_max by more than HiGHS's
+        tolerance (each such tick then gets its row: cutting planes, few in practice)."""
         steps = np.asarray(self.highs.getSolution().col_value[:ticks], dtype=float)
-        return bool(np.any(np.abs(self.v0 + np.cumsum(steps)) > self.v_max + 10 * FEASIBILITY))
+        over = np.abs(self.v0 + np.cumsum(steps)) > self.v_max + 10 * FEASIBILITY
+        return np.flatnonzero(over & ~self._bounded[:ticks])
 
-    @property
-    def fully_bounded(self) -> bool:
-        """Whether every velocity has its v_max rows (a violation left is HiGHS's rounding)."""
-        return self._bounded > self.limit
-
-    def bound_velocity(self, last: int) -> None:
-        """Add |v0 + d_0 + .. + d_i| <= v_max for each i <= ``last`` not bounded yet
-        (cumulative sums: dense rows, added only where needed)."""
-        first = self._bounded
-        if last < first:
-            last = self.limit  # the search went past the rows added: bound them all
-        i = np.arange(first, last + 1, dtype=np.int32)
-        starts = (i * (i + 1) - first * (first + 1)) // 2  # row i holds columns 0 .. i
-        index = np.concatenate([np.arange(k + 1, dtype=np.int32) for k in i])
-        self.highs.addRows(len(i), np.full(len(i), -self.v_max - self.v0),
-                           np.full(len(i), self.v_max - self.v0), len(index), starts, index,
-                           np.ones(len(index)))
-        self._bounded = last + 1
+    def bound_velocity(self, ticks: np.ndarray) -> None:
+        """Add |v0 + d_0 + .. + d_i| <= v_max for each i of ``ticks`` (a row of cumulative
+        sums each)."""
+        starts = np.concatenate([[0], np.cumsum(ticks[:-1] + 1)]).astype(np.int32)
+        index = np.concatenate([np.arange(k + 1, dtype=np.int32) for k in ticks])
+        self.highs.addRows(len(ticks), np.full(len(ticks), -self.v_max - self.v0),
+                           np.full(len(ticks), self.v_max - self.v0), len(index), starts,
+                           index, np.ones(len(index)))
+        self._bounded[ticks] = True
 
     def result(self, values: np.ndarray) -> ShapedStop:
         """The plan of the setpoints ``values``, with its displacement and residuals."""
@@ -292,3 +318,61 @@ class _StopProgram:
         sequence.flags.writeable = False
         return ShapedStop(sequence, float(np.sum(values)) * self.modes.period,
                           tuple(float(a) for a in sway.amplitudes()))
+
+
+def ramp_to_rest(v0: float, a_max: float, period: float) -> np.ndarray:
+    """The a_max ramp from ``v0`` to rest, one a_max Ts step toward zero per tick, ending
+    with 0.0 (the watchdog's controlled stop, as a sequence)."""
+    step = a_max * period
+    ramp, v = [], float(v0)
+    while v:
+        v = 0.0 if abs(v) <= step else v - math.copysign(step, v)
+        ramp.append(v)
+    sequence = np.array(ramp or [0.0])
+    sequence.flags.writeable = False
+    return sequence
+
+
+@dataclass(frozen=True)
+class StoppedSequence:
+    """A planned sequence stopped at tick ``tick``: what is sent, and which stop it got."""
+
+    setpoints: np.ndarray  #: the planned setpoints before ``tick``, then the stop's
+    tick: int  #: the first tick of the stop
+    kind: str  #: ``shaped`` or ``ramp``
+    reason: str | None  #: why a shaped stop asked for is a ramp; None otherwise
+
+    @property
+    def at_rest(self) -> int:
+        """The tick whose setpoint is the stop's closing 0.0."""
+        return len(self.setpoints) - 1
+
+
+def stop_sequence(setpoints: np.ndarray, tick: int, modes: StopModes, v_max: float,
+                  a_max: float, *, shaped: bool = True) -> StoppedSequence:
+    """``setpoints`` stopped at ``tick`` (0 <= tick < len): those before it sent, then the
+    shaped stop from the sway they left (the ramp where none exists, or with shaped=False):
+    what the streamer sends when the operator stops a move then."""
+    sent = np.asarray(setpoints, dtype=float)[:tick]
+    sway = SwayState(modes)
+    for v in sent:
+        sway.send(float(v))
+    reason = None
+    if shaped:
+        found = shaped_stop(modes, sway.current(), sway.velocity, v_max, a_max)
+        if isinstance(found, ShapedStop):
+            return StoppedSequence(np.concatenate([sent, found.setpoints]), tick, "shaped",
+                                   None)
+        reason = f"no shaped stop: {found.reason}"
+    ramp = ramp_to_rest(sway.velocity, a_max, modes.period)
+    return StoppedSequence(np.concatenate([sent, ramp]), tick, "ramp", reason)
+
+
+def check_stop_at(stop_at: float, duration: float, key: str) -> None:
+    """Refuse (PlanError at ``key``) a stop time that is not a number of seconds within the
+    move's planned ``duration``."""
+    if not (math.isfinite(stop_at) and stop_at >= 0.0):
+        raise PlanError(key, f"must be a finite number of seconds >= 0, got {stop_at!r}")
+    if stop_at > duration:
+        raise PlanError(key, f"{stop_at:g} s is beyond the move's planned duration "
+                             f"{duration:.6g} s; nothing moved")

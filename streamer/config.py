@@ -9,6 +9,7 @@ dataclasses. In short::
     realtime: {sched_fifo: false, priority: 50, cpu_affinity: [], mlockall: false,
                hold_gc: false, cpu_dma_latency: null}     # all off by default
     watchdog: {missed_limit: 5, missed_window: 50, feedback_timeout: 3}   # ticks
+    stops: {operator: shaped, watchdog: ramp, drive_fault: ramp, feedback: ramp}
     axes:
       trolley:                    # any name; jobs refer to axes by it
         limits: {v_max: 0.339, a_max: 0.678, following_error: 0.05}   # m/s, m/s^2, m
@@ -50,6 +51,7 @@ from cfstream.schema import (
     CHECK,
     MAX_WHOLE,
     Frequencies,
+    OneOf,
     Section,
     mapping,
     problem,
@@ -97,6 +99,32 @@ class WatchdogLimits:
     feedback_timeout: int = 3
 
 
+#: How a move can be stopped: ``shaped`` (profiles/stop.py: to rest leaving no sway at the
+#: modes) or ``ramp`` (at a_max, from the next tick: no planning, no reliance on the model).
+STOP_KINDS = ("shaped", "ramp")
+#: What can stop a move, for :class:`StopPolicy`: the operator (Ctrl-C, SIGTERM, SIGHUP,
+#: ``cfstream cancel``/``stop``, ``systemctl stop``, ``--stop-at``), the watchdog (a setpoint
+#: beyond a limit, missed deadlines, the following error), the drive's fault (its fault flag,
+#: an EMCY, a refused write) and lost feedback (no feedback or heartbeat).
+STOP_CAUSES = ("operator", "watchdog", "drive_fault", "feedback")
+
+
+@dataclass(frozen=True)
+class StopPolicy:
+    """Which stop (one of STOP_KINDS) each cause of STOP_CAUSES gets. A shaped stop relies on
+    the drive following its setpoints, so only the operator's gets one by default."""
+
+    operator: str = "shaped"
+    watchdog: str = "ramp"
+    drive_fault: str = "ramp"
+    feedback: str = "ramp"
+
+    def kind(self, cause: str) -> str:
+        """The stop for ``cause``."""
+        kind: str = getattr(self, cause)
+        return kind
+
+
 @dataclass(frozen=True)
 class AxisConfig:
     """One axis: its limits, its design modes (rad/s) and its drive's config section."""
@@ -109,6 +137,8 @@ class AxisConfig:
     drive: Mapping[str, Any]
     key: str = ""  # key path of the axis section, for errors raised later (drive settings)
     residual_tolerance: float = DEFAULT_RESIDUAL_TOLERANCE  # m, see the constant
+    #: of the modes, from ``modes: {crane: {damping_ratio: ...}}``; the shaped stop uses it
+    damping_ratio: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -119,6 +149,7 @@ class Config:
     axes: Mapping[str, AxisConfig]
     realtime: RealtimeOptions = field(default_factory=RealtimeOptions)
     watchdog: WatchdogLimits = field(default_factory=WatchdogLimits)
+    stops: StopPolicy = field(default_factory=StopPolicy)
     source: str = "<config>"
 
     @contextlib.contextmanager
@@ -195,6 +226,27 @@ class WatchdogSection(Section):
 
     def limits(self) -> WatchdogLimits:
         return WatchdogLimits(**self.model_dump())
+
+
+StopKind = Annotated[str, OneOf(STOP_KINDS)]
+
+
+class StopsSection(Section):
+    """Which stop each cause of a stop gets: ``shaped`` (to rest with no sway left at the
+    axis's modes, planned in the tick the stop is asked for; the ramp where none exists) or
+    ``ramp`` (to zero at a_max). A shaped stop relies on the drive following its setpoints."""
+
+    operator: StopKind = setting("Ctrl-C, SIGTERM, SIGHUP, cfstream cancel and stop, "
+                                 "systemctl stop, --stop-at", StopPolicy.operator)
+    watchdog: StopKind = setting("a setpoint beyond a limit, missed deadlines, the "
+                                 "following error", StopPolicy.watchdog)
+    drive_fault: StopKind = setting("the drive's fault flag (an EMCY), a refused setpoint",
+                                    StopPolicy.drive_fault)
+    feedback: StopKind = setting("no feedback (or heartbeat) for feedback_timeout ticks",
+                                 StopPolicy.feedback)
+
+    def policy(self) -> StopPolicy:
+        return StopPolicy(**self.model_dump())
 
 
 class LimitsSection(Section):
@@ -320,6 +372,7 @@ class ConfigFile(Section):
                             ge=MIN_PERIOD, le=1.0)
     realtime: RealtimeSection = setting("OS real-time measures", RealtimeSection())
     watchdog: WatchdogSection = setting("when the watchdog trips", WatchdogSection())
+    stops: StopsSection = setting("which stop each cause of a stop gets", StopsSection())
     axes: Annotated[dict[str, AxisSection], BeforeValidator(_axes)] = setting(
         "the axes, by a name of your choice (jobs refer to an axis by it)",
         min_length=1)  # refused first by _axes, in its words; this shows in the JSON Schema
@@ -336,8 +389,10 @@ class ConfigFile(Section):
             name=name, v_max=axis.limits.v_max, a_max=axis.limits.a_max,
             following_error=axis.limits.following_error, modes=mode_values(axis.modes),
             drive=MappingProxyType(axis.drive.settings()), key=join("axes", name),
-            residual_tolerance=axis.residual_tolerance)
+            residual_tolerance=axis.residual_tolerance,
+            damping_ratio=(axis.modes.crane.damping_ratio
+                           if isinstance(axis.modes, CraneModes) else 0.0))
             for name, axis in self.axes.items()}
         return Config(period=self.period, axes=MappingProxyType(axes),
                       realtime=self.realtime.options(), watchdog=self.watchdog.limits(),
-                      source=source)
+                      stops=self.stops.policy(), source=source)

@@ -9,12 +9,16 @@ three-mass benchmark is driven by the on-off force directly unless a period samp
 springs are solved for the modes. The nonlinear crane is stepped through the setpoints as the
 plant drive steps it (RK4, no closed form); a config's ``nonlinear: true`` applies where it can
 (sampled, no plot), the exact linear model answers elsewhere, and ``model`` says which did.
+``stop_at`` stops the sampled setpoints as the streamer does when the operator stops the move
+then (profiles.stop.stop_sequence: the config's ``stops.operator``, shaped by default), and
+the figures are those of the stopped move.
 
 Errors name a parameter as the caller spells it (``names``; the command line passes its flags).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -26,6 +30,7 @@ from cfstream.drivers.plant import PlantDrive
 from cfstream.errors import ConfigError, InputError, ModelError, PlanError
 from cfstream.profiles.planner import Plan
 from cfstream.profiles.sampler import RULES, SAMPLER_RULE, setpoints
+from cfstream.profiles.stop import StopModes, StoppedSequence, check_stop_at, stop_sequence
 from cfstream.profiles.validate import positive
 from cfstream.sim.crane import CraneParams, crane_linear_model
 from cfstream.sim.drive_model import DriveModel
@@ -78,6 +83,7 @@ class Simulation:
     final_position_error: float
     sampling: Sampling | None = None
     residual_vibration_continuous: float | None = None
+    stop: StoppedSequence | None = None
 
     def summary(self) -> dict[str, Any]:
         """The JSON-ready figures (``cfstream simulate --json``)."""
@@ -100,6 +106,13 @@ class Simulation:
                                    "accel_limit": drive.accel_limit, "lag": drive.lag,
                                    "dead_time": drive.dead_time}
             summary["residual_vibration_continuous"] = self.residual_vibration_continuous
+        if self.stop is not None:
+            assert self.sampling is not None  # a stop is one of the sampled setpoints
+            period = self.sampling.period
+            summary["status"] = "cancelled"
+            summary["stop"] = {"kind": self.stop.kind, "requested_at": self.stop.tick * period,
+                               "at_rest_at": self.stop.at_rest * period,
+                               "reason": self.stop.reason}
         return summary
 
 
@@ -108,7 +121,7 @@ def simulate_plan(plan: Plan, *, plant: str = "crane", config: Config | None = N
                   continuous: bool = False, sampler: str = SAMPLER_RULE,
                   payload_mass: float | None = None,
                   plant_modes: Sequence[float] | None = None, nonlinear: bool = False,
-                  plot: str | None = None,
+                  plot: str | None = None, stop_at: float | None = None,
                   names: Mapping[str, str] = MappingProxyType({})) -> Simulation:
     """Simulate ``plan`` on ``plant`` (one of PLANTS); :func:`cfstream.simulate` documents the
     parameters. ``names`` maps a parameter to how errors name it (default: its own name).
@@ -125,6 +138,11 @@ def simulate_plan(plan: Plan, *, plant: str = "crane", config: Config | None = N
         check_plot_format(plot, name("plot"))
     if sampler not in RULES:
         raise PlanError(name("sampler"), f"unknown rule {sampler!r}; known: {', '.join(RULES)}")
+    if stop_at is not None:
+        check_stop_at(stop_at, plan.command.duration, name("stop_at"))
+        if continuous:
+            raise PlanError(name("stop_at"), f"stops the sampled setpoints: drop "
+                                             f"{name('continuous')}")
     params: CraneParams | None = None
     drive: DriveModel | None = None
     stepped = False
@@ -143,11 +161,14 @@ def simulate_plan(plan: Plan, *, plant: str = "crane", config: Config | None = N
                                            f"plot: drop {name('continuous')} and {name('plot')}")
     continuous_input = command_input(plan.command)
     inputs: PiecewiseInput = continuous_input
-    sampling, held = None, None
+    sampling, held, stopped = None, None, None
     if period is not None:
         sampling = Sampling(_sample_period(plan, period, period_name), sampler,
                             drive or DriveModel(accel_limit=plan.command.alpha))
         held = setpoints(plan.command, sampling.period, sampler)
+        if stop_at is not None:
+            stopped = _stopped(held, stop_at, plan, sampling.period, config, axis, name)
+            held = stopped.setpoints
         inputs = setpoint_input(held, sampling.period, sampling.drive)
     if stepped:
         assert params is not None and sampling is not None and held is not None
@@ -164,7 +185,24 @@ def simulate_plan(plan: Plan, *, plant: str = "crane", config: Config | None = N
         plant=plant, plan=plan, plant_modes=tuple(model.frequencies), sampling=sampling,
         residual_vibration_continuous=(None if sampling is None else float(
             residual_vibration(model, continuous_input)[0])),
-        **figures)
+        stop=stopped, **figures)
+
+
+def _stopped(held: np.ndarray, stop_at: float, plan: Plan, period: float,
+             config: Config | None, axis: str | None,
+             name: Callable[[str], str]) -> StoppedSequence:
+    """The setpoints stopped at the first tick at or after ``stop_at``, within the axis's
+    limits (the plan's acceleration and peak velocity without a config) and by its operator
+    stop (shaped without a config)."""
+    tick = min(len(held) - 1, math.ceil(stop_at / period - 1e-9))
+    v_max, a_max, damping, shaped = plan.command.peak_velocity, plan.command.alpha, 0.0, True
+    if config is not None:
+        chosen = _axis(config, axis, name)
+        v_max, a_max = chosen.v_max, chosen.a_max
+        damping = chosen.damping_ratio if plan.modes == chosen.modes else 0.0
+        shaped = config.stops.operator == "shaped"
+    return stop_sequence(held, tick, StopModes(plan.modes, damping, period), v_max, a_max,
+                         shaped=shaped)
 
 
 def _spelled(names: Mapping[str, str]) -> Callable[[str], str]:

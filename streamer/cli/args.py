@@ -48,6 +48,14 @@ def add_command_arguments(parser: argparse.ArgumentParser, *, job_required: bool
                         help="design modes (rad/s, among --modes) to make robust (ZVD-like)")
 
 
+def add_stop_at(parser: argparse.ArgumentParser) -> None:
+    """``--stop-at SECONDS``: the operator's stop, asked for that long after the start
+    (run and simulate)."""
+    parser.add_argument("--stop-at", type=float, metavar="SECONDS",
+                        help="stop the move that long after its start, as Ctrl-C would "
+                             "(the config's stops.operator: shaped by default); exit 130")
+
+
 def config_from_args(args: argparse.Namespace) -> Config | None:
     """The configuration named by --config (./config.yaml when a JOB is given), else None."""
     path = args.config or (DEFAULT_CONFIG if args.job else None)

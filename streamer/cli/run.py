@@ -1,7 +1,9 @@
 """Run a move job on the configured drives, in real time (or fast, on virtual time).
 
 Exit codes: 0 done, 2 invalid input (nothing moved), 3 tripped (controlled stop carried out),
-130 cancelled by Ctrl-C, SIGTERM or SIGHUP (controlled stop carried out). Nothing is powered
+130 cancelled by Ctrl-C, SIGTERM, SIGHUP or ``--stop-at`` (controlled stop carried out: the
+config's ``stops.operator``, shaped by default; a second Ctrl-C, SIGTERM or SIGHUP during a
+shaped stop turns it into the a_max ramp from there). Nothing is powered
 before the job has passed its plan-time checks (:mod:`cfstream.streamer.loop.session`). The
 live progress line (:mod:`cfstream.streamer.cli.progress`) goes to stderr on a terminal.
 """
@@ -10,18 +12,21 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import signal
 import sys
 import threading
 from collections.abc import Iterator, Mapping
 from typing import Any
 
-from cfstream.streamer.cli.args import add_command_arguments, job_from_args
+from cfstream.profiles.stop import check_stop_at
+from cfstream.streamer.cli.args import add_command_arguments, add_stop_at, job_from_args
 from cfstream.streamer.cli.progress import progress_line
 from cfstream.streamer.durable import check_writable
 from cfstream.streamer.loop.runner import SPEEDS, JobResult
-from cfstream.streamer.loop.sequence import run_sequence
+from cfstream.streamer.loop.sequence import PreparedSequence, run_sequence
 from cfstream.streamer.loop.session import ready_job
+from cfstream.streamer.loop.stopping import StopReport
 
 EXIT_DONE, EXIT_TRIPPED, EXIT_CANCELLED = 0, 3, 130
 
@@ -34,19 +39,28 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log", metavar="FILE", help="write every cycle as CSV after the move")
     parser.add_argument("--log-can", metavar="FILE",
                         help="record the drives' bus traffic (CAN drives only)")
+    add_stop_at(parser)
 
 
 def execute(args: argparse.Namespace) -> int:
+    stop_at: float | None = args.stop_at
+    if stop_at is not None:
+        check_stop_at(stop_at, math.inf, "--stop-at")
     config, job = job_from_args(args)
     if args.log is not None:
         check_writable(args.log, "--log")
-    cancel = threading.Event()
+    cancel, hurry = threading.Event(), threading.Event()
     live = sys.stderr.isatty() and not args.json
+
+    def check(prepared: PreparedSequence) -> None:
+        if stop_at is not None:
+            check_stop_at(stop_at, prepared.planned_duration, "--stop-at")
+
     with (ready_job(job, config, traffic_log=args.log_can,
-                    once_open=_signals_cancel(cancel)) as (prepared, drives),
+                    once_open=_signals_cancel(cancel, hurry), check=check) as (prepared, drives),
           progress_line(sys.stderr, live) as progress):
         result = run_sequence(prepared, config, drives, speed=args.speed, progress=progress,
-                              cancel=cancel, log_path=args.log)
+                              cancel=cancel, log_path=args.log, stop_at=stop_at, hurry=hurry)
     print(result.to_json() if args.json else format_summary(result))
     if result.status == "tripped":
         print(f"cfstream run: tripped: {result.reason}", file=sys.stderr)
@@ -79,6 +93,8 @@ def format_summary(result: JobResult) -> str:
     above = f" (above the residual_tolerance {min(tolerances) * 100:.3f} cm)" if tolerances else ""
     lines.append(f"  residual sway   "
                  f"{_cm(result.residual_vibration, 'known only for a simulated plant')}{above}")
+    if result.stop is not None:
+        lines.append(f"  stop            {format_stop(result.stop)}")
     lines.append(f"  lateness        p50 {t['late_p50_us']:.0f} us, p99 {t['late_p99_us']:.0f} us,"
                  f" max {t['late_max_us']:.0f} us")
     lines.append(f"  missed cycles   {t['missed']} of {t['cycles'] + t['missed']}")
@@ -115,6 +131,17 @@ def _m(value: float | None) -> str:
     return "unknown" if value is None else f"{value:+.4f} m"
 
 
+def format_stop(stop: StopReport) -> str:
+    """One line on how the move was stopped (the summary's ``stop``)."""
+    rest = "never reached" if stop.at_rest_at is None else f"at rest {stop.at_rest_at:.3f} s"
+    line = f"{stop.kind} ({stop.cause}), asked at {stop.requested_at:.3f} s, {rest}"
+    if stop.plan_ms is not None and stop.kind == "shaped":
+        line += f", planned in {stop.plan_ms:.1f} ms"
+    if stop.reason:
+        line += f"; {stop.asked} asked: {stop.reason}"
+    return line
+
+
 def _cm(value: float | None, missing: str) -> str:
     return f"- ({missing})" if value is None else f"{value * 100:.3f} cm"
 
@@ -125,14 +152,19 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 @contextlib.contextmanager
-def _signals_cancel(event: threading.Event) -> Iterator[None]:
+def _signals_cancel(event: threading.Event, hurry: threading.Event) -> Iterator[None]:
     """While moving, Ctrl-C, SIGTERM and SIGHUP (the terminal closed) set ``event``: the
-    move ends in a controlled stop instead of being aborted. A signal the process was started
+    move ends in a controlled stop instead of being aborted; a second one sets ``hurry``
+    (a shaped stop in progress ramps from there). A signal the process was started
     ignoring stays ignored (``nohup`` ignores SIGHUP; a shell's background job, SIGINT)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = {signum: signal.signal(signum, lambda *_: event.set())
+
+    def stop(*_: object) -> None:
+        (hurry if event.is_set() else event).set()
+
+    previous = {signum: signal.signal(signum, stop)
                 for signum in STOP_SIGNALS if signal.getsignal(signum) is not signal.SIG_IGN}
     try:
         yield

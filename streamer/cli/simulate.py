@@ -25,6 +25,7 @@ from cfstream.profiles.planner import plan
 from cfstream.profiles.sampler import RULES, SAMPLER_RULE
 from cfstream.streamer.cli.args import (
     add_command_arguments,
+    add_stop_at,
     config_from_args,
     move_from_args,
     steps_from_args,
@@ -37,7 +38,9 @@ from cfstream.streamer.simulation import PLANTS, simulate_plan, simulate_steps
 #: How the simulation's errors name its parameters: by this command's flags.
 FLAGS = {parameter: "--" + parameter.replace("_", "-")
          for parameter in ("plant", "period", "continuous", "sampler", "payload_mass",
-                           "plant_modes", "nonlinear", "plot", "modes", "axis")}
+                           "plant_modes", "nonlinear", "plot", "modes", "axis", "stop_at")}
+#: The exit code of a simulated move stopped by --stop-at (as ``cfstream run``'s cancelled).
+EXIT_CANCELLED = 130
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -64,6 +67,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument("--plot", metavar="FILE.png",
                         help="also draw command, velocity, position and deflection")
+    add_stop_at(parser)
 
 
 def execute(args: argparse.Namespace) -> int:
@@ -75,10 +79,10 @@ def execute(args: argparse.Namespace) -> int:
         plan(move.profile, move.request()), plant=args.plant, config=config_from_args(args),
         axis=move.axis, period=args.period, continuous=args.continuous, sampler=args.sampler,
         payload_mass=args.payload_mass, plant_modes=args.plant_modes, nonlinear=args.nonlinear,
-        plot=args.plot, names=FLAGS)
+        plot=args.plot, stop_at=args.stop_at, names=FLAGS)
     summary = result.summary()
     print(json.dumps(summary, indent=2) if args.json else _table(summary))
-    return 0
+    return EXIT_CANCELLED if result.stop is not None else 0
 
 
 #: What a job of steps is not simulated with: it runs on the crane, sampled as ``run`` samples.
@@ -89,6 +93,9 @@ _NOT_FOR_STEPS = (("plant", "crane"), ("period", None), ("continuous", False),
 def _simulate_steps(args: argparse.Namespace, config: Config, job: Job, axis: str) -> int:
     """``simulate`` of a job of steps: the axis's crane stepped through every step, its
     position and sway carried from one to the next."""
+    if args.stop_at is not None:
+        raise PlanError("--stop-at", "stops a job of one move here; cfstream run --speed fast "
+                                     "stops a job of steps")
     for parameter, default in _NOT_FOR_STEPS:
         if getattr(args, parameter) != default:
             raise PlanError(FLAGS[parameter], "a job of steps is simulated on the crane, "
@@ -136,4 +143,9 @@ def _table(summary: dict[str, Any]) -> str:
                      f"accel {s['accel_limit']:g}, lag {s['lag']:g} s, dead {s['dead_time']:g} s")
         lines.append(f"residual, continuous  "
                      f"{summary['residual_vibration_continuous'] * 1e3:.4f} mm")
+    if "stop" in summary:
+        stop = summary["stop"]
+        lines.append(f"stop                  {stop['kind']}, asked at {stop['requested_at']:.3f} "
+                     f"s, at rest {stop['at_rest_at']:.3f} s"
+                     + (f" ({stop['reason']})" if stop["reason"] else ""))
     return "\n".join(lines)

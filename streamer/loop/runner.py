@@ -7,7 +7,11 @@ the watchdog judge, and writes one setpoint per axis, recording everything into 
 allocated before the move. Nothing in the loop logs or does file I/O; the CSV log
 (:mod:`streamer.loop.cycle_log`) is written after the move. Every way the loop can end while an
 axis moves (a trip, a cancel, a drive error, any exception, KeyboardInterrupt) ends in a
-controlled stop: the setpoints ramp to zero at a_max on the tick period.
+controlled stop. Which one is the config's ``stops`` section's choice per cause
+(:mod:`streamer.loop.stopping`): by default a stop the operator asks for (a cancel, Ctrl-C,
+SIGTERM, ``stop_at``) is shaped, planned in the tick it is asked for to leave no sway, and
+every other (a trip, a drive error) ramps the setpoints to zero at a_max on the tick period;
+a failure of the loop itself always ramps.
 """
 
 from __future__ import annotations
@@ -28,12 +32,14 @@ from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual, Support
 from cfstream.errors import DriveError, PlanError
 from cfstream.profiles.planner import Plan, plan
 from cfstream.profiles.sampler import align, setpoints
+from cfstream.profiles.stop import StopModes, SwayState, longest_stop
 from cfstream.streamer.config import Config
 from cfstream.streamer.jobs import Job
 from cfstream.streamer.loop.clock import Clock, MonotonicClock, VirtualClock
 from cfstream.streamer.loop.cycle_log import CycleRecord, write_cycle_log
 from cfstream.streamer.loop.realtime import realtime_section
 from cfstream.streamer.loop.scheduler import Schedule
+from cfstream.streamer.loop.stopping import StopReport, Stops
 from cfstream.streamer.loop.watchdog import AxisLimits, Watchdog
 from cfstream.yamlfile import join
 
@@ -158,6 +164,7 @@ class JobResult:
     timing: Mapping[str, float | int]
     axes: Mapping[str, AxisResult]
     warnings: tuple[str, ...] = ()
+    stop: StopReport | None = None  #: how the move was stopped; None: it ran to its end
     record: CycleRecord | None = field(default=None, repr=False, compare=False)
     sway_exceeded: bool = False
     sway_cancel: Mapping[str, Any] | None = None
@@ -181,6 +188,7 @@ class JobResult:
             "sway_exceeded": self.sway_exceeded,
             "sway_cancel": None if self.sway_cancel is None else dict(self.sway_cancel),
             **({"steps": [dict(step) for step in self.steps]} if self.steps else {}),
+            "stop": None if self.stop is None else self.stop.to_dict(),
         }
 
     def to_json(self) -> str:
@@ -235,7 +243,8 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
             progress: Callable[[Progress], None] | None = None,
             cancel: threading.Event | None = None, log_path: str | None = None,
             on_cycle: Callable[[], None] | None = None,
-            clock: Clock | None = None) -> JobResult:
+            clock: Clock | None = None, stop_at: float | None = None,
+            hurry: threading.Event | None = None) -> JobResult:
     """Plan, check and stream ``job`` to the enabled ``drives`` (one per job axis).
 
     Parameters
@@ -246,13 +255,20 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
         Receives a :class:`Progress` about every PROGRESS_INTERVAL s of command time, from
         inside the loop: it must be cheap (store it; print from another thread).
     cancel : threading.Event, optional
-        Once set, the move ends in a controlled stop and the status is ``cancelled``.
+        Once set, the move ends in a controlled stop and the status is ``cancelled``: the
+        stop the config's ``stops.operator`` names (shaped by default).
     log_path : str, optional
         Write every cycle as CSV there after the move.
     on_cycle : callable, optional
         Called once per tick from the loop (e.g. a systemd watchdog ping); must be cheap.
     clock : Clock, optional
         Overrides the clock ``speed`` selects (tests inject a VirtualClock).
+    stop_at : float, optional
+        Command time (s from the start) at which the operator's stop is asked for, as if
+        ``cancel`` were set then: at the first tick k with k Ts >= stop_at.
+    hurry : threading.Event, optional
+        Once set during a shaped stop, the stop ramps to zero at a_max from there (a second
+        Ctrl-C).
 
     After a trip the drives are disabled; after ``done`` or ``cancelled`` they stay enabled.
     A failure of the loop itself ends in a controlled stop too: a DriveError from any drive
@@ -261,7 +277,7 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
     """
     return run_prepared(prepare(job, config, start_positions(job, drives)), config, drives,
                         speed=speed, progress=progress, cancel=cancel, log_path=log_path,
-                        on_cycle=on_cycle, clock=clock)
+                        on_cycle=on_cycle, clock=clock, stop_at=stop_at, hurry=hurry)
 
 
 def started_at(prepared: PreparedJob, config: Config,
@@ -299,8 +315,12 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
                  speed: str = "realtime", progress: Callable[[Progress], None] | None = None,
                  cancel: threading.Event | None = None, log_path: str | None = None,
                  on_cycle: Callable[[], None] | None = None,
-                 clock: Clock | None = None) -> JobResult:
-    """Stream an already prepared (and checked) job; the arguments are :func:`run_job`'s.
+                 clock: Clock | None = None, stop_at: float | None = None,
+                 hurry: threading.Event | None = None,
+                 sway: Sequence[SwayState] | None = None) -> JobResult:
+    """Stream an already prepared (and checked) job; the arguments are :func:`run_job`'s,
+    and ``sway``: each axis's modal state at the start (what a shaped stop cancels with
+    the rest; used where its modes are the stop's, else the axis starts calm).
 
     The setpoints are trusted to have passed :func:`prepare`; the watchdog still checks each
     one before it leaves. A drive that waits for its feedback on the wall clock
@@ -313,30 +333,77 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
         drive = drives[axis.name]
         if isinstance(drive, SupportsVirtualTime):
             drive.use_virtual_time(clock.virtual)
-    stream = _Stream(prepared, config, [drives[a.name] for a in prepared.axes], clock)
+    stream = _Stream(prepared, config, [drives[a.name] for a in prepared.axes], clock, sway)
     section: contextlib.AbstractContextManager[list[str]] = (
         realtime_section(config.realtime) if speed == "realtime" else contextlib.nullcontext([]))
     with section as warnings:
-        stream.run(progress, cancel, on_cycle)
+        stream.run(progress, _Requests(cancel, stop_at, hurry), on_cycle)
     result = stream.result(speed, tuple(warnings))
+    if result.stop is not None and result.stop.kind != result.stop.asked:
+        log.warning("%s: the %s stop was a ramp instead: %s", prepared.job.name,
+                    result.stop.asked, result.stop.reason)
     if log_path is not None:
         write_cycle_log(log_path, stream.record)
     return result
 
 
+@dataclass(frozen=True)
+class _Requests:
+    """What may ask the loop to stop: the cancel event, a command time, a hurry event."""
+
+    cancel: threading.Event | None
+    stop_at: float | None
+    hurry: threading.Event | None
+
+    def stop(self, t: float) -> bool:
+        """Whether the operator's stop has been asked for by command time ``t``."""
+        return ((self.cancel is not None and self.cancel.is_set())
+                or (self.stop_at is not None and t >= self.stop_at))
+
+    def hurried(self) -> bool:
+        return self.hurry is not None and self.hurry.is_set()
+
+
+def stop_modes(prepared: PreparedJob, config: Config) -> list[StopModes]:
+    """Each axis's modes as the shaped stop sees them: the move's design modes (the axis's
+    for an axis without a move: a dwell, a cancelling motion), damped as the axis's config
+    says when they are the axis's."""
+    moves = {move.axis: move for move in prepared.job.moves}
+    modes = []
+    for axis in prepared.axes:
+        configured = config.axes[axis.name]
+        move = moves.get(axis.name)
+        design = configured.modes if move is None else move.modes
+        damping = configured.damping_ratio if design == configured.modes else 0.0
+        modes.append(StopModes(design, damping, prepared.period))
+    return modes
+
+
+def _feedback_cause(fault: str | None, feedback: object) -> str:
+    """The stop cause (config.STOP_CAUSES) of a trip on a drive's feedback."""
+    if fault is not None:
+        return "drive_fault"
+    return "feedback" if feedback is None else "watchdog"
+
+
 class _Stream:
-    """The loop's state for one move: schedule, watchdog, records."""
+    """The loop's state for one move: schedule, watchdog, stops, records."""
 
     def __init__(self, prepared: PreparedJob, config: Config, drives: list[Drive],
-                 clock: Clock) -> None:
+                 clock: Clock, sway: Sequence[SwayState] | None = None) -> None:
         self.prepared = prepared
         self.drives = drives
         self.period = prepared.period
         limits = [AxisLimits.of(config.axes[a.name]) for a in prepared.axes]
         self.watchdog = Watchdog(limits, config.watchdog, self.period)
-        stop_ticks = max(math.ceil(a.v_max / (a.a_max * self.period)) for a in limits)
+        modes = stop_modes(prepared, config)
+        self.stops = Stops(modes, limits, self.watchdog, config.stops, sway)
+        ramp_ticks = max(math.ceil(a.v_max / (a.a_max * self.period)) for a in limits)
+        # a shaped stop, cut short to the ramp, asked for in the settling after the move
+        stop_ticks = ramp_ticks + max(longest_stop(m, a.v_max, a.a_max)
+                                      for m, a in zip(modes, limits, strict=True))
         self.settle_ticks = math.ceil(SETTLE_TIME / self.period)
-        capacity = prepared.ticks + stop_ticks + self.settle_ticks + 3
+        capacity = prepared.ticks + stop_ticks + 2 * self.settle_ticks + 3
         self.schedule = Schedule(clock, self.period, capacity)
         self.record = CycleRecord([a.name for a in prepared.axes], capacity, self.schedule)
         self.status: str = "done"
@@ -344,8 +411,8 @@ class _Stream:
         self.sent = [0.0] * len(drives)
         self.held = [drive for drive in drives if isinstance(drive, SupportsHold)]
 
-    def run(self, progress: Callable[[Progress], None] | None,
-            cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
+    def run(self, progress: Callable[[Progress], None] | None, requests: _Requests,
+            on_cycle: Callable[[], None] | None) -> None:
         """Stream the move; after a trip, disable the drives once the stop has reached zero.
 
         Whatever breaks the loop itself (a DriveError from any drive call, any other
@@ -354,7 +421,7 @@ class _Stream:
         is raised again once the axes have been ramped to zero and disabled.
         """
         try:
-            self._loop(progress, cancel, on_cycle)
+            self._loop(progress, requests, on_cycle)
         except DriveError as exc:
             self.status, self.reason = "tripped", f"drive error: {exc}"
             self._stop_after_failure()
@@ -366,14 +433,19 @@ class _Stream:
         if self.status == "tripped":
             self._disable_all()
 
-    def _loop(self, progress: Callable[[Progress], None] | None,
-              cancel: threading.Event | None, on_cycle: Callable[[], None] | None) -> None:
+    def _loop(self, progress: Callable[[Progress], None] | None, requests: _Requests,
+              on_cycle: Callable[[], None] | None) -> None:
         """Stream until the last setpoint has been sent, or a stop has reached zero, and the
-        axes report rest (or SETTLE_TIME has passed since the last non-zero setpoint)."""
+        axes report rest (or SETTLE_TIME has passed since the last non-zero setpoint).
+
+        The watchdog checks a shaped stop's setpoints, timing and feedback as it checks the
+        move's; a trip during it (or ``requests.hurry``) turns it into the ramp from there.
+        Ticks skipped during it plan it again from the sway they left."""
         sequences = [a.setpoints.tolist() for a in self.prepared.axes]
         ticks = self.prepared.ticks
         axes = range(len(self.drives))
         drives, watchdog, record, schedule = self.drives, self.watchdog, self.record, self.schedule
+        stops = self.stops
         period = self.period
         commanded = [a.start for a in self.prepared.axes]
         at_rest = [0.0] * len(self.drives)
@@ -382,39 +454,63 @@ class _Stream:
         every = max(1, round(PROGRESS_INTERVAL / period))
         stopping = False
         pending: str | None = None  # a drive error while writing, acted on next cycle
+        # the stop cause of a trip (config.STOP_CAUSES): a refused write is the drive's
+        cause = "drive_fault"
+        room = len(schedule.wake_ns) - self.settle_ticks - 3  # cycles a replanned stop may use
         schedule.start()
         while True:
             k, skipped = schedule.wait()
             c = schedule.cycles - 1
+            t = k * period
             if on_cycle is not None:
                 on_cycle()
             trip = pending
+            watching = not stopping or stops.shaped
             if skipped:
                 self._hold(skipped, last_v, commanded)
-                if trip is None and not stopping:
-                    trip = watchdog.check_ticks(k, skipped)
+                if trip is None and watching:
+                    trip, cause = watchdog.check_ticks(k, skipped), "watchdog"
             for i in axes:
                 feedback = drives[i].read()
                 record.feedback(c, i, feedback)
-                if trip is None and not stopping:
-                    trip = watchdog.check_feedback(i, feedback, drives[i].fault, commanded[i])
-            resting = not any(last_v)
+                if trip is None and watching:
+                    fault = drives[i].fault
+                    trip = watchdog.check_feedback(i, feedback, fault, commanded[i])
+                    cause = _feedback_cause(fault, feedback)
+            resting = not any(last_v) and (not stopping or stops.done(last_v))
             if (resting and (stopping or k >= ticks)
                     and (record.at_rest(c) or k - moving_k > self.settle_ticks)):
                 break
             if not stopping and trip is None:
-                if cancel is not None and cancel.is_set():
+                if requests.stop(t):
                     stopping, self.status, self.reason = True, "cancelled", "cancelled"
+                    stops.begin("operator", last_v, t)
                 elif k >= ticks and not resting:
-                    trip = "ticks skipped past the end of the move"
+                    trip, cause = "ticks skipped past the end of the move", "watchdog"
             values = at_rest if k >= ticks else [sequence[k] for sequence in sequences]
             if not stopping and trip is None:
                 for i in axes:
                     trip = trip or watchdog.check_setpoint(i, values[i], last_v[i], k - last_k)
+                cause = "watchdog" if trip is not None else cause
             if trip is not None and not stopping:
                 stopping, self.status, self.reason = True, "tripped", trip
+                stops.begin(cause, last_v, t)
+            elif trip is not None and stops.shaped:
+                self.status, self.reason = "tripped", trip
+                stops.escalate(f"{trip}, during the shaped stop")
+            elif stops.shaped and requests.hurried():
+                stops.escalate("a second stop request, during the shaped stop")
+            elif stops.shaped and skipped:
+                stops.replan(last_v, room - schedule.cycles)
             if stopping:
-                values = [watchdog.stop_setpoint(i, last_v[i]) for i in axes]
+                values = stops.setpoints(last_v, t)
+                for i in axes if stops.shaped else ():
+                    if (problem := watchdog.check_setpoint(i, values[i], last_v[i],
+                                                           k - last_k)) is not None:
+                        self.status, self.reason = "tripped", problem
+                        stops.escalate(f"{problem}, during the shaped stop")
+                        values = stops.setpoints(last_v, t)
+                        break
             pending = None
             for i in axes:
                 sent[i] = values[i]
@@ -427,7 +523,8 @@ class _Stream:
                     sent[i] = values[i]
                 commanded[i] += values[i] * period
                 record.command(c, i, values[i])
-            if stopping:
+            stops.sent(values)
+            if stopping and not stops.shaped:
                 pending = None
             if any(values):
                 moving_k = k
@@ -474,6 +571,7 @@ class _Stream:
             commanded[i] += last_v[i] * self.period * skipped
         for drive in self.held:
             drive.hold(skipped)
+        self.stops.held(skipped)
 
     def _progress(self, k: int, c: int) -> Progress:
         states = {name: AxisState(*self.record.state(c, i))
@@ -513,7 +611,7 @@ class _Stream:
             max_deflection=max_or_none(a.max_deflection for a in axes.values()),
             residual_vibration=max_or_none(a.residual_vibration for a in axes.values()),
             timing=MappingProxyType(schedule.timing()), axes=MappingProxyType(axes),
-            warnings=warnings, record=self.record)
+            warnings=warnings, record=self.record, stop=self.stops.report())
 
 
 def _go_on_after(problems: list[BaseException], call: Callable[..., object],

@@ -105,31 +105,37 @@ def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str
             progress: Callable[[Progress], None] | None = None,
             cancel: threading.Event | None = None, log_path: str | None = None,
             on_cycle: Callable[[], None] | None = None, clock: Clock | None = None,
-            sway: SwayTracker | None = None) -> JobResult:
+            sway: SwayTracker | None = None, stop_at: float | None = None,
+            hurry: threading.Event | None = None) -> JobResult:
     """Plan, check and run ``job`` (a plain job or a job of steps) on the enabled ``drives``
     from where they are; the arguments are :func:`run_sequence`'s."""
     return run_sequence(prepare_sequence(job, config, start_positions(job, drives)), config,
                         drives, speed=speed, progress=progress, cancel=cancel,
-                        log_path=log_path, on_cycle=on_cycle, clock=clock, sway=sway)
+                        log_path=log_path, on_cycle=on_cycle, clock=clock, sway=sway,
+                        stop_at=stop_at, hurry=hurry)
 
 
 def run_sequence(sequence: PreparedSequence, config: Config, drives: Mapping[str, Drive], *,
                  speed: str = "realtime", progress: Callable[[Progress], None] | None = None,
                  cancel: threading.Event | None = None, log_path: str | None = None,
                  on_cycle: Callable[[], None] | None = None, clock: Clock | None = None,
-                 sway: SwayTracker | None = None) -> JobResult:
+                 sway: SwayTracker | None = None, stop_at: float | None = None,
+                 hurry: threading.Event | None = None) -> JobResult:
     """Run the steps of ``sequence`` one after the other on ``drives``.
 
     The arguments are :func:`cfstream.streamer.loop.runner.run_job`'s, plus ``sway``: the
     tracker of the axes' sway, kept by whoever keeps the drives (a new one: the axes start
-    calm, as a freshly started simulated plant does). A plain job's result is its run's; a
+    calm, as a freshly started simulated plant does). ``stop_at`` counts the command time of
+    the whole job (every step's run, cancelling motions included), and each run's shaped
+    stop starts from the sway the tracker knows. A plain job's result is its run's; a
     job of steps' adds ``steps``, one result per step. SwayError when the first move would
     start into sway that cannot be cancelled (nothing moved).
     """
     if speed not in SPEEDS:
         raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
     runner = _Sequence(sequence, config, drives, speed, sway or SwayTracker(config),
-                       clock or (MonotonicClock() if speed == "realtime" else VirtualClock()))
+                       clock or (MonotonicClock() if speed == "realtime" else VirtualClock()),
+                       stop_at, hurry)
     runner.run(progress, cancel, on_cycle)
     if log_path is not None:
         write_cycle_logs(log_path, [(label, r.record) for label, r in runner.runs
@@ -153,8 +159,11 @@ class _Sequence:
     """The runs of one job's steps: the state of :func:`run_sequence`."""
 
     def __init__(self, sequence: PreparedSequence, config: Config, drives: Mapping[str, Drive],
-                 speed: str, sway: SwayTracker, clock: Clock) -> None:
+                 speed: str, sway: SwayTracker, clock: Clock, stop_at: float | None = None,
+                 hurry: threading.Event | None = None) -> None:
         self.sequence = sequence
+        self.stop_at, self.hurry = stop_at, hurry
+        self.elapsed = 0.0  # command time of the runs so far (s), for stop_at
         self.config = config
         self.drives = drives
         self.speed = speed
@@ -226,11 +235,15 @@ class _Sequence:
              report: Callable[[Progress], None] | None, cancel: threading.Event | None,
              on_cycle: Callable[[], None] | None) -> JobResult:
         """One run of the loop; the tracker takes in what it streamed and judges its end."""
+        stop_at = None if self.stop_at is None else max(0.0, self.stop_at - self.elapsed)
         result = run_prepared(prepared, self.config, self.drives, speed=self.speed,
                               progress=report, cancel=cancel, on_cycle=on_cycle,
-                              clock=self.clock)
+                              clock=self.clock, stop_at=stop_at, hurry=self.hurry,
+                              sway=[self.sway.current(a.name) for a in prepared.axes])
         if result.record is not None:
             self.sway.observe(result.record, self.drives, self.clock.virtual)
+            if (cycles := result.record.cycles) > 0:  # the command time this run took
+                self.elapsed += (int(result.record.schedule.tick[cycles - 1]) + 1) * prepared.period
         result = self._judged(result)
         self.runs.append((label, result))
         return result

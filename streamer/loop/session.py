@@ -35,6 +35,7 @@ from cfstream.streamer.loop.sequence import (
 @contextlib.contextmanager
 def ready_job(job: Job, config: Config, *, traffic_log: str | None = None,
               once_open: contextlib.AbstractContextManager[object] | None = None,
+              check: Callable[[PreparedSequence], None] | None = None,
               ) -> Iterator[tuple[PreparedSequence, dict[str, Drive]]]:
     """Yield ``(prepared, drives)``: ``job`` (every step) planned and checked from where its
     axes are, and their drives opened and enabled; on exit the drives are disabled and closed.
@@ -43,17 +44,26 @@ def ready_job(job: Job, config: Config, *, traffic_log: str | None = None,
     relative job, with none even opened). ``traffic_log`` is open_drives's. ``once_open`` is
     entered once the drives are open, before any is enabled, and left before they are closed
     (``cfstream run``'s signal handlers: a Ctrl-C while opening aborts, later it stops).
+    ``check`` is called with each plan, as soon as it is made (before any drive is enabled
+    when it can be), and may refuse it (an InputError: nothing moves; ``--stop-at`` beyond
+    the planned duration).
     """
+    def checked(prepared: PreparedSequence | None) -> PreparedSequence | None:
+        if check is not None and prepared is not None:
+            check(prepared)
+        return prepared
+
     relative = all(m.target is None for step in job_steps(job) for m in step.moves)
-    prepared = prepare_sequence(job, config) if relative else None
+    prepared = checked(prepare_sequence(job, config)) if relative else None
     with (open_drives(config, list(job.axes), traffic_log=traffic_log,
                       enable=False) as drives, once_open or contextlib.nullcontext()):
         if prepared is None:
-            prepared = _plan_unpowered(job, config, drives)
+            prepared = checked(_plan_unpowered(job, config, drives))
         for drive in drives.values():
             drive.enable()
         if prepared is None:  # a drive that tells its position only once enabled
-            prepared = prepare_sequence(job, config, start_positions(job, drives))
+            prepared = checked(prepare_sequence(job, config, start_positions(job, drives)))
+        assert prepared is not None
         yield prepared, drives
 
 

@@ -119,6 +119,12 @@ class SwayTracker:
         measured = drive.residual_sway() if isinstance(drive, SupportsResidual) else None
         return AxisSway(name, axis.amplitude(), measured, axis.config.residual_tolerance)
 
+    def current(self, name: str) -> SwayState:
+        """Axis ``name``'s modal state now (a copy: the shaped stop of a run starts from it)."""
+        axis = self._axes[name]
+        self._turn(axis)
+        return SwayState(axis.state.modes, axis.state.current(), axis.state.velocity)
+
     def cancel(self, name: str) -> ShapedStop | None:
         """The setpoints that bring axis ``name``'s modes to rest from where they are, within
         its limits: the shaped stop from rest; None when there are none (within the stop's

@@ -11,7 +11,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from cfstream.profiles.stop import NoShapedStop, ShapedStop, StopModes, SwayState, shaped_stop
+from cfstream.errors import PlanError
+from cfstream.profiles.stop import (
+    TOLERANCE,
+    NoShapedStop,
+    ShapedStop,
+    StopModes,
+    SwayState,
+    check_stop_at,
+    ramp_to_rest,
+    shaped_stop,
+    stop_sequence,
+)
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
 from cfstream.sim.drive_model import DriveModel
 from cfstream.sim.stepper import CraneStepper
@@ -79,7 +90,12 @@ def test_any_state_is_stopped_with_no_residual_within_the_limits(state):
     stop = shaped_stop(modes, phasors, v0, V_MAX, A_MAX)
     assert isinstance(stop, ShapedStop), stop
     keeps_limits(stop, v0, V_MAX, A_MAX, PERIOD)
-    assert max(stop.residual) < 1e-9
+    assert max(stop.residual) <= TOLERANCE * (1 + 1e-6)
+    exact = shaped_stop(modes, phasors, v0, V_MAX, A_MAX, tolerance=0.0)
+    assert isinstance(exact, ShapedStop), exact
+    keeps_limits(exact, v0, V_MAX, A_MAX, PERIOD)
+    assert max(exact.residual) < 1e-9
+    assert exact.ticks >= stop.ticks
     assert stop.displacement == pytest.approx(float(np.sum(stop.setpoints)) * PERIOD)
     assert stop.ticks >= math.ceil(abs(v0) / (A_MAX * PERIOD) - 1e-9)
 
@@ -88,7 +104,7 @@ def test_any_state_is_stopped_with_no_residual_within_the_limits(state):
                                             (0.0, (0.05, 0.0)), (0.1, (0.0, 0.04))])
 def test_the_stop_is_the_fastest(v0, magnitudes):
     phasors = np.array(magnitudes) * np.exp(1j * np.array([0.4, 2.0]))
-    stop = shaped_stop(PAPER, phasors, v0, V_MAX, A_MAX)
+    stop = shaped_stop(PAPER, phasors, v0, V_MAX, A_MAX, tolerance=0.0)
     assert isinstance(stop, ShapedStop)
     assert feasible_independently(PAPER, phasors, v0, stop.ticks, V_MAX, A_MAX)
     assert not feasible_independently(PAPER, phasors, v0, stop.ticks - 1, V_MAX, A_MAX)
@@ -145,3 +161,32 @@ def test_on_the_crane_plant_the_stop_leaves_no_sway(nonlinear, drive):
     ramp = [max(0.0, V_MAX - (k + 1) * A_MAX * PERIOD) for k in range(16)]
     assert stopped(stop.setpoints.tolist()) < 0.5e-3
     assert stopped(ramp) > 0.02
+
+
+def test_the_ramp_steps_a_max_ts_toward_zero():
+    ramp = ramp_to_rest(-0.05, A_MAX, PERIOD)
+    np.testing.assert_allclose(ramp, [-0.05 + A_MAX * PERIOD, -0.05 + 2 * A_MAX * PERIOD, 0.0])
+    assert ramp_to_rest(0.0, A_MAX, PERIOD).tolist() == [0.0]
+
+
+def test_a_stopped_sequence_keeps_what_was_sent_then_stops():
+    planned = np.array([min(V_MAX, (k + 1) * A_MAX * PERIOD) for k in range(100)] + [0.0])
+    shaped = stop_sequence(planned, 40, PAPER, V_MAX, A_MAX)
+    ramped = stop_sequence(planned, 40, PAPER, V_MAX, A_MAX, shaped=False)
+    for stopped in (shaped, ramped):
+        np.testing.assert_array_equal(stopped.setpoints[:40], planned[:40])
+        assert stopped.setpoints[-1] == 0.0 and stopped.tick == 40
+    assert (shaped.kind, ramped.kind) == ("shaped", "ramp")
+    assert ramped.at_rest == 40 + math.ceil(V_MAX / (A_MAX * PERIOD)) - 1  # 0.0 the last step
+    assert shaped.at_rest > ramped.at_rest and shaped.reason is None
+    fallback = stop_sequence(planned, 40, StopModes((0.05,), 0.0, PERIOD), V_MAX, A_MAX)
+    assert fallback.kind == "ramp" and "no shaped stop: no stop within" in fallback.reason
+
+
+@pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf, 15.3])
+def test_a_stop_time_outside_the_move_is_refused_naming_the_flag(bad):
+    with pytest.raises(PlanError) as refused:
+        check_stop_at(bad, 15.294, "--stop-at")
+    assert refused.value.key == "--stop-at"
+    check_stop_at(15.294, 15.294, "--stop-at")
+    check_stop_at(0.0, 15.294, "--stop-at")
