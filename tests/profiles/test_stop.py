@@ -179,7 +179,8 @@ def test_a_stopped_sequence_keeps_what_was_sent_then_stops():
     assert (shaped.kind, ramped.kind) == ("shaped", "ramp")
     assert ramped.at_rest == 40 + math.ceil(V_MAX / (A_MAX * PERIOD)) - 1  # 0.0 the last step
     assert shaped.at_rest > ramped.at_rest and shaped.reason is None
-    fallback = stop_sequence(planned, 40, StopModes((0.05,), 0.0, PERIOD), V_MAX, A_MAX)
+    # a mode of 10 min period: 35 s (MAX_TICKS) are not enough to cancel it
+    fallback = stop_sequence(planned, 40, StopModes((0.01,), 0.0, PERIOD), V_MAX, A_MAX)
     assert fallback.kind == "ramp" and "no shaped stop: no stop within" in fallback.reason
 
 
