@@ -179,9 +179,10 @@ def test_a_stopped_sequence_keeps_what_was_sent_then_stops():
     assert (shaped.kind, ramped.kind) == ("shaped", "ramp")
     assert ramped.at_rest == 40 + math.ceil(V_MAX / (A_MAX * PERIOD)) - 1  # 0.0 the last step
     assert shaped.at_rest > ramped.at_rest and shaped.reason is None
-    # a mode of 10 min period: 35 s (MAX_TICKS) are not enough to cancel it
-    fallback = stop_sequence(planned, 40, StopModes((0.01,), 0.0, PERIOD), V_MAX, A_MAX)
-    assert fallback.kind == "ramp" and "no shaped stop: no stop within" in fallback.reason
+    # stopped from beyond the v_max the stop keeps to: no shaped stop, the ramp instead
+    fallback = stop_sequence(planned, 40, PAPER, 0.1, A_MAX)
+    assert fallback.kind == "ramp" and "no shaped stop: velocity" in fallback.reason
+    assert fallback.at_rest == ramped.at_rest
 
 
 @pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf, 15.3])
