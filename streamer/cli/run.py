@@ -152,7 +152,8 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 @contextlib.contextmanager
-def _signals_cancel(event: threading.Event, hurry: threading.Event) -> Iterator[None]:
+def _signals_cancel(event: threading.Event,
+                    hurry: threading.Event | None = None) -> Iterator[None]:
     """While moving, Ctrl-C, SIGTERM and SIGHUP (the terminal closed) set ``event``: the
     move ends in a controlled stop instead of being aborted; a second one sets ``hurry``
     (a shaped stop in progress ramps from there). A signal the process was started
@@ -162,7 +163,7 @@ def _signals_cancel(event: threading.Event, hurry: threading.Event) -> Iterator[
         return
 
     def stop(*_: object) -> None:
-        (hurry if event.is_set() else event).set()
+        (hurry if hurry is not None and event.is_set() else event).set()
 
     previous = {signum: signal.signal(signum, stop)
                 for signum in STOP_SIGNALS if signal.getsignal(signum) is not signal.SIG_IGN}

@@ -397,6 +397,7 @@ class _Stream:
         limits = [AxisLimits.of(config.axes[a.name]) for a in prepared.axes]
         self.watchdog = Watchdog(limits, config.watchdog, self.period)
         modes = stop_modes(prepared, config)
+        self.policy = config.stops
         self.stops = Stops(modes, limits, self.watchdog, config.stops, sway)
         ramp_ticks = max(math.ceil(a.v_max / (a.a_max * self.period)) for a in limits)
         # a shaped stop, cut short to the ramp, asked for in the settling after the move
@@ -439,8 +440,9 @@ class _Stream:
         axes report rest (or SETTLE_TIME has passed since the last non-zero setpoint).
 
         The watchdog checks a shaped stop's setpoints, timing and feedback as it checks the
-        move's; a trip during it (or ``requests.hurry``) turns it into the ramp from there.
-        Ticks skipped during it plan it again from the sway they left."""
+        move's: a setpoint it refuses, a trip whose cause gets the ramp, or
+        ``requests.hurry`` turn it into the ramp from there. Ticks skipped during it plan it
+        again from the sway they left."""
         sequences = [a.setpoints.tolist() for a in self.prepared.axes]
         ticks = self.prepared.ticks
         axes = range(len(self.drives))
@@ -495,8 +497,8 @@ class _Stream:
             if trip is not None and not stopping:
                 stopping, self.status, self.reason = True, "tripped", trip
                 stops.begin(cause, last_v, t)
-            elif trip is not None and stops.shaped:
-                self.status, self.reason = "tripped", trip
+            elif trip is not None and stops.shaped and self.policy.kind(cause) == "ramp":
+                self._tripped(trip)
                 stops.escalate(f"{trip}, during the shaped stop")
             elif stops.shaped and requests.hurried():
                 stops.escalate("a second stop request, during the shaped stop")
@@ -507,7 +509,7 @@ class _Stream:
                 for i in axes if stops.shaped else ():
                     if (problem := watchdog.check_setpoint(i, values[i], last_v[i],
                                                            k - last_k)) is not None:
-                        self.status, self.reason = "tripped", problem
+                        self._tripped(problem)
                         stops.escalate(f"{problem}, during the shaped stop")
                         values = stops.setpoints(last_v, t)
                         break
@@ -531,6 +533,11 @@ class _Stream:
             last_v, last_k = values, k
             if progress is not None and c % every == 0:
                 progress(self._progress(k, c))
+
+    def _tripped(self, reason: str) -> None:
+        """A trip during a stop: the move is ``tripped`` (for the first such reason)."""
+        if self.status != "tripped":
+            self.status, self.reason = "tripped", reason
 
     def _stop_after_failure(self) -> None:
         """The controlled stop when the loop itself failed: from the last setpoint each drive

@@ -13,6 +13,7 @@ import threading
 import numpy as np
 import pytest
 import yaml
+from loop_support import Inject
 
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.config import parse_config
@@ -83,18 +84,6 @@ def test_two_runs_stream_bit_identical_setpoints(crane_config):
         sent.append(result.record.v_cmd[: result.record.cycles - 1, 0].tobytes())
     assert sent[0] == sent[1]
     assert sent[0] == first.axes[0].setpoints.tobytes()
-
-
-class Inject:
-    """An on_cycle hook that does ``action`` once, at cycle ``at``."""
-
-    def __init__(self, at, action):
-        self.at, self.action, self.cycle = at, action, 0
-
-    def __call__(self):
-        if self.cycle == self.at:
-            self.action()
-        self.cycle += 1
 
 
 @pytest.mark.parametrize("cause", ["setpoint", "stall", "fault", "feedback", "following"])
