@@ -133,6 +133,11 @@ class DaemonState:
                 fields[key] = finite_real(summary[key])
         if summary is not None and summary.get("sway_exceeded"):  # done, the load not calm
             fields["sway_exceeded"] = True
+        stop = summary.get("stop") if summary is not None else None
+        if isinstance(stop, Mapping):  # how a stopped move was stopped (runner.StopReport)
+            fields["stop"] = {"kind": stop.get("kind"), "reason": stop.get("reason"),
+                              **{key: finite_real(stop.get(key))
+                                 for key in ("requested_at", "at_rest_at")}}
         self.last_results.append(self.journal.append(status, **fields))
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
