@@ -26,7 +26,8 @@ suffice is that linear program's feasibility (HiGHS, through highspy: one model 
 N, each N a change of bounds, each solve warm-started from the last basis, a few
 milliseconds in all). A plan of N ticks
 followed by a zero is one of N + 1, so feasibility is monotone in N, and the fewest ticks
-are found by doubling from the ramp's ceil(|v_0| / (a_max Ts)), then bisection.
+are found by galloping from a guess (the ramp's ceil(|v_0| / (a_max Ts)) ticks and half a
+period of the slowest mode), then bisection.
 """
 
 from __future__ import annotations
@@ -186,12 +187,16 @@ def shaped_stop(modes: StopModes, phasors: np.ndarray, v0: float, v_max: float,
                            a_max * period * (1.0 - MARGIN), limit, tolerance)
     if v0 == 0.0 and np.all(np.abs(phasors) <= tolerance):
         return program.result(np.zeros(0))
-    ticks = program.fewest(max(ramp, 1))
+    # N + 1 steps of at most a_max Ts reach rest from v0: N >= ramp - 1. The guess: the ramp
+    # and half a period of the slowest mode, about what the fastest stop from full speed
+    # with no sway takes (the paper's crane: 77 ticks for 79).
+    guess = ramp + round(math.pi / (min(modes.frequencies) * period))
+    ticks = program.fewest(guess, ramp - 2)
     while ticks is not None and (over := program.over_v_max(ticks)).size:
         # Cancelling the sway this fast would need a speed beyond v_max (from the plateau,
         # say): bound the velocity where the plan broke it, and search again from there.
         program.bound_velocity(over)
-        ticks = program.fewest(ticks)
+        ticks = program.fewest(ticks, ticks - 1)
     if ticks is None:
         return NoShapedStop(f"no stop within {limit * period:.3g} s cancels the sway (modes "
                             f"{', '.join(f'{w:.4g}' for w in modes.frequencies)} rad/s, "
@@ -260,14 +265,28 @@ class _StopProgram:
         self._columns = np.arange(count, dtype=np.int32)
         self._bounded = np.zeros(count, dtype=bool)  # velocities bounded by a row
 
-    def fewest(self, start: int) -> int | None:
-        """The fewest ticks N >= ``start`` of a feasible stop (None: not within the limit):
-        doubling from ``start``, then bisection."""
-        low, high = start - 1, min(start, self.limit)
-        while not self._feasible(high):
-            if high >= self.limit:
-                return None
-            low, high = high, min(self.limit, 2 * high)
+    def fewest(self, guess: int, low: int) -> int | None:
+        """The fewest ticks N > ``low`` (known infeasible) of a feasible stop, None if none
+        within the limit: galloping from ``guess`` (steps 1, 2, 4, ... down while feasible,
+        up while not), then bisection; a good guess costs three solves."""
+        high = min(max(guess, low + 1), self.limit)
+        step = 1
+        if self._feasible(high):
+            while high - step > low:
+                if not self._feasible(high - step):
+                    low = high - step
+                    break
+                high, step = high - step, 2 * step
+        else:
+            low = high
+            while True:
+                if low >= self.limit:
+                    return None
+                probe = min(self.limit, low + step)
+                if self._feasible(probe):
+                    high = probe
+                    break
+                low, step = probe, 2 * step
         while high - low > 1:
             middle = (low + high) // 2
             if self._feasible(middle):

@@ -33,7 +33,8 @@ class StopReport:
     named for ``cause``; ``reason`` why they differ (no shaped stop, or it was cut short),
     else None. ``at_rest_at`` is when every axis's setpoint reached zero for good (the drive
     follows within a tick, plus its velocity-loop lag); ``plan_ms`` what planning took in
-    the loop (None for a ramp asked for)."""
+    the loop, on the wall clock and ``plan_cpu_ms`` on the thread's CPU clock (None for a
+    ramp asked for; on a loaded machine the wall clock's is the larger)."""
 
     kind: str
     asked: str
@@ -42,12 +43,13 @@ class StopReport:
     at_rest_at: float | None
     reason: str | None
     plan_ms: float | None
+    plan_cpu_ms: float | None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (``run --json``'s ``stop``)."""
         return {"kind": self.kind, "asked": self.asked, "cause": self.cause,
                 "requested_at": self.requested_at, "at_rest_at": self.at_rest_at,
-                "reason": self.reason, "plan_ms": self.plan_ms}
+                "reason": self.reason, "plan_ms": self.plan_ms, "plan_cpu_ms": self.plan_cpu_ms}
 
 
 class Stops:
@@ -103,10 +105,11 @@ class Stops:
         asked = self.policy.kind(cause)
         self.kind, self._step = "ramp", 0
         self._report = {"asked": asked, "cause": cause, "requested_at": t,
-                        "at_rest_at": None, "reason": None, "plan_ms": None}
+                        "at_rest_at": None, "reason": None, "plan_ms": None,
+                        "plan_cpu_ms": None}
         if asked != "shaped":
             return
-        self._report["plan_ms"] = 0.0
+        self._report["plan_ms"] = self._report["plan_cpu_ms"] = 0.0
         plans = self._plan(last)
         if isinstance(plans, str):
             self._report["reason"] = plans
@@ -128,7 +131,7 @@ class Stops:
     def _plan(self, last: Sequence[float]) -> list[list[float]] | str:
         """Every axis's shaped stop from the setpoints ``last`` sent, or why there is none;
         the time it took adds to the report's ``plan_ms``."""
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.thread_time()
         plans, refusals = [], []
         for sway, limits, v in zip(self.sways, self.limits, last, strict=True):
             found = shaped_stop(sway.modes, sway.current(), v, limits.v_max, limits.a_max)
@@ -137,6 +140,7 @@ class Stops:
             else:
                 plans.append(found.setpoints.tolist())
         self._report["plan_ms"] += (time.perf_counter() - started) * 1e3
+        self._report["plan_cpu_ms"] += (time.thread_time() - cpu) * 1e3
         return "no shaped stop: " + "; ".join(refusals) if refusals else plans
 
     def escalate(self, reason: str) -> None:
