@@ -25,6 +25,7 @@ From the repository's root (the paper's crane: ``config.yaml`` and ``examples/jo
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -43,13 +44,14 @@ from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.planner import MoveRequest, Plan
 from cfstream.profiles.planner import plan as _plan
 from cfstream.profiles.sampler import SAMPLER_RULE
+from cfstream.profiles.stop import check_stop_at
 from cfstream.streamer import config as _config
 from cfstream.streamer import jobs as _jobs
 from cfstream.streamer.config import Config
 from cfstream.streamer.durable import check_writable
 from cfstream.streamer.jobs import DEFAULT_PROFILE, Job, Move
 from cfstream.streamer.loop import sequence as _sequence
-from cfstream.streamer.loop.runner import JobResult, Progress
+from cfstream.streamer.loop.runner import JobResult, Progress, start_positions
 from cfstream.streamer.loop.session import run_configured
 from cfstream.streamer.simulation import Sampling, Simulation, simulate_plan
 
@@ -144,7 +146,7 @@ def simulate(plan: Plan, *, plant: str = "crane", config: Config | None = None,
              axis: str | None = None, period: float | None = None, continuous: bool = False,
              sampler: str = SAMPLER_RULE, payload_mass: float | None = None,
              plant_modes: Sequence[float] | None = None, nonlinear: bool = False,
-             plot: str | None = None) -> Simulation:
+             plot: str | None = None, stop_at: float | None = None) -> Simulation:
     """Simulate a planned command on a plant model, as ``cfstream simulate`` does.
 
     Parameters
@@ -175,6 +177,10 @@ def simulate(plan: Plan, *, plant: str = "crane", config: Config | None = None,
     plot : str, optional
         Also draw command, velocity, position and deflection into this figure file (needs
         the ``[plot]`` extra).
+    stop_at : float, optional
+        Stop the sampled setpoints this many seconds after the start, as the streamer does
+        when the operator stops the move then (the config's ``stops.operator``: shaped by
+        default); ``stop`` of the result says how, and the figures are the stopped move's.
 
     Returns
     -------
@@ -195,7 +201,8 @@ def simulate(plan: Plan, *, plant: str = "crane", config: Config | None = None,
     """
     return simulate_plan(plan, plant=plant, config=config, axis=axis, period=period,
                          continuous=continuous, sampler=sampler, payload_mass=payload_mass,
-                         plant_modes=plant_modes, nonlinear=nonlinear, plot=plot)
+                         plant_modes=plant_modes, nonlinear=nonlinear, plot=plot,
+                         stop_at=stop_at)
 
 
 def load_config(path: str | Path) -> Config:
@@ -229,7 +236,7 @@ def run_job(job: Job, config: Config, *, speed: str = "realtime",
             drives: Mapping[str, Drive] | None = None,
             progress: Callable[[Progress], None] | None = None,
             cancel: threading.Event | None = None, log_path: str | None = None,
-            traffic_log: str | None = None) -> JobResult:
+            traffic_log: str | None = None, stop_at: float | None = None) -> JobResult:
     """Run a job on drives, as ``cfstream run`` does.
 
     Parameters
@@ -252,6 +259,10 @@ def run_job(job: Job, config: Config, *, speed: str = "realtime",
         be written).
     traffic_log : str, optional
         Record the bus traffic of the config's CAN drives (not with ``drives``).
+    stop_at : float, optional
+        Ask for the operator's stop this many seconds of command time after the start (as
+        ``--stop-at``; refused, InputError, when negative, not finite or beyond the move's
+        planned duration); the result's ``stop`` says how it stopped.
 
     Returns
     -------
@@ -275,11 +286,16 @@ def run_job(job: Job, config: Config, *, speed: str = "realtime",
     """
     if log_path is not None:
         check_writable(log_path, "log_path")
+    if stop_at is not None:
+        check_stop_at(stop_at, math.inf, "stop_at")
     if drives is None:
         return run_configured(job, config, speed=speed, progress=progress, cancel=cancel,
-                              log_path=log_path, traffic_log=traffic_log)
+                              log_path=log_path, traffic_log=traffic_log, stop_at=stop_at)
     if traffic_log is not None:
         raise InputError("traffic_log", "records the config's drives that run_job opens; "
                                         "given drives record their own (record_traffic)")
-    return _sequence.run_job(job, config, drives, speed=speed, progress=progress, cancel=cancel,
-                           log_path=log_path)
+    prepared = _sequence.prepare_sequence(job, config, start_positions(job, drives))
+    if stop_at is not None:
+        check_stop_at(stop_at, prepared.planned_duration, "stop_at")
+    return _sequence.run_sequence(prepared, config, drives, speed=speed, progress=progress,
+                                  cancel=cancel, log_path=log_path, stop_at=stop_at)

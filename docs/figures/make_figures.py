@@ -1,11 +1,13 @@
-"""Draw README's figure: hook sway of the paper's 4 m crane move, closed-form vs bang-coast-bang.
+"""Draw the docs' figures: hook sway of the paper's 4 m crane move, closed-form vs
+bang-coast-bang (README), and the same move stopped by the operator at 7 s, by the a_max
+ramp vs the shaped stop (docs/cli.md).
 
 Both jobs (examples/jobs/trolley-4m.yaml and trolley-4m-bcb.yaml) are planned against
 config.yaml, sampled into the 35 ms setpoints `cfstream run` streams, and passed through the
 config's plant drive model and the exact linear crane model: what `cfstream simulate` reports,
 drawn over time and for a while after the move, where the residual sway shows.
 
-    .venv/bin/python docs/figures/make_figures.py     # writes sway-closed-form-vs-bcb.png
+    .venv/bin/python docs/figures/make_figures.py     # writes both .png files here
 
 Needs the [plot] extra (matplotlib).
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 import cfstream
 from cfstream.drivers.plant import PlantDrive
@@ -22,9 +25,13 @@ from cfstream.profiles.sampler import setpoints
 from cfstream.sim.crane import crane_linear_model
 from cfstream.sim.plotting import pyplot
 from cfstream.sim.simulate import setpoint_input, simulate
+from cfstream.streamer.config import parse_config
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = Path(__file__).resolve().parent / "sway-closed-form-vs-bcb.png"
+STOP_OUT = Path(__file__).resolve().parent / "stop-ramp-vs-shaped.png"
+#: When the operator stops the move in the stop figure (s): at full speed, on the plateau.
+STOP_AT = 7.0
 JOBS = (("trolley-4m.yaml", "closed-form", "tab:blue"),
         ("trolley-4m-bcb.yaml", "bang-coast-bang", "tab:red"))
 #: Drawn until this time (s): the slower move (15.3 s) and some seconds of what remains.
@@ -51,7 +58,61 @@ def sway(job_file: str) -> dict:
             "max": figures.max_deflection}
 
 
+def stopped_sway(kind: str) -> dict:
+    """The paper's 4 m move stopped at STOP_AT by ``kind`` (config.yaml's ``stops.operator``
+    set so), as `cfstream simulate --stop-at` stops it: time, velocity and hook sway."""
+    tree = yaml.safe_load((ROOT / "config.yaml").read_text())
+    tree["stops"] = {"operator": kind}
+    config = parse_config(tree, "config.yaml")
+    move = cfstream.load_job(ROOT / "examples" / "jobs" / "trolley-4m.yaml", config).moves[0]
+    figures = cfstream.simulate(cfstream.plan_move(move), config=config, stop_at=STOP_AT)
+    assert figures.stop is not None and figures.stop.kind == kind
+    drive = {k: v for k, v in config.axes[move.axis].drive.items() if k != "kind"}
+    stepper = PlantDrive.from_settings(drive, period=config.period, key="drive").stepper
+    inputs = setpoint_input(figures.stop.setpoints, config.period, stepper.drive)
+    t = np.linspace(0.0, T_END, 5001)
+    response = simulate(crane_linear_model(stepper.params), inputs, t)
+    return {"t": t, "velocity": response.velocity[0], "sway": response.deflection[0],
+            "rest": figures.stop.at_rest * config.period,
+            "residual": figures.residual_vibration}
+
+
+def draw_stops() -> None:
+    """The stop figure: velocity and hook sway after a stop at STOP_AT, ramp vs shaped."""
+    plt = pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 6.0),
+                                      gridspec_kw={"height_ratios": [1, 2]})
+    for kind, label, colour in (("ramp", "a_max ramp", "tab:red"),
+                                ("shaped", "shaped stop", "tab:blue")):
+        r = stopped_sway(kind)
+        residual = (f"{r['residual'] * 1e3:.2f} mm" if r["residual"] < 1e-2
+                    else f"{r['residual'] * 100:.1f} cm")
+        top.plot(r["t"], r["velocity"], color=colour, lw=1.2, label=label)
+        bottom.plot(r["t"], r["sway"] * 100, color=colour, lw=1.2,
+                    label=f"{label}: at rest {r['rest'] - STOP_AT:.2f} s after the request, "
+                          f"residual sway {residual}")
+        for ax in (top, bottom):
+            ax.axvline(r["rest"], color=colour, lw=0.8, ls=":")
+    for ax in (top, bottom):
+        ax.axvline(STOP_AT, color="k", lw=0.8, ls="--")
+        ax.grid(alpha=0.3)
+        ax.set_xlim(0.0, T_END)
+    top.set_ylabel("trolley velocity (m/s)")
+    top.legend(loc="upper right", fontsize=8)
+    bottom.set_ylabel("hook sway (cm)")
+    bottom.set_xlabel(f"time (s)   (dashed: the stop is asked for at {STOP_AT:g} s; "
+                      "dotted: the trolley is at rest)")
+    bottom.set_ylim(-25, 25)
+    bottom.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=8, frameon=False)
+    fig.suptitle("The paper's 4 m move stopped at full speed: 35 ms setpoints, simulated plant")
+    fig.tight_layout()
+    fig.savefig(STOP_OUT, dpi=110)
+    plt.close(fig)
+    print(STOP_OUT.relative_to(ROOT))
+
+
 def main() -> None:
+    draw_stops()
     plt = pyplot()
     fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 6.0),
                                       gridspec_kw={"height_ratios": [1, 2]})

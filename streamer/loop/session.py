@@ -20,6 +20,7 @@ import threading
 from collections.abc import Callable, Iterator, Mapping
 
 from cfstream.drivers.base import Drive, SupportsPositionAtRest
+from cfstream.profiles.stop import check_stop_at
 from cfstream.streamer.config import Config
 from cfstream.streamer.jobs import Job
 from cfstream.streamer.loop.axes import open_drives
@@ -70,12 +71,17 @@ def ready_job(job: Job, config: Config, *, traffic_log: str | None = None,
 def run_configured(job: Job, config: Config, *, speed: str = "realtime",
                    progress: Callable[[Progress], None] | None = None,
                    cancel: threading.Event | None = None, log_path: str | None = None,
-                   traffic_log: str | None = None) -> JobResult:
+                   traffic_log: str | None = None, stop_at: float | None = None) -> JobResult:
     """Run ``job`` on the drives ``config`` names: :func:`ready_job`, then
-    :func:`~cfstream.streamer.loop.sequence.run_sequence` with these arguments."""
-    with ready_job(job, config, traffic_log=traffic_log) as (prepared, drives):
+    :func:`~cfstream.streamer.loop.sequence.run_sequence` with these arguments (``stop_at``
+    refused, InputError, beyond the planned duration before anything is enabled)."""
+    def check(prepared: PreparedSequence) -> None:
+        if stop_at is not None:
+            check_stop_at(stop_at, prepared.planned_duration, "stop_at")
+
+    with ready_job(job, config, traffic_log=traffic_log, check=check) as (prepared, drives):
         return run_sequence(prepared, config, drives, speed=speed, progress=progress,
-                            cancel=cancel, log_path=log_path)
+                            cancel=cancel, log_path=log_path, stop_at=stop_at)
 
 
 def _plan_unpowered(job: Job, config: Config,
