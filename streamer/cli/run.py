@@ -135,8 +135,6 @@ def format_stop(stop: StopReport) -> str:
     """One line on how the move was stopped (the summary's ``stop``)."""
     rest = "never reached" if stop.at_rest_at is None else f"at rest {stop.at_rest_at:.3f} s"
     line = f"{stop.kind} ({stop.cause}), asked at {stop.requested_at:.3f} s, {rest}"
-    if stop.plan_ms is not None and stop.kind == "shaped":
-        line += f", planned in {stop.plan_ms:.1f} ms"
     if stop.reason:
         line += f"; {stop.asked} asked: {stop.reason}"
     return line
