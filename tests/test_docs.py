@@ -69,6 +69,8 @@ NOT_RUN: dict[str, str] = {
     ".venv/bin/python bench/bench_scheduler.py --seconds 30 --rounds 3":
         "a benchmark, not a test: minutes of wall-clock, figures of this machine",
     ".venv/bin/python bench/bench_profiles.py": "a benchmark, not a test (minutes)",
+    ".venv/bin/python bench/stop_shaped.py": "a benchmark, not a test (minutes, real-time "
+                                              "runs included)",
 }
 #: First words of commands that cannot run in a test; such a command must be in NOT_RUN.
 UNRUNNABLE_WORDS = ("sudo", "systemctl", "journalctl", "systemd-sysusers", "install", "usermod",
