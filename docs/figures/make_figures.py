@@ -77,69 +77,58 @@ def stopped_sway(kind: str) -> dict:
             "residual": figures.residual_vibration}
 
 
-def draw_stops() -> None:
-    """The stop figure: velocity and hook sway after a stop at STOP_AT, ramp vs shaped."""
+def draw(out: Path, title: str, curves: list[tuple[dict, str, str, str, float]],
+         xlabel: str, ylim: float, requested: float | None = None) -> None:
+    """Trolley velocity over hook sway, one curve per (series, colour, label, legend entry,
+    time marked dotted); ``requested`` marked dashed."""
     plt = pyplot()
     fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 6.0),
                                       gridspec_kw={"height_ratios": [1, 2]})
+    for r, colour, label, legend, marked in curves:
+        top.plot(r["t"], r["velocity"], color=colour, lw=1.2, label=label)
+        bottom.plot(r["t"], r["sway"] * 100, color=colour, lw=1.2, label=legend)
+        for ax in (top, bottom):
+            ax.axvline(marked, color=colour, lw=0.8, ls=":")
+    for ax in (top, bottom):
+        if requested is not None:
+            ax.axvline(requested, color="k", lw=0.8, ls="--")
+        ax.grid(alpha=0.3)
+        ax.set_xlim(0.0, T_END)
+    top.set_ylabel("trolley velocity (m/s)")
+    top.legend(loc="upper right", fontsize=8)
+    bottom.set_ylabel("hook sway (cm)")
+    bottom.set_xlabel(xlabel)
+    bottom.set_ylim(-ylim, ylim)
+    bottom.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=8, frameon=False)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    print(out.relative_to(ROOT))
+
+
+def main() -> None:
+    curves = []
+    for job_file, label, colour in JOBS:
+        r = sway(job_file)
+        residual = (f"{r['residual'] * 1e3:.4f} mm" if r["residual"] < 1e-3
+                    else f"{r['residual'] * 100:.1f} cm")
+        curves.append((r, colour, label, f"{label}: at rest at {r['arrival']:.1f} s, max sway "
+                                         f"{r['max'] * 100:.1f} cm, residual {residual}",
+                       r["arrival"]))
+    draw(OUT, "The paper's crane, trolley moved 4 m: 35 ms setpoints, simulated plant", curves,
+         "time (s)   (dotted: the trolley stops at 4 m)", 32)
+    curves = []
     for kind, label, colour in (("ramp", "a_max ramp", "tab:red"),
                                 ("shaped", "shaped stop", "tab:blue")):
         r = stopped_sway(kind)
         residual = (f"{r['residual'] * 1e3:.2f} mm" if r["residual"] < 1e-2
                     else f"{r['residual'] * 100:.1f} cm")
-        top.plot(r["t"], r["velocity"], color=colour, lw=1.2, label=label)
-        bottom.plot(r["t"], r["sway"] * 100, color=colour, lw=1.2,
-                    label=f"{label}: at rest {r['rest'] - STOP_AT:.2f} s after the request, "
-                          f"residual sway {residual}")
-        for ax in (top, bottom):
-            ax.axvline(r["rest"], color=colour, lw=0.8, ls=":")
-    for ax in (top, bottom):
-        ax.axvline(STOP_AT, color="k", lw=0.8, ls="--")
-        ax.grid(alpha=0.3)
-        ax.set_xlim(0.0, T_END)
-    top.set_ylabel("trolley velocity (m/s)")
-    top.legend(loc="upper right", fontsize=8)
-    bottom.set_ylabel("hook sway (cm)")
-    bottom.set_xlabel(f"time (s)   (dashed: the stop is asked for at {STOP_AT:g} s; "
-                      "dotted: the trolley is at rest)")
-    bottom.set_ylim(-25, 25)
-    bottom.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=8, frameon=False)
-    fig.suptitle("The paper's 4 m move stopped at full speed: 35 ms setpoints, simulated plant")
-    fig.tight_layout()
-    fig.savefig(STOP_OUT, dpi=110)
-    plt.close(fig)
-    print(STOP_OUT.relative_to(ROOT))
-
-
-def main() -> None:
-    draw_stops()
-    plt = pyplot()
-    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 6.0),
-                                      gridspec_kw={"height_ratios": [1, 2]})
-    for job_file, label, colour in JOBS:
-        r = sway(job_file)
-        residual = (f"{r['residual'] * 1e3:.4f} mm" if r["residual"] < 1e-3
-                    else f"{r['residual'] * 100:.1f} cm")
-        top.plot(r["t"], r["velocity"], color=colour, lw=1.2, label=label)
-        bottom.plot(r["t"], r["sway"] * 100, color=colour, lw=1.2,
-                    label=f"{label}: at rest at {r['arrival']:.1f} s, max sway "
-                          f"{r['max'] * 100:.1f} cm, residual {residual}")
-        for ax in (top, bottom):
-            ax.axvline(r["arrival"], color=colour, lw=0.8, ls=":")
-    top.set_ylabel("trolley velocity (m/s)")
-    top.legend(loc="upper right", fontsize=8)
-    bottom.set_ylabel("hook sway (cm)")
-    bottom.set_xlabel("time (s)   (dotted: the trolley stops at 4 m)")
-    bottom.set_ylim(-32, 32)
-    bottom.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=8, frameon=False)
-    for ax in (top, bottom):
-        ax.grid(alpha=0.3)
-        ax.set_xlim(0.0, T_END)
-    fig.suptitle("The paper's crane, trolley moved 4 m: 35 ms setpoints, simulated plant")
-    fig.tight_layout()
-    fig.savefig(OUT, dpi=110)
-    plt.close(fig)
-    print(OUT.relative_to(ROOT))
+        curves.append((r, colour, label, f"{label}: at rest {r['rest'] - STOP_AT:.2f} s after "
+                                         f"the request, residual sway {residual}", r["rest"]))
+    draw(STOP_OUT, "The paper's 4 m move stopped at full speed: 35 ms setpoints, simulated "
+         "plant", curves, f"time (s)   (dashed: the stop is asked for at {STOP_AT:g} s; "
+         "dotted: the trolley is at rest)", 25, requested=STOP_AT)
 
 
 if __name__ == "__main__":
