@@ -456,8 +456,6 @@ class _Stream:
         every = max(1, round(PROGRESS_INTERVAL / period))
         stopping = False
         pending: str | None = None  # a drive error while writing, acted on next cycle
-        # the stop cause of a trip (config.STOP_CAUSES): a refused write is the drive's
-        cause = "drive_fault"
         room = len(schedule.wake_ns) - self.settle_ticks - 3  # cycles a replanned stop may use
         schedule.start()
         while True:
@@ -466,7 +464,8 @@ class _Stream:
             t = k * period
             if on_cycle is not None:
                 on_cycle()
-            trip = pending
+            # the trip and its stop cause (config.STOP_CAUSES): a refused write is the drive's
+            trip, cause = pending, "drive_fault"
             watching = not stopping or stops.shaped
             if skipped:
                 self._hold(skipped, last_v, commanded)
@@ -497,9 +496,10 @@ class _Stream:
             if trip is not None and not stopping:
                 stopping, self.status, self.reason = True, "tripped", trip
                 stops.begin(cause, last_v, t)
-            elif trip is not None and stops.shaped and self.policy.kind(cause) == "ramp":
+            elif trip is not None and stops.shaped:
                 self._tripped(trip)
-                stops.escalate(f"{trip}, during the shaped stop")
+                if self.policy.kind(cause) == "ramp":
+                    stops.escalate(f"{trip}, during the shaped stop")
             elif stops.shaped and requests.hurried():
                 stops.escalate("a second stop request, during the shaped stop")
             elif stops.shaped and skipped:

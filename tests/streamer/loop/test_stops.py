@@ -141,6 +141,19 @@ def test_a_trip_during_the_shaped_stop_ramps_from_there(crane_config):
     assert_within_limits(result)
 
 
+def test_a_trip_during_the_shaped_stop_whose_cause_is_shaped_too_keeps_it(repo_root):
+    config = config_with(repo_root, stops={"drive_fault": "shaped"})
+    job = parse_job_text(MOVE, config, "paper")
+    with open_drives(config) as drives:
+        drive = drives["trolley"]
+        result = run_job(job, config, drives, speed="fast", stop_at=7.0,
+                         on_cycle=Inject(210, lambda: drive.inject_fault("overcurrent")))
+    assert result.status == "tripped" and "overcurrent" in result.reason
+    assert (result.stop.kind, result.stop.cause, result.stop.reason) == ("shaped", "operator",
+                                                                         None)
+    assert result.residual_vibration < SWAY_TARGET
+
+
 def test_no_shaped_stop_falls_back_to_the_ramp_and_says_so(crane_config, monkeypatch, caplog):
     monkeypatch.setattr(cfstream.streamer.loop.stopping, "shaped_stop",
                         lambda *a, **k: NoShapedStop("a mode too slow"))
