@@ -247,10 +247,11 @@ class _StopProgram:
         rows = np.vstack([np.ones(count), powers.real, powers.imag])
         target = -phasors / modes.step_gain
         rhs = np.concatenate([[-v0], target.real, target.imag])
-        # |real|, |imaginary| <= tolerance / sqrt(2) in phasor units keeps |phasor| within it
-        slack = np.concatenate([[0.0], np.full(2 * len(phasors),
-                                               tolerance / math.sqrt(2.0))])
-        slack[1:] *= np.tile(1.0 / np.abs(modes.step_gain), 2)
+        # |real|, |imaginary| <= tolerance / sqrt(2) in phasor units keeps |phasor| within
+        # it; in the rows' units (phasor / g), less what HiGHS may exceed them by
+        per_mode = np.maximum(0.0, tolerance / math.sqrt(2.0) / np.abs(modes.step_gain)
+                              - 10 * FEASIBILITY)
+        slack = np.concatenate([[0.0], per_mode, per_mode])
         lp = highspy.HighsLp()
         lp.num_col_, lp.num_row_ = count, len(rows)
         lp.col_cost_ = np.zeros(count)

@@ -90,7 +90,7 @@ def test_any_state_is_stopped_with_no_residual_within_the_limits(state):
     stop = shaped_stop(modes, phasors, v0, V_MAX, A_MAX)
     assert isinstance(stop, ShapedStop), stop
     keeps_limits(stop, v0, V_MAX, A_MAX, PERIOD)
-    assert max(stop.residual) <= TOLERANCE * (1 + 1e-6)
+    assert max(stop.residual) <= TOLERANCE
     exact = shaped_stop(modes, phasors, v0, V_MAX, A_MAX, tolerance=0.0)
     assert isinstance(exact, ShapedStop), exact
     keeps_limits(exact, v0, V_MAX, A_MAX, PERIOD)
