@@ -97,7 +97,8 @@ def test_any_state_is_stopped_with_no_residual_within_the_limits(state):
     assert max(exact.residual) < 1e-9
     assert exact.ticks >= stop.ticks
     assert stop.displacement == pytest.approx(float(np.sum(stop.setpoints)) * PERIOD)
-    assert stop.ticks >= math.ceil(abs(v0) / (A_MAX * PERIOD) - 1e-9)
+    # N + 1 steps of at most a_max Ts (the last to 0.0) bring v0 to rest
+    assert stop.ticks + 1 >= math.ceil(abs(v0) / (A_MAX * PERIOD) - 1e-9)
 
 
 @pytest.mark.parametrize("v0, magnitudes", [(V_MAX, (0.0, 0.0)), (-0.2, (0.03, 0.01)),
