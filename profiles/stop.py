@@ -185,8 +185,9 @@ def shaped_stop(modes: StopModes, phasors: np.ndarray, v0: float, v_max: float,
     limit = _tick_limit(modes, ramp, horizon)
     program = _StopProgram(modes, phasors, v0, v_max * (1.0 - MARGIN),
                            a_max * period * (1.0 - MARGIN), limit, tolerance)
-    if v0 == 0.0 and np.all(np.abs(phasors) <= tolerance):
-        return program.result(np.zeros(0))
+    at_once = program.result(np.zeros(0))  # one step to rest, if that leaves little enough
+    if ramp <= 1 and max(at_once.residual) <= tolerance:
+        return at_once
     # N + 1 steps of at most a_max Ts reach rest from v0: N >= ramp - 1. The guess: the ramp
     # and half a period of the slowest mode, about what the fastest stop from full speed
     # with no sway takes (the paper's crane: 77 ticks for 79).
