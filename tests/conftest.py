@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
 import pytest
 
-from cfstream.streamer.config import Config, load_config
+from cfstream.streamer.config import Config, StopPolicy, load_config
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -39,6 +40,13 @@ def repo_root() -> Path:
 def crane_config() -> Config:
     """The default config.yaml: the paper's crane on the plant drive."""
     return load_config(REPO_ROOT / "config.yaml")
+
+
+@pytest.fixture(scope="session")
+def ramp_stop_config(crane_config: Config) -> Config:
+    """config.yaml with the operator's stop the a_max ramp (``stops: {operator: ramp}``): a
+    cancel then leaves the load swinging, as a trip does (the tests of what comes after)."""
+    return dataclasses.replace(crane_config, stops=StopPolicy(operator="ramp"))
 
 
 @pytest.fixture

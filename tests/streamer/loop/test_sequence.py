@@ -103,23 +103,24 @@ def test_a_trip_in_step_2_of_3_ends_the_job_there(crane_config):
     assert result.axes["trolley"].target == pytest.approx(0.0, abs=1e-5)
 
 
-def test_a_move_never_starts_into_sway(crane_config):
-    """A cancel mid-move leaves the load swinging; the next move first calms it, from the
-    state the tracker kept, and says so (amplitudes, position change)."""
-    job = parse_job_text("axis: trolley\ndistance: 4.0\n", crane_config, "4m.yaml")
-    sway = SwayTracker(crane_config)
-    with open_drives(crane_config) as drives:
+def test_a_move_never_starts_into_sway(ramp_stop_config):
+    """A cancel mid-move stopped by the ramp (as a trip is) leaves the load swinging; the
+    next move first calms it, from the state the tracker kept, and says so (amplitudes,
+    position change)."""
+    job = parse_job_text("axis: trolley\ndistance: 4.0\n", ramp_stop_config, "4m.yaml")
+    sway = SwayTracker(ramp_stop_config)
+    with open_drives(ramp_stop_config) as drives:
         stop = threading.Event()
-        stopped = run_job(job, crane_config, drives, speed="fast", cancel=stop,
+        stopped = run_job(job, ramp_stop_config, drives, speed="fast", cancel=stop,
                           progress=_stop_when(stop, 0.4), sway=sway)
         assert stopped.status == "cancelled" and stopped.sway_exceeded
         assert stopped.residual_vibration > 0.1  # the ramp stop: 20 cm
         start = drives["trolley"].position_at_rest()
-        result = run_job(job, crane_config, drives, speed="fast", sway=sway)
+        result = run_job(job, ramp_stop_config, drives, speed="fast", sway=sway)
     cancel = result.sway_cancel["axes"]["trolley"]
     assert result.sway_cancel["status"] == "done"
     assert cancel["amplitude_before"] == pytest.approx(stopped.residual_vibration)
-    assert cancel["amplitude_after"] < crane_config.axes["trolley"].residual_tolerance / 10
+    assert cancel["amplitude_after"] < ramp_stop_config.axes["trolley"].residual_tolerance / 10
     assert result.axes["trolley"].start == pytest.approx(start + cancel["position_change"])
     assert result.status == "done" and not result.sway_exceeded
     assert result.residual_vibration < 1e-3

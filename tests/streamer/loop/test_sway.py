@@ -19,7 +19,8 @@ from cfstream.streamer.loop.sway import SwayTracker
 
 
 def _stopped(config, sway, drives):
-    """The 4 m move cancelled at 40 %: the ramp stop leaves the load swinging."""
+    """The 4 m move cancelled at 40 % (``config``: the operator's stop a ramp): the ramp stop
+    leaves the load swinging."""
     stop = threading.Event()
 
     def progress(p):
@@ -29,10 +30,10 @@ def _stopped(config, sway, drives):
     return run_job(job, config, drives, speed="fast", cancel=stop, progress=progress, sway=sway)
 
 
-def test_the_estimate_follows_the_plant_and_bounds_its_hook(crane_config):
-    sway = SwayTracker(crane_config)
-    with open_drives(crane_config) as drives:
-        _stopped(crane_config, sway, drives)
+def test_the_estimate_follows_the_plant_and_bounds_its_hook(ramp_stop_config):
+    sway = SwayTracker(ramp_stop_config)
+    with open_drives(ramp_stop_config) as drives:
+        _stopped(ramp_stop_config, sway, drives)
         state = sway.state("trolley", drives["trolley"])
         eta, deta = drives["trolley"].stepper.modal_state()
     phasors = sway._axes["trolley"].state.current()
@@ -45,12 +46,12 @@ def test_the_estimate_follows_the_plant_and_bounds_its_hook(crane_config):
     assert state.exceeded and "trolley sways" in state.describe()
 
 
-def test_a_reload_keeps_the_sway_of_unchanged_modes_only(crane_config, repo_root):
-    sway = SwayTracker(crane_config)
-    with open_drives(crane_config) as drives:
-        _stopped(crane_config, sway, drives)
+def test_a_reload_keeps_the_sway_of_unchanged_modes_only(ramp_stop_config, repo_root):
+    sway = SwayTracker(ramp_stop_config)
+    with open_drives(ramp_stop_config) as drives:
+        _stopped(ramp_stop_config, sway, drives)
         before = sway.state("trolley", drives["trolley"]).estimate
-        kept = sway.reconfigured(crane_config)
+        kept = sway.reconfigured(ramp_stop_config)
         assert kept.state("trolley", drives["trolley"]).estimate == before
         tree = yaml.safe_load((repo_root / "config.yaml").read_text())
         tree["axes"]["trolley"]["modes"] = [1.2, 2.2]
@@ -63,11 +64,11 @@ class _RealDrive:
 
 
 @pytest.mark.parametrize("virtual", [True, False])
-def test_only_a_real_axis_swings_on_between_runs(crane_config, virtual):
-    sway = SwayTracker(crane_config)
-    with open_drives(crane_config) as drives:
-        result = _stopped(crane_config, sway, drives)
-    fresh = SwayTracker(crane_config)
+def test_only_a_real_axis_swings_on_between_runs(ramp_stop_config, virtual):
+    sway = SwayTracker(ramp_stop_config)
+    with open_drives(ramp_stop_config) as drives:
+        result = _stopped(ramp_stop_config, sway, drives)
+    fresh = SwayTracker(ramp_stop_config)
     fresh.observe(result.record, {"trolley": _RealDrive()}, virtual)
     first = fresh._axes["trolley"].state.current()
     second = fresh._axes["trolley"].state.current()
