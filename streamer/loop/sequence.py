@@ -242,8 +242,8 @@ class _Sequence:
                               sway=[self.sway.current(a.name) for a in prepared.axes])
         if result.record is not None:
             self.sway.observe(result.record, self.drives, self.clock.virtual)
-            if (cycles := result.record.cycles) > 0:  # the command time this run took
-                self.elapsed += (int(result.record.schedule.tick[cycles - 1]) + 1) * prepared.period
+            if (cycles := result.record.cycles) > 0:  # to its final tick, as _whole counts
+                self.elapsed += int(result.record.schedule.tick[cycles - 1]) * prepared.period
         result = self._judged(result)
         self.runs.append((label, result))
         return result
@@ -426,6 +426,8 @@ def _whole(sequence: PreparedSequence, ends: Sequence[_StepEnd],
             max_deflection=max_or_none(a.max_deflection for _, a in mine))
     results = [run for _, run in runs]
     last_record = results[-1].record if results else None
+    stop = next(((offset, run.stop) for offset, (_, run) in zip(offsets, runs, strict=True)
+                 if run.stop is not None), None)  # a stop ends the job: the first is the one
     return JobResult(
         job=sequence.job.name, status=status, reason=reason, speed=speed,
         planned_duration=sequence.planned_duration, duration=elapsed,
@@ -438,5 +440,6 @@ def _whole(sequence: PreparedSequence, ends: Sequence[_StepEnd],
         axes=MappingProxyType(axes),
         warnings=tuple(dict.fromkeys(w for r in results for w in r.warnings)),
         record=last_record, sway_exceeded=any(a.sway_exceeded for a in axes.values()),
+        stop=None if stop is None else stop[1].shifted(stop[0]),
         steps=tuple(_step_dict(i, step, ends[i] if i < len(ends) else None)
                     for i, step in enumerate(sequence.steps)))

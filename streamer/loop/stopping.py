@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -44,6 +44,11 @@ class StopReport:
     reason: str | None
     plan_ms: float | None
     plan_cpu_ms: float | None
+
+    def shifted(self, offset: float) -> StopReport:
+        """The same stop with its times ``offset`` s later (a step's stop in its job)."""
+        return replace(self, requested_at=self.requested_at + offset,
+                       at_rest_at=None if self.at_rest_at is None else self.at_rest_at + offset)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (``run --json``'s ``stop``)."""

@@ -227,3 +227,19 @@ def test_a_bad_stop_at_is_exit_2_in_one_line_and_nothing_moves(repo_root, capsys
     assert code == 2 and out == ""
     assert err.startswith(f"cfstream {command}: --stop-at: ") and words in err
     assert err.count("\n") == 1
+
+
+def test_stop_at_counts_the_whole_job_of_steps(repo_root, capsys):
+    """There and back (15.33 s out, a 2 s dwell, 15.33 s home): 25 s is in the third step,
+    stopped shaped there; the times are the job's."""
+    code, out, _ = run_cli(capsys, "run",
+                           str(repo_root / "examples/jobs/trolley-there-and-back.yaml"),
+                           "--config", str(repo_root / "config.yaml"), "--speed", "fast",
+                           "--stop-at", "25", "--json")
+    data = json.loads(out)
+    assert code == 130 and data["status"] == "cancelled"
+    assert [s["status"] for s in data["steps"]] == ["done", "done", "cancelled"]
+    assert data["stop"]["kind"] == "shaped"
+    assert 25.0 <= data["stop"]["requested_at"] < 25.0 + TS
+    assert data["stop"]["at_rest_at"] - data["stop"]["requested_at"] <= 4.0
+    assert data["residual_vibration"] < SWAY_TARGET
