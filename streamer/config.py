@@ -10,6 +10,8 @@ dataclasses. In short::
                hold_gc: false, cpu_dma_latency: null}     # all off by default
     watchdog: {missed_limit: 5, missed_window: 50, feedback_timeout: 3}   # ticks
     stops: {operator: shaped, watchdog: ramp, drive_fault: ramp, feedback: ramp}
+    daemon: {queue_limit: 500, failed_keep: 1000, connections_per_user: 16, connections: 256,
+             request_timeout: 2}  # the daemon's bounds (cfstream daemon only)
     axes:
       trolley:                    # any name; jobs refer to axes by it
         limits: {v_max: 0.339, a_max: 0.678, following_error: 0.05}   # m/s, m/s^2, m
@@ -126,6 +128,22 @@ class StopPolicy:
 
 
 @dataclass(frozen=True)
+class DaemonLimits:
+    """The daemon's bounds on what its clients may make it hold (``cfstream daemon`` only)."""
+
+    #: jobs queued or running at once; a submit beyond is refused, naming this key
+    queue_limit: int = 500
+    #: jobs kept in failed/; the oldest beyond are deleted with their notes
+    failed_keep: int = 1000
+    #: control connections one user (peer uid) may hold open; a new one closes its oldest
+    connections_per_user: int = 16
+    #: control connections open at once, all users together
+    connections: int = 256
+    #: s, a connection that has not sent its whole request by then is closed
+    request_timeout: float = 2.0
+
+
+@dataclass(frozen=True)
 class AxisConfig:
     """One axis: its limits, its design modes (rad/s) and its drive's config section."""
 
@@ -150,6 +168,7 @@ class Config:
     realtime: RealtimeOptions = field(default_factory=RealtimeOptions)
     watchdog: WatchdogLimits = field(default_factory=WatchdogLimits)
     stops: StopPolicy = field(default_factory=StopPolicy)
+    daemon: DaemonLimits = field(default_factory=DaemonLimits)
     source: str = "<config>"
 
     @contextlib.contextmanager
@@ -247,6 +266,37 @@ class StopsSection(Section):
 
     def policy(self) -> StopPolicy:
         return StopPolicy(**self.model_dump())
+
+
+class DaemonSection(Section):
+    """The daemon's bounds on what its clients may make it hold; read by `cfstream daemon`
+    only, and adopted on a reload (SIGHUP)."""
+
+    queue_limit: int = setting("jobs queued or running at once; a submit beyond is refused "
+                               "naming this key, a file in incoming/ waits there",
+                               DaemonLimits.queue_limit, ge=1, le=100_000)
+    failed_keep: int = setting("jobs kept in failed/ (with their .error and result); the "
+                               "oldest beyond are deleted", DaemonLimits.failed_keep, ge=1,
+                               le=MAX_WHOLE)
+    connections_per_user: int = setting(
+        "control-socket connections one user (the peer's uid) may hold open; a new one "
+        "beyond closes that user's oldest", DaemonLimits.connections_per_user, ge=1, le=65_536)
+    connections: int = setting("control-socket connections open at once, all users "
+                               "together; a new one beyond closes the oldest of the user "
+                               "holding most", DaemonLimits.connections, ge=1, le=65_536)
+    request_timeout: float = setting("a control connection that has not sent its whole "
+                                     "request by then is closed", DaemonLimits.request_timeout,
+                                     unit="s", ge=0.05, le=60.0)
+
+    @model_validator(mode="after")
+    def _per_user_within_total(self) -> DaemonSection:
+        if self.connections_per_user > self.connections:
+            raise problem(f"must be <= connections ({self.connections})",
+                          "connections_per_user")
+        return self
+
+    def limits(self) -> DaemonLimits:
+        return DaemonLimits(**self.model_dump())
 
 
 class LimitsSection(Section):
@@ -373,6 +423,8 @@ class ConfigFile(Section):
     realtime: RealtimeSection = setting("OS real-time measures", RealtimeSection())
     watchdog: WatchdogSection = setting("when the watchdog trips", WatchdogSection())
     stops: StopsSection = setting("which stop each cause of a stop gets", StopsSection())
+    daemon: DaemonSection = setting("the daemon's bounds (cfstream daemon only)",
+                                    DaemonSection())
     axes: Annotated[dict[str, AxisSection], BeforeValidator(_axes)] = setting(
         "the axes, by a name of your choice (jobs refer to an axis by it)",
         min_length=1)  # refused first by _axes, in its words; this shows in the JSON Schema
@@ -395,4 +447,5 @@ class ConfigFile(Section):
             for name, axis in self.axes.items()}
         return Config(period=self.period, axes=MappingProxyType(axes),
                       realtime=self.realtime.options(), watchdog=self.watchdog.limits(),
-                      stops=self.stops.policy(), source=source)
+                      stops=self.stops.policy(), daemon=self.daemon.limits(),
+                      source=source)

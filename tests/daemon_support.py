@@ -241,10 +241,11 @@ class DaemonProcess:
 
 
 def queued_file(state: DaemonState, name: str = "job.yaml") -> QueuedJob:
-    """A job file written into ``state``'s ``queue/`` under a new id, as a submit stores it
-    (not yet accepted; the job itself moves nothing)."""
+    """A job file written into ``state``'s ``queue/`` under a new id, in its place as a
+    submit leaves it once accepted (not yet accepted here; the job itself moves nothing)."""
     job_id = state.new_id()
     path = state.spool.write_submitted(SHORT_JOB.format(distance=0.1), name, job_id)
+    state.spool.complete_submission(path)
     return QueuedJob(job_id, Job(name, ()), path)
 
 

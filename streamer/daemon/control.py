@@ -9,9 +9,11 @@ Protocol (one request per connection)::
 Every request has ``"op"`` (``status``, ``submit``, ``cancel``, ``stop``, ``resume``); every
 reply has ``"ok"``. A refused request gets ``{"ok": false, "error": "<one line>"}``, plus
 ``"key"`` naming the parameter or key path when the input was at fault. A request that is too
-large, not JSON, not an object, or not finished within REQUEST_TIMEOUT_S is refused that way
-and costs the daemon nothing else: the server is non-blocking and serves clients from the
-supervisor's event loop.
+large, not JSON (or beyond the bounds of :mod:`~cfstream.streamer.daemon.protocol`), not an
+object, or not finished within the config's ``daemon.request_timeout`` is refused that way and
+costs the daemon nothing else: the server is non-blocking and serves clients from the
+supervisor's event loop, and what clients may hold open is bounded per user (see
+:class:`ControlServer`).
 
 Access: the socket file is created with mode 0660 (owner and group may connect; the kernel
 refuses others), and each peer's credentials are checked again: root, the daemon's own user,
@@ -24,6 +26,7 @@ never a stranger served).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -37,19 +40,20 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from cfstream.errors import CfstreamError
+from cfstream.streamer.config import DaemonLimits
+from cfstream.streamer.daemon.connections import ClosedLog, Connections
+from cfstream.streamer.daemon.protocol import MAX_REQUEST_BYTES, parse_request
 
 log = logging.getLogger(__name__)
 
 SOCKET_NAME = "control.sock"
 SOCKET_MODE = 0o660
-MAX_REQUEST_BYTES = 256 * 1024
 MAX_REPLY_BYTES = 16 * 1024 * 1024
-REQUEST_TIMEOUT_S = 5.0
-#: connections served at once; more wait in the listen backlog until one is done
-MAX_CLIENTS = 32
-#: connections the kernel queues for the server (beyond them a connect fails with EAGAIN,
-#: which the client retries until its timeout)
+#: connections the kernel queues for the server between two passes of its loop (beyond them
+#: a connect fails with EAGAIN, which the client retries until its timeout)
 LISTEN_BACKLOG = 256
+#: how long accepting pauses when it fails (out of descriptors, with none to free) (s)
+ACCEPT_PAUSE_S = 0.1
 #: the client's pause between connect attempts while the backlog is full (s)
 CONNECT_RETRY_S = 0.01
 DEFAULT_STATE_DIR = "/var/lib/cfstream"
@@ -69,6 +73,11 @@ class DaemonUnreachable(CfstreamError):
     """The control socket cannot be reached (daemon not running, wrong --state-dir, access)."""
 
 
+class ReplyLost(DaemonUnreachable):
+    """The request went to the daemon (in part or whole) but no whole reply came back: it
+    may or may not have been carried out."""
+
+
 def resolve_state_dir(given: str | None, environ: Mapping[str, str] | None = None) -> str:
     """``--state-dir``, else systemd's ``$STATE_DIRECTORY`` (first entry), else the default."""
     env = os.environ if environ is None else environ
@@ -85,21 +94,6 @@ def refusal(error: str, key: str | None = None) -> dict[str, Any]:
     if key is not None:
         reply["key"] = key
     return reply
-
-
-def parse_request(data: bytes) -> dict[str, Any]:
-    """The request object in ``data``; ValueError with a one-line reason when malformed."""
-    try:
-        request = json.loads(data.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ValueError("request is not UTF-8") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"request is not JSON: {exc.msg} at byte {exc.pos}") from None
-    if not isinstance(request, dict):
-        raise ValueError("request must be a JSON object")
-    if not isinstance(request.get("op"), str):
-        raise ValueError("request needs a string 'op'")
-    return request
 
 
 def peer_allowed(uid: int, gid: int, pid: int, socket_gid: int,
@@ -146,14 +140,19 @@ def _encode(reply: Mapping[str, Any]) -> bytes:
 
 
 class _Client:
-    """One connection: read a request (bounded in size and time), then write the reply."""
+    """One connection: read a request (bounded in size and time), then write the reply.
 
-    def __init__(self, server: ControlServer, conn: socket.socket) -> None:
+    Nothing a client sends, nor any bug met while serving it, raises out of here: an
+    unexpected exception is logged and answered with a one-line refusal, and the daemon's
+    loop goes on (issue 19, B1: a RecursionError ended the daemon)."""
+
+    def __init__(self, server: ControlServer, conn: socket.socket, uid: int) -> None:
         self.server = server
         self.conn = conn
+        self.uid = uid
         self.inbox = bytearray()
         self.outbox = b""
-        self.deadline = time.monotonic() + REQUEST_TIMEOUT_S
+        self.deadline = time.monotonic() + server.limits.request_timeout
 
     def on_event(self, mask: int) -> None:
         try:
@@ -161,9 +160,14 @@ class _Client:
                 self._receive()
             elif mask & selectors.EVENT_WRITE:
                 self._send()
+        except (BlockingIOError, InterruptedError):  # nothing (more) to read or send yet
+            return
         except OSError as exc:  # the client went away; nothing of ours is affected
             log.debug("control client dropped: %s", exc)
             self.close()
+        except Exception:  # a bug met serving this one client: refused, the daemon goes on
+            log.exception("control: unexpected error serving a connection")
+            self.abandon(refusal("internal error (see the daemon's log)"))
 
     def _receive(self) -> None:
         chunk = self.conn.recv(64 * 1024)
@@ -171,7 +175,7 @@ class _Client:
         if len(self.inbox) > MAX_REQUEST_BYTES:
             self.reply(refusal(f"request larger than {MAX_REQUEST_BYTES} bytes"))
         elif not chunk or b"\n" in chunk:
-            self.reply(self.server.dispatch(bytes(self.inbox).split(b"\n", 1)[0]))
+            self.reply(self.server.dispatch(bytes(self.inbox).split(b"\n", 1)[0], self.uid))
 
     def reply(self, reply: Mapping[str, Any]) -> None:
         try:
@@ -180,6 +184,8 @@ class _Client:
             log.exception("control: reply not encodable as JSON")
             self.outbox = _encode(refusal("internal error (see the daemon's log)"))
         self.server.selector.modify(self.conn, selectors.EVENT_WRITE, self.on_event)
+        self.deadline = time.monotonic() + self.server.limits.request_timeout  # to take it
+        self.server.connections.reschedule(self)
         self._send()
 
     def _send(self) -> None:
@@ -188,11 +194,20 @@ class _Client:
         if not self.outbox:
             self.close()
 
+    def abandon(self, reply: Mapping[str, Any]) -> None:
+        """Close now, with ``reply`` sent if the socket takes it at once (it is one short
+        line: a client that stopped reading is not waited for)."""
+        if not self.outbox:
+            with contextlib.suppress(OSError):
+                self.conn.send(_encode(reply))
+        self.close()
+
     def close(self) -> None:
         if self.conn.fileno() >= 0:
-            self.server.selector.unregister(self.conn)
+            with contextlib.suppress(KeyError, ValueError):
+                self.server.selector.unregister(self.conn)
             self.conn.close()
-        self.server.closed(self)
+        self.server.connections.remove(self)
 
 
 class ControlServer:
@@ -201,16 +216,28 @@ class ControlServer:
     The caller's loop dispatches ``key.data(mask)`` for each ready key and calls ``expire()``
     now and then; ``handler`` turns a parsed request into a reply and must not block.
 
-    Every pending connection is accepted in one pass, up to MAX_CLIENTS at once; while that
-    many are open the listener is not watched, and further ones wait in the kernel's backlog
-    (LISTEN_BACKLOG) until a client is done or expires.
+    Every pending connection is accepted at once and its request read if it has come, so a
+    request is answered in the pass of the loop it arrives in, however many connections are
+    open. What clients may hold is bounded by ``limits`` (the config's ``daemon:``, which
+    the caller may replace on a reload): a user (peer uid) holds at most
+    ``connections_per_user``, and a new connection beyond closes that user's oldest (a flood
+    closes its own connections, never another user's, and a new request of the flooding user
+    is still served: refusing the newest instead would lock out its ``cfstream stop``); all
+    users together hold at most ``connections`` (beyond, the oldest of the user holding most
+    is closed); and a connection that has not sent its whole request within
+    ``request_timeout`` is closed. The kernel's backlog (LISTEN_BACKLOG) only buffers
+    connections between two passes of the loop.
     """
 
-    def __init__(self, path: str, handler: Handler, selector: selectors.BaseSelector) -> None:
+    def __init__(self, path: str, handler: Handler, selector: selectors.BaseSelector,
+                 limits: DaemonLimits | None = None) -> None:
         self.path = path
         self.handler = handler
         self.selector = selector
-        self.clients: set[_Client] = set()
+        self.limits = limits or DaemonLimits()
+        self.connections: Connections[_Client] = Connections()
+        self.closed_log = ClosedLog()
+        self._paused_until: float | None = None
         if os.path.exists(path):  # a stale socket from a previous run (one daemon per dir)
             os.unlink(path)
         self.listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
@@ -223,50 +250,76 @@ class ControlServer:
         self.socket_gid = os.stat(path).st_gid
         self.listener.listen(LISTEN_BACKLOG)
         self.listener.setblocking(False)
-        self._listening = False
-        self._listen(True)
+        self.selector.register(self.listener, selectors.EVENT_READ, self._accept)
 
-    def _listen(self, on: bool) -> None:
-        """Watch the listener for connections, or stop (while MAX_CLIENTS are open)."""
-        if on and not self._listening:
-            self.selector.register(self.listener, selectors.EVENT_READ, self._accept)
-        elif self._listening and not on:
-            self.selector.unregister(self.listener)
-        self._listening = on
+    @property
+    def clients(self) -> list[_Client]:
+        """The connections open now."""
+        return list(self.connections)
 
     def _accept(self, _mask: int) -> None:
-        """Accept every pending connection, as long as fewer than MAX_CLIENTS are open."""
-        while len(self.clients) < MAX_CLIENTS:
+        """Accept the pending connections (up to a backlog's worth per pass of the loop)."""
+        for _ in range(LISTEN_BACKLOG):
             try:
                 conn, _ = self.listener.accept()
-            except BlockingIOError:
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # out of descriptors (EMFILE, ENFILE) or kernel memory
+                if self._make_room(None, "closed to free a descriptor"):
+                    continue
+                self.closed_log.note("accept failures", -1, f"cannot accept a connection: "
+                                     f"{exc.strerror or exc}; paused {ACCEPT_PAUSE_S:g} s")
+                self._pause()
                 return
             self._serve(conn)
-        self._listen(False)
 
     def _serve(self, conn: socket.socket) -> None:
         conn.setblocking(False)
-        client = _Client(self, conn)
-        self.clients.add(client)
-        self.selector.register(conn, selectors.EVENT_READ, client.on_event)
         pid, uid, gid = _peer_credentials(conn)
         if not peer_allowed(uid, gid, pid, self.socket_gid, _peer_groups(conn)):
-            log.warning("control: refused pid %d uid %d gid %d (not root, owner or group)",
-                        pid, uid, gid)
-            client.reply(refusal("permission denied"))
+            self.closed_log.note("refused", uid, f"refused pid {pid} uid {uid} gid {gid} "
+                                 "(not root, owner or group)")
+            with contextlib.suppress(OSError):
+                conn.send(_encode(refusal("permission denied")))
+            conn.close()
+            return
+        limits = self.limits
+        if self.connections.held_by(uid) >= limits.connections_per_user:
+            self._make_room(uid, f"closed over the per-user limit "
+                            f"(daemon.connections_per_user: {limits.connections_per_user})")
+        elif self.connections.total >= limits.connections:
+            self._make_room(None, f"closed over the limit of all users "
+                            f"(daemon.connections: {limits.connections})")
+        client = _Client(self, conn, uid)
+        self.connections.add(client)
+        self.selector.register(conn, selectors.EVENT_READ, client.on_event)
+        client.on_event(selectors.EVENT_READ)  # its request may be here already
 
-    def closed(self, client: _Client) -> None:
-        """``client`` is done: its place goes to the next connection waiting."""
-        self.clients.discard(client)
-        if self.listener.fileno() >= 0:  # not while closing
-            self._listen(True)
+    def _make_room(self, uid: int | None, why: str) -> bool:
+        """Close the oldest connection of ``uid`` (None: of the user holding most), telling
+        it ``why``; whether there was one."""
+        oldest = self.connections.oldest(uid)
+        if oldest is None:
+            return False
+        self.closed_log.note(why, oldest.uid, f"a connection of uid {oldest.uid} {why}")
+        oldest.abandon(refusal(f"connection {why}"))
+        return True
 
-    def dispatch(self, data: bytes) -> dict[str, Any]:
-        """Parse and handle one request; a bad request or a handler bug becomes a refusal."""
+    def _pause(self) -> None:
+        """Stop watching the listener for ACCEPT_PAUSE_S (it stays readable while accept
+        fails: the loop would spin)."""
+        if self._paused_until is None:
+            self.selector.unregister(self.listener)
+        self._paused_until = time.monotonic() + ACCEPT_PAUSE_S
+
+    def dispatch(self, data: bytes, uid: int) -> dict[str, Any]:
+        """Parse and handle one request from ``uid``; a bad request or a handler bug becomes
+        a refusal (malformed ones are counted in the log, not logged one line each)."""
         try:
             request = parse_request(data)
         except ValueError as exc:
-            log.warning("control: refused a malformed request: %s", exc)
+            self.closed_log.note("malformed requests refused", uid,
+                                 f"refused a malformed request from uid {uid}: {exc}")
             return refusal(str(exc))
         try:
             return self.handler(request)
@@ -275,22 +328,29 @@ class ControlServer:
             return refusal("internal error (see the daemon's log)")
 
     def expire(self) -> None:
-        """Drop clients that took longer than REQUEST_TIMEOUT_S."""
+        """Close the connections past their deadline (a request not sent in time, or a reply
+        not taken), resume accepting after a pause, and log what was closed."""
         now = time.monotonic()
-        for client in [c for c in self.clients if c.deadline < now]:
-            if client.outbox:
-                client.close()
-            else:
-                log.warning("control: refused a request not finished in %.0f s",
-                            REQUEST_TIMEOUT_S)
-                client.reply(refusal(f"request not finished within {REQUEST_TIMEOUT_S:.0f} s"))
-                client.deadline = now + REQUEST_TIMEOUT_S
+        timeout = self.limits.request_timeout
+        for client in self.connections.due(now):
+            if not client.outbox:
+                self.closed_log.note("closed idle", client.uid,
+                                     f"closed a connection of uid {client.uid}: no whole "
+                                     f"request within {timeout:g} s")
+            client.abandon(refusal(f"request not finished within {timeout:g} s"))
+        if self._paused_until is not None and now >= self._paused_until:
+            self._paused_until = None
+            self.selector.register(self.listener, selectors.EVENT_READ, self._accept)
+        self.closed_log.flush(now)
 
     def close(self) -> None:
-        self._listen(False)
+        if self._paused_until is None:
+            with contextlib.suppress(KeyError, ValueError):
+                self.selector.unregister(self.listener)
         self.listener.close()
-        for client in list(self.clients):
+        for client in list(self.connections):
             client.close()
+        self.closed_log.flush(force=True)
         if os.path.exists(self.path):
             os.unlink(self.path)
 
@@ -340,8 +400,8 @@ def call(state_dir: str, request: Mapping[str, Any], timeout: float = 10.0) -> d
         except (BrokenPipeError, ConnectionResetError):
             pass  # the daemon refused early; its reply says why
         except TimeoutError:  # a daemon that stopped reading (frozen, or stopped by a signal)
-            raise DaemonUnreachable(f"the daemon at {path} took no request for {timeout:g} s"
-                                    ) from None
+            raise ReplyLost(f"the daemon at {path} took no request for {timeout:g} s"
+                            ) from None
         data = bytearray()
         try:
             while len(data) <= MAX_REPLY_BYTES:
@@ -350,15 +410,17 @@ def call(state_dir: str, request: Mapping[str, Any], timeout: float = 10.0) -> d
                     break
                 data += chunk
         except TimeoutError:
-            raise DaemonUnreachable(f"no whole reply from the daemon at {path} within "
-                                    f"{timeout:g} s") from None
+            raise ReplyLost(f"no whole reply from the daemon at {path} within "
+                            f"{timeout:g} s") from None
         except OSError as exc:  # a reset after a refusal still leaves the reply readable
             if not data:
-                raise DaemonUnreachable(f"no reply from the daemon at {path}: {exc}") from None
+                raise ReplyLost(f"no reply from the daemon at {path}: {exc}") from None
+    if not data:  # the daemon closed without a word (killed meanwhile, say)
+        raise ReplyLost(f"no reply from the daemon at {path}")
     try:
         reply = json.loads(data.decode("utf-8"))
     except (UnicodeDecodeError, ValueError):
-        raise DaemonUnreachable(f"unreadable reply from the daemon at {path}") from None
+        raise ReplyLost(f"unreadable reply from the daemon at {path}") from None
     if not isinstance(reply, dict):
-        raise DaemonUnreachable(f"unreadable reply from the daemon at {path}")
+        raise ReplyLost(f"unreadable reply from the daemon at {path}")
     return reply

@@ -30,6 +30,7 @@ class Intake:
         self.machine = machine
         #: arrivals (name, change time) refused but not movable out of incoming/
         self._left_alone: set[tuple[str, int]] = set()
+        self._waiting = False  # arrivals wait in incoming/ for room in the queue (logged)
 
     def validate(self, path: str, text: str | None = None) -> Job:
         """The job in ``path`` (or its ``text``) validated under the config in force and the
@@ -39,10 +40,18 @@ class Intake:
 
     def admit_arrivals(self) -> None:
         """Move each file waiting in ``incoming/`` into ``queue/`` under a new job id, in
-        arrival order, and admit it (:meth:`admit`)."""
+        arrival order, and admit it (:meth:`admit`); while the queue is full
+        (``daemon.queue_limit``) they wait in ``incoming/``."""
         for arrival in self.state.spool.arrivals():
             if (arrival.name, arrival.changed_ns) in self._left_alone:
                 continue
+            if self.state.queue_full():
+                if not self._waiting:
+                    log.warning("queue full (daemon.queue_limit: %d): files in incoming/ "
+                                "wait there", self.state.limits.queue_limit)
+                self._waiting = True
+                return
+            self._waiting = False
             job_id = self.state.new_id()
             try:
                 path = self.state.spool.enqueue(arrival.path, job_id)

@@ -169,6 +169,8 @@ class JobHistory:
     file: str | None
     state: str
     record: Mapping[str, Any]
+    #: the client's submission key its ``accepted`` record carries, if any
+    submission_key: str | None = None
 
     @property
     def finished(self) -> bool:
@@ -229,8 +231,10 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
         known = state.jobs.get(job)
         was_finished = known is not None and known.finished
         if known is None:
+            key = record.get("submission_key")
             known = state.jobs[job] = JobHistory(job, str(record.get("name", job)),
-                                                 record.get("file"), event, record)
+                                                 record.get("file"), event, record,
+                                                 key if isinstance(key, str) else None)
         elif not known.finished:  # a terminal event is final; anything after it is ignored
             if known.state in MOVING_EVENTS and event in HOLDING_EVENTS:
                 # the queue is held from here, as the ``held`` record that follows says: a
@@ -261,6 +265,8 @@ def compacted(state: Replay, keep_results: int) -> list[dict[str, Any]]:
         record = {**history.record, "name": history.name}
         if not history.finished and history.file is not None:
             record["file"] = history.file
+        if history.submission_key is not None:  # a retry of its submit still finds it
+            record["submission_key"] = history.submission_key
         records.append(record)
     records.append({"ts": _timestamp(), "event": "compacted", "next_id": state.next_id,
                     "positions": dict(state.positions)})

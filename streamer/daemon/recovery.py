@@ -4,7 +4,10 @@ A restart may follow a clean shutdown, a crash or a kill -9 at any point, so the
 the spool are taken as they are found. A job found ``started`` in the journal was interrupted:
 it is recorded ``aborted``, moved to ``failed/`` and the queue held; it is never resumed. A job
 still queued is validated again (the config may have changed meanwhile), and a file in
-``queue/`` that the journal never recorded is admitted as if it had just arrived.
+``queue/`` that the journal never recorded is admitted as if it had just arrived. A submitted
+job waits under a hidden pending name until its acceptance is journalled: one journalled is
+given its place, one not is deleted (its client was never told it was taken), as are the
+temporaries of writes a crash cut short.
 """
 
 from __future__ import annotations
@@ -51,8 +54,13 @@ class Recovery:
         state.positions = dict(replayed.positions)
         state.positions_restored = bool(state.positions)
         state.last_results.extend(dict(history.record) for history in replayed.results())
+        for history in replayed.jobs.values():
+            if history.submission_key is not None:
+                state.remember_submission(history.submission_key, history.job, history.name)
         for history in replayed.unfinished():
             path = os.path.join(self.spool.root, history.file or "")
+            if history.file and not os.path.lexists(path):  # accepted, not yet in its place
+                self.spool.complete_submission(path)
             filed = self.spool.filed_end(path, history.job) if history.file else None
             if filed is not None:
                 self._end_as_filed(history.job, history.name, path, filed,
@@ -69,12 +77,24 @@ class Recovery:
                 state.terminal("failed", history.job, history.name, path,
                                "its spool file is missing")
         self._journal_unrecorded_rejections(replayed.next_id)
+        self._clean_queue()
         state.next_id = max(state.next_id, self.spool.highest_id() + 1)
         self._admit_unrecorded(replayed.next_id,
                                {history.file for history in replayed.jobs.values()})
+        state.prune_failed()  # daemon.failed_keep may have been lowered meanwhile
         if state.positions_restored:
             log.info("last known positions from the journal: %s", format_positions(
                 state.positions))
+
+    def _clean_queue(self) -> None:
+        """Delete the submissions a crash left pending (never journalled, so never
+        accepted: their clients got no answer) and temporaries, in one log line."""
+        names = self.spool.clean_queue()
+        if names:
+            shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5
+                                            else "")
+            log.warning("queue/: deleted %d file(s) a crash left, never accepted: %s",
+                        len(names), shown)
 
     def _admit_unrecorded(self, next_id: int, known: set[str | None]) -> None:
         """Admit the files in ``queue/`` the journal does not know (queued, or rejected

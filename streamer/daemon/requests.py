@@ -13,13 +13,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import re
 from collections.abc import Callable
 from typing import Any
 
 from cfstream.errors import CfstreamError, InputError
 from cfstream.streamer.daemon import control
 from cfstream.streamer.daemon.machine import Machine
-from cfstream.streamer.daemon.spool import QueuedJob
+from cfstream.streamer.daemon.spool import QueuedJob, pending_path
 from cfstream.streamer.daemon.state import DaemonState
 from cfstream.streamer.jobs import Job
 
@@ -29,6 +30,8 @@ Request = dict[str, Any]
 Reply = dict[str, Any]
 #: validates the job stored at a path from its text (InputError for a refusal)
 Validate = Callable[[str, str], Job]
+#: a client's submission key: a uuid4 (what ``cfstream submit`` sends) or any such token
+SUBMISSION_KEY = re.compile(r"[A-Za-z0-9._:-]{1,128}")
 
 
 class ControlRequests:
@@ -58,13 +61,28 @@ class ControlRequests:
         return operation(request)
 
     def submit(self, request: Request) -> Reply:
-        """Store, validate and queue a job sent as text; an invalid one goes to ``failed/``."""
+        """Store, validate and queue a job sent as text; an invalid one goes to ``failed/``.
+
+        A ``submission_key`` makes the submit idempotent: a submit with a key the daemon has
+        accepted a job under is answered with that job (``"repeated": true``) and queues
+        nothing, so a client may send it again when the first answer was lost (the key is
+        journalled with the acceptance: it holds across a crash and restart)."""
         state = self.state
         text, name = request.get("text"), request.get("name", "job.yaml")
         if not isinstance(text, str) or not isinstance(name, str):
             return control.refusal("submit needs 'text' and 'name' strings", key="text")
+        key = request.get("submission_key")
+        if key is not None and not (isinstance(key, str) and SUBMISSION_KEY.fullmatch(key)):
+            return control.refusal("'submission_key' must be 1 to 128 letters, digits, '.', "
+                                   "'_', ':' or '-'", key="submission_key")
+        if key is not None and key in state.submissions:
+            return self._repeated(key)
         if state.stopping:
             return control.refusal("the daemon is stopping; submit again after it restarts")
+        if state.queue_full():
+            return control.refusal(
+                f"the queue is full: {state.limits.queue_limit} jobs queued or running, the "
+                "limit daemon.queue_limit; submit again once some have run")
         job_id = state.new_id()
         path = state.spool.write_submitted(text, name, job_id)
         try:
@@ -73,15 +91,33 @@ class ControlRequests:
             state.reject(job_id, name, path, str(exc))
             return control.refusal(f"job {job_id} rejected: {exc.reason}", key=exc.key)
         try:
-            item = state.accept(QueuedJob(job_id, job, path), via="socket")
+            item = state.accept(QueuedJob(job_id, job, path), via="socket", submission_key=key)
         except OSError as exc:  # not journalled: it must not run after a restart either
             with contextlib.suppress(OSError):
-                os.unlink(path)
+                os.unlink(pending_path(path))
             log.error("job %s not queued: the journal could not record it (%s)", job_id, exc)
             return control.refusal(f"job {job_id} not queued: the journal could not record "
                                    f"it ({exc.strerror or exc})")
+        try:
+            state.spool.complete_submission(path)
+        except OSError as exc:  # accepted all the same: filed from its pending name, and a
+            # restart completes it
+            log.error("job %s: cannot rename its file into queue/ (%s)", job_id, exc)
         return {"ok": True, "job": item.job_id, "name": item.name,
                 "position": len(state.queue), "held": state.held}
+
+    def _repeated(self, key: str) -> Reply:
+        """The answer to a submit whose key queued a job before: that job, where it is now
+        (``position`` in the queue, None once it runs or has ended)."""
+        state = self.state
+        job_id, name = state.submissions[key]
+        position = next((n for n, item in enumerate(state.queue, 1) if item.job_id == job_id),
+                        None)
+        running = state.current is not None and state.current.job_id == job_id
+        log.info("job %s %s: submitted again with the same key, not queued again", job_id, name)
+        return {"ok": True, "job": job_id, "name": name, "position": position,
+                "held": state.held, "repeated": True,
+                "state": "queued" if position else "running" if running else "ended"}
 
     def cancel(self, request: Request) -> Reply:
         """Controlled stop of the running job (or of ``job`` when it runs), or drop ``job``

@@ -23,8 +23,10 @@ it unique).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
 import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -47,6 +49,9 @@ _ADDED_BYTES = len(".") + len(".result.json") + len(".tmp")
 _SUBMITTED_NAME_BYTES = 80
 #: marks where a shortened name was cut
 _CUT_MARK = "~"
+#: what a pending submission's name ends in (see Spool.write_submitted); with its hidden
+#: temporary (``..<id>-<name>.submitted.tmp``) it adds 16 bytes, within _ADDED_BYTES
+PENDING_SUFFIX = ".submitted"
 
 
 @dataclass
@@ -84,6 +89,22 @@ class Arrival:
     name: str
     changed_ns: int
     regular: bool
+
+
+def pending_path(path: str) -> str:
+    """Where a submitted job to be at ``path`` waits until its acceptance is journalled:
+    ``.<id>-<name>.submitted`` beside it (hidden: nothing admits it meanwhile)."""
+    directory, name = os.path.split(path)
+    return os.path.join(directory, f".{name}{PENDING_SUFFIX}")
+
+
+def _delete(path: str) -> None:
+    """Delete a file, or a tree (a directory rejected from incoming/); gone already is fine."""
+    with contextlib.suppress(FileNotFoundError):
+        if os.path.isdir(path) and not os.path.islink(path):
+            shutil.rmtree(path)
+        else:
+            os.unlink(path)
 
 
 def is_temporary(name: str) -> bool:
@@ -202,10 +223,57 @@ class Spool:
         return self._move(path, self.queue, spool_name(job_id, os.path.basename(path)))
 
     def write_submitted(self, text: str, name: str, job_id: str) -> str:
-        """Store a job submitted over the control socket in ``queue/`` (atomically)."""
+        """Store a job submitted over the control socket in ``queue/``, atomically, as
+        pending (:func:`pending_path`); return the path it will have once its acceptance is
+        journalled (:meth:`complete_submission`).
+
+        Until then no restart admits it: a submit's acceptance is its journal record, and a
+        client whose daemon died before that record was never told its job was taken (it
+        may send it again: issue 19, B9). A pending file is filed by :meth:`finish` like
+        the job's own, and one left by a crash is rolled forward or deleted at start-up
+        (:meth:`complete_submission`, :meth:`clean_queue`).
+        """
         final = os.path.join(self.queue, spool_name(job_id, safe_name(name)))
-        write_atomically(final, text.encode())
+        write_atomically(pending_path(final), text.encode())
         return final
+
+    def complete_submission(self, path: str) -> bool:
+        """Give the pending file of the submitted job to be at ``path`` its place (once its
+        acceptance is journalled); whether there was one."""
+        try:
+            os.rename(pending_path(path), path)
+        except FileNotFoundError:
+            return False
+        fsync_directory(self.queue)
+        return True
+
+    def clean_queue(self) -> list[str]:
+        """Delete what a crash left in ``queue/`` besides jobs (at start-up, once journalled
+        submissions are completed): pending submissions the journal never accepted, and
+        temporaries of atomic writes (``.<name>.tmp``); the names deleted."""
+        names = [name for name in os.listdir(self.queue) if name.startswith(".")
+                 and name.endswith((PENDING_SUFFIX, ".tmp"))]
+        for name in names:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(os.path.join(self.queue, name))
+        if names:
+            fsync_directory(self.queue)
+        return names
+
+    def prune_failed(self, keep: int) -> int:
+        """Delete the oldest jobs (by id) in ``failed/`` beyond the newest ``keep``, with
+        what is filed beside them; the number of jobs deleted."""
+        by_id: dict[int, list[str]] = {}
+        for name in os.listdir(self.failed):
+            if (job_id := job_id_of(name)) is not None:
+                by_id.setdefault(int(job_id), []).append(name)
+        oldest = sorted(by_id)[:max(0, len(by_id) - keep)]
+        for job in oldest:
+            for name in by_id[job]:
+                _delete(os.path.join(self.failed, name))
+        if oldest:
+            fsync_directory(self.failed)
+        return len(oldest)
 
     def finish(self, path: str, *, job_id: str, done: bool, note: str | None = None,
                result: Mapping[str, Any] | None = None) -> str:
@@ -227,6 +295,8 @@ class Spool:
                               (json.dumps(result, indent=2, sort_keys=True) + "\n").encode())
         if os.path.lexists(path):
             self._move(path, target, os.path.basename(final))
+        elif os.path.lexists(pending_path(path)):  # a submission not completed (rejected)
+            self._move(pending_path(path), target, os.path.basename(final))
         return final
 
     def filed_end(self, path: str, job_id: str) -> FiledEnd | None:

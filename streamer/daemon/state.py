@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from cfstream.profiles.validate import finite_real
+from cfstream.streamer.config import DaemonLimits
 from cfstream.streamer.daemon.journal import Journal
 from cfstream.streamer.daemon.spool import QueuedJob, Spool
 from cfstream.streamer.loop.runner import Progress
@@ -27,6 +28,8 @@ log = logging.getLogger("cfstream.daemon")
 
 #: finished jobs kept for ``status``
 LAST_RESULTS = 10
+#: submission keys remembered (the newest; a client retries within seconds)
+SUBMISSION_KEYS_KEPT = 10_000
 
 
 class DaemonState:
@@ -49,6 +52,10 @@ class DaemonState:
         self.last_results: deque[dict[str, Any]] = deque(maxlen=LAST_RESULTS)
         self.next_id = 1
         self.stopping = False
+        #: the config's bounds (the supervisor puts them in force, at start and on reload)
+        self.limits = DaemonLimits()
+        #: submission key -> (job id, name) of the submit it was first sent with, oldest first
+        self.submissions: dict[str, tuple[str, str]] = {}
 
     # -- jobs arriving ------------------------------------------------------------------------
 
@@ -57,13 +64,29 @@ class DaemonState:
         job_id, self.next_id = f"{self.next_id:06d}", self.next_id + 1
         return job_id
 
-    def accept(self, item: QueuedJob, via: str) -> QueuedJob:
-        """Journal a validated job ``accepted`` and queue it."""
+    def accept(self, item: QueuedJob, via: str, submission_key: str | None = None) -> QueuedJob:
+        """Journal a validated job ``accepted`` and queue it; ``submission_key`` (a client's,
+        see :meth:`remember_submission`) is journalled with it: it survives a crash exactly
+        when the acceptance does."""
+        keyed = {} if submission_key is None else {"submission_key": submission_key}
         self.journal.append("accepted", job=item.job_id, name=item.name,
-                            file=self.relative(item.path), via=via)
+                            file=self.relative(item.path), via=via, **keyed)
         self.queue.append(item)
+        if submission_key is not None:
+            self.remember_submission(submission_key, item.job_id, item.name)
         log.info("job %s accepted (%s), %d in queue", item.label(), via, len(self.queue))
         return item
+
+    def remember_submission(self, key: str, job_id: str, name: str) -> None:
+        """Remember that the submit sent with ``key`` queued job ``job_id``: a retry with the
+        same key is answered with it instead of queueing again."""
+        self.submissions[key] = (job_id, name)
+        if len(self.submissions) > SUBMISSION_KEYS_KEPT:
+            del self.submissions[next(iter(self.submissions))]
+
+    def queue_full(self) -> bool:
+        """Whether ``limits.queue_limit`` jobs are queued or running: no more are taken."""
+        return len(self.queue) + (self.current is not None) >= self.limits.queue_limit
 
     def reject(self, job_id: str, name: str, path: str, reason: str) -> None:
         """File an invalid job into ``failed/`` with its reason and journal it ``rejected``
@@ -139,6 +162,8 @@ class DaemonState:
                               **{key: finite_real(stop.get(key))
                                  for key in ("requested_at", "at_rest_at")}}
         self.last_results.append(self.journal.append(status, **fields))
+        if not done:  # once journalled: what is pruned is only ever a job ended before
+            self.prune_failed()
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
 
@@ -150,6 +175,18 @@ class DaemonState:
         except OSError as exc:
             log.error("job %s: cannot file %s into %s/ (%s); left where it is", job_id,
                       self.relative(path), "done" if done else "failed", exc)
+
+    def prune_failed(self) -> None:
+        """Keep the newest ``limits.failed_keep`` jobs in ``failed/``; an OSError is logged
+        (the jobs are filed and journalled: only disk space is at stake)."""
+        try:
+            pruned = self.spool.prune_failed(self.limits.failed_keep)
+        except OSError as exc:
+            log.error("failed/: cannot delete the oldest jobs (%s)", exc)
+            return
+        if pruned:
+            log.info("failed/: deleted the %d oldest job(s), past daemon.failed_keep (%d)",
+                     pruned, self.limits.failed_keep)
 
     def drop(self, item: QueuedJob, status: str, reason: str) -> None:
         """Take a queued job off the queue, ending it ``status`` (see :meth:`terminal`)."""

@@ -37,6 +37,7 @@ import contextlib
 import fcntl
 import logging
 import os
+import resource
 import selectors
 import signal
 import time
@@ -63,6 +64,9 @@ LOCK_NAME = "daemon.lock"
 #: how often incoming/ is scanned (s)
 SPOOL_POLL_S = 0.2
 _WAKE = b"\0"  # a byte on the wake pipe that is not a signal number
+#: descriptors the daemon needs besides its control connections: the journal, the drives'
+#: sockets, the selector, the wake pipe, log and notify sockets, a spool scan... (generous)
+DESCRIPTORS_BESIDE_CONNECTIONS = 128
 
 
 class Daemon:
@@ -108,6 +112,7 @@ class Daemon:
             spool = Spool(self.state_dir)
             journal = stack.enter_context(Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
             self.state = DaemonState(journal, spool, self.worker.cancel)
+            self.state.limits = self.machine.config.daemon  # recovery prunes failed/ by them
             self.intake = Intake(self.state, self.machine)
             self.handoff = MotionHandOff(self.state, self.machine, self.worker)
             Recovery(self.state, self.intake).recover()  # before the drives: their positions
@@ -118,6 +123,7 @@ class Daemon:
             self.server = control.ControlServer(control.socket_path(self.state_dir),
                                                 requests.handle, self.selector)
             stack.callback(self.server.close)
+            self._adopt_limits()
             self.selector.register(self._wake_r, selectors.EVENT_READ, self._on_wake)
             self._install_signals()
             self.worker.start()
@@ -165,7 +171,15 @@ class Daemon:
         """SIGHUP: adopt the new config between jobs; an invalid one is refused, the old kept."""
         self.reload_pending = False
         if self.machine.reload(self.state.positions):
+            self._adopt_limits()
             self.intake.revalidate_queue()
+
+    def _adopt_limits(self) -> None:
+        """Put the config's ``daemon:`` bounds in force (at start and on a reload), with room
+        in the process's descriptor limit for the connections they allow."""
+        limits = self.machine.config.daemon
+        self.state.limits = self.server.limits = limits
+        raise_descriptor_limit(limits.connections + DESCRIPTORS_BESIDE_CONNECTIONS)
 
     def _compact_journal(self) -> None:
         """Compact the journal (between jobs: it reads and rewrites the whole file, which a
@@ -274,6 +288,23 @@ def exclusive_lock(state_dir: str) -> Iterator[None]:
         yield
     finally:
         os.close(fd)
+
+
+def raise_descriptor_limit(needed: int) -> None:
+    """Raise the soft limit on open descriptors to ``needed`` if it is lower, as far as the
+    hard limit allows (systemd's default soft limit is 1024, its hard one far above); a
+    limit that stays short is logged: the connection limits then meet EMFILE first, which the
+    control server survives by closing its oldest connection."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft == resource.RLIM_INFINITY or soft >= needed:
+        return
+    target = needed if hard == resource.RLIM_INFINITY else min(needed, hard)
+    with contextlib.suppress(ValueError, OSError):
+        resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+        soft = target
+    if soft < needed:
+        log.warning("open-file limit %d is below the %d the connection limits need "
+                    "(daemon.connections); raise LimitNOFILE", soft, needed)
 
 
 def _ignore(_signum: int, _frame: object) -> None:

@@ -15,12 +15,10 @@ import time
 from pathlib import Path
 
 import pytest
-from daemon_support import DaemonProcess, raw_exchange
+from daemon_support import DaemonProcess, raw_exchange, wait_until
 
-from cfstream.streamer.daemon import control
+from cfstream.streamer.config import DaemonLimits
 from cfstream.streamer.daemon.control import (
-    MAX_CLIENTS,
-    MAX_REQUEST_BYTES,
     ControlServer,
     DaemonUnreachable,
     _peer_groups,
@@ -29,6 +27,7 @@ from cfstream.streamer.daemon.control import (
     resolve_state_dir,
     socket_path,
 )
+from cfstream.streamer.daemon.protocol import MAX_REQUEST_BYTES
 
 
 def _handler(request):
@@ -117,22 +116,26 @@ def test_a_burst_of_clients_is_served_every_one(server, tmp_path):
     assert sorted(r["echo"]["i"] for r in replies) == list(range(50))
 
 
-def test_the_server_accepts_every_pending_connection_up_to_its_limit(tmp_path):
+def test_the_server_accepts_every_pending_connection_and_bounds_what_a_user_holds(tmp_path):
+    """Every pending connection is taken in one pass; past the per-user limit the oldest are
+    closed, saying why (the old server took 32, then let the rest wait in the backlog behind
+    idle ones)."""
     selector = selectors.DefaultSelector()
-    served = ControlServer(socket_path(str(tmp_path)), _handler, selector)
-    waiting = [socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) for _ in range(MAX_CLIENTS + 8)]
+    served = ControlServer(socket_path(str(tmp_path)), _handler, selector,
+                           DaemonLimits(connections_per_user=8, connections=16))
+    waiting = [socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) for _ in range(40)]
     try:
-        for conn in waiting:  # a backlog of 32 refused the 34th with EAGAIN
+        for conn in waiting:
             conn.setblocking(False)
             conn.connect(served.path)
-        served._accept(selectors.EVENT_READ)  # one pass takes all it may (MAX_CLIENTS)
-        assert len(served.clients) == MAX_CLIENTS
-        assert served.listener not in [key.fileobj for key in selector.get_map().values()]
-        for client in list(served.clients)[:8]:
-            client.close()  # done: the listener is watched again
-        [(key, _)] = [(k, m) for k, m in selector.select(1) if k.fileobj is served.listener]
-        key.data(selectors.EVENT_READ)
-        assert len(served.clients) == MAX_CLIENTS
+        served._accept(selectors.EVENT_READ)
+        assert len(served.clients) == 8
+        assert len(selector.get_map()) == 8 + 1  # the open ones and the listener
+        waiting[0].settimeout(2)
+        assert b"connections_per_user: 8" in waiting[0].recv(65536)
+        waiting[-1].setblocking(False)
+        with pytest.raises(BlockingIOError):  # the newest is open, waiting for its request
+            waiting[-1].recv(65536)
     finally:
         for conn in waiting:
             conn.close()
@@ -178,22 +181,36 @@ def test_the_client_waits_while_the_backlog_is_full(tmp_path):
                 conn.close()
 
 
-def test_more_idle_connections_than_the_limit_wait_their_turn(server, tmp_path, monkeypatch):
-    """Idle connections hold their places until they expire (REQUEST_TIMEOUT_S); one beyond
-    MAX_CLIENTS waits in the backlog, and is then served."""
-    monkeypatch.setattr(control, "REQUEST_TIMEOUT_S", 0.3)
-    idle = [socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) for _ in range(MAX_CLIENTS + 4)]
+def test_idle_connections_beyond_the_limit_do_not_delay_a_request(server, tmp_path):
+    """300 idle connections: a request is still answered at once (issue 19, B6: `cfstream
+    stop` failed after 10 s behind 32 idle places taken for 5 s each); the oldest idle ones
+    were closed over the per-user limit, and no more than it are held."""
+    idle = [socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) for _ in range(300)]
     try:
         for conn in idle:
             conn.connect(server.path)
         started = time.monotonic()
         assert call(str(tmp_path), {"op": "status"}, timeout=5)["ok"]
-        assert time.monotonic() - started >= 0.25  # after the first idle ones expired
+        assert time.monotonic() - started < 2.0
+        assert len(server.clients) <= server.limits.connections_per_user
         idle[0].settimeout(2)
-        assert b"not finished within" in idle[0].recv(65536)
+        assert b"per-user limit" in idle[0].recv(65536)
     finally:
         for conn in idle:
             conn.close()
+
+
+def test_a_connection_without_a_request_is_closed_at_the_deadline(server, tmp_path):
+    server.limits = DaemonLimits(request_timeout=0.3)
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as idle:
+        idle.connect(server.path)
+        idle.sendall(b'{"op": ')
+        idle.settimeout(5)
+        started = time.monotonic()
+        assert b"not finished within 0.3 s" in idle.recv(65536)
+        assert 0.2 <= time.monotonic() - started < 3.0
+        assert idle.recv(65536) == b""  # and closed
+    assert server.clients == []
 
 
 def test_no_daemon_is_reported_clearly(tmp_path):

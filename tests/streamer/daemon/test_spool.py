@@ -83,7 +83,10 @@ def test_submitted_names_are_made_harmless(tmp_path):
     spool = Spool(str(tmp_path))
     path = spool.write_submitted("axis: trolley\n", "../evil", "000009")
     assert path == os.path.join(spool.queue, "000009-evil.yaml")
-    assert [n for n in os.listdir(spool.queue) if n.startswith(".")] == []
+    # pending (no restart admits it) until its acceptance is journalled; no temporary left
+    assert os.listdir(spool.queue) == [".000009-evil.yaml.submitted"]
+    assert spool.complete_submission(path)
+    assert os.listdir(spool.queue) == ["000009-evil.yaml"]
 
 
 #: names of every length near the limit: ASCII, 2- and 4-byte UTF-8, bytes that are not UTF-8
