@@ -20,12 +20,15 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import yaml
 
+from cfstream.errors import InputError
 from cfstream.streamer.daemon.control import call
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS, read_records
+from cfstream.streamer.daemon.requests import ControlRequests
 from cfstream.streamer.daemon.spool import QueuedJob
 from cfstream.streamer.daemon.state import DaemonState
 from cfstream.streamer.jobs import Job
@@ -253,3 +256,19 @@ def journalled(state: DaemonState) -> list[dict[str, Any]]:
     """``state``'s journal records, without their time stamps."""
     records, _ = read_records(state.journal.path)
     return [{key: value for key, value in record.items() if key != "ts"} for record in records]
+
+
+def _validate(path: str, text: str) -> Job:
+    """A stand-in for the intake's validation: ``distance: 0`` is refused, anything else is a
+    job that moves nothing, named after its spool file."""
+    if "distance: 0\n" in text:
+        raise InputError("distance", "must not be 0")
+    return Job(os.path.basename(path).partition("-")[2], ())
+
+
+def requests_on(state: DaemonState, *drives: Any) -> ControlRequests:
+    """The control requests on ``state`` alone (in-process), ``drives`` being what ``resume``
+    enables and :func:`_validate` the validation."""
+    machine = SimpleNamespace(drives={f"axis{i}": drive for i, drive in enumerate(drives)})
+    return ControlRequests(state, machine,  # type: ignore[arg-type]
+                           _validate, lambda: {"ok": True, "state": "idle"})

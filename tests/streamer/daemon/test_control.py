@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from daemon_support import DaemonProcess, raw_exchange, wait_until
+from daemon_support import DaemonProcess, raw_exchange
 
 from cfstream.streamer.config import DaemonLimits
 from cfstream.streamer.daemon.control import (

@@ -5,14 +5,18 @@ from __future__ import annotations
 
 import os
 import signal
-from types import SimpleNamespace
 
-from daemon_support import SHORT_JOB, DaemonProcess, journalled, queued_file, wait_until
+from daemon_support import (
+    SHORT_JOB,
+    DaemonProcess,
+    journalled,
+    queued_file,
+    requests_on,
+    wait_until,
+)
 
-from cfstream.errors import DriveError, InputError
+from cfstream.errors import DriveError
 from cfstream.streamer.cli.main import main
-from cfstream.streamer.daemon.requests import ControlRequests
-from cfstream.streamer.jobs import Job
 
 
 class _Drive:
@@ -26,26 +30,15 @@ class _Drive:
         self.enabled += 1
 
 
-def _validate(path, text):
-    if "distance: 0\n" in text:
-        raise InputError("distance", "must not be 0")
-    return Job(os.path.basename(path).partition("-")[2], ())
-
-
-def _requests(state, *drives):
-    machine = SimpleNamespace(drives={f"axis{i}": drive for i, drive in enumerate(drives)})
-    return ControlRequests(state, machine, _validate, lambda: {"ok": True, "state": "idle"})
-
-
 def test_requests_act_on_the_state_alone_and_unknown_ops_are_refused(state):
-    requests = _requests(state)
+    requests = requests_on(state)
     assert requests.handle({"op": "status"}) == {"ok": True, "state": "idle"}
     refused = requests.handle({"op": "launch"})
     assert refused["ok"] is False and refused["key"] == "op" and "submit" in refused["error"]
 
 
 def test_a_submit_is_queued_or_rejected_and_refused_while_stopping(state):
-    requests = _requests(state)
+    requests = requests_on(state)
     reply = requests.handle({"op": "submit", "text": SHORT_JOB.format(distance=0.1),
                              "name": "good.yaml"})
     assert reply == {"ok": True, "job": "000001", "name": "good.yaml", "position": 1,
@@ -62,7 +55,7 @@ def test_a_submit_is_queued_or_rejected_and_refused_while_stopping(state):
 
 
 def test_cancel_drops_a_queued_job_or_stops_the_running_one(state):
-    requests = _requests(state)
+    requests = requests_on(state)
     first, second = (state.accept(queued_file(state, name), via="spool")
                      for name in ("first.yaml", "second.yaml"))
     assert requests.handle({"op": "cancel"})["key"] == "JOB"  # nothing runs
@@ -78,7 +71,7 @@ def test_cancel_drops_a_queued_job_or_stops_the_running_one(state):
 
 def test_stop_holds_the_queue_and_resume_releases_it_once_the_drives_enable(state):
     drive = _Drive()
-    requests = _requests(state, drive)
+    requests = requests_on(state, drive)
     assert requests.handle({"op": "resume"}) == {"ok": True, "released": False, "queue": 0}
     assert requests.handle({"op": "stop"}) == {"ok": True, "stopping": None,
                                                "held": "stopped by request"}
@@ -92,7 +85,7 @@ def test_stop_holds_the_queue_and_resume_releases_it_once_the_drives_enable(stat
 
 
 def test_a_drive_that_will_not_enable_keeps_the_queue_held(state):
-    requests = _requests(state, _Drive(fails=True))
+    requests = requests_on(state, _Drive(fails=True))
     state.hold("tripped: overspeed")
     reply = requests.handle({"op": "resume"})
     assert reply["ok"] is False and "no power stage" in reply["error"]
