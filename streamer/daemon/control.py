@@ -172,7 +172,10 @@ class _Client:
     def _receive(self) -> None:
         chunk = self.conn.recv(64 * 1024)
         self.inbox += chunk
-        if len(self.inbox) > MAX_REQUEST_BYTES:
+        if not self.inbox:  # gone without a word: nobody to answer
+            log.debug("control client closed without a request")
+            self.close()
+        elif len(self.inbox) > MAX_REQUEST_BYTES:
             self.reply(refusal(f"request larger than {MAX_REQUEST_BYTES} bytes"))
         elif not chunk or b"\n" in chunk:
             self.reply(self.server.dispatch(bytes(self.inbox).split(b"\n", 1)[0], self.uid))

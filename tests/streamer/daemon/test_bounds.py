@@ -8,6 +8,7 @@ import resource
 import socket
 import statistics
 import time
+from pathlib import Path
 
 import pytest
 import yaml
@@ -44,7 +45,7 @@ def test_files_in_incoming_wait_while_the_queue_is_full(state, caplog):
     intake = Intake(state, machine)
     intake.validate = lambda path, text=None: queued_file(state).job  # type: ignore[method-assign]
     for name in ("a.yaml", "b.yaml"):
-        (open(os.path.join(state.spool.incoming, name), "w")).write(JOB)
+        Path(state.spool.incoming, name).write_text(JOB)
         time.sleep(0.01)  # arrival order is the change time
     intake.admit_arrivals()
     intake.admit_arrivals()
