@@ -5,7 +5,9 @@ the axis positions, then exactly one terminal event: ``done``, ``tripped``, ``ca
 ``aborted``, ``rejected`` or ``failed``) and of the queue (``held``, ``released``). Each record
 is written with a single ``write`` and ``fsync``'d, so after a crash the file holds every state
 change that was reported to anyone, plus at most one torn last line (power loss mid-write).
-A torn line is skipped when read, and the next append starts on a fresh line.
+A torn line is skipped when read, and the next append starts on a fresh line. A submitted
+job's ``accepted`` record carries its client's ``submission_key`` when it sent one (see
+:mod:`~cfstream.streamer.daemon.requests`); compaction keeps it with the job's record.
 
 ``replay`` turns the records into what a restarting daemon needs: the jobs still unfinished
 (a job left ``started`` was interrupted and is recorded ``aborted``, never resumed), the last

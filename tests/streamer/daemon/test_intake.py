@@ -33,6 +33,8 @@ def daemon(tmp_path):
 
 def test_jobs_from_the_spool_and_the_socket_reach_done(daemon, capsys):
     daemon.drop("spooled.yaml", SHORT_JOB.format(distance=0.2))
+    daemon.wait_event("000001", "accepted")  # incoming/ is scanned every 0.2 s: a submit
+    # meanwhile, served in the pass of the loop it arrives in, would come first
     job_file = daemon.root / "socketed.yaml"
     job_file.write_text("name: socketed\n" + SHORT_JOB.format(distance=-0.1))
     assert main(["submit", str(job_file), "--state-dir", str(daemon.state_dir)]) == 0

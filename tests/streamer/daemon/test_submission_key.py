@@ -179,3 +179,20 @@ def test_cfstream_submit_tells_a_repeated_submit_apart(daemons, tmp_path, capsys
     assert out[0].startswith("job 000001 again accepted")
     assert "was accepted before under submission key z: number 1 in the queue" in out[2]
     wait_until(lambda: len(daemon.request("status")["queue"]) == 1)
+
+
+def test_leftovers_of_a_kill_in_the_queue_are_deleted_at_start(daemons, tmp_path):
+    """A pending submission never journalled and the temporaries of writes cut short (issue
+    19: stray .tmp files in queue/ after kills) are deleted at start-up, in one line; a job
+    file is kept."""
+    queue = tmp_path / "state" / "queue"
+    queue.mkdir(parents=True)
+    leftovers = [".000001-a.yaml.submitted", "..000002-b.yaml.submitted.tmp",
+                 ".000003-c.yaml.tmp"]
+    for name in leftovers:
+        (queue / name).write_text(JOB)
+    daemon = daemons().start()
+    daemon.request("stop")
+    assert os.listdir(queue) == []
+    assert "deleted 3 file(s) a crash left, never accepted" in daemon.log()
+    assert daemon.request("status")["queue"] == []
