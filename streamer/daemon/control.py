@@ -274,7 +274,14 @@ class ControlServer:
                                      f"{exc.strerror or exc}; paused {ACCEPT_PAUSE_S:g} s")
                 self._pause()
                 return
-            self._serve(conn)
+            try:
+                self._serve(conn)
+            except OSError as exc:  # the peer gone before it was looked at, say
+                self.closed_log.note("failed to serve", -1, f"cannot serve a connection: {exc}")
+                conn.close()
+            except Exception:  # a bug met taking one connection: closed, the daemon goes on
+                log.exception("control: unexpected error taking a connection")
+                conn.close()
 
     def _serve(self, conn: socket.socket) -> None:
         conn.setblocking(False)
@@ -294,8 +301,8 @@ class ControlServer:
             self._make_room(None, f"closed over the limit of all users "
                             f"(daemon.connections: {limits.connections})")
         client = _Client(self, conn, uid)
-        self.connections.add(client)
         self.selector.register(conn, selectors.EVENT_READ, client.on_event)
+        self.connections.add(client)  # from here on its own on_event handles every error
         client.on_event(selectors.EVENT_READ)  # its request may be here already
 
     def _make_room(self, uid: int | None, why: str) -> bool:

@@ -7,12 +7,16 @@ from __future__ import annotations
 import json
 import random
 import re
+import selectors
+import socket
 
 import pytest
 from control_fuzz_support import InProcessDaemon, hostile_cases, requests
 from daemon_support import raw_exchange
 from hypothesis import HealthCheck, given, settings
 
+from cfstream.streamer.daemon import control
+from cfstream.streamer.daemon.control import ControlServer, socket_path
 from cfstream.streamer.daemon.protocol import MAX_DEPTH, MAX_VALUES, parse_request
 
 
@@ -94,3 +98,27 @@ def test_a_lone_surrogate_in_a_submit_is_refused_as_input(daemons):
     assert reply["ok"] is False and "lone surrogate" in reply["error"], reply
     assert daemon.request("status")["queue"] == []
     assert "Traceback" not in daemon.log()
+
+
+def test_an_unexpected_error_serving_a_connection_is_a_refusal_and_the_server_goes_on(
+        tmp_path, monkeypatch):
+    """The class of B1: whatever escapes the parser (a RecursionError there killed the
+    daemon) is answered with a one-line refusal, logged, and the next request is served."""
+    selector = selectors.DefaultSelector()
+    server = ControlServer(socket_path(str(tmp_path)), lambda request: {"ok": True}, selector)
+
+    def broken(data):
+        raise RecursionError("maximum recursion depth exceeded")
+
+    try:
+        for parser, expected in ((broken, b"internal error"), (parse_request, b'"ok":true')):
+            monkeypatch.setattr(control, "parse_request", parser)
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
+                conn.connect(server.path)
+                conn.sendall(b'{"op": "status"}\n')
+                for key, mask in selector.select(1):  # accepted and read in one pass
+                    key.data(mask)
+                conn.settimeout(5)
+                assert expected in conn.recv(65536)
+    finally:
+        server.close()
