@@ -18,10 +18,11 @@ from typing import Any
 from hypothesis import strategies as st
 
 from cfstream.streamer.config import load_config
-from cfstream.streamer.daemon.control import ControlServer, socket_path
+from cfstream.streamer.daemon.control import socket_path
 from cfstream.streamer.daemon.journal import Journal
 from cfstream.streamer.daemon.protocol import MAX_REQUEST_BYTES
 from cfstream.streamer.daemon.requests import ControlRequests
+from cfstream.streamer.daemon.server import ControlServer
 from cfstream.streamer.daemon.spool import Spool
 from cfstream.streamer.daemon.state import DaemonState
 from cfstream.streamer.daemon.validation import validate_job

@@ -54,6 +54,7 @@ from cfstream.streamer.daemon.motion import MotionWorker, RunJob
 from cfstream.streamer.daemon.notify import Notifier, WatchdogPinger, watchdog_period_ns
 from cfstream.streamer.daemon.recovery import Recovery
 from cfstream.streamer.daemon.requests import ControlRequests
+from cfstream.streamer.daemon.server import ControlServer
 from cfstream.streamer.daemon.spool import Spool
 from cfstream.streamer.daemon.state import LAST_RESULTS, DaemonState, progress_positions
 
@@ -120,8 +121,8 @@ class Daemon:
             self.machine.open(self.state.positions)
             requests = ControlRequests(self.state, self.machine, self.intake.validate,
                                        self.snapshot)
-            self.server = control.ControlServer(control.socket_path(self.state_dir),
-                                                requests.handle, self.selector)
+            self.server = ControlServer(control.socket_path(self.state_dir), requests.handle,
+                                        self.selector)
             stack.callback(self.server.close)
             self._adopt_limits()
             self.selector.register(self._wake_r, selectors.EVENT_READ, self._on_wake)

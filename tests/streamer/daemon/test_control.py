@@ -19,15 +19,13 @@ from daemon_support import DaemonProcess, raw_exchange
 
 from cfstream.streamer.config import DaemonLimits
 from cfstream.streamer.daemon.control import (
-    ControlServer,
     DaemonUnreachable,
-    _peer_groups,
     call,
-    peer_allowed,
     resolve_state_dir,
     socket_path,
 )
 from cfstream.streamer.daemon.protocol import MAX_REQUEST_BYTES
+from cfstream.streamer.daemon.server import ControlServer, _peer_groups, peer_allowed
 
 
 def _handler(request):

@@ -15,9 +15,10 @@ from control_fuzz_support import InProcessDaemon, hostile_cases, requests
 from daemon_support import raw_exchange
 from hypothesis import HealthCheck, given, settings
 
-from cfstream.streamer.daemon import control
-from cfstream.streamer.daemon.control import ControlServer, socket_path
+from cfstream.streamer.daemon import server as control_server
+from cfstream.streamer.daemon.control import socket_path
 from cfstream.streamer.daemon.protocol import MAX_DEPTH, MAX_VALUES, parse_request
+from cfstream.streamer.daemon.server import ControlServer
 
 
 @pytest.mark.parametrize(("data", "reason"), [
@@ -112,7 +113,7 @@ def test_an_unexpected_error_serving_a_connection_is_a_refusal_and_the_server_go
 
     try:
         for parser, expected in ((broken, b"internal error"), (parse_request, b'"ok":true')):
-            monkeypatch.setattr(control, "parse_request", parser)
+            monkeypatch.setattr(control_server, "parse_request", parser)
             with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
                 conn.connect(server.path)
                 conn.sendall(b'{"op": "status"}\n')
