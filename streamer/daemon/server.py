@@ -37,6 +37,10 @@ SOCKET_MODE = 0o660
 LISTEN_BACKLOG = 256
 #: how long accepting pauses when it fails (out of descriptors, with none to free) (s)
 ACCEPT_PAUSE_S = 0.1
+#: a connection younger than this is not closed for its user's limit (s): a burst of one
+#: user's clients, each between its connect and its request, is served whole (up to the
+#: limit of all users, which closes the oldest whatever its age)
+BURST_GRACE_S = 0.5
 
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
 
@@ -101,7 +105,8 @@ class _Client:
         self.uid = uid
         self.inbox = bytearray()
         self.outbox = b""
-        self.deadline = time.monotonic() + server.limits.request_timeout
+        self.accepted = time.monotonic()
+        self.deadline = self.accepted + server.limits.request_timeout
 
     def on_event(self, mask: int) -> None:
         try:
@@ -172,13 +177,13 @@ class ControlServer:
     request is answered in the pass of the loop it arrives in, however many connections are
     open. What clients may hold is bounded by ``limits`` (the config's ``daemon:``, which
     the caller may replace on a reload): a user (peer uid) holds at most
-    ``connections_per_user``, and a new connection beyond closes that user's oldest (a flood
-    closes its own connections, never another user's, and a new request of the flooding user
-    is still served: refusing the newest instead would lock out its ``cfstream stop``); all
-    users together hold at most ``connections`` (beyond, the oldest of the user holding most
-    is closed); and a connection that has not sent its whole request within
-    ``request_timeout`` is closed. The kernel's backlog (LISTEN_BACKLOG) only buffers
-    connections between two passes of the loop.
+    ``connections_per_user``, and a new connection beyond closes that user's oldest, unless
+    that one is younger than BURST_GRACE_S (a flood closes its own connections, never another
+    user's, and a new request of the flooding user is still served: refusing the newest
+    instead would lock out its ``cfstream stop``); all users together hold at most
+    ``connections`` (beyond, the oldest of the user holding most is closed); and a connection
+    that has not sent its whole request within ``request_timeout`` is closed. The kernel's
+    backlog (LISTEN_BACKLOG) only buffers connections between two passes of the loop.
     """
 
     def __init__(self, path: str, handler: Handler, selector: selectors.BaseSelector,
@@ -243,10 +248,12 @@ class ControlServer:
             conn.close()
             return
         limits = self.limits
-        if self.connections.held_by(uid) >= limits.connections_per_user:
+        oldest = self.connections.oldest(uid)
+        if (self.connections.held_by(uid) >= limits.connections_per_user and oldest is not None
+                and time.monotonic() - oldest.accepted >= BURST_GRACE_S):
             self._make_room(uid, f"closed over the per-user limit "
                             f"(daemon.connections_per_user: {limits.connections_per_user})")
-        elif self.connections.total >= limits.connections:
+        if self.connections.total >= limits.connections:
             self._make_room(None, f"closed over the limit of all users "
                             f"(daemon.connections: {limits.connections})")
         client = _Client(self, conn, uid)

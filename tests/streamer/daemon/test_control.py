@@ -15,9 +15,10 @@ import time
 from pathlib import Path
 
 import pytest
-from daemon_support import DaemonProcess, raw_exchange
+from daemon_support import DaemonProcess, raw_exchange, wait_until
 
 from cfstream.streamer.config import DaemonLimits
+from cfstream.streamer.daemon import server as server_module
 from cfstream.streamer.daemon.control import (
     DaemonUnreachable,
     call,
@@ -114,10 +115,16 @@ def test_a_burst_of_clients_is_served_every_one(server, tmp_path):
     assert sorted(r["echo"]["i"] for r in replies) == list(range(50))
 
 
-def test_the_server_accepts_every_pending_connection_and_bounds_what_a_user_holds(tmp_path):
-    """Every pending connection is taken in one pass; past the per-user limit the oldest are
-    closed, saying why (the old server took 32, then let the rest wait in the backlog behind
-    idle ones)."""
+@pytest.mark.parametrize(("grace", "held", "why"), [
+    (0.0, 8, b"connections_per_user: 8"),  # each older than the grace: the user's limit
+    (60.0, 16, b"daemon.connections: 16"),  # a burst: up to the limit of all users
+])
+def test_the_server_accepts_every_pending_connection_and_bounds_what_a_user_holds(
+        tmp_path, monkeypatch, grace, held, why):
+    """Every pending connection is taken in one pass; past the limits the oldest are closed,
+    saying why (the old server took 32, then let the rest wait in the backlog behind idle
+    ones)."""
+    monkeypatch.setattr(server_module, "BURST_GRACE_S", grace)
     selector = selectors.DefaultSelector()
     served = ControlServer(socket_path(str(tmp_path)), _handler, selector,
                            DaemonLimits(connections_per_user=8, connections=16))
@@ -127,10 +134,10 @@ def test_the_server_accepts_every_pending_connection_and_bounds_what_a_user_hold
             conn.setblocking(False)
             conn.connect(served.path)
         served._accept(selectors.EVENT_READ)
-        assert len(served.clients) == 8
-        assert len(selector.get_map()) == 8 + 1  # the open ones and the listener
+        assert len(served.clients) == held
+        assert len(selector.get_map()) == held + 1  # the open ones and the listener
         waiting[0].settimeout(2)
-        assert b"connections_per_user: 8" in waiting[0].recv(65536)
+        assert why in waiting[0].recv(65536)
         waiting[-1].setblocking(False)
         with pytest.raises(BlockingIOError):  # the newest is open, waiting for its request
             waiting[-1].recv(65536)
@@ -190,9 +197,10 @@ def test_idle_connections_beyond_the_limit_do_not_delay_a_request(server, tmp_pa
         started = time.monotonic()
         assert call(str(tmp_path), {"op": "status"}, timeout=5)["ok"]
         assert time.monotonic() - started < 2.0
-        assert len(server.clients) <= server.limits.connections_per_user
+        # a burst may exceed a user's limit for BURST_GRACE_S, never the limit of all users
+        assert len(server.clients) <= server.limits.connections
         idle[0].settimeout(2)
-        assert b"per-user limit" in idle[0].recv(65536)
+        assert b"connection closed over the" in idle[0].recv(65536)  # a limit, named
     finally:
         for conn in idle:
             conn.close()
@@ -208,7 +216,7 @@ def test_a_connection_without_a_request_is_closed_at_the_deadline(server, tmp_pa
         assert b"not finished within 0.3 s" in idle.recv(65536)
         assert 0.2 <= time.monotonic() - started < 3.0
         assert idle.recv(65536) == b""  # and closed
-    assert server.clients == []
+    wait_until(lambda: server.clients == [], 5, "the connection forgotten")
 
 
 def test_no_daemon_is_reported_clearly(tmp_path):
