@@ -19,9 +19,9 @@ from daemon_support import (
 
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.config import load_config
-from cfstream.streamer.daemon.control import MAX_REQUEST_BYTES
 from cfstream.streamer.daemon.intake import Intake
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS
+from cfstream.streamer.daemon.protocol import MAX_REQUEST_BYTES
 
 
 @pytest.fixture
