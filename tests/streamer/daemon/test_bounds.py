@@ -134,8 +134,8 @@ def _raise_open_files(needed: int) -> None:
 
 def test_stop_is_answered_at_once_with_1000_idle_connections_open(daemons):
     """B6: with 300 idle connections `cfstream stop` failed after 10.3 s; with 32, each
-    request took 5 s. Here 1 000 are opened (the daemon keeps its user's newest 16 and
-    closes the rest), and stop is answered at once, three times; the log gets a few lines,
+    request took 5 s. Here 1 000 are opened (the daemon holds at most its limits, and
+    closes the oldest beyond), and stop is answered at once, three times; the log gets a few lines,
     not one per connection. The 1 s target is measured by bench/flood_control.py; the bound
     here leaves room for a loaded machine."""
     _raise_open_files(1200)
