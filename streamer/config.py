@@ -416,8 +416,8 @@ def _axes(value: Any) -> Any:
 
 
 class ConfigFile(Section):
-    """A config file: the tick period, the real-time options, the watchdog, the daemon's
-    bounds and the axes."""
+    """A config file: the tick period, the real-time options, the watchdog, the stops, the
+    daemon's bounds and the axes."""
 
     period: float = setting("the tick period: one setpoint per axis per period", unit="s",
                             ge=MIN_PERIOD, le=1.0)
