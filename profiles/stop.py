@@ -125,6 +125,11 @@ class SwayState:
         for j, (r, g) in enumerate(zip(self._rotation, self._gain, strict=True)):
             state[j] = (state[j] + g * step) * (r if ticks == 1 else r**ticks)
 
+    def phasors_now(self) -> list[complex]:
+        """The phasors themselves, not a copy: an observer (profiles/observer.py) corrects
+        them in place, at the cost of a few Python operations per tick."""
+        return self._state
+
     def current(self) -> np.ndarray:
         """The phasors now (a copy)."""
         phasors: np.ndarray = np.array(self._state, dtype=complex)

@@ -49,6 +49,7 @@ from pydantic import (
 from cfstream.drivers.plant_settings import CraneSection
 from cfstream.drivers.registry import drive_kinds, is_drive_kind
 from cfstream.errors import ConfigError
+from cfstream.sim.crane import crane_linear_model
 from cfstream.schema import (
     CHECK,
     MAX_WHOLE,
@@ -157,6 +158,9 @@ class AxisConfig:
     residual_tolerance: float = DEFAULT_RESIDUAL_TOLERANCE  # m, see the constant
     #: of the modes, from ``modes: {crane: {damping_ratio: ...}}``; the shaped stop uses it
     damping_ratio: float = 0.0
+    #: the hook's deflection per unit of each mode (m/m), from ``modes: {crane: ...}``; None
+    #: when the modes are given as numbers. The sway observer needs them (loop/sway.py)
+    sway_gains: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -444,7 +448,9 @@ class ConfigFile(Section):
             drive=MappingProxyType(axis.drive.settings()), key=join("axes", name),
             residual_tolerance=axis.residual_tolerance,
             damping_ratio=(axis.modes.crane.damping_ratio
-                           if isinstance(axis.modes, CraneModes) else 0.0))
+                           if isinstance(axis.modes, CraneModes) else 0.0),
+            sway_gains=(crane_linear_model(axis.modes.crane.params()).deflection_gains
+                        if isinstance(axis.modes, CraneModes) else None))
             for name, axis in self.axes.items()}
         return Config(period=self.period, axes=MappingProxyType(axes),
                       realtime=self.realtime.options(), watchdog=self.watchdog.limits(),

@@ -31,6 +31,7 @@ import numpy as np
 from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual, SupportsVirtualTime
 from cfstream.errors import DriveError, PlanError
 from cfstream.profiles.planner import Plan, plan
+from cfstream.profiles.observer import SwayObserver
 from cfstream.profiles.sampler import align, setpoints
 from cfstream.profiles.stop import StopModes, SwayState, longest_stop
 from cfstream.streamer.config import Config
@@ -40,6 +41,7 @@ from cfstream.streamer.loop.cycle_log import CycleRecord, write_cycle_log
 from cfstream.streamer.loop.realtime import realtime_section
 from cfstream.streamer.loop.scheduler import Schedule
 from cfstream.streamer.loop.stopping import StopReport, Stops
+from cfstream.streamer.loop.sway import SwayTracker
 from cfstream.streamer.loop.watchdog import AxisLimits, Watchdog
 from cfstream.yamlfile import join
 
@@ -317,10 +319,12 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
                  on_cycle: Callable[[], None] | None = None,
                  clock: Clock | None = None, stop_at: float | None = None,
                  hurry: threading.Event | None = None,
-                 sway: Sequence[SwayState] | None = None) -> JobResult:
+                 sway: SwayTracker | None = None) -> JobResult:
     """Stream an already prepared (and checked) job; the arguments are :func:`run_job`'s,
-    and ``sway``: each axis's modal state at the start (what a shaped stop cancels with
-    the rest; used where its modes are the stop's, else the axis starts calm).
+    and ``sway``: the axes' sway tracker (a new one: the axes start calm). The loop tracks
+    each axis's sway from the tracker's state (what a shaped stop cancels with the rest),
+    corrected by the drive's deflection readings where it has them, and hands the state
+    at the end back to the tracker.
 
     The setpoints are trusted to have passed :func:`prepare`; the watchdog still checks each
     one before it leaves. A drive that waits for its feedback on the wall clock
@@ -333,11 +337,20 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
         drive = drives[axis.name]
         if isinstance(drive, SupportsVirtualTime):
             drive.use_virtual_time(clock.virtual)
-    stream = _Stream(prepared, config, [drives[a.name] for a in prepared.axes], clock, sway)
+    sway = sway or SwayTracker(config)
+    axes = [(a.name, drives[a.name]) for a in prepared.axes]
+    stream = _Stream(prepared, config, [drive for _, drive in axes], clock,
+                     [sway.current(name) for name, _ in axes],
+                     [sway.observer(name, drive) for name, drive in axes])
     section: contextlib.AbstractContextManager[list[str]] = (
         realtime_section(config.realtime) if speed == "realtime" else contextlib.nullcontext([]))
     with section as warnings:
-        stream.run(progress, _Requests(cancel, stop_at, hurry), on_cycle)
+        try:
+            stream.run(progress, _Requests(cancel, stop_at, hurry), on_cycle)
+        finally:  # even a failed run moved the load: the tracker knows what it was sent
+            for (name, drive), state in zip(axes, stream.stops.carried(), strict=True):
+                if state is not None:
+                    sway.carry(name, state, drive, clock.virtual)
     result = stream.result(speed, tuple(warnings))
     if result.stop is not None and result.stop.kind != result.stop.asked:
         log.warning("%s: the %s stop was a ramp instead: %s", prepared.job.name,
@@ -390,7 +403,8 @@ class _Stream:
     """The loop's state for one move: schedule, watchdog, stops, records."""
 
     def __init__(self, prepared: PreparedJob, config: Config, drives: list[Drive],
-                 clock: Clock, sway: Sequence[SwayState] | None = None) -> None:
+                 clock: Clock, sway: Sequence[SwayState] | None = None,
+                 observers: Sequence[SwayObserver | None] | None = None) -> None:
         self.prepared = prepared
         self.drives = drives
         self.period = prepared.period
@@ -398,7 +412,7 @@ class _Stream:
         self.watchdog = Watchdog(limits, config.watchdog, self.period)
         modes = stop_modes(prepared, config)
         self.policy = config.stops
-        self.stops = Stops(modes, limits, self.watchdog, config.stops, sway)
+        self.stops = Stops(modes, limits, self.watchdog, config.stops, sway, observers)
         ramp_ticks = max(math.ceil(a.v_max / (a.a_max * self.period)) for a in limits)
         # a shaped stop, cut short to the ramp, asked for in the settling after the move
         stop_ticks = ramp_ticks + max(longest_stop(m, a.v_max, a.a_max)
@@ -451,6 +465,7 @@ class _Stream:
         period = self.period
         commanded = [a.start for a in self.prepared.axes]
         at_rest = [0.0] * len(self.drives)
+        deflections: list[float | None] = [None] * len(self.drives)
         sent = self.sent  # the last setpoint handed to each drive, for a stop after a failure
         last_v, last_k, moving_k = at_rest, -1, 0
         every = max(1, round(PROGRESS_INTERVAL / period))
@@ -474,10 +489,12 @@ class _Stream:
             for i in axes:
                 feedback = drives[i].read()
                 record.feedback(c, i, feedback)
+                deflections[i] = None if feedback is None else feedback.deflection
                 if trip is None and watching:
                     fault = drives[i].fault
                     trip = watchdog.check_feedback(i, feedback, fault, commanded[i])
                     cause = _feedback_cause(fault, feedback)
+            stops.observe(deflections)
             resting = not any(last_v) and (not stopping or stops.done(last_v))
             if (resting and (stopping or k >= ticks)
                     and (record.at_rest(c) or k - moving_k > self.settle_ticks)):

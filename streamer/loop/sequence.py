@@ -234,16 +234,16 @@ class _Sequence:
     def _run(self, label: str, prepared: PreparedJob,
              report: Callable[[Progress], None] | None, cancel: threading.Event | None,
              on_cycle: Callable[[], None] | None) -> JobResult:
-        """One run of the loop; the tracker takes in what it streamed and judges its end."""
+        """One run of the loop (it carries the tracker's sway state on); the tracker judges
+        its end."""
         stop_at = None if self.stop_at is None else max(0.0, self.stop_at - self.elapsed)
         result = run_prepared(prepared, self.config, self.drives, speed=self.speed,
                               progress=report, cancel=cancel, on_cycle=on_cycle,
                               clock=self.clock, stop_at=stop_at, hurry=self.hurry,
-                              sway=[self.sway.current(a.name) for a in prepared.axes])
-        if result.record is not None:
-            self.sway.observe(result.record, self.drives, self.clock.virtual)
-            if (cycles := result.record.cycles) > 0:  # to its final tick, as _whole counts
-                self.elapsed += int(result.record.schedule.tick[cycles - 1]) * prepared.period
+                              sway=self.sway)
+        if result.record is not None and (cycles := result.record.cycles) > 0:
+            # to its final tick, as _whole counts
+            self.elapsed += int(result.record.schedule.tick[cycles - 1]) * prepared.period
         result = self._judged(result)
         self.runs.append((label, result))
         return result

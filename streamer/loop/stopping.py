@@ -2,13 +2,18 @@
 
 :class:`Stops` follows every setpoint the loop sends into a :class:`~cfstream.profiles.stop.
 SwayState` per axis (a few complex multiplications per tick), so that when a stop is asked
-for, the oscillation the load carries is known exactly, from the command history and the
-axis's modes. :meth:`Stops.begin` then gives the stop the config's ``stops`` section names for
-the cause: ``shaped`` plans, within that tick, the fastest deceleration that leaves no sway
-(profiles/stop.py) for every axis; ``ramp`` steps to zero at a_max (the watchdog's
-:meth:`~cfstream.streamer.loop.watchdog.Watchdog.stop_setpoint`). Where any axis has no
-shaped stop, every axis ramps and :class:`StopReport` says why. A shaped stop can be cut
-short to the ramp (:meth:`Stops.escalate`: a trip during it, a second stop request).
+for, the oscillation the load carries is known from the command history and the axis's
+modes. It starts from the state the axis carries (the :class:`~cfstream.streamer.loop.sway.
+SwayTracker`'s: what earlier steps and jobs left) and hands its end state back
+(:meth:`Stops.carried`): the sway is tracked in one place. Where the drive reads the hook's
+deflection, each reading corrects the state (:meth:`Stops.observe`, a steady-state Kalman
+observer: profiles/observer.py). :meth:`Stops.begin` then gives the stop the config's
+``stops`` section names for the cause: ``shaped`` plans, within that tick, the fastest
+deceleration that leaves no sway (profiles/stop.py) for every axis; ``ramp`` steps to zero
+at a_max (the watchdog's :meth:`~cfstream.streamer.loop.watchdog.Watchdog.stop_setpoint`).
+Where any axis has no shaped stop, every axis ramps and :class:`StopReport` says why. A
+shaped stop can be cut short to the ramp (:meth:`Stops.escalate`: a trip during it, a second
+stop request).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from cfstream.profiles.observer import SwayObserver
 from cfstream.profiles.stop import NoShapedStop, StopModes, SwayState, shaped_stop
 from cfstream.streamer.config import STOP_CAUSES, StopPolicy
 from cfstream.streamer.loop.watchdog import AxisLimits, Watchdog
@@ -62,16 +68,28 @@ class Stops:
 
     def __init__(self, modes: Sequence[StopModes], limits: Sequence[AxisLimits],
                  watchdog: Watchdog, policy: StopPolicy,
-                 start: Sequence[SwayState] | None = None) -> None:
-        """``start``: each axis's modal state before the move (at rest), where known; one of
-        other modes than the stop's is not used (the axis then starts calm)."""
+                 start: Sequence[SwayState] | None = None,
+                 observers: Sequence[SwayObserver | None] | None = None) -> None:
+        """``modes``: the modes each axis's stop shapes; ``start``: each axis's carried modal
+        state before the move (at rest), where known; ``observers``: each axis's observer of
+        the carried state's modes, None where its drive reads no deflection. An axis whose
+        move shapes other modes than the carried state's stops calm in those, and its
+        carried state is followed beside them."""
         self.limits = tuple(limits)
         self.watchdog = watchdog
         self.policy = policy
         known = start if start is not None else [None] * len(modes)
-        self.sways = [SwayState(m) if s is None or s.modes != m
-                      else SwayState(m, s.current(), 0.0)
-                      for m, s in zip(modes, known, strict=True)]
+        self._carried = [None if s is None else SwayState(s.modes, s.current(), 0.0)
+                         for s in known]
+        self.sways = [s if s is not None and s.modes == m else SwayState(m)
+                      for m, s in zip(modes, self._carried, strict=True)]
+        # the carried states the stop does not plan from, fed the same setpoints
+        self._beside = [(i, s) for i, s in enumerate(self._carried)
+                        if s is not None and s is not self.sways[i]]
+        chosen = observers if observers is not None else [None] * len(modes)
+        self._observed = [(i, o, self._carried[i]) for i, o in enumerate(chosen)
+                          if o is not None and self._carried[i] is not None
+                          and o.modes == self._carried[i].modes]
         self.kind: str | None = None  # the stop in progress
         self._plans: list[list[float]] = []
         self._step = 0
@@ -88,15 +106,27 @@ class Stops:
 
     # -- every tick ---------------------------------------------------------------------------
 
+    def observe(self, deflections: Sequence[float | None]) -> None:
+        """The hook deflections (m) read this tick, one per axis (None: not read)."""
+        for i, observer, state in self._observed:
+            if (y := deflections[i]) is not None:
+                observer.correct(state, y)
+
     def sent(self, values: Sequence[float]) -> None:
         """The setpoints ``values`` (one per axis) left this tick."""
         for sway, v in zip(self.sways, values, strict=True):
             sway.send(v)
+        for i, sway in self._beside:
+            sway.send(values[i])
 
     def held(self, ticks: int) -> None:
         """``ticks`` ticks were skipped: every axis held its last setpoint through them."""
-        for sway in self.sways:
+        for sway in (*self.sways, *(s for _, s in self._beside)):
             sway.send(sway.velocity, ticks)
+
+    def carried(self) -> list[SwayState | None]:
+        """Each axis's carried modal state now (None where none was given at the start)."""
+        return list(self._carried)
 
     # -- the stop -----------------------------------------------------------------------------
 

@@ -1,17 +1,23 @@
-"""Each axis's sway across moves: what the streamed setpoints left in its design modes, and
-what its drive measures where it can.
+"""Each axis's sway across moves: what the streamed setpoints left in its modes, corrected
+by what its drive measures where it can.
 
 A :class:`SwayTracker` lives as long as the drives do (one ``cfstream run``: a job and its
-steps; the daemon: every job between two reloads). After each run of the loop it takes in the
-setpoints streamed (the cycle record) through the axis's modal model, the shaped stop's
-:class:`~cfstream.profiles.stop.SwayState` (its design modes, undamped: an estimate that
-never decays by itself errs on the side of cancelling); before a move it answers how much the
-load sways and plans the small motion that cancels it: the shaped stop from rest
-(:func:`~cfstream.profiles.stop.shaped_stop` with v0 = 0). Where the drive reports the sway
-(SupportsResidual), the measured amplitude decides whether the axis sways; the phase, which a
-cancel needs, is always the model's.
+steps; the daemon: every job between two reloads). It holds each axis's modal state, the
+shaped stop's :class:`~cfstream.profiles.stop.SwayState` in the axis's modes (damped as its
+config says). It is the one source of truth of the sway: each run of the loop starts its
+in-loop tracking (:class:`~cfstream.streamer.loop.stopping.Stops`, which a shaped stop plans
+from) from :meth:`SwayTracker.current` and hands its end state back (:meth:`carry`). Before a
+move it answers how much the load sways and plans the small motion that cancels it: the
+shaped stop from rest (:func:`~cfstream.profiles.stop.shaped_stop` with v0 = 0).
 
-The estimate is sum_j |c_j| over the design modes (unit input gain): for a crane, whose hook
+Where the drive reports the hook's deflection (:attr:`~cfstream.drivers.base.Drive.
+reports_sway`) and the axis's modes come from a crane (their deflection gains known), the
+loop corrects the state by each reading (:class:`~cfstream.profiles.observer.SwayObserver`,
+its gain designed here once per axis); otherwise the model alone tells. Where the drive
+reports the residual sway (SupportsResidual), the measured amplitude decides whether the axis
+sways.
+
+The estimate is sum_j |c_j| over the modes (unit input gain): for a crane, whose hook
 offset is sum_j g_j eta_j with |g_j| <= 1 (the paper's: -0.733, -0.267), it bounds the hook's
 swing from above.
 
@@ -22,7 +28,6 @@ wall-clock time since its last setpoint before they are read.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -30,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual
+from cfstream.profiles.observer import SwayObserver
 from cfstream.profiles.stop import ShapedStop, StopModes, SwayState, shaped_stop
 from cfstream.streamer.config import AxisConfig, Config
-from cfstream.streamer.loop.cycle_log import CycleRecord
 
 
 @dataclass(frozen=True)
@@ -67,12 +72,26 @@ class _Axis:
 
     def __init__(self, config: AxisConfig, period: float) -> None:
         self.config = config
-        self.state = SwayState(StopModes(config.modes, 0.0, period))
+        self.state = SwayState(axis_modes(config, period))
         self.free_since_ns: int | None = None
+        self._observer: SwayObserver | None = None
+
+    def observer(self) -> SwayObserver | None:
+        """The observer of this axis's modes (its gain designed on first use), None when
+        the deflection gains of its modes are unknown."""
+        if self._observer is None and self.config.sway_gains is not None:
+            self._observer = SwayObserver(self.state.modes, self.config.sway_gains)
+        return self._observer
 
     def amplitude(self) -> float:
         """sum_j |c_j| (m): the largest swing the modes reach together."""
         return float(self.state.amplitudes().sum())
+
+
+def axis_modes(config: AxisConfig, period: float) -> StopModes:
+    """The modes of an axis as its sway is tracked and stopped: its config's, damped as it
+    says."""
+    return StopModes(config.modes, config.damping_ratio, period)
 
 
 class SwayTracker:
@@ -89,28 +108,24 @@ class SwayTracker:
         if config.period == self.period:
             for name, axis in new._axes.items():
                 old = self._axes.get(name)
-                if old is not None and old.config.modes == axis.config.modes:
+                if old is not None and old.state.modes == axis.state.modes:
                     new._axes[name] = old
                     old.config = axis.config
         return new
 
-    def observe(self, record: CycleRecord, drives: Mapping[str, Drive], virtual: bool) -> None:
-        """Take in the setpoints of one run of the loop (``record``; the drives it streamed
-        to, by axis); ``virtual``: it ran on virtual time. Each setpoint is held until the
-        next cycle's tick (through skipped ticks too), the last until the final cycle's."""
-        n = record.cycles
-        if n == 0:
-            return
-        ticks = record.schedule.tick[:n].tolist()
-        for i, name in enumerate(record.axes):
-            axis = self._axes[name]
-            self._turn(axis)
-            sent = record.v_cmd[:n, i].tolist()
-            for c in range(n - 1):  # the final cycle only reads
-                if not math.isnan(sent[c]):
-                    axis.state.send(sent[c], ticks[c + 1] - ticks[c])
-            real = not virtual and not isinstance(drives[name], SupportsHold)
-            axis.free_since_ns = time.monotonic_ns() if real else None
+    def carry(self, name: str, state: SwayState, drive: Drive, virtual: bool) -> None:
+        """Axis ``name``'s modal state at the end of a run of the loop (``state``, from the
+        tracking in the loop: the modes this tracker's), on ``drive``; ``virtual``: the run
+        was on virtual time."""
+        axis = self._axes[name]
+        axis.state = SwayState(state.modes, state.current(), 0.0)
+        real = not virtual and not isinstance(drive, SupportsHold)
+        axis.free_since_ns = time.monotonic_ns() if real else None
+
+    def observer(self, name: str, drive: Drive) -> SwayObserver | None:
+        """The observer that corrects axis ``name``'s state by ``drive``'s deflection
+        readings; None when the drive reports none or the modes' gains are unknown."""
+        return self._axes[name].observer() if drive.reports_sway else None
 
     def state(self, name: str, drive: Drive) -> AxisSway:
         """How much axis ``name`` sways now."""

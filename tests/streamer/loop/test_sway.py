@@ -69,7 +69,8 @@ def test_only_a_real_axis_swings_on_between_runs(ramp_stop_config, virtual):
     with open_drives(ramp_stop_config) as drives:
         result = _stopped(ramp_stop_config, sway, drives)
     fresh = SwayTracker(ramp_stop_config)
-    fresh.observe(result.record, {"trolley": _RealDrive()}, virtual)
+    assert result.status == "cancelled"
+    fresh.carry("trolley", sway.current("trolley"), _RealDrive(), virtual)
     first = fresh._axes["trolley"].state.current()
     second = fresh._axes["trolley"].state.current()
     fresh.state("trolley", _RealDrive())  # reading it turns a real axis's phasors
