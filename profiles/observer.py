@@ -34,10 +34,10 @@ from scipy.linalg import solve_discrete_are
 from cfstream.profiles.stop import StopModes, SwayState
 
 #: The model's error per tick (m of modal amplitude, per phasor component): about what a
-#: 5 % error in a mode's frequency adds to a 10 cm swing in one 35 ms tick (0.05 * 2.6 rad/s
-#: * 0.035 s * 0.1 m = 0.5 mm), a tenth of it: the readings correct slowly enough that a
-#: drive's lag of a fraction of a tick is not taken for sway.
-PROCESS = 5e-5
+#: 5 % error in a mode's frequency adds to a 5 cm swing in one 35 ms tick (0.05 * 2.6 rad/s
+#: * 0.035 s * 0.05 m = 0.2 mm). Against NOISE it sets how fast readings pull the state:
+#: an unseen 0.3 cm swing is learnt within a few seconds (bench/stop_shaped.py).
+PROCESS = 2e-4
 #: The reading's error (m): a sway sensor's resolution and noise, a few tenths of a mm.
 NOISE = 3e-4
 

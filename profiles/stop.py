@@ -375,12 +375,14 @@ class StoppedSequence:
 
 
 def stop_sequence(setpoints: np.ndarray, tick: int, modes: StopModes, v_max: float,
-                  a_max: float, *, shaped: bool = True) -> StoppedSequence:
+                  a_max: float, *, shaped: bool = True,
+                  start: SwayState | None = None) -> StoppedSequence:
     """``setpoints`` stopped at ``tick`` (0 <= tick < len): those before it sent, then the
     shaped stop from the sway they left (the ramp where none exists, or with shaped=False):
-    what the streamer sends when the operator stops a move then."""
+    what the streamer sends when the operator stops a move then. ``start``: the sway the
+    load carried before the first setpoint, at rest (a step of a job; of ``modes``)."""
     sent = np.asarray(setpoints, dtype=float)[:tick]
-    sway = SwayState(modes)
+    sway = SwayState(modes) if start is None else SwayState(modes, start.current(), 0.0)
     for v in sent:
         sway.send(float(v))
     reason = None

@@ -95,6 +95,16 @@ class CraneStepper:
         eta, deta = self.modal_state()
         return float(oscillation_amplitude(self._model, eta, deta, self._model.deflection_gains))
 
+    def displace(self, hook: float) -> None:
+        """Start the load swinging, as something unseen would (a gust, a snag let go): the
+        cable turned so the hook stands ``hook`` m from under the trolley, the rigging
+        hanging with it, everything at rest."""
+        theta = math.asin(hook / self.params.cable_length)
+        self._angles = (theta, 0.0, 0.0, 0.0)
+        _, shapes = crane_mode_shapes(self.params)
+        self._eta = [float(x) for x in np.linalg.solve(shapes, [theta, 0.0])]
+        self._deta = [0.0] * len(self._modes)
+
     # -- stepping -------------------------------------------------------------------------------
 
     def advance(self, velocity_setpoint: float, dt: float) -> None:

@@ -18,6 +18,7 @@ Errors name a parameter as the caller spells it (``names``; the command line pas
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,7 +31,13 @@ from cfstream.drivers.plant import PlantDrive
 from cfstream.errors import ConfigError, InputError, ModelError, PlanError
 from cfstream.profiles.planner import Plan
 from cfstream.profiles.sampler import RULES, SAMPLER_RULE, setpoints
-from cfstream.profiles.stop import StopModes, StoppedSequence, check_stop_at, stop_sequence
+from cfstream.profiles.stop import (
+    StopModes,
+    StoppedSequence,
+    SwayState,
+    check_stop_at,
+    stop_sequence,
+)
 from cfstream.profiles.validate import positive
 from cfstream.sim.crane import CraneParams, crane_linear_model
 from cfstream.sim.drive_model import DriveModel
@@ -364,47 +371,90 @@ class SteppedSimulation:
     max_deflection: float
     residual_vibration: float
     final_position_error: float
+    #: the stop (``stop_at``): the stopped step's setpoints, and (s) when that step began
+    stop: StoppedSequence | None = None
+    stop_offset: float = 0.0
 
     def summary(self) -> dict[str, Any]:
         """The JSON-ready figures (``cfstream simulate --json`` of a job of steps)."""
-        return {"plant": "crane", "model": self.model, "axis": self.axis,
-                "plant_modes": list(self.plant_modes), "period": self.period,
-                "duration": self.duration, "max_deflection": self.max_deflection,
-                "residual_vibration": self.residual_vibration,
-                "final_position_error": self.final_position_error,
-                "steps": [dict(step) for step in self.steps]}
+        summary = {"plant": "crane", "model": self.model, "axis": self.axis,
+                   "plant_modes": list(self.plant_modes), "period": self.period,
+                   "duration": self.duration, "max_deflection": self.max_deflection,
+                   "residual_vibration": self.residual_vibration,
+                   "final_position_error": self.final_position_error,
+                   "steps": [dict(step) for step in self.steps]}
+        if self.stop is not None:
+            offset, period = self.stop_offset, self.period
+            stopped = next(s["step"] for s in self.steps if s["status"] == "cancelled")
+            summary["status"] = "cancelled"
+            summary["stop"] = {"kind": self.stop.kind, "step": stopped,
+                               "requested_at": offset + self.stop.tick * period,
+                               "at_rest_at": offset + self.stop.at_rest * period,
+                               "reason": self.stop.reason}
+        return summary
 
 
 def simulate_steps(steps: Sequence[StepSetpoints], *, config: Config, axis: str,
                    start: float = 0.0, payload_mass: float | None = None,
-                   nonlinear: bool = False,
+                   nonlinear: bool = False, stop_at: float | None = None,
                    names: Mapping[str, str] = MappingProxyType({})) -> SteppedSimulation:
     """Simulate ``steps`` one after the other on the crane of ``config``'s ``axis`` (its plant
     drive's geometry and drive model), from ``start`` (m) at rest: the setpoints at the
     config's period, each step's last one held until the drive loop settles (as the runner
     waits for rest), and the crane's position and sway carried into the next step. Linear
-    (exact) unless ``nonlinear`` or the config's plant says so."""
+    (exact) unless ``nonlinear`` or the config's plant says so.
+
+    ``stop_at`` (s of the job's command time, every step counted until it settled, as ``run``
+    counts it) stops the step running then as the streamer does (:func:`_stopped`'s stop,
+    planned from the sway the steps before left in the axis's modes); the later steps are
+    ``not-run``, and each step has a ``status``."""
     name = _spelled(names)
     chosen = _axis(config, axis, name)
+    if stop_at is not None:
+        check_stop_at(stop_at, sum((len(s.setpoints) - 1) for s in steps) * config.period,
+                      name("stop_at"))
     params, drive, _, nonlinear_plant = _crane(config, axis, chosen.a_max, None, False,
                                                payload_mass, name)
     stepper = CraneStepper(params, drive, nonlinear=nonlinear or nonlinear_plant,
                            position=start)
-    summaries, peak, moved = [], 0.0, None
+    modes = StopModes(chosen.modes, chosen.damping_ratio, config.period)
+    sway = SwayState(modes)  # what the steps so far left in the axis's modes
+    summaries: list[dict[str, Any]] = []
+    peak, moved, elapsed, stopped = 0.0, None, 0.0, None
     for i, step in enumerate(steps):
-        began = stepper.time
+        began, before = stepper.time, copy.deepcopy(stepper) if stop_at is not None else None
         moved = step_setpoints(stepper, step.setpoints, config.period)
+        status = None if stop_at is None else "done"
+        if before is not None and stop_at is not None and (
+                stop_at < elapsed + moved.duration - began or i == len(steps) - 1):
+            tick = min(len(step.setpoints) - 1,
+                       math.ceil((stop_at - elapsed) / config.period - 1e-9))
+            stopped = stop_sequence(step.setpoints, tick, modes, chosen.v_max, chosen.a_max,
+                                    shaped=config.stops.operator == "shaped", start=sway)
+            stepper, status = before, "cancelled"
+            moved = step_setpoints(stepper, stopped.setpoints, config.period)
         peak = max(peak, moved.max_deflection)
         summaries.append({"step": i + 1, "key": step.key, "kind": step.kind,
                           "duration": moved.duration - began,
                           "max_deflection": moved.max_deflection,
                           "residual_vibration": moved.residual_sway,
                           "position": moved.position, "target": step.target,
-                          "final_position_error": moved.position - step.target})
+                          "final_position_error": moved.position - step.target,
+                          **({} if status is None else {"status": status})})
+        if stopped is not None:
+            summaries += [{"step": j + 1, "key": later.key, "kind": later.kind,
+                           "status": "not-run"} for j, later in enumerate(steps[i + 1:], i + 1)]
+            break
+        for v in step.setpoints:
+            sway.send(float(v))
+        if (settling := round((moved.duration - began) / config.period) - len(step.setpoints)):
+            sway.send(sway.velocity, settling)
+        elapsed += moved.duration - began
     assert moved is not None, "a job has at least one step"
     return SteppedSimulation(
         axis=chosen.name, model="nonlinear" if stepper.nonlinear else "linear",
         plant_modes=tuple(crane_linear_model(params).frequencies), period=config.period,
         steps=tuple(summaries), duration=moved.duration, max_deflection=peak,
         residual_vibration=moved.residual_sway,
-        final_position_error=moved.position - steps[-1].target)
+        final_position_error=moved.position - steps[-1].target, stop=stopped,
+        stop_offset=elapsed)

@@ -93,19 +93,16 @@ _NOT_FOR_STEPS = (("plant", "crane"), ("period", None), ("continuous", False),
 def _simulate_steps(args: argparse.Namespace, config: Config, job: Job, axis: str) -> int:
     """``simulate`` of a job of steps: the axis's crane stepped through every step, its
     position and sway carried from one to the next."""
-    if args.stop_at is not None:
-        raise PlanError("--stop-at", "stops a job of one move here; cfstream run --speed fast "
-                                     "stops a job of steps")
     for parameter, default in _NOT_FOR_STEPS:
         if getattr(args, parameter) != default:
             raise PlanError(FLAGS[parameter], "a job of steps is simulated on the crane, "
                                               "sampled at the config's period as run streams it")
     result = simulate_steps([s.setpoints_for() for s in axis_steps(job, config, axis)],
                             config=config, axis=axis, payload_mass=args.payload_mass,
-                            nonlinear=args.nonlinear, names=FLAGS)
+                            nonlinear=args.nonlinear, stop_at=args.stop_at, names=FLAGS)
     summary = result.summary()
     print(json.dumps(summary, indent=2) if args.json else _steps_table(summary))
-    return 0
+    return EXIT_CANCELLED if result.stop is not None else 0
 
 
 def _steps_table(summary: dict[str, Any]) -> str:
@@ -114,6 +111,9 @@ def _steps_table(summary: dict[str, Any]) -> str:
              f"(modes {', '.join(f'{w:.5g}' for w in summary['plant_modes'])} rad/s), "
              f"axis {summary['axis']}, sampled {summary['period'] * 1e3:g} ms"]
     for s in summary["steps"]:
+        if s.get("status") == "not-run":
+            lines.append(f"step {s['step']:<3} {s['key']:<10} {s['kind']:<6} not run")
+            continue
         lines.append(f"step {s['step']:<3} {s['key']:<10} {s['kind']:<6} at "
                      f"{s['position']:9.4f} m  {s['duration']:8.3f} s  max deflection "
                      f"{s['max_deflection'] * 1e3:8.3f} mm  residual "
@@ -122,7 +122,7 @@ def _steps_table(summary: dict[str, Any]) -> str:
               f"max deflection        {summary['max_deflection'] * 1e3:.3f} mm",
               f"residual vibration    {summary['residual_vibration'] * 1e3:.4f} mm",
               f"final position error  {summary['final_position_error'] * 1e3:.4f} mm"]
-    return "\n".join(lines)
+    return "\n".join(lines + _stop_line(summary))
 
 
 def _table(summary: dict[str, Any]) -> str:
@@ -143,9 +143,15 @@ def _table(summary: dict[str, Any]) -> str:
                      f"accel {s['accel_limit']:g}, lag {s['lag']:g} s, dead {s['dead_time']:g} s")
         lines.append(f"residual, continuous  "
                      f"{summary['residual_vibration_continuous'] * 1e3:.4f} mm")
-    if "stop" in summary:
-        stop = summary["stop"]
-        lines.append(f"stop                  {stop['kind']}, asked at {stop['requested_at']:.3f} "
-                     f"s, at rest {stop['at_rest_at']:.3f} s"
-                     + (f" ({stop['reason']})" if stop["reason"] else ""))
-    return "\n".join(lines)
+    return "\n".join(lines + _stop_line(summary))
+
+
+def _stop_line(summary: dict[str, Any]) -> list[str]:
+    """The stop of a stopped simulation (``--stop-at``), as a table's last line; [] without."""
+    if "stop" not in summary:
+        return []
+    stop = summary["stop"]
+    step = f" in step {stop['step']}" if "step" in stop else ""
+    return [f"stop                  {stop['kind']}{step}, asked at {stop['requested_at']:.3f} "
+            f"s, at rest {stop['at_rest_at']:.3f} s"
+            + (f" ({stop['reason']})" if stop["reason"] else "")]

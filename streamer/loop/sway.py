@@ -97,14 +97,17 @@ def axis_modes(config: AxisConfig, period: float) -> StopModes:
 class SwayTracker:
     """The sway state of every axis of ``config`` (see the module's docstring)."""
 
-    def __init__(self, config: Config) -> None:
+    def __init__(self, config: Config, observe: bool = True) -> None:
+        """``observe``: correct the model by the drives' deflection readings where they have
+        them (False: the model alone, as a peer to compare against)."""
         self.period = config.period
+        self.observe = observe
         self._axes = {name: _Axis(axis, config.period) for name, axis in config.axes.items()}
 
     def reconfigured(self, config: Config) -> SwayTracker:
         """A tracker for a new config that keeps the state of each axis whose modes and
         period are unchanged (a reload does not calm the load)."""
-        new = SwayTracker(config)
+        new = SwayTracker(config, self.observe)
         if config.period == self.period:
             for name, axis in new._axes.items():
                 old = self._axes.get(name)
@@ -125,7 +128,7 @@ class SwayTracker:
     def observer(self, name: str, drive: Drive) -> SwayObserver | None:
         """The observer that corrects axis ``name``'s state by ``drive``'s deflection
         readings; None when the drive reports none or the modes' gains are unknown."""
-        return self._axes[name].observer() if drive.reports_sway else None
+        return self._axes[name].observer() if self.observe and drive.reports_sway else None
 
     def state(self, name: str, drive: Drive) -> AxisSway:
         """How much axis ``name`` sways now."""
