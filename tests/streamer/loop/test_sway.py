@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from cfstream.sim.crane import CraneParams, crane_linear_model
+from cfstream.sim.modal import free_phasor
 from cfstream.streamer.config import parse_config
 from cfstream.streamer.jobs import parse_job_text
 from cfstream.streamer.loop.axes import open_drives
@@ -78,3 +79,60 @@ def test_only_a_real_axis_swings_on_between_runs(ramp_stop_config, virtual):
     np.testing.assert_array_equal(first, second)
     np.testing.assert_allclose(np.abs(turned), np.abs(first))  # undamped: the same amplitude
     assert np.array_equal(turned, first) == virtual
+
+
+def _damped(repo_root, tolerance, stops=None):
+    """config.yaml with 2 % modal damping (modes and plant alike) and ``tolerance``."""
+    tree = yaml.safe_load((repo_root / "config.yaml").read_text())
+    tree["axes"]["trolley"]["modes"]["crane"]["damping_ratio"] = 0.02  # the plant's too
+    tree["axes"]["trolley"]["residual_tolerance"] = tolerance
+    if stops is not None:
+        tree["stops"] = stops
+    return parse_config(tree, "damped")
+
+
+def test_a_stop_cancels_the_sway_its_move_started_with(repo_root):
+    """One tracker, in the loop and between runs: a move that starts with sub-tolerance sway
+    (a 0.3 m move ramp-stopped at 0.5 s leaves 1.1 cm; tolerance 2 cm) and is stopped shaped
+    leaves far less than a stop planned as if it had started calm (what a damped axis's
+    stop did while the loop tracked apart from the tracker, in undamped modes)."""
+    ramp = _damped(repo_root, 0.02, {"operator": "ramp"})
+    shaped = _damped(repo_root, 0.02)
+    first = parse_job_text("axis: trolley\ndistance: 0.3\n", ramp, "first")
+    second = parse_job_text("axis: trolley\ndistance: 4.0\n", shaped, "second")
+    residual = {}
+    for carried in (True, False):
+        with open_drives(shaped) as drives:
+            sway = SwayTracker(ramp, observe=False)  # the model alone: no drive readings
+            run_job(first, ramp, drives, speed="fast", stop_at=0.5, sway=sway)
+            started = sway.state("trolley", drives["trolley"])
+            assert 0.005 < started.measured < started.tolerance
+            result = run_job(second, shaped, drives, speed="fast", stop_at=5.0,
+                             sway=sway if carried else SwayTracker(shaped, observe=False))
+        assert result.stop.kind == "shaped" and result.sway_cancel is None
+        residual[carried] = result.residual_vibration
+    assert residual[True] < residual[False] / 10
+    assert residual[True] < 0.001
+
+
+def test_a_cancel_after_a_stop_starts_from_the_state_the_stop_left(repo_root):
+    """The move starts swaying (1.1 cm, below a 2 cm tolerance), is ramp-stopped at 40 %:
+    the tracker's state then is the plant's (what the loop carried through both runs), and
+    the next move's cancelling motion, planned from it, calms the load."""
+    ramp = _damped(repo_root, 0.02, {"operator": "ramp"})
+    calm = _damped(repo_root, 0.005)
+    first = parse_job_text("axis: trolley\ndistance: 0.3\n", ramp, "first")
+    w = np.array(crane_linear_model(CraneParams(damping_ratio=0.02)).frequencies)
+    with open_drives(ramp) as drives:
+        sway = SwayTracker(ramp, observe=False)
+        run_job(first, ramp, drives, speed="fast", stop_at=0.5, sway=sway)
+        _stopped(ramp, sway, drives)
+        eta, deta = drives["trolley"].stepper.modal_state()
+        plant = free_phasor(eta, deta, w, 0.02, w * np.sqrt(1 - 0.02**2))
+        np.testing.assert_allclose(sway.current("trolley").current(), plant, rtol=0.03,
+                                   atol=0.03 * np.abs(plant).max())
+        sway = sway.reconfigured(calm)
+        result = run_job(first, calm, drives, speed="fast", sway=sway)
+    cancel = result.sway_cancel["axes"]["trolley"]
+    assert cancel["amplitude_before"] > 0.05
+    assert cancel["amplitude_after"] < calm.axes["trolley"].residual_tolerance / 10
