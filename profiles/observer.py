@@ -78,10 +78,6 @@ class SwayObserver:
         self._gains = [complex(h * d) for h, d in zip(gains, late, strict=True)]
         self._complex_gain = [complex(k[2 * j, 0], k[2 * j + 1, 0]) for j in range(n)]
 
-    def predicted(self, state: SwayState) -> float:
-        """The deflection (m) the model expects now."""
-        return sum((h * c).real for h, c in zip(self._gains, state.phasors_now(), strict=True))
-
     def correct(self, state: SwayState, deflection: float) -> None:
         """Correct ``state`` by the deflection (m) read at the tick it stands at."""
         phasors = state.phasors_now()

@@ -243,3 +243,35 @@ def test_stop_at_counts_the_whole_job_of_steps(repo_root, capsys):
     assert 25.0 <= data["stop"]["requested_at"] < 25.0 + TS
     assert data["stop"]["at_rest_at"] - data["stop"]["requested_at"] <= 4.0
     assert data["residual_vibration"] < SWAY_TARGET
+
+
+@pytest.mark.parametrize(("stop_at", "statuses"), [
+    (7.0, ["cancelled", "not-run", "not-run"]), (16.0, ["done", "cancelled", "not-run"]),
+    (25.0, ["done", "done", "cancelled"])])
+def test_simulate_stops_a_job_of_steps_where_run_does(repo_root, capsys, stop_at, statuses):
+    """There and back stopped in its move out, its dwell, its move home: simulate stops the
+    same step at the same time as run --speed fast, leaves the trolley where run does, and
+    does not run the steps after."""
+    runs = {}
+    for command in ("run", "simulate"):
+        speed = ["--speed", "fast"] if command == "run" else []
+        code, out, _ = run_cli(capsys, command,
+                               str(repo_root / "examples/jobs/trolley-there-and-back.yaml"),
+                               "--config", str(repo_root / "config.yaml"), *speed,
+                               "--stop-at", str(stop_at), "--json")
+        assert code == 130
+        runs[command] = json.loads(out)
+    run, simulated = runs["run"], runs["simulate"]
+    assert [s["status"] for s in run["steps"]] == statuses
+    assert [s["status"] for s in simulated["steps"]] == statuses
+    assert simulated["status"] == "cancelled" and simulated["stop"]["kind"] == "shaped"
+    assert simulated["stop"]["step"] == statuses.index("cancelled") + 1
+    assert simulated["stop"]["requested_at"] == pytest.approx(run["stop"]["requested_at"],
+                                                              abs=1e-9)
+    # run's stop plans from the plant's deflection readings too (the observer), simulate's
+    # from the model: in the dwell, where the load is calm to 0.001 cm, run's may take a few
+    # ticks to cancel what the readings suggest, simulate's is at rest at once
+    assert abs(simulated["stop"]["at_rest_at"] - run["stop"]["at_rest_at"]) <= 1.0
+    stopped = simulated["steps"][statuses.index("cancelled")]
+    assert stopped["position"] == pytest.approx(run["axes"]["trolley"]["position"], abs=1e-4)
+    assert simulated["residual_vibration"] < SWAY_TARGET

@@ -136,3 +136,25 @@ def test_a_cancel_after_a_stop_starts_from_the_state_the_stop_left(repo_root):
     cancel = result.sway_cancel["axes"]["trolley"]
     assert cancel["amplitude_before"] > 0.05
     assert cancel["amplitude_after"] < calm.axes["trolley"].residual_tolerance / 10
+
+
+@pytest.mark.parametrize("stop_at", [6.0, 9.0, 13.0])
+def test_a_stop_planned_from_the_observer_cancels_a_swing_the_model_never_saw(repo_root,
+                                                                              stop_at):
+    """The nonlinear plant starts with its hook 3 mm out (a swing no setpoint caused): the
+    model alone stops as if the load were calm and leaves it (about 0.3 cm); corrected by the
+    plant's deflection readings the stop cancels most of it (0.02-0.05 cm measured)."""
+    tree = yaml.safe_load((repo_root / "config.yaml").read_text())
+    tree["axes"]["trolley"]["drive"]["nonlinear"] = True
+    config = parse_config(tree, "nonlinear")
+    job = parse_job_text("axis: trolley\ndistance: 4.0\n", config, "4m.yaml")
+    residual = {}
+    for observe in (True, False):
+        with open_drives(config) as drives:
+            drives["trolley"].stepper.displace(0.003)
+            result = run_job(job, config, drives, speed="fast", stop_at=stop_at,
+                             sway=SwayTracker(config, observe))
+        assert result.stop.kind == "shaped"
+        residual[observe] = result.residual_vibration
+    assert residual[False] > 0.002
+    assert residual[True] < residual[False] / 3
