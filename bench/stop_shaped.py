@@ -11,8 +11,14 @@ the shaped stop against the a_max ramp it replaces (its peer, in the same run).
 3. The time per stop plan, as the loop measured it in the tick of the request (median,
    worst), and ``--realtime`` real-time 35 ms runs each stopped once: missed cycles, the
    lateness of the tick after the request against the run's p99 and max.
+4. ``--model-error N``: the nonlinear plant the config does not describe exactly (its cable
+   5 % longer than the config's modes say; its hook started 3 mm out, a swing no setpoint
+   caused), stopped at N instants, each planned from the sway observer (the model corrected
+   by the plant's deflection readings, loop/sway.py) and from the model alone (its peer);
+   and the observer's cost per tick (median, worst, in microseconds).
 
     .venv/bin/python bench/stop_shaped.py [--instants 50] [--can-instants 50] [--realtime 5]
+        [--model-error 20]
 
 A benchmark, not a test: its figures are this machine's (2 cores shared by others: the plan
 times and lateness vary with the load).
@@ -23,6 +29,7 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -34,10 +41,13 @@ import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfst
 import numpy as np
 import yaml
 
+from cfstream.profiles.stop import SwayState
 from cfstream.streamer.config import Config, parse_config
 from cfstream.streamer.jobs import Job, load_job
 from cfstream.streamer.loop.axes import open_drives
-from cfstream.streamer.loop.runner import JobResult, prepare, run_job
+from cfstream.streamer.loop.runner import JobResult, prepare
+from cfstream.streamer.loop.sequence import run_job
+from cfstream.streamer.loop.sway import SwayTracker
 
 ROOT = Path(__file__).resolve().parent.parent
 JOB = ROOT / "examples" / "jobs" / "trolley-4m.yaml"
@@ -153,11 +163,68 @@ def realtime_runs(job: Job, cfg: Config, instants: Sequence[float]) -> None:
           f"{max(cpu):.1f} ms), against the 35 ms tick")
 
 
+def model_error(job: Job, instants: Sequence[float]) -> None:
+    """Stops on a plant the config is wrong about: from the observer and from the model."""
+    cases = {"cable 5 % longer than configured": (1.05, 0.0),
+             "hook started 3 mm out, unseen": (1.0, 0.003)}
+    for title, (longer, hook) in cases.items():
+        tree = yaml.safe_load((ROOT / "config.yaml").read_text())
+        drive = tree["axes"]["trolley"]["drive"]
+        drive["crane"] = {**drive["crane"], "cable_length": drive["crane"]["cable_length"]
+                          * longer}
+        drive["nonlinear"] = True
+        cfg = parse_config(tree, "model-error")
+        print(f"\nmodel error, nonlinear plant, {title}: {len(instants)} instants")
+        print("   t (s)   observer sway   model sway")
+        rows = []
+        for t in instants:
+            sways = []
+            for observe in (True, False):
+                with open_drives(cfg) as drives:
+                    drives["trolley"].stepper.displace(hook)
+                    result = run_job(job, cfg, drives, speed="fast", stop_at=t,
+                                     sway=SwayTracker(cfg, observe))
+                assert result.stop is not None and result.residual_vibration is not None
+                sways.append(result.residual_vibration)
+            rows.append(sways)
+            print(f"  {t:6.2f}   {sways[0] * 100:9.4f} cm   {sways[1] * 100:8.4f} cm")
+        observed, modelled = (sorted(r[i] for r in rows) for i in (0, 1))
+        print(f"  residual sway: observer median {statistics.median(observed) * 100:.4f} cm, "
+              f"worst {observed[-1] * 100:.4f} cm; model alone median "
+              f"{statistics.median(modelled) * 100:.4f} cm, worst {modelled[-1] * 100:.4f} cm;"
+              f" ratio of medians {statistics.median(modelled) / statistics.median(observed):.1f}x"
+              f"; observer better at {sum(o < m for o, m in rows)}/{len(rows)}")
+    observer_cost(job)
+
+
+def observer_cost(job: Job, repeats: int = 20) -> None:
+    """The observer's correction per tick, timed call by call over the move's ticks."""
+    cfg = config(ROOT / "config.yaml")
+    tracker = SwayTracker(cfg)
+    with open_drives(cfg) as drives:
+        observer = tracker.observer("trolley", drives["trolley"])
+    assert observer is not None
+    state = SwayState(observer.modes)
+    setpoints = prepare(job, cfg).axes[0].setpoints.tolist()
+    costs = []
+    for _ in range(repeats):
+        for v in setpoints:
+            started = time.perf_counter_ns()
+            observer.correct(state, 0.01)
+            costs.append(time.perf_counter_ns() - started)
+            state.send(v)
+    costs.sort()
+    print(f"\nobserver per tick ({len(costs)} corrections, 2 modes): median "
+          f"{costs[len(costs) // 2] / 1e3:.2f} us, p99 {costs[len(costs) * 99 // 100] / 1e3:.2f}"
+          f" us, worst {costs[-1] / 1e3:.2f} us (the gain, once per axis: DARE)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--instants", type=int, default=50)
     parser.add_argument("--can-instants", type=int, default=50)
     parser.add_argument("--realtime", type=int, default=5)
+    parser.add_argument("--model-error", type=int, default=20)
     args = parser.parse_args()
     plant = config(ROOT / "config.yaml")
     job = load_job(JOB, plant)
@@ -175,6 +242,8 @@ def main() -> None:
         picked = instants[:: max(1, math.ceil(len(instants) / args.can_instants))]
         compare("CAN emulator, virtual bus (CiA 402, csv mode)", load_job(JOB, config(can)),
                 config(can), config(can, ramp=True), picked)
+    if args.model_error:
+        model_error(job, list(np.linspace(0.0, duration, args.model_error + 2)[1:-1]))
     if args.realtime:
         picks = list(np.linspace(0.0, duration, args.realtime + 2)[1:-1])
         realtime_runs(job, config(ROOT / "config.yaml", realtime=True), picks)
