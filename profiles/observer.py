@@ -15,10 +15,11 @@ per tick (variance PROCESS^2 per component), e the reading's (NOISE^2). C reads 
 ``delay`` s ago, eta_j = Re(c_j exp(-lambda_j delay)): the drive follows a setpoint's step
 over its tick, not at once (a rate-limited loop reaching a_max Ts within Ts: half a tick late,
 to 3e-4 of the step's effect). The state stays the model's, whose plans the drive follows
-through the same delay (profiles/stop.py); the reading of the delayed load corrects it. The gain comes from
-the discrete algebraic Riccati equation (scipy.linalg.solve_discrete_are), solved once per
-axis when the observer is made; each tick then costs one innovation and one complex
-multiply-add per mode (plain Python numbers, as SwayState's tick is).
+through the same delay (profiles/stop.py); the reading of the delayed load corrects it.
+The gain comes from the discrete algebraic Riccati equation (scipy.linalg.
+solve_discrete_are), solved once per axis when the observer is made; each tick then costs
+one innovation and one complex multiply-add per mode (plain Python numbers, as SwayState's
+tick is).
 
 The prediction is SwayState's own (:meth:`SwayState.send`); :meth:`SwayObserver.correct`
 applies the reading taken at the tick the state stands at (eta_j = Re c_j there).

@@ -49,7 +49,6 @@ from pydantic import (
 from cfstream.drivers.plant_settings import CraneSection
 from cfstream.drivers.registry import drive_kinds, is_drive_kind
 from cfstream.errors import ConfigError
-from cfstream.sim.crane import crane_linear_model
 from cfstream.schema import (
     CHECK,
     MAX_WHOLE,
@@ -62,6 +61,7 @@ from cfstream.schema import (
     tagged,
     validate,
 )
+from cfstream.sim.crane import crane_linear_model
 from cfstream.textfile import read_text
 from cfstream.yamlfile import join, parse_yaml
 

@@ -30,8 +30,8 @@ import numpy as np
 
 from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual, SupportsVirtualTime
 from cfstream.errors import DriveError, PlanError
-from cfstream.profiles.planner import Plan, plan
 from cfstream.profiles.observer import SwayObserver
+from cfstream.profiles.planner import Plan, plan
 from cfstream.profiles.sampler import align, setpoints
 from cfstream.profiles.stop import StopModes, SwayState, longest_stop
 from cfstream.streamer.config import Config

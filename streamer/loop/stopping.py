@@ -87,9 +87,9 @@ class Stops:
         self._beside = [(i, s) for i, s in enumerate(self._carried)
                         if s is not None and s is not self.sways[i]]
         chosen = observers if observers is not None else [None] * len(modes)
-        self._observed = [(i, o, self._carried[i]) for i, o in enumerate(chosen)
-                          if o is not None and self._carried[i] is not None
-                          and o.modes == self._carried[i].modes]
+        self._observed = [(i, o, s) for i, (o, s) in enumerate(zip(chosen, self._carried,
+                                                                    strict=True))
+                          if o is not None and s is not None and o.modes == s.modes]
         self.kind: str | None = None  # the stop in progress
         self._plans: list[list[float]] = []
         self._step = 0

@@ -29,7 +29,6 @@ wall-clock time since its last setpoint before they are read.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
