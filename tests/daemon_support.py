@@ -271,4 +271,5 @@ def requests_on(state: DaemonState, *drives: Any) -> ControlRequests:
     enables and :func:`_validate` the validation."""
     machine = SimpleNamespace(drives={f"axis{i}": drive for i, drive in enumerate(drives)})
     return ControlRequests(state, machine,  # type: ignore[arg-type]
-                           _validate, lambda: {"ok": True, "state": "idle"})
+                           _validate, lambda: {"ok": True, "state": "idle"},
+                           lambda: {"ok": True, "queue": 0})

@@ -25,6 +25,7 @@ from cfstream.streamer.daemon.machine import Machine
 from cfstream.streamer.daemon.motion import MotionWorker
 from cfstream.streamer.daemon.spool import QueuedJob
 from cfstream.streamer.daemon.state import DaemonState, result_positions
+from cfstream.streamer.daemon.telemetry import Totals
 from cfstream.streamer.loop.runner import JobResult
 from cfstream.streamer.loop.sequence import sway_refusal
 
@@ -35,12 +36,15 @@ CHECKPOINT_S = 0.5
 
 
 class MotionHandOff:
-    """Hands ``state``'s queued jobs to ``worker`` to run on ``machine``'s drives."""
+    """Hands ``state``'s queued jobs to ``worker`` to run on ``machine``'s drives; each
+    finished move's figures are added to ``totals``."""
 
-    def __init__(self, state: DaemonState, machine: Machine, worker: MotionWorker) -> None:
+    def __init__(self, state: DaemonState, machine: Machine, worker: MotionWorker,
+                 totals: Totals) -> None:
         self.state = state
         self.machine = machine
         self.worker = worker
+        self.totals = totals
         self._next_checkpoint = 0.0
 
     def start_next(self) -> None:
@@ -92,6 +96,7 @@ class MotionHandOff:
         self._ended_with_result(item, outcome.result)
 
     def _ended_with_result(self, item: QueuedJob, result: JobResult) -> None:
+        self.totals.move_ended(item.job_id, result)
         summary = result.to_dict()
         self.state.positions.update(result_positions(summary))
         status = str(summary.get("status", "failed"))

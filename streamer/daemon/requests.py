@@ -1,4 +1,4 @@
-"""The daemon's control-socket operations: status, submit, cancel, stop and resume.
+"""The daemon's control-socket operations: status, telemetry, submit, cancel, stop, resume.
 
 Each takes the parsed request (a JSON object with ``op``) and returns the reply; a refusal is
 ``control.refusal(...)`` with ``key`` naming the field at fault. They run on the supervisor's
@@ -39,17 +39,18 @@ class ControlRequests:
     handler.
 
     ``machine`` holds the drives that ``resume`` enables again, ``validate`` is the intake's
-    validation of a submitted job, and ``status`` makes the reply to ``status`` (it reads
-    the motion thread's progress, which the state does not hold).
+    validation of a submitted job, and ``status`` and ``telemetry`` make the replies to
+    those requests (they read the motion thread's progress, which the state does not hold).
     """
 
     def __init__(self, state: DaemonState, machine: Machine, validate: Validate,
-                 status: Callable[[], Reply]) -> None:
+                 status: Callable[[], Reply], telemetry: Callable[[], Reply]) -> None:
         self.state = state
         self.machine = machine
         self.validate = validate
         self.operations: dict[str, Callable[[Request], Reply]] = {
-            "status": lambda _request: status(), "submit": self.submit,
+            "status": lambda _request: status(),
+            "telemetry": lambda _request: telemetry(), "submit": self.submit,
             "cancel": self.cancel, "stop": self.stop, "resume": self.resume}
 
     def handle(self, request: Request) -> Reply:

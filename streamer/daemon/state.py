@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import os
 import threading
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Mapping
 from typing import Any
 
@@ -50,6 +50,8 @@ class DaemonState:
         self.positions: dict[str, float] = {}
         self.positions_restored = False
         self.last_results: deque[dict[str, Any]] = deque(maxlen=LAST_RESULTS)
+        #: job ends by terminal state since the daemon started (for the metrics)
+        self.ends: Counter[str] = Counter()
         self.next_id = 1
         self.stopping = False
         #: the config's bounds (the supervisor puts them in force, at start and on reload)
@@ -164,6 +166,7 @@ class DaemonState:
         self.last_results.append(self.journal.append(status, **fields))
         if not done:  # once journalled: what is pruned is only ever a job ended before
             self.prune_failed()
+        self.ends[status] += 1
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
 

@@ -57,6 +57,7 @@ from cfstream.streamer.daemon.requests import ControlRequests
 from cfstream.streamer.daemon.server import ControlServer
 from cfstream.streamer.daemon.spool import Spool
 from cfstream.streamer.daemon.state import LAST_RESULTS, DaemonState, progress_positions
+from cfstream.streamer.daemon.telemetry import Totals, telemetry
 
 log = logging.getLogger("cfstream.daemon")
 
@@ -99,6 +100,7 @@ class Daemon:
         self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
         self.worker = MotionWorker(run_job, self.pinger, self._wake, speed)
         self.reload_pending = False
+        self.totals = Totals()
         self._status_sent = ""
         self._next_scan = 0.0
         self._compact_above = COMPACT_BYTES
@@ -115,12 +117,12 @@ class Daemon:
             self.state = DaemonState(journal, spool, self.worker.cancel)
             self.state.limits = self.machine.config.daemon  # recovery prunes failed/ by them
             self.intake = Intake(self.state, self.machine)
-            self.handoff = MotionHandOff(self.state, self.machine, self.worker)
+            self.handoff = MotionHandOff(self.state, self.machine, self.worker, self.totals)
             Recovery(self.state, self.intake).recover()  # before the drives: their positions
             stack.callback(self.machine.close)
             self.machine.open(self.state.positions)
             requests = ControlRequests(self.state, self.machine, self.intake.validate,
-                                       self.snapshot)
+                                       self.snapshot, self.telemetry)
             self.server = ControlServer(control.socket_path(self.state_dir), requests.handle,
                                         self.selector)
             stack.callback(self.server.close)
@@ -273,6 +275,13 @@ class Daemon:
             "config": {"path": self.machine.config_path, "sha256": self.machine.config_digest},
             "speed": self.speed, "pid": os.getpid(),
         }
+
+    def telemetry(self) -> dict[str, Any]:
+        """What gateways poll (``telemetry``): compact, from what the supervisor holds, the
+        drives not read (see :mod:`~cfstream.streamer.daemon.telemetry`)."""
+        return telemetry(self.state, self.machine.config, bool(self.machine.drives),
+                         self.worker.progress if self.state.current is not None else None,
+                         self.totals)
 
 
 @contextlib.contextmanager

@@ -53,8 +53,10 @@ AT_TARGET = 1e-6
 #: After the last non-zero setpoint, how long zeros are sent until every axis reports rest
 #: (|velocity| <= cycle_log.REST_VELOCITY); a drive with a velocity-loop lag needs a moment.
 SETTLE_TIME = 2.0
-#: Command time between two progress reports (s); the callback runs inside the loop.
-PROGRESS_INTERVAL = 0.1
+#: Command time between two progress reports (s); the callback runs inside the loop (it
+#: stores an immutable snapshot). 50 ms: a gateway polling the daemon shows values at 20 Hz,
+#: and at a 35 ms tick that is every tick (100 ms was every third: 105 ms, under 10 Hz).
+PROGRESS_INTERVAL = 0.05
 #: Most ticks one move may take (9.7 h at 35 ms, 17 min at 1 ms). Bounds the memory of its
 #: setpoints and cycle records to about 100 MB per axis, and refuses a command that would
 #: run for days (a tiny fuel, accel or velocity limit) before anything is sampled.

@@ -14,6 +14,7 @@ from cfstream.errors import DriveError, PlanError
 from cfstream.streamer.daemon.handoff import CHECKPOINT_S, MotionHandOff
 from cfstream.streamer.daemon.motion import Outcome
 from cfstream.streamer.daemon.state import DaemonState
+from cfstream.streamer.daemon.telemetry import Totals
 from cfstream.streamer.loop.runner import AxisState, Progress
 
 
@@ -49,14 +50,16 @@ class _Machine:
 def _result(status, reason="", position=1.5):
     summary = {"status": status, "reason": reason, "duration": 3.0,
                "axes": {"trolley": {"position": position}}}
-    return SimpleNamespace(to_dict=lambda: summary)
+    return SimpleNamespace(to_dict=lambda: summary, status=status, reason=reason, duration=3.0,
+                           timing={"missed": 0}, record=None, residual_vibration=None,
+                           max_deflection=None)
 
 
 @pytest.fixture
 def handoff(state):
     worker = _Worker()
     state = DaemonState(state.journal, state.spool, worker.cancel)
-    return MotionHandOff(state, _Machine(), worker)
+    return MotionHandOff(state, _Machine(), worker, Totals())
 
 
 def _run_one(handoff, outcome):
