@@ -50,6 +50,10 @@ VERBS: dict[str, str] = {
     "stop": "Stop now: controlled stop of the running job, and hold the queue until "
             "`cfstream resume`.",
     "resume": "Release the daemon's held queue (after a stop, a trip, a cancel or a crash).",
+    "opcua": "Serve the daemon over OPC UA (namespace urn:cfstream): axes, jobs, methods, "
+             "events.",
+    "metrics": "Serve the daemon's Prometheus metrics over HTTP: cycle lateness, trips, jobs, "
+               "axes.",
 }
 
 DESCRIPTION = ("Closed-form on-off commands for flexible systems (cranes), streamed in real "

@@ -1,0 +1,126 @@
+"""Who an OPC UA session is: password hashes, the users file, client certificates, roles.
+
+Passwords are stored as scrypt hashes (:func:`hashlib.scrypt`, the standard library's
+memory-hard KDF): ``scrypt$N$r$p$<salt>$<hash>``, base64. Two roles: ``viewer`` may read,
+browse and subscribe; ``operator`` may also call the methods (move, submit, cancel, stop,
+resume). Anonymous sessions, when the settings let them in at all, are viewers. Nobody writes
+a variable: the gateway's values are the daemon's, changed through its methods only.
+
+asyncua knows three roles (Admin, User, Anonymous); an operator is its Admin and a viewer its
+User, and :class:`RoleRuleset` decides which requests each may send, in place of asyncua's
+own ruleset (which lets a User write and call, and an Admin add nodes).
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import hmac
+import logging
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from asyncua import ua
+from asyncua.crypto import uacrypto
+from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User, UserRole
+
+from cfstream.streamer.opcua_config import UserEntry
+
+log = logging.getLogger("cfstream.opcua")
+
+#: scrypt's cost: N = 2^14, r = 8, p = 1 (16 MiB, tens of ms per check), as Python's docs
+#: and OWASP's minimum suggest; the parameters are stored with each hash
+SCRYPT_N, SCRYPT_R, SCRYPT_P = 2**14, 8, 1
+_SALT_BYTES, _KEY_BYTES = 16, 32
+
+ROLE_OF = {"operator": UserRole.Admin, "viewer": UserRole.User}
+
+_READ = frozenset(ua.NodeId(t) for t in USER_TYPES) - {
+    ua.NodeId(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary),
+    ua.NodeId(ua.ObjectIds.CallRequest_Encoding_DefaultBinary)}
+_CALL = _READ | {ua.NodeId(ua.ObjectIds.CallRequest_Encoding_DefaultBinary)}
+
+
+def hash_password(password: str) -> str:
+    """A new scrypt hash of ``password`` with a random salt, in the users file's format."""
+    salt = os.urandom(_SALT_BYTES)
+    key = _scrypt(password, salt, SCRYPT_N, SCRYPT_R, SCRYPT_P)
+    return "$".join(["scrypt", str(SCRYPT_N), str(SCRYPT_R), str(SCRYPT_P),
+                     base64.b64encode(salt).decode(), base64.b64encode(key).decode()])
+
+
+def check_password(password: str, stored: str) -> bool:
+    """Whether ``password`` matches the ``stored`` hash (compared in constant time)."""
+    _, n, r, p, salt, key = stored.split("$")
+    expected = base64.b64decode(key)
+    return hmac.compare_digest(
+        _scrypt(password, base64.b64decode(salt), int(n), int(r), int(p), len(expected)),
+        expected)
+
+
+def _scrypt(password: str, salt: bytes, n: int, r: int, p: int,
+            length: int = _KEY_BYTES) -> bytes:
+    return hashlib.scrypt(password.encode(), salt=salt, n=n, r=r, p=p, dklen=length,
+                          maxmem=2 * 128 * r * (n + p + 2))
+
+
+#: checked for an unknown user, so that a wrong name costs the same time as a wrong password
+_DUMMY = hash_password("")
+
+
+class RoleRuleset(PermissionRuleset):  # type: ignore[misc]  # asyncua's classes are untyped
+    """Which requests a session may send: viewers and anonymous ones read, browse and
+    subscribe; operators also call methods; nobody writes (asyncua answers
+    BadUserAccessDenied)."""
+
+    def __init__(self) -> None:
+        self._allowed = {UserRole.Admin: _CALL, UserRole.User: _READ,
+                         UserRole.Anonymous: _READ}
+
+    def check_validity(self, user: User, action_type_id: ua.NodeId, body: Any) -> bool:
+        return action_type_id in self._allowed.get(user.role, frozenset())
+
+
+class Users:
+    """asyncua's user manager over the users file, the client certificates and the
+    anonymous setting: :meth:`get_user` gives a session its role, or None (refused)."""
+
+    def __init__(self, passwords: Mapping[str, UserEntry],
+                 certificates: Mapping[bytes, tuple[str, str]], anonymous: bool) -> None:
+        self._passwords = dict(passwords)
+        self._certificates = dict(certificates)  # DER -> (name, role)
+        self._anonymous = anonymous
+
+    def get_user(self, iserver: Any, username: str | None = None, password: str | None = None,
+                 certificate: Any = None) -> User | None:
+        if username is not None:
+            entry = self._passwords.get(username)
+            if not check_password(password or "", entry.password if entry else _DUMMY) or (
+                    entry is None):
+                log.warning("opcua: refused user %r (unknown user or wrong password)",
+                            username)
+                return None
+            return User(role=ROLE_OF[entry.role], name=username)
+        if certificate is not None:
+            der = certificate if isinstance(certificate, bytes) else uacrypto.der_from_x509(
+                certificate)
+            known = self._certificates.get(der)
+            if known is None:
+                log.warning("opcua: refused a client certificate not in the settings")
+                return None
+            return User(role=ROLE_OF[known[1]], name=known[0])
+        if not self._anonymous:
+            return None
+        return User(role=UserRole.Anonymous)
+
+
+async def load_certificates(entries: list[tuple[str, str, str | None]]
+                            ) -> dict[bytes, tuple[str, str]]:
+    """The client certificates (path, role, name) as DER -> (name, role)."""
+    known = {}
+    for path, role, name in entries:
+        cert = await uacrypto.load_certificate(path)
+        known[uacrypto.der_from_x509(cert)] = (name or Path(path).name, role)
+    return known

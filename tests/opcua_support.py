@@ -1,0 +1,108 @@
+"""Harness for the OPC UA gateway's tests and bench: certificates, settings and users files,
+and ``cfstream opcua`` as a subprocess next to a daemon (tests/daemon_support.py). Holds no
+tests itself."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+from asyncua.crypto.cert_gen import setup_self_signed_certificate
+from cryptography.x509.oid import ExtendedKeyUsageOID
+from daemon_support import REPO, wait_until
+
+from cfstream.streamer.opcua.users import hash_password
+
+#: the users every gateway here knows, and their passwords
+USERS = {"operator1": ("operator", "crane-op-pw"), "viewer1": ("viewer", "look-only-pw")}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def certificate(where: Path, name: str, app_uri: str) -> tuple[Path, Path]:
+    """A self-signed application certificate (DER) and its key (PEM, mode 0600)."""
+    key, cert = where / f"{name}-key.pem", where / f"{name}-cert.der"
+    asyncio.run(setup_self_signed_certificate(
+        key, cert, app_uri, "localhost",
+        [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH],
+        {"commonName": name}))
+    key.chmod(0o600)
+    return cert, key
+
+
+def write_settings(where: Path, *, policies: list[str] | None = None, anonymous: bool = False,
+                   client_certificate: Path | None = None, **extra: Any) -> Path:
+    """opcua.yaml in ``where`` (a server certificate and a users file beside it), on a free
+    loopback port; the endpoint is in the returned file."""
+    cert, key = certificate(where, "server", "urn:cfstream:opcua")
+    users = where / "users.yaml"
+    users.write_text(yaml.safe_dump({"users": {
+        name: {"role": role, "password": hash_password(password)}
+        for name, (role, password) in USERS.items()}}))
+    users.chmod(0o600)
+    security: dict[str, Any] = {"certificate": cert.name, "private_key": key.name,
+                                "users_file": users.name, "anonymous": anonymous}
+    if policies is not None:
+        security["policies"] = policies
+    if client_certificate is not None:
+        security["client_certificates"] = [{"certificate": str(client_certificate),
+                                            "role": "operator", "name": "plc"}]
+    path = where / "opcua.yaml"
+    path.write_text(yaml.safe_dump({
+        "endpoint": f"opc.tcp://127.0.0.1:{free_port()}/cfstream", "security": security,
+        **extra}))
+    return path
+
+
+class GatewayProcess:
+    """``cfstream opcua`` for the daemon on ``state_dir``, with the settings file ``settings``."""
+
+    def __init__(self, settings: Path, state_dir: Path) -> None:
+        self.settings = settings
+        self.state_dir = state_dir
+        self.endpoint = yaml.safe_load(settings.read_text())["endpoint"]
+        self.log_path = settings.parent / f"opcua-{time.monotonic_ns()}.log"
+        self.process: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> GatewayProcess:
+        port = int(self.endpoint.rsplit(":", 1)[1].split("/")[0])
+        with open(self.log_path, "wb") as log:
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "cfstream", "opcua", "--config", str(self.settings),
+                 "--state-dir", str(self.state_dir)],
+                cwd=REPO, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        wait_until(lambda: self._listening(port) or self._died(), 60, "the gateway's port")
+        return self
+
+    def _listening(self, port: int) -> bool:
+        with socket.socket() as s:
+            return s.connect_ex(("127.0.0.1", port)) == 0
+
+    def _died(self) -> bool:
+        if self.process is not None and self.process.poll() is not None:
+            raise AssertionError(f"gateway exited {self.process.returncode}:\n{self.log()}")
+        return False
+
+    def log(self) -> str:
+        return self.log_path.read_text() if self.log_path.exists() else ""
+
+    def close(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(15)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
