@@ -49,7 +49,7 @@ class Argument:
     def ua(self) -> ua.Argument:
         argument = ua.Argument()
         argument.Name = self.name
-        argument.DataType = ua.NodeId(self.kind.value)
+        argument.DataType = ua.NodeId(ua.Int32(self.kind.value))
         argument.ValueRank = -1
         argument.Description = ua.LocalizedText(self.description)
         return argument
@@ -110,7 +110,7 @@ class Methods:
             except Refused as exc:
                 log.warning("opcua: %s refused: %s", method.name, exc.reason)
                 await self._refused(f"{method.name}: {exc.reason}")
-                return ua.StatusCode(exc.code)
+                return ua.StatusCode(ua.UInt32(exc.code))
             return [ua.Variant(value, out.kind)
                     for value, out in zip(outputs, method.outputs, strict=True)]
 

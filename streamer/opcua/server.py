@@ -21,6 +21,7 @@ from typing import Any
 
 from asyncua import Server, ua
 from asyncua.common.connection import TransportLimits
+from asyncua.crypto.security_policies import SecurityPolicyFactory, SecurityPolicyNone
 from asyncua.server.event_generator import EventGenerator
 
 from cfstream.errors import CfstreamError
@@ -28,7 +29,7 @@ from cfstream.streamer.daemon.client import ask
 from cfstream.streamer.opcua.events import SEVERITY, EventFinder
 from cfstream.streamer.opcua.methods import Methods
 from cfstream.streamer.opcua.space import Space, build, publish, values
-from cfstream.streamer.opcua.users import RoleRuleset, Users, load_certificates
+from cfstream.streamer.opcua.users import DenyAll, RoleRuleset, Users, load_certificates
 from cfstream.streamer.opcua_config import GatewayFile, load_users, resolve
 
 log = logging.getLogger("cfstream.opcua")
@@ -101,7 +102,7 @@ class Gateway:
                           self._refused)
         self.space = space = await build(server, first["axes"], methods)
         for name, etype in space.events.items():
-            self._generators[name] = await server.get_event_generator(etype, space.root)
+            self._generators[name] = await server.get_event_generator(etype, space.root.nodeid)
         return server
 
     async def _refused(self, text: str) -> None:
@@ -133,6 +134,8 @@ class Gateway:
         except OSError as exc:
             raise CfstreamError(f"cannot listen on {self.settings.endpoint}: "
                                 f"{exc.strerror or exc}") from None
+        if "None" not in self.settings.security.policies:
+            refuse_plain_channels(self.server)
         try:
             log.info("opcua: serving %s (policies %s) for the daemon on %s",
                      self.settings.endpoint, ", ".join(self.settings.security.policies),
@@ -149,6 +152,21 @@ class Gateway:
                     telemetry = await self._telemetry()
         finally:
             await self.server.stop()
+
+
+def refuse_plain_channels(server: Server) -> None:
+    """Refuse every request but discovery and session set-up on an unencrypted channel.
+
+    asyncua opens a channel without security for any client that asks, offered or not (the
+    connection starts with that policy, and a client asking for it is never turned down), and
+    that policy checks no permissions at all. A policy for it with :class:`DenyAll` goes first
+    in the server's list, which the connections share, so such a channel may discover the
+    endpoints and nothing else: every read, browse or call is BadUserAccessDenied.
+    """
+    policies = server._policies
+    assert server.bserver is not None and server.bserver._policies is policies
+    policies.insert(0, SecurityPolicyFactory(SecurityPolicyNone, ua.MessageSecurityMode.None_,
+                                             permission_ruleset=DenyAll()))
 
 
 def run(settings: GatewayFile, settings_path: str | None, state_dir: str) -> int:

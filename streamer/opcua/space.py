@@ -59,7 +59,8 @@ class Space:
 
 
 def node_id(namespace: int, name: str) -> ua.NodeId:
-    return ua.NodeId(name, namespace)
+    """The string node id ``ns=<namespace>;s=<name>``."""
+    return ua.NodeId(ua.String(name), ua.Int16(namespace))
 
 
 async def build(server: Server, axes: Mapping[str, Mapping[str, Any]],

@@ -24,7 +24,14 @@ from typing import Any
 
 from asyncua import ua
 from asyncua.crypto import uacrypto
-from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User, UserRole
+from asyncua.crypto.permission_rules import (
+    USER_TYPES,
+    PermissionRuleset,
+    SimpleRoleRuleset,
+    User,
+    UserRole,
+)
+from asyncua.server.user_managers import UserManager
 
 from cfstream.streamer.opcua_config import UserEntry
 
@@ -37,10 +44,10 @@ _SALT_BYTES, _KEY_BYTES = 16, 32
 
 ROLE_OF = {"operator": UserRole.Admin, "viewer": UserRole.User}
 
-_READ = frozenset(ua.NodeId(t) for t in USER_TYPES) - {
-    ua.NodeId(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary),
-    ua.NodeId(ua.ObjectIds.CallRequest_Encoding_DefaultBinary)}
-_CALL = _READ | {ua.NodeId(ua.ObjectIds.CallRequest_Encoding_DefaultBinary)}
+_CALL_REQUEST = ua.NodeId(ua.Int32(ua.ObjectIds.CallRequest_Encoding_DefaultBinary))
+_READ = frozenset(ua.NodeId(ua.Int32(t)) for t in USER_TYPES) - {
+    ua.NodeId(ua.Int32(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary)), _CALL_REQUEST}
+_CALL = _READ | {_CALL_REQUEST}
 
 
 def hash_password(password: str) -> str:
@@ -70,12 +77,12 @@ def _scrypt(password: str, salt: bytes, n: int, r: int, p: int,
 _DUMMY = hash_password("")
 
 
-class RoleRuleset(PermissionRuleset):  # type: ignore[misc]  # asyncua's classes are untyped
+class RoleRuleset(SimpleRoleRuleset):  # asyncua's setter takes this class
     """Which requests a session may send: viewers and anonymous ones read, browse and
     subscribe; operators also call methods; nobody writes (asyncua answers
     BadUserAccessDenied)."""
 
-    def __init__(self) -> None:
+    def __init__(self) -> None:  # not asyncua's table
         self._allowed = {UserRole.Admin: _CALL, UserRole.User: _READ,
                          UserRole.Anonymous: _READ}
 
@@ -83,7 +90,14 @@ class RoleRuleset(PermissionRuleset):  # type: ignore[misc]  # asyncua's classes
         return action_type_id in self._allowed.get(user.role, frozenset())
 
 
-class Users:
+class DenyAll(PermissionRuleset):
+    """No request at all (asyncua lets discovery and session set-up through before asking)."""
+
+    def check_validity(self, user: User, action_type_id: ua.NodeId, body: Any) -> bool:
+        return False
+
+
+class Users(UserManager):
     """asyncua's user manager over the users file, the client certificates and the
     anonymous setting: :meth:`get_user` gives a session its role, or None (refused)."""
 
@@ -103,15 +117,17 @@ class Users:
                             username)
                 return None
             return User(role=ROLE_OF[entry.role], name=username)
+        # asyncua passes the channel's client certificate for every token on a signed
+        # channel, so a certificate alone does not say it was the identity presented: a
+        # known one logs in as its user, any other session is anonymous (if let in)
         if certificate is not None:
             der = certificate if isinstance(certificate, bytes) else uacrypto.der_from_x509(
                 certificate)
             known = self._certificates.get(der)
-            if known is None:
-                log.warning("opcua: refused a client certificate not in the settings")
-                return None
-            return User(role=ROLE_OF[known[1]], name=known[0])
+            if known is not None:
+                return User(role=ROLE_OF[known[1]], name=known[0])
         if not self._anonymous:
+            log.warning("opcua: refused a session without a known user or certificate")
             return None
         return User(role=UserRole.Anonymous)
 
