@@ -104,6 +104,10 @@ class GatewayFile(Section):
         "longest wait for the daemon's answer to one request; then the call gets "
         "BadTimeout", 5.0, unit="s", gt=0, le=60)
     max_sessions: int = setting("sessions served at once", 32, ge=1, le=1000)
+    max_calls_per_second: float = setting(
+        "method calls passed on to the daemon per second, all sessions together (a burst of "
+        "as many is let through); more are refused with BadTooManyOperations. Stop and "
+        "Cancel are never held back", 10.0, unit="1/s", gt=0, le=1000)
 
     @field_validator("endpoint")
     @classmethod

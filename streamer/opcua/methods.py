@@ -15,6 +15,7 @@ import asyncio
 import json
 import logging
 import math
+import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -70,15 +71,40 @@ class Method:
     run: Callable[[Sequence[Any]], Awaitable[list[Any]]]
 
 
+class RateLimit:
+    """A token bucket: ``rate`` calls per second, bursts of as many (written here: it is six
+    lines, and asyncua has none)."""
+
+    def __init__(self, rate: float) -> None:
+        self.rate = rate
+        self._tokens = rate
+        self._at = time.monotonic()
+
+    def take(self) -> bool:
+        now = time.monotonic()
+        self._tokens = min(self.rate, self._tokens + (now - self._at) * self.rate)
+        self._at = now
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
+
+
+#: the methods a rate limit never holds back: stopping the machine
+UNLIMITED = frozenset({"Stop", "Cancel"})
+
+
 class Methods:
-    """The methods on one daemon (``state_dir``); ``axes`` are the axis names it has and
+    """The methods on one daemon (``state_dir``); ``axes`` are the axis names it has,
+    ``calls_per_second`` bounds the calls passed on to it (not Stop or Cancel), and
     ``refused`` is told each refusal's text (the LastRefusal variable)."""
 
     def __init__(self, state_dir: str, timeout: float, axes: Sequence[str],
-                 refused: Callable[[str], Awaitable[None]]) -> None:
+                 calls_per_second: float, refused: Callable[[str], Awaitable[None]]) -> None:
         self.state_dir = state_dir
         self.timeout = timeout
         self.axes = tuple(axes)
+        self._limit = RateLimit(calls_per_second)
         self._refused = refused
         self.all = (
             Method("MoveRelative", "move an axis by a distance (m) from where it is",
@@ -106,6 +132,9 @@ class Methods:
 
         async def call(_parent: ua.NodeId, *variants: ua.Variant) -> Any:
             try:
+                if method.name not in UNLIMITED and not self._limit.take():
+                    raise Refused(ua.StatusCodes.BadTooManyOperations,
+                                  f"more than {self._limit.rate:g} calls per second")
                 outputs = await method.run(arguments(method, variants))
             except Refused as exc:
                 log.warning("opcua: %s refused: %s", method.name, exc.reason)

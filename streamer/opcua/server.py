@@ -99,7 +99,7 @@ class Gateway:
             await server.load_certificate(resolve(self.settings_path, security.certificate))
             await server.load_private_key(resolve(self.settings_path, security.private_key))
         methods = Methods(self.state_dir, self.settings.request_timeout, list(first["axes"]),
-                          self._refused)
+                          self.settings.max_calls_per_second, self._refused)
         self.space = space = await build(server, first["axes"], methods)
         for name, etype in space.events.items():
             self._generators[name] = await server.get_event_generator(etype, space.root.nodeid)
