@@ -12,9 +12,11 @@ default 60) twice, taking turns:
   the gateway), all over Basic256Sha256 SignAndEncrypt sessions. ``--call-period 0`` calls
   back to back instead (the gateway then refuses what exceeds its ``max_calls_per_second``).
 
-The daemon runs at the normal priority; the gateway, and the clients in this process (on a
-plant they run on other machines), at nice 19, as deploy/cfstream-opcua.service runs the
-gateway (Nice=19): the real-time loop comes first.
+The gateway runs at nice 19, as deploy/cfstream-opcua.service runs it (the real-time loop
+comes first); the clients, which on a plant run on other machines, share this process at the
+normal priority. ``--sched-fifo`` runs the daemon's loop under SCHED_FIFO (config
+``realtime.sched_fifo``, as a production crane would; needs root or RLIMIT_RTPRIO), in both
+turns alike.
 
 The two take turns for ``--rounds`` rounds (default 3; this machine's load changes from minute
 to minute, so the verdict takes the median of the rounds). Printed: the loop's lateness p99 of
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import socket
@@ -42,10 +45,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import yaml
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from asyncua import Client, ua
-from daemon_support import DaemonProcess, wait_until
+from daemon_support import DaemonProcess, realtime_config_text, wait_until
 from opcua_support import USERS, GatewayProcess, certificate, write_settings
 
 V_MAX = 0.339  # m/s, config.yaml's trolley
@@ -106,6 +111,9 @@ async def loaded(daemon: DaemonProcess, gateway: GatewayProcess, keys, clients: 
                 await root.call_method(ua.QualifiedName(name, ns), *args)
             except ua.UaStatusCodeError:
                 calls["refused"] += 1
+            except (ConnectionError, TimeoutError):  # counted: a gateway too slow to answer
+                calls["lost"] = calls.get("lost", 0) + 1
+                return
             await asyncio.sleep(call_period)
 
     task = asyncio.create_task(call_loop())
@@ -113,7 +121,8 @@ async def loaded(daemon: DaemonProcess, gateway: GatewayProcess, keys, clients: 
     done.set()
     await task
     for c in [*sessions, caller]:
-        await c.disconnect()
+        with contextlib.suppress(ConnectionError, TimeoutError, ua.UaError):
+            await c.disconnect()
     return result, counter.updates, calls
 
 
@@ -154,16 +163,19 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--clients", type=int, default=20)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--sched-fifo", action="store_true",
+                        help="the daemon's loop under SCHED_FIFO (root or RLIMIT_RTPRIO)")
     parser.add_argument("--call-period", type=float, default=0.1,
                         help="s between the method caller's calls (0: back to back)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as where:
         root = Path(where)
-        daemon = DaemonProcess(root, speed="realtime").start()
-        gateway = GatewayProcess(write_settings(root), daemon.state_dir)
+        config = yaml.safe_load(realtime_config_text())
+        config["realtime"] = {"sched_fifo": args.sched_fifo, "priority": 50}
+        daemon = DaemonProcess(root, speed="realtime", config_text=yaml.safe_dump(config)).start()
+        gateway = GatewayProcess(write_settings(root), daemon.state_dir, nice=19)
         try:
             keys = certificate(root, "client", "urn:cfstream:test-client")
-            os.nice(19)  # the gateway and the clients (see above); the daemon is started
             p99s: dict[str, list[float]] = {"alone": [], "loaded": []}
             for r in range(args.rounds):
                 alone = move(daemon, args.seconds, 1.0)
@@ -174,7 +186,8 @@ def main() -> int:
                 report(r, "loaded", result,
                        f"{args.clients} clients at 10 Hz: {updates} updates, "
                        f"{updates / args.clients / result['duration']:.1f} per client per s; "
-                       f"{calls['made']} calls, {calls['refused']} refused")
+                       f"{calls['made']} calls, {calls['refused']} refused, "
+                       f"{calls.get('lost', 0)} connections lost")
                 p99s["alone"].append(alone["timing"]["late_p99_us"])
                 p99s["loaded"].append(result["timing"]["late_p99_us"])
                 if r < args.rounds - 1:

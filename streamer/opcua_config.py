@@ -102,7 +102,7 @@ class GatewayFile(Section):
         ge=0.01, le=1.0)
     request_timeout: float = setting(
         "longest wait for the daemon's answer to one request; then the call gets "
-        "BadTimeout", 5.0, unit="s", gt=0, le=60)
+        "BadCommunicationError", 5.0, unit="s", gt=0, le=60)
     max_sessions: int = setting("sessions served at once", 32, ge=1, le=1000)
     max_calls_per_second: float = setting(
         "method calls passed on to the daemon per second, all sessions together (a burst of "

@@ -1,11 +1,13 @@
 """Generate the config and job reference from the one schema: docs/reference/config.md,
-jobs.md, and the JSON Schema files config.schema.json and job.schema.json (editor completion).
+jobs.md, and the JSON Schema files config.schema.json and job.schema.json (editor completion);
+and the OPC UA gateway's settings and users files: opcua.md, opcua-users.md.
 
     python -m cfstream.streamer.reference [--check] [--output docs/reference]
 
 Every key's type, unit, default, bounds and description come from the models
-(:mod:`cfstream.streamer.config`, :mod:`cfstream.streamer.jobs`, and each built-in driver's
-settings: :data:`DRIVE_SETTINGS`), where they are written once. ``--check`` writes nothing and
+(:mod:`cfstream.streamer.config`, :mod:`cfstream.streamer.jobs`, each built-in driver's
+settings: :data:`DRIVE_SETTINGS`, and :mod:`cfstream.streamer.opcua_config`), where they are
+written once. ``--check`` writes nothing and
 exits 1 when a file differs from what the schema gives (tests/streamer/test_reference.py runs
 it). Nothing at run time imports this module.
 """
@@ -28,6 +30,7 @@ from cfstream.drivers.plant_settings import PlantSection
 from cfstream.schema import Section
 from cfstream.streamer.config import ConfigFile
 from cfstream.streamer.jobs import JobFile
+from cfstream.streamer.opcua_config import GatewayFile, UsersFile
 
 #: The settings schema of each built-in driver, by its ``kind``.
 DRIVE_SETTINGS: dict[str, type[Section]] = {"plant": PlantSection, "can": CanSection}
@@ -58,6 +61,12 @@ def config_schema() -> dict[str, Any]:
                                       "required": ["kind"]},
                                "then": {"$ref": f"#/$defs/{name}"}})
     schema: dict[str, Any] = _tidy({"$schema": _DIALECT, **defs.pop("ConfigFile"), "$defs": defs})
+    return schema
+
+
+def settings_schema(model: type[Section]) -> dict[str, Any]:
+    """The JSON Schema of a settings file of one model (the OPC UA gateway's)."""
+    schema: dict[str, Any] = _tidy({"$schema": _DIALECT, **model.model_json_schema()})
     return schema
 
 
@@ -224,6 +233,14 @@ def documents() -> dict[str, str]:
             "axes at once in `moves` (each item a move's keys, distinct axes). What a move "
             "leaves out comes from its axis's config. JSON Schema: `job.schema.json`.",
             job),
+        "opcua.md": markdown(
+            "OPC UA gateway reference", "The keys of the OPC UA gateway's settings file "
+            "(`cfstream opcua --config opcua.yaml`, see [../opcua.md](../opcua.md)). File "
+            "names are relative to the settings file's folder.", settings_schema(GatewayFile)),
+        "opcua-users.md": markdown(
+            "OPC UA users file reference", "The keys of the users file that the gateway's "
+            "`security.users_file` names (mode 0600: the gateway refuses a file that group or "
+            "others may read).", settings_schema(UsersFile)),
         "config.schema.json": json.dumps(config, indent=2) + "\n",
         "job.schema.json": json.dumps(job, indent=2) + "\n",
     }

@@ -66,10 +66,12 @@ def write_settings(where: Path, *, policies: list[str] | None = None, anonymous:
 
 
 class GatewayProcess:
-    """``cfstream opcua`` for the daemon on ``state_dir``, with the settings file ``settings``."""
+    """``cfstream opcua`` for the daemon on ``state_dir``, with the settings file ``settings``
+    (at ``nice``, as its systemd unit runs it, when given)."""
 
-    def __init__(self, settings: Path, state_dir: Path) -> None:
+    def __init__(self, settings: Path, state_dir: Path, nice: int = 0) -> None:
         self.settings = settings
+        self.nice = nice
         self.state_dir = state_dir
         self.endpoint = yaml.safe_load(settings.read_text())["endpoint"]
         self.log_path = settings.parent / f"opcua-{time.monotonic_ns()}.log"
@@ -82,7 +84,8 @@ class GatewayProcess:
                 [sys.executable, "-m", "cfstream", "opcua", "--config", str(self.settings),
                  "--state-dir", str(self.state_dir)],
                 cwd=REPO, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                preexec_fn=(lambda: os.nice(self.nice)) if self.nice else None)
         wait_until(lambda: self._listening(port) or self._died(), 60, "the gateway's port")
         return self
 
