@@ -157,29 +157,31 @@ def is_loopback(endpoint: str) -> bool:
         return False
 
 
-def private_file(path: str, key: str) -> None:
-    """Refuse (ConfigError at ``key``) a secret file that group or others may read or write:
-    a password hash or a private key is for the service alone."""
+def private_file(path: str, key: str, shown: str) -> None:
+    """Refuse (ConfigError at ``key``, naming the file as the settings give it: ``shown``) a
+    secret file that group or others may read or write: a password hash or a private key is
+    for the service alone."""
     try:
         mode = os.stat(path).st_mode
     except OSError as exc:
-        raise ConfigError(key, f"cannot read {path}: {exc.strerror or exc}") from None
+        raise ConfigError(key, f"cannot read {shown}: {exc.strerror or exc}") from None
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise ConfigError(key, f"{path} is readable or writable by group or others "
+        raise ConfigError(key, f"{shown} is readable or writable by group or others "
                                f"(mode {stat.S_IMODE(mode):04o}); chmod 600 it")
 
 
-def load_gateway(path: str) -> GatewayFile:
-    """The gateway's settings from ``path``, validated; the secret files it names are checked
-    to be the service's alone (ConfigError otherwise)."""
+def load_gateway(path: str) -> tuple[GatewayFile, dict[str, UserEntry]]:
+    """The gateway's settings from ``path`` and the users of its users file, validated; the
+    secret files are checked to be the service's alone (ConfigError otherwise)."""
     settings = validate(GatewayFile, parse_yaml(read_text(path, "OPC UA config"), path),
                         source=path)
     security = settings.security
     for name, value in (("private_key", security.private_key),
                         ("users_file", security.users_file)):
         if value is not None:
-            private_file(resolve(path, value), f"security.{name}")
-    return settings
+            private_file(resolve(path, value), f"security.{name}", value)
+    users = load_users(resolve(path, security.users_file)) if security.users_file else {}
+    return settings, users
 
 
 def resolve(settings_path: str | None, value: str) -> str:
@@ -190,6 +192,6 @@ def resolve(settings_path: str | None, value: str) -> str:
 
 
 def load_users(path: str) -> dict[str, UserEntry]:
-    """The users file at ``path``, validated (its mode checked by :func:`load_gateway`)."""
+    """The users file at ``path``, validated (its mode is checked by :func:`load_gateway`)."""
     tree: Any = parse_yaml(read_text(path, "users file"), path)
     return dict(validate(UsersFile, tree, source=path).users)

@@ -66,6 +66,14 @@ NOT_RUN: dict[str, str] = {
     "systemctl daemon-reload": "needs systemd as init and root",
     "systemctl enable --now cfstream": "needs systemd as init and root",
     "usermod -aG cfstream alice": "changes a system user (root)",
+    "install -d -m 0750 -o cfstream-opcua -g cfstream-opcua /etc/cfstream/opcua":
+        "writes /etc (root)",
+    "install -D -m 0644 deploy/cfstream-opcua.service "
+    "/etc/systemd/system/cfstream-opcua.service": "writes /etc (root)",
+    "systemctl enable --now cfstream-opcua": "needs systemd as init and root",
+    "install -D -m 0644 deploy/cfstream-metrics.service "
+    "/etc/systemd/system/cfstream-metrics.service": "writes /etc (root)",
+    "systemctl enable --now cfstream-metrics": "needs systemd as init and root",
     ".venv/bin/python bench/bench_scheduler.py --seconds 30 --rounds 3":
         "a benchmark, not a test: minutes of wall-clock, figures of this machine",
     ".venv/bin/python bench/bench_profiles.py": "a benchmark, not a test (minutes)",

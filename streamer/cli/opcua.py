@@ -34,10 +34,10 @@ def execute(args: argparse.Namespace) -> int:
     from cfstream.streamer.opcua.server import run
     from cfstream.streamer.opcua_config import load_gateway
 
-    settings = load_gateway(args.config)
+    settings, users = load_gateway(args.config)
     configure_logging()
     logging.getLogger("asyncua").setLevel(_ASYNCUA_LEVEL)
-    return run(settings, args.config, resolve_state_dir(args.state_dir))
+    return run(settings, users, args.config, resolve_state_dir(args.state_dir))
 
 
 def _hash_password() -> int:

@@ -6,8 +6,9 @@ Protocol (one request per connection)::
                        shutting down its sending side; at most MAX_REQUEST_BYTES
     daemon -> client   one JSON object and a newline, then the daemon closes
 
-Every request has ``"op"`` (``status``, ``submit``, ``cancel``, ``stop``, ``resume``); every
-reply has ``"ok"``. A refused request gets ``{"ok": false, "error": "<one line>"}``, plus
+Every request has ``"op"`` (``status``, ``telemetry``, ``submit``, ``cancel``, ``stop``,
+``resume``); every reply has ``"ok"``. A refused request gets ``{"ok": false, "error":
+"<one line>"}``, plus
 ``"key"`` naming the parameter or key path when the input was at fault. A request that is too
 large, not JSON (or beyond the bounds of :mod:`~cfstream.streamer.daemon.protocol`), not an
 object, or not finished within the config's ``daemon.request_timeout`` is refused that way and

@@ -16,7 +16,7 @@ import asyncio
 import contextlib
 import logging
 import signal
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 from asyncua import Server, ua
@@ -24,13 +24,13 @@ from asyncua.common.connection import TransportLimits
 from asyncua.crypto.security_policies import SecurityPolicyFactory, SecurityPolicyNone
 from asyncua.server.event_generator import EventGenerator
 
-from cfstream.errors import CfstreamError
+from cfstream.errors import CfstreamError, ConfigError
 from cfstream.streamer.daemon.client import ask
 from cfstream.streamer.opcua.events import SEVERITY, EventFinder
 from cfstream.streamer.opcua.methods import Methods
 from cfstream.streamer.opcua.space import Space, build, publish, values
 from cfstream.streamer.opcua.users import DenyAll, RoleRuleset, Users, load_certificates
-from cfstream.streamer.opcua_config import GatewayFile, load_users, resolve
+from cfstream.streamer.opcua_config import GatewayFile, UserEntry, resolve
 
 log = logging.getLogger("cfstream.opcua")
 
@@ -44,12 +44,13 @@ _POLICY = {"None": ua.SecurityPolicyType.NoSecurity,
 
 
 class Gateway:
-    """The OPC UA server for the daemon serving ``state_dir``, set up from ``settings``
-    (read from ``settings_path``, against which its file names are resolved)."""
+    """The OPC UA server for the daemon serving ``state_dir``, set up from ``settings`` and
+    its ``users`` (read from ``settings_path``, against which its file names are resolved)."""
 
-    def __init__(self, settings: GatewayFile, settings_path: str | None,
-                 state_dir: str) -> None:
+    def __init__(self, settings: GatewayFile, users: Mapping[str, UserEntry],
+                 settings_path: str | None, state_dir: str) -> None:
         self.settings = settings
+        self.users = users
         self.settings_path = settings_path
         self.state_dir = state_dir
         self.server: Server | None = None
@@ -71,13 +72,11 @@ class Gateway:
 
     async def _setup(self, first: Mapping[str, Any]) -> Server:
         security = self.settings.security
-        users = Users(
-            load_users(resolve(self.settings_path, security.users_file))
-            if security.users_file else {},
-            await load_certificates([(resolve(self.settings_path, c.certificate), c.role, c.name)
-                                     for c in security.client_certificates]),
-            security.anonymous)
-        server = Server(user_manager=users)
+        with _naming("security.client_certificates"):
+            certificates = await load_certificates(
+                [(resolve(self.settings_path, c.certificate), c.role, c.name)
+                 for c in security.client_certificates])
+        server = Server(user_manager=Users(self.users, certificates, security.anonymous))
         server.limits = TransportLimits(max_chunk_count=MAX_MESSAGE_BYTES // 65535 + 1,
                                         max_message_size=MAX_MESSAGE_BYTES)
         await server.init()
@@ -96,8 +95,10 @@ class Gateway:
             tokens.append(ua.X509IdentityToken)
         server.set_identity_tokens(tokens)
         if security.certificate and security.private_key:
-            await server.load_certificate(resolve(self.settings_path, security.certificate))
-            await server.load_private_key(resolve(self.settings_path, security.private_key))
+            with _naming("security.certificate"):
+                await server.load_certificate(resolve(self.settings_path, security.certificate))
+            with _naming("security.private_key"):
+                await server.load_private_key(resolve(self.settings_path, security.private_key))
         methods = Methods(self.state_dir, self.settings.request_timeout, list(first["axes"]),
                           self.settings.max_calls_per_second, self._refused)
         self.space = space = await build(server, first["axes"], methods)
@@ -154,6 +155,16 @@ class Gateway:
             await self.server.stop()
 
 
+@contextlib.contextmanager
+def _naming(key: str) -> Iterator[None]:
+    """A file of the settings that cannot be read or parsed as a ConfigError naming ``key``."""
+    try:
+        yield
+    except (OSError, ValueError, TypeError) as exc:
+        raise ConfigError(key, f"cannot load it: {' '.join(str(exc).split()) or type(exc).__name__}"
+                          ) from None
+
+
 def refuse_plain_channels(server: Server) -> None:
     """Refuse every request but discovery and session set-up on an unencrypted channel.
 
@@ -169,7 +180,8 @@ def refuse_plain_channels(server: Server) -> None:
                                              permission_ruleset=DenyAll()))
 
 
-def run(settings: GatewayFile, settings_path: str | None, state_dir: str) -> int:
+def run(settings: GatewayFile, users: Mapping[str, UserEntry], settings_path: str | None,
+        state_dir: str) -> int:
     """``cfstream opcua``: serve until SIGTERM or SIGINT; 0 after a clean stop."""
 
     async def main() -> None:
@@ -177,7 +189,7 @@ def run(settings: GatewayFile, settings_path: str | None, state_dir: str) -> int
         loop = asyncio.get_running_loop()
         for signum in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(signum, stop.set)
-        await Gateway(settings, settings_path, state_dir).serve(stop)
+        await Gateway(settings, users, settings_path, state_dir).serve(stop)
 
     asyncio.run(main())
     log.info("opcua: stopped")
