@@ -12,11 +12,12 @@ default 60) twice, taking turns:
   the gateway), all over Basic256Sha256 SignAndEncrypt sessions. ``--call-period 0`` calls
   back to back instead (the gateway then refuses what exceeds its ``max_calls_per_second``).
 
-The gateway runs at nice 19, as deploy/cfstream-opcua.service runs it (the real-time loop
-comes first); the clients, which on a plant run on other machines, share this process at the
-normal priority. ``--sched-fifo`` runs the daemon's loop under SCHED_FIFO (config
-``realtime.sched_fifo``, as a production crane would; needs root or RLIMIT_RTPRIO), in both
-turns alike.
+The gateway runs at ``--gateway-nice`` (default 19, as deploy/cfstream-opcua.service runs
+it: the real-time loop comes first; on a machine that other work keeps busy, 0 keeps it from
+starving, and its clients from giving up on it); the clients, which on a plant run on other
+machines, share this process at the normal priority. ``--sched-fifo`` runs the daemon's
+loop under SCHED_FIFO (config ``realtime.sched_fifo``, as a production crane would; needs
+root or RLIMIT_RTPRIO), in both turns alike.
 
 The two take turns for ``--rounds`` rounds (default 3; this machine's load changes from minute
 to minute, so the verdict takes the median of the rounds). Printed: the loop's lateness p99 of
@@ -163,6 +164,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--clients", type=int, default=20)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--gateway-nice", type=int, default=19)
     parser.add_argument("--sched-fifo", action="store_true",
                         help="the daemon's loop under SCHED_FIFO (root or RLIMIT_RTPRIO)")
     parser.add_argument("--call-period", type=float, default=0.1,
@@ -173,7 +175,7 @@ def main() -> int:
         config = yaml.safe_load(realtime_config_text())
         config["realtime"] = {"sched_fifo": args.sched_fifo, "priority": 50}
         daemon = DaemonProcess(root, speed="realtime", config_text=yaml.safe_dump(config)).start()
-        gateway = GatewayProcess(write_settings(root), daemon.state_dir, nice=19)
+        gateway = GatewayProcess(write_settings(root), daemon.state_dir, nice=args.gateway_nice)
         try:
             keys = certificate(root, "client", "urn:cfstream:test-client")
             p99s: dict[str, list[float]] = {"alone": [], "loaded": []}

@@ -12,7 +12,8 @@ import pytest
 import yaml
 
 from cfstream.drivers.registry import DRIVERS
-from cfstream.schema import MAX_WHOLE
+from cfstream.schema import MAX_WHOLE, validate
+from cfstream.streamer.opcua_config import GatewayFile
 from cfstream.streamer.reference import DRIVE_SETTINGS, documents, main, stale
 
 
@@ -78,6 +79,8 @@ def test_the_shipped_configs_and_jobs_satisfy_the_json_schema(repo_root):
         assert not list(validator("config.schema.json").iter_errors(tree)), name
     for name, tree in shipped(repo_root, "examples/jobs/*.yaml"):
         assert not list(validator("job.schema.json").iter_errors(tree)), name
+    [(_, gateway)] = shipped(repo_root, "examples/opcua/opcua.yaml")
+    validate(GatewayFile, gateway)  # the OPC UA gateway's example settings
 
 
 @pytest.mark.parametrize(("tree", "where"), [

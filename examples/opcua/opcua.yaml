@@ -1,4 +1,4 @@
-# cfstream opcua --config examples/opcua.yaml: the OPC UA gateway's settings (docs/opcua.md;
+# cfstream opcua --config examples/opcua/opcua.yaml: the OPC UA gateway's settings (docs/opcua.md;
 # every key: docs/reference/opcua.md). File names are relative to this file's folder; an
 # installed gateway keeps them in /etc/cfstream/opcua/, owned by its user.
 endpoint: opc.tcp://127.0.0.1:4840/cfstream   # loopback: only this machine may connect
