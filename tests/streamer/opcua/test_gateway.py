@@ -149,8 +149,16 @@ def test_stop_mid_move_then_resume(plant):
 
     async def check():
         plc = await session(gateway, keys)
+        events = []
+
+        class Handler:
+            def event_notification(self, event):
+                events.append(event)
+
         try:
             await plc.wait_for("Daemon.State", "idle")
+            subscription = await plc.c.create_subscription(50, Handler())
+            await subscription.subscribe_events(plc.root, plc.c.get_node(ua.NodeId(2041)))
             job = await plc.call("MoveRelative", "trolley", -0.8)
             await plc.wait_for("Axes.trolley.State", "DiscreteMotion")
             await plc.call("Stop")
@@ -158,6 +166,11 @@ def test_stop_mid_move_then_resume(plant):
             assert await plc.read("Daemon.LastJobStatus") == "cancelled"
             assert await plc.read("Daemon.State") == "held"
             assert "stopped by request" in await plc.read("Daemon.Held")
+            deadline = asyncio.get_running_loop().time() + 10
+            while not any(e.Message.Text.startswith("stopped: ") for e in events):
+                assert asyncio.get_running_loop().time() < deadline, "no StopEventType"
+                await asyncio.sleep(0.1)
+            assert f"job {job} cancelled" in [e.Message.Text for e in events]
             refused = daemon.submit("axis: trolley\ndistance: 0.1\n")["job"]
             await asyncio.sleep(0.5)
             assert daemon.request("telemetry")["current"] is None  # held: nothing starts
