@@ -328,3 +328,35 @@ def test_without_anonymous_a_client_needs_a_user(tmp_path):
     finally:
         gateway.close()
         daemon.close()
+
+
+def test_a_listed_client_certificate_logs_in_as_its_user(tmp_path):
+    daemon = DaemonProcess(tmp_path).start()
+    keys = certificate(tmp_path, "plc", "urn:cfstream:test-client")
+    stranger = certificate(tmp_path, "stranger", "urn:cfstream:test-client")
+    gateway = GatewayProcess(write_settings(tmp_path, client_certificate=keys[0]),
+                             daemon.state_dir)
+
+    async def as_certificate(pair):
+        c = Client(gateway.endpoint, timeout=10)
+        c.application_uri = "urn:cfstream:test-client"
+        await c.set_security_string(f"Basic256Sha256,SignAndEncrypt,{pair[0]},{pair[1]}")
+        await c.load_client_certificate(str(pair[0]))
+        await c.load_private_key(str(pair[1]))
+        await c.connect()
+        try:
+            ns = await c.get_namespace_index("urn:cfstream")
+            root = c.get_node(ua.NodeId("Cfstream", ns))
+            return await root.call_method(ua.QualifiedName("MoveRelative", ns), "trolley", 0.2)
+        finally:
+            await c.disconnect()
+
+    try:
+        gateway.start()
+        job = run(as_certificate(keys))  # an operator, without a password
+        assert daemon.wait_terminal(job)["event"] == "done"
+        with pytest.raises(UaStatusCodeError, match="BadUserAccessDenied"):
+            run(as_certificate(stranger))
+    finally:
+        gateway.close()
+        daemon.close()
