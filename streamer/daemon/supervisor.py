@@ -281,7 +281,15 @@ class Daemon:
         drives not read (see :mod:`~cfstream.streamer.daemon.telemetry`)."""
         return telemetry(self.state, self.machine.config, bool(self.machine.drives),
                          self.worker.progress if self.state.current is not None else None,
-                         self.totals)
+                         self.totals, self._rest_sway)
+
+    def _rest_sway(self, axis: str) -> float | None:
+        """How much ``axis`` sways at rest (the sway tracker is the motion thread's while a
+        job runs: asked only between jobs); None without a drive."""
+        drive = self.machine.drives.get(axis)
+        if drive is None or self.state.current is not None:
+            return None
+        return self.machine.sway.state(axis, drive).amplitude
 
 
 @contextlib.contextmanager

@@ -13,7 +13,7 @@ the last move's figures. It is fed once per job end from the runner's result, af
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -100,12 +100,14 @@ def axis_state(name: str, state: DaemonState, tripped: bool) -> str:
 
 
 def telemetry(state: DaemonState, config: Config, drives_open: bool,
-              progress: Progress | None, totals: Totals) -> dict[str, Any]:
+              progress: Progress | None, totals: Totals,
+              rest_sway: Callable[[str], float | None]) -> dict[str, Any]:
     """The ``telemetry`` reply: the daemon's phase, the running job, the queue, every axis
     (position, velocity, sway, state, limits, modes), the recent job ends and the totals.
 
     ``progress`` is the running move's latest snapshot (None between moves: the axes are then
-    at rest at their known positions, carrying the last move's residual sway)."""
+    at rest at their known positions, swaying as ``rest_sway`` tells: the sway tracker's
+    amplitude, measured where the drive can tell)."""
     current = state.current
     moving = progress.axes if progress is not None and current is not None else {}
     last = totals.last_move or {}
@@ -116,7 +118,7 @@ def telemetry(state: DaemonState, config: Config, drives_open: bool,
         axes[name] = {
             "position": finite_real(live.position if live else state.positions.get(name)),
             "velocity": finite_real(live.velocity) if live else 0.0,
-            "sway": finite_real(live.deflection) if live else last.get("residual_sway"),
+            "sway": finite_real(live.deflection if live else rest_sway(name)),
             "state": ("Disabled" if not drives_open else axis_state(name, state, tripped)),
             "limits": {"v_max": axis.v_max, "a_max": axis.a_max,
                        "following_error": axis.following_error},

@@ -39,7 +39,9 @@ def test_telemetry_between_moves_and_after_one(daemon):
     assert after["last_move"]["job"] == job and after["last_move"]["status"] == "done"
     assert math.isclose(after["last_move"]["duration"], end["duration"])
     assert after["axes"]["trolley"]["position"] == pytest.approx(0.5, abs=0.01)
-    assert after["axes"]["trolley"]["sway"] == after["last_move"]["residual_sway"]
+    # at rest: the sway tracker's amplitude, measured by the plant as the run's residual
+    assert after["axes"]["trolley"]["sway"] == pytest.approx(
+        after["last_move"]["residual_sway"], rel=1e-6)
 
 
 def test_each_watchdog_reason_has_its_cause():
