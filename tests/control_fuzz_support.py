@@ -154,7 +154,8 @@ class InProcessDaemon:
 
         machine = SimpleNamespace(drives={})
         requests = ControlRequests(self.state, machine, validate,  # type: ignore[arg-type]
-                                   lambda: {"ok": True, "queue": len(self.state.queue)})
+                                   lambda: {"ok": True, "queue": len(self.state.queue)},
+                                   lambda: {"ok": True, "axes": {}})
         self.selector = selectors.DefaultSelector()  # never run: requests go to dispatch
         self.server = ControlServer(socket_path(root), requests.handle, self.selector)
 
