@@ -3,6 +3,7 @@ any work, that a file given on the command line can be written once the work is 
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 from cfstream.errors import ConfigError
@@ -37,15 +38,36 @@ def fsync_directory(path: str) -> None:
         os.close(fd)
 
 
+def probe_space(directory: str, size: int) -> None:
+    """Write ``size`` bytes into a hidden file in ``directory``, fsync and remove it: an
+    OSError (a full disk, a quota, a read-only or failing filesystem) says that writing
+    there does not work now."""
+    path = os.path.join(directory, ".space-probe")
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o600)
+    try:
+        write_all(fd, bytes(size))
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+        os.unlink(path)
+
+
 def write_atomically(path: str, data: bytes, mode: int = 0o640) -> None:
-    """Replace ``path`` by ``data`` all at once: write a hidden temporary, fsync, rename."""
+    """Replace ``path`` by ``data`` all at once: write a hidden temporary, fsync, rename. The
+    file is new (its owner the writer, its mode ``mode``); a failed write leaves no
+    temporary behind."""
     directory, name = os.path.split(path)
     temporary = os.path.join(directory, f".{name}.tmp")
     fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, mode)
     try:
+        os.fchmod(fd, mode)  # exactly ``mode``, whatever the umask or an older temporary
         write_all(fd, data)
         os.fsync(fd)
-    finally:
+    except OSError:
         os.close(fd)
+        with contextlib.suppress(OSError):  # a full disk must not keep half a file
+            os.unlink(temporary)
+        raise
+    os.close(fd)
     os.rename(temporary, path)
     fsync_directory(directory)

@@ -5,9 +5,9 @@ The patches are Python run in the daemon's process before its CLI starts
 (``DaemonProcess(patch=...)``); join several with :func:`patches`. Holds no tests itself.
 
 - :func:`enospc_patch`: while a flag file exists, every ``os.write`` to a file under the state
-  directory (or the part of it the flag names) writes half of what it is given and, once a single byte is left, fails with
-  ENOSPC: each record or file being written is torn, as on a disk that fills mid-write. No
-  mount is needed, so this runs everywhere.
+  directory (or the part of it the flag names) writes half of what it is given and, once a
+  single byte is left, fails with ENOSPC: each record or file being written is torn, as on a
+  disk that fills mid-write. No mount is needed, so this runs everywhere.
 - :func:`tmpfs`: a tmpfs of a given size mounted for the test (root only; None where mount is
   not permitted, with the reason); :func:`fill` leaves ``slack`` bytes free on it.
 - :func:`observer_patch`: every move the daemon hands to its runner is appended, by job name,

@@ -58,6 +58,8 @@ class MotionHandOff:
             self.state.hold(f"{refusal} (job {self.state.queue[0].label()} waits)")
             return
         item = self.state.start_next()
+        if item is None:  # the start could not be journalled: the job waits (disk fault)
+            return
         self._next_checkpoint = time.monotonic() + CHECKPOINT_S
         self.worker.start_job(item.job, self.machine.config, self.machine.drives,
                               self.machine.sway)

@@ -1,20 +1,25 @@
 """The daemon's intake: jobs arriving in ``incoming/`` are admitted into the queue or rejected.
 
 A job is validated when it arrives, under the config in force and from the known positions;
-an invalid one is rejected into ``failed/`` and never reaches the drives. Admitted jobs are
-validated again after a reload, since the new config may not fit them. A submit over the
-control socket and start-up recovery use the same validation (:meth:`Intake.validate`).
+an invalid one is rejected into ``failed/`` and never reaches the drives. Before that, the file
+renamed into ``queue/`` is replaced by the daemon's own copy of the text read (mode 0640): its
+dropper keeps no handle on what is validated and run (a second name for the file, an open
+descriptor), and the ``accepted`` record holds the text's sha256, which a restart checks.
+Admitted jobs are validated again after a reload, since the new config may not fit them. A
+submit over the control socket and start-up recovery use the same validation
+(:meth:`Intake.validate`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
 import os
 
 from cfstream.errors import ConfigError, InputError
 from cfstream.streamer.daemon.machine import Machine
-from cfstream.streamer.daemon.spool import Arrival, QueuedJob, spool_name
+from cfstream.streamer.daemon.spool import Arrival, QueuedJob, job_id_of, spool_name
 from cfstream.streamer.daemon.state import DaemonState
 from cfstream.streamer.daemon.validation import validate_job
 from cfstream.streamer.jobs import Job
@@ -43,6 +48,8 @@ class Intake:
         arrival order, and admit it (:meth:`admit`); while the queue is full
         (``daemon.queue_limit``) they wait in ``incoming/``."""
         for arrival in self.state.spool.arrivals():
+            if self.state.disk_fault is not None:  # they wait in incoming/ until it clears
+                return
             if (arrival.name, arrival.changed_ns) in self._left_alone:
                 continue
             if self.state.queue_full():
@@ -75,13 +82,42 @@ class Intake:
             log.warning("incoming/%s is ignored until the daemon restarts", arrival.name)
 
     def admit(self, path: str, name: str, *, job_id: str) -> None:
-        """Validate a file in ``queue/`` and queue its job, or reject it into ``failed/``."""
+        """Make a file in ``queue/`` the daemon's own copy, validate it and queue its job, or
+        reject it into ``failed/``. When the disk cannot take the copy or the journal the
+        acceptance, the file goes back into ``incoming/`` (as ``name`` without an id) to be
+        admitted once it can."""
         try:
-            job = self.validate(path)
+            text = self.state.spool.read(path)
         except InputError as exc:
             self.state.reject(job_id, name, path, str(exc))
             return
-        self.state.accept(QueuedJob(job_id, job, path), via="spool")
+        try:
+            self.state.spool.own(path, text)
+        except OSError as exc:
+            self.state.disk_failed(exc)
+            self._give_back(path, name, job_id)
+            return
+        try:
+            job = self.validate(path, text)
+        except InputError as exc:
+            self.state.reject(job_id, name, path, str(exc))
+            return
+        try:
+            self.state.accept(QueuedJob(job_id, job, path), via="spool",
+                              sha256=text_digest(text))
+        except OSError:
+            self._give_back(path, name, job_id)
+
+    def _give_back(self, path: str, name: str, job_id: str) -> None:
+        """Put a file that could not be accepted back into ``incoming/`` (see admit)."""
+        given = job_id_of(name)
+        back = name.removeprefix(f"{given}-") if given is not None else name
+        if self.state.spool.give_back(path, back):
+            log.warning("job %s not accepted: the state directory cannot be written; "
+                        "incoming/%s waits until it can", job_id, back)
+        else:
+            log.error("job %s not accepted: the state directory cannot be written; %s stays "
+                      "and is admitted at the next start", job_id, self.state.relative(path))
 
     def revalidate_queue(self) -> None:
         """After a reload: validate the queued jobs again under the new config; one that no
@@ -93,3 +129,8 @@ class Intake:
             except InputError as exc:
                 self.state.drop(item, "rejected",
                                 f"invalid under the reloaded configuration: {exc}")
+
+
+def text_digest(text: str) -> str:
+    """The sha256 of a job's text, as the ``accepted`` record holds it."""
+    return hashlib.sha256(text.encode()).hexdigest()

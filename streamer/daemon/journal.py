@@ -5,8 +5,10 @@ the axis positions, then exactly one terminal event: ``done``, ``tripped``, ``ca
 ``aborted``, ``rejected`` or ``failed``) and of the queue (``held``, ``released``). Each record
 is written with a single ``write`` and ``fsync``'d, so after a crash the file holds every state
 change that was reported to anyone, plus at most one torn last line (power loss mid-write).
-A torn line is skipped when read, and the next append starts on a fresh line. A submitted
-job's ``accepted`` record carries its client's ``submission_key`` when it sent one (see
+A torn line is skipped when read, and the next append starts on a fresh line. An append that
+fails (a full disk) is cut back off the file before the error is raised, so a record is in the
+journal whole or not at all, and never glued to half of another. A submitted job's
+``accepted`` record carries its client's ``submission_key`` when it sent one (see
 :mod:`~cfstream.streamer.daemon.requests`); compaction keeps it with the job's record.
 
 ``replay`` turns the records into what a restarting daemon needs: the jobs still unfinished
@@ -18,7 +20,9 @@ right after it, which a crash may have kept from the file.
 The file would grow by a few lines per job for as long as the daemon lives, and every start
 replays all of it, so :meth:`Journal.compact` rewrites it (the daemon does so when idle and the
 file has passed ``COMPACT_BYTES``) as the records that replay to the same state: each
-unfinished job's latest record, the last few finished jobs' terminal records, and one
+unfinished job's latest record, the last few finished jobs' terminal records (and those of
+every finished job whose file could not be filed, ``unfiled``: the journal must go on knowing
+that file in ``queue/`` is a finished job's, never a new one), and one
 ``compacted`` record carrying the positions and the next job id, then ``held`` if the queue
 is held. The previous file is kept beside it as ``<name>.1`` (one generation), and at every
 instant the journal's name holds either the old file or the whole new one.
@@ -66,19 +70,51 @@ class Journal:
         self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC, 0o640)
         if created:  # make the new directory entry durable too
             fsync_directory(os.path.dirname(os.path.abspath(path)))
-        size = os.fstat(self._fd).st_size
-        self._torn_tail = size > 0 and _last_byte(path) != b"\n"
+        self._torn_tail = self._ends_torn()
         if self._torn_tail:
             log.warning("journal %s: last line is incomplete (power loss?); it is skipped", path)
 
     def append(self, event: str, **fields: Any) -> dict[str, Any]:
         """Write one record ``{"ts", "event", **fields}``, flushed and fsync'd; return it."""
-        record = {"ts": _timestamp(), "event": event, **fields}
-        data = (b"\n" if self._torn_tail else b"") + _line(record)
-        write_all(self._fd, data)
-        os.fsync(self._fd)
-        self._torn_tail = False
+        record = new_record(event, **fields)
+        self.write(record)
         return record
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        """Append ``record`` (made by :meth:`append`, perhaps written later) all or nothing.
+
+        A write or fsync that fails (a full disk, an I/O error) is cut back off the file, so
+        the next record never lands on the end of half of this one; should even that fail,
+        the journal counts as torn and the next record starts on a fresh line. The OSError
+        is raised either way: the record is not in the journal.
+        """
+        data = (b"\n" if self._torn_tail else b"") + _line(record)
+        before = os.fstat(self._fd).st_size
+        try:
+            write_all(self._fd, data)
+            os.fsync(self._fd)
+        except OSError:
+            self._cut_back(before)
+            raise
+        self._torn_tail = False
+
+    def _cut_back(self, size: int) -> None:
+        """Truncate the file to ``size`` bytes after a failed write (see :meth:`write`)."""
+        try:
+            os.ftruncate(self._fd, size)
+            os.fsync(self._fd)
+        except OSError as exc:
+            log.error("journal %s: cannot cut a failed write back off (%s)", self.path, exc)
+            self._torn_tail = True
+            return
+        self._torn_tail = self._ends_torn()
+
+    def _ends_torn(self) -> bool:
+        """Whether the file's last line is incomplete (True when that cannot be read)."""
+        try:
+            return os.fstat(self._fd).st_size > 0 and _last_byte(self.path) != b"\n"
+        except OSError:
+            return True
 
     @property
     def size(self) -> int:
@@ -114,6 +150,11 @@ class Journal:
 
     def __exit__(self, *exc_info: object) -> None:
         self.close()
+
+
+def new_record(event: str, **fields: Any) -> dict[str, Any]:
+    """The record ``{"ts", "event", **fields}``, time-stamped now."""
+    return {"ts": _timestamp(), "event": event, **fields}
 
 
 def _line(record: Mapping[str, Any]) -> bytes:
@@ -253,19 +294,22 @@ def replay(records: Iterable[Mapping[str, Any]]) -> Replay:
 
 def compacted(state: Replay, keep_results: int) -> list[dict[str, Any]]:
     """Records whose replay gives ``state`` again, with only the last ``keep_results`` of its
-    finished jobs: their latest records in the order they finished, the unfinished jobs' in
-    their order of arrival, then a ``compacted`` record with the positions and the next job
-    id (after the jobs' records, whose older positions it must override), then ``held`` if
-    the queue is held."""
+    finished jobs (and every one ``unfiled``): their latest records in the order they
+    finished, the unfinished jobs' in their order of arrival, then a ``compacted`` record
+    with the positions and the next job id (after the jobs' records, whose older positions
+    it must override), then ``held`` if the queue is held."""
     finished = list(state.results())
-    kept = finished[max(0, len(finished) - keep_results):]
+    first_kept = max(0, len(finished) - keep_results)
+    kept = [history for n, history in enumerate(finished)
+            if n >= first_kept or history.record.get("unfiled")]
     records = []
     for history in [*kept, *state.unfinished()]:
         # The name and spool file come from a job's first records; its latest (``progress``,
         # say) may carry neither, and it is now the only one. (A finished job's file is not
-        # needed: nothing is requeued from it.)
+        # needed, but for one left unfiled in queue/: recovery files it, and admits nothing
+        # from it.)
         record = {**history.record, "name": history.name}
-        if not history.finished and history.file is not None:
+        if history.file is not None and (not history.finished or history.record.get("unfiled")):
             record["file"] = history.file
         if history.submission_key is not None:  # a retry of its submit still finds it
             record["submission_key"] = history.submission_key

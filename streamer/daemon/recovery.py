@@ -3,11 +3,14 @@
 A restart may follow a clean shutdown, a crash or a kill -9 at any point, so the journal and
 the spool are taken as they are found. A job found ``started`` in the journal was interrupted:
 it is recorded ``aborted``, moved to ``failed/`` and the queue held; it is never resumed. A job
-still queued is validated again (the config may have changed meanwhile), and a file in
-``queue/`` that the journal never recorded is admitted as if it had just arrived. A submitted
-job waits under a hidden pending name until its acceptance is journalled: one journalled is
-given its place, one not is deleted (its client was never told it was taken), as are the
-temporaries of writes a crash cut short.
+still queued is validated again (the config may have changed meanwhile) and checked to be the
+text accepted, and a file in ``queue/`` that the journal never recorded is admitted as if it
+had just arrived. The journal decides: a file carrying the id of a job it records is that
+job's, and a finished job's file left in ``queue/`` (``unfiled``) is filed, never run again.
+A job's file is only ever one in ``queue/``. A submitted job waits under a hidden pending
+name until its acceptance is journalled: one journalled is given its place, one not is
+deleted (its client was never told it was taken), as are the temporaries of writes a crash
+cut short.
 """
 
 from __future__ import annotations
@@ -16,8 +19,14 @@ import logging
 import os
 
 from cfstream.errors import InputError
-from cfstream.streamer.daemon.intake import Intake
-from cfstream.streamer.daemon.journal import HOLDING_EVENTS, MOVING_EVENTS, read_records, replay
+from cfstream.streamer.daemon.intake import Intake, text_digest
+from cfstream.streamer.daemon.journal import (
+    HOLDING_EVENTS,
+    MOVING_EVENTS,
+    JobHistory,
+    read_records,
+    replay,
+)
 from cfstream.streamer.daemon.spool import FiledEnd, QueuedJob, job_id_of
 from cfstream.streamer.daemon.state import DaemonState, format_positions, result_positions
 
@@ -58,11 +67,11 @@ class Recovery:
             if history.submission_key is not None:
                 state.remember_submission(history.submission_key, history.job, history.name)
         for history in replayed.unfinished():
-            path = os.path.join(self.spool.root, history.file or "")
-            if history.file and not os.path.lexists(path):  # accepted, not yet in its place
+            path = self.spool.queued_path(history.job, history.file)
+            if path is not None and not os.path.lexists(path):  # accepted, not yet in place
                 self.spool.complete_submission(path)
-            filed = self.spool.filed_end(path, history.job) if history.file else None
-            if filed is not None:
+            filed = self.spool.filed_end(path, history.job) if path is not None else None
+            if path is not None and filed is not None:
                 self._end_as_filed(history.job, history.name, path, filed,
                                    started=history.state in MOVING_EVENTS)
             elif history.state in MOVING_EVENTS:
@@ -71,15 +80,18 @@ class Recovery:
                 state.terminal("aborted", history.job, history.name, path, reason)
                 state.hold(f"aborted: job {history.job} {history.name} was interrupted; "
                            "check the machine")
-            elif history.file and os.path.exists(path):
-                self._requeue(history.job, path)
+            elif path is not None and os.path.exists(path):
+                self._requeue(history, path)
             else:
                 state.terminal("failed", history.job, history.name, path,
                                "its spool file is missing")
+        for history in replayed.results():
+            if history.record.get("unfiled"):
+                self._file_again(history)
         self._journal_unrecorded_rejections(replayed.next_id)
         self._clean_queue()
         state.next_id = max(state.next_id, self.spool.highest_id() + 1)
-        self._admit_unrecorded(replayed.next_id,
+        self._admit_unrecorded(replayed.next_id, set(replayed.jobs),
                                {history.file for history in replayed.jobs.values()})
         state.prune_failed()  # daemon.failed_keep may have been lowered meanwhile
         if state.positions_restored:
@@ -96,19 +108,23 @@ class Recovery:
             log.warning("queue/: deleted %d file(s) a crash left, never accepted: %s",
                         len(names), shown)
 
-    def _admit_unrecorded(self, next_id: int, known: set[str | None]) -> None:
+    def _admit_unrecorded(self, next_id: int, known_jobs: set[str],
+                          known: set[str | None]) -> None:
         """Admit the files in ``queue/`` the journal does not know (queued, or rejected
         while being filed, just before a crash: their ids are ``next_id``, the journal's
         next, on). One with an id given before gets a new id: what is filed under the old
-        one is not its own."""
+        one is not its own. A file under a name the journal records, or carrying the id of
+        a job it records (``known_jobs``), is that job's, however it ended: never admitted
+        again (the journal, not the listing, says what is to run)."""
         filed_ids = self.spool.filed_ids()
         for name in sorted(os.listdir(self.spool.queue)):
             path = os.path.join(self.spool.queue, name)
-            if name.startswith(".") or self.state.relative(path) in known:
+            job_id = job_id_of(name)
+            if (name.startswith(".") or self.state.relative(path) in known
+                    or job_id in known_jobs):
                 continue
             if self._ended_rejected(path, next_id):
                 continue
-            job_id = job_id_of(name)
             if job_id is None or int(job_id) < next_id or int(job_id) in filed_ids:
                 job_id = self.state.new_id()
                 log.warning("queue/%s carries an id given before: it is job %s", name, job_id)
@@ -149,13 +165,31 @@ class Recovery:
         if started and filed.status in HOLDING_EVENTS:
             self.state.hold(f"{filed.status}: {filed.reason} (job {job_id} {name})")
 
-    def _requeue(self, job_id: str, path: str) -> None:
+    def _file_again(self, history: JobHistory) -> None:
+        """File a finished job the journal records ``unfiled``, if its file is still in
+        ``queue/``."""
+        path = self.spool.queued_path(history.job, history.file)
+        if path is not None and os.path.lexists(path):
+            log.info("job %s %s ended %s; filing it now", history.job, history.name,
+                     history.state)
+            self.state.file_again(path, history.job, history.state,
+                                  str(history.record.get("reason", "")))
+
+    def _requeue(self, history: JobHistory, path: str) -> None:
         """Queue again a job the journal has accepted and the restart found still queued, if
-        it is still valid (the config may have changed); else reject it."""
+        its file still holds the text accepted and it is still valid (the config may have
+        changed); else reject it."""
+        job_id, name = history.job, os.path.basename(path)
         try:
-            job = self.intake.validate(path)
+            text = self.spool.read(path)
+            accepted = history.record.get("sha256")
+            if accepted is not None and text_digest(text) != accepted:
+                self.state.reject(job_id, name, path, "its file has changed since it was "
+                                  "accepted: not the job that was asked for")
+                return
+            job = self.intake.validate(path, text)
         except InputError as exc:
-            self.state.reject(job_id, os.path.basename(path), path,
+            self.state.reject(job_id, name, path,
                               f"invalid under the current configuration: {exc}")
             return
         self.state.queue.append(QueuedJob(job_id, job, path))

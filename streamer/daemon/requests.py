@@ -19,6 +19,7 @@ from typing import Any
 
 from cfstream.errors import CfstreamError, InputError
 from cfstream.streamer.daemon import control
+from cfstream.streamer.daemon.intake import text_digest
 from cfstream.streamer.daemon.machine import Machine
 from cfstream.streamer.daemon.spool import QueuedJob, pending_path
 from cfstream.streamer.daemon.state import DaemonState
@@ -84,15 +85,23 @@ class ControlRequests:
             return control.refusal(
                 f"the queue is full: {state.limits.queue_limit} jobs queued or running, the "
                 "limit daemon.queue_limit; submit again once some have run")
+        if state.disk_fault is not None:
+            return control.refusal(f"not queued: {state.disk_fault}")
         job_id = state.new_id()
-        path = state.spool.write_submitted(text, name, job_id)
+        try:
+            path = state.spool.write_submitted(text, name, job_id)
+        except OSError as exc:
+            state.disk_failed(exc)
+            return control.refusal(f"job {job_id} not queued: cannot store it "
+                                   f"({exc.strerror or exc})")
         try:
             job = self.validate(path, text)
         except InputError as exc:
             state.reject(job_id, name, path, str(exc))
             return control.refusal(f"job {job_id} rejected: {exc.reason}", key=exc.key)
         try:
-            item = state.accept(QueuedJob(job_id, job, path), via="socket", submission_key=key)
+            item = state.accept(QueuedJob(job_id, job, path), via="socket", submission_key=key,
+                                sha256=text_digest(text))
         except OSError as exc:  # not journalled: it must not run after a restart either
             with contextlib.suppress(OSError):
                 os.unlink(pending_path(path))
@@ -168,5 +177,9 @@ class ControlRequests:
                 drive.enable()
         except CfstreamError as exc:
             return control.refusal(f"cannot enable the drives, queue still held: {exc}")
-        state.release()
+        try:
+            state.release()
+        except OSError as exc:
+            return control.refusal(f"queue still held: the journal could not record the "
+                                   f"release ({exc.strerror or exc})")
         return {"ok": True, "released": True, "queue": len(state.queue)}

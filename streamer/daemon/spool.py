@@ -222,6 +222,28 @@ class Spool:
         """Move an accepted file from ``incoming/`` into ``queue/``; its new path."""
         return self._move(path, self.queue, spool_name(job_id, os.path.basename(path)))
 
+    def own(self, path: str, text: str) -> None:
+        """Replace the file at ``path`` (in ``queue/``) by a new one holding ``text``, owned
+        by the daemon (mode 0640): the entry is no longer its dropper's file."""
+        write_atomically(path, text.encode())
+
+    def give_back(self, path: str, name: str) -> bool:
+        """Move ``path`` (not accepted) back into ``incoming/`` as ``name``, never over
+        another file there; whether it went."""
+        back = os.path.join(self.incoming, name)
+        try:
+            os.link(path, back)
+        except OSError:
+            return False
+        try:
+            os.unlink(path)
+        except OSError:  # never in both places: it would be admitted twice
+            os.unlink(back)
+            return False
+        for changed in (self.incoming, self.queue):
+            fsync_directory(changed)
+        return True
+
     def write_submitted(self, text: str, name: str, job_id: str) -> str:
         """Store a job submitted over the control socket in ``queue/``, atomically, as
         pending (:func:`pending_path`); return the path it will have once its acceptance is
@@ -322,6 +344,20 @@ class Spool:
             return None
         return FiledEnd(status, reason,
                         _read_result(os.path.join(self.failed, f"{name}.result.json")))
+
+    def queued_path(self, job_id: str, recorded: str | None) -> str | None:
+        """Job ``job_id``'s file in ``queue/``: ``recorded`` (a path relative to the root, as
+        the journal names it) if it is one there, else the one whose name carries the id;
+        None when neither is. Nothing outside ``queue/`` is ever a job's file: a journal
+        line torn, or edited by hand, names no other file the daemon would move."""
+        if recorded is not None:
+            path = os.path.normpath(os.path.join(self.root, recorded))
+            if os.path.dirname(path) == os.path.normpath(self.queue):
+                return path
+        for name in sorted(os.listdir(self.queue)):
+            if job_id_of(name) == job_id:
+                return os.path.join(self.queue, name)
+        return None
 
     def failed_jobs(self) -> list[str]:
         """The names of the job files in ``failed/`` (with their note beside them), sorted."""

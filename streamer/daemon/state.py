@@ -7,21 +7,35 @@ control requests and the motion hand-off change what the journal records through
 operations here, which journal each change before they return, so a change is journalled the
 same way whichever door it came through and the journal replays to the same state after a
 restart. Everything runs on the supervisor's thread; the motion thread never touches it.
+
+A state directory that cannot be written (a full disk, a quota, an I/O error) puts the state
+in a *disk fault* (:attr:`DaemonState.disk_fault`), which holds the queue and refuses new work
+until :meth:`DaemonState.retry_disk` finds the directory writable again. The changes asked
+for (a job accepted, a move started, the queue released) are refused while the journal cannot
+record them. What has already happened (a move's end, a hold) cannot be refused: its record
+waits in memory, in order, and is written once the disk takes it; should the daemon die
+meanwhile, the restart finds the move ``started`` and records it ``aborted``, holding the
+queue. A job file that cannot be filed is journalled ``unfiled`` and filed again later, so
+the journal never loses sight of it (it is not a new job).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import logging
 import os
 import threading
 from collections import Counter, deque
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from cfstream.profiles.validate import finite_real
 from cfstream.streamer.config import DaemonLimits
-from cfstream.streamer.daemon.journal import Journal
+from cfstream.streamer.daemon.journal import Journal, new_record
 from cfstream.streamer.daemon.spool import QueuedJob, Spool
+from cfstream.streamer.durable import probe_space
 from cfstream.streamer.loop.runner import Progress
 
 log = logging.getLogger("cfstream.daemon")
@@ -30,6 +44,21 @@ log = logging.getLogger("cfstream.daemon")
 LAST_RESULTS = 10
 #: submission keys remembered (the newest; a client retries within seconds)
 SUBMISSION_KEYS_KEPT = 10_000
+#: bytes written (and removed) to find whether a faulty state directory takes writes again
+PROBE_BYTES = 64 * 1024
+#: errors filing a job that mean the filesystem, not that one file, is at fault
+_DISK_ERRORS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EROFS})
+
+
+@dataclass(frozen=True)
+class _Filing:
+    """A job file still to be filed into ``done/`` or ``failed/`` (see Spool.finish)."""
+
+    path: str
+    job_id: str
+    done: bool
+    note: str | None
+    summary: Mapping[str, Any] | None
 
 
 class DaemonState:
@@ -58,6 +87,10 @@ class DaemonState:
         self.limits = DaemonLimits()
         #: submission key -> (job id, name) of the submit it was first sent with, oldest first
         self.submissions: dict[str, tuple[str, str]] = {}
+        #: why the state directory cannot be written now (the queue holds), or None
+        self.disk_fault: str | None = None
+        self._unwritten: list[dict[str, Any]] = []  # what happened, not yet journalled
+        self._unfiled: list[_Filing] = []
 
     # -- jobs arriving ------------------------------------------------------------------------
 
@@ -66,13 +99,17 @@ class DaemonState:
         job_id, self.next_id = f"{self.next_id:06d}", self.next_id + 1
         return job_id
 
-    def accept(self, item: QueuedJob, via: str, submission_key: str | None = None) -> QueuedJob:
-        """Journal a validated job ``accepted`` and queue it; ``submission_key`` (a client's,
-        see :meth:`remember_submission`) is journalled with it: it survives a crash exactly
-        when the acceptance does."""
-        keyed = {} if submission_key is None else {"submission_key": submission_key}
-        self.journal.append("accepted", job=item.job_id, name=item.name,
-                            file=self.relative(item.path), via=via, **keyed)
+    def accept(self, item: QueuedJob, via: str, submission_key: str | None = None,
+               sha256: str | None = None) -> QueuedJob:
+        """Journal a validated job ``accepted`` and queue it; OSError when the journal
+        cannot record it (then it is not queued). ``submission_key`` (a client's, see
+        :meth:`remember_submission`) is journalled with it: it survives a crash exactly when
+        the acceptance does; so is ``sha256``, of the text validated, which a restart checks
+        the job's file against."""
+        extra = {key: value for key, value in (("submission_key", submission_key),
+                                                ("sha256", sha256)) if value is not None}
+        self._asked("accepted", job=item.job_id, name=item.name,
+                    file=self.relative(item.path), via=via, **extra)
         self.queue.append(item)
         if submission_key is not None:
             self.remember_submission(submission_key, item.job_id, item.name)
@@ -101,17 +138,21 @@ class DaemonState:
         """Whether the next job may start: one is queued, none runs, the queue is not held
         and the daemon is not stopping."""
         return (self.current is None and bool(self.queue) and self.held is None
-                and not self.stopping)
+                and not self.stopping and self.disk_fault is None)
 
-    def start_next(self) -> QueuedJob:
+    def start_next(self) -> QueuedJob | None:
         """Take the next queued job as the running one, journalled ``started`` at the known
         positions (read from the drives just before: from now on they are measured, not
-        restored from the journal)."""
-        item = self.current = self.queue.pop(0)
+        restored from the journal); None, the job left queued, when the journal cannot
+        record the start: no move starts unrecorded."""
+        item = self.queue[0]
+        try:
+            self._asked("started", job=item.job_id, name=item.name, positions=self.positions)
+        except OSError:
+            return None
+        self.current = self.queue.pop(0)
         self.cancel_reason = None
         self.positions_restored = False
-        self.journal.append("started", job=item.job_id, name=item.name,
-                            positions=self.positions)
         log.info("job %s started at %s", item.label(), format_positions(self.positions))
         return item
 
@@ -120,8 +161,11 @@ class DaemonState:
         if self.current is None:
             return
         self.positions.update(progress_positions(progress))
-        self.journal.append("progress", job=self.current.job_id,
-                            fraction=round(progress.fraction, 4), positions=self.positions)
+        # a checkpoint is only a hint (a restart aborts the move either way): one the disk
+        # refuses is left out, not kept for later
+        with contextlib.suppress(OSError):
+            self._asked("progress", job=self.current.job_id,
+                        fraction=round(progress.fraction, 4), positions=self.positions)
 
     def cancel_current(self, reason: str) -> None:
         """Ask the running job for a controlled stop; it ends ``cancelled`` with ``reason``."""
@@ -136,21 +180,23 @@ class DaemonState:
 
     # -- jobs ending ----------------------------------------------------------------------------
 
-    def terminal(self, status: str, job_id: str, name: str, path: str, reason: str,
+    def terminal(self, status: str, job_id: str, name: str, path: str | None, reason: str,
                  summary: Mapping[str, Any] | None = None) -> None:
         """File a job into ``done/`` or ``failed/`` and record its one terminal state.
 
         Filing comes first, so that whoever sees the end (journal, status) finds the files;
         a restart after a crash between the two takes the end from the files (see
         :mod:`~cfstream.streamer.daemon.recovery`). A file that cannot be filed (an
-        OSError) is left where it is and logged, and the end journalled all the same:
-        crashing instead would meet the same job again at every restart, before the end
-        that lets it go was ever recorded.
+        OSError) is left where it is, logged, journalled ``unfiled`` and filed again later
+        (see :meth:`retry_disk`); the end is journalled all the same: crashing instead would
+        meet the same job again at every restart. ``path`` None: the job has no file.
         """
         done = status == "done"
-        self._file(path, job_id, done, None if done else f"{status}: {reason}", summary)
         fields: dict[str, Any] = {"job": job_id, "name": name,
                                   "positions": dict(self.positions)}
+        if path is not None and not self._file(
+                _Filing(path, job_id, done, None if done else f"{status}: {reason}", summary)):
+            fields["unfiled"] = True
         if reason:
             fields["reason"] = reason
         for key in ("duration", "final_position_error", "max_deflection", "residual_vibration"):
@@ -163,21 +209,33 @@ class DaemonState:
             fields["stop"] = {"kind": stop.get("kind"), "reason": stop.get("reason"),
                               **{key: finite_real(stop.get(key))
                                  for key in ("requested_at", "at_rest_at")}}
-        self.last_results.append(self.journal.append(status, **fields))
+        self.last_results.append(self._happened(status, **fields))
         if not done:  # once journalled: what is pruned is only ever a job ended before
             self.prune_failed()
         self.ends[status] += 1
         level = logging.INFO if done else logging.WARNING
         log.log(level, "job %s %s %s%s", job_id, name, status, f": {reason}" if reason else "")
 
-    def _file(self, path: str, job_id: str, done: bool, note: str | None,
-              summary: Mapping[str, Any] | None) -> None:
-        """Spool.finish, an OSError logged instead of raised."""
+    def _file(self, filing: _Filing) -> bool:
+        """Spool.finish; whether it went through. A failure is logged and kept to be tried
+        again; one of the filesystem's (ENOSPC, ...) is a disk fault."""
         try:
-            self.spool.finish(path, job_id=job_id, done=done, note=note, result=summary)
+            self.spool.finish(filing.path, job_id=filing.job_id, done=filing.done,
+                              note=filing.note, result=filing.summary)
         except OSError as exc:
-            log.error("job %s: cannot file %s into %s/ (%s); left where it is", job_id,
-                      self.relative(path), "done" if done else "failed", exc)
+            log.error("job %s: cannot file %s into %s/ (%s); left where it is", filing.job_id,
+                      self.relative(filing.path), "done" if filing.done else "failed", exc)
+            self._unfiled.append(filing)
+            if exc.errno in _DISK_ERRORS:
+                self.disk_failed(exc)
+            return False
+        return True
+
+    def file_again(self, path: str, job_id: str, status: str, reason: str) -> None:
+        """File the job that ended ``status`` and was left ``unfiled`` (see :meth:`terminal`),
+        its end already journalled."""
+        self._file(_Filing(path, job_id, status == "done",
+                           None if status == "done" else f"{status}: {reason}", None))
 
     def prune_failed(self) -> None:
         """Keep the newest ``limits.failed_keep`` jobs in ``failed/``; an OSError is logged
@@ -201,14 +259,70 @@ class DaemonState:
     def hold(self, reason: str) -> None:
         """Hold the queue until ``cfstream resume`` (journalled: it survives a restart)."""
         self.held = reason
-        self.journal.append("held", reason=reason)
+        self._happened("held", reason=reason)
         log.warning("queue held: %s (release with `cfstream resume`)", reason)
 
     def release(self) -> None:
-        """Release the held queue."""
+        """Release the held queue; OSError, the queue still held, when the journal cannot
+        record it."""
+        self._asked("released")
         self.held = None
-        self.journal.append("released")
         log.info("queue released")
+
+    # -- the journal and a disk that fails ------------------------------------------------------
+
+    def _asked(self, event: str, **fields: Any) -> dict[str, Any]:
+        """Journal a change asked for, which is not made unless recorded: OSError during a
+        disk fault, or when the write fails (which starts one)."""
+        if self.disk_fault is not None:
+            raise OSError(errno.EAGAIN, self.disk_fault)
+        try:
+            return self.journal.append(event, **fields)
+        except OSError as exc:
+            self.disk_failed(exc)
+            raise
+
+    def _happened(self, event: str, **fields: Any) -> dict[str, Any]:
+        """Journal what has happened and cannot be refused; when the journal cannot take it
+        (or still has older records waiting) it waits, in order, for :meth:`retry_disk`."""
+        if not self._unwritten:
+            try:
+                return self.journal.append(event, **fields)
+            except OSError as exc:
+                self.disk_failed(exc)
+        record = new_record(event, **fields)
+        self._unwritten.append(record)
+        return record
+
+    def disk_failed(self, exc: OSError) -> None:
+        """Enter (or stay in) the disk fault ``exc`` reports: the queue holds, new work is
+        refused, until :meth:`retry_disk` succeeds."""
+        if self.disk_fault is None:
+            self.disk_fault = ("the state directory cannot be written "
+                               f"({exc.strerror or exc}): new jobs refused")
+            log.error("%s; the queue holds until it can be written again", self.disk_fault)
+
+    def retry_disk(self) -> bool:
+        """Try what a disk fault refused again: a probe write, the records waiting (in
+        order), the files still to file. Clears the fault once all of it went through;
+        whether it has (True also when there was none)."""
+        if self.disk_fault is None:
+            return True
+        try:
+            probe_space(self.spool.root, PROBE_BYTES)
+            while self._unwritten:
+                self.journal.write(self._unwritten[0])
+                self._unwritten.pop(0)
+        except OSError:
+            return False
+        unfiled, self._unfiled = self._unfiled, []
+        self.disk_fault = None
+        for filing in unfiled:  # one that fails for the filesystem brings the fault back
+            self._file(filing)
+        if self.disk_fault is None:
+            log.warning("the state directory can be written again: %s", "queue held"
+                        if self.held is not None else "the queue goes on")
+        return self.disk_fault is None
 
     # -- reading it -----------------------------------------------------------------------------
 
@@ -218,7 +332,7 @@ class DaemonState:
             return "stopping"
         if self.current is not None:
             return "running"
-        return "held" if self.held is not None else "idle"
+        return "held" if self.held is not None or self.disk_fault is not None else "idle"
 
     def relative(self, path: str) -> str:
         """``path`` relative to the state directory, as the journal and the log name it."""

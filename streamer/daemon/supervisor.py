@@ -29,6 +29,10 @@ Safety rules, which the journal makes survive a restart:
   releases it with ``cfstream resume``.
 - A job found ``started`` in the journal at start-up was interrupted by a crash: it is
   recorded ``aborted``, moved to ``failed/``, and never resumed.
+- No move starts unless its ``started`` record is in the journal. A state directory that
+  cannot be written (a full disk) holds the queue and refuses new work, and the daemon stays
+  up saying so in its status; it is tried again every DISK_RETRY_S and the daemon goes on
+  once it can be written (see :mod:`~cfstream.streamer.daemon.state`).
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ import time
 from collections.abc import Iterator, Mapping
 from typing import Any
 
-from cfstream.errors import CfstreamError
+from cfstream.errors import CfstreamError, InputError
 from cfstream.streamer.daemon import control
 from cfstream.streamer.daemon.handoff import MotionHandOff
 from cfstream.streamer.daemon.intake import Intake
@@ -65,6 +69,8 @@ JOURNAL_NAME = "journal.jsonl"
 LOCK_NAME = "daemon.lock"
 #: how often incoming/ is scanned (s)
 SPOOL_POLL_S = 0.2
+#: how often a state directory that could not be written is tried again (s)
+DISK_RETRY_S = 1.0
 _WAKE = b"\0"  # a byte on the wake pipe that is not a signal number
 #: descriptors the daemon needs besides its control connections: the journal, the drives'
 #: sockets, the selector, the wake pipe, log and notify sockets, a spool scan... (generous)
@@ -103,6 +109,7 @@ class Daemon:
         self.totals = Totals()
         self._status_sent = ""
         self._next_scan = 0.0
+        self._next_disk_retry = 0.0
         self._compact_above = COMPACT_BYTES
 
     # -- life cycle ---------------------------------------------------------------------------
@@ -110,10 +117,15 @@ class Daemon:
     def run(self) -> int:
         """Serve until SIGTERM/SIGINT; 0 after a clean, controlled shutdown."""
         with contextlib.ExitStack() as stack:
-            stack.enter_context(exclusive_lock(self.state_dir))
-            # what lives in the state directory is opened once its lock is held
-            spool = Spool(self.state_dir)
-            journal = stack.enter_context(Journal(os.path.join(self.state_dir, JOURNAL_NAME)))
+            try:
+                stack.enter_context(exclusive_lock(self.state_dir))
+                # what lives in the state directory is opened once its lock is held
+                spool = Spool(self.state_dir)
+                journal = stack.enter_context(Journal(os.path.join(self.state_dir,
+                                                                   JOURNAL_NAME)))
+            except OSError as exc:  # one line, exit 2: a restart would meet it again
+                raise InputError("--state-dir", f"cannot use {exc.filename or self.state_dir}: "
+                                                f"{exc.strerror or exc}") from None
             self.state = DaemonState(journal, spool, self.worker.cancel)
             self.state.limits = self.machine.config.daemon  # recovery prunes failed/ by them
             self.intake = Intake(self.state, self.machine)
@@ -150,13 +162,17 @@ class Daemon:
             self.server.expire()
             self.handoff.take_outcome()
             now = time.monotonic()
+            if self.state.disk_fault is not None and now >= self._next_disk_retry:
+                self._next_disk_retry = now + DISK_RETRY_S
+                self.state.retry_disk()
             if now >= self._next_scan and not self.state.stopping:
                 self._next_scan = now + SPOOL_POLL_S
                 self.intake.admit_arrivals()
             self.handoff.checkpoint(now)
             if self.reload_pending and self.state.current is None and not self.state.stopping:
                 self._reload()
-            if self.state.current is None and self.state.journal.size > self._compact_above:
+            if (self.state.current is None and self.state.disk_fault is None
+                    and self.state.journal.size > self._compact_above):
                 self._compact_journal()
             if not self.reload_pending:
                 self.handoff.start_next()
@@ -245,7 +261,8 @@ class Daemon:
             percent = 0 if progress is None else int(100 * progress.fraction)
             return f"running {current.name} {percent} %"
         if phase == "held":
-            return f"{self.state.held}; queue held"
+            reasons = (reason for reason in (self.state.disk_fault, self.state.held) if reason)
+            return f"{'; '.join(reasons)}; queue held"
         return phase
 
     def _report_status(self) -> None:
@@ -267,7 +284,7 @@ class Daemon:
             self.machine.update_positions(self.state.positions)
         return {
             "ok": True, "state": self.state.phase(), "status": self._status_text(),
-            "held": self.state.held, "current": current,
+            "held": self.state.held, "disk_fault": self.state.disk_fault, "current": current,
             "queue": [{"job": q.job_id, "name": q.name} for q in self.state.queue],
             "last_results": list(self.state.last_results),
             "positions": dict(self.state.positions),

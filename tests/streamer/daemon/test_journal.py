@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cfstream.streamer.daemon.journal import Journal, read_records, replay
+from cfstream.streamer.daemon.journal import Journal, compacted, read_records, replay
 
 
 def test_records_are_appended_as_one_json_line_each(tmp_path):
@@ -201,3 +204,83 @@ def test_a_move_that_ended_other_than_done_holds_the_queue_without_its_held_reco
     queued = [moved[0], {"event": "cancelled", "job": "000001", "reason": "dropped"}]
     assert replay(queued).held is None  # it never moved
     assert replay([*moved, {"event": "done", "job": "000001"}, tripped]).held is None  # final
+
+
+def _failing_after(monkeypatch, calls: int, error: int = errno.ENOSPC):
+    """os.write writes half of what it is given; the ``calls``-th call and later fail."""
+    write, made = os.write, []
+
+    def torn(fd, data):
+        made.append(fd)
+        if len(made) >= calls:
+            raise OSError(error, os.strerror(error))
+        return write(fd, memoryview(data)[:max(1, len(data) // 2)])
+
+    monkeypatch.setattr(os, "write", torn)
+
+
+@pytest.mark.parametrize("calls", [1, 2, 5])
+def test_a_failed_append_is_cut_back_off_and_the_next_record_is_whole(tmp_path, monkeypatch,
+                                                                       calls):
+    """B2: a write torn by a full disk stayed in the file, and the next record was appended
+    to it: both lost as one unreadable line."""
+    path = str(tmp_path / "journal.jsonl")
+    with Journal(path) as journal:
+        first = journal.append("accepted", job="000001", name="a")
+        size = journal.size
+        with monkeypatch.context() as patched:
+            _failing_after(patched, calls)
+            with pytest.raises(OSError, match="No space"):
+                journal.append("accepted", job="000002", name="b")
+        assert journal.size == size
+        last = journal.append("accepted", job="000003", name="c")
+    assert read_records(path) == ([first, last], 0)
+
+
+def test_an_append_whose_cut_back_fails_too_leaves_the_next_record_on_its_own_line(
+        tmp_path, monkeypatch):
+    path = str(tmp_path / "journal.jsonl")
+    with Journal(path) as journal:
+        first = journal.append("accepted", job="000001", name="a")
+        with monkeypatch.context() as patched:
+            _failing_after(patched, 2)
+            patched.setattr(os, "ftruncate", lambda fd, size: (_ for _ in ()).throw(
+                OSError(errno.EIO, "I/O error")))
+            with pytest.raises(OSError):
+                journal.append("accepted", job="000002", name="b")
+        last = journal.append("started", job="000001")
+    assert read_records(path) == ([first, last], 1)  # the torn half is one line, skipped
+
+
+def test_a_failed_fsync_is_cut_back_off_too(tmp_path, monkeypatch):
+    path = str(tmp_path / "journal.jsonl")
+    fsync, calls = os.fsync, []
+
+    def fails_once(fd):
+        calls.append(fd)
+        if len(calls) == 1:
+            raise OSError(errno.EIO, "I/O error")
+        fsync(fd)
+
+    with Journal(path) as journal:
+        first = journal.append("accepted", job="000001", name="a")
+        monkeypatch.setattr(os, "fsync", fails_once)
+        with pytest.raises(OSError, match="I/O error"):
+            journal.append("started", job="000001")
+    assert read_records(path) == ([first], 0)
+
+
+def test_compaction_keeps_every_finished_job_left_unfiled():
+    """B3: a finished job's file left in queue/ must stay known to the journal after any
+    number of compactions, or a restart takes it for a new job."""
+    records = [{"event": "accepted", "job": "000001", "name": "a",
+                "file": "queue/000001-a.yaml"},
+               {"event": "done", "job": "000001", "unfiled": True}]
+    for n in range(2, 30):
+        job = f"{n:06d}"
+        records += [{"event": "accepted", "job": job, "name": "x", "file": f"queue/{job}-x.yaml"},
+                    {"event": "done", "job": job}]
+    again = replay(compacted(replay(records), 10))
+    assert again.jobs["000001"].file == "queue/000001-a.yaml"
+    assert again.jobs["000001"].record.get("unfiled") is True
+    assert len(list(again.results())) == 11
