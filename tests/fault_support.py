@@ -129,3 +129,50 @@ def fill(directory: Path, slack: int) -> Path:
     finally:
         os.close(fd)
     return ballast
+
+
+def self_kill_patch(state_dir: Path, probability: float, seed: int) -> str:
+    """The daemon SIGKILLs itself at random points of its own work: before or after any
+    write, rename, link or unlink in the state directory (each with ``probability``), and at
+    a tick of a move (a twentieth of that), drawn from ``seed``. A kill -9 at a random point,
+    without the race of one sent from outside."""
+    return f'''
+import os as _os, random as _random, signal as _signal
+import cfstream.streamer.loop.runner as _runner
+_draw = _random.Random({int(seed)})
+_P, _IN = {float(probability)!r}, {str(state_dir.resolve()) + os.sep!r}
+def _maybe_die(p=_P):
+    if _draw.random() < p:
+        _os.kill(_os.getpid(), _signal.SIGKILL)
+def _in_state(path):
+    try:
+        return _os.path.realpath(_os.fsdecode(path)).startswith(_IN)
+    except (TypeError, ValueError):
+        return False
+def _fd_in_state(fd):
+    try:
+        return _os.readlink(f"/proc/self/fd/{{fd}}").startswith(_IN)
+    except OSError:
+        return False
+def _killing(call, inside):
+    def wrapped(*args, **options):
+        hit = inside(args[0])
+        if hit:
+            _maybe_die()
+        result = call(*args, **options)
+        if hit:
+            _maybe_die()
+        return result
+    return wrapped
+_os.write = _killing(_os.write, _fd_in_state)
+for _name in ("rename", "replace", "link", "unlink"):
+    setattr(_os, _name, _killing(getattr(_os, _name), _in_state))
+_run_job_killing = _runner.run_job
+def _run_job_killed_mid_move(job, *args, on_cycle=None, **options):
+    def tick():
+        _maybe_die(_P / 20)
+        if on_cycle is not None:
+            on_cycle()
+    return _run_job_killing(job, *args, on_cycle=tick, **options)
+_runner.run_job = _run_job_killed_mid_move
+'''
