@@ -235,3 +235,20 @@ def test_an_accepted_job_is_the_daemons_copy_and_so_are_its_results(daemons, tmp
     for path in (again.state_dir / "done").iterdir():
         info = os.stat(path)
         assert (info.st_uid, info.st_mode & 0o7777) == (os.geteuid(), 0o640), path
+
+
+def test_a_queued_file_edited_while_the_daemon_was_down_is_rejected_not_run(daemons, tmp_path):
+    """What runs after a restart is the text accepted: the journal holds its sha256."""
+    first = daemons(patch=observer_patch(tmp_path / "moves.log")).start()
+    first.request("stop")
+    job = first.submit(SHORT_JOB.format(distance=0.05), "small.yaml")["job"]
+    first.signal(signal.SIGTERM)
+    assert first.wait_exit() == 0
+    (first.state_dir / "queue" / f"{job}-small.yaml").write_text(SHORT_JOB.format(distance=1.5))
+
+    second = daemons(patch=observer_patch(tmp_path / "moves.log")).start()
+    end = second.wait_terminal(job)
+    assert end["event"] == "rejected" and "changed since it was accepted" in end["reason"], end
+    assert second.request("resume")["ok"] is True
+    time.sleep(0.3)
+    assert observed_moves(tmp_path / "moves.log") == []
