@@ -13,6 +13,8 @@ The patches are Python run in the daemon's process before its CLI starts
 - :func:`observer_patch`: every move the daemon hands to its runner is appended, by job name,
   to a log outside the state directory before it starts: the moves as they happened, not as
   the daemon's own journal tells them.
+- :func:`self_kill_patch`: the daemon SIGKILLs itself at random points of its own work.
+- :data:`STUCK_FILING`: filing a job named "stuck" is refused (EACCES).
 """
 
 from __future__ import annotations
@@ -23,6 +25,18 @@ import os
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
+
+#: filing any job whose spool file says "stuck" fails, as for a file the daemon may not move
+#: (EACCES: not the disk's fault, so not retried until the next start)
+STUCK_FILING = '''
+import cfstream.streamer.daemon.spool
+_finish = cfstream.streamer.daemon.spool.Spool.finish
+def _stuck(self, path, **options):
+    if "stuck" in path:
+        raise PermissionError(13, "Permission denied", path)
+    return _finish(self, path, **options)
+cfstream.streamer.daemon.spool.Spool.finish = _stuck
+'''
 
 
 def patches(*parts: str) -> str:

@@ -18,7 +18,13 @@ import time
 
 import pytest
 from daemon_support import REPO, SHORT_JOB, wait_until
-from fault_support import enospc_patch, observed_moves, observer_patch, patches
+from fault_support import (
+    STUCK_FILING,
+    enospc_patch,
+    observed_moves,
+    observer_patch,
+    patches,
+)
 from fault_support import small_compaction_patch as small_compaction
 
 from cfstream.streamer.daemon.journal import read_records
@@ -82,18 +88,6 @@ def test_a_started_job_the_journal_never_accepted_is_aborted_with_its_own_file(
     assert (state / "failed" / "000001-b.yaml").exists() and state.is_dir()
     assert daemon.request("status")["queue"] == []
     assert "cannot file" not in daemon.log()
-
-
-#: filing a job whose file says "stuck" fails for good (not for the disk: not retried)
-STUCK_FILING = '''
-import cfstream.streamer.daemon.spool
-_finish = cfstream.streamer.daemon.spool.Spool.finish
-def _stuck(self, path, **options):
-    if "stuck" in path:
-        raise PermissionError(13, "Permission denied", path)
-    return _finish(self, path, **options)
-cfstream.streamer.daemon.spool.Spool.finish = _stuck
-'''
 
 
 @pytest.mark.parametrize("fault", ["full", "denied"])

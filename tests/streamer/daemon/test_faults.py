@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from daemon_support import REPO, SHORT_JOB, DaemonProcess, wait_until
+from fault_support import STUCK_FILING
 
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.daemon.journal import TERMINAL_EVENTS
@@ -50,17 +51,6 @@ def _flaky(config):
         raise RuntimeError("a bug in opening the drives")
     return _open_drives(config)
 cfstream.streamer.loop.axes.open_drives = _flaky
-'''
-
-#: filing any job whose spool file says "stuck" fails, as for a file the daemon may not move
-STUCK_FILING = '''
-import cfstream.streamer.daemon.spool
-_finish = cfstream.streamer.daemon.spool.Spool.finish
-def _stuck(self, path, **options):
-    if "stuck" in path:
-        raise PermissionError(13, "Permission denied", path)
-    return _finish(self, path, **options)
-cfstream.streamer.daemon.spool.Spool.finish = _stuck
 '''
 
 #: renaming anything out of incoming/ whose name says "locked" fails, as it does for a
