@@ -20,7 +20,8 @@ Every move the daemon starts is seen by an observer outside the state directory
 - no job's move starts twice;
 - a job the journal records ``aborted`` never moves after that;
 - no journal holds two ends for one job;
-- the daemon never dies by itself (a crash, a failed start) nor writes a traceback;
+- the daemon never dies by itself (a crash, a failed start) nor writes a traceback, and
+  exits 0 on SIGTERM (unless it killed itself first);
 - at the end, once the disk is free again and the queue released, every job accepted with an
   ``ok`` has ended or is still queued: none is lost.
 """
@@ -68,8 +69,10 @@ class Outcome:
     violations: list[str] = field(default_factory=list)
 
     def report(self) -> str:
-        """The counts, one ``name value`` per line, then the violations."""
-        lines = [f"{name:<28} {value}" for name, value in sorted(self.counts.items())]
+        """The counts, one ``name value`` per line (crashes and tracebacks even when none),
+        then the violations."""
+        counts = {"crashes": 0, "tracebacks": 0, **self.counts}
+        lines = [f"{name:<28} {value}" for name, value in sorted(counts.items())]
         lines.append(f"{'violations':<28} {len(self.violations)}")
         return "\n".join(lines + [f"  {v}" for v in self.violations])
 
@@ -146,6 +149,9 @@ class Campaign:
             self.outcome.counts["SIGKILL" if signum == signal.SIGKILL else "SIGTERM"] += 1
             with contextlib.suppress(Exception):
                 daemon.wait_exit(30)
+            if signum == signal.SIGTERM and daemon.process.returncode not in (0, -signal.SIGKILL):
+                self.outcome.violations.append(f"SIGTERM: exit {daemon.process.returncode}, "
+                                               "not 0")
         elif daemon.process.returncode == -signal.SIGKILL:
             self.outcome.counts["kill -9 at a random point"] += 1
         else:
