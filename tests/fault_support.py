@@ -77,7 +77,7 @@ def observer_patch(log: Path) -> str:
     """Every job handed to the runner appended to ``log`` (its name, one line) first."""
     return f'''
 import os as _os
-import cfstream.streamer.loop.runner as _runner
+import cfstream.streamer.loop.sequence as _runner  # the run_job the daemon calls
 _run_job = _runner.run_job
 def _observed_run_job(job, *args, **options):
     fd = _os.open({str(log)!r}, _os.O_WRONLY | _os.O_APPEND | _os.O_CREAT, 0o600)
@@ -152,7 +152,7 @@ def self_kill_patch(state_dir: Path, probability: float, seed: int) -> str:
     without the race of one sent from outside."""
     return f'''
 import os as _os, random as _random, signal as _signal
-import cfstream.streamer.loop.runner as _runner
+import cfstream.streamer.loop.sequence as _runner  # the run_job the daemon calls
 _draw = _random.Random({int(seed)})
 _P, _IN = {float(probability)!r}, {str(state_dir.resolve()) + os.sep!r}
 def _maybe_die(p=_P):
