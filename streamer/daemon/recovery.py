@@ -120,8 +120,11 @@ class Recovery:
         for name in sorted(os.listdir(self.spool.queue)):
             path = os.path.join(self.spool.queue, name)
             job_id = job_id_of(name)
-            if (name.startswith(".") or self.state.relative(path) in known
-                    or job_id in known_jobs):
+            if name.startswith(".") or self.state.relative(path) in known:
+                continue
+            if job_id in known_jobs:
+                log.warning("queue/%s carries the id of job %s, which the journal records: "
+                            "not admitted (submit it again to run it)", name, job_id)
                 continue
             if self._ended_rejected(path, next_id):
                 continue
