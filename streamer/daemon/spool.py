@@ -228,17 +228,15 @@ class Spool:
         write_atomically(path, text.encode())
 
     def give_back(self, path: str, name: str) -> bool:
-        """Move ``path`` (not accepted) back into ``incoming/`` as ``name``, never over
-        another file there; whether it went."""
+        """Move ``path`` (not accepted) back into ``incoming/`` as ``name``, unless a file of
+        that name is there; whether it went. One rename: a crash never leaves it in both
+        places, where it would be admitted (and run) twice."""
         back = os.path.join(self.incoming, name)
-        try:
-            os.link(path, back)
-        except OSError:
+        if os.path.lexists(back):
             return False
         try:
-            os.unlink(path)
-        except OSError:  # never in both places: it would be admitted twice
-            os.unlink(back)
+            os.rename(path, back)
+        except OSError:
             return False
         for changed in (self.incoming, self.queue):
             fsync_directory(changed)

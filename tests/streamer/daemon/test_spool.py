@@ -203,3 +203,23 @@ def test_a_symlink_swapped_in_after_the_scan_is_refused_once_moved(tmp_path):
     assert os.path.islink(queued)  # the link itself was moved, not what it points to
     with pytest.raises(ConfigError, match="not a regular file"):
         spool.read(queued)
+
+
+def test_a_file_given_back_to_incoming_is_moved_in_one_rename_never_over_another(
+        tmp_path, monkeypatch):
+    """Found by the kill cycles: given back by a link and an unlink, a kill between the two
+    left the job in queue/ and incoming/, and both were admitted and run."""
+    spool = Spool(str(tmp_path))
+    queued = os.path.join(spool.queue, "000001-job.yaml")
+    with open(queued, "w") as handle:
+        handle.write("axis: trolley\ndistance: 0.1\n")
+    monkeypatch.setattr(os, "link", None)  # a rename alone: nothing else is called
+    monkeypatch.setattr(os, "unlink", None)
+    assert spool.give_back(queued, "job.yaml")
+    assert os.listdir(spool.queue) == [] and os.listdir(spool.incoming) == ["job.yaml"]
+    with open(queued, "w") as handle:
+        handle.write("axis: trolley\ndistance: 0.2\n")
+    assert not spool.give_back(queued, "job.yaml")  # a newer drop of that name stays
+    assert os.path.exists(queued)
+    with open(os.path.join(spool.incoming, "job.yaml")) as handle:
+        assert "0.1" in handle.read()
