@@ -1,4 +1,5 @@
-"""The daemon's control-socket operations: status, telemetry, submit, cancel, stop, resume.
+"""The daemon's control-socket operations: status, telemetry, submit, cancel, stop, resume
+(and the read-only views of :mod:`~cfstream.streamer.daemon.views`).
 
 Each takes the parsed request (a JSON object with ``op``) and returns the reply; a refusal is
 ``control.refusal(...)`` with ``key`` naming the field at fault. They run on the supervisor's
@@ -14,7 +15,7 @@ import contextlib
 import logging
 import os
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from cfstream.errors import CfstreamError, InputError
@@ -41,18 +42,20 @@ class ControlRequests:
 
     ``machine`` holds the drives that ``resume`` enables again, ``validate`` is the intake's
     validation of a submitted job, and ``status`` and ``telemetry`` make the replies to
-    those requests (they read the motion thread's progress, which the state does not hold).
+    those requests (they read the motion thread's progress, which the state does not hold);
+    ``views`` are more read-only requests by op (:mod:`~cfstream.streamer.daemon.views`).
     """
 
     def __init__(self, state: DaemonState, machine: Machine, validate: Validate,
-                 status: Callable[[], Reply], telemetry: Callable[[], Reply]) -> None:
+                 status: Callable[[], Reply], telemetry: Callable[[], Reply],
+                 views: Mapping[str, Callable[[Request], Reply]] | None = None) -> None:
         self.state = state
         self.machine = machine
         self.validate = validate
         self.operations: dict[str, Callable[[Request], Reply]] = {
             "status": lambda _request: status(),
             "telemetry": lambda _request: telemetry(), "submit": self.submit,
-            "cancel": self.cancel, "stop": self.stop, "resume": self.resume}
+            "cancel": self.cancel, "stop": self.stop, "resume": self.resume, **(views or {})}
 
     def handle(self, request: Request) -> Reply:
         """Dispatch ``request`` by its ``op``; an unknown op is refused, naming ``op``."""

@@ -45,11 +45,11 @@ import resource
 import selectors
 import signal
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from cfstream.errors import CfstreamError, InputError
-from cfstream.streamer.daemon import control
+from cfstream.streamer.daemon import control, views
 from cfstream.streamer.daemon.handoff import MotionHandOff
 from cfstream.streamer.daemon.intake import Intake
 from cfstream.streamer.daemon.journal import COMPACT_BYTES, Journal
@@ -134,7 +134,7 @@ class Daemon:
             stack.callback(self.machine.close)
             self.machine.open(self.state.positions)
             requests = ControlRequests(self.state, self.machine, self.intake.validate,
-                                       self.snapshot, self.telemetry)
+                                       self.snapshot, self.telemetry, self._views())
             self.server = ControlServer(control.socket_path(self.state_dir), requests.handle,
                                         self.selector)
             stack.callback(self.server.close)
@@ -292,6 +292,16 @@ class Daemon:
             "config": {"path": self.machine.config_path, "sha256": self.machine.config_digest},
             "speed": self.speed, "pid": os.getpid(),
         }
+
+    def _views(self) -> dict[str, Callable[[dict[str, Any]], dict[str, Any]]]:
+        """The read-only requests of an operator's page (:mod:`.views`): the running move's
+        plan, the last move's figures and its cycle log."""
+        return {
+            "plan": lambda _request: views.plan(
+                None if self.state.current is None else self.state.current.job_id,
+                self.worker.progress),
+            "move": lambda request: views.last_move(self.totals, request),
+            "cycle_log": lambda request: views.cycle_log(self.totals, request)}
 
     def telemetry(self) -> dict[str, Any]:
         """What gateways poll (``telemetry``): compact, from what the supervisor holds, the

@@ -59,6 +59,9 @@ class Totals:
         self.missed = 0
         self.trips: Counter[str] = Counter()
         self.last_move: dict[str, Any] | None = None
+        #: the last move's job id and result, its cycle record included (the HMI's figures
+        #: and cycle log download, :mod:`~cfstream.streamer.daemon.views`)
+        self.last_result: tuple[str, JobResult] | None = None
 
     def move_ended(self, job_id: str, result: JobResult) -> None:
         """Add a finished move's cycles, missed ticks and trip, and keep its figures."""
@@ -72,6 +75,7 @@ class Totals:
         self.missed += int(result.timing.get("missed", 0))
         if result.status == "tripped":
             self.trips[trip_cause(result.reason)] += 1
+        self.last_result = (job_id, result)
         self.last_move = {
             "job": job_id, "status": result.status, "reason": result.reason,
             "duration": finite_real(result.duration),
@@ -103,7 +107,8 @@ def telemetry(state: DaemonState, config: Config, drives_open: bool,
               progress: Progress | None, totals: Totals,
               rest_sway: Callable[[str], float | None]) -> dict[str, Any]:
     """The ``telemetry`` reply: the daemon's phase, the running job, the queue, every axis
-    (position, velocity, sway, state, limits, modes), the recent job ends and the totals.
+    (position, velocity, velocity setpoint, sway, state, limits, modes), the recent job ends
+    and the totals.
 
     ``progress`` is the running move's latest snapshot (None between moves: the axes are then
     at rest at their known positions, swaying as ``rest_sway`` tells: the sway tracker's
@@ -118,6 +123,7 @@ def telemetry(state: DaemonState, config: Config, drives_open: bool,
         axes[name] = {
             "position": finite_real(live.position if live else state.positions.get(name)),
             "velocity": finite_real(live.velocity) if live else 0.0,
+            "command": finite_real(live.command) if live else 0.0,
             "sway": finite_real(live.deflection if live else rest_sway(name)),
             "state": ("Disabled" if not drives_open else axis_state(name, state, tripped)),
             "limits": {"v_max": axis.v_max, "a_max": axis.a_max,

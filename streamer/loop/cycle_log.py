@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import array
 import csv
+import io
 import math
 from collections.abc import Sequence
+from typing import TextIO
 
 import numpy as np
 
@@ -53,11 +55,11 @@ class CycleRecord:
         """Store the setpoint axis i was sent in cycle c."""
         self._v_cmd[c * self._width + i] = velocity
 
-    def state(self, c: int, i: int) -> tuple[float, float, float | None]:
-        """(position, velocity, deflection or None) of axis i in cycle c."""
+    def state(self, c: int, i: int) -> tuple[float, float, float | None, float]:
+        """(position, velocity, deflection or None, setpoint) of axis i in cycle c."""
         deflection = float(self.deflection[c, i])
         return (float(self.position[c, i]), float(self.velocity[c, i]),
-                None if math.isnan(deflection) else deflection)
+                None if math.isnan(deflection) else deflection, float(self.v_cmd[c, i]))
 
     def at_rest(self, c: int) -> bool:
         """Whether every axis reported |velocity| <= REST_VELOCITY in cycle c."""
@@ -91,35 +93,50 @@ def write_cycle_log(path: str, record: CycleRecord) -> None:
 def write_cycle_logs(path: str, runs: Sequence[tuple[str, CycleRecord]],
                      axes: Sequence[str]) -> None:
     """Write several runs of the loop on one clock (a job's steps, a cancelling motion) as
-    one CSV, as :func:`write_cycle_log` does for one: columns for each of ``axes`` (empty in a
-    run without the axis), k and t counted on from the first run's start, the times from
-    its start, and with several runs a last column ``step``: each run's label."""
+    one CSV file (see :func:`write_cycle_csv`)."""
+    with open(path, "w", newline="", encoding="utf-8") as stream:
+        write_cycle_csv(stream, runs, axes)
+
+
+def cycle_log_text(runs: Sequence[tuple[str, CycleRecord]], axes: Sequence[str]) -> str:
+    """The CSV of :func:`write_cycle_logs` as text (the daemon's ``cycle_log`` reply, the
+    HMI's download)."""
+    stream = io.StringIO(newline="")
+    write_cycle_csv(stream, runs, axes)
+    return stream.getvalue()
+
+
+def write_cycle_csv(stream: TextIO, runs: Sequence[tuple[str, CycleRecord]],
+                    axes: Sequence[str]) -> None:
+    """Write ``runs`` to ``stream`` as :func:`write_cycle_log` does for one: columns for each
+    of ``axes`` (empty in a run without the axis), k and t counted on from the first run's
+    start, the times from its start, and with several runs a last column ``step``: each
+    run's label."""
     names = [field if len(axes) == 1 else f"{axis}.{field}"
              for axis in axes for field in _FIELDS]
     labelled = len(runs) > 1
     t0_ns = runs[0][1].schedule.t0_ns if runs else 0
-    with open(path, "w", newline="", encoding="utf-8") as stream:
-        writer = csv.writer(stream)
-        writer.writerow(["k", "t", "planned_send", "actual_send", *names,
-                         *(["step"] if labelled else [])])
-        k0 = 0
-        for label, record in runs:
-            schedule = record.schedule
-            period_s = schedule.period_ns / 1e9
-            columns = [getattr(record, field) for field in _FIELDS]
-            where = [record.axes.index(axis) if axis in record.axes else None for axis in axes]
-            for c in range(record.cycles):
-                k = int(schedule.tick[c])
-                row: list[object] = [
-                    k0 + k, repr((k0 + k) * period_s),
-                    repr((schedule.deadline_ns(k) - t0_ns) / 1e9),
-                    repr((int(schedule.wake_ns[c]) - t0_ns) / 1e9)]
-                for i in where:
-                    row += (["" for _ in columns] if i is None
-                            else [_cell(column[c, i]) for column in columns])
-                writer.writerow([*row, *([label] if labelled else [])])
-            if record.cycles:
-                k0 += int(schedule.tick[record.cycles - 1]) + 1
+    writer = csv.writer(stream)
+    writer.writerow(["k", "t", "planned_send", "actual_send", *names,
+                     *(["step"] if labelled else [])])
+    k0 = 0
+    for label, record in runs:
+        schedule = record.schedule
+        period_s = schedule.period_ns / 1e9
+        columns = [getattr(record, field) for field in _FIELDS]
+        where = [record.axes.index(axis) if axis in record.axes else None for axis in axes]
+        for c in range(record.cycles):
+            k = int(schedule.tick[c])
+            row: list[object] = [
+                k0 + k, repr((k0 + k) * period_s),
+                repr((schedule.deadline_ns(k) - t0_ns) / 1e9),
+                repr((int(schedule.wake_ns[c]) - t0_ns) / 1e9)]
+            for i in where:
+                row += (["" for _ in columns] if i is None
+                        else [_cell(column[c, i]) for column in columns])
+            writer.writerow([*row, *([label] if labelled else [])])
+        if record.cycles:
+            k0 += int(schedule.tick[record.cycles - 1]) + 1
 
 
 def _cell(value: float) -> str:

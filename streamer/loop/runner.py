@@ -108,21 +108,26 @@ class PreparedJob:
 
 @dataclass(frozen=True)
 class AxisState:
-    """One axis in a progress report (m, m/s; deflection None without a sway sensor)."""
+    """One axis in a progress report (m, m/s; deflection None without a sway sensor);
+    ``command`` is the velocity setpoint (m/s) it was sent in that cycle."""
 
     position: float
     velocity: float
     deflection: float | None
+    command: float = 0.0
 
 
 @dataclass(frozen=True)
 class Progress:
-    """Where a running move is: ``fraction`` of the planned ticks, command time ``t`` (s)."""
+    """Where a running move is: ``fraction`` of the planned ticks, command time ``t`` (s);
+    ``prepared`` is the move being streamed (its planned setpoints, for an operator's view of
+    the plan beside what happens; a reference, nothing copied in the loop)."""
 
     fraction: float
     t: float
     duration: float
     axes: Mapping[str, AxisState]
+    prepared: PreparedJob | None = None
 
 
 @dataclass(frozen=True)
@@ -170,6 +175,9 @@ class JobResult:
     warnings: tuple[str, ...] = ()
     stop: StopReport | None = None  #: how the move was stopped; None: it ran to its end
     record: CycleRecord | None = field(default=None, repr=False, compare=False)
+    #: every run of the loop the job took (its steps, cancelling motions) with its label, the
+    #: last one's record included: the whole job's cycle log (empty: ``record`` alone)
+    runs: tuple[tuple[str, CycleRecord], ...] = field(default=(), repr=False, compare=False)
     sway_exceeded: bool = False
     sway_cancel: Mapping[str, Any] | None = None
     steps: tuple[Mapping[str, Any], ...] = ()
@@ -604,7 +612,7 @@ class _Stream:
                   for i, name in enumerate(self.record.axes)}
         return Progress(fraction=min(1.0, k / self.prepared.ticks), t=k * self.period,
                         duration=self.prepared.planned_duration,
-                        axes=MappingProxyType(states))
+                        axes=MappingProxyType(states), prepared=self.prepared)
 
     def _elapsed(self, c: int) -> float:
         """Seconds from the start of the move to when executed cycle ``c`` woke."""

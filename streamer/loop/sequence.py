@@ -137,10 +137,10 @@ def run_sequence(sequence: PreparedSequence, config: Config, drives: Mapping[str
                        clock or (MonotonicClock() if speed == "realtime" else VirtualClock()),
                        stop_at, hurry)
     runner.run(progress, cancel, on_cycle)
+    runs = tuple((label, r.record) for label, r in runner.runs if r.record is not None)
     if log_path is not None:
-        write_cycle_logs(log_path, [(label, r.record) for label, r in runner.runs
-                                    if r.record is not None], sequence.job.axes)
-    return runner.result()
+        write_cycle_logs(log_path, runs, sequence.job.axes)
+    return replace(runner.result(), runs=runs)
 
 
 @dataclass(frozen=True)
