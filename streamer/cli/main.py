@@ -54,6 +54,8 @@ VERBS: dict[str, str] = {
              "events.",
     "metrics": "Serve the daemon's Prometheus metrics over HTTP: cycle lateness, trips, jobs, "
                "axes.",
+    "hmi": "Serve the operator's web page: the daemon's state, a live plot, stop, cancel, "
+           "resume, submit.",
 }
 
 DESCRIPTION = ("Closed-form on-off commands for flexible systems (cranes), streamed in real "

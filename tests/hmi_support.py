@@ -1,0 +1,129 @@
+"""Harness for the HMI's tests: ``cfstream hmi`` as its own process, and Debian's chromium.
+
+:class:`HmiProcess` starts the HMI on a free loopback port for a daemon's state directory
+(tests/daemon_support.py runs the daemon), with a password file. :func:`launch_chromium`
+starts the system's headless chromium through Playwright (its own browser downloads are never
+fetched: the machine reaches package registries only). Where chromium or Playwright is
+missing the browser tests skip, saying why, unless ``CFSTREAM_REQUIRE_BROWSER=1`` (set by
+.ci/run) makes that a failure: CI must not pass with no browser test run. Holds no tests.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+import pytest
+from daemon_support import REPO, wait_until
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+PASSWORD = "correct horse"
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def write_password(path: Path, password: str = PASSWORD) -> Path:
+    subprocess.run([sys.executable, "-m", "cfstream", "hmi", "--set-password", str(path)],
+                   input=f"{password}\n", text=True, check=True, capture_output=True)
+    return path
+
+
+class HmiProcess:
+    """``cfstream hmi`` for the daemon at ``state_dir``; ``url`` once started."""
+
+    def __init__(self, root: Path, state_dir: Path, *, password: bool = True) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log_path = root / f"hmi-{self.port}.log"
+        self.password_file = write_password(root / "hmi.password") if password else None
+        self.args = [sys.executable, "-m", "cfstream", "hmi", "--state-dir", str(state_dir),
+                     "--port", str(self.port)]
+        if self.password_file is not None:
+            self.args += ["--password-file", str(self.password_file)]
+        self.process: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> HmiProcess:
+        with open(self.log_path, "wb") as log:
+            self.process = subprocess.Popen(self.args, cwd=REPO, stdin=subprocess.DEVNULL,
+                                            stdout=log, stderr=log)
+        wait_until(self._up, 30, f"the HMI at {self.url}")
+        return self
+
+    def _up(self) -> bool:
+        assert self.process is not None
+        if self.process.poll() is not None:
+            raise AssertionError(f"hmi exited {self.process.returncode}:\n{self.log()}")
+        try:
+            with urllib.request.urlopen(f"{self.url}/api/session", timeout=2):
+                return True
+        except (urllib.error.URLError, OSError):
+            return False
+
+    def log(self) -> str:
+        return self.log_path.read_text() if self.log_path.exists() else ""
+
+    def close(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+
+def _unavailable(reason: str) -> None:
+    if os.environ.get("CFSTREAM_REQUIRE_BROWSER") == "1":
+        pytest.fail(f"browser tests required (CFSTREAM_REQUIRE_BROWSER=1) but {reason}")
+    pytest.skip(reason)
+
+
+def launch_chromium(playwright: Any) -> Any:
+    """Debian's chromium, headless, with a fresh profile (removed with the browser's
+    temporary directory by the caller's tmp_path); skips (or fails in CI) without it."""
+    if not os.access(CHROMIUM, os.X_OK):
+        _unavailable(f"{CHROMIUM} is not installed (apt-get install chromium)")
+    profile = tempfile.mkdtemp(prefix="cfstream-chromium-")
+    try:
+        return playwright.chromium.launch_persistent_context(
+            profile, executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS,
+            viewport={"width": 1280, "height": 900})
+    except Exception as exc:  # a browser that does not start: skipped (or failed in CI)
+        shutil.rmtree(profile, ignore_errors=True)
+        _unavailable(f"chromium does not start: {str(exc).splitlines()[0]}")
+        raise
+
+
+def sync_playwright() -> Any:
+    """Playwright's sync API (skips, or fails in CI, when it is not installed)."""
+    try:
+        from playwright.sync_api import sync_playwright as start
+    except ImportError:
+        _unavailable("playwright is not installed (pip install playwright)")
+        raise
+    return start()
+
+
+def until(predicate: Any, timeout: float = 30.0, what: str = "") -> Any:
+    """wait_until with a little slack for a loaded machine."""
+    return wait_until(predicate, timeout, what)
+
+
+__all__ = ["CHROMIUM", "PASSWORD", "HmiProcess", "free_port", "launch_chromium",
+           "sync_playwright", "time", "until", "write_password"]
