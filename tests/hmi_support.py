@@ -16,7 +16,6 @@ import socket
 import subprocess
 import sys
 import tempfile
-import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -25,11 +24,30 @@ from typing import Any
 import pytest
 from daemon_support import REPO, wait_until
 
+from cfstream.streamer.hmi.access import COOKIE
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                  "--no-first-run", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync"]
 PASSWORD = "correct horse"
+
+
+def same_origin(client: Any, **headers: str) -> dict[str, str]:
+    """Headers of a request from the page itself (aiohttp's test ``client``), and ``headers``."""
+    return {"Origin": str(client.make_url("")).rstrip("/"), **headers}
+
+
+async def log_in(client: Any) -> str:
+    """Log in through aiohttp's test ``client`` with PASSWORD; the session's CSRF token. The
+    cookie is checked to be HttpOnly and SameSite=Strict."""
+    reply = await client.post("/api/login", json={"password": PASSWORD},
+                              headers=same_origin(client))
+    assert reply.status == 200, await reply.text()
+    body = await reply.json()
+    cookie = reply.cookies[COOKIE]
+    assert cookie["samesite"] == "Strict" and cookie["httponly"]
+    return str(body["csrf"])
 
 
 def free_port() -> int:
@@ -120,10 +138,3 @@ def sync_playwright() -> Any:
     return start()
 
 
-def until(predicate: Any, timeout: float = 30.0, what: str = "") -> Any:
-    """wait_until with a little slack for a loaded machine."""
-    return wait_until(predicate, timeout, what)
-
-
-__all__ = ["CHROMIUM", "PASSWORD", "HmiProcess", "free_port", "launch_chromium",
-           "sync_playwright", "time", "until", "write_password"]

@@ -271,7 +271,7 @@ async def _no_icon(request: web.Request) -> web.StreamResponse:
 
 async def _static(request: web.Request) -> web.StreamResponse:
     name = request.match_info["name"]
-    if name not in STATIC_TYPES or name == "index.html":
+    if name not in STATIC_TYPES:
         return _error(404, "no such file")
     return _file(name)
 

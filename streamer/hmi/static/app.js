@@ -89,7 +89,7 @@ function onStatus(status) {
 function onMove(move) {
   const r = move.result;
   text("move-job", `job ${move.job} ${r.job || ""}`);
-  text("m-status", r.reason ? `${r.status}: ${r.reason}` : r.status);
+  text("m-status", r.reason && r.reason !== r.status ? `${r.status}: ${r.reason}` : r.status);
   text("m-duration", `${fixed(r.duration, 2, "s")} (${fixed(r.planned_duration, 2, "s")})`);
   text("m-error", fixed(r.final_position_error, 4, "m"));
   text("m-max-sway", fixed(r.max_deflection, 4, "m"));

@@ -115,6 +115,9 @@ class HmiPlots {
     for (const chart of this.charts) {
       chart.push(tick.t, chart.series.map((s) => {
         if (s.plan) return null;
+        // between moves the daemon reports the last residual sway (an amplitude) as the
+        // sway: not a deflection, so not drawn as one (it is among the move's figures)
+        if (s.key === "sway" && !current) return null;
         const value = tick.axes[this.axes[s.axis]][s.key];
         return typeof value === "number" ? value : null;
       }));
