@@ -87,11 +87,12 @@ class HmiPlots {
     this.axes = axes;
     const velocity = [], position = [], sway = [];
     axes.forEach((name, a) => {
-      velocity.push({ label: `${name} actual`, axis: a, kind: "actual", key: "velocity" },
-        { label: `${name} setpoint`, axis: a, kind: "command", key: "command" },
-        { label: `${name} plan`, axis: a, kind: "plan", plan: "velocity" });
-      position.push({ label: `${name} actual`, axis: a, kind: "actual", key: "position" },
-        { label: `${name} plan`, axis: a, kind: "plan", plan: "position" });
+      // the plan first: what happens is drawn over it
+      velocity.push({ label: `${name} plan`, axis: a, kind: "plan", plan: "velocity" },
+        { label: `${name} actual`, axis: a, kind: "actual", key: "velocity" },
+        { label: `${name} setpoint`, axis: a, kind: "command", key: "command" });
+      position.push({ label: `${name} plan`, axis: a, kind: "plan", plan: "position" },
+        { label: `${name} actual`, axis: a, kind: "actual", key: "position" });
       sway.push({ label: `${name} sway`, axis: a, kind: "actual", key: "sway" });
     });
     this.charts = [
