@@ -83,6 +83,13 @@ NOT_RUN: dict[str, str] = {
         "a benchmark, not a test: 500 kill cycles, about half an hour",
     ".venv/bin/python -m pytest tests/streamer/daemon/test_no_move_without_request.py "
     "tests/streamer/daemon/test_disk.py": "tests: the suite runs them",
+    "/opt/cfstream/.venv/bin/cfstream hmi --set-password /etc/cfstream/hmi.password":
+        "writes /etc (root), into a system install under /opt",
+    "install -D -m 0644 deploy/cfstream-hmi.service /etc/systemd/system/cfstream-hmi.service":
+        "writes /etc (root)",
+    "systemctl enable --now cfstream-hmi": "needs systemd as init and root",
+    ".venv/bin/python bench/hmi_load.py --rounds 5 --pages 5":
+        "a benchmark, not a test: minutes of real-time moves, figures of this machine",
 }
 #: First words of commands that cannot run in a test; such a command must be in NOT_RUN.
 UNRUNNABLE_WORDS = ("sudo", "systemctl", "journalctl", "systemd-sysusers", "install", "usermod",

@@ -4,7 +4,8 @@ One poller per HMI process, however many pages are open: it asks the daemon for 
 ``telemetry`` at :data:`RATE_HZ` over the control socket (answered by the supervisor's thread
 from the motion thread's snapshot, never by the control loop), its ``status`` (queue names,
 last results) every :data:`STATUS_EVERY` polls, the running move's ``plan`` once per job and
-the ``move`` figures once per job end. Each becomes one Server-Sent Event kind (``tick``,
+the ``move`` figures once per job end, and only while a page listens (with none open the
+HMI asks the daemon nothing). Each becomes one Server-Sent Event kind (``tick``,
 ``status``, ``plan``, ``move``, and ``link`` for the connection itself); a page that joins gets
 the latest of each, then every new one. A page that falls behind loses its oldest events,
 never the poller's pace.
@@ -54,6 +55,7 @@ class Feed:
         self._pages: set[asyncio.Queue[Event]] = set()
         self._plan_job: str | None = None
         self._move_job: str | None = None
+        self._watched = asyncio.Event()  # set while a page listens
         self.connected = False
 
     async def ask(self, op: str, **fields: Any) -> dict[str, Any]:
@@ -68,6 +70,9 @@ class Feed:
         period = 1.0 / RATE_HZ
         next_at = time.monotonic()
         while True:
+            if not self._watched.is_set():
+                await self._watched.wait()
+                polls, next_at = 0, time.monotonic()  # a page that comes sees it all fresh
             try:
                 await self._poll(status=polls % STATUS_EVERY == 0)
                 polls += 1
@@ -140,8 +145,11 @@ class Feed:
             if kind in self._latest:
                 page.put_nowait(self._latest[kind])
         self._pages.add(page)
+        self._watched.set()
         try:
             while True:
                 yield await page.get()
         finally:
             self._pages.discard(page)
+            if not self._pages:
+                self._watched.clear()

@@ -225,6 +225,7 @@ def test_events_stream_the_daemons_state_and_say_when_it_is_gone():
                 if name == kind and predicate(data):
                     return data
         await until("link", lambda d: d["connected"])
+        await until("status", lambda d: d["queue"] == [])
         tick = await until("tick", lambda d: True)
         assert tick["state"] == "idle" and tick["axes"]["trolley"]["state"] == "Standstill"
         daemon.up = False
@@ -248,3 +249,15 @@ def test_an_unreachable_daemon_is_a_clear_refusal():
         assert reply.status == 503
         assert "cannot be reached" in (await reply.json())["error"]
     run(scenario)
+
+
+def test_with_no_page_open_the_daemon_is_not_asked():
+    async def scenario(client, daemon):
+        await asyncio.sleep(0.3)  # six polls' time at 20 Hz
+        idle = daemon.ops()
+        events = await client.get("/api/events")
+        await events.content.readuntil(b"\n\n")
+        events.close()
+        return idle, daemon.ops()
+    idle, watched = run(scenario)
+    assert idle == [] and "telemetry" in watched
