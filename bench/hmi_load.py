@@ -5,21 +5,25 @@ it, and the same move (examples/jobs/trolley-4m.yaml, 15.3 s; then the same move
 with no page open and with ``--pages`` pages open (Server-Sent Events clients reading
 /api/events as a browser's EventSource does), alternately, ``--rounds`` times each. Reported:
 
-* the loop's lateness p99 of each move (the daemon's own figure, ``timing.late_p99_us``), the
-  median over the rounds with and without pages, and their ratio (the issue's target: <= 1.2);
+* the loop's lateness (actual minus planned send time of every cycle, from each move's cycle
+  log) pooled over the moves with and without pages: p50 and p99, and the ratio of the p99s
+  (the issue's target: <= 1.2); and each move's own p99 as the daemon reports it;
 * the time from a move's state change (the daemon's journal stamps ``started`` and the end,
   ms) to each page receiving the first event that shows it: median and worst.
 
-The daemon and the HMI are started by the tests' harnesses (tests/daemon_support.py,
+The HMI runs at nice 10, as deploy/cfstream-hmi.service runs it (``--nice 0``: not). The
+daemon and the HMI are started by the tests' harnesses (tests/daemon_support.py,
 tests/hmi_support.py). Figures of the machine it runs on; a benchmark, not a test.
 
-    .venv/bin/python bench/hmi_load.py --rounds 3 --pages 5
+    .venv/bin/python bench/hmi_load.py --rounds 6 --pages 5 --rates 20,10
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import http.client
+import io
 import json
 import statistics
 import sys
@@ -28,6 +32,8 @@ import threading
 import time
 from datetime import datetime
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
@@ -81,9 +87,9 @@ def _stamp(record: dict) -> float:
 
 
 def one_move(daemon: DaemonProcess, hmi: HmiProcess, text: str, pages: int
-             ) -> tuple[float, list[float]]:
-    """Run one move with ``pages`` pages open: its lateness p99 (us) and the delays (s)
-    of the pages showing its start and its end."""
+             ) -> tuple[list[float], list[float]]:
+    """Run one move with ``pages`` pages open: every cycle's lateness (us) and the delays
+    (s) of the pages showing its start and its end."""
     wait_until(lambda: daemon.request("status")["state"] == "idle", 60, "idle")
     opened = [Page(hmi.port) for _ in range(pages)]
     for page in opened:
@@ -98,46 +104,62 @@ def one_move(daemon: DaemonProcess, hmi: HmiProcess, text: str, pages: int
         page.close()
     move = daemon.request("move", job=job)["result"]
     assert move["status"] == "done", move
+    cycles = csv.DictReader(io.StringIO(daemon.request("cycle_log", job=job)["csv"]))
+    late = [1e6 * (float(c["actual_send"]) - float(c["planned_send"])) for c in cycles]
     delays = []
     for page in opened:
         for running, record in ((True, started), (False, end)):
             at = page.shown(job, running, _stamp(started) - 1.0 if running else _stamp(end))
             if at is not None:
                 delays.append(at - _stamp(record))
-    print(f"  job {job}: timing {move['timing']}", flush=True)
-    return float(move["timing"]["late_p99_us"]), delays
+    print(f"{pages} pages: job {job} lateness p50 {move['timing']['late_p50_us']:.0f} us, "
+          f"p99 {move['timing']['late_p99_us']:.0f} us, max {move['timing']['late_max_us']:.0f}"
+          f" us, missed {move['timing']['missed']}", flush=True)
+    return late, delays
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--pages", type=int, default=5)
+    parser.add_argument("--rates", default="20", metavar="HZ,...",
+                        help="the HMI's polling rates to compare (one HMI each; default 20)")
+    parser.add_argument("--nice", type=int, default=10,
+                        help="the HMI's nice value (default 10, as deploy/cfstream-hmi.service)")
     args = parser.parse_args()
+    rates = [float(rate) for rate in args.rates.split(",")]
     with tempfile.TemporaryDirectory(prefix="cfstream-hmi-bench-") as where:
         root = Path(where)
         daemon = DaemonProcess(root, speed="realtime").start()
-        hmi = HmiProcess(root, daemon.state_dir).start()
-        p99: dict[int, list[float]] = {0: [], args.pages: []}
-        delays: list[float] = []
+        hmis = [HmiProcess(root, daemon.state_dir, nice=args.nice, rate=rate).start()
+                for rate in rates]
+        conditions = [("no page", hmis[0], 0)] + [
+            (f"{args.pages} pages at {rate:g} Hz", hmi, args.pages)
+            for rate, hmi in zip(rates, hmis, strict=True)]
+        late: dict[str, list[float]] = {name: [] for name, _, _ in conditions}
+        delays: dict[str, list[float]] = {name: [] for name, _, _ in conditions}
+        moves = 0
         try:
             for r in range(args.rounds):
-                order = (0, args.pages) if r % 2 == 0 else (args.pages, 0)
-                for i, pages in enumerate(order):
-                    late, shown = one_move(daemon, hmi, OUT_AND_BACK[i], pages)
-                    p99[pages].append(late)
-                    delays += shown
-                    print(f"round {r + 1}: {pages} pages, lateness p99 {late:8.0f} us",
-                          flush=True)
+                for name, hmi, pages in conditions[r % 3:] + conditions[:r % 3]:
+                    cycles, shown = one_move(daemon, hmi, OUT_AND_BACK[moves % 2], pages)
+                    moves += 1
+                    late[name] += cycles
+                    delays[name] += shown
         finally:
-            hmi.close()
+            for hmi in hmis:
+                hmi.close()
             daemon.close()
-    none, some = statistics.median(p99[0]), statistics.median(p99[args.pages])
-    print(f"lateness p99, median of {args.rounds} moves: no page {none:.0f} us, "
-          f"{args.pages} pages {some:.0f} us, ratio {some / none:.2f} (target <= 1.2)")
-    if delays:
-        print(f"state change to page: median {1e3 * statistics.median(delays):.0f} ms, worst "
-              f"{1e3 * max(delays):.0f} ms over {len(delays)} changes seen "
-              f"(journal stamps, ms resolution)")
+    base = float(np.percentile(late["no page"], 99))
+    for name, _, _ in conditions:
+        p50, p99 = np.percentile(late[name], (50, 99))
+        shown = delays[name]
+        print(f"{name:>18}: lateness over {args.rounds} moves ({len(late[name])} cycles) p50 "
+              f"{p50:.0f} us, p99 {p99:.0f} us, p99 ratio to no page {p99 / base:.2f} "
+              "(target <= 1.2)" + (f"; state change to page: median "
+                                   f"{1e3 * statistics.median(shown):.0f} ms, worst "
+                                   f"{1e3 * max(shown):.0f} ms ({len(shown)} seen)"
+                                   if shown else ""))
 
 
 if __name__ == "__main__":

@@ -65,13 +65,16 @@ def write_password(path: Path, password: str = PASSWORD) -> Path:
 class HmiProcess:
     """``cfstream hmi`` for the daemon at ``state_dir``; ``url`` once started."""
 
-    def __init__(self, root: Path, state_dir: Path, *, password: bool = True) -> None:
+    def __init__(self, root: Path, state_dir: Path, *, password: bool = True,
+                 nice: int = 0, rate: float | None = None) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.log_path = root / f"hmi-{self.port}.log"
         self.password_file = write_password(root / "hmi.password") if password else None
-        self.args = [sys.executable, "-m", "cfstream", "hmi", "--state-dir", str(state_dir),
-                     "--port", str(self.port)]
+        # ``nice``: the priority deploy/cfstream-hmi.service gives it (Nice=10), for the bench
+        self.args = [*(["nice", "-n", str(nice)] if nice else []), sys.executable, "-m",
+                     "cfstream", "hmi", "--state-dir", str(state_dir), "--port", str(self.port),
+                     *(["--rate", str(rate)] if rate is not None else [])]
         if self.password_file is not None:
             self.args += ["--password-file", str(self.password_file)]
         self.process: subprocess.Popen[bytes] | None = None

@@ -28,6 +28,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-host", action="append", default=[], metavar="NAME",
                         help="a host name the page is reached by, besides the listening "
                              "address, localhost and this machine's name (repeatable)")
+    parser.add_argument("--rate", type=float, default=None, metavar="HZ",
+                        help="how often the daemon is asked for its state while a page is "
+                             "open (1 to 20 a second; default 20)")
     parser.add_argument("--set-password", metavar="FILE",
                         help="write the hash of a password read from the terminal (or the "
                              "first line of stdin) to FILE, mode 0600, and exit")
@@ -35,6 +38,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     from cfstream.streamer.hmi.access import write_password_file
+    from cfstream.streamer.hmi.feed import MAX_RATE_HZ
 
     if args.set_password is not None:
         write_password_file(args.set_password, _read_password())
@@ -42,6 +46,9 @@ def execute(args: argparse.Namespace) -> int:
         return 0
     if not 0 < args.port < 65536:
         raise InputError("--port", f"{args.port} is not a TCP port (1-65535)")
+    if args.rate is not None and not 1.0 <= args.rate <= MAX_RATE_HZ:
+        raise InputError("--rate", f"{args.rate:g} is not between 1 and {MAX_RATE_HZ:g} "
+                                   "(per second)")
     return _serve(args)
 
 
@@ -61,7 +68,7 @@ def _serve(args: argparse.Namespace) -> int:
         raise CfstreamError("cfstream hmi needs aiohttp: pip install 'cfstream[hmi]'") from None
 
     from cfstream.streamer.hmi.access import Access, read_password_file
-    from cfstream.streamer.hmi.feed import Feed
+    from cfstream.streamer.hmi.feed import RATE_HZ, Feed
     from cfstream.streamer.hmi.server import make_app
     from cfstream.streamer.logs import configure_logging
 
@@ -69,7 +76,8 @@ def _serve(args: argparse.Namespace) -> int:
     configure_logging()
     hosts = {args.listen, "localhost", "127.0.0.1", "::1", socket.gethostname(),
              *args.allow_host}
-    feed = Feed(control.resolve_state_dir(args.state_dir))
+    feed = Feed(control.resolve_state_dir(args.state_dir),
+                rate_hz=RATE_HZ if args.rate is None else args.rate)
     app = make_app(feed, Access(password), hosts)
     logging.getLogger("cfstream.hmi").info(
         "hmi: serving http://%s:%d/ for the daemon at %s (%s)", args.listen, args.port,

@@ -1,14 +1,14 @@
 """What the page shows, polled from the daemon and pushed to every open page.
 
 One poller per HMI process, however many pages are open: it asks the daemon for its
-``telemetry`` at :data:`RATE_HZ` over the control socket (answered by the supervisor's thread
-from the motion thread's snapshot, never by the control loop), its ``status`` (queue names,
-last results) every :data:`STATUS_EVERY` polls, the running move's ``plan`` once per job and
-the ``move`` figures once per job end, and only while a page listens (with none open the
-HMI asks the daemon nothing). Each becomes one Server-Sent Event kind (``tick``,
-``status``, ``plan``, ``move``, and ``link`` for the connection itself); a page that joins gets
-the latest of each, then every new one. A page that falls behind loses its oldest events,
-never the poller's pace.
+``telemetry`` ``rate_hz`` times a second (:data:`RATE_HZ` by default) over the control socket
+(answered by the supervisor's thread from the motion thread's snapshot, never by the control
+loop), its ``status`` (queue names, last results) at :data:`STATUS_HZ`, the running move's
+``plan`` once per job and the ``move`` figures once per job end, and only while a page
+listens (with none open the HMI asks the daemon nothing). Each becomes one Server-Sent Event
+kind (``tick``, ``status``, ``plan``, ``move``, and ``link`` for the connection itself); a
+page that joins gets the latest of each, then every new one. A page that falls behind loses
+its oldest events, never the poller's pace.
 
 A daemon that cannot be reached is shown as disconnected (``link``) and asked again every
 :data:`RETRY_S`; the page keeps its last picture, marked stale.
@@ -29,10 +29,11 @@ from cfstream.streamer.daemon import control
 
 log = logging.getLogger("cfstream.hmi")
 
-#: polls of the daemon's telemetry per second (the page's plot rate; the brief asks >= 10)
-RATE_HZ = 20.0
-#: the status (queue, last results) is asked every this many polls (2 Hz at 20 Hz)
-STATUS_EVERY = 10
+#: polls of the daemon's telemetry per second by default (the page's plot rate), and the
+#: most: the daemon takes a progress snapshot every 50 ms, more polls would only repeat them
+RATE_HZ = MAX_RATE_HZ = 20.0
+#: the status (queue, last results) is asked twice a second
+STATUS_HZ = 2.0
 #: seconds between two attempts to reach a daemon that did not answer
 RETRY_S = 1.0
 #: seconds one request may take before the daemon counts as unreachable
@@ -45,12 +46,14 @@ Event = tuple[str, str]  # (kind, JSON data)
 
 
 class Feed:
-    """The poller of the daemon at ``state_dir`` and the pages it feeds; ``call`` is the
-    control socket's client (a test may give another)."""
+    """The poller of the daemon at ``state_dir`` (``rate_hz`` polls a second) and the pages it
+    feeds; ``call`` is the control socket's client (a test may give another)."""
 
-    def __init__(self, state_dir: str, call: Call = control.call) -> None:
+    def __init__(self, state_dir: str, call: Call = control.call,
+                 rate_hz: float = RATE_HZ) -> None:
         self.state_dir = state_dir
         self._call = call
+        self.rate_hz = rate_hz
         self._latest: dict[str, Event] = {}
         self._pages: set[asyncio.Queue[Event]] = set()
         self._plan_job: str | None = None
@@ -67,14 +70,15 @@ class Feed:
     async def run(self) -> None:
         """Poll until cancelled."""
         polls = 0
-        period = 1.0 / RATE_HZ
+        period = 1.0 / self.rate_hz
+        status_every = max(1, round(self.rate_hz / STATUS_HZ))
         next_at = time.monotonic()
         while True:
             if not self._watched.is_set():
                 await self._watched.wait()
                 polls, next_at = 0, time.monotonic()  # a page that comes sees it all fresh
             try:
-                await self._poll(status=polls % STATUS_EVERY == 0)
+                await self._poll(status=polls % status_every == 0)
                 polls += 1
                 next_at = max(next_at + period, time.monotonic())
             except CfstreamError as exc:  # DaemonUnreachable, or a reply it could not read
