@@ -28,8 +28,9 @@ _REPLY_MARGIN = 64 * 1024
 
 def plan(current_job: str | None, progress: Progress | None) -> dict[str, Any]:
     """The running move's planned velocity setpoints per axis (m/s, every ``stride``-th
-    tick of ``period`` s from the move's start) and each axis's start (m); ``job`` is None
-    between moves (no axes then)."""
+    tick of ``period`` s from ``start_t``, the command time its move starts at: after 0 in a
+    later step of a job of steps) and each axis's start (m); ``job`` is None between moves
+    (no axes then)."""
     prepared = progress.prepared if progress is not None else None
     if current_job is None or prepared is None:
         return {"ok": True, "job": None, "period": None, "stride": 1, "axes": {}}
@@ -38,6 +39,7 @@ def plan(current_job: str | None, progress: Progress | None) -> dict[str, Any]:
                      "velocity": [float(v) for v in a.setpoints[::stride]]}
             for a in prepared.axes}
     return {"ok": True, "job": current_job, "period": prepared.period, "stride": stride,
+            "start_t": progress.plan_start if progress is not None else 0.0,
             "duration": prepared.planned_duration, "axes": axes}
 
 

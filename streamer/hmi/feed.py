@@ -57,6 +57,8 @@ class Feed:
         self._latest: dict[str, Event] = {}
         self._pages: set[asyncio.Queue[Event]] = set()
         self._plan_job: str | None = None
+        self._plan_end = 0.0  # command time the plan shown ends at (a job of steps: its step)
+        self._plan_asked = 0.0  # monotonic s
         self._move_job: str | None = None
         self._watched = asyncio.Event()  # set while a page listens
         self.connected = False
@@ -99,10 +101,13 @@ class Feed:
             "axes": {name: {key: axis.get(key) for key in
                             ("position", "velocity", "command", "sway", "state")}
                      for name, axis in (telemetry.get("axes") or {}).items()}})
-        if job is not None and job != self._plan_job:
+        if job is not None and self._new_plan(job, current):
+            self._plan_asked = time.monotonic()
             plan = await self.ask("plan")
             if plan.get("ok") and plan.get("job") == job:
                 self._plan_job = job
+                self._plan_end = float(plan.get("start_t") or 0.0) + float(
+                    plan.get("duration") or 0.0)
                 self._publish("plan", plan)
         ends = telemetry.get("last_move") or {}
         if ends.get("job") and ends["job"] != self._move_job:
@@ -113,6 +118,14 @@ class Feed:
             status = True
         if status:
             self._publish("status", await self.ask("status"))
+
+    def _new_plan(self, job: str, current: Mapping[str, Any]) -> bool:
+        """Whether to ask for the running move's plan: a new job, or the next step of a job
+        of steps (past the end of the plan shown; asked at most once a second)."""
+        if job != self._plan_job:
+            return True
+        return (float(current.get("t") or 0.0) > self._plan_end
+                and time.monotonic() - self._plan_asked >= 1.0)
 
     def _link(self, connected: bool, error: str | None) -> None:
         """Publish the connection's state: once when it comes, at every attempt while it is

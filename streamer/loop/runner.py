@@ -121,13 +121,15 @@ class AxisState:
 class Progress:
     """Where a running move is: ``fraction`` of the planned ticks, command time ``t`` (s);
     ``prepared`` is the move being streamed (its planned setpoints, for an operator's view of
-    the plan beside what happens; a reference, nothing copied in the loop)."""
+    the plan beside what happens; a reference, nothing copied in the loop), which starts at
+    command time ``plan_start`` (s; a later step of a job of steps starts after 0)."""
 
     fraction: float
     t: float
     duration: float
     axes: Mapping[str, AxisState]
     prepared: PreparedJob | None = None
+    plan_start: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -371,7 +371,8 @@ def _offset(progress: Callable[[Progress], None] | None, before: int, ticks: int
 
     def report(p: Progress) -> None:
         progress(replace(p, fraction=min(1.0, (before + p.fraction * ticks) / total),
-                         t=before * period + p.t, duration=duration))
+                         t=before * period + p.t, duration=duration,
+                         plan_start=before * period + p.plan_start))
 
     return report
 

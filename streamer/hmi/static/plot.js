@@ -127,9 +127,10 @@ class HmiPlots {
 
   // plan: the daemon's plan reply (velocity setpoints per axis every stride ticks).
   setPlan(plan) {
+    if (plan.job !== this.planJob) this.planStart = null;  // a new job: its start to find
     this.plan = plan;
     this.planJob = plan.job;
-    this.planStart = null;
+    this.applyPlan();
   }
 
   applyPlan() {
@@ -146,7 +147,8 @@ class HmiPlots {
       curves[name] = { velocity: v, position: p };
       length = Math.max(length, v.length);
     }
-    const times = Array.from({ length }, (_, i) => this.planStart + i * step);
+    const first = this.planStart + (plan.start_t || 0);  // a later step starts after 0
+    const times = Array.from({ length }, (_, i) => first + i * step);
     for (const chart of this.charts) {
       chart.setPlan([times, ...chart.series.map((s) => {
         const curve = s.plan && curves[this.axes[s.axis]];

@@ -13,6 +13,9 @@ from daemon_support import SHORT_JOB, DaemonProcess, wait_until
 
 from cfstream.streamer.daemon import views
 from cfstream.streamer.daemon.telemetry import Totals
+from cfstream.streamer.jobs import parse_job_text
+from cfstream.streamer.loop.axes import open_drives
+from cfstream.streamer.loop.sequence import run_job
 
 
 def test_nothing_kept_before_a_move_and_a_bad_job_is_named():
@@ -72,12 +75,32 @@ def test_a_long_plan_is_thinned_and_a_big_cycle_log_refused(monkeypatch):
     axis = SimpleNamespace(name="trolley", start=1.0, target=2.0,
                            setpoints=np.linspace(0.0, 1.0, 5001))
     prepared = SimpleNamespace(axes=(axis,), ticks=5001, period=0.035, planned_duration=175.0)
-    plan = views.plan("000003", SimpleNamespace(prepared=prepared))
+    plan = views.plan("000003", SimpleNamespace(prepared=prepared, plan_start=12.5))
+    assert plan["start_t"] == 12.5 and plan["duration"] == 175.0
     velocity = plan["axes"]["trolley"]["velocity"]
     assert plan["stride"] == 3 and len(velocity) == 1667 <= views.MAX_PLAN_POINTS
     assert velocity[1] == axis.setpoints[3]
     totals = Totals()
-    totals.last_result = ("000003", SimpleNamespace(record=object()))
-    monkeypatch.setattr(views, "cycle_log_text", lambda record: "x" * 20_000_000)
+    record = SimpleNamespace(axes=("trolley",))
+    totals.last_result = ("000003", SimpleNamespace(runs=(("", record),), record=record))
+    monkeypatch.setattr(views, "cycle_log_text", lambda runs, axes: "x" * 20_000_000)
     refused = views.cycle_log(totals, {"job": "000003"})
     assert not refused["ok"] and "more than one reply carries" in refused["error"]
+
+
+def test_a_job_of_steps_plans_each_step_at_its_start_and_logs_every_run(crane_config):
+    job = parse_job_text("steps: [{axis: trolley, distance: 2.0}, {dwell: 1.0}, "
+                         "{axis: trolley, target: 0.0}]", crane_config, "tb.yaml")
+    reports = []
+    with open_drives(crane_config) as drives:
+        result = run_job(job, crane_config, drives, speed="fast", progress=reports.append)
+    plans = {p.plan_start: views.plan("000001", p) for p in reports if p.prepared is not None}
+    first, *later = sorted(plans)
+    assert first == 0.0 and later and all(start > result.steps[0]["duration"]
+                                          for start in later)
+    home = plans[later[-1]]["axes"]["trolley"]
+    assert home["start"] == pytest.approx(2.0, abs=1e-5) and home["target"] == 0.0
+    totals = Totals()
+    totals.last_result = ("000001", result)
+    rows = list(csv.DictReader(io.StringIO(views.cycle_log(totals, {})["csv"])))
+    assert len(rows) == result.timing["cycles"] and rows[-1]["step"] == "3"
