@@ -88,7 +88,7 @@ NOT_RUN: dict[str, str] = {
     "install -D -m 0644 deploy/cfstream-hmi.service /etc/systemd/system/cfstream-hmi.service":
         "writes /etc (root)",
     "systemctl enable --now cfstream-hmi": "needs systemd as init and root",
-    ".venv/bin/python bench/hmi_load.py --rounds 5 --pages 5":
+    ".venv/bin/python bench/hmi_load.py --rounds 6 --pages 5 --rates 20,10":
         "a benchmark, not a test: minutes of real-time moves, figures of this machine",
 }
 #: First words of commands that cannot run in a test; such a command must be in NOT_RUN.

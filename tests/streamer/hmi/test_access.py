@@ -57,6 +57,10 @@ def test_set_password_from_stdin_and_a_bad_file_is_one_line_exit_2(tmp_path):
                             timeout=60)
     assert served.returncode == 2
     assert len(served.stderr.strip().splitlines()) == 1 and "--password-file" in served.stderr
+    fast = subprocess.run([sys.executable, "-m", "cfstream", "hmi", "--rate", "50"],
+                          text=True, capture_output=True, timeout=60)
+    assert fast.returncode == 2 and fast.stderr.strip() == \
+        "cfstream hmi: --rate: 50 is not between 1 and 20 (per second)"
 
 
 def test_sessions_lapse_and_are_bounded(monkeypatch):
