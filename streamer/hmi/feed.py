@@ -93,11 +93,11 @@ class Feed:
         telemetry = await self.ask("telemetry")
         seen = time.time()
         self._link(True, None)
-        current = telemetry.get("current") or None
-        job = current["job"] if current else None
+        current: dict[str, Any] = telemetry.get("current") or {}
+        job = current.get("job")
         self._publish("tick", {
             "t": seen, "state": telemetry.get("state"), "held": telemetry.get("held"),
-            "current": current, "queue": telemetry.get("queue"),
+            "current": current or None, "queue": telemetry.get("queue"),
             "axes": {name: {key: axis.get(key) for key in
                             ("position", "velocity", "command", "sway", "state")}
                      for name, axis in (telemetry.get("axes") or {}).items()}})
