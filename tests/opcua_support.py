@@ -18,7 +18,7 @@ from asyncua.crypto.cert_gen import setup_self_signed_certificate
 from cryptography.x509.oid import ExtendedKeyUsageOID
 from daemon_support import REPO, wait_until
 
-from cfstream.streamer.opcua.users import hash_password
+from cfstream.streamer.passwords import hash_password
 
 #: the users every gateway here knows, and their passwords
 USERS = {"operator1": ("operator", "crane-op-pw"), "viewer1": ("viewer", "look-only-pw")}

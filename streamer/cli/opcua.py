@@ -41,7 +41,7 @@ def execute(args: argparse.Namespace) -> int:
 
 
 def _hash_password() -> int:
-    from cfstream.streamer.opcua.users import hash_password
+    from cfstream.streamer.passwords import hash_password
 
     if sys.stdin.isatty():
         password = getpass.getpass("password: ")

@@ -13,11 +13,7 @@ own ruleset (which lets a User write and call, and an Admin add nodes).
 
 from __future__ import annotations
 
-import base64
-import hashlib
-import hmac
 import logging
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -34,13 +30,10 @@ from asyncua.crypto.permission_rules import (
 from asyncua.server.user_managers import UserManager
 
 from cfstream.streamer.opcua_config import UserEntry
+from cfstream.streamer.passwords import check_password, hash_password
 
 log = logging.getLogger("cfstream.opcua")
 
-#: scrypt's cost: N = 2^14, r = 8, p = 1 (16 MiB, tens of ms per check), as Python's docs
-#: and OWASP's minimum suggest; the parameters are stored with each hash
-SCRYPT_N, SCRYPT_R, SCRYPT_P = 2**14, 8, 1
-_SALT_BYTES, _KEY_BYTES = 16, 32
 
 ROLE_OF = {"operator": UserRole.Admin, "viewer": UserRole.User}
 
@@ -48,29 +41,6 @@ _CALL_REQUEST = ua.NodeId(ua.Int32(ua.ObjectIds.CallRequest_Encoding_DefaultBina
 _READ = frozenset(ua.NodeId(ua.Int32(t)) for t in USER_TYPES) - {
     ua.NodeId(ua.Int32(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary)), _CALL_REQUEST}
 _CALL = _READ | {_CALL_REQUEST}
-
-
-def hash_password(password: str) -> str:
-    """A new scrypt hash of ``password`` with a random salt, in the users file's format."""
-    salt = os.urandom(_SALT_BYTES)
-    key = _scrypt(password, salt, SCRYPT_N, SCRYPT_R, SCRYPT_P)
-    return "$".join(["scrypt", str(SCRYPT_N), str(SCRYPT_R), str(SCRYPT_P),
-                     base64.b64encode(salt).decode(), base64.b64encode(key).decode()])
-
-
-def check_password(password: str, stored: str) -> bool:
-    """Whether ``password`` matches the ``stored`` hash (compared in constant time)."""
-    _, n, r, p, salt, key = stored.split("$")
-    expected = base64.b64decode(key)
-    return hmac.compare_digest(
-        _scrypt(password, base64.b64decode(salt), int(n), int(r), int(p), len(expected)),
-        expected)
-
-
-def _scrypt(password: str, salt: bytes, n: int, r: int, p: int,
-            length: int = _KEY_BYTES) -> bytes:
-    return hashlib.scrypt(password.encode(), salt=salt, n=n, r=r, p=p, dklen=length,
-                          maxmem=2 * 128 * r * (n + p + 2))
 
 
 #: checked for an unknown user, so that a wrong name costs the same time as a wrong password

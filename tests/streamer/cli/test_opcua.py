@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from cfstream.streamer.cli.main import main
-from cfstream.streamer.opcua.users import check_password
+from cfstream.streamer.passwords import check_password
 
 
 def run(capsys, *argv):
