@@ -11,7 +11,10 @@ started with.
 
 The peer, in the same run: the same 20 jobs with residual_tolerance 100 m, so that no sway is
 ever cancelled (what cfstream did before moves knew their sway). The check: with the default
-tolerance, no move starts with more sway than it.
+tolerance, no move starts with more sway than it. The bench refuses to measure nothing: every
+job must end as the patch meant it to (``tripped`` by the injected fault in every fourth,
+``done`` otherwise; a job that ``failed``, say on a missing dependency, never moved), and each
+trip must leave the peer's load swinging at least MIN_TRIP_SWAY.
 
     .venv/bin/python bench/daemon_sway.py
 """
@@ -35,6 +38,9 @@ JOBS = 20
 TRIP_EVERY = 4
 #: alternating out and back, so that the trolley stays near home
 DISTANCES = [2.0, -1.5, 1.0, -1.5]
+INJECTED = "injected by the bench"
+#: the least sway (m) a trip must leave the peer's load with for the bench to mean anything
+MIN_TRIP_SWAY = 0.01
 
 PATCH = '''
 import json, os
@@ -57,7 +63,7 @@ def run_job(job, config, drives, progress=None, **options):
         inner = progress
         def progress(p):
             if p.fraction >= 0.5:
-                drive.inject_fault("injected by the bench")
+                drive.inject_fault(os.environ["CFSTREAM_BENCH_INJECTED"])
             if inner is not None:
                 inner(p)
     try:
@@ -77,7 +83,7 @@ def run_daemon(workdir: Path, tolerance: float) -> list[dict[str, object]]:
     state, log = workdir / "state", workdir / "runs.jsonl"
     state.mkdir()
     env = {**os.environ, "CFSTREAM_BENCH_LOG": str(log),
-           "CFSTREAM_BENCH_TRIP_EVERY": str(TRIP_EVERY)}
+           "CFSTREAM_BENCH_TRIP_EVERY": str(TRIP_EVERY), "CFSTREAM_BENCH_INJECTED": INJECTED}
     env.pop("NOTIFY_SOCKET", None)
     main = "import sys\nfrom cfstream.streamer.cli.main import main\nsys.exit(main(sys.argv[1:]))"
     with open(workdir / "daemon.log", "wb") as out:
@@ -91,6 +97,7 @@ def run_daemon(workdir: Path, tolerance: float) -> list[dict[str, object]]:
             text = f"axis: trolley\ndistance: {DISTANCES[i % len(DISTANCES)]}\n"
             job = call(str(state), {"op": "submit", "text": text, "name": f"j{i + 1}.yaml"})
             end = _wait(lambda job=job: _terminal(state, job["job"]), f"job {job['job']}")
+            _expect(i + 1, end)
             if end["event"] != "done":
                 call(str(state), {"op": "resume"})
             held = _status(state)
@@ -100,6 +107,28 @@ def run_daemon(workdir: Path, tolerance: float) -> list[dict[str, object]]:
         daemon.terminate()
         daemon.wait(30)
     return [json.loads(line) for line in log.read_text().splitlines()]
+
+
+def _expect(number: int, end: dict[str, object]) -> None:
+    """Fail loudly unless job ``number`` ended as the patch meant: tripped by the injected
+    fault, or done (anything else means the bench measured something else, or nothing)."""
+    trip = number % TRIP_EVERY == 0
+    expected = "tripped" if trip else "done"
+    reason = str(end.get("reason"))
+    if end["event"] != expected or (trip and INJECTED not in reason):
+        raise SystemExit(f"job j{number} ended {end['event']} ({reason}), the bench expected "
+                         f"{expected}{' by its injected fault' if trip else ''}: nothing to "
+                         "measure")
+
+
+def _check_trips(peer_moves: list[dict[str, object]]) -> None:
+    """Fail loudly unless each trip left the peer's next move starting into large sway."""
+    after = {int(str(m["job"])): float(str(m["sway"])) for m in peer_moves}
+    for job in range(TRIP_EVERY + 1, JOBS + 1, TRIP_EVERY):
+        if after[job] < MIN_TRIP_SWAY:
+            raise SystemExit(f"the trip in job {job - 1} left the peer's load swinging only "
+                             f"{after[job] * 100:.4f} cm (less than {MIN_TRIP_SWAY * 100:g} cm): "
+                             "the injected fault did not leave it swinging")
 
 
 def _status(state: Path) -> dict[str, object] | None:
@@ -135,6 +164,7 @@ def main() -> int:
     moves = [r for r in ours if r["kind"] == "move"]
     cancels = [r for r in ours if r["kind"] == "cancel"]
     peer_moves = [r for r in theirs if r["kind"] == "move"]
+    _check_trips(peer_moves)
     print(f"{JOBS} jobs, a trip in every {TRIP_EVERY}th, daemon on virtual time ({took:.1f} s)")
     print(f"residual_tolerance {tolerance * 100:.3f} cm")
     print("job  sway at the move's start (cm)   peer, never cancelling (cm)   cancel before it")
@@ -145,8 +175,9 @@ def main() -> int:
               f"{float(peer_move['sway']) * 100:27.4f}   {before}")
     worst = max(float(m["sway"]) for m in moves)
     peer_worst = max(float(m["sway"]) for m in peer_moves)
+    ratio = f"{peer_worst / worst:.0f} times more" if worst > 0 else "ours none"
     print(f"worst at a move's start: {worst * 100:.4f} cm (peer {peer_worst * 100:.3f} cm, "
-          f"{peer_worst / worst:.0f} times more); {len(cancels)} cancelling motions")
+          f"{ratio}); {len(cancels)} cancelling motions")
     if len(moves) != JOBS or worst > tolerance:
         print(f"FAILED: a move started with {worst * 100:.4f} cm of sway", file=sys.stderr)
         return 1
