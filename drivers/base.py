@@ -43,6 +43,8 @@ below); a caller checks ``isinstance(drive, SupportsX)`` and calls it, never ``g
                                from the daemon's journal after a restart (at rest)
     SupportsTrafficLog         ``record_traffic(path)``: record the bus traffic (``--log-can``);
                                called while OPENED, before any I/O
+    SupportsHoist              ``hang(cable_length, payload_mass)``: a simulated crane carries
+                               a move's hoist (None: the configured), told before the move
     SupportsVirtualTime        ``use_virtual_time(virtual)``: told before each move whether the
                                loop's clock is virtual (``--speed fast``), for a drive whose
                                ``_read`` waits on the wall clock for an answer from elsewhere
@@ -290,6 +292,17 @@ class SupportsTrafficLog(Protocol):
     def record_traffic(self, path: str) -> None:
         """Record the bus traffic to ``path``; called while OPENED. ConfigError naming
         ``--log-can`` for a path or a bus that cannot be recorded."""
+
+
+@runtime_checkable
+class SupportsHoist(Protocol):
+    """A drive whose crane is simulated (the plant, an in-process emulator): a job's
+    ``cable_length`` and ``payload_mass`` re-hang it for that move (a real crane's hoist is
+    the crane's own)."""
+
+    def hang(self, cable_length: float | None, payload_mass: float | None) -> None:
+        """Carry the configured crane at this cable length (m) and payload (kg), each None
+        for the configured one; told at rest, before a move."""
 
 
 @runtime_checkable

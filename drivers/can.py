@@ -77,6 +77,7 @@ from cfstream.drivers.cia402 import (
 from cfstream.drivers.emulator import DriveEmulator, emulator_for
 from cfstream.drivers.sdo import read_integer, write_integer
 from cfstream.errors import ConfigError, DriveError
+from cfstream.sim.crane import hung
 from cfstream.sim.stepper import CraneStepper
 
 logger = logging.getLogger(__name__)
@@ -221,6 +222,7 @@ class CanDrive(Drive):
     def __init__(self, settings: CanSettings, emulated_plant: CraneStepper | None = None) -> None:
         self.settings = settings
         self._emulated_plant = emulated_plant
+        self._crane = None if emulated_plant is None else emulated_plant.params  # configured
         self.tx_dropped = 0  # ticks whose RPDO or SYNC could not be queued
         self._recorder: _Recorder | None = None
         self._network: _CountingNetwork | None = None
@@ -263,6 +265,12 @@ class CanDrive(Drive):
     def reports_sway(self) -> bool:
         """With ``sway_sensor``: TPDO2 carries the hook's deflection."""
         return self.settings.sway_sensor
+
+    def hang(self, cable_length: float | None, payload_mass: float | None) -> None:
+        """The in-process emulator's plant carries the configured crane at this cable length
+        and payload (None: as configured); a real drive's crane is its own (nothing to do)."""
+        if self._emulated_plant is not None and self._crane is not None:
+            self._emulated_plant.rehang(hung(self._crane, cable_length, payload_mass))
 
     def residual_sway(self) -> float | None:
         """The emulated plant's residual sway (m) when the emulator runs in-process (its plant

@@ -24,6 +24,7 @@ from cfstream.drivers.base import Drive, Feedback
 from cfstream.drivers.plant_settings import PlantSection
 from cfstream.errors import DriveError
 from cfstream.schema import validate
+from cfstream.sim.crane import hung
 from cfstream.sim.stepper import CraneStepper
 
 
@@ -34,6 +35,7 @@ class PlantDrive(Drive):
 
     def __init__(self, stepper: CraneStepper, period: float) -> None:
         self.stepper = stepper
+        self.crane = stepper.params  # as configured; a move's hoist re-hangs it (hang)
         self.period = float(period)
         self._fault: str | None = None
         self._feedback_dropped = False
@@ -84,6 +86,10 @@ class PlantDrive(Drive):
         if self.enabled and ticks > 0:
             self.stepper.advance(self._setpoint, ticks * self.period)
             self._feedback = self._sample()
+
+    def hang(self, cable_length: float | None, payload_mass: float | None) -> None:
+        """Carry the configured crane at this cable length and payload (None: as configured)."""
+        self.stepper.rehang(hung(self.crane, cable_length, payload_mass))
 
     def residual_sway(self) -> float:
         """Amplitude (m) of the hook's swing left if the trolley stays at rest from now."""

@@ -1,6 +1,7 @@
 """Settings of the ``plant`` drive, and of the crane it simulates (also the config's
 ``modes: {crane: ...}`` and the CAN emulator's ``plant:``): one schema for the three places a
-crane is described, so all of them read the same words.
+crane is described, so all of them read the same words. A plant that names no crane of its own
+carries its axis's (:func:`with_crane`): the crane is written once.
 
 Defaults and bounds are those of :class:`cfstream.sim.crane.CraneParams` and
 :class:`cfstream.sim.drive_model.DriveModel`; a rule the schema cannot state (a lag shorter
@@ -8,6 +9,9 @@ than the model can integrate) is the model's own, reported at its key.
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
 
 from pydantic import model_validator
 
@@ -23,22 +27,23 @@ class CraneSection(Section):
 
     cable_length: float = setting("trolley pivot to hook (l1)", CraneParams.cable_length,
                                   unit="m", gt=0)
-    rigging_length: float = setting("hook to payload (l2)", CraneParams.rigging_length,
-                                    unit="m", gt=0)
+    rigging_length: float = setting("hook to payload (l2); 0: the load hangs at the hook "
+                                    "(a single pendulum)", CraneParams.rigging_length,
+                                    unit="m", ge=0)
     hook_mass: float = setting("hook mass (m1)", CraneParams.hook_mass, unit="kg", gt=0)
-    payload_mass: float = setting("payload mass (m2)", CraneParams.payload_mass, unit="kg",
-                                  gt=0)
+    payload_mass: float = setting("payload mass (m2); 0: an empty hook (a single pendulum, "
+                                  "one mode)", CraneParams.payload_mass, unit="kg", ge=0)
     gravity: float = setting("gravitational acceleration", CraneParams.gravity, unit="m/s^2",
                              gt=0)
-    damping_ratio: float = setting("modal damping of both modes", CraneParams.damping_ratio,
+    damping_ratio: float = setting("modal damping of every mode", CraneParams.damping_ratio,
                                    ge=0, lt=1)
 
     def params(self) -> CraneParams:
         """The crane as the simulation takes it."""
         return CraneParams(**self.model_dump())
 
-    def modes(self) -> tuple[float, float]:
-        """Its two pendulum frequencies (rad/s, ascending)."""
+    def modes(self) -> tuple[float, ...]:
+        """Its pendulum frequencies (rad/s, ascending): two, or one for a single pendulum."""
         return crane_modes(self.params())
 
 
@@ -73,3 +78,46 @@ class PlantSection(Section):
         """The plant these settings describe, at rest at ``position``, ready to step."""
         return CraneStepper(self.crane.params(), self.drive_model(), nonlinear=self.nonlinear,
                             position=self.position)
+
+
+#: Where a drive section keeps the plant it simulates: the plant drive at its top level, a drive
+#: emulating one (CAN, drivers/can_config.py) under ``emulator: {plant: ...}``, a third-party
+#: drive under ``plant:``.
+def plant_path(settings: Mapping[str, Any]) -> tuple[str, ...] | None:
+    """The key path, inside a drive section, of the plant settings it simulates (``()`` for
+    ``kind: plant``); None for a drive that simulates nothing (a real drive)."""
+    if settings.get("kind") == "plant":
+        return ()
+    emulator = settings.get("emulator")
+    if isinstance(emulator, Mapping) and isinstance(emulator.get("plant"), Mapping):
+        return ("emulator", "plant")
+    return ("plant",) if isinstance(settings.get("plant"), Mapping) else None
+
+
+def plant_settings(settings: Mapping[str, Any]) -> Mapping[str, Any] | None:
+    """The plant settings of a drive section (:func:`plant_path`), ``kind`` left out; None
+    for a real drive."""
+    path = plant_path(settings)
+    if path is None:
+        return None
+    found: Mapping[str, Any] = settings
+    for key in path:
+        found = found[key]
+    return {k: v for k, v in found.items() if not (path == () and k == "kind")}
+
+
+def with_crane(settings: Mapping[str, Any], crane: Mapping[str, Any]) -> dict[str, Any]:
+    """The drive section ``settings`` whose simulated plant carries ``crane`` (the axis's
+    ``modes: {crane: ...}``) unless it names a crane of its own: the crane is described once,
+    and the plant simulates what the commands are designed for. A real drive is returned as
+    it is."""
+    path = plant_path(settings)
+    out = dict(settings)
+    if path is None:
+        return out
+    node = out
+    for key in path:
+        node[key] = dict(node[key])
+        node = node[key]
+    node.setdefault("crane", dict(crane))
+    return out

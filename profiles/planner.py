@@ -9,6 +9,7 @@ limit (a limit is a ceiling, not a target).
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -29,7 +30,7 @@ from cfstream.profiles.closed_form import (
 from cfstream.profiles.multimode import multi_mode
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.pulse_train import Factor
-from cfstream.profiles.residual import insensitivity, residual
+from cfstream.profiles.residual import damped_residual, insensitivity, residual
 from cfstream.profiles.validate import nonzero, positive, sorted_modes
 
 POLICIES = ("exact", "budget")
@@ -52,6 +53,8 @@ class MoveRequest:
     velocity_limit: float | None = None
     policy: str | None = None
     robust_modes: tuple[float, ...] = ()
+    #: Damping ratio per mode of ``modes`` (empty: undamped).
+    damping: tuple[float, ...] = ()
 
     def fuel_and_policy(self) -> tuple[float, str]:
         """The fuel U (s) this request names, and the policy that applies to it."""
@@ -88,6 +91,9 @@ class Plan:
     notes: tuple[str, ...] = ()
     robust_modes: tuple[float, ...] = ()
     without_robust: Plan | None = None
+    #: Damping ratio of each design mode (empty: undamped); the delays were then placed at
+    #: the damped frequencies, and ``residuals`` are what the damping leaves.
+    damping_ratios: tuple[float, ...] = ()
 
     @property
     def multiples(self) -> tuple[int, ...]:
@@ -101,7 +107,10 @@ class Plan:
 
     @cached_property
     def residuals(self) -> np.ndarray:
-        """V(w) at each design mode (fraction of a step's vibration)."""
+        """V(w) at each design mode (fraction of a step's vibration), with its damping."""
+        if self.damping_ratios:
+            return np.array([damped_residual(self.command, w, z)
+                             for w, z in zip(self.modes, self.damping_ratios, strict=True)])
         return residual(self.command, np.asarray(self.modes, dtype=float))
 
     @cached_property
@@ -135,6 +144,7 @@ class Plan:
             "modes": list(self.modes),
             "multiples": list(self.multiples),
             "residual": [float(v) for v in self.residuals],
+            "damping_ratios": list(self.damping_ratios),
             "notes": list(self.notes),
         } | extra
 
@@ -262,10 +272,34 @@ PROFILES: dict[str, tuple[Callable[[MoveRequest], Plan], str]] = {
 
 
 def plan(profile: str, request: MoveRequest) -> Plan:
-    """Plan ``request`` with the named profile (see PROFILES)."""
+    """Plan ``request`` with the named profile (see PROFILES). With ``damping``, the command
+    is built for the damped frequencies w sqrt(1 - zeta^2) (the free swing's, where a
+    delay of an odd multiple of half its period puts equal pulses in antiphase) and the plan
+    reports each mode's residual with its damping (what equal pulses cannot cancel)."""
     try:
         builder, _ = PROFILES[profile]
     except KeyError:
         raise PlanError("profile", f"unknown profile {profile!r}; known: "
                                    f"{', '.join(PROFILES)}") from None
-    return builder(request)
+    if not any(request.damping):
+        return builder(replace(request, damping=()))
+    modes, damping = _damped_modes(request)
+    damped = {w: w * math.sqrt(1.0 - z * z) for w, z in zip(modes, damping, strict=True)}
+    result = builder(replace(request, modes=tuple(damped.values()), damping=(),
+                             robust_modes=tuple(damped.get(w, w) for w in request.robust_modes)))
+    return replace(result, modes=modes if result.modes else (),
+                   damping_ratios=damping if result.modes else (),
+                   robust_modes=tuple(w for w in modes if damped[w] in result.robust_modes))
+
+
+def _damped_modes(request: MoveRequest) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The request's modes, ascending, with their damping ratios (checked)."""
+    if len(request.damping) != len(request.modes):
+        raise PlanError("damping", f"give one damping ratio per mode ({len(request.modes)}), "
+                                   f"got {len(request.damping)}")
+    for z in request.damping:
+        if not (math.isfinite(z) and 0.0 <= z < 1.0):
+            raise PlanError("damping", f"must be in [0, 1), got {z!r}")
+    sorted_modes(request.modes)  # refuses a bad mode by name
+    pairs = sorted(zip(request.modes, request.damping, strict=True))
+    return tuple(w for w, _ in pairs), tuple(z for _, z in pairs)

@@ -46,6 +46,27 @@ def residual(command: OnOffCommand, w: np.ndarray | float) -> np.ndarray:
     return _magnitudes(*command.steps(), np.asarray(w, dtype=float))
 
 
+def damped_residual(command: OnOffCommand, w: float, zeta: float) -> float:
+    """V of a mode w (rad/s, undamped) with damping ratio ``zeta``, at the command's end: the
+    shaper literature's residual vibration,
+
+        V = exp(-zeta w t_N) |sum_i A_i exp((zeta w + j w_d) t_i)|,  w_d = w sqrt(1 - zeta^2)
+
+    (t_N the last step), 1 for one unit step; :func:`residual` at zeta = 0. Equal on-off
+    pulses cannot cancel a damped mode exactly: this is what the damping leaves.
+
+    >>> c = OnOffCommand((0.0, 1.0), (1, 0), 1.0)
+    >>> round(damped_residual(c, 2.0 * np.pi, 0.0), 12), round(damped_residual(c, 1.0, 0.5), 4)
+    (0.0, 0.7629)
+    """
+    amplitudes, times = command.steps()
+    if not times.size:
+        return 0.0
+    wd = w * math.sqrt(1.0 - zeta * zeta)
+    shifted = times - times[-1]  # exp(zeta w (t_i - t_N)) <= 1: no overflow on long moves
+    return float(abs(np.sum(amplitudes * np.exp(complex(zeta * w, wd) * shifted))))
+
+
 def _magnitudes(amplitudes: np.ndarray, times: np.ndarray, w: np.ndarray | float) -> np.ndarray:
     """|sum_i A_i exp(j w t_i)| at each frequency of ``w`` (directly, one phase per step)."""
     phase = np.multiply.outer(w, times)

@@ -17,12 +17,17 @@ K = diag(M g l1, m2 g l2), f = -(M l1, m2 l2). det(K - w^2 Ms) = 0 reduces to
 
 whose roots are the closed-form modes. The deflection is the hook's horizontal offset from the
 trolley, l1 sin(theta1): what the paper's overhead camera measured.
+
+An empty hook (``payload_mass`` 0) or a load hung at the hook itself (``rigging_length`` 0) is
+a single pendulum: one coordinate theta1, M l1^2 th1'' + M g l1 sin(th1) = -M l1 cos(th1) a,
+one mode w = sqrt(g / l1) (the 2x2 system above degenerates: its second row vanishes or
+duplicates the first).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -42,23 +47,46 @@ class CraneParams:
     damping_ratio: float = 0.0  # optional modal damping (both modes)
 
     def __post_init__(self) -> None:
-        for name in ("cable_length", "rigging_length", "hook_mass", "payload_mass", "gravity"):
+        for name in ("cable_length", "hook_mass", "gravity"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ModelError(name, f"must be a positive finite number, got {value!r}")
+        for name in ("rigging_length", "payload_mass"):  # 0: a single pendulum
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ModelError(name, f"must be a finite number >= 0, got {value!r}")
         if not (math.isfinite(self.damping_ratio) and 0.0 <= self.damping_ratio < 1.0):
             raise ModelError("damping_ratio", f"must be in [0, 1), got {self.damping_ratio!r}")
 
+    @property
+    def single(self) -> bool:
+        """An empty hook or a load at the hook: a single pendulum, one mode."""
+        return self.payload_mass == 0.0 or self.rigging_length == 0.0
 
-def crane_modes(params: CraneParams) -> tuple[float, float]:
-    """The two pendulum frequencies (rad/s, ascending), closed form from the geometry.
+
+def hung(params: CraneParams, cable_length: float | None = None,
+         payload_mass: float | None = None) -> CraneParams:
+    """``params`` with the hoist at ``cable_length`` (m) and ``payload_mass`` (kg), each None
+    for as it is."""
+    changes = {k: v for k, v in (("cable_length", cable_length),
+                                 ("payload_mass", payload_mass)) if v is not None}
+    return replace(params, **changes) if changes else params
+
+
+def crane_modes(params: CraneParams) -> tuple[float, ...]:
+    """The pendulum frequencies (rad/s, ascending), closed form from the geometry: two, or
+    sqrt(g / l1) alone for a single pendulum.
 
     Roots of m1 l1 l2 w^4 - M g (l1 + l2) w^2 + M g^2 = 0 (module docstring).
 
     >>> [round(w, 4) for w in crane_modes(CraneParams())]
     [1.4515, 2.6065]
+    >>> [round(w, 4) for w in crane_modes(CraneParams(payload_mass=0.0))]
+    [1.6067]
     """
     l1, l2, g = params.cable_length, params.rigging_length, params.gravity
+    if params.single:
+        return (math.sqrt(g / l1),)
     m1, total = params.hook_mass, params.hook_mass + params.payload_mass
     b = total * g * (l1 + l2)
     disc = math.sqrt(b * b - 4.0 * m1 * l1 * l2 * total * g * g)
@@ -69,9 +97,13 @@ def crane_modes(params: CraneParams) -> tuple[float, float]:
 
 
 def crane_matrices(params: CraneParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(Ms, K, f) of the linearized pendulum Ms q'' + K q = f a, q = (theta1, theta2)."""
+    """(Ms, K, f) of the linearized pendulum Ms q'' + K q = f a, q = (theta1, theta2); 1 x 1,
+    q = (theta1,), for a single pendulum."""
     l1, l2, g = params.cable_length, params.rigging_length, params.gravity
     m2, total = params.payload_mass, params.hook_mass + params.payload_mass
+    if params.single:
+        return (np.array([[total * l1 * l1]]), np.array([[total * g * l1]]),
+                -np.array([total * l1]))
     mass = np.array([[total * l1 * l1, m2 * l1 * l2], [m2 * l1 * l2, m2 * l2 * l2]])
     stiffness = np.diag([total * g * l1, m2 * g * l2])
     return mass, stiffness, -np.array([total * l1, m2 * l2])
@@ -93,7 +125,7 @@ def crane_linear_model(params: CraneParams) -> ModalModel:
 
 
 def crane_damping_matrix(params: CraneParams) -> np.ndarray:
-    """C with Ms q'' + C q' + K q = f a giving modal damping ratio zeta in both modes:
+    """C with Ms q'' + C q' + K q = f a giving modal damping ratio zeta in every mode:
     C = Ms phi diag(2 zeta w) phi^T Ms (phi mass-normalized)."""
     mass, stiffness, _ = crane_matrices(params)
     lam, phi = generalized_eigh(stiffness, mass)

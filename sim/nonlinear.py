@@ -4,7 +4,8 @@ step classical Runge-Kutta (RK4) under a segment of trolley acceleration.
 The state is (theta1, theta2, theta1', theta2'). The optional modal damping enters as the
 linear viscous generalized force -C q' of cfstream.sim.crane.crane_damping_matrix. A segment is
 subdivided into equal RK4 steps no longer than ``max_step``; its input is smooth inside (the
-drive's switches are segment ends), so RK4 keeps its fourth order.
+drive's switches are segment ends), so RK4 keeps its fourth order. A single pendulum (empty
+hook, sim.crane) keeps the same state, theta2 and its rate staying 0.
 """
 
 from __future__ import annotations
@@ -32,11 +33,19 @@ class CraneDynamics:
         self._k1, self._k2 = total * g * l1, m2 * g * l2
         self._f1, self._f2 = total * l1, m2 * l2
         c = crane_damping_matrix(params)
-        self._c = (float(c[0, 0]), float(c[0, 1]), float(c[1, 0]), float(c[1, 1]))
+        self._single = params.single
+        if self._single:  # the payload, if any, hangs at the hook: the hook's row alone
+            self._m12 = self._m22 = self._k2 = self._f2 = 0.0
+            self._c = (float(c[0, 0]), 0.0, 0.0, 0.0)
+        else:
+            self._c = (float(c[0, 0]), float(c[0, 1]), float(c[1, 0]), float(c[1, 1]))
 
     def derivative(self, state: State, accel: float) -> State:
         """d/dt of (theta1, theta2, theta1', theta2') at trolley acceleration ``accel``."""
         th1, th2, w1, w2 = state
+        if self._single:
+            return (w1, 0.0, -(self._k1 * math.sin(th1) + self._f1 * math.cos(th1) * accel
+                               + self._c[0] * w1) / self._m11, 0.0)
         s12, c12 = math.sin(th1 - th2), math.cos(th1 - th2)
         m12 = self._m12 * c12
         c11, c12d, c21, c22 = self._c

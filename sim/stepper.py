@@ -25,10 +25,14 @@ class CraneStepper:
 
     def __init__(self, params: CraneParams, drive: DriveModel, *, nonlinear: bool = False,
                  position: float = 0.0) -> None:
-        self.params = params
         self.drive = drive
         self.nonlinear = nonlinear
         self._loop = DriveLoop(drive, position=position)
+        self._hang(params)
+
+    def _hang(self, params: CraneParams) -> None:
+        """Carry the crane ``params``, hanging at rest."""
+        self.params = params
         self._model = crane_linear_model(params)
         self._modes = tuple(zip(self._model.frequencies, self._model.poles, strict=True))
         self._eta = [0.0] * len(self._modes)
@@ -36,8 +40,8 @@ class CraneStepper:
         self._rotations: dict[float, tuple[complex, ...]] = {}
         # a partial step: advance_mode's exp
         self._no_rotations: tuple[complex | None, ...] = (None,) * len(self._modes)
-        self._decay_rate = drive.decay_rate
-        self._dynamics = CraneDynamics(params) if nonlinear else None
+        self._decay_rate = self.drive.decay_rate
+        self._dynamics = CraneDynamics(params) if self.nonlinear else None
         self._angles: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     # -- read-only state ------------------------------------------------------------------------
@@ -86,6 +90,8 @@ class CraneStepper:
         _, shapes = crane_mode_shapes(self.params)
         th1, th2, w1, w2 = self._angles
         inverse = np.linalg.inv(shapes)
+        if self.params.single:  # one coordinate, theta1
+            return inverse @ np.array([th1]), inverse @ np.array([w1])
         return inverse @ np.array([th1, th2]), inverse @ np.array([w1, w2])
 
     def residual_sway(self) -> float:
@@ -106,6 +112,13 @@ class CraneStepper:
         self._deta = [0.0] * len(self._modes)
 
     # -- stepping -------------------------------------------------------------------------------
+
+    def rehang(self, params: CraneParams) -> None:
+        """Carry another crane from now (the hoist moved, a load was picked or set down),
+        hanging at rest where the trolley is: the hoist is changed with the crane at rest. The
+        same crane again changes nothing (its swing goes on)."""
+        if params != self.params:
+            self._hang(params)
 
     def advance(self, velocity_setpoint: float, dt: float) -> None:
         """Hold ``velocity_setpoint`` (m/s) for ``dt`` s through the drive model."""

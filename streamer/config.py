@@ -16,8 +16,13 @@ dataclasses. In short::
       trolley:                    # any name; jobs refer to axes by it
         limits: {v_max: 0.339, a_max: 0.678, following_error: 0.05}   # m/s, m/s^2, m
         modes: [1.45, 2.61]       # rad/s, below pi/period; or {hz: [...]} or {crane: {...}}
+        damping: 0.02             # optional: design damping ratio, one for all or per mode
+        hoist: {min_length: 2, max_length: 8, max_payload: 1000}   # optional: m, m, kg
         drive: {kind: plant, ...} # the Drive class named by `kind` validates the rest
         residual_tolerance: 0.005 # m, the sway a move may start and end with
+
+A simulated plant (``kind: plant``, a CAN drive's ``emulator: {plant: ...}``) that names no
+``crane`` of its own carries the axis's ``modes: {crane: ...}``: the crane is described once.
 
 The drive section is checked here only for its ``kind`` (a built-in driver or an installed
 ``cfstream.drivers`` entry point, :mod:`cfstream.drivers.registry`); the driver's own keys are
@@ -46,12 +51,13 @@ from pydantic import (
     model_validator,
 )
 
-from cfstream.drivers.plant_settings import CraneSection
+from cfstream.drivers.plant_settings import CraneSection, plant_settings, with_crane
 from cfstream.drivers.registry import drive_kinds, is_drive_kind
 from cfstream.errors import ConfigError
 from cfstream.schema import (
     CHECK,
     MAX_WHOLE,
+    NOT_NULL,
     Frequencies,
     OneOf,
     Section,
@@ -145,8 +151,20 @@ class DaemonLimits:
 
 
 @dataclass(frozen=True)
+class HoistRange:
+    """The hoist's range (m, kg): a job's cable_length and payload_mass must lie within it
+    (None: no bound on that side)."""
+
+    min_length: float | None = None
+    max_length: float | None = None
+    max_payload: float | None = None
+
+
+@dataclass(frozen=True)
 class AxisConfig:
-    """One axis: its limits, its design modes (rad/s) and its drive's config section."""
+    """One axis: its limits, its design modes (rad/s) and damping ratios (one per mode), the
+    crane its modes were derived from (None: given as frequencies), its hoist range and its
+    drive's config section (carrying the axis's crane where its plant names none)."""
 
     name: str
     v_max: float
@@ -161,6 +179,56 @@ class AxisConfig:
     #: the hook's deflection per unit of each mode (m/m), from ``modes: {crane: ...}``; None
     #: when the modes are given as numbers. The sway observer needs them (loop/sway.py)
     sway_gains: tuple[float, ...] | None = None
+    damping: tuple[float, ...] = ()  # empty: undamped
+    crane: Mapping[str, Any] | None = None
+    hoist: HoistRange = field(default_factory=HoistRange)
+
+    def crane_modes(self, cable_length: float | None = None,
+                    payload_mass: float | None = None) -> tuple[float, ...]:
+        """The modes (rad/s) of the axis's crane at this cable length and payload (each
+        default: the configured); ValueError when the modes were not given by a crane."""
+        if self.crane is None:
+            raise ValueError(f"axis {self.name!r} has no crane")
+        return hung(self.crane, cable_length, payload_mass).modes()
+
+    def plant_modes(self, cable_length: float | None = None,
+                    payload_mass: float | None = None) -> tuple[float, ...] | None:
+        """The modes (rad/s) of the crane the axis's simulated plant carries, re-hung at this
+        cable length and payload; None for a real drive (or a plant whose crane the driver
+        will refuse when it is opened)."""
+        plant = plant_settings(self.drive)
+        if plant is None:
+            return None
+        try:
+            return hung(plant.get("crane") or {}, cable_length, payload_mass).modes()
+        except ConfigError:
+            return None
+
+    def mismatch(self, design: Sequence[float], cable_length: float | None = None,
+                 payload_mass: float | None = None) -> str | None:
+        """One line saying that the simulated plant's crane has other modes than ``design``
+        (those the commands are planned for), giving both; None when they agree (1e-6
+        relative) or nothing is simulated."""
+        plant = self.plant_modes(cable_length, payload_mass)
+        if plant is None or (len(plant) == len(design) and all(
+                math.isclose(p, d, rel_tol=1e-6) for p, d in zip(plant, sorted(design),
+                                                                 strict=True))):
+            return None
+        return (f"axis {self.name}: the plant simulates modes {_listed(plant)} rad/s, the "
+                f"commands are designed for {_listed(sorted(design))} rad/s")
+
+
+def _listed(modes: Sequence[float]) -> str:
+    return ", ".join(f"{w:.5g}" for w in modes) or "none"
+
+
+def hung(crane: Mapping[str, Any], cable_length: float | None = None,
+         payload_mass: float | None = None) -> CraneSection:
+    """The crane ``crane`` (a crane section's keys) with the hoist at ``cable_length`` and
+    ``payload_mass`` where given, validated (ConfigError naming the key)."""
+    changed = {k: v for k, v in (("cable_length", cable_length),
+                                 ("payload_mass", payload_mass)) if v is not None}
+    return validate(CraneSection, {**crane, **changed})
 
 
 @dataclass(frozen=True)
@@ -358,7 +426,7 @@ def check_modes(modes: HzModes | CraneModes | list[float], period: float,
     held for a period cannot shape a faster mode (and the planner's search over odd multiples
     grows with the frequency)."""
     for i, w in enumerate(mode_values(modes)):
-        if (reason := _above_nyquist(w, period)) is not None:
+        if (reason := above_nyquist(w, period)) is not None:
             where = (*at, "hz", i) if isinstance(modes, HzModes) else (
                 at if isinstance(modes, CraneModes) else (*at, i))
             raise problem(reason, *where)
@@ -369,11 +437,11 @@ def check_below_nyquist(modes: Sequence[float], where: str, source: str,
     """Refuse (ConfigError at ``where``, formatted with the mode's index when it has a ``{}``)
     a mode at or above the Nyquist frequency (:func:`check_modes`) given outside a file."""
     for i, w in enumerate(modes):
-        if (reason := _above_nyquist(w, period)) is not None:
+        if (reason := above_nyquist(w, period)) is not None:
             raise ConfigError(where.format(i), f"{reason} ({source})")
 
 
-def _above_nyquist(w: float, period: float) -> str | None:
+def above_nyquist(w: float, period: float) -> str | None:
     nyquist = math.pi / period
     if w < nyquist:
         return None
@@ -400,16 +468,79 @@ class DriveSection(Section):
         return {"kind": self.kind, **(self.model_extra or {})}
 
 
+class HoistSection(Section):
+    """The hoist's range: a job's ``cable_length`` and ``payload_mass`` are refused outside it."""
+
+    min_length: Annotated[float | None, NOT_NULL] = setting(
+        "the shortest cable the hoist reaches", None, unit="m", gt=0, derived="no bound")
+    max_length: Annotated[float | None, NOT_NULL] = setting(
+        "the longest cable the hoist pays out", None, unit="m", gt=0, derived="no bound")
+    max_payload: Annotated[float | None, NOT_NULL] = setting(
+        "the heaviest payload the crane lifts", None, unit="kg", ge=0, derived="no bound")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> HoistSection:
+        if (self.min_length is not None and self.max_length is not None
+                and self.min_length > self.max_length):
+            raise problem(f"must be >= min_length ({self.min_length:g} m)", "max_length")
+        return self
+
+    def range(self) -> HoistRange:
+        return HoistRange(self.min_length, self.max_length, self.max_payload)
+
+
+#: A damping ratio of a design mode; the key ``damping`` takes one, or a list of one per mode.
+DampingRatio = Annotated[float, Field(ge=0, lt=1)]
+Damping = Annotated[DampingRatio | list[DampingRatio], Field(union_mode="left_to_right")]
+
+
 class AxisSection(Section):
-    """One axis: its limits, the modes its commands are designed for, and its drive."""
+    """One axis: its limits, the modes its commands are designed for, their damping, the
+    hoist's range, and its drive."""
 
     limits: LimitsSection = setting("the axis's limits")
     modes: Modes = setting(MODES_HELP, unit="rad/s")
+    damping: Annotated[Damping | None, NOT_NULL] = setting(
+        "damping ratio of the design modes, one for all or one per mode (measured: cfstream "
+        "identify); the planner places its delays at the damped frequencies and reports the "
+        "residual the damping leaves", None,
+        derived="the crane's damping_ratio with {crane: ...} modes, else 0")
+    hoist: HoistSection = setting("the hoist's range, for a job's cable_length and "
+                                  "payload_mass", HoistSection())
     drive: DriveSection = setting("the axis's drive")
     residual_tolerance: float = setting(
         "the sway a move may start and end with: above it a move first cancels it, and a "
         "move ending above it is reported swaying (sway_exceeded)",
         DEFAULT_RESIDUAL_TOLERANCE, unit="m", gt=0)
+
+    @model_validator(mode="after")
+    def _damping_per_mode(self) -> AxisSection:
+        count = len(mode_values(self.modes))
+        if isinstance(self.damping, list) and len(self.damping) != count:
+            raise problem(f"give one damping ratio, or one per mode ({count}), got "
+                          f"{len(self.damping)}", "damping")
+        return self
+
+    def damping_ratios(self) -> tuple[float, ...]:
+        """One damping ratio per design mode; empty when all are 0."""
+        count = len(mode_values(self.modes))
+        if isinstance(self.damping, list):
+            ratios = tuple(self.damping)
+        elif self.damping is not None:
+            ratios = (self.damping,) * count
+        elif isinstance(self.modes, CraneModes):
+            ratios = (self.modes.crane.damping_ratio,) * count
+        else:
+            ratios = ()
+        return ratios if any(ratios) else ()
+
+    def drive_settings(self) -> dict[str, Any]:
+        """The drive section, its simulated plant carrying the axis's crane unless it names
+        its own."""
+        settings = self.drive.settings()
+        if isinstance(self.modes, CraneModes):
+            return with_crane(settings, self.modes.crane.model_dump())
+        return settings
 
 
 def _axes(value: Any) -> Any:
@@ -445,12 +576,16 @@ class ConfigFile(Section):
         axes = {name: AxisConfig(
             name=name, v_max=axis.limits.v_max, a_max=axis.limits.a_max,
             following_error=axis.limits.following_error, modes=mode_values(axis.modes),
-            drive=MappingProxyType(axis.drive.settings()), key=join("axes", name),
+            drive=MappingProxyType(axis.drive_settings()), key=join("axes", name),
             residual_tolerance=axis.residual_tolerance,
             damping_ratio=(axis.modes.crane.damping_ratio
                            if isinstance(axis.modes, CraneModes) else 0.0),
             sway_gains=(crane_linear_model(axis.modes.crane.params()).deflection_gains
-                        if isinstance(axis.modes, CraneModes) else None))
+                        if isinstance(axis.modes, CraneModes) else None),
+            damping=axis.damping_ratios(),
+            crane=(MappingProxyType(axis.modes.crane.model_dump())
+                   if isinstance(axis.modes, CraneModes) else None),
+            hoist=axis.hoist.range())
             for name, axis in self.axes.items()}
         return Config(period=self.period, axes=MappingProxyType(axes),
                       realtime=self.realtime.options(), watchdog=self.watchdog.limits(),

@@ -13,6 +13,8 @@ a dwell; every key is listed in docs/reference/jobs.md, generated from the schem
     accel: 0.678                  # optional, m/s^2; default: the axis's a_max
     modes: [1.45, 2.61]           # optional override of the axis's modes (same forms)
     robust: [2.61]                # optional: design modes to make robust
+    cable_length: 4.5             # optional, m: the hoist for this move (a {crane} axis)
+    payload_mass: 0               # optional, kg: this move's load (0: the empty hook)
 
     moves:                        # instead of the single-move keys above
       - {axis: trolley, distance: 2.0}
@@ -57,6 +59,7 @@ from pydantic import (
     model_validator,
 )
 
+from cfstream.errors import ConfigError
 from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
 from cfstream.schema import (
     CHECK,
@@ -70,7 +73,15 @@ from cfstream.schema import (
     shown,
     validate,
 )
-from cfstream.streamer.config import MODES_HELP, Config, Modes, check_modes, mode_values
+from cfstream.streamer.config import (
+    MODES_HELP,
+    AxisConfig,
+    Config,
+    Modes,
+    above_nyquist,
+    check_modes,
+    mode_values,
+)
 from cfstream.textfile import read_text
 from cfstream.yamlfile import join, parse_yaml
 
@@ -99,6 +110,11 @@ class Move:
     policy: str | None = None
     robust_modes: tuple[float, ...] = ()
     key: str = ""
+    #: Damping ratio per design mode (empty: undamped), the axis's.
+    damping: tuple[float, ...] = ()
+    #: The hoist for this move (m, kg); None: the configured crane's.
+    cable_length: float | None = None
+    payload_mass: float | None = None
 
     def distance_from(self, start: float) -> float:
         """The signed distance to travel from ``start`` (m)."""
@@ -123,7 +139,7 @@ class Move:
         return MoveRequest(distance=self.distance_from(start), alpha=self.accel,
                            modes=self.modes, fuel=self.fuel,
                            velocity_limit=self.velocity_limit, policy=self.policy,
-                           robust_modes=self.robust_modes)
+                           robust_modes=self.robust_modes, damping=self.damping)
 
 
 @dataclass(frozen=True)
@@ -231,6 +247,13 @@ class MoveSection(Section):
         f"design modes: {MODES_HELP}", None, unit="rad/s", derived="the axis's modes")
     robust: Annotated[Modes | None, NOT_NULL] = setting(
         "design modes to make robust (same forms as modes)", None, unit="rad/s")
+    cable_length: Annotated[float | None, NOT_NULL] = setting(
+        "the hoist's cable (trolley to hook) for this move: the axis's crane modes and its "
+        "simulated plant follow (the axis's modes must be {crane: ...}); within its hoist range",
+        None, unit="m", gt=0, derived="the configured crane's")
+    payload_mass: Annotated[float | None, NOT_NULL] = setting(
+        "the load for this move (0: the empty hook, one mode); as cable_length", None,
+        unit="kg", ge=0, derived="the configured crane's")
 
     @field_validator("axis")
     @classmethod
@@ -251,7 +274,31 @@ class MoveSection(Section):
         for name in ("modes", "robust"):
             if (modes := getattr(self, name)) is not None:
                 check_modes(modes, period, name)
+        self._check_hoist(context(info, "config").axes[self.axis], period)
         return self
+
+    def _check_hoist(self, axis: AxisConfig, period: float) -> None:
+        """A cable length or payload needs the axis's crane, lies in its hoist range, and
+        gives modes below the Nyquist frequency."""
+        given = [k for k in ("cable_length", "payload_mass") if getattr(self, k) is not None]
+        if not given:
+            return
+        if axis.crane is None:
+            raise problem(f"moves the modes of a crane, but axis {self.axis!r} gives its "
+                          "modes as frequencies: give them as {crane: ...} in the config",
+                          given[0])
+        if self.modes is not None:
+            raise problem("give modes, or the hoist (cable_length, payload_mass), not both",
+                          given[0])
+        if (reason := hoist_problem(axis, self.cable_length, self.payload_mass)) is not None:
+            raise problem(*reason)
+        try:
+            modes = axis.crane_modes(self.cable_length, self.payload_mass)
+        except ConfigError as exc:
+            raise problem(exc.reason, given[0]) from None
+        for w in modes:
+            if (reason := above_nyquist(w, period)) is not None:
+                raise problem(reason, given[0])
 
     def move(self, config: Config, key: str) -> Move:
         """The move, the axis's defaults filled in; ``key`` is its key path in the job."""
@@ -259,13 +306,47 @@ class MoveSection(Section):
         velocity_limit = self.velocity_limit
         if self.fuel is None and velocity_limit is None:
             velocity_limit = axis.v_max
+        hoisted = self.cable_length is not None or self.payload_mass is not None
+        modes = (mode_values(self.modes) if self.modes is not None else
+                 axis.crane_modes(self.cable_length, self.payload_mass) if hoisted
+                 else axis.modes)
         return Move(
             axis=self.axis, profile=self.profile,
             accel=axis.a_max if self.accel is None else self.accel,
-            modes=axis.modes if self.modes is None else mode_values(self.modes),
-            distance=self.distance, target=self.target, fuel=self.fuel,
+            modes=modes, distance=self.distance, target=self.target, fuel=self.fuel,
             velocity_limit=velocity_limit, policy=self.fuel_policy,
-            robust_modes=() if self.robust is None else mode_values(self.robust), key=key)
+            robust_modes=() if self.robust is None else mode_values(self.robust), key=key,
+            damping=damping_for(axis.damping, modes), cable_length=self.cable_length,
+            payload_mass=self.payload_mass)
+
+
+def damping_for(damping: tuple[float, ...], modes: tuple[float, ...]) -> tuple[float, ...]:
+    """The damping ratios (the axis's) for a move's ``modes``: per mode where the count
+    matches, their one value where they are all alike, else none (a job's own modes, in
+    another count)."""
+    if not damping or len(damping) == len(modes):
+        return damping
+    if len(set(damping)) == 1:
+        return (damping[0],) * len(modes)
+    return ()
+
+
+def hoist_problem(axis: AxisConfig, cable_length: float | None,
+                  payload_mass: float | None) -> tuple[str, str] | None:
+    """(reason, key) when a cable length or payload lies outside the axis's hoist range."""
+    hoist = axis.hoist
+    if cable_length is not None:
+        if hoist.min_length is not None and cable_length < hoist.min_length:
+            return (f"{cable_length:g} m is shorter than the hoist's min_length "
+                    f"({hoist.min_length:g} m, axes.{axis.name}.hoist)", "cable_length")
+        if hoist.max_length is not None and cable_length > hoist.max_length:
+            return (f"{cable_length:g} m is longer than the hoist's max_length "
+                    f"({hoist.max_length:g} m, axes.{axis.name}.hoist)", "cable_length")
+    if (payload_mass is not None and hoist.max_payload is not None
+            and payload_mass > hoist.max_payload):
+        return (f"{payload_mass:g} kg is more than the hoist's max_payload "
+                f"({hoist.max_payload:g} kg, axes.{axis.name}.hoist)", "payload_mass")
+    return None
 
 
 #: The job's own ``name`` key, in both forms.

@@ -2,7 +2,9 @@
 :func:`cfstream.simulate` report (DESIGN.md's simulate figures).
 
 The crane takes its geometry and drive model from a config's axis (the ``plant`` drive's
-settings, or the ``plant`` section of a drive emulating one), else the paper's. It is driven
+settings, or the ``emulator: {plant: ...}`` section of a CAN drive emulating one; either
+carries the axis's ``modes: {crane: ...}`` unless it names its own), else the paper's; a
+``cable_length`` or ``payload_mass`` given re-hangs it. It is driven
 by the streamer's sampled setpoints (the config period, else the paper's 35 ms) through the
 drive model unless continuous; the continuous command's residual is reported beside. The
 three-mass benchmark is driven by the on-off force directly unless a period samples it; its
@@ -28,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from cfstream.drivers.plant import PlantDrive
+from cfstream.drivers.plant_settings import plant_settings
 from cfstream.errors import ConfigError, InputError, ModelError, PlanError
 from cfstream.profiles.planner import Plan
 from cfstream.profiles.sampler import RULES, SAMPLER_RULE, setpoints
@@ -92,6 +95,18 @@ class Simulation:
     residual_vibration_continuous: float | None = None
     stop: StoppedSequence | None = None
 
+    def mismatch(self) -> str | None:
+        """One line when the plant's modes are not those the plan was designed for (both
+        given); None when they agree (1e-6 relative) or the plan has no modes."""
+        design = sorted(self.plan.modes)
+        if not design or (len(design) == len(self.plant_modes) and all(
+                math.isclose(p, d, rel_tol=1e-6)
+                for p, d in zip(self.plant_modes, design, strict=True))):
+            return None
+        return (f"the {self.plant} plant has modes "
+                f"{', '.join(f'{w:.5g}' for w in self.plant_modes)} rad/s, the command is "
+                f"designed for {', '.join(f'{w:.5g}' for w in design)} rad/s")
+
     def summary(self) -> dict[str, Any]:
         """The JSON-ready figures (``cfstream simulate --json``)."""
         summary: dict[str, Any] = {
@@ -126,7 +141,7 @@ class Simulation:
 def simulate_plan(plan: Plan, *, plant: str = "crane", config: Config | None = None,
                   axis: str | None = None, period: float | None = None,
                   continuous: bool = False, sampler: str = SAMPLER_RULE,
-                  payload_mass: float | None = None,
+                  payload_mass: float | None = None, cable_length: float | None = None,
                   plant_modes: Sequence[float] | None = None, nonlinear: bool = False,
                   plot: str | None = None, stop_at: float | None = None,
                   names: Mapping[str, str] = MappingProxyType({})) -> Simulation:
@@ -137,7 +152,7 @@ def simulate_plan(plan: Plan, *, plant: str = "crane", config: Config | None = N
     ``plot`` that could not be written is refused before the simulation runs.
     """
     name = _spelled(names)
-    _refuse_the_other_plants(plant, payload_mass, plant_modes, nonlinear, name)
+    _refuse_the_other_plants(plant, payload_mass, cable_length, plant_modes, nonlinear, name)
     if continuous and period is not None:
         raise PlanError(name("period"), f"samples the command: drop {name('continuous')}")
     if plot is not None:
@@ -155,8 +170,9 @@ def simulate_plan(plan: Plan, *, plant: str = "crane", config: Config | None = N
     stepped = False
     period_name = name("period") if period is not None else "period"
     if plant == "crane":
-        params, drive, period, nonlinear_plant = _crane(config, axis, plan.command.alpha,
-                                                        period, continuous, payload_mass, name)
+        params, drive, period, nonlinear_plant = _crane(
+            config, axis, plan.command.alpha, period, continuous,
+            {"payload_mass": payload_mass, "cable_length": cable_length}, name)
         model = crane_linear_model(params)
         # The config's nonlinear plant applies where it can (sampled, no plot); there the
         # exact linear model answers instead ("model" says which): only the request is refused.
@@ -218,7 +234,7 @@ def _spelled(names: Mapping[str, str]) -> Callable[[str], str]:
 
 
 def _refuse_the_other_plants(plant: str, payload_mass: float | None,
-                             plant_modes: Sequence[float] | None, nonlinear: bool,
+                             cable_length: float | None, plant_modes: Sequence[float] | None, nonlinear: bool,
                              name: Callable[[str], str]) -> None:
     """A parameter of the other plant would be silently ignored: refuse it instead."""
     if plant not in PLANTS:
@@ -229,34 +245,38 @@ def _refuse_the_other_plants(plant: str, payload_mass: float | None,
                                              "geometry")
     if plant == "three-mass" and nonlinear:
         raise PlanError(name("nonlinear"), "only the crane has a nonlinear model")
-    if plant == "three-mass" and payload_mass is not None:
-        raise PlanError(name("payload_mass"), "is for the crane; the three-mass plant takes "
-                                              f"{name('plant_modes')}")
+    for parameter, value in (("payload_mass", payload_mass), ("cable_length", cable_length)):
+        if plant == "three-mass" and value is not None:
+            raise PlanError(name(parameter), "is for the crane; the three-mass plant takes "
+                                             f"{name('plant_modes')}")
 
 
 def _crane(config: Config | None, axis: str | None, alpha: float, period: float | None,
-           continuous: bool, payload_mass: float | None,
+           continuous: bool, hoist: Mapping[str, float | None],
            name: Callable[[str], str]) -> tuple[CraneParams, DriveModel, float | None, bool]:
-    """The crane and drive model of the axis (the paper's without a config), the sampling
-    period (None: continuous) and whether the config's plant is the nonlinear one."""
+    """The crane and drive model of the axis (the paper's without a config), re-hung at the
+    ``hoist`` values given (cable_length, payload_mass), the sampling period (None:
+    continuous) and whether the config's plant is the nonlinear one."""
     params, drive = CraneParams(), DriveModel(accel_limit=alpha)
     sampled, nonlinear = PAPER_PERIOD, False
     if config is not None:
         sampled = config.period
         chosen = _axis(config, axis, name)
-        plant_settings = _plant_settings(chosen.drive)
-        if plant_settings is not None:
+        plant = plant_settings(chosen.drive)
+        if plant is not None:
             with config.naming_the_file():
-                stepper = PlantDrive.from_settings(plant_settings, period=config.period,
+                stepper = PlantDrive.from_settings(plant, period=config.period,
                                                    key=f"{chosen.key}.drive").stepper
             params, drive, nonlinear = stepper.params, stepper.drive, stepper.nonlinear
         else:
             drive = DriveModel(accel_limit=chosen.a_max)
-    if payload_mass is not None:
+    for parameter, value in hoist.items():
+        if value is None:
+            continue
         try:
-            params = CraneParams(**{**params.__dict__, "payload_mass": payload_mass})
+            params = CraneParams(**{**params.__dict__, parameter: value})
         except ModelError as exc:
-            raise ModelError(name("payload_mass"), exc.reason) from None
+            raise ModelError(name(parameter), exc.reason) from None
     if continuous:
         return params, drive, None, nonlinear
     return params, drive, sampled if period is None else period, nonlinear
@@ -272,15 +292,6 @@ def _axis(config: Config, axis: str | None, name: Callable[[str], str]) -> AxisC
         raise ConfigError(name("axis"), f"unknown axis {axis!r}; configured: "
                                         f"{', '.join(config.axes)}")
     return config.axes[axis]
-
-
-def _plant_settings(settings: Mapping[str, Any]) -> Mapping[str, Any] | None:
-    """The plant drive's settings of an axis: its drive section when ``kind: plant``, or the
-    ``plant`` section of a drive emulating one; None for a real drive."""
-    if settings.get("kind") == "plant":
-        return {k: v for k, v in settings.items() if k != "kind"}
-    nested = settings.get("plant")
-    return nested if isinstance(nested, Mapping) else None
 
 
 def _three_mass(plan: Plan, plant_modes: Sequence[float] | None,

@@ -1,4 +1,5 @@
-# Your own crane (examples/config-my-crane.yaml): the trolley 2 m out, closed-form.
+# Your own crane (examples/config-my-crane.yaml): the trolley 12 m out with the load,
+# closed-form.
 name: my-crane-out
 axis: trolley
-distance: 2.0
+distance: 12.0

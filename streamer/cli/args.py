@@ -5,13 +5,21 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 from typing import Any
 
 from cfstream.errors import ConfigError, PlanError
-from cfstream.profiles.planner import POLICIES, PROFILES, Plan, plan
+from cfstream.profiles.planner import POLICIES, PROFILES
 from cfstream.profiles.validate import nonzero, positive, sorted_modes
 from cfstream.streamer.config import DEFAULT_CONFIG, Config, check_below_nyquist, load_config
-from cfstream.streamer.jobs import DEFAULT_PROFILE, Job, Move, load_job
+from cfstream.streamer.jobs import (
+    DEFAULT_PROFILE,
+    Job,
+    Move,
+    damping_for,
+    hoist_problem,
+    load_job,
+)
 from cfstream.streamer.loop.runner import AT_TARGET
 from cfstream.yamlfile import join
 
@@ -46,6 +54,9 @@ def add_command_arguments(parser: argparse.ArgumentParser, *, job_required: bool
                         help="exact: use U; budget: fastest with U' <= U")
     parser.add_argument("--robust", type=float, nargs="+", metavar="W", default=(),
                         help="design modes (rad/s, among --modes) to make robust (ZVD-like)")
+    parser.add_argument("--damping", type=float, nargs="+", metavar="Z",
+                        help="design damping ratio: one for every mode, or one per mode "
+                             "(default: the axis's damping)")
 
 
 def add_stop_at(parser: argparse.ArgumentParser) -> None:
@@ -100,17 +111,35 @@ def steps_from_args(args: argparse.Namespace) -> tuple[Config, Job, str] | None:
 
 
 def move_from_args(args: argparse.Namespace) -> Move:
-    """The one move that plan and simulate work on: job, else config axis, else flags alone.
+    """The one move that plan and simulate work on: :func:`move_and_config`'s move."""
+    return move_and_config(args)[0]
+
+
+def move_and_config(args: argparse.Namespace) -> tuple[Move, Config | None]:
+    """The one move that plan and simulate work on (job, else config axis, else flags
+    alone), re-hung at ``--cable-length``/``--payload-mass`` where plan gives them, and the
+    config it came from (None: the flags alone).
 
     Flags override the job's values, the job the axis defaults. A job's ``target`` is taken
     as a distance from 0 here (the axis is assumed at 0; ``run`` reads the drive's position).
     """
     config = config_from_args(args)
+    hoist = {k: getattr(args, f"move_{k}", None) for k in ("cable_length", "payload_mass")}
     if config is None:
+        for name, value in hoist.items():
+            if value is not None:
+                raise ConfigError(f"--{name.replace('_', '-')}",
+                                  "moves the modes of a configured crane: give a JOB or "
+                                  "--config whose axis has {crane: ...} modes")
         if args.axis is not None:
             raise ConfigError("--axis", "names an axis of a JOB or --config; without them the "
                                         "flags alone describe the move")
-        return _apply(_move_from_flags(args), args, None)
+        return _apply(_move_from_flags(args), args, None), None
+    return _hung(_configured_move(args, config), config, **hoist), config
+
+
+def _configured_move(args: argparse.Namespace, config: Config) -> Move:
+    """The move of the JOB, else of the config's axis, with the flags applied."""
     if args.job:
         move = _apply(_select(load_job(args.job, config), args.axis), args, config)
         if move.target is not None and abs(move.target) <= AT_TARGET:
@@ -128,14 +157,33 @@ def move_from_args(args: argparse.Namespace) -> Move:
         raise PlanError("--distance", "is required")
     axis = config.axes[name]
     base = Move(axis=name, profile=DEFAULT_PROFILE, accel=axis.a_max, modes=axis.modes,
-                distance=args.distance, velocity_limit=axis.v_max)
+                distance=args.distance, velocity_limit=axis.v_max, damping=axis.damping)
     return _apply(base, args, config)
 
 
-def plan_from_args(args: argparse.Namespace) -> Plan:
-    """The plan of :func:`move_from_args` with its resolved profile."""
-    move = move_from_args(args)
-    return plan(move.profile, move.request())
+def _hung(move: Move, config: Config, cable_length: float | None,
+          payload_mass: float | None) -> Move:
+    """``move`` with the hoist at these values (None: the move's own), its modes those of the
+    axis's crane hung so; refused, naming the flag, as a job's values are."""
+    if cable_length is None and payload_mass is None:
+        return move
+    axis = config.axes[move.axis]
+    given = "--cable-length" if cable_length is not None else "--payload-mass"
+    if axis.crane is None:
+        raise ConfigError(given, f"moves the modes of a crane, but axis {axis.name!r} gives "
+                                 "its modes as frequencies: give them as {crane: ...}")
+    if cable_length is not None:
+        positive("--cable-length", cable_length)
+    if payload_mass is not None and not (math.isfinite(payload_mass) and payload_mass >= 0):
+        raise PlanError("--payload-mass", f"must be a finite number >= 0, got {payload_mass:g}")
+    cable_length = move.cable_length if cable_length is None else cable_length
+    payload_mass = move.payload_mass if payload_mass is None else payload_mass
+    if (problem := hoist_problem(axis, cable_length, payload_mass)) is not None:
+        raise PlanError(f"--{problem[1].replace('_', '-')}", problem[0])
+    modes = axis.crane_modes(cable_length, payload_mass)
+    check_below_nyquist(modes, given, "command line", config.period)
+    return dataclasses.replace(move, cable_length=cable_length, payload_mass=payload_mass,
+                               modes=modes, damping=damping_for(axis.damping, modes))
 
 
 def _move_from_flags(args: argparse.Namespace) -> Move:
@@ -163,7 +211,7 @@ def _select(job: Job, axis: str | None) -> Move:
 
 
 _OVERRIDE_FLAGS = ("distance", "accel", "modes", "fuel", "velocity_limit", "fuel_policy",
-                   "robust", "profile")
+                   "robust", "profile", "damping")
 
 
 def _overrides(args: argparse.Namespace) -> bool:
@@ -190,6 +238,9 @@ def _check_flag_values(args: argparse.Namespace) -> None:
         sorted_modes(args.modes, "--modes")
     for w in args.robust or ():
         positive("--robust", w)
+    for z in args.damping or ():
+        if not (math.isfinite(z) and 0.0 <= z < 1.0):
+            raise PlanError("--damping", f"must be in [0, 1), got {z:g}")
 
 
 def _apply(move: Move, args: argparse.Namespace, config: Config | None) -> Move:
@@ -211,6 +262,14 @@ def _apply(move: Move, args: argparse.Namespace, config: Config | None) -> Move:
             changes[field_name] = getattr(args, flag)
     if args.modes:
         changes["modes"] = tuple(args.modes)
+    modes = changes.get("modes", move.modes)
+    if args.damping:
+        if len(args.damping) not in (1, len(modes)):
+            raise PlanError("--damping", f"give one ratio, or one per mode ({len(modes)}), "
+                                         f"got {len(args.damping)}")
+        changes["damping"] = damping_for(tuple(args.damping), modes)
+    elif args.modes:
+        changes["damping"] = damping_for(move.damping, modes)
     if args.robust:
         changes["robust_modes"] = tuple(args.robust)
     return dataclasses.replace(move, **changes)

@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
-from cfstream.profiles.planner import Plan
-from cfstream.streamer.cli.args import add_command_arguments, plan_from_args, steps_from_args
+from cfstream.profiles.planner import Plan, plan
+from cfstream.streamer.cli.args import add_command_arguments, move_and_config, steps_from_args
 from cfstream.streamer.cli.stepwise import AxisStep, axis_steps, describe
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     add_command_arguments(parser)
+    parser.add_argument("--cable-length", type=float, metavar="M", dest="move_cable_length",
+                        help="plan at this hoist cable length (the axis's crane modes follow)")
+    parser.add_argument("--payload-mass", type=float, metavar="KG", dest="move_payload_mass",
+                        help="plan for this payload (0: the empty hook, one mode)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
@@ -28,12 +33,16 @@ def _mode_rows(p: Plan) -> list[str]:
     """One row per design mode: residual V(w) and 5 % insensitivity (robust: before/after)."""
     plain = p.without_robust
     head = "mode (rad/s)      V(w)  5% insens." + ("  without robust" if plain else "")
-    rows = ["", head]
+    rows = ["", head + ("  damping" if p.damping_ratios else "")]
     before = plain.insensitivities if plain else (None,) * len(p.modes)
-    for w, v, width, was in zip(p.modes, p.residuals, p.insensitivities, before, strict=True):
+    damping = p.damping_ratios or (None,) * len(p.modes)
+    for w, v, width, was, z in zip(p.modes, p.residuals, p.insensitivities, before, damping,
+                                   strict=True):
         mark = "  (robust)" if w in p.robust_modes else ""
         row = f"{w:12.6g}  {v:8.1e}  {width:10.4f}"
-        rows.append(row + (f"  {was:14.4f}" if was is not None else "") + mark)
+        row += (f"  {was:14.4f}" if was is not None else "") + (f"  {z:7.4f}" if z is not None
+                                                                 else "")
+        rows.append(row + mark)
     return rows
 
 
@@ -60,6 +69,10 @@ def format_plan(p: Plan) -> str:
     lines += [f"{i + 1:4d}   {t:10.6f}   {lv:+d}" if lv else f"{i + 1:4d}   {t:10.6f}    0"
               for i, (t, lv) in enumerate(zip(c.switch_times, c.levels, strict=True))]
     lines += [f"note: {note}" for note in p.notes]
+    if p.damping_ratios:
+        lines.append(f"note: the modes' damping leaves V = "
+                     f"{', '.join(f'{v:.3g}' for v in p.residuals)} (equal on-off pulses "
+                     "cannot cancel a damped mode; delays placed at the damped frequencies)")
     return "\n".join(lines)
 
 
@@ -71,7 +84,11 @@ def execute(args: argparse.Namespace) -> int:
         print(json.dumps({"axis": axis, "steps": [_step_summary(s) for s in steps]}, indent=2)
               if args.json else "\n\n".join(_step_table(s, axis) for s in steps))
         return 0
-    result = plan_from_args(args)
+    move, config = move_and_config(args)
+    result = plan(move.profile, move.request())
+    if config is not None and (warning := config.axes[move.axis].mismatch(
+            result.modes, move.cable_length, move.payload_mass)) is not None:
+        print(f"cfstream plan: warning: {warning}", file=sys.stderr)
     print(json.dumps(result.summary(), indent=2) if args.json else format_plan(result))
     return 0
 

@@ -1,7 +1,9 @@
 """Simulate a move on a plant model: duration, max deflection, residual vibration, final error.
 
 The crane (default) takes its geometry and drive model from the config's axis (the ``plant``
-drive's settings) and, unless ``--continuous``, is driven by the streamer's sampled setpoints
+drive's settings, carrying the axis's crane unless they name their own; a job's cable_length and
+payload_mass re-hang it, ``--cable-length`` and ``--payload-mass`` simulate other values than
+planned for) and, unless ``--continuous``, is driven by the streamer's sampled setpoints
 at the config period (35 ms without a config) through the drive model; the residual of the
 continuous command is reported beside it. The three-mass benchmark is driven by the on-off
 force directly (``--period`` to sample it instead); its springs are solved for the modes.
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from cfstream.errors import PlanError
@@ -26,8 +29,7 @@ from cfstream.profiles.sampler import RULES, SAMPLER_RULE
 from cfstream.streamer.cli.args import (
     add_command_arguments,
     add_stop_at,
-    config_from_args,
-    move_from_args,
+    move_and_config,
     steps_from_args,
 )
 from cfstream.streamer.cli.stepwise import axis_steps
@@ -38,7 +40,8 @@ from cfstream.streamer.simulation import PLANTS, simulate_plan, simulate_steps
 #: How the simulation's errors name its parameters: by this command's flags.
 FLAGS = {parameter: "--" + parameter.replace("_", "-")
          for parameter in ("plant", "period", "continuous", "sampler", "payload_mass",
-                           "plant_modes", "nonlinear", "plot", "modes", "axis", "stop_at")}
+                           "cable_length", "plant_modes", "nonlinear", "plot", "modes",
+                           "axis", "stop_at")}
 #: The exit code of a simulated move stopped by --stop-at (as ``cfstream run``'s cancelled).
 EXIT_CANCELLED = 130
 
@@ -58,6 +61,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--payload-mass", type=float, metavar="KG",
                         help="crane: the true payload mass (robustness: plan for the "
                              "configured one, simulate this one)")
+    parser.add_argument("--cable-length", type=float, metavar="M",
+                        help="crane: the true cable length (plan for the job's, simulate "
+                             "this one)")
     parser.add_argument("--plant-modes", type=float, nargs=2, metavar="W",
                         help="three-mass: the true modes in rad/s (default: the design modes)")
     parser.add_argument("--nonlinear", action="store_true",
@@ -74,20 +80,30 @@ def execute(args: argparse.Namespace) -> int:
     stepwise = steps_from_args(args)
     if stepwise is not None:
         return _simulate_steps(args, *stepwise)
-    move = move_from_args(args)
+    move, config = move_and_config(args)
     result = simulate_plan(
-        plan(move.profile, move.request()), plant=args.plant, config=config_from_args(args),
-        axis=move.axis, period=args.period, continuous=args.continuous, sampler=args.sampler,
-        payload_mass=args.payload_mass, plant_modes=args.plant_modes, nonlinear=args.nonlinear,
-        plot=args.plot, stop_at=args.stop_at, names=FLAGS)
+        plan(move.profile, move.request()), plant=args.plant, config=config,
+        axis=move.axis, period=args.period, continuous=args.continuous,
+        sampler=args.sampler, payload_mass=_given(args.payload_mass, move.payload_mass),
+        cable_length=_given(args.cable_length, move.cable_length),
+        plant_modes=args.plant_modes, nonlinear=args.nonlinear, plot=args.plot,
+        stop_at=args.stop_at, names=FLAGS)
+    if (warning := result.mismatch()) is not None:
+        print(f"cfstream simulate: warning: {warning}", file=sys.stderr)
     summary = result.summary()
     print(json.dumps(summary, indent=2) if args.json else _table(summary))
     return EXIT_CANCELLED if result.stop is not None else 0
 
 
+def _given(flag: float | None, job: float | None) -> float | None:
+    """The plant's hoist value: the flag's (the truth to simulate), else the job's."""
+    return job if flag is None else flag
+
+
 #: What a job of steps is not simulated with: it runs on the crane, sampled as ``run`` samples.
 _NOT_FOR_STEPS = (("plant", "crane"), ("period", None), ("continuous", False),
-                  ("sampler", SAMPLER_RULE), ("plant_modes", None), ("plot", None))
+                  ("sampler", SAMPLER_RULE), ("plant_modes", None), ("plot", None),
+                  ("cable_length", None))
 
 
 def _simulate_steps(args: argparse.Namespace, config: Config, job: Job, axis: str) -> int:

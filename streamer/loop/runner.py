@@ -28,7 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from cfstream.drivers.base import Drive, SupportsHold, SupportsResidual, SupportsVirtualTime
+from cfstream.drivers.base import (
+    Drive,
+    SupportsHoist,
+    SupportsHold,
+    SupportsResidual,
+    SupportsVirtualTime,
+)
 from cfstream.errors import DriveError, PlanError
 from cfstream.profiles.observer import SwayObserver
 from cfstream.profiles.planner import Plan, plan
@@ -81,6 +87,8 @@ class PreparedJob:
     job: Job
     period: float
     axes: tuple[PreparedAxis, ...]
+    #: Said with the result: e.g. a simulated plant carrying another crane than planned for.
+    warnings: tuple[str, ...] = ()
 
     @property
     def ticks(self) -> int:
@@ -250,7 +258,9 @@ def checked(job: Job, config: Config,
         watchdog.check_plan(i, sequence)
     axes = tuple(PreparedAxis(name, p, start, target, seq)
                  for (name, p, start, target, _), seq in zip(planned, padded, strict=True))
-    return PreparedJob(job=job, period=config.period, axes=axes)
+    warnings = tuple(w for m in job.moves if (w := config.axes[m.axis].mismatch(
+        m.modes, m.cable_length, m.payload_mass)) is not None)
+    return PreparedJob(job=job, period=config.period, axes=axes, warnings=warnings)
 
 
 def run_job(job: Job, config: Config, drives: Mapping[str, Drive], *, speed: str = "realtime",
@@ -345,10 +355,12 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
     if speed not in SPEEDS:
         raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
     clock = clock or (MonotonicClock() if speed == "realtime" else VirtualClock())
-    for axis in prepared.axes:
+    for axis, move in zip(prepared.axes, prepared.job.moves, strict=True):
         drive = drives[axis.name]
         if isinstance(drive, SupportsVirtualTime):
             drive.use_virtual_time(clock.virtual)
+        if isinstance(drive, SupportsHoist):  # a simulated crane carries the move's hoist
+            drive.hang(move.cable_length, move.payload_mass)
     sway = sway or SwayTracker(config)
     axes = [(a.name, drives[a.name]) for a in prepared.axes]
     stream = _Stream(prepared, config, [drive for _, drive in axes], clock,
@@ -363,7 +375,7 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
             for (name, drive), state in zip(axes, stream.stops.carried(), strict=True):
                 if state is not None:
                     sway.carry(name, state, drive, clock.virtual)
-    result = stream.result(speed, tuple(warnings))
+    result = stream.result(speed, (*prepared.warnings, *warnings))
     if result.stop is not None and result.stop.kind != result.stop.asked:
         log.warning("%s: the %s stop was a ramp instead: %s", prepared.job.name,
                     result.stop.asked, result.stop.reason)
