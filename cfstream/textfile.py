@@ -17,8 +17,10 @@ from cfstream.errors import ConfigError
 MAX_FILE_BYTES = 64 * 1024
 
 
-def read_text(path: str | Path, what: str, *, follow_symlinks: bool = True) -> str:
-    """The text of a config or job file, at most MAX_FILE_BYTES, UTF-8.
+def read_text(path: str | Path, what: str, *, follow_symlinks: bool = True,
+              limit: int = MAX_FILE_BYTES) -> str:
+    """The text of a config or job file, at most ``limit`` bytes (MAX_FILE_BYTES; a recorded
+    CSV is allowed more), UTF-8.
 
     Anything but a regular file is refused before it is opened: reading a FIFO blocks until a
     writer comes, and opening a device can act on it. The file is then opened non-blocking and
@@ -31,14 +33,14 @@ def read_text(path: str | Path, what: str, *, follow_symlinks: bool = True) -> s
         _require_regular(os.stat(path, follow_symlinks=follow_symlinks).st_mode, path, what)
         with open(os.open(path, flags), "rb") as stream:
             _require_regular(os.fstat(stream.fileno()).st_mode, path, what)
-            data = stream.read(MAX_FILE_BYTES + 1)
+            data = stream.read(limit + 1)
     except OSError as exc:
         if exc.errno == errno.ELOOP and not follow_symlinks:  # O_NOFOLLOW met a link
             raise ConfigError(str(path), f"{what} is a symbolic link, not a regular file"
                               ) from None
         raise ConfigError(str(path), f"cannot read the {what}: {exc.strerror or exc}") from None
-    if len(data) > MAX_FILE_BYTES:
-        raise ConfigError(str(path), f"{what} is larger than {MAX_FILE_BYTES} bytes")
+    if len(data) > limit:
+        raise ConfigError(str(path), f"{what} is larger than {limit} bytes")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:

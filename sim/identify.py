@@ -30,8 +30,8 @@ spectrum does not show, or a fitted mode whose gain is not four standard deviati
 
 from __future__ import annotations
 
-import contextlib
 import itertools
+import contextlib
 import math
 from dataclasses import dataclass, field
 
@@ -126,12 +126,11 @@ def identify_modes(t: np.ndarray, motion: np.ndarray, sway: np.ndarray,
         # spectrum's window ends: search instead for the frequency at which one more mode
         # explains most of what the fit leaves, and keep it if the fit finds it excited.
         candidate = _best_added_mode(tau, accel, dt, sway, fit)
-        try:
-            found = None if candidate is None else _fit(tau, accel, dt, sway,
-                                                        sorted([*peaks, candidate]))
-        except InputError:
-            found = None
-        if found is None:
+        found: ModalFit | None = None
+        if candidate is not None:
+            with contextlib.suppress(InputError):  # the candidate is not excited
+                found = _fit(tau, accel, dt, sway, sorted([*peaks, candidate]))
+        if found is None or candidate is None:
             if mode_count is None:
                 break
             raise InputError("record", f"{len(peaks)} mode(s) found, {mode_count} wanted: a "
@@ -151,8 +150,8 @@ def _best_added_mode(tau: np.ndarray, accel: np.ndarray, dt: float, sway: np.nda
     known = list(fit.modes)
     resolution = math.tau / (tau[-1] + dt)
     top = 0.5 * math.pi / dt
-    grid = np.exp(np.arange(math.log(2.0 * resolution), math.log(top), math.log1p(GRID_STEP)))
-    grid = [float(w) for w in grid
+    grid = [float(w) for w in np.exp(np.arange(math.log(2.0 * resolution), math.log(top),
+                                               math.log1p(GRID_STEP)))
             if all(abs(w - k) >= SEPARATION * resolution for k in known)]
     if not grid:
         return None
@@ -160,7 +159,7 @@ def _best_added_mode(tau: np.ndarray, accel: np.ndarray, dt: float, sway: np.nda
     zeta = [*fit.damping_ratios, START_DAMPING]
     costs = [float(np.sum(model.projected(np.array([*known, w, *zeta]), sway) ** 2))
              for w in grid]
-    return grid[int(np.argmin(costs))]
+    return grid[int(np.argmin(np.array(costs)))]
 
 
 def _fit(tau: np.ndarray, accel: np.ndarray, dt: float, sway: np.ndarray,
@@ -178,14 +177,21 @@ def _fit(tau: np.ndarray, accel: np.ndarray, dt: float, sway: np.ndarray,
     start = np.array([*peaks, *([START_DAMPING] * len(peaks))])
     low = np.array([*(0.8 * w for w in peaks), *([0.0] * len(peaks))])
     high = np.array([*(1.2 * w for w in peaks), *([MAX_DAMPING] * len(peaks))])
-    projected = least_squares(lambda q: model.projected(q, sway), start, bounds=(low, high),
-                              method="trf", x_scale="jac")
-    start = np.concatenate([projected.x, model.linear(projected.x, sway)])
+
+    def projected(q: np.ndarray) -> np.ndarray:
+        return model.projected(q, sway)
+
+    def residual_of(p: np.ndarray) -> np.ndarray:
+        r: np.ndarray = model.response(p) - sway
+        return r
+
+    q = least_squares(projected, start, bounds=(low, high), method="trf", x_scale="jac").x
+    start = np.concatenate([q, model.linear(q, sway)])
     free = np.full(start.size - low.size, np.inf)
-    full = least_squares(lambda p: model.response(p) - sway, start, x_scale="jac",
-                         bounds=(np.concatenate([low, -free]), np.concatenate([high, free])),
-                         method="trf")
-    p, jac, residual = full.x, full.jac, full.fun
+    full = least_squares(residual_of, start, x_scale="jac", method="trf",
+                         bounds=(np.concatenate([low, -free]), np.concatenate([high, free])))
+    p, residual = np.asarray(full.x), np.asarray(full.fun)
+    jac = np.asarray(full.jac)  # dense: the problem is small
     variance = float(residual @ residual) / max(1, sway.size - p.size)
     sigma = np.sqrt(np.abs(np.diag(np.linalg.pinv(jac.T @ jac))) * variance)
     return model.result(p, sigma, sway, residual, peaks, spectrum(tau, sway, _free_start(accel)))
@@ -302,8 +308,8 @@ class _Model:
         """The residual at q = (w, zeta) with the best linear parameters (variable
         projection)."""
         columns = self.columns(q[:self.n], q[self.n:])
-        fitted: np.ndarray = columns @ np.linalg.lstsq(columns, sway, rcond=None)[0]
-        return fitted - sway
+        fitted = columns @ np.linalg.lstsq(columns, sway, rcond=None)[0]
+        return np.asarray(fitted - sway)
 
     def result(self, p: np.ndarray, sigma: np.ndarray, sway: np.ndarray,
                residual: np.ndarray, peaks: list[float],

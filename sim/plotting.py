@@ -1,14 +1,18 @@
 """matplotlib for the figures (the ``[plot]`` extra), loaded only when a figure is drawn, and
-the one figure both ``simulate --plot`` and the report draw: a move's response."""
+the one figure both ``simulate --plot`` and the report draw: a move's response; and the
+figure of an identification (``identify --plot``)."""
 
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cfstream.errors import InputError
+
+if TYPE_CHECKING:
+    from cfstream.sim.identify import ModalFit
 
 INSTALL_HINT = "pip install 'cfstream[plot]'"
 
@@ -81,6 +85,37 @@ def plot_lines(path: str, x: np.ndarray, series: dict[str, np.ndarray], xlabel: 
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_identification(path: str, fit: ModalFit, title: str) -> None:
+    """An identification's figure: the recorded sway with the fitted response, the residual,
+    and the sway's spectrum with the fitted modes marked."""
+    plt = pyplot()
+    fig, (record, residual, spectrum) = plt.subplots(3, 1, figsize=(8, 8.2))
+    record.plot(fit.t, fit.sway * 1e3, lw=0.8, color="0.55", label="recorded")
+    record.plot(fit.t, fit.fitted * 1e3, lw=1.1, label="fitted")
+    record.set_ylabel("sway (mm)")
+    record.legend(loc="upper right", fontsize=8)
+    residual.plot(fit.t, (fit.sway - fit.fitted) * 1e3, lw=0.7, color="C3")
+    residual.set_ylabel(f"residual (mm)\nrms {fit.fit_rms * 1e3:.3g}")
+    residual.set_xlabel("t (s)")
+    w, amplitude = fit.spectrum
+    top = 1.6 * max(fit.modes)
+    shown = w <= top
+    spectrum.semilogy(w[shown], amplitude[shown] * 1e3, lw=1.0)
+    for mode, zeta in zip(fit.modes, fit.damping_ratios, strict=True):
+        spectrum.axvline(mode, ls="--", color="C1", lw=0.9)
+        spectrum.annotate(f"{mode:.4g} rad/s\nζ {zeta:.3g}", (mode, 1.0),
+                          xycoords=("data", "axes fraction"), xytext=(4, -24),
+                          textcoords="offset points", fontsize=8)
+    spectrum.set_xlabel("ω (rad/s)")
+    spectrum.set_ylabel("amplitude (mm)")
+    for ax in (record, residual, spectrum):
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

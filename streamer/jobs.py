@@ -297,8 +297,8 @@ class MoveSection(Section):
         except ConfigError as exc:
             raise problem(exc.reason, given[0]) from None
         for w in modes:
-            if (reason := above_nyquist(w, period)) is not None:
-                raise problem(reason, given[0])
+            if (above := above_nyquist(w, period)) is not None:
+                raise problem(above, given[0])
 
     def move(self, config: Config, key: str) -> Move:
         """The move, the axis's defaults filled in; ``key`` is its key path in the job."""

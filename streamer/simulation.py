@@ -234,8 +234,8 @@ def _spelled(names: Mapping[str, str]) -> Callable[[str], str]:
 
 
 def _refuse_the_other_plants(plant: str, payload_mass: float | None,
-                             cable_length: float | None, plant_modes: Sequence[float] | None, nonlinear: bool,
-                             name: Callable[[str], str]) -> None:
+                             cable_length: float | None, plant_modes: Sequence[float] | None,
+                             nonlinear: bool, name: Callable[[str], str]) -> None:
     """A parameter of the other plant would be silently ignored: refuse it instead."""
     if plant not in PLANTS:
         raise PlanError(name("plant"), f"unknown plant {plant!r}; known: {', '.join(PLANTS)}")

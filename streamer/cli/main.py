@@ -36,6 +36,8 @@ VERBS: dict[str, str] = {
     "plan": "Plan a move: print the on-off command's switch times, multiples and residuals.",
     "simulate": "Simulate a move on a plant model: duration, max deflection, residual "
                 "vibration, final error.",
+    "identify": "Identify an axis's sway modes and damping from a record of trolley motion and "
+                "sway.",
     "report": "Reproduce the paper's evaluation in simulation: PNG figures (Figs. 5-19, 22-24) "
               "and summary.md.",
     "run": "Run a move job on the configured drives, in real time (or fast, on virtual time).",
