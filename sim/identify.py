@@ -30,8 +30,8 @@ spectrum does not show, or a fitted mode whose gain is not four standard deviati
 
 from __future__ import annotations
 
-import itertools
 import contextlib
+import itertools
 import math
 from dataclasses import dataclass, field
 
