@@ -155,11 +155,20 @@ def _best_added_mode(tau: np.ndarray, accel: np.ndarray, dt: float, sway: np.nda
             if all(abs(w - k) >= SEPARATION * resolution for k in known)]
     if not grid:
         return None
-    model = _Model(tau, accel, dt, len(known) + 1)
-    zeta = [*fit.damping_ratios, START_DAMPING]
-    costs = [float(np.sum(model.projected(np.array([*known, w, *zeta]), sway) ** 2))
-             for w in grid]
-    return grid[int(np.argmin(np.array(costs)))]
+    model = _Model(tau, accel, dt, len(known))
+    q, _ = np.linalg.qr(model.columns(np.array(known), np.array(fit.damping_ratios)))
+    left = sway - q @ (q.T @ sway)  # what the fit's modes, as fitted, cannot explain
+    # Every candidate at once (its three columns, made orthogonal to the fitted ones): the
+    # cost drop of each is left^T N (N^T N)^-1 N^T left, a 3 x 3 solve per candidate.
+    columns = model.batch_basis(np.array(grid), START_DAMPING)  # (candidates, samples, 3)
+    columns = columns - q @ (q.T @ columns)
+    transposed = np.swapaxes(columns, 1, 2)
+    gram = transposed @ columns
+    projection = transposed @ left
+    drop = np.sum(projection * np.linalg.solve(
+        gram + 1e-12 * np.trace(gram, axis1=1, axis2=2)[:, None, None] * np.eye(3),
+        projection[..., None])[..., 0], axis=1)
+    return grid[int(np.argmax(drop))]
 
 
 def _fit(tau: np.ndarray, accel: np.ndarray, dt: float, sway: np.ndarray,
@@ -272,20 +281,27 @@ class _Model:
         return p[:n], p[n:2 * n], p[2 * n:3 * n], p[3 * n:4 * n], p[4 * n:5 * n], p[5 * n:]
 
     def basis(self, w: float, zeta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(forced unit-gain eta, free cosine, free sine) of one mode over the record. The
-        forced response is the acceleration convolved with the mode's zero-order-hold pulse
-        response h(kT) - h((k-1)T) (h its step response), by FFT: scipy.signal's filters
-        would do it by recursion, but scipy.signal takes seconds to import."""
+        """(forced unit-gain eta, free cosine, free sine) of one mode over the record."""
+        forced, cos, sin = np.moveaxis(self.batch_basis(np.array([w]), zeta)[0], 1, 0)
+        return forced, cos, sin
+
+    def batch_basis(self, w: np.ndarray, zeta: float) -> np.ndarray:
+        """The three columns of :meth:`basis` for each frequency of ``w``: an array (len(w),
+        samples, 3). The forced response is the acceleration convolved with the mode's
+        zero-order-hold pulse response h(kT) - h((k-1)T) (h its step response), by FFT:
+        scipy.signal's filters would do it by recursion, but scipy.signal takes seconds to
+        import."""
         zeta = min(max(zeta, 0.0), 0.99)
-        w = max(w, 1e-9)
+        w = np.maximum(w, 1e-9)[:, None]
         wd = w * math.sqrt(1.0 - zeta * zeta)
         decay = np.exp(-zeta * w * self.tau)
         cos, sin = decay * np.cos(wd * self.tau), decay * np.sin(wd * self.tau)
         step = (1.0 - cos - zeta * w / wd * sin) / (w * w)  # at the samples k T
-        pulse = np.diff(step, prepend=0.0)  # h(kT) - h((k-1)T): 0 at k = 0
+        pulse = np.diff(step, axis=1, prepend=0.0)  # h(kT) - h((k-1)T): 0 at k = 0
         size = self._size
-        forced = np.fft.irfft(np.fft.rfft(pulse, size) * self._accel_spectrum, size)
-        return forced[:self.tau.size], cos, sin
+        forced = np.fft.irfft(np.fft.rfft(pulse, size, axis=1) * self._accel_spectrum, size,
+                              axis=1)[:, :self.tau.size]
+        return np.stack([forced, cos, sin], axis=-1)
 
     def columns(self, w: np.ndarray, zeta: np.ndarray) -> np.ndarray:
         """The design matrix of the linear parameters (g, c, s, y0) at these w, zeta."""
