@@ -50,6 +50,9 @@ MAX_DAMPING = 0.3
 MAX_MODES = 3
 #: A mode is excited when its fitted gain is at least this many standard deviations from 0.
 EXCITED_SIGMAS = 4.0
+#: ... and when it swings the sway at least this fraction of the largest sway recorded (a fit of
+#: a noise-free record finds the model's own small mismatch significant, not a mode).
+MIN_SHARE = 1e-3
 #: Modes closer than this many spectral resolutions (2 pi / record length) are not separated.
 SEPARATION = 2.0
 #: At least this many samples make a record.
@@ -330,14 +333,19 @@ class _Model:
     def result(self, p: np.ndarray, sigma: np.ndarray, sway: np.ndarray,
                residual: np.ndarray, peaks: list[float],
                spectrum: tuple[np.ndarray, np.ndarray]) -> ModalFit:
-        w, zeta, g, *_ = self.split(p)
+        w, zeta, g, c, s, _ = self.split(p)
         sw, sz, sg, *_ = self.split(sigma)
         order = np.argsort(w)
+        largest = float(np.max(np.abs(sway - np.median(sway))))
         for j in order:
-            if not abs(g[j]) >= EXCITED_SIGMAS * sg[j]:
+            forced, cos, sin = self.basis(float(w[j]), float(zeta[j]))
+            share = float(np.max(np.abs(g[j] * forced + c[j] * cos + s[j] * sin)))
+            if not (abs(g[j]) >= EXCITED_SIGMAS * sg[j] and share >= MIN_SHARE * largest):
                 raise InputError("record", f"the mode near {w[j]:.4g} rad/s is not excited: "
-                                           f"its gain {g[j]:.3g} is within {EXCITED_SIGMAS:g} "
-                                           f"standard deviations ({sg[j]:.2g}) of 0")
+                                           f"its gain {g[j]:.3g} (± {sg[j]:.2g}) swings it "
+                                           f"{share * 1e3:.3g} mm at most (at least "
+                                           f"{EXCITED_SIGMAS:g} standard deviations and "
+                                           f"{MIN_SHARE:.1%} of the largest sway needed)")
         rms = float(np.sqrt(np.mean(residual ** 2)))
         spread = float(np.linalg.norm(sway - sway.mean()))
         return ModalFit(
