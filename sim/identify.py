@@ -243,6 +243,12 @@ def _peaks(freqs: np.ndarray, amplitude: np.ndarray, floor_factor: float, count:
     modes by SEPARATION resolutions."""
     resolution = math.tau / length
     band = (freqs >= 2.0 * resolution) & (freqs < 0.8 * math.pi / dt)
+    below = (freqs > 0.0) & (freqs < 2.0 * resolution)
+    if below.any() and (not band.any() or amplitude[below].max() > amplitude[band].max()):
+        slowest = float(freqs[below][np.argmax(amplitude[below])])
+        raise InputError("record", f"{length:.3g} s is too short: its strongest swing, near "
+                                   f"{slowest:.3g} rad/s, is slower than it resolves (record "
+                                   f"at least {2.0 * math.tau / max(slowest, 1e-9):.3g} s)")
     if not band.any():
         return []
     floor = float(np.median(amplitude[band]))

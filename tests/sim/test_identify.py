@@ -50,7 +50,7 @@ def test_a_noise_free_record_gives_the_model_back(params):
 
 def test_noise_shows_in_the_uncertainty_and_the_truth_lies_within_it():
     params = CraneParams(damping_ratio=0.02)
-    t, x, v, y = record(params, nonlinear=True)
+    t, x, _v, y = record(params, nonlinear=True)
     noisy = y + np.random.default_rng(3).normal(0.0, 1e-3, y.size)
     fit = identify_modes(t, x, noisy, 2)  # no velocity: the position's central difference
     true = np.array(crane_modes(params))
@@ -69,8 +69,8 @@ def test_a_mode_not_excited_is_refused():
 
 
 def test_a_record_too_short_to_separate_the_modes_is_refused():
-    t, x, v, y = record(CraneParams(), seconds=2.2)
-    with pytest.raises(InputError, match="too short|not excited|samples"):
+    t, x, v, y = record(CraneParams(), seconds=10.0)
+    with pytest.raises(InputError, match="too short"):
         identify_modes(t, x, y, 2, velocity=v)
 
 

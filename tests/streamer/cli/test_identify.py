@@ -50,7 +50,7 @@ def test_plot_and_write_config_keep_the_comments(capsys, bcb_log, tmp_path):
     shutil.copy(ROOT / "config.yaml", config)
     before = config.read_text()
     figure = tmp_path / "id.png"
-    code, out, err = run(capsys, "identify", bcb_log, "--plot", figure, "--write-config",
+    code, _out, err = run(capsys, "identify", bcb_log, "--plot", figure, "--write-config",
                          config, "--axis", "trolley")
     assert code == 0, err
     assert figure.stat().st_size > 10_000
