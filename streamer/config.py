@@ -219,7 +219,7 @@ class AxisConfig:
 
 
 def _listed(modes: Sequence[float]) -> str:
-    return ", ".join(f"{w:.5g}" for w in modes) or "none"
+    return ", ".join(f"{w:.6g}" for w in modes) or "none"
 
 
 def hung(crane: Mapping[str, Any], cable_length: float | None = None,

@@ -60,7 +60,8 @@ def write_measured(path: str, axis: str, modes: Sequence[float], damping: Sequen
     yaml.dump(tree, out)
     text = out.getvalue()
     parse_config(parse_yaml(text, path), path)  # what cfstream will load, or nothing written
-    write_atomically(path, text.encode("utf-8"), mode=os.stat(path).st_mode & 0o777)
+    write_atomically(os.path.abspath(path), text.encode("utf-8"),
+                     mode=os.stat(path).st_mode & 0o777)
     return text
 
 

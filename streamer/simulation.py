@@ -104,8 +104,8 @@ class Simulation:
                 for p, d in zip(self.plant_modes, design, strict=True))):
             return None
         return (f"the {self.plant} plant has modes "
-                f"{', '.join(f'{w:.5g}' for w in self.plant_modes)} rad/s, the command is "
-                f"designed for {', '.join(f'{w:.5g}' for w in design)} rad/s")
+                f"{', '.join(f'{w:.6g}' for w in self.plant_modes)} rad/s, the command is "
+                f"designed for {', '.join(f'{w:.6g}' for w in design)} rad/s")
 
     def summary(self) -> dict[str, Any]:
         """The JSON-ready figures (``cfstream simulate --json``)."""
