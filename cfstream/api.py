@@ -145,6 +145,7 @@ def plan_move(move: Move, start: float = 0.0) -> Plan:
 def simulate(plan: Plan, *, plant: str = "crane", config: Config | None = None,
              axis: str | None = None, period: float | None = None, continuous: bool = False,
              sampler: str = SAMPLER_RULE, payload_mass: float | None = None,
+             cable_length: float | None = None,
              plant_modes: Sequence[float] | None = None, nonlinear: bool = False,
              plot: str | None = None, stop_at: float | None = None) -> Simulation:
     """Simulate a planned command on a plant model, as ``cfstream simulate`` does.
@@ -158,8 +159,8 @@ def simulate(plan: Plan, *, plant: str = "crane", config: Config | None = None,
         for the design modes, or ``plant_modes``).
     config : Config, optional
         The crane's geometry and drive model come from the ``plant`` drive of this config's
-        ``axis`` (None: its only one), its period samples the command; else the paper's crane
-        at 35 ms.
+        ``axis`` (None: its only one; the axis's crane where the plant names none), its period
+        samples the command; else the paper's crane at 35 ms.
     period : float, optional
         Sample the command every ``period`` s through the drive model (three-mass: default
         continuous).
@@ -168,7 +169,10 @@ def simulate(plan: Plan, *, plant: str = "crane", config: Config | None = None,
     sampler : {"mean", "start", "end"}
         The sampling rule (default: the streamer's).
     payload_mass : float, optional
-        Crane: the true payload mass (kg), to see what an error in it costs.
+        Crane: the true payload mass (kg; 0: the empty hook), to see what an error in it
+        costs.
+    cable_length : float, optional
+        Crane: the true cable length (m), likewise.
     plant_modes : pair of float, optional
         Three-mass: the true modes (rad/s).
     nonlinear : bool
@@ -201,8 +205,8 @@ def simulate(plan: Plan, *, plant: str = "crane", config: Config | None = None,
     """
     return simulate_plan(plan, plant=plant, config=config, axis=axis, period=period,
                          continuous=continuous, sampler=sampler, payload_mass=payload_mass,
-                         plant_modes=plant_modes, nonlinear=nonlinear, plot=plot,
-                         stop_at=stop_at)
+                         cable_length=cable_length, plant_modes=plant_modes,
+                         nonlinear=nonlinear, plot=plot, stop_at=stop_at)
 
 
 def load_config(path: str | Path) -> Config:
