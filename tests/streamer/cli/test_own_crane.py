@@ -41,7 +41,8 @@ def test_plan_simulate_and_run_say_when_the_plant_differs(capsys, tmp_path):
     for verb, extra in (("plan", ()), ("simulate", ()), ("run", ("--speed", "fast"))):
         code, out, err = run(capsys, verb, OUT, "--config", config, *extra)
         assert code == 0
-        said = [line for line in (out + err).splitlines() if "1.17217, 5.21905" in line]
+        said = [line for line in (out + err).splitlines()
+                if "1.17217, 5.21905" in line and "plant" in line]
         assert len(said) == 1, (verb, out, err)
 
 
