@@ -425,7 +425,7 @@ def simulate_steps(steps: Sequence[StepSetpoints], *, config: Config, axis: str,
         check_stop_at(stop_at, sum((len(s.setpoints) - 1) for s in steps) * config.period,
                       name("stop_at"))
     params, drive, _, nonlinear_plant = _crane(config, axis, chosen.a_max, None, False,
-                                               payload_mass, name)
+                                               {"payload_mass": payload_mass}, name)
     stepper = CraneStepper(params, drive, nonlinear=nonlinear or nonlinear_plant,
                            position=start)
     modes = StopModes(chosen.modes, chosen.damping_ratio, config.period)

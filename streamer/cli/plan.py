@@ -79,8 +79,8 @@ def format_plan(p: Plan) -> str:
 def execute(args: argparse.Namespace) -> int:
     stepwise = steps_from_args(args)
     if stepwise is not None:
-        config, job, axis = stepwise
-        steps = axis_steps(job, config, axis)
+        steps_config, job, axis = stepwise
+        steps = axis_steps(job, steps_config, axis)
         print(json.dumps({"axis": axis, "steps": [_step_summary(s) for s in steps]}, indent=2)
               if args.json else "\n\n".join(_step_table(s, axis) for s in steps))
         return 0

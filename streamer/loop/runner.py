@@ -355,12 +355,14 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
     if speed not in SPEEDS:
         raise ValueError(f"speed must be one of {SPEEDS}, got {speed!r}")
     clock = clock or (MonotonicClock() if speed == "realtime" else VirtualClock())
-    for axis, move in zip(prepared.axes, prepared.job.moves, strict=True):
+    hoists = {m.axis: (m.cable_length, m.payload_mass) for m in prepared.job.moves}
+    for axis in prepared.axes:
         drive = drives[axis.name]
         if isinstance(drive, SupportsVirtualTime):
             drive.use_virtual_time(clock.virtual)
-        if isinstance(drive, SupportsHoist):  # a simulated crane carries the move's hoist
-            drive.hang(move.cable_length, move.payload_mass)
+        # A simulated crane carries the move's hoist; an axis resting (a dwell) keeps its own.
+        if isinstance(drive, SupportsHoist) and axis.name in hoists:
+            drive.hang(*hoists[axis.name])
     sway = sway or SwayTracker(config)
     axes = [(a.name, drives[a.name]) for a in prepared.axes]
     stream = _Stream(prepared, config, [drive for _, drive in axes], clock,
