@@ -12,6 +12,7 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,7 +48,7 @@ class OnOffCommand:
     ----------
     switch_times : tuple of float
         Times (s) at which the acceleration level changes; ascending, the first is 0.
-    levels : tuple of int
+    levels : tuple of int (float in a subclass)
         Acceleration level after each switch: -1, 0 or +1. The last is 0.
     alpha : float
         Acceleration magnitude (m/s^2, or force-to-mass ratio) of an "on" level.
@@ -60,8 +61,16 @@ class OnOffCommand:
     """
 
     switch_times: tuple[float, ...]
-    levels: tuple[int, ...]
+    levels: tuple[float, ...]
     alpha: float
+
+    def _known_levels(self) -> bool:
+        """Whether every level is an on-off one (-1, 0, +1): the check a subclass with other
+        levels (cfstream.profiles.shapers.ShapedCommand) replaces."""
+        try:
+            return LEVELS.issuperset(self.levels)
+        except TypeError:  # an unhashable level (a list, say) is no level either
+            return False
 
     def __post_init__(self) -> None:
         # Plain Python, one loop per tuple: a command has tens of switches and every planned
@@ -73,11 +82,7 @@ class OnOffCommand:
             raise PlanError("command", "needs matching switch times and levels (at least 2)")
         if not _ascending_from_zero(t):
             raise PlanError("command", "switch times must be finite, strictly ascending from 0")
-        try:
-            known = LEVELS.issuperset(levels)
-        except TypeError:  # an unhashable level (a list, say) is no level either
-            known = False
-        if not known or levels[-1] != 0:
+        if not self._known_levels() or levels[-1] != 0:
             raise PlanError("command", "levels must be -1, 0 or +1 and end at 0")
         if not (math.isfinite(self.alpha) and self.alpha > 0):
             raise PlanError("alpha", "must be a positive finite number")
@@ -125,9 +130,9 @@ class OnOffCommand:
         pulses = zip(starts, [width] * len(starts), signs, strict=True)
         return cls(*_merged_switches(pulses, end), float(alpha))
 
-    def mirrored(self) -> OnOffCommand:
+    def mirrored(self) -> Self:
         """The same command with every level negated (the move in the other direction)."""
-        return OnOffCommand(self.switch_times, tuple(-lv for lv in self.levels), self.alpha)
+        return type(self)(self.switch_times, tuple(-lv for lv in self.levels), self.alpha)
 
     # -- scalar properties --------------------------------------------------------------------
 
@@ -138,9 +143,11 @@ class OnOffCommand:
 
     @property
     def fuel(self) -> float:
-        """Total on-time (s): the time spent at a non-zero level."""
+        """Total on-time (s): the time spent at a non-zero level, each weighted by its |level|
+        (the integral of |a| / alpha; for -1/0/+1 levels the plain on-time)."""
         t, levels = self.switch_times, self.levels
-        return math.fsum(t[i + 1] - t[i] for i in range(len(t) - 1) if levels[i] != 0)
+        return math.fsum(abs(levels[i]) * (t[i + 1] - t[i]) for i in range(len(t) - 1)
+                         if levels[i] != 0)
 
     @cached_property
     def peak_velocity(self) -> float:

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from cfstream.profiles.multimode import multi_mode
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.pulse_train import Factor
 from cfstream.profiles.residual import damped_residual, insensitivity, residual
+from cfstream.profiles.shapers import CLASSICAL, Shaper, convolve, shaped
+from cfstream.profiles.shapers import insensitivity as standard_insensitivity
+from cfstream.profiles.uncertainty import Uncertainty, nominal_residual, worst_residual
 from cfstream.profiles.validate import nonzero, positive, sorted_modes
 
 POLICIES = ("exact", "budget")
@@ -53,8 +56,11 @@ class MoveRequest:
     velocity_limit: float | None = None
     policy: str | None = None
     robust_modes: tuple[float, ...] = ()
-    #: Damping ratio per mode of ``modes`` (empty: undamped).
+    #: Damping ratio per mode of ``modes`` (empty: undamped); the classical shapers design
+    #: for it, the other profiles for the damped frequencies (see :func:`plan`).
     damping: tuple[float, ...] = ()
+    #: the plants a robust design and ``auto`` plan for, and the tolerance over them
+    uncertainty: Uncertainty | None = None
 
     def fuel_and_policy(self) -> tuple[float, str]:
         """The fuel U (s) this request names, and the policy that applies to it."""
@@ -70,6 +76,18 @@ class MoveRequest:
         if policy not in POLICIES:
             raise PlanError("fuel-policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
         return fuel, policy
+
+
+class Candidate(NamedTuple):
+    """One family ``auto`` planned: its duration (s), worst residual sway over the
+    uncertainty (m) and peak sway during the move (m, on the nominal plant; None when the
+    plan has no uncertainty to take the plant from), or why it could not be planned."""
+
+    profile: str
+    duration: float | None
+    worst_residual: float | None
+    peak_sway: float | None
+    refused: str | None = None
 
 
 @dataclass(frozen=True)
@@ -94,6 +112,9 @@ class Plan:
     #: Damping ratio of each design mode (empty: undamped); the delays were then placed at
     #: the damped frequencies, and ``residuals`` are what the damping leaves.
     damping_ratios: tuple[float, ...] = ()
+    shaper: Shaper | None = None
+    uncertainty: Uncertainty | None = None
+    candidates: tuple[Candidate, ...] = ()
 
     @property
     def multiples(self) -> tuple[int, ...]:
@@ -115,8 +136,36 @@ class Plan:
 
     @cached_property
     def insensitivities(self) -> tuple[float, ...]:
-        """5 % insensitivity at each design mode (band width / mode frequency)."""
+        """5 % insensitivity at each design mode (band width / mode frequency): the paper's
+        scale, V relative to one acceleration step over the whole command."""
         return tuple(insensitivity(self.command, w) for w in self.modes)
+
+    @cached_property
+    def standard_insensitivities(self) -> tuple[float, ...]:
+        """5 % insensitivity on the standard scale: V of the shaping part alone (the residual
+        relative to the unshaped reference's), where ZV is 0.064, ZVD 0.287, EI 0.40.
+
+        A pulse train's shaping part is its factors, each {0, d} with weights 1/2; a shaped
+        trapezoid's is its shaper; bang-coast-bang has none (0: it is the reference)."""
+        shaper = self.shaper
+        if shaper is None and self.factors:
+            shaper = convolve([Shaper("factor", (0.5, 0.5), (0.0, f.delay))
+                               for f in self.factors], "factors")
+        if shaper is None:
+            return tuple(0.0 for _ in self.modes)
+        return tuple(standard_insensitivity(shaper, w) for w in self.modes)
+
+    @cached_property
+    def worst_residual(self) -> float | None:
+        """Worst residual sway (m) over the uncertainty (its check grid), if one was given."""
+        return None if self.uncertainty is None else worst_residual(self.command,
+                                                                    self.uncertainty)
+
+    @cached_property
+    def nominal_residual(self) -> float | None:
+        """Residual sway (m) on the uncertainty's nominal plant, if one was given."""
+        return None if self.uncertainty is None else nominal_residual(self.command,
+                                                                      self.uncertainty)
 
     def summary(self) -> dict[str, Any]:
         """The JSON-ready description: DESIGN.md's plan contract keys, then the factors and
@@ -126,15 +175,26 @@ class Plan:
             "factors": [{"name": f.name, "mode": f.mode, "multiple": f.multiple,
                          "delay": f.delay, "cancels": list(f.cancels)} for f in self.factors],
             "insensitivity": list(self.insensitivities),
+            "insensitivity_standard": list(self.standard_insensitivities),
             "robust_modes": list(self.robust_modes),
         }
+        if self.shaper is not None:
+            extra["shaper"] = {"name": self.shaper.name, "amplitudes": list(self.shaper.amplitudes),
+                               "times": list(self.shaper.times)}
+        if self.uncertainty is not None:
+            extra |= {"uncertainty": self.uncertainty.label,
+                      "residual_tolerance": self.uncertainty.tolerance,
+                      "nominal_residual": self.nominal_residual,
+                      "worst_residual": self.worst_residual}
+        if self.candidates:
+            extra["candidates"] = [c._asdict() for c in self.candidates]
         if self.without_robust is not None:
             extra["insensitivity_without_robust"] = list(self.without_robust.insensitivities)
             extra["duration_without_robust"] = self.without_robust.command.duration
         return {
             "profile": self.profile,
             "switch_times": [float(t) for t in c.switch_times],
-            "levels": [int(lv) for lv in c.levels],
+            "levels": [int(lv) if float(lv).is_integer() else float(lv) for lv in c.levels],
             "accel": c.alpha,
             "duration": c.duration,
             "fuel": c.fuel,
@@ -262,20 +322,150 @@ def plan_multi_mode(request: MoveRequest) -> Plan:
                    without_robust=plain)
 
 
+def _trapezoid(request: MoveRequest) -> Plan:
+    """The fastest trapezoid within the fuel (velocity) and alpha: bang-coast-bang."""
+    _refuse_robust(request, "shaped")
+    if not request.modes:
+        raise PlanError("modes", "at least one mode is needed")
+    return plan_bang_coast_bang(request)
+
+
+def _shaped_plan(profile: str, reference: Plan, shaper: Shaper, request: MoveRequest,
+                 notes: tuple[str, ...] = ()) -> Plan:
+    return Plan(profile, shaped(reference.command, shaper), reference.fuel, reference.policy,
+                reference.modes, notes=notes, shaper=shaper, uncertainty=request.uncertainty)
+
+
+def _classical(name: str) -> Callable[[MoveRequest], Plan]:
+    def build(request: MoveRequest) -> Plan:
+        reference = _trapezoid(request)
+        modes, damping = (_damped_modes(request) if request.damping
+                          else (reference.modes, (0.0,) * len(reference.modes)))
+        shaper = convolve([CLASSICAL[name](w, z) for w, z in zip(modes, damping, strict=True)],
+                          name)
+        return _shaped_plan(name, reference, shaper, request)
+
+    build.__doc__ = f"The {name.upper()} shaper of every mode, convolved, on the trapezoid."
+    return build
+
+
+def plan_si(request: MoveRequest) -> Plan:
+    """Specified insensitivity: per mode the shortest positive shaper with V <= 5 % over
+    w (1 +- SI_BAND / 2) (designed numerically, cfstream.profiles.robust), convolved."""
+    from cfstream.profiles.robust import specified_insensitivity
+
+    reference = _trapezoid(request)
+    shaper = convolve([specified_insensitivity(w, SI_BAND) for w in reference.modes], "si")
+    return _shaped_plan("si", reference, shaper, request,
+                        (f"si: V <= 5% over +-{SI_BAND / 2:.0%} of each mode",))
+
+
+def plan_robust(request: MoveRequest) -> Plan:
+    """The shortest positive shaper whose worst residual sway over the request's uncertainty
+    is within its tolerance (designed on a coarse grid, checked on a finer one)."""
+    from cfstream.profiles.robust import design_for
+
+    reference = _trapezoid(request)
+    unc = request.uncertainty
+    if unc is None or unc.tolerance is None:
+        raise PlanError("uncertainty", "the robust profile designs for an uncertainty and a "
+                                       "residual_tolerance; give both")
+    shaper, best = design_for(reference.command, unc)
+    if shaper is None:
+        raise PlanError("residual_tolerance",
+                        f"{unc.tolerance:g} m cannot be met over {unc.label}: the best "
+                        f"reachable worst-case residual is {best:.3g} m")
+    return _shaped_plan("robust", reference, shaper, request)
+
+
+#: Width of the band (relative to the mode) over which the si profile keeps V <= 5 %:
+#: EI's insensitivity, so si is the shortest shaper as insensitive as EI.
+SI_BAND = 0.4
+
+#: The families auto plans, in the order it lists them.
+AUTO_FAMILIES = ("closed-form", "multi-mode", "zv", "zvd", "ei", "ei2", "si", "robust")
+
+
+def plan_auto(request: MoveRequest) -> Plan:
+    """Plan every family and pick the fastest whose worst residual over the uncertainty is
+    within its tolerance. Without an uncertainty (or a tolerance) it is the default profile,
+    closed-form (multi-mode beyond two modes)."""
+    unc = request.uncertainty
+    if unc is None or unc.tolerance is None:
+        return plan("closed-form" if len(request.modes) <= 2 else "multi-mode", request)
+    plans: list[Plan] = []
+    candidates: list[Candidate] = []
+    for family in AUTO_FAMILIES:
+        try:
+            p = plan(family, request)
+        except PlanError as exc:
+            candidates.append(Candidate(family, None, None, None, str(exc)))
+            continue
+        p = replace(p, uncertainty=unc)
+        plans.append(p)
+        candidates.append(Candidate(family, p.command.duration, p.worst_residual,
+                                    _peak_sway(p, unc)))
+    within = [p for p in plans if p.worst_residual is not None
+              and p.worst_residual <= unc.tolerance]
+    if not within:
+        best = min((c.worst_residual for c in candidates if c.worst_residual is not None),
+                   default=math.inf)
+        raise PlanError("residual_tolerance",
+                        f"{unc.tolerance:g} m cannot be met over {unc.label} by any family: the "
+                        f"best reachable worst-case residual is {best:.3g} m")
+    chosen = min(within, key=lambda p: p.command.duration)
+    return replace(chosen, candidates=tuple(candidates),
+                   notes=(*chosen.notes, f"auto: {chosen.profile}, the fastest of "
+                                         f"{len(within)} within {unc.tolerance:g} m"))
+
+
+def _peak_sway(p: Plan, unc: Uncertainty) -> float:
+    """Largest sway (m) during the move on the nominal plant, the modes superposed: sampled
+    on a grid of a twentieth of the fastest mode's period."""
+    w, g = unc.nominal
+    c = p.command
+    step = 2.0 * math.pi / float(np.max(w)) / 20.0
+    t = np.arange(0.0, c.duration + step, step)
+    a_steps, t_steps = c.steps()
+    # each mode's response to the steps: alpha A_i (1 - cos w (t - t_i)) / w^2 after t_i
+    lag = np.subtract.outer(t, t_steps)
+    sway = np.zeros_like(t)
+    for wk, gk in zip(w[0], g[0], strict=True):
+        resp = np.where(lag > 0.0, 1.0 - np.cos(wk * lag), 0.0) @ a_steps
+        sway += gk * c.alpha * resp / (wk * wk)
+    return float(np.max(np.abs(sway)))
+
+
 #: name -> (builder, one-line description). Later profiles register here.
 PROFILES: dict[str, tuple[Callable[[MoveRequest], Plan], str]] = {
     "closed-form": (plan_closed_form, "the paper's closed form, one or two modes (Eqs. 3-14)"),
     "bang-coast-bang": (plan_bang_coast_bang, "baseline: accelerate, coast, decelerate (Eq. 15)"),
     "multi-mode": (plan_multi_mode, "any number of modes, shortest odd multiples, shared "
                                     "factors, optional robust modes (--robust)"),
+    "zv": (_classical("zv"), "ZV shaper of every mode, convolved, on the fastest trapezoid"),
+    "zvd": (_classical("zvd"), "ZVD shaper of every mode on the fastest trapezoid"),
+    "ei": (_classical("ei"), "EI shaper (5 %) of every mode on the fastest trapezoid"),
+    "ei2": (_classical("ei2"), "two-hump EI shaper (5 %) of every mode on the trapezoid"),
+    "si": (plan_si, "specified-insensitivity shaper (5 % over +-20 % of each mode), numerical"),
+    "robust": (plan_robust, "shortest positive shaper within residual_tolerance over the "
+                            "uncertainty box"),
+    "auto": (plan_auto, "fastest family within residual_tolerance over the uncertainty "
+                        "(closed-form without one)"),
 }
 
 
+#: The profiles that take the damping themselves: the classical shapers design their
+#: impulses for it, si and robust are designed on the undamped modes, and auto plans each
+#: family through :func:`plan` (a second transformation would damp the modes twice).
+OWN_DAMPING = frozenset({*CLASSICAL, "si", "robust", "auto"})
+
+
 def plan(profile: str, request: MoveRequest) -> Plan:
-    """Plan ``request`` with the named profile (see PROFILES). With ``damping``, the command
-    is built for the damped frequencies w sqrt(1 - zeta^2) (the free swing's, where a
-    delay of an odd multiple of half its period puts equal pulses in antiphase) and the plan
-    reports each mode's residual with its damping (what equal pulses cannot cancel)."""
+    """Plan ``request`` with the named profile (see PROFILES). With ``damping``, the on-off
+    command is built for the damped frequencies w sqrt(1 - zeta^2) (the free swing's, where a
+    delay of an odd multiple of half its period puts equal pulses in antiphase), the
+    shapers (OWN_DAMPING) take the ratios themselves, and the plan reports each mode's
+    residual with its damping (what equal pulses cannot cancel)."""
     try:
         builder, _ = PROFILES[profile]
     except KeyError:
@@ -284,6 +474,9 @@ def plan(profile: str, request: MoveRequest) -> Plan:
     if not any(request.damping):
         return builder(replace(request, damping=()))
     modes, damping = _damped_modes(request)
+    if profile in OWN_DAMPING:
+        result = builder(replace(request, modes=modes, damping=damping))
+        return replace(result, damping_ratios=damping if result.modes else ())
     damped = {w: w * math.sqrt(1.0 - z * z) for w, z in zip(modes, damping, strict=True)}
     result = builder(replace(request, modes=tuple(damped.values()), damping=(),
                              robust_modes=tuple(damped.get(w, w) for w in request.robust_modes)))

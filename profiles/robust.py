@@ -1,0 +1,143 @@
+"""Shapers designed numerically: the shortest positive-impulse shaper whose weighted residual
+stays within a tolerance on a set of plants (specified insensitivity, and the box design).
+
+For impulses A_i >= 0 (sum 1) on a time grid t_i = i dt, the condition
+
+    sum_k c_sk |S(w_sk)| <= tol   for every plant s,   S(w) = sum_i A_i exp(j w t_i)
+
+is convex in A. Each |S| is bounded by an auxiliary s_m >= Re(exp(-j theta_q) S) over Q
+directions theta_q (then |S| cos(pi / Q) <= s_m), which makes it a linear program (solved by
+scipy's HiGHS). The shortest shaper is found by bisection on the number of impulses: the best
+reachable residual falls as the grid grows (a shorter shaper is a longer one with zeros).
+
+Used with c = 1 over a band of one mode it is the specified-insensitivity (SI) shaper of
+Singhose et al.; with c the sway of each mode of each plant of an uncertainty box (alpha |g|
+V_ref(w) / w^2, V_ref the trapezoid's own residual) it designs for the box's actual modes.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cfstream.errors import PlanError
+from cfstream.profiles.onoff import OnOffCommand
+from cfstream.profiles.residual import residual
+from cfstream.profiles.shapers import Shaper, shaped
+from cfstream.profiles.uncertainty import DESIGN_POINTS, Uncertainty, worst_residual
+
+#: Directions of the polygon bounding each |S(w)| (conservative by 1 / cos(pi / Q) = 3.5 %).
+DIRECTIONS = 12
+#: Impulses below this (after the LP) are dropped and the rest renormalized.
+NEGLIGIBLE = 1e-9
+
+
+@dataclass(frozen=True)
+class Design:
+    """A designed shaper and the residual it reaches on the plants it was designed on."""
+
+    shaper: Shaper
+    residual: float
+
+
+def _solve(w: np.ndarray, c: np.ndarray, count: int, dt: float, name: str) -> Design:
+    """The impulses on ``count`` grid times minimizing the worst weighted residual."""
+    from scipy.optimize import linprog  # half a second to import: only when designing
+    from scipy.sparse import bmat, csr_matrix
+
+    plants, modes = w.shape
+    m = plants * modes
+    t = np.arange(count) * dt
+    theta = np.arange(DIRECTIONS) * (2.0 * np.pi / DIRECTIONS)
+    phase = np.multiply.outer(w.ravel(), t)[:, None, :] - theta[None, :, None]  # (m, Q, count)
+    rows_a = csr_matrix(np.cos(phase).reshape(m * DIRECTIONS, count))
+    rows_s = -csr_matrix(np.repeat(np.eye(m), DIRECTIONS, axis=0))
+    # variables: A (count), s (m), r (1): minimize r with sum_k c s <= r for every plant
+    weights = csr_matrix((c.ravel(), (np.repeat(np.arange(plants), modes), np.arange(m))),
+                         shape=(plants, m))
+    upper = bmat([[rows_a, rows_s, None],
+                  [None, weights, -csr_matrix(np.ones((plants, 1)))]], format="csr")
+    b_upper = np.zeros(upper.shape[0])
+    equal = csr_matrix(np.concatenate((np.ones(count), np.zeros(m + 1)))[None, :])
+    cost = np.zeros(count + m + 1)
+    cost[-1] = 1.0
+    result = linprog(cost, A_ub=upper, b_ub=b_upper, A_eq=equal, b_eq=[1.0],
+                     bounds=(0, None), method="highs")
+    a = np.where(result.x[:count] > NEGLIGIBLE, result.x[:count], 0.0)
+    keep = np.flatnonzero(a)
+    a = a[keep] / a[keep].sum()
+    shaper = Shaper(name, tuple(float(x) for x in a), tuple(float(x) for x in t[keep] - t[keep[0]]))
+    s = np.abs(np.exp(1j * np.multiply.outer(w, shaper.times)) @ a)
+    return Design(shaper, float(np.max(np.sum(c * s, axis=-1))))
+
+
+def shortest(w: np.ndarray, c: np.ndarray, tolerance: float, dt: float, longest: float,
+             name: str) -> Design | None:
+    """The shortest shaper on the grid ``dt`` (s) with every plant's weighted residual
+    sum_k c |S(w)| <= ``tolerance``, up to ``longest`` s; None if even that one exceeds it
+    (the best reachable is then :func:`best_reachable`)."""
+    high = max(2, math.ceil(longest / dt) + 1)
+    best = _solve(w, c, high, dt, name)
+    if best.residual > tolerance:
+        return None
+    low = 1  # one impulse: the unshaped reference, not within tolerance unless it is alone
+    while high - low > 1:
+        middle = (low + high) // 2
+        trial = _solve(w, c, middle, dt, name)
+        if trial.residual <= tolerance:
+            high, best = middle, trial
+        else:
+            low = middle
+    return best
+
+
+def best_reachable(w: np.ndarray, c: np.ndarray, dt: float, longest: float) -> float:
+    """The smallest worst weighted residual a shaper up to ``longest`` s reaches."""
+    return _solve(w, c, max(2, math.ceil(longest / dt) + 1), dt, "best").residual
+
+
+#: Frequencies per band a specified-insensitivity shaper is designed on.
+SI_POINTS = 25
+#: Redesigns, each with the design tolerance tightened by what the finer check found.
+TIGHTENINGS = 3
+
+
+@functools.lru_cache(maxsize=64)
+def specified_insensitivity(w: float, band: float, level: float = 0.05) -> Shaper:
+    """The shortest positive shaper with V <= ``level`` over w (1 +- band / 2), on a grid of
+    a 24th of the period in time (cached: the same mode is designed once per process)."""
+    ws = np.linspace(w * (1.0 - band / 2.0), w * (1.0 + band / 2.0), SI_POINTS)[:, None]
+    period = 2.0 * math.pi / w
+    design = shortest(ws, np.ones_like(ws), level * math.cos(math.pi / DIRECTIONS),
+                      period / 24.0, 2.0 * period, "si")
+    if design is None:  # two periods hold EI2, whose band is wider than any asked here
+        raise PlanError("si", f"no shaper within two periods keeps V <= {level:g} over a "
+                              f"band of {band:g}")
+    return design.shaper
+
+
+def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shaper | None,
+                                                                           float]:
+    """The shortest positive shaper on ``reference`` whose worst residual sway over
+    ``uncertainty`` (checked on its finer grid) is within its tolerance; or None and the best
+    worst residual reachable within the longest shaper tried (twice the sum of the slowest
+    periods of every mode: longer than a two-hump EI on each)."""
+    tolerance = uncertainty.tolerance
+    assert tolerance is not None
+    w, g = uncertainty.grid(DESIGN_POINTS)
+    c = np.abs(g) * reference.alpha * residual(reference, w.ravel()).reshape(w.shape) / (w * w)
+    dt = 2.0 * math.pi / float(np.max(w)) / 24.0
+    longest = 2.0 * float(np.sum(2.0 * math.pi / np.min(w, axis=0)))
+    target = tolerance
+    for _ in range(TIGHTENINGS):
+        design = shortest(w, c, target, dt, longest, "robust")
+        if design is None:
+            return None, best_reachable(w, c, dt, longest)
+        worst = worst_residual(shaped(reference, design.shaper), uncertainty)
+        if worst <= tolerance:
+            return design.shaper, worst
+        target *= 0.995 * tolerance / worst
+    return None, worst
