@@ -46,6 +46,7 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    PrivateAttr,
     Tag,
     field_validator,
     model_validator,
@@ -54,6 +55,7 @@ from pydantic import (
 from cfstream.drivers.plant_settings import CraneSection, plant_settings, with_crane
 from cfstream.drivers.registry import drive_kinds, is_drive_kind
 from cfstream.errors import ConfigError
+from cfstream.profiles.uncertainty import Uncertainty
 from cfstream.schema import (
     CHECK,
     MAX_WHOLE,
@@ -67,7 +69,8 @@ from cfstream.schema import (
     tagged,
     validate,
 )
-from cfstream.sim.crane import crane_linear_model
+from cfstream.sim.crane import CraneParams, crane_linear_model
+from cfstream.streamer.uncertainty import UncertaintySection, build_uncertainty
 from cfstream.textfile import read_text
 from cfstream.yamlfile import join, parse_yaml
 
@@ -182,6 +185,10 @@ class AxisConfig:
     damping: tuple[float, ...] = ()  # empty: undamped
     crane: Mapping[str, Any] | None = None
     hoist: HoistRange = field(default_factory=HoistRange)
+    #: what the crane may really be, its worst residual within residual_tolerance
+    uncertainty: Uncertainty | None = None
+    #: the ``uncertainty:`` key it came from: a job's hoist rebuilds it around its crane
+    uncertainty_section: UncertaintySection | None = None
 
     def crane_modes(self, cable_length: float | None = None,
                     payload_mass: float | None = None) -> tuple[float, ...]:
@@ -190,6 +197,14 @@ class AxisConfig:
         if self.crane is None:
             raise ValueError(f"axis {self.name!r} has no crane")
         return hung(self.crane, cable_length, payload_mass).modes()
+
+    def crane_params(self, cable_length: float | None = None,
+                     payload_mass: float | None = None) -> CraneParams | None:
+        """The axis's crane as the crane model takes it, at this cable length and payload
+        (each default: the configured); None when the modes were not given by a crane."""
+        if self.crane is None:
+            return None
+        return hung(self.crane, cable_length, payload_mass).params()
 
     def plant_modes(self, cable_length: float | None = None,
                     payload_mass: float | None = None) -> tuple[float, ...] | None:
@@ -512,6 +527,9 @@ class AxisSection(Section):
         "the sway a move may start and end with: above it a move first cancels it, and a "
         "move ending above it is reported swaying (sway_exceeded)",
         DEFAULT_RESIDUAL_TOLERANCE, unit="m", gt=0)
+    uncertainty: Annotated[UncertaintySection | None, NOT_NULL] = setting(
+        "what the crane may really be: ranges of its parameters or modes_percent; "
+        "residual_tolerance is then the worst case over it (profile auto, robust)", None)
 
     @model_validator(mode="after")
     def _damping_per_mode(self) -> AxisSection:
@@ -554,6 +572,8 @@ class ConfigFile(Section):
     """A config file: the tick period, the real-time options, the watchdog, the stops, the
     daemon's bounds and the axes."""
 
+    _uncertainties: dict[str, Uncertainty] = PrivateAttr(default_factory=dict)
+
     period: float = setting("the tick period: one setpoint per axis per period", unit="s",
                             ge=MIN_PERIOD, le=1.0)
     realtime: RealtimeSection = setting("OS real-time measures", RealtimeSection())
@@ -571,6 +591,19 @@ class ConfigFile(Section):
             check_modes(axis.modes, self.period, "axes", name, "modes")
         return self
 
+    @model_validator(mode="after")
+    def _build_uncertainties(self) -> ConfigFile:
+        """Each axis's uncertainty as plants (refused here, naming its key, when a range is
+        non-physical or reaches a mode above Nyquist)."""
+        self._uncertainties = {
+            name: build_uncertainty(axis.uncertainty,
+                                    (axis.modes.crane.params()
+                                     if isinstance(axis.modes, CraneModes) else None),
+                                    mode_values(axis.modes), axis.residual_tolerance, self.period,
+                                    "axes", name, "uncertainty")
+            for name, axis in self.axes.items() if axis.uncertainty is not None}
+        return self
+
     def config(self, source: str) -> Config:
         """The validated configuration, ``source`` being the file it came from."""
         axes = {name: AxisConfig(
@@ -585,7 +618,8 @@ class ConfigFile(Section):
             damping=axis.damping_ratios(),
             crane=(MappingProxyType(axis.modes.crane.model_dump())
                    if isinstance(axis.modes, CraneModes) else None),
-            hoist=axis.hoist.range())
+            hoist=axis.hoist.range(), uncertainty=self._uncertainties.get(name),
+            uncertainty_section=axis.uncertainty)
             for name, axis in self.axes.items()}
         return Config(period=self.period, axes=MappingProxyType(axes),
                       realtime=self.realtime.options(), watchdog=self.watchdog.limits(),

@@ -15,6 +15,8 @@ a dwell; every key is listed in docs/reference/jobs.md, generated from the schem
     robust: [2.61]                # optional: design modes to make robust
     cable_length: 4.5             # optional, m: the hoist for this move (a {crane} axis)
     payload_mass: 0               # optional, kg: this move's load (0: the empty hook)
+    uncertainty: {cable_length: [3.42, 4.18], payload_mass: [5, 30]}  # or {modes_percent: 10}
+    residual_tolerance: 0.0044    # m, worst case over the uncertainty; default: the axis's
 
     moves:                        # instead of the single-move keys above
       - {axis: trolley, distance: 2.0}
@@ -45,7 +47,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -53,6 +55,7 @@ from pydantic import (
     AfterValidator,
     Discriminator,
     Field,
+    PrivateAttr,
     Tag,
     ValidationInfo,
     field_validator,
@@ -61,6 +64,7 @@ from pydantic import (
 
 from cfstream.errors import ConfigError
 from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
+from cfstream.profiles.uncertainty import Uncertainty
 from cfstream.schema import (
     CHECK,
     NOT_NULL,
@@ -82,6 +86,7 @@ from cfstream.streamer.config import (
     check_modes,
     mode_values,
 )
+from cfstream.streamer.uncertainty import UncertaintySection, build_uncertainty
 from cfstream.textfile import read_text
 from cfstream.yamlfile import join, parse_yaml
 
@@ -115,6 +120,9 @@ class Move:
     #: The hoist for this move (m, kg); None: the configured crane's.
     cable_length: float | None = None
     payload_mass: float | None = None
+    #: what the crane may really be and the worst residual allowed over it (the job's or
+    #: the axis's ``uncertainty`` and ``residual_tolerance``)
+    uncertainty: Uncertainty | None = None
 
     def distance_from(self, start: float) -> float:
         """The signed distance to travel from ``start`` (m)."""
@@ -139,7 +147,8 @@ class Move:
         return MoveRequest(distance=self.distance_from(start), alpha=self.accel,
                            modes=self.modes, fuel=self.fuel,
                            velocity_limit=self.velocity_limit, policy=self.policy,
-                           robust_modes=self.robust_modes, damping=self.damping)
+                           robust_modes=self.robust_modes, damping=self.damping,
+                           uncertainty=self.uncertainty)
 
 
 @dataclass(frozen=True)
@@ -228,6 +237,8 @@ class MoveSection(Section):
     """One axis's move: exactly one of distance and target, at most one of fuel and
     velocity_limit; what is left out comes from the axis's config."""
 
+    _uncertainty: Uncertainty | None = PrivateAttr(default=None)
+
     axis: Text = setting("the axis to move: a name under the config's axes")
     distance: Annotated[float | None, NOT_NULL, AfterValidator(_nonzero)] = setting(
         "how far to move, relative, either sign (or give target)", None, unit="m")
@@ -254,6 +265,13 @@ class MoveSection(Section):
     payload_mass: Annotated[float | None, NOT_NULL] = setting(
         "the load for this move (0: the empty hook, one mode); as cable_length", None,
         unit="kg", ge=0, derived="the configured crane's")
+    uncertainty: Annotated[UncertaintySection | None, NOT_NULL] = setting(
+        "what the crane may really be for this move (the axis's keys)", None,
+        derived="the axis's uncertainty")
+    residual_tolerance: Annotated[float | None, NOT_NULL] = setting(
+        "the worst residual sway this move may end with over the uncertainty (planning: "
+        "profile auto and robust); the same meaning as the axis's key, for this move", None,
+        unit="m", gt=0, derived="the axis's residual_tolerance")
 
     @field_validator("axis")
     @classmethod
@@ -274,7 +292,9 @@ class MoveSection(Section):
         for name in ("modes", "robust"):
             if (modes := getattr(self, name)) is not None:
                 check_modes(modes, period, name)
-        self._check_hoist(context(info, "config").axes[self.axis], period)
+        axis = context(info, "config").axes[self.axis]
+        self._check_hoist(axis, period)
+        self._uncertainty = self._move_uncertainty(axis, period)
         return self
 
     def _check_hoist(self, axis: AxisConfig, period: float) -> None:
@@ -300,16 +320,43 @@ class MoveSection(Section):
             if (above := above_nyquist(w, period)) is not None:
                 raise problem(above, given[0])
 
+    def _hoisted(self) -> bool:
+        return self.cable_length is not None or self.payload_mass is not None
+
+    def _design_modes(self, axis: AxisConfig) -> tuple[float, ...]:
+        """The modes the move is designed for: its own, its hoist's, or the axis's."""
+        if self.modes is not None:
+            return mode_values(self.modes)
+        if self._hoisted():
+            return axis.crane_modes(self.cable_length, self.payload_mass)
+        return axis.modes
+
+    def _move_uncertainty(self, axis: AxisConfig, period: float) -> Uncertainty | None:
+        """The move's uncertainty with its tolerance: its own ``uncertainty`` around its
+        crane (re-hung at its hoist), else the axis's, rebuilt around the re-hung crane when
+        the move gives a hoist (the axis's plants are around the configured one)."""
+        tolerance = axis.residual_tolerance if self.residual_tolerance is None else (
+            self.residual_tolerance)
+        section, at = self.uncertainty, "uncertainty"
+        if section is None and self._hoisted() and axis.uncertainty_section is not None:
+            section, at = axis.uncertainty_section, (
+                "cable_length" if self.cable_length is not None else "payload_mass")
+        if section is not None:
+            crane = (axis.crane_params(self.cable_length, self.payload_mass)
+                     if self.modes is None else None)
+            return build_uncertainty(section, crane, self._design_modes(axis), tolerance,
+                                     period, at)
+        if axis.uncertainty is not None:
+            return replace(axis.uncertainty, tolerance=tolerance)
+        return None
+
     def move(self, config: Config, key: str) -> Move:
         """The move, the axis's defaults filled in; ``key`` is its key path in the job."""
         axis = config.axes[self.axis]
         velocity_limit = self.velocity_limit
         if self.fuel is None and velocity_limit is None:
             velocity_limit = axis.v_max
-        hoisted = self.cable_length is not None or self.payload_mass is not None
-        modes = (mode_values(self.modes) if self.modes is not None else
-                 axis.crane_modes(self.cable_length, self.payload_mass) if hoisted
-                 else axis.modes)
+        modes = self._design_modes(axis)
         return Move(
             axis=self.axis, profile=self.profile,
             accel=axis.a_max if self.accel is None else self.accel,
@@ -317,7 +364,7 @@ class MoveSection(Section):
             velocity_limit=velocity_limit, policy=self.fuel_policy,
             robust_modes=() if self.robust is None else mode_values(self.robust), key=key,
             damping=damping_for(axis.damping, modes), cable_length=self.cable_length,
-            payload_mass=self.payload_mass)
+            payload_mass=self.payload_mass, uncertainty=self._uncertainty)
 
 
 def damping_for(damping: tuple[float, ...], modes: tuple[float, ...]) -> tuple[float, ...]:
