@@ -360,6 +360,14 @@ def plan_si(request: MoveRequest) -> Plan:
                         (f"si: V <= 5% over +-{SI_BAND / 2:.0%} of each mode",))
 
 
+class Unreachable(PlanError):
+    """A residual tolerance the robust design cannot meet; ``best`` (m) is what it reaches."""
+
+    def __init__(self, best: float, reason: str) -> None:
+        super().__init__("residual_tolerance", reason)
+        self.best = best
+
+
 def plan_robust(request: MoveRequest) -> Plan:
     """The shortest positive shaper whose worst residual sway over the request's uncertainty
     is within its tolerance (designed on a coarse grid, checked on a finer one)."""
@@ -372,9 +380,8 @@ def plan_robust(request: MoveRequest) -> Plan:
                                        "residual_tolerance; give both")
     shaper, best = design_for(reference.command, unc)
     if shaper is None:
-        raise PlanError("residual_tolerance",
-                        f"{unc.tolerance:g} m cannot be met over {unc.label}: the best "
-                        f"reachable worst-case residual is {best:.3g} m")
+        raise Unreachable(best, f"{unc.tolerance:g} m cannot be met over {unc.label}: the "
+                                f"best reachable worst-case residual is {best:.3g} m")
     return _shaped_plan("robust", reference, shaper, request)
 
 
@@ -399,7 +406,9 @@ def plan_auto(request: MoveRequest) -> Plan:
         try:
             p = plan(family, request)
         except PlanError as exc:
-            candidates.append(Candidate(family, None, None, None, str(exc)))
+            candidates.append(Candidate(family, None,
+                                        exc.best if isinstance(exc, Unreachable) else None,
+                                        None, exc.reason))
             continue
         p = replace(p, uncertainty=unc)
         plans.append(p)

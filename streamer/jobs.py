@@ -123,6 +123,9 @@ class Move:
     #: what the crane may really be and the worst residual allowed over it (the job's or
     #: the axis's ``uncertainty`` and ``residual_tolerance``)
     uncertainty: Uncertainty | None = None
+    #: the ``uncertainty:`` key it was built from: a move re-hung on the command line
+    #: (plan --cable-length) rebuilds it around its crane
+    uncertainty_section: UncertaintySection | None = None
 
     def distance_from(self, start: float) -> float:
         """The signed distance to travel from ``start`` (m)."""
@@ -238,6 +241,7 @@ class MoveSection(Section):
     velocity_limit; what is left out comes from the axis's config."""
 
     _uncertainty: Uncertainty | None = PrivateAttr(default=None)
+    _uncertainty_section: UncertaintySection | None = PrivateAttr(default=None)
 
     axis: Text = setting("the axis to move: a name under the config's axes")
     distance: Annotated[float | None, NOT_NULL, AfterValidator(_nonzero)] = setting(
@@ -294,7 +298,7 @@ class MoveSection(Section):
                 check_modes(modes, period, name)
         axis = context(info, "config").axes[self.axis]
         self._check_hoist(axis, period)
-        self._uncertainty = self._move_uncertainty(axis, period)
+        self._uncertainty, self._uncertainty_section = self._move_uncertainty(axis, period)
         return self
 
     def _check_hoist(self, axis: AxisConfig, period: float) -> None:
@@ -331,10 +335,12 @@ class MoveSection(Section):
             return axis.crane_modes(self.cable_length, self.payload_mass)
         return axis.modes
 
-    def _move_uncertainty(self, axis: AxisConfig, period: float) -> Uncertainty | None:
-        """The move's uncertainty with its tolerance: its own ``uncertainty`` around its
-        crane (re-hung at its hoist), else the axis's, rebuilt around the re-hung crane when
-        the move gives a hoist (the axis's plants are around the configured one)."""
+    def _move_uncertainty(self, axis: AxisConfig, period: float
+                          ) -> tuple[Uncertainty | None, UncertaintySection | None]:
+        """The move's uncertainty with its tolerance, and the key it came from: its own
+        ``uncertainty`` around its crane (re-hung at its hoist), else the axis's, rebuilt
+        around the re-hung crane when the move gives a hoist (the axis's plants are around
+        the configured one)."""
         tolerance = axis.residual_tolerance if self.residual_tolerance is None else (
             self.residual_tolerance)
         section, at = self.uncertainty, "uncertainty"
@@ -345,10 +351,10 @@ class MoveSection(Section):
             crane = (axis.crane_params(self.cable_length, self.payload_mass)
                      if self.modes is None else None)
             return build_uncertainty(section, crane, self._design_modes(axis), tolerance,
-                                     period, at)
+                                     period, at), section
         if axis.uncertainty is not None:
-            return replace(axis.uncertainty, tolerance=tolerance)
-        return None
+            return replace(axis.uncertainty, tolerance=tolerance), axis.uncertainty_section
+        return None, None
 
     def move(self, config: Config, key: str) -> Move:
         """The move, the axis's defaults filled in; ``key`` is its key path in the job."""
@@ -364,7 +370,8 @@ class MoveSection(Section):
             velocity_limit=velocity_limit, policy=self.fuel_policy,
             robust_modes=() if self.robust is None else mode_values(self.robust), key=key,
             damping=damping_for(axis.damping, modes), cable_length=self.cable_length,
-            payload_mass=self.payload_mass, uncertainty=self._uncertainty)
+            payload_mass=self.payload_mass, uncertainty=self._uncertainty,
+            uncertainty_section=self._uncertainty_section)
 
 
 def damping_for(damping: tuple[float, ...], modes: tuple[float, ...]) -> tuple[float, ...]:

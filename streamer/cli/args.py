@@ -8,6 +8,8 @@ import dataclasses
 import math
 from typing import Any
 
+from pydantic_core import PydanticCustomError
+
 from cfstream.errors import ConfigError, PlanError
 from cfstream.profiles.planner import POLICIES, PROFILES
 from cfstream.profiles.validate import nonzero, positive, sorted_modes
@@ -21,6 +23,7 @@ from cfstream.streamer.jobs import (
     load_job,
 )
 from cfstream.streamer.loop.runner import AT_TARGET
+from cfstream.streamer.uncertainty import UncertaintySection, build_uncertainty
 from cfstream.yamlfile import join
 
 
@@ -57,6 +60,12 @@ def add_command_arguments(parser: argparse.ArgumentParser, *, job_required: bool
     parser.add_argument("--damping", type=float, nargs="+", metavar="Z",
                         help="design damping ratio: one for every mode, or one per mode "
                              "(default: the axis's damping)")
+    parser.add_argument("--modes-percent", type=float, metavar="P",
+                        help="uncertainty: every design mode off by up to P %% (instead of the "
+                             "job's or axis's uncertainty)")
+    parser.add_argument("--residual-tolerance", type=float, metavar="M",
+                        help="worst residual sway (m) allowed over the uncertainty "
+                             "(profile auto, robust)")
 
 
 def add_stop_at(parser: argparse.ArgumentParser) -> None:
@@ -182,8 +191,18 @@ def _hung(move: Move, config: Config, cable_length: float | None,
         raise PlanError(f"--{problem[1].replace('_', '-')}", problem[0])
     modes = axis.crane_modes(cable_length, payload_mass)
     check_below_nyquist(modes, given, "command line", config.period)
+    uncertainty = move.uncertainty
+    if uncertainty is not None and move.uncertainty_section is not None:
+        # the plants were around the crane before the flags re-hung it
+        try:
+            uncertainty = build_uncertainty(move.uncertainty_section,
+                                            axis.crane_params(cable_length, payload_mass),
+                                            modes, uncertainty.tolerance, config.period)
+        except PydanticCustomError as exc:  # a non-physical or above-Nyquist plant
+            raise PlanError(given, str(exc)) from None
     return dataclasses.replace(move, cable_length=cable_length, payload_mass=payload_mass,
-                               modes=modes, damping=damping_for(axis.damping, modes))
+                               modes=modes, damping=damping_for(axis.damping, modes),
+                               uncertainty=uncertainty)
 
 
 def _move_from_flags(args: argparse.Namespace) -> Move:
@@ -211,7 +230,7 @@ def _select(job: Job, axis: str | None) -> Move:
 
 
 _OVERRIDE_FLAGS = ("distance", "accel", "modes", "fuel", "velocity_limit", "fuel_policy",
-                   "robust", "profile", "damping")
+                   "robust", "profile", "damping", "modes_percent", "residual_tolerance")
 
 
 def _overrides(args: argparse.Namespace) -> bool:
@@ -272,4 +291,38 @@ def _apply(move: Move, args: argparse.Namespace, config: Config | None) -> Move:
         changes["damping"] = damping_for(move.damping, modes)
     if args.robust:
         changes["robust_modes"] = tuple(args.robust)
-    return dataclasses.replace(move, **changes)
+    moved = dataclasses.replace(move, **changes)
+    uncertainty, section = _uncertainty(moved, args, config)
+    return dataclasses.replace(moved, uncertainty=uncertainty, uncertainty_section=section)
+
+
+def _uncertainty(move: Move, args: argparse.Namespace, config: Config | None) -> Any:
+    """The move's uncertainty with --modes-percent and --residual-tolerance applied, and the
+    section it is built from."""
+    if args.modes_percent is None and args.residual_tolerance is None:
+        return move.uncertainty, move.uncertainty_section
+    axis = config.axes.get(move.axis) if config is not None else None
+    tolerance = args.residual_tolerance
+    if tolerance is None:
+        tolerance = move.uncertainty.tolerance if move.uncertainty is not None else (
+            axis.residual_tolerance if axis is not None else None)
+    else:
+        positive("--residual-tolerance", tolerance)
+    if args.modes_percent is None:
+        if move.uncertainty is None:
+            raise PlanError("--residual-tolerance", "needs an uncertainty (--modes-percent, "
+                                                    "or the job's or axis's uncertainty)")
+        return (dataclasses.replace(move.uncertainty, tolerance=tolerance),
+                move.uncertainty_section)
+    if not 0.0 < args.modes_percent < 100.0:
+        raise PlanError("--modes-percent", f"must be in (0, 100), got {args.modes_percent!r}")
+    if not move.modes:
+        raise PlanError("--modes", "an uncertainty of the modes needs modes")
+    crane = (axis.crane_params(move.cable_length, move.payload_mass)
+             if axis is not None and not args.modes else None)
+    section = UncertaintySection(modes_percent=args.modes_percent)
+    try:
+        return build_uncertainty(section, crane, move.modes, tolerance,
+                                 config.period if config else 1e-9), section
+    except PydanticCustomError as exc:  # a mode of the range above Nyquist
+        raise PlanError("--modes-percent", str(exc)) from None

@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from cfstream.profiles.planner import Plan, plan
+from cfstream.profiles.uncertainty import sway_residuals
 from cfstream.streamer.cli.args import add_command_arguments, move_and_config, steps_from_args
 from cfstream.streamer.cli.stepwise import AxisStep, axis_steps, describe
 
@@ -30,19 +31,53 @@ def _factor_rows(p: Plan) -> list[str]:
 
 
 def _mode_rows(p: Plan) -> list[str]:
-    """One row per design mode: residual V(w) and 5 % insensitivity (robust: before/after)."""
+    """One row per design mode: residual V(w), 5 % insensitivity on the paper's scale and on
+    the standard one (docs/shaping.md), robust: the paper's before/after."""
     plain = p.without_robust
-    head = "mode (rad/s)      V(w)  5% insens." + ("  without robust" if plain else "")
+    head = ("mode (rad/s)      V(w)  5% insens.  standard" +
+            ("  without robust" if plain else ""))
     rows = ["", head + ("  damping" if p.damping_ratios else "")]
     before = plain.insensitivities if plain else (None,) * len(p.modes)
     damping = p.damping_ratios or (None,) * len(p.modes)
-    for w, v, width, was, z in zip(p.modes, p.residuals, p.insensitivities, before, damping,
-                                   strict=True):
+    for w, v, width, std, was, z in zip(p.modes, p.residuals, p.insensitivities,
+                                        p.standard_insensitivities, before, damping,
+                                        strict=True):
         mark = "  (robust)" if w in p.robust_modes else ""
-        row = f"{w:12.6g}  {v:8.1e}  {width:10.4f}"
+        row = f"{w:12.6g}  {v:8.1e}  {width:10.4f}  {std:8.4f}"
         row += (f"  {was:14.4f}" if was is not None else "") + (f"  {z:7.4f}" if z is not None
                                                                  else "")
         rows.append(row + mark)
+    return rows
+
+
+#: Frequency errors of the residual table (every mode off by the same fraction).
+FREQUENCY_ERRORS = (-0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2)
+
+
+def _uncertainty_rows(p: Plan) -> list[str]:
+    """The worst and nominal residual sway over the uncertainty, the residual against a
+    frequency error of the nominal plant's modes, and auto's candidates."""
+    unc = p.uncertainty
+    if unc is None:
+        return []
+    nominal_w, gains = unc.nominal
+    tolerance = "-" if unc.tolerance is None else f"{unc.tolerance * 100:.3g} cm"
+    rows = ["", f"uncertainty    {unc.label}",
+            f"residual       nominal {p.nominal_residual * 100:.3g} cm, worst "
+            f"{p.worst_residual * 100:.3g} cm (tolerance {tolerance})",
+            "", "freq. error   residual (cm)"]
+    for error in FREQUENCY_ERRORS:
+        sway = sway_residuals(p.command, (nominal_w * (1.0 + error), gains))[0]
+        rows.append(f"{error:+10.0%}   {sway * 100:12.4f}")
+    if p.candidates:
+        rows += ["", "candidate     duration (s)  worst (cm)  peak sway (cm)"]
+        for c in p.candidates:
+            if c.duration is None:
+                rows.append(f"{c.profile:<12}  refused: {c.refused}")
+                continue
+            mark = "  <- chosen" if c.profile == p.profile else ""
+            rows.append(f"{c.profile:<12}  {c.duration:12.4f}  {c.worst_residual * 100:10.4f}"
+                        f"  {c.peak_sway * 100:14.4f}{mark}")
     return rows
 
 
@@ -65,15 +100,24 @@ def format_plan(p: Plan) -> str:
         lines += _factor_rows(p)
     if p.modes:
         lines += _mode_rows(p)
+    lines += _uncertainty_rows(p)
     lines += ["", "   i   t_i (s)      level"]
-    lines += [f"{i + 1:4d}   {t:10.6f}   {lv:+d}" if lv else f"{i + 1:4d}   {t:10.6f}    0"
+    lines += [f"{i + 1:4d}   {t:10.6f}   {_level(lv)}"
               for i, (t, lv) in enumerate(zip(c.switch_times, c.levels, strict=True))]
     lines += [f"note: {note}" for note in p.notes]
-    if p.damping_ratios:
+    if p.damping_ratios and p.shaper is None:  # a shaper's impulses take the damping
         lines.append(f"note: the modes' damping leaves V = "
                      f"{', '.join(f'{v:.3g}' for v in p.residuals)} (equal on-off pulses "
                      "cannot cancel a damped mode; delays placed at the damped frequencies)")
     return "\n".join(lines)
+
+
+def _level(level: float) -> str:
+    """An on-off level as +1 / -1 / 0 (as always); a shaped one as a signed fraction."""
+    if not level:
+        return " 0"
+    return f"{level:+d}" if float(level).is_integer() and isinstance(level, int) else (
+        f"{level:+.6f}")
 
 
 def execute(args: argparse.Namespace) -> int:

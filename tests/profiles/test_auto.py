@@ -1,0 +1,72 @@
+"""Uncertainty, the robust design and auto: the issue's box, the front, the refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cfstream.errors import PlanError
+from cfstream.profiles.planner import MoveRequest, plan
+from cfstream.profiles.uncertainty import sway_residuals, worst_residual
+from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
+from cfstream.sim.metrics import residual_vibration
+from cfstream.sim.simulate import command_input
+from cfstream.sim.uncertainty import box_uncertainty
+
+BOX = {"cable_length": (3.42, 4.18), "payload_mass": (5.0, 30.0)}
+
+
+def _request(tolerance):
+    u = box_uncertainty(CraneParams(), BOX, crane_linear_model, tolerance)
+    return MoveRequest(4.0, 0.678, crane_modes(CraneParams()), velocity_limit=0.339,
+                       uncertainty=u)
+
+
+@pytest.fixture(scope="module")
+def auto_plan():
+    return plan("auto", _request(0.0044))
+
+
+def test_worst_residual_is_the_simulated_sway_at_the_worst_plant():
+    p = plan("zvd", _request(0.0044))
+    # the issue's ZVD x ZVD figure, and the sway the linear simulation leaves at a corner
+    assert p.worst_residual == pytest.approx(0.0044, abs=0.0001)
+    corner = crane_linear_model(CraneParams(cable_length=3.42, payload_mass=5.0))
+    simulated = float(residual_vibration(corner, command_input(p.command))[0])
+    plants = np.array([corner.frequencies]), np.array([corner.deflection_gains])
+    assert simulated == pytest.approx(float(sway_residuals(p.command, plants)[0]), rel=1e-6)
+
+
+def test_robust_beats_zvd_on_the_issue_box(auto_plan):
+    zvd = next(c for c in auto_plan.candidates if c.profile == "zvd")
+    robust = next(c for c in auto_plan.candidates if c.profile == "robust")
+    assert robust.duration < zvd.duration - 0.5
+    assert robust.worst_residual <= 0.0044
+    # checked on a grid finer than the check's (and the design's)
+    fine = worst_residual(plan("robust", _request(0.0044)).command,
+                          _request(0.0044).uncertainty, 41)
+    assert fine <= 0.0044 * 1.01
+
+
+def test_auto_is_on_the_front(auto_plan):
+    within = [c for c in auto_plan.candidates
+              if c.worst_residual is not None and c.duration is not None
+              and c.worst_residual <= 0.0044]
+    assert auto_plan.command.duration == min(c.duration for c in within)
+    assert auto_plan.worst_residual <= 0.0044
+
+
+def test_auto_without_uncertainty_is_the_default():
+    request = MoveRequest(4.0, 0.678, (1.4515, 2.6065), velocity_limit=0.339)
+    assert plan("auto", request).command == plan("closed-form", request).command
+
+
+def test_a_tolerance_nobody_meets_is_refused_naming_the_best():
+    with pytest.raises(PlanError, match="best reachable worst-case residual is") as info:
+        plan("auto", _request(1e-6))
+    assert info.value.key == "residual_tolerance"
+
+
+def test_robust_needs_an_uncertainty():
+    with pytest.raises(PlanError, match="uncertainty"):
+        plan("robust", MoveRequest(4.0, 0.678, (1.4515, 2.6065), velocity_limit=0.339))
