@@ -396,9 +396,10 @@ def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float
 # -- public builder ---------------------------------------------------------------------------
 
 
-#: A robust mode matches a design mode within this relative difference (the 6 significant
-#: digits the plan table prints are enough to name one).
-ROBUST_MATCH = 1e-5
+#: A robust mode matches a design mode within this relative difference, 0.1 %: a mode is
+#: named by the digits an engineer quotes (1.4515 for the crane's 1.45152761), not only by the
+#: 6 the plan table prints; two design modes that close are refused as ambiguous unless exact.
+ROBUST_MATCH = 1e-3
 
 
 def _robust_indices(modes: tuple[float, ...], robust: Sequence[float]) -> set[int]:

@@ -75,22 +75,37 @@ def _solve(w: np.ndarray, c: np.ndarray, count: int, dt: float, name: str) -> De
 
 
 def shortest(w: np.ndarray, c: np.ndarray, tolerance: float, dt: float, longest: float,
-             name: str) -> Design | None:
+             name: str, guess: float | None = None) -> Design | None:
     """The shortest shaper on the grid ``dt`` (s) with every plant's weighted residual
     sum_k c |S(w)| <= ``tolerance``, up to ``longest`` s; None if even that one exceeds it
-    (the best reachable is then :func:`best_reachable`)."""
-    high = max(2, math.ceil(longest / dt) + 1)
+    (the best reachable is then :func:`best_reachable`).
+
+    ``guess`` (s) is a duration likely to be feasible (a classical shaper's that meets the
+    tolerance): tried first, it brackets the search. Within the bracket the next count is
+    interpolated on log r (r(N), the best residual of N impulses, falls steadily with N),
+    every other step bisected, so a search takes 4-6 linear programs instead of 8-10."""
+    top = max(2, math.ceil(longest / dt) + 1)
+    high = top if guess is None else min(top, max(2, math.ceil(guess / dt) + 1))
     best = _solve(w, c, high, dt, name)
+    if best.residual > tolerance and high < top:
+        high, best = top, _solve(w, c, top, dt, name)
     if best.residual > tolerance:
         return None
-    low = 1  # one impulse: the unshaped reference, not within tolerance unless it is alone
+    # one impulse is the unshaped reference (r = sum c): never within a tolerance worth asking
+    low, r_low = 1, float(np.max(np.sum(c, axis=-1)))
+    step = 0
     while high - low > 1:
-        middle = (low + high) // 2
+        if step % 2 == 0 and r_low > tolerance > best.residual > 0.0:
+            fraction = math.log(r_low / tolerance) / math.log(r_low / best.residual)
+            middle = min(high - 1, max(low + 1, round(low + fraction * (high - low))))
+        else:
+            middle = (low + high) // 2
+        step += 1
         trial = _solve(w, c, middle, dt, name)
         if trial.residual <= tolerance:
             high, best = middle, trial
         else:
-            low = middle
+            low, r_low = middle, trial.residual
     return best
 
 
@@ -105,14 +120,32 @@ SI_POINTS = 25
 TIGHTENINGS = 3
 
 
-@functools.lru_cache(maxsize=64)
+#: unit_specified_insensitivity(0.4, 0.05), the si profile's, as designed (its test designs
+#: it again and compares): the profile then plans without a linear program, in microseconds.
+SI_UNIT_BAND_04 = Shaper(
+    "si", (0.24312869124536182, 0.0442238880049026, 0.18939214216117528, 0.1476924312956074,
+           0.14136363502116012, 0.2341992122717927),
+    (0.0, 2.356194490192345, 2.617993877991494, 3.665191429188092, 3.926990816987241,
+     6.544984694978735))
+
+
 def specified_insensitivity(w: float, band: float, level: float = 0.05) -> Shaper:
     """The shortest positive shaper with V <= ``level`` over w (1 +- band / 2), on a grid of
-    a 24th of the period in time (cached: the same mode is designed once per process)."""
-    ws = np.linspace(w * (1.0 - band / 2.0), w * (1.0 + band / 2.0), SI_POINTS)[:, None]
-    period = 2.0 * math.pi / w
+    a 24th of the period in time. V depends on w t only, so the shaper of w is that of 1 rad/s
+    with its times divided by w: one design per band and level (the si profile's is stored)."""
+    unit = SI_UNIT_BAND_04 if (band, level) == (0.4, 0.05) else unit_specified_insensitivity(
+        band, level)
+    return Shaper("si", unit.amplitudes, tuple(t / w for t in unit.times))
+
+
+@functools.lru_cache(maxsize=8)
+def unit_specified_insensitivity(band: float, level: float) -> Shaper:
+    """:func:`specified_insensitivity` of 1 rad/s, designed (a few linear programs)."""
+    ws = np.linspace(1.0 - band / 2.0, 1.0 + band / 2.0, SI_POINTS)[:, None]
+    period = 2.0 * math.pi
+    # EI's 1 period is the guess: an SI as insensitive as EI is at most as long.
     design = shortest(ws, np.ones_like(ws), level * math.cos(math.pi / DIRECTIONS),
-                      period / 24.0, 2.0 * period, "si")
+                      period / 24.0, 2.0 * period, "si", guess=period)
     if design is None:  # two periods hold EI2, whose band is wider than any asked here
         raise PlanError("si", f"no shaper within two periods keeps V <= {level:g} over a "
                               f"band of {band:g}")
@@ -124,7 +157,9 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     """The shortest positive shaper on ``reference`` whose worst residual sway over
     ``uncertainty`` (checked on its finer grid) is within its tolerance; or None and the best
     worst residual reachable within the longest shaper tried (twice the sum of the slowest
-    periods of every mode: longer than a two-hump EI on each)."""
+    periods of every mode: longer than a two-hump EI on each). The first guess of the search
+    is ZVD's duration on the nominal modes, which meets tolerances like the issue's; each
+    tightening starts from the last design's."""
     tolerance = uncertainty.tolerance
     assert tolerance is not None
     w, g = uncertainty.grid(DESIGN_POINTS)
@@ -132,12 +167,14 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     dt = 2.0 * math.pi / float(np.max(w)) / 24.0
     longest = 2.0 * float(np.sum(2.0 * math.pi / np.min(w, axis=0)))
     target = tolerance
+    guess = float(np.sum(2.0 * math.pi / uncertainty.nominal[0]))
     for _ in range(TIGHTENINGS):
-        design = shortest(w, c, target, dt, longest, "robust")
+        design = shortest(w, c, target, dt, longest, "robust", guess)
         if design is None:
             return None, best_reachable(w, c, dt, longest)
         worst = worst_residual(shaped(reference, design.shaper), uncertainty)
         if worst <= tolerance:
             return design.shaper, worst
         target *= 0.995 * tolerance / worst
+        guess = design.shaper.duration + 4.0 * dt
     return None, worst

@@ -102,3 +102,11 @@ def test_a_robust_mode_between_two_close_modes_is_ambiguous_unless_exact():
     assert refused.value.key == "robust"
     mm = multi_mode(close, 1.0, 0.5, 20.0, robust=[1.000001])  # exactly the second
     assert mm.robust_modes == (1.000001,)
+
+
+def test_a_robust_mode_is_matched_by_relative_tolerance_not_digits():
+    crane = (1.4515276096, 2.6065116217)  # the paper's crane's modes to 10 digits
+    mm = multi_mode(crane, 1.0, 0.678, 4.0, robust=[1.4515], budget=True)
+    assert mm.robust_modes == (crane[0],)
+    with pytest.raises(PlanError, match="not one of the design modes"):
+        multi_mode(crane, 1.0, 0.678, 4.0, robust=[1.46], budget=True)

@@ -9,6 +9,11 @@ import numpy as np
 import pytest
 
 from cfstream.profiles.planner import MoveRequest, plan
+from cfstream.profiles.robust import (
+    SI_UNIT_BAND_04,
+    specified_insensitivity,
+    unit_specified_insensitivity,
+)
 from cfstream.profiles.sampler import setpoints
 from cfstream.profiles.shapers import CLASSICAL, convolve, ei, ei2, insensitivity, zv, zvd
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
@@ -115,3 +120,19 @@ def test_shapers_refuse_robust_modes_and_no_modes():
 def test_every_classical_shaper_is_registered():
     for name in CLASSICAL:
         assert plan(name, MoveRequest(1.0, 1.0, (2.0,), velocity_limit=0.5)).profile == name
+
+
+def test_the_stored_si_shaper_is_the_design():
+    designed = unit_specified_insensitivity(0.4, 0.05)
+    assert designed.times == pytest.approx(SI_UNIT_BAND_04.times, abs=1e-9)
+    assert designed.amplitudes == pytest.approx(SI_UNIT_BAND_04.amplitudes, abs=1e-6)
+
+
+@pytest.mark.parametrize("w", [0.7, 2.6065])
+def test_si_keeps_its_specified_insensitivity(w):
+    s = specified_insensitivity(w, 0.4)
+    band = np.linspace(0.8, 1.2, 4001) * w
+    assert float(np.max(s.residual(band))) <= 0.05
+    assert min(s.amplitudes) > 0.0
+    assert math.fsum(s.amplitudes) == pytest.approx(1.0)
+    assert insensitivity(s, w) >= 0.4
