@@ -12,9 +12,9 @@ lies on the front (no offered family both faster and within the tolerance); and 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import time
-import dataclasses
 from dataclasses import dataclass
 
 from cfstream.errors import PlanError
@@ -118,7 +118,7 @@ def figure(results: list[tuple[Case, list[tuple[str, float, float, float]], str,
             ax.plot([d for d, _ in curve], [r * 100 for _, r in curve], "-", color="grey",
                     linewidth=1, label="robust design, tolerance swept")
         labels: dict[tuple[float, float], list[str]] = {}
-        for name, duration, worst, fine in rows:
+        for name, duration, _, fine in rows:
             ax.scatter(duration, fine * 100, marker="*" if name == chosen else "o",
                        s=160 if name == chosen else 40, zorder=3)
             labels.setdefault((round(duration, 2), round(fine * 100, 3)), []).append(name)
