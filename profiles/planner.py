@@ -410,7 +410,6 @@ def plan_auto(request: MoveRequest) -> Plan:
                                         exc.best if isinstance(exc, Unreachable) else None,
                                         None, exc.reason))
             continue
-        p = replace(p, uncertainty=unc)
         plans.append(p)
         candidates.append(Candidate(family, p.command.duration, p.worst_residual,
                                     _peak_sway(p, unc)))
@@ -474,12 +473,21 @@ def plan(profile: str, request: MoveRequest) -> Plan:
     command is built for the damped frequencies w sqrt(1 - zeta^2) (the free swing's, where a
     delay of an odd multiple of half its period puts equal pulses in antiphase), the
     shapers (OWN_DAMPING) take the ratios themselves, and the plan reports each mode's
-    residual with its damping (what equal pulses cannot cancel)."""
+    residual with its damping (what equal pulses cannot cancel). With an uncertainty, every
+    profile's plan carries it (its worst residual over it is reported)."""
     try:
         builder, _ = PROFILES[profile]
     except KeyError:
         raise PlanError("profile", f"unknown profile {profile!r}; known: "
                                    f"{', '.join(PROFILES)}") from None
+    result = _damped(profile, builder, request)
+    if request.uncertainty is not None and result.uncertainty is None:
+        return replace(result, uncertainty=request.uncertainty)
+    return result
+
+
+def _damped(profile: str, builder: Callable[[MoveRequest], Plan], request: MoveRequest) -> Plan:
+    """``builder``'s plan of ``request`` with its damping (see :func:`plan`)."""
     if not any(request.damping):
         return builder(replace(request, damping=()))
     modes, damping = _damped_modes(request)

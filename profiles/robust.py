@@ -46,26 +46,28 @@ class Design:
 def _solve(w: np.ndarray, c: np.ndarray, count: int, dt: float, name: str) -> Design:
     """The impulses on ``count`` grid times minimizing the worst weighted residual."""
     from scipy.optimize import linprog  # half a second to import: only when designing
-    from scipy.sparse import bmat, csr_matrix
 
     plants, modes = w.shape
     m = plants * modes
     t = np.arange(count) * dt
     theta = np.arange(DIRECTIONS) * (2.0 * np.pi / DIRECTIONS)
     phase = np.multiply.outer(w.ravel(), t)[:, None, :] - theta[None, :, None]  # (m, Q, count)
-    rows_a = csr_matrix(np.cos(phase).reshape(m * DIRECTIONS, count))
-    rows_s = -csr_matrix(np.repeat(np.eye(m), DIRECTIONS, axis=0))
-    # variables: A (count), s (m), r (1): minimize r with sum_k c s <= r for every plant
-    weights = csr_matrix((c.ravel(), (np.repeat(np.arange(plants), modes), np.arange(m))),
-                         shape=(plants, m))
-    upper = bmat([[rows_a, rows_s, None],
-                  [None, weights, -csr_matrix(np.ones((plants, 1)))]], format="csr")
-    b_upper = np.zeros(upper.shape[0])
-    equal = csr_matrix(np.concatenate((np.ones(count), np.zeros(m + 1)))[None, :])
+    # variables: A (count), s (m), r (1); minimize r with Re(exp(-j theta) S_m) <= s_m and
+    # sum_k c s <= r for every plant (dense: a few hundred rows of a few hundred columns)
+    bounds_rows = np.hstack((np.cos(phase).reshape(m * DIRECTIONS, count),
+                             -np.repeat(np.eye(m), DIRECTIONS, axis=0),
+                             np.zeros((m * DIRECTIONS, 1))))
+    weights = np.zeros((plants, m))
+    weights[np.repeat(np.arange(plants), modes), np.arange(m)] = c.ravel()
+    plant_rows = np.hstack((np.zeros((plants, count)), weights, -np.ones((plants, 1))))
+    upper = np.vstack((bounds_rows, plant_rows))
+    equal = np.concatenate((np.ones(count), np.zeros(m + 1)))[None, :]
     cost = np.zeros(count + m + 1)
     cost[-1] = 1.0
-    result = linprog(cost, A_ub=upper, b_ub=b_upper, A_eq=equal, b_eq=[1.0],
+    result = linprog(cost, A_ub=upper, b_ub=np.zeros(upper.shape[0]), A_eq=equal, b_eq=[1.0],
                      bounds=(0, None), method="highs")
+    if result.x is None:  # every such program has a solution (one impulse); never seen
+        raise PlanError("robust", f"the design's linear program failed: {result.message}")
     a = np.where(result.x[:count] > NEGLIGIBLE, result.x[:count], 0.0)
     keep = np.flatnonzero(a)
     a = a[keep] / a[keep].sum()
@@ -168,6 +170,7 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     longest = 2.0 * float(np.sum(2.0 * math.pi / np.min(w, axis=0)))
     target = tolerance
     guess = float(np.sum(2.0 * math.pi / uncertainty.nominal[0]))
+    worst = math.inf
     for _ in range(TIGHTENINGS):
         design = shortest(w, c, target, dt, longest, "robust", guess)
         if design is None:

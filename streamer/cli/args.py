@@ -166,7 +166,8 @@ def _configured_move(args: argparse.Namespace, config: Config) -> Move:
         raise PlanError("--distance", "is required")
     axis = config.axes[name]
     base = Move(axis=name, profile=DEFAULT_PROFILE, accel=axis.a_max, modes=axis.modes,
-                distance=args.distance, velocity_limit=axis.v_max, damping=axis.damping)
+                distance=args.distance, velocity_limit=axis.v_max, damping=axis.damping,
+                uncertainty=axis.uncertainty, uncertainty_section=axis.uncertainty_section)
     return _apply(base, args, config)
 
 

@@ -8,7 +8,7 @@ import sys
 from typing import Any
 
 from cfstream.profiles.planner import Plan, plan
-from cfstream.profiles.uncertainty import sway_residuals
+from cfstream.profiles.uncertainty import nominal_residual, sway_residuals, worst_residual
 from cfstream.streamer.cli.args import add_command_arguments, move_and_config, steps_from_args
 from cfstream.streamer.cli.stepwise import AxisStep, axis_steps, describe
 
@@ -63,8 +63,8 @@ def _uncertainty_rows(p: Plan) -> list[str]:
     nominal_w, gains = unc.nominal
     tolerance = "-" if unc.tolerance is None else f"{unc.tolerance * 100:.3g} cm"
     rows = ["", f"uncertainty    {unc.label}",
-            f"residual       nominal {p.nominal_residual * 100:.3g} cm, worst "
-            f"{p.worst_residual * 100:.3g} cm (tolerance {tolerance})",
+            f"residual       nominal {nominal_residual(p.command, unc) * 100:.3g} cm, worst "
+            f"{worst_residual(p.command, unc) * 100:.3g} cm (tolerance {tolerance})",
             "", "freq. error   residual (cm)"]
     for error in FREQUENCY_ERRORS:
         sway = sway_residuals(p.command, (nominal_w * (1.0 + error), gains))[0]
@@ -72,7 +72,7 @@ def _uncertainty_rows(p: Plan) -> list[str]:
     if p.candidates:
         rows += ["", "candidate     duration (s)  worst (cm)  peak sway (cm)"]
         for c in p.candidates:
-            if c.duration is None:
+            if c.duration is None or c.worst_residual is None or c.peak_sway is None:
                 rows.append(f"{c.profile:<12}  refused: {c.refused}")
                 continue
             mark = "  <- chosen" if c.profile == p.profile else ""
