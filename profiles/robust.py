@@ -27,7 +27,13 @@ from cfstream.errors import PlanError
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.residual import residual
 from cfstream.profiles.shapers import Shaper, shaped
-from cfstream.profiles.uncertainty import DESIGN_POINTS, Uncertainty, worst_residual
+from cfstream.profiles.uncertainty import (
+    CHECK_POINTS,
+    DESIGN_POINTS,
+    Plants,
+    Uncertainty,
+    sway_residuals,
+)
 
 #: Directions of the polygon bounding each |S(w)| (conservative by 1 / cos(pi / Q) = 3.5 %).
 DIRECTIONS = 12
@@ -118,8 +124,9 @@ def best_reachable(w: np.ndarray, c: np.ndarray, dt: float, longest: float) -> f
 
 #: Frequencies per band a specified-insensitivity shaper is designed on.
 SI_POINTS = 25
-#: Redesigns, each with the design tolerance tightened by what the finer check found.
-TIGHTENINGS = 3
+#: Redesigns at most, and plants of the finer grid added to the design set for each.
+EXCHANGES = 5
+EXCHANGED = 6
 
 
 #: unit_specified_insensitivity(0.4, 0.05), the si profile's, as designed (its test designs
@@ -154,30 +161,44 @@ def unit_specified_insensitivity(band: float, level: float) -> Shaper:
     return design.shaper
 
 
+def _weights(reference: OnOffCommand, plants: Plants) -> np.ndarray:
+    """c = |g| alpha V_ref(w) / w^2 per plant and mode: the sway per unit shaper residual."""
+    w, g = plants
+    weights: np.ndarray = (np.abs(g) * reference.alpha
+                           * residual(reference, w.ravel()).reshape(w.shape) / (w * w))
+    return weights
+
+
 def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shaper | None,
                                                                            float]:
     """The shortest positive shaper on ``reference`` whose worst residual sway over
     ``uncertainty`` (checked on its finer grid) is within its tolerance; or None and the best
     worst residual reachable within the longest shaper tried (twice the sum of the slowest
-    periods of every mode: longer than a two-hump EI on each). The first guess of the search
-    is ZVD's duration on the nominal modes, which meets tolerances like the issue's; each
-    tightening starts from the last design's."""
+    periods of every mode: longer than a two-hump EI on each).
+
+    Designed on the coarse grid; where the finer check finds a plant above the tolerance, the
+    worst such plants join the design set and it is designed again (an exchange method: the
+    set grows only where the coarse grid missed a peak). The first guess of the search is
+    ZVD's duration on the nominal modes; each redesign starts from the last design's."""
     tolerance = uncertainty.tolerance
     assert tolerance is not None
-    w, g = uncertainty.grid(DESIGN_POINTS)
-    c = np.abs(g) * reference.alpha * residual(reference, w.ravel()).reshape(w.shape) / (w * w)
+    w, _ = plants = uncertainty.grid(DESIGN_POINTS)
+    c = _weights(reference, plants)
+    fine_w, _ = fine = uncertainty.grid(CHECK_POINTS)
+    fine_c = _weights(reference, fine)
     dt = 2.0 * math.pi / float(np.max(w)) / 24.0
     longest = 2.0 * float(np.sum(2.0 * math.pi / np.min(w, axis=0)))
-    target = tolerance
     guess = float(np.sum(2.0 * math.pi / uncertainty.nominal[0]))
     worst = math.inf
-    for _ in range(TIGHTENINGS):
-        design = shortest(w, c, target, dt, longest, "robust", guess)
+    for _ in range(EXCHANGES):
+        design = shortest(w, c, tolerance, dt, longest, "robust", guess)
         if design is None:
             return None, best_reachable(w, c, dt, longest)
-        worst = worst_residual(shaped(reference, design.shaper), uncertainty)
+        sway = sway_residuals(shaped(reference, design.shaper), fine)
+        worst = float(np.max(sway))
         if worst <= tolerance:
             return design.shaper, worst
-        target *= 0.995 * tolerance / worst
-        guess = design.shaper.duration + 4.0 * dt
+        added = np.argsort(sway)[::-1][:EXCHANGED]
+        w, c = np.vstack((w, fine_w[added])), np.vstack((c, fine_c[added]))
+        guess = design.shaper.duration + 2.0 * dt
     return None, worst
