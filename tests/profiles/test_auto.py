@@ -63,7 +63,7 @@ def test_auto_without_uncertainty_is_the_default():
 
 def test_a_tolerance_nobody_meets_is_refused_naming_the_best():
     with pytest.raises(PlanError, match="best reachable worst-case residual is") as info:
-        plan("auto", _request(1e-6))
+        plan("auto", _request(1e-9))  # 1e-6 m is met, in 26.6 s
     assert info.value.key == "residual_tolerance"
 
 

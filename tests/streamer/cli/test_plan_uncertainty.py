@@ -83,7 +83,7 @@ def test_above_nyquist_names_the_frequency(tmp_path, capsys):
 
 def test_a_tolerance_no_family_meets_is_refused_naming_the_best(tmp_path, capsys):
     code, out, err = _plan(tmp_path, capsys, "--profile", "auto", "--residual-tolerance",
-                           "1e-6")
+                           "1e-9")
     assert code == 2 and not out
     assert len(err.strip().splitlines()) == 1
     assert "residual_tolerance" in err and "best reachable worst-case residual is" in err
