@@ -19,7 +19,9 @@ dataclasses. In short::
         damping: 0.02             # optional: design damping ratio, one for all or per mode
         hoist: {min_length: 2, max_length: 8, max_payload: 1000}   # optional: m, m, kg
         drive: {kind: plant, ...} # the Drive class named by `kind` validates the rest
-        residual_tolerance: 0.005 # m, the sway a move may start and end with
+        residual_tolerance: 0.005 # m, the sway a move may start and end with (the worst case
+                                  # over the uncertainty, for profile auto and robust)
+        uncertainty: {cable_length: [3.42, 4.18], payload_mass: [5, 30]}  # or {modes_percent: P}
 
 A simulated plant (``kind: plant``, a CAN drive's ``emulator: {plant: ...}``) that names no
 ``crane`` of its own carries the axis's ``modes: {crane: ...}``: the crane is described once.
