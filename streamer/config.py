@@ -527,7 +527,8 @@ class AxisSection(Section):
     drive: DriveSection = setting("the axis's drive")
     residual_tolerance: float = setting(
         "the sway a move may start and end with: above it a move first cancels it, and a "
-        "move ending above it is reported swaying (sway_exceeded)",
+        "move ending above it is reported swaying (sway_exceeded); with an uncertainty, also "
+        "the worst case over it that profile auto and robust plan to",
         DEFAULT_RESIDUAL_TOLERANCE, unit="m", gt=0)
     uncertainty: Annotated[UncertaintySection | None, NOT_NULL] = setting(
         "what the crane may really be: ranges of its parameters or modes_percent; "
