@@ -7,10 +7,13 @@ import pytest
 
 from cfstream.errors import PlanError
 from cfstream.profiles.planner import MoveRequest, plan
+from cfstream.profiles.sampler import setpoints
 from cfstream.profiles.uncertainty import sway_residuals, worst_residual
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
+from cfstream.sim.drive_model import DriveModel
 from cfstream.sim.metrics import residual_vibration
 from cfstream.sim.simulate import command_input
+from cfstream.sim.stepper import CraneStepper
 from cfstream.sim.uncertainty import box_uncertainty
 
 BOX = {"cable_length": (3.42, 4.18), "payload_mass": (5.0, 30.0)}
@@ -70,3 +73,17 @@ def test_a_tolerance_nobody_meets_is_refused_naming_the_best():
 def test_robust_needs_an_uncertainty():
     with pytest.raises(PlanError, match="uncertainty"):
         plan("robust", MoveRequest(4.0, 0.678, (1.4515, 2.6065), velocity_limit=0.339))
+
+
+@pytest.mark.parametrize("corner", [(3.42, 5.0), (4.18, 30.0), (3.42, 30.0), (4.18, 5.0)])
+def test_robust_streamed_to_the_box_corners_stays_within_the_tolerance(corner):
+    """The robust plan sampled at 35 ms through the drive model, on the linear and the
+    nonlinear crane at each corner of the box: the sway left is within the tolerance (10 %
+    allowed for the sampling and the nonlinearity, which the planner does not model)."""
+    p = plan("robust", _request(0.0044))
+    params = CraneParams(cable_length=corner[0], payload_mass=corner[1])
+    for nonlinear in (False, True):
+        crane = CraneStepper(params, DriveModel(accel_limit=0.678), nonlinear=nonlinear)
+        for v in setpoints(p.command, 0.035):
+            crane.advance(float(v), 0.035)
+        assert crane.residual_sway() <= 0.0044 * 1.1
