@@ -79,8 +79,9 @@ def test_every_error_is_carried_and_a_typo_comes_first(config):
     error = refusal(lambda: parse_job_text("axis: trolley\ndistance: 0\nfuel: -1\nsped: 3\n",
                                            config, "job.yaml"))
     assert str(error) == ("sped: unknown key (known here: accel, axis, cable_length, distance, "
-                          "fuel, fuel_policy, modes, name, payload_mass, profile, robust, "
-                          "target, velocity_limit) (job.yaml)")
+                          "fuel, fuel_policy, modes, name, payload_mass, profile, "
+                          "residual_tolerance, robust, target, uncertainty, velocity_limit) "
+                          "(job.yaml)")
     assert [str(other) for other in error.others] == [
         "distance: must not be zero, got 0.0 (job.yaml)",
         "fuel: must be > 0, got -1 (job.yaml)"]
