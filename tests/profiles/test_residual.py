@@ -67,7 +67,17 @@ def test_residual_is_the_vibration_a_mode_is_left_with():
 def test_grid_evaluation_equals_the_direct_sum(first, step, count, fuel):
     c = paper_command(fuel)
     w = first + step * np.arange(count)
-    assert_allclose(residual_on_grid(c, first, step, count), residual(c, w), atol=1e-11)
+    # Both evaluate the same terms A_i exp(j w t_i); they differ only in how the phase w t_i
+    # is rounded (direct: (first + k step) t_i; grid: (first + j step) t_i plus (b B step) t_i,
+    # two exponentials multiplied), each rounding off by about eps |w t_i|. So term i may
+    # differ by a few eps |A_i| (1 + w t_i), and the sums by the total over the terms: the
+    # tolerance is relative to the magnitudes summed, not absolute (a fixed 1e-11 was beaten
+    # by 3.1e-11 at w ~ 300 rad/s on a 46 s command). 8 eps covers the few roundings; 600
+    # random cases of this test's ranges reached 1.1 eps.
+    amplitudes, times = c.steps()
+    summed = (np.abs(amplitudes) * (1.0 + np.multiply.outer(w, np.abs(times)))).sum(axis=1)
+    difference = np.abs(residual_on_grid(c, first, step, count) - residual(c, w))
+    assert np.all(difference <= 8.0 * np.finfo(float).eps * summed)
 
 
 def test_sensitivity_curve_is_normalized_and_zero_at_the_design_modes():
