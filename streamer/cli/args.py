@@ -198,7 +198,9 @@ def _hung(move: Move, config: Config, cable_length: float | None,
         try:
             uncertainty = build_uncertainty(move.uncertainty_section,
                                             axis.crane_params(cable_length, payload_mass),
-                                            modes, uncertainty.tolerance, config.period)
+                                            modes, (axis.residual_tolerance
+                                                    if uncertainty.tolerance is None
+                                                    else uncertainty.tolerance), config.period)
         except PydanticCustomError as exc:  # a non-physical or above-Nyquist plant
             raise PlanError(given, str(exc)) from None
     return dataclasses.replace(move, cable_length=cable_length, payload_mass=payload_mass,

@@ -57,7 +57,8 @@ def test_damped_zv_is_the_textbook_one(zeta):
 def test_damped_shapers_leave_no_vibration_by_simulation(name):
     """On a damped crane, ZV/ZVD cancel the design modes exactly (EI leaves its 5 % at most)."""
     params = CraneParams(damping_ratio=0.1)
-    request = MoveRequest(4.0, 0.678, crane_modes(params), velocity_limit=0.339, damping=0.1)
+    request = MoveRequest(4.0, 0.678, crane_modes(params), velocity_limit=0.339,
+                          damping=(0.1, 0.1))
     command = plan(name, request).command
     model = crane_linear_model(params)
     left = float(residual_vibration(model, command_input(command))[0])

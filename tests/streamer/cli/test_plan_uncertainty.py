@@ -4,10 +4,18 @@ bad uncertainties refused with exit code 2 and one line naming the key."""
 from __future__ import annotations
 
 import json
+import math
 
+import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
+from cfstream.profiles.planner import plan
+from cfstream.profiles.uncertainty import worst_residual
+from cfstream.sim.crane import CraneParams, crane_modes
 from cfstream.streamer.cli.main import main
+from cfstream.streamer.config import load_config
+from cfstream.streamer.jobs import parse_job_text
 
 CONFIG = """\
 period: {period}
@@ -94,3 +102,58 @@ def test_modes_percent_on_the_command_line(tmp_path, capsys):
                          "--json")
     assert code == 0
     assert json.loads(out)["uncertainty"] == "modes +-10 %"
+
+
+def _config(tmp_path, modes="{crane: {}}", uncertainty=BOX):
+    path = tmp_path / "config.yaml"
+    path.write_text(CONFIG.format(period=0.035, modes=modes, uncertainty=uncertainty))
+    return load_config(path)
+
+
+def test_an_empty_hook_crane_has_a_box_of_single_pendulums(tmp_path, capsys):
+    """payload_mass 0: every plant of the box is the crane model's single pendulum (one
+    mode, sqrt(g / l) over the cable range), and the robust profile designs on it."""
+    config = _config(tmp_path, "{crane: {payload_mass: 0}}", "{cable_length: [3.42, 4.18]}")
+    unc = config.axes["trolley"].uncertainty
+    w, gains = unc.grid(5)
+    assert w.shape == gains.shape == (5, 1)
+    assert_allclose(w[:, 0], np.sqrt(9.81 / np.linspace(3.42, 4.18, 5)))
+    assert_allclose(unc.nominal[0], [[math.sqrt(9.81 / 3.8)]])
+    code, out, err = _plan(tmp_path, capsys, "--profile", "robust", "--json",
+                           modes="{crane: {payload_mass: 0}}",
+                           uncertainty="{cable_length: [3.42, 4.18]}")
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["modes"] == pytest.approx([math.sqrt(9.81 / 3.8)])
+    assert summary["worst_residual"] <= 0.0044
+
+
+def test_a_jobs_hoist_rebuilds_the_axis_uncertainty_around_its_crane(tmp_path):
+    """The axis's box is around the configured crane; a job hanging the hook elsewhere (or
+    emptying it) gets the box around the crane it hangs, through the same crane model."""
+    config = _config(tmp_path, uncertainty="{payload_mass: [5, 30]}")
+    longer = parse_job_text("axis: trolley\ndistance: 4\ncable_length: 6\n", config, "j.yaml")
+    move = longer.moves[0]
+    assert_allclose(move.uncertainty.nominal[0][0], crane_modes(CraneParams(cable_length=6.0)))
+    w, _ = move.uncertainty.grid(2)
+    assert_allclose(w, [crane_modes(CraneParams(cable_length=6.0, payload_mass=m))
+                        for m in (5.0, 30.0)])
+    config = _config(tmp_path, uncertainty="{cable_length: [3.42, 4.18]}")
+    empty = parse_job_text("axis: trolley\ndistance: 4\npayload_mass: 0\n", config, "j.yaml")
+    w, _ = empty.moves[0].uncertainty.grid(3)
+    assert_allclose(w[:, 0], np.sqrt(9.81 / np.linspace(3.42, 4.18, 3)))
+
+
+def test_plan_cable_length_rebuilds_the_uncertainty(tmp_path, capsys):
+    """plan --cable-length re-hangs the crane, and the worst residual is over the box
+    around it: the same as a job giving that cable length."""
+    _, here, _ = _plan(tmp_path, capsys, "--profile", "zvd", "--json", "--cable-length", "6",
+                       uncertainty="{payload_mass: [5, 30]}")
+    config = _config(tmp_path, uncertainty="{payload_mass: [5, 30]}")
+    move = parse_job_text("axis: trolley\ndistance: 4\ncable_length: 6\nprofile: zvd\n",
+                          config, "j.yaml").moves[0]
+    expected = plan("zvd", move.request())
+    summary = json.loads(here)
+    assert summary["modes"] == pytest.approx(list(expected.modes))
+    assert summary["worst_residual"] == pytest.approx(
+        worst_residual(expected.command, move.uncertainty))
