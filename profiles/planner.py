@@ -109,8 +109,9 @@ class Plan:
     notes: tuple[str, ...] = ()
     robust_modes: tuple[float, ...] = ()
     without_robust: Plan | None = None
-    #: Damping ratio of each design mode (empty: undamped); the delays were then placed at
-    #: the damped frequencies, and ``residuals`` are what the damping leaves.
+    #: Damping ratio of each design mode (empty: undamped); an on-off plan's delays were
+    #: then placed at the damped frequencies, a classical shaper's impulses designed for it,
+    #: and ``residuals`` are what the damping leaves.
     damping_ratios: tuple[float, ...] = ()
     shaper: Shaper | None = None
     uncertainty: Uncertainty | None = None
