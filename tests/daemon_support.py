@@ -273,3 +273,15 @@ def requests_on(state: DaemonState, *drives: Any) -> ControlRequests:
     return ControlRequests(state, machine,  # type: ignore[arg-type]
                            _validate, lambda: {"ok": True, "state": "idle"},
                            lambda: {"ok": True, "queue": 0})
+
+
+def end_process(process: subprocess.Popen[Any] | None, grace: float) -> None:
+    """Terminate ``process`` if it still runs, and kill it if it has not ended ``grace`` s
+    later (the gateways' harnesses end their server processes so)."""
+    if process is not None and process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(grace)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from daemon_support import REPO, wait_until
+from daemon_support import REPO, end_process, wait_until
 
 from cfstream.streamer.hmi.access import COOKIE
 
@@ -100,13 +100,7 @@ class HmiProcess:
         return self.log_path.read_text() if self.log_path.exists() else ""
 
     def close(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+        end_process(self.process, 10)
 
 
 def _unavailable(reason: str) -> None:

@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 from asyncua.crypto.cert_gen import setup_self_signed_certificate
 from cryptography.x509.oid import ExtendedKeyUsageOID
-from daemon_support import REPO, wait_until
+from daemon_support import REPO, end_process, wait_until
 
 from cfstream.streamer.passwords import hash_password
 
@@ -102,10 +102,4 @@ class GatewayProcess:
         return self.log_path.read_text() if self.log_path.exists() else ""
 
     def close(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(15)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+        end_process(self.process, 15)
