@@ -11,7 +11,7 @@ from typing import Any
 from pydantic_core import PydanticCustomError
 
 from cfstream.errors import ConfigError, PlanError
-from cfstream.profiles.planner import POLICIES, PROFILES
+from cfstream.profiles.planner import POLICIES, PROFILES, Plan, plan
 from cfstream.profiles.validate import nonzero, positive, sorted_modes
 from cfstream.streamer.config import DEFAULT_CONFIG, Config, check_below_nyquist, load_config
 from cfstream.streamer.jobs import (
@@ -22,7 +22,7 @@ from cfstream.streamer.jobs import (
     hoist_problem,
     load_job,
 )
-from cfstream.streamer.loop.runner import AT_TARGET
+from cfstream.streamer.loop.runner import AT_TARGET, prepare
 from cfstream.streamer.uncertainty import UncertaintySection, build_uncertainty
 from cfstream.yamlfile import join
 
@@ -145,6 +145,22 @@ def move_and_config(args: argparse.Namespace) -> tuple[Move, Config | None]:
                                         "flags alone describe the move")
         return _apply(_move_from_flags(args), args, None), None
     return _hung(_configured_move(args, config), config, **hoist), config
+
+
+def plan_and_config(args: argparse.Namespace) -> tuple[Move, Plan, Config | None]:
+    """:func:`move_and_config`'s move, its plan and config. A JOB's move is planned and
+    checked as ``run`` plans and checks the job (:func:`cfstream.streamer.loop.runner.prepare`:
+    every axis's setpoints within its v_max and a_max, PlanError naming the limit), so that
+    plan and simulate never accept a job that run refuses, and refuse it with run's line."""
+    move, config = move_and_config(args)
+    if config is None or not args.job:
+        return move, plan(move.profile, move.request()), config
+    job = load_job(args.job, config)
+    moves = tuple(move if m.axis == move.axis else m for m in job.moves)
+    prepared = prepare(dataclasses.replace(job, moves=moves), config)
+    found = next(a.plan for a in prepared.axes if a.name == move.axis)
+    assert found is not None  # a target move at 0 m was refused by move_and_config
+    return move, found, config
 
 
 def _configured_move(args: argparse.Namespace, config: Config) -> Move:

@@ -7,9 +7,9 @@ import json
 import sys
 from typing import Any
 
-from cfstream.profiles.planner import Plan, plan
+from cfstream.profiles.planner import Plan
 from cfstream.profiles.uncertainty import nominal_residual, sway_residuals, worst_residual
-from cfstream.streamer.cli.args import add_command_arguments, move_and_config, steps_from_args
+from cfstream.streamer.cli.args import add_command_arguments, plan_and_config, steps_from_args
 from cfstream.streamer.cli.stepwise import AxisStep, axis_steps, describe
 
 
@@ -128,8 +128,7 @@ def execute(args: argparse.Namespace) -> int:
         print(json.dumps({"axis": axis, "steps": [_step_summary(s) for s in steps]}, indent=2)
               if args.json else "\n\n".join(_step_table(s, axis) for s in steps))
         return 0
-    move, config = move_and_config(args)
-    result = plan(move.profile, move.request())
+    move, result, config = plan_and_config(args)
     if config is not None and (warning := config.axes[move.axis].mismatch(
             result.modes, move.cable_length, move.payload_mass)) is not None:
         print(f"cfstream plan: warning: {warning}", file=sys.stderr)

@@ -24,12 +24,11 @@ import sys
 from typing import Any
 
 from cfstream.errors import PlanError
-from cfstream.profiles.planner import plan
 from cfstream.profiles.sampler import RULES, SAMPLER_RULE
 from cfstream.streamer.cli.args import (
     add_command_arguments,
     add_stop_at,
-    move_and_config,
+    plan_and_config,
     steps_from_args,
 )
 from cfstream.streamer.cli.stepwise import axis_steps
@@ -80,9 +79,9 @@ def execute(args: argparse.Namespace) -> int:
     stepwise = steps_from_args(args)
     if stepwise is not None:
         return _simulate_steps(args, *stepwise)
-    move, config = move_and_config(args)
+    move, planned, config = plan_and_config(args)
     result = simulate_plan(
-        plan(move.profile, move.request()), plant=args.plant, config=config,
+        planned, plant=args.plant, config=config,
         axis=move.axis, period=args.period, continuous=args.continuous,
         sampler=args.sampler, payload_mass=_given(args.payload_mass, move.payload_mass),
         cable_length=_given(args.cable_length, move.cable_length),
