@@ -402,21 +402,24 @@ def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float
 ROBUST_MATCH = 1e-3
 
 
+def design_mode(w: float, modes: Sequence[float]) -> int:
+    """The index of the design mode the robust mode ``w`` names: the equal one, else the one
+    within :data:`ROBUST_MATCH` (PlanError naming ``robust`` when none or several)."""
+    w = positive("robust", w)
+    matches = [i for i, m in enumerate(modes) if m == w] or [
+        i for i, m in enumerate(modes) if math.isclose(w, m, rel_tol=ROBUST_MATCH)]
+    if len(matches) > 1:
+        raise PlanError("robust", f"{w:.10g} rad/s matches {len(matches)} design modes "
+                                    f"({', '.join(f'{modes[i]:.10g}' for i in matches)}); "
+                                    f"give it exactly")
+    if not matches:
+        raise PlanError("robust", f"{w:g} rad/s is not one of the design modes "
+                                    f"({', '.join(f'{m:.6g}' for m in modes)})")
+    return matches[0]
+
+
 def _robust_indices(modes: tuple[float, ...], robust: Sequence[float]) -> set[int]:
-    indices = set()
-    for w in robust:
-        w = positive("robust", w)
-        matches = [i for i, m in enumerate(modes) if m == w] or [
-            i for i, m in enumerate(modes) if math.isclose(w, m, rel_tol=ROBUST_MATCH)]
-        if len(matches) > 1:
-            raise PlanError("robust", f"{w:.10g} rad/s matches {len(matches)} design modes "
-                                        f"({', '.join(f'{modes[i]:.10g}' for i in matches)}); "
-                                        f"give it exactly")
-        if not matches:
-            raise PlanError("robust", f"{w:g} rad/s is not one of the design modes "
-                                        f"({', '.join(f'{m:.6g}' for m in modes)})")
-        indices.add(matches[0])
-    return indices
+    return {design_mode(w, modes) for w in robust}
 
 
 def _factor_names(modes: tuple[float, ...], picks: tuple[tuple[int, int, float], ...]

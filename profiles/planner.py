@@ -27,7 +27,7 @@ from cfstream.profiles.closed_form import (
     closed_form_two_mode,
     fastest_two_mode,
 )
-from cfstream.profiles.multimode import multi_mode
+from cfstream.profiles.multimode import design_mode, multi_mode
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.pulse_train import Factor
 from cfstream.profiles.residual import damped_residual, insensitivity, residual
@@ -497,10 +497,21 @@ def _damped(profile: str, builder: Callable[[MoveRequest], Plan], request: MoveR
         return replace(result, damping_ratios=damping if result.modes else ())
     damped = {w: w * math.sqrt(1.0 - z * z) for w, z in zip(modes, damping, strict=True)}
     result = builder(replace(request, modes=tuple(damped.values()), damping=(),
-                             robust_modes=tuple(damped.get(w, w) for w in request.robust_modes)))
+                             robust_modes=tuple(_damped_robust(w, modes, damped)
+                                                for w in request.robust_modes)))
     return replace(result, modes=modes if result.modes else (),
                    damping_ratios=damping if result.modes else (),
                    robust_modes=tuple(w for w in modes if damped[w] in result.robust_modes))
+
+
+def _damped_robust(w: float, modes: tuple[float, ...], damped: dict[float, float]) -> float:
+    """The damped design mode a robust mode names, matched to the undamped design modes as
+    multi_mode matches them (to a relative tolerance: 1.4515 names 1.45152761 however much
+    the damping lowers it); ``w`` itself when it names none (the builder refuses it)."""
+    try:
+        return damped[modes[design_mode(w, modes)]]
+    except PlanError:
+        return w
 
 
 def _damped_modes(request: MoveRequest) -> tuple[tuple[float, ...], tuple[float, ...]]:

@@ -52,6 +52,22 @@ def test_a_robust_plan_reports_what_robustness_buys():
     assert any("insensitivity" in note for note in p.notes)
 
 
+@pytest.mark.parametrize("zeta", [0.0, 0.05, 0.2])
+def test_a_robust_mode_is_named_to_a_relative_tolerance_with_or_without_damping(zeta):
+    """W1 quoted to 4 digits names the design mode W1, also when the damping moves the
+    frequency the delays are placed at (sqrt(1 - 0.2^2) = 0.98: 2 % below W1): the plan
+    is the one of W1 given exactly."""
+    damping = (zeta, zeta) if zeta else ()
+    exact = plan("multi-mode", request(fuel=3.0, robust_modes=(W1,), damping=damping))
+    quoted = plan("multi-mode", request(fuel=3.0, robust_modes=(round(W1, 4),),
+                                        damping=damping))
+    assert quoted.robust_modes == exact.robust_modes == (W1,)
+    assert quoted.command.switch_times == exact.command.switch_times
+    with pytest.raises(PlanError, match="not one of the design modes") as refused:
+        plan("multi-mode", request(fuel=3.0, robust_modes=(W1 * 1.01,), damping=damping))
+    assert refused.value.key == "robust"
+
+
 def test_the_summary_keeps_the_design_keys_and_adds_factors():
     summary = plan("closed-form", request()).summary()
     for key in ("profile", "switch_times", "levels", "accel", "duration", "fuel",
