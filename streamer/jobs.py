@@ -21,6 +21,7 @@ a dwell; every key is listed in docs/reference/jobs.md, generated from the schem
     moves:                        # instead of the single-move keys above
       - {axis: trolley, distance: 2.0}
       - {axis: hoist, distance: -0.5}
+    coordinate: line              # optional: start and arrive together on a straight line
 
     steps:                        # instead of both: one after the other, as one job
       - {axis: trolley, distance: 12.0}
@@ -162,6 +163,7 @@ class Step:
     moves: tuple[Move, ...] = ()
     dwell: float | None = None
     key: str = ""
+    coordinate: str | None = None  #: ``line``: the moves start and arrive together on a line
 
 
 @dataclass(frozen=True)
@@ -173,6 +175,8 @@ class Job:
     moves: tuple[Move, ...]
     source: str = "<job>"
     steps: tuple[Step, ...] = ()
+    coordinate: str | None = None  #: ``line``: the moves start and arrive together on a line
+    key: str = ""  #: the key path of its moves in the file ("" or a step's, ``steps[2]``)
 
     def move_for(self, axis: str) -> Move:
         """The move of ``axis`` (KeyError when the job does not move it)."""
@@ -189,7 +193,8 @@ class Job:
 
     def step_job(self, step: Step) -> Job:
         """A move step of this job as a plain job of its own (same name and source)."""
-        return Job(name=self.name, moves=step.moves, source=self.source)
+        return Job(name=self.name, moves=step.moves, source=self.source,
+                   coordinate=step.coordinate, key=step.key)
 
 
 def load_job(path: str | Path, config: Config) -> Job:
@@ -211,7 +216,8 @@ def parse_job(mapping: Any, config: Config, source: str) -> Job:
         steps = tuple(step.step(config, join("steps", i)) for i, step in enumerate(file.steps))
         return Job(name=name, moves=(), source=source, steps=steps)
     if isinstance(file, MovesJob):
-        return Job(name=name, moves=file.group(config, ""), source=source)
+        return Job(name=name, moves=file.group(config, ""), source=source,
+                   coordinate=file.coordinate)
     return Job(name=name, moves=(file.move(config, ""),), source=source)
 
 
@@ -403,6 +409,9 @@ def hoist_problem(axis: AxisConfig, cable_length: float | None,
     return None
 
 
+#: The values of a moves group's ``coordinate`` key.
+COORDINATES = ("line",)
+
 #: The job's own ``name`` key, in both forms.
 Name = Annotated[str | None, NOT_NULL, AfterValidator(_plain)]
 NAME_HELP = "shown in logs and used in the daemon's file names"
@@ -419,6 +428,11 @@ class MovesGroup(Section):
 
     moves: Annotated[list[MoveSection], Field(min_length=1)] = setting(
         "the moves, each with the keys of a single move; distinct axes")
+    coordinate: Annotated[str | None, NOT_NULL, OneOf(COORDINATES)] = setting(
+        "`line`: every axis starts and arrives together, the load on the straight line from "
+        "start to end, zero residual on each axis (the longest move sets the timing; the "
+        "moves give one profile; docs/input-files.md); default: each axis as fast as it can",
+        None)
 
     @model_validator(mode="after")
     def _distinct_axes(self) -> MovesGroup:
@@ -456,7 +470,7 @@ class MovesStep(MovesGroup):
     """A step that moves several axes at once: a ``moves`` group."""
 
     def step(self, config: Config, key: str) -> Step:
-        return Step(moves=self.group(config, key), key=key)
+        return Step(moves=self.group(config, key), key=key, coordinate=self.coordinate)
 
 
 class DwellStep(Section):

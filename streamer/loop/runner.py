@@ -41,9 +41,10 @@ from cfstream.profiles.planner import Plan, plan
 from cfstream.profiles.sampler import align, setpoints
 from cfstream.profiles.stop import StopModes, SwayState, longest_stop
 from cfstream.streamer.config import Config
-from cfstream.streamer.jobs import Job
+from cfstream.streamer.jobs import Job, Move
 from cfstream.streamer.loop.clock import Clock, MonotonicClock, VirtualClock
 from cfstream.streamer.loop.cycle_log import CycleRecord, write_cycle_log
+from cfstream.streamer.loop.line import line_plans
 from cfstream.streamer.loop.realtime import realtime_section
 from cfstream.streamer.loop.scheduler import Schedule
 from cfstream.streamer.loop.stopping import StopReport, Stops
@@ -222,28 +223,43 @@ def prepare(job: Job, config: Config, starts: Mapping[str, float] | None = None)
     """Plan and sample every move of ``job`` and check it against the limits.
 
     ``starts`` gives each axis's position (m) for target moves (default 0). Raises PlanError
-    (exit 2) when a move cannot be planned or its setpoints would break a limit.
+    (exit 2) when a move cannot be planned or its setpoints would break a limit. A job with
+    ``coordinate: line`` has its moves planned together (:mod:`.line`).
     """
+    starts_of = {m.axis: float((starts or {}).get(m.axis, 0.0)) for m in job.moves}
+    moving = [(m, starts_of[m.axis]) for m in job.moves
+              if m.target is None or abs(m.target - starts_of[m.axis]) > AT_TARGET]
+
+    def plan_one(move: Move, start: float) -> Plan:
+        return _plan_move(move, start, config)
+
+    plans = (line_plans(moving, job.key, plan_one)
+             if job.coordinate == "line" and len(moving) > 1
+             else [plan_one(move, start) for move, start in moving])
+    planned_of = {move.axis: p for (move, _), p in zip(moving, plans, strict=True)}
     planned: list[tuple[str, Plan | None, float, float, np.ndarray]] = []
     for move in job.moves:
-        start = float((starts or {}).get(move.axis, 0.0))
-        if move.target is not None and abs(move.target - start) <= AT_TARGET:
-            planned.append((move.axis, None, start, move.target_from(start), np.zeros(1)))
-            continue
-        try:
-            p = plan(move.profile, move.request(start))
-        except PlanError as exc:
-            if not move.key:
-                raise
-            raise PlanError(join(move.key, exc.key), exc.reason) from None
-        if p.command.duration > MAX_TICKS * config.period:
-            given = "distance" if move.distance is not None else "target"
-            raise PlanError(join(move.key, given) if move.key else given,
-                            f"the command takes {p.command.duration:.6g} s, more than "
-                            f"{MAX_TICKS} ticks of {config.period:g} s; nothing moved")
+        start, p = starts_of[move.axis], planned_of.get(move.axis)
         planned.append((move.axis, p, start, move.target_from(start),
-                        setpoints(p.command, config.period)))
+                        np.zeros(1) if p is None else setpoints(p.command, config.period)))
     return checked(job, config, planned)
+
+
+def _plan_move(move: Move, start: float, config: Config) -> Plan:
+    """``move``'s plan from ``start`` (m), refused (PlanError at the move's key) when it
+    cannot be planned or takes more than MAX_TICKS ticks."""
+    try:
+        p = plan(move.profile, move.request(start))
+    except PlanError as exc:
+        if not move.key:
+            raise
+        raise PlanError(join(move.key, exc.key), exc.reason) from None
+    if p.command.duration > MAX_TICKS * config.period:
+        given = "distance" if move.distance is not None else "target"
+        raise PlanError(join(move.key, given) if move.key else given,
+                        f"the command takes {p.command.duration:.6g} s, more than "
+                        f"{MAX_TICKS} ticks of {config.period:g} s; nothing moved")
+    return p
 
 
 def checked(job: Job, config: Config,

@@ -71,7 +71,7 @@ class PreparedSequence:
 
 def job_steps(job: Job) -> tuple[Step, ...]:
     """The steps of ``job``: its own, or the one step of a plain job."""
-    return job.steps or (Step(moves=job.moves),)
+    return job.steps or (Step(moves=job.moves, coordinate=job.coordinate),)
 
 
 def prepare_sequence(job: Job, config: Config,
