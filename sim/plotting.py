@@ -69,15 +69,18 @@ def plot_response(path: str, t: np.ndarray, rows: dict[str, np.ndarray], title: 
 
 def plot_lines(path: str, x: np.ndarray, series: dict[str, np.ndarray], xlabel: str,
                ylabel: str, title: str, *, hline: float | None = None,
-               style: str = "-", ylim: tuple[float, float] | None = None) -> None:
+               style: str = "-", ylim: tuple[float, float] | None = None,
+               yscale: str = "linear") -> None:
     """One panel of labelled curves against ``x`` (NaN leaves a gap: an infeasible point);
-    ``hline`` draws a dashed reference level, ``ylim`` fixes the vertical range."""
+    ``hline`` draws a dashed reference level, ``ylim`` fixes the vertical range, ``yscale``
+    is matplotlib's (``log`` for curves spanning decades)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, y in series.items():
         ax.plot(x, y, style, lw=1.4, ms=4, label=label)
     if hline is not None:
         ax.axhline(hline, ls="--", color="0.4", lw=0.9)
+    ax.set_yscale(yscale)
     if ylim is not None:
         ax.set_ylim(*ylim)
     ax.set_xlabel(xlabel)

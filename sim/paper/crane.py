@@ -19,7 +19,7 @@ from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
 from cfstream.sim.drive_model import DriveModel
 from cfstream.sim.metrics import Sampler, evaluate
-from cfstream.sim.paper.benchmark import Context, Entry
+from cfstream.sim.paper.benchmark import Context, Entry, near, verdict
 from cfstream.sim.plotting import plot_lines, plot_response
 from cfstream.sim.simulate import PiecewiseInput, setpoint_input, simulate
 
@@ -51,11 +51,15 @@ def fig22_hook_response(ctx: Context, sampler: Sampler, rule: str) -> Entry:
         c = crane_command(profile, 4.0)
         inputs = sampled_inputs([c], sampler, rule)
         r = simulate(model, inputs, t)
-        rows[f"{LABEL[profile]}: hook offset (m)"] = r.deflection[0]
+        rows[f"{LABEL[profile]}: hook offset (cm)"] = 100 * r.deflection[0]
+        near_target = 100 * (r.observed[0] - 4.0)  # shown within 40 cm: the overshoot
+        rows[f"{LABEL[profile]}: hook - target (cm)"] = np.where(
+            np.abs(near_target) <= 40.0, near_target, np.nan)
         ev = evaluate(model, inputs, 4.0)
         found[profile] = (float(ev.duration[0]), float(ev.max_deflection[0]),
                           float(ev.residual_vibration[0]), float(np.max(r.observed[0]) - 4.0))
-    plot_response(_png(ctx, "fig22_crane_hook_4m"), t, rows,
+    order = sorted(rows, key=lambda label: "target" in label)  # offsets, then the overshoot
+    plot_response(_png(ctx, "fig22_crane_hook_4m"), t, {k: rows[k] for k in order},
                   "Fig. 22: crane hook, 4 m at 0.339 m/s, 0.678 m/s², sampled at 35 ms")
     (cf_t, cf_max, cf_res, _), (b_t, b_max, b_res, b_over) = found.values()
     return Entry("22", "crane hook, 4 m move",
@@ -65,6 +69,10 @@ def fig22_hook_response(ctx: Context, sampler: Sampler, rule: str) -> Entry:
                  f"hook offset CF {100 * cf_max:.1f} cm, BCB {100 * b_max:.1f} cm; residual "
                  f"CF {1000 * cf_res:.3f} mm, BCB {100 * b_res:.1f} cm; BCB hook overshoots "
                  f"the target by {100 * b_over:.1f} cm",
+                 *verdict({"BCB about 3 s sooner (within 0.5 s)": abs(cf_t - b_t - 3.0) <= 0.5,
+                           "BCB overshoots the target (by more than 1 cm)": b_over > 0.01,
+                           "BCB leaves residual swing (more than 10x CF's)":
+                           b_res > 10 * cf_res}),
                  {"cf_duration": cf_t, "bcb_duration": b_t})
 
 
@@ -88,6 +96,11 @@ def fig23_payload_change(ctx: Context, sampler: Sampler, rule: str) -> Entry:
                  f"{100 * res['closed-form', '10 kg'].max():.2f} cm; BCB {100 * rise_b:+.2f} cm"
                  f", {100 * res['bang-coast-bang', '10 kg'].mean():.1f} cm on average "
                  "(undamped model; the paper measured a real, damped crane)",
+                 *verdict({"CF rise about 0.3 cm (within 0.2 cm)": abs(rise_cf - 0.003) <= 0.002,
+                           "CF below 1.5 cm": res["closed-form", "10 kg"].max() < 0.015,
+                           "BCB rise about 2.8 cm (within 1 cm)": abs(rise_b - 0.028) <= 0.01,
+                           "BCB about 16.5 cm on average (within 25 %)": near(
+                               res["bang-coast-bang", "10 kg"].mean(), 0.165, 0.25)}),
                  {"cf_rise": float(rise_cf), "bcb_rise": float(rise_b)})
 
 
@@ -107,6 +120,12 @@ def fig24_max_deflection(ctx: Context, sampler: Sampler, rule: str) -> Entry:
                  f"CF {100 * cf_peaks.mean():.1f} cm ({100 * cf_peaks.min():.1f}.."
                  f"{100 * cf_peaks.max():.1f}); BCB {100 * b_peaks.mean():.1f} cm "
                  f"({100 * b_peaks.min():.1f}..{100 * b_peaks.max():.1f})",
+                 *verdict({"CF about 6 cm (within 1 cm)": abs(cf_peaks.mean() - 0.06) <= 0.01,
+                           "CF nearly constant (within 10 %)":
+                           float(np.ptp(cf_peaks)) <= 0.1 * float(cf_peaks.mean()),
+                           "BCB about 23 cm (within 25 %)": near(b_peaks.mean(), 0.23, 0.25),
+                           "BCB spans 18 to 30 cm (within 2 cm)": b_peaks.min() <= 0.20
+                           and b_peaks.max() >= 0.28}),
                  {"cf_mean": float(cf_peaks.mean()), "bcb_mean": float(b_peaks.mean())})
 
 

@@ -61,9 +61,17 @@ def summary(entries: list[Entry], rule: str, points: int) -> str:
         "Residual amplitudes are the modal amplitudes after the move, summed over modes with "
         "their deflection gains (the largest swing the free oscillation reaches).",
         "",
-        "| Fig. | what | paper | ours |",
-        "| --- | --- | --- | --- |",
+        "Verdict: agree when our numbers bear out every part of the claim, partly when some, "
+        "disagree when none; the reason names the parts and the tolerance each was held to.",
+        "",
+        "| Fig. | what | paper | ours | verdict | why |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     ordered = sorted(entries, key=lambda e: int(e.figure))
-    lines += [f"| {e.figure} | {e.title} | {e.claim} | {e.ours} |" for e in ordered]
+    lines += [f"| {e.figure} | {e.title} | {e.claim} | {e.ours} | {e.verdict} | {e.why} |"
+              for e in ordered]
+    flagged = [e for e in ordered if e.verdict != "agree"]
+    lines += ["", "Where our numbers disagree with the paper, in whole or in part: "
+              + (", ".join(f"Fig. {e.figure} ({e.verdict})" for e in flagged) or "nowhere")
+              + "."]
     return "\n".join(lines) + "\n"
