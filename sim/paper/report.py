@@ -1,7 +1,9 @@
 """The paper's evaluation reproduced in simulation: PNG figures and summary.md.
 
 ``write_report`` runs the benchmark figures (cfstream.sim.paper.benchmark, Figs. 5-19) and the crane
-figures (cfstream.sim.paper.crane, Figs. 22-24) and writes, for each, the paper's claim beside ours.
+figures (cfstream.sim.paper.crane, Figs. 22-24) and writes, for each, the paper's claim beside ours;
+then the front beyond the paper (cfstream.sim.paper.front: every family's duration against its
+worst-case residual on issue 16's box and on a second crane's, front.png and a table each).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from pathlib import Path
 
 from cfstream.sim.metrics import Sampler
 from cfstream.sim.paper import benchmark, crane
+from cfstream.sim.paper import front as fronts
 from cfstream.sim.paper.benchmark import Context, Entry
 from cfstream.sim.plotting import pyplot
 
@@ -34,16 +37,21 @@ def write_report(out: str | Path, sampler: Sampler, rule: str, *, points: int = 
         (f.__name__, functools.partial(f, ctx)) for f in benchmark.FIGURES]
     steps += [(f.__name__, functools.partial(f, ctx, sampler, rule)) for f in crane.FIGURES]
     entries: list[Entry] = []
+    total = len(steps) + 1
     for i, (name, run) in enumerate(steps, 1):
-        progress(f"[{i}/{len(steps)}] {name}")
+        progress(f"[{i}/{total}] {name}")
         result = run()
         entries += result if isinstance(result, list) else [result]
-    (out / "summary.md").write_text(summary(entries, rule, points))
+    progress(f"[{total}/{total}] front")
+    found = [fronts.front(case) for case in fronts.CASES]
+    fronts.draw([(f, []) for f in found], str(out / "front.png"))
+    (out / "summary.md").write_text(summary(entries, rule, points, found))
     return entries
 
 
-def summary(entries: list[Entry], rule: str, points: int) -> str:
-    """summary.md: parameters, then one row per figure, the paper's claim beside ours."""
+def summary(entries: list[Entry], rule: str, points: int, found: list[fronts.Front]) -> str:
+    """summary.md: parameters, then one row per figure, the paper's claim beside ours, the
+    figures we disagree with, and the front of every family on the two boxes (``found``)."""
     lines = [
         "# cfstream report: the paper's evaluation in simulation",
         "",
@@ -74,4 +82,11 @@ def summary(entries: list[Entry], rule: str, points: int) -> str:
     lines += ["", "Where our numbers disagree with the paper, in whole or in part: "
               + (", ".join(f"Fig. {e.figure} ({e.verdict})" for e in flagged) or "nowhere")
               + "."]
+    lines += ["", "## The front (beyond the paper): duration against worst-case residual",
+              "", "Every family auto offers, and bang-coast-bang, planned with the box as its "
+              "uncertainty; the worst residual hook sway over the box on the plan's check grid "
+              "and on a finer one (front.png; the robust design's swept front in "
+              "docs/figures/front.png, by bench/front.py)."]
+    for f in found:
+        lines += ["", *fronts.table(f)]
     return "\n".join(lines) + "\n"

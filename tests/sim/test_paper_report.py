@@ -7,7 +7,11 @@ import builtins
 
 import pytest
 
+from cfstream.profiles.planner import AUTO_FAMILIES
+from cfstream.profiles.sampler import SAMPLER_RULE
+from cfstream.sim.paper import report
 from cfstream.sim.paper.benchmark import VERDICTS, verdict
+from cfstream.sim.paper.front import CASES, front
 from cfstream.streamer.cli.main import main
 
 FIGURES = (5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 22, 23, 24)
@@ -16,10 +20,12 @@ FIGURES = (5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 22, 23, 24)
 def test_reduced_report_writes_all_figures_and_the_summary(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     assert main(["report", "--out", str(tmp_path), "--points", "9"]) == 0
-    pngs = sorted(p.name for p in tmp_path.glob("*.png"))
+    pngs = sorted(p.name for p in tmp_path.glob("fig*.png"))
     assert [int(name[3:5]) for name in pngs] == list(FIGURES)
+    assert (tmp_path / "front.png").stat().st_size > 0
     summary = (tmp_path / "summary.md").read_text()
-    rows = [line for line in summary.splitlines() if line.startswith("| ") and "---" not in line]
+    claims = summary.split("\n## The front")[0]  # the front's tables follow the claims'
+    rows = [line for line in claims.splitlines() if line.startswith("| ") and "---" not in line]
     assert [row.split("|")[1].strip() for row in rows[1:]] == [str(f) for f in FIGURES]
     assert "U = 2 V / alpha" in summary
     cells = {row.split("|")[1].strip(): [c.strip() for c in row.split("|")[2:-1]]
@@ -28,11 +34,32 @@ def test_reduced_report_writes_all_figures_and_the_summary(tmp_path, capsys):
         assert word in VERDICTS and why, figure
         assert (word == "agree") == why.startswith("every part holds"), figure
     assert "cut" not in cells["17"][1] and "25 %" in cells["17"][1]  # Fig. 17 quoted whole
-    flagged = summary.splitlines()[-1]
-    assert flagged.startswith("Where our numbers disagree")
+    flagged = next(line for line in summary.splitlines()
+                   if line.startswith("Where our numbers disagree"))
+    assert summary.splitlines().index(flagged) == summary.splitlines().index(rows[-1]) + 2
     assert all((f"Fig. {f} (" in flagged) == (w[3] != "agree") for f, w in cells.items())
     progress = capsys.readouterr().err.splitlines()
-    assert "[1/10] fig5_switch_times" in progress[0] and "done" in progress[-1]
+    assert "[1/11] fig5_switch_times" in progress[0] and "done" in progress[-1]
+    assert any("[11/11] front" in line for line in progress)
+
+
+def test_the_summary_s_front_lists_every_family_on_both_boxes_and_places_auto_on_it(tmp_path):
+    """The front section: for issue 16's box and the second crane's, a row per family (the
+    ones auto offers and bang-coast-bang), auto's choice marked, and no family both faster
+    than it and within the tolerance (the figures are worked out, not written in)."""
+    pytest.importorskip("matplotlib")
+    found = [front(case) for case in CASES]
+    text = report.summary([], SAMPLER_RULE, 9, found)
+    assert "## The front" in text
+    for f in found:
+        assert f.case.label in text
+        assert [r.profile for r in f.rows] == [*AUTO_FAMILIES, "bang-coast-bang"]
+        assert f.chosen in AUTO_FAMILIES and not f.beaten_by
+        assert f"| {f.chosen} (auto) |" in text
+        bcb = f.rows[-1]
+        assert bcb.worst > 10 * f.case.tolerance  # blind to sway: far off the tolerance
+        assert min(r.worst for r in f.rows) <= f.case.tolerance
+    assert text.count("on the front, yes") == len(CASES)
 
 
 def test_without_matplotlib_exits_2_with_the_install_hint(tmp_path, capsys, monkeypatch):
