@@ -103,7 +103,8 @@ class HmiProcess:
         end_process(self.process, 10)
 
 
-def _unavailable(reason: str) -> None:
+def unavailable(reason: str) -> None:
+    """Skip the calling test saying why, or fail it where CFSTREAM_REQUIRE_BROWSER=1."""
     if os.environ.get("CFSTREAM_REQUIRE_BROWSER") == "1":
         pytest.fail(f"browser tests required (CFSTREAM_REQUIRE_BROWSER=1) but {reason}")
     pytest.skip(reason)
@@ -113,7 +114,7 @@ def launch_chromium(playwright: Any) -> Any:
     """Debian's chromium, headless, with a fresh profile (removed with the browser's
     temporary directory by the caller's tmp_path); skips (or fails in CI) without it."""
     if not os.access(CHROMIUM, os.X_OK):
-        _unavailable(f"{CHROMIUM} is not installed (apt-get install chromium)")
+        unavailable(f"{CHROMIUM} is not installed (apt-get install chromium)")
     profile = tempfile.mkdtemp(prefix="cfstream-chromium-")
     try:
         return playwright.chromium.launch_persistent_context(
@@ -121,7 +122,7 @@ def launch_chromium(playwright: Any) -> Any:
             viewport={"width": 1280, "height": 900})
     except Exception as exc:  # a browser that does not start: skipped (or failed in CI)
         shutil.rmtree(profile, ignore_errors=True)
-        _unavailable(f"chromium does not start: {str(exc).splitlines()[0]}")
+        unavailable(f"chromium does not start: {str(exc).splitlines()[0]}")
         raise
 
 
@@ -130,7 +131,7 @@ def sync_playwright() -> Any:
     try:
         from playwright.sync_api import sync_playwright as start
     except ImportError:
-        _unavailable("playwright is not installed (pip install playwright)")
+        unavailable("playwright is not installed (pip install playwright)")
         raise
     return start()
 

@@ -1,21 +1,28 @@
-"""The operator's page in a real browser: Debian's headless chromium driven by Playwright,
-against ``cfstream hmi`` and a daemon streaming in real time on the in-process plant.
+"""The operator's page in real browsers, each test run in both: Debian's headless chromium
+(Playwright) and Debian's headless firefox-esr (Marionette), against ``cfstream hmi`` and a
+daemon streaming in real time on the in-process plant (tests/browser_support.py says why these
+drivers).
 
 One session walks what an operator does: load the page, log in, submit a job file (a refusal
 quoting markup is shown as text), confirm, watch the progress and the plot move, stop mid-move
 and see the state become held with the reason, then read the move's figures and download its cycle
-log. Without chromium or Playwright the tests skip, saying why; .ci/run sets
-CFSTREAM_REQUIRE_BROWSER=1, which makes that a failure (tests/hmi_support.py).
+log. A tablet, upright then turned, lays the page out without horizontal scrolling, with every
+button within reach and the plots the panel's width. Without a browser or its driver the tests
+skip, saying why; .ci/run sets CFSTREAM_REQUIRE_BROWSER=1, which makes that a failure
+(tests/hmi_support.py).
 """
 
 from __future__ import annotations
 
 import csv
+from pathlib import Path
 
+import browser_support
 import hmi_support
 import pytest
+from browser_support import BROWSERS, BrowserPage, open_page, png_size
 from daemon_support import DaemonProcess, wait_until
-from hmi_support import PASSWORD, HmiProcess, launch_chromium, sync_playwright
+from hmi_support import PASSWORD, HmiProcess
 
 #: a job of 8 m at 0.339 m/s: about 27 s, long enough to watch and stop mid-move
 LONG_JOB = "axis: trolley\ndistance: 8.0\n"
@@ -23,6 +30,28 @@ LONG_JOB = "axis: trolley\ndistance: 8.0\n"
 #: text (job names themselves are kept plain by the daemon)
 MARKUP_AXIS = "<img src=x id=injected>"
 MARKUP_JOB = f'axis: "{MARKUP_AXIS}"\ndistance: 1.0\n'
+#: a tablet upright, then turned (CSS pixels)
+TABLET = [(768, 1024), (1024, 768)]
+#: a finger's target, in CSS pixels
+FINGER = 44
+#: the page's layout as the browser computes it: what scrolls, every visible button's box and
+#: whether a tap at its centre reaches it (scrolled into view first), each plot's canvas
+LAYOUT = """(() => {
+  const box = (e) => { const r = e.getBoundingClientRect();
+    return { left: r.left, right: r.right, width: r.width, height: r.height }; };
+  const buttons = [...document.querySelectorAll("button")]
+    .filter((b) => b.getClientRects().length > 0)
+    .map((b) => { b.scrollIntoView({ block: "center", inline: "center" });
+      const r = b.getBoundingClientRect();
+      const hit = document.elementFromPoint(r.left + r.width / 2, r.top + r.height / 2);
+      return { name: b.id || b.textContent, reached: b.contains(hit), ...box(b) }; });
+  window.scrollTo(0, 0);
+  const plots = [...document.querySelectorAll(".plot")].map((p) => ({ name: p.id,
+    container: box(p), canvas: box(p.querySelector("canvas")) }));
+  const root = document.documentElement;
+  return { width: innerWidth, height: innerHeight, client: root.clientWidth,
+    scrollX: root.scrollWidth, scrollY: root.scrollHeight, buttons, plots };
+})()"""
 
 
 @pytest.fixture
@@ -34,111 +63,136 @@ def stack(tmp_path):
     daemon.close()
 
 
-@pytest.fixture
-def browser():
-    with sync_playwright() as playwright:
-        context = launch_chromium(playwright)
-        yield context
-        context.close()
+@pytest.fixture(params=BROWSERS)
+def page(request, tmp_path):
+    with open_page(request.param, tmp_path / f"{request.param}.log") as opened:
+        yield opened
 
 
-def _number(page, selector, attribute):
-    value = page.get_attribute(selector, attribute)
-    return float(value) if value else 0.0
+def _log_in(page: BrowserPage, url: str) -> None:
+    page.goto(url)
+    page.wait_for("document.querySelector('#link').dataset.connected === 'true'")
+    page.type_enter("#password", PASSWORD)
+    page.wait_for("!document.querySelector('#stop').disabled")
 
 
-def test_operate_a_move_from_the_page(stack, browser, tmp_path):
+def _progress(page: BrowserPage) -> float:
+    return page.number("#progress", "progress")
+
+
+def test_operate_a_move_from_the_page(stack, page, tmp_path):
     daemon, hmi = stack
-    page = browser.new_page()
-    problems: list[str] = []
-    page.on("pageerror", lambda error: problems.append(str(error)))
-    page.on("console", lambda m: problems.append(m.text) if "Content Security" in m.text
-            else None)
     page.goto(hmi.url)
-    page.wait_for_selector("#link[data-connected=true]", timeout=30_000)
-    assert page.text_content("#state") == "idle"
-    assert page.is_disabled("#stop")  # read-only until logged in
+    page.wait_for("document.querySelector('#link').dataset.connected === 'true'")
+    assert page.text("#state") == "idle"
+    assert page.disabled("#stop")  # read-only until logged in
 
-    page.fill("#password", "wrong")
-    page.press("#password", "Enter")
-    page.wait_for_function(
-        "() => document.getElementById('message').textContent.includes('wrong')")
-    assert page.is_disabled("#stop")
-    page.fill("#password", PASSWORD)
-    page.press("#password", "Enter")
-    page.wait_for_selector("#stop:enabled")
+    page.type_enter("#password", "wrong")
+    page.wait_for_text("#message", "wrong")
+    assert page.disabled("#stop")
+    page.type_enter("#password", PASSWORD)
+    page.wait_for("!document.querySelector('#stop').disabled")
 
-    page.set_input_files("#job-file", {"name": "markup.yaml", "mimeType": "text/yaml",
-                                       "buffer": MARKUP_JOB.encode()})
+    markup = tmp_path / "markup.yaml"
+    markup.write_text(MARKUP_JOB)
+    page.upload("#job-file", markup)
     page.click("#submit")
     page.click("#confirm-yes")
-    page.wait_for_function("() => document.getElementById('message').textContent"
-                           ".includes('refused')")
-    assert MARKUP_AXIS in page.text_content("#message")  # the reason as text ...
-    page.wait_for_function("() => document.getElementById('results-body').textContent"
-                           ".includes('rejected')")
-    assert MARKUP_AXIS in page.text_content("#results-body")
-    assert page.query_selector("#injected") is None  # ... never as markup
+    page.wait_for_text("#message", "refused")
+    assert MARKUP_AXIS in page.text("#message")  # the reason as text ...
+    page.wait_for_text("#results-body", "rejected")
+    assert MARKUP_AXIS in page.text("#results-body")
+    assert not page.exists("#injected")  # ... never as markup
 
-    page.set_input_files("#job-file", {"name": "long.yaml", "mimeType": "text/yaml",
-                                       "buffer": LONG_JOB.encode()})
+    long = tmp_path / "long.yaml"
+    long.write_text(LONG_JOB)
+    page.upload("#job-file", long)
     page.click("#submit")
-    assert page.is_visible("#confirm") and "crane moves" in page.text_content("#confirm-text")
+    assert page.visible("#confirm") and "crane moves" in page.text("#confirm-text")
     page.click("#confirm-yes")
-    page.wait_for_selector("#state[data-state=running]", timeout=30_000)
-    assert "long" in page.text_content("#job")
+    page.wait_for("document.querySelector('#state').dataset.state === 'running'")
+    assert "long" in page.text("#job")
 
-    page.wait_for_function(
-        "() => Number(document.getElementById('progress').dataset.progress) > 0.05",
-        timeout=30_000)
-    first = _number(page, "#progress", "data-progress")
-    points = _number(page, "#plot-velocity", "data-points")
-    assert _number(page, "#plot-velocity", "data-planned") > 100  # the plan is drawn
-    page.wait_for_function(
-        f"() => Number(document.getElementById('progress').dataset.progress) > {first + 0.05}",
-        timeout=30_000)
-    assert _number(page, "#plot-velocity", "data-points") > points  # the plot goes on
+    page.wait_for("Number(document.querySelector('#progress').dataset.progress) > 0.05")
+    first = _progress(page)
+    points = page.number("#plot-velocity", "points")
+    assert page.number("#plot-velocity", "planned") > 100  # the plan is drawn
+    page.wait_for(f"Number(document.querySelector('#progress').dataset.progress) > {first + 0.05}")
+    assert page.number("#plot-velocity", "points") > points  # the plot goes on
     assert page.evaluate("document.querySelector('#plot-velocity canvas').width") > 0
-    progress = _number(page, "#progress", "data-progress")
-    assert progress < 0.8, "stopped too late to be mid-move"
+    assert _progress(page) < 0.8, "stopped too late to be mid-move"
 
     page.click("#stop")  # no confirmation: stopping is never delayed
-    page.wait_for_selector("#state[data-state=held]", timeout=30_000)
+    page.wait_for("document.querySelector('#state').dataset.state === 'held'")
     held = daemon.request("status")["held"]
     assert held and "stop" in held  # the reason, as the daemon gives it
-    page.wait_for_function("() => document.getElementById('held').textContent.length > 6")
-    assert page.text_content("#held") == f"held: {held}"
-    page.wait_for_function(
-        "() => document.getElementById('m-status').textContent.startsWith('cancelled')",
-        timeout=30_000)
-    assert page.text_content("#results-body tr td:nth-child(3)") == "cancelled"
-    assert page.is_enabled("#resume")
-    with page.expect_download() as download:
-        page.click("#download")
-    with open(download.value.path(), encoding="utf-8") as stream:
+    page.wait_for("document.querySelector('#held').textContent.length > 6")
+    assert page.text("#held") == f"held: {held}"
+    page.wait_for("document.querySelector('#m-status').textContent.startsWith('cancelled')")
+    assert page.text("#results-body tr td:nth-child(3)") == "cancelled"
+    assert not page.disabled("#resume")
+    downloaded = page.download("#download", tmp_path)
+    with open(downloaded, encoding="utf-8") as stream:
         rows = list(csv.DictReader(stream))
     assert rows and 0.0 < float(rows[-1]["position"]) < 8.0  # stopped on the way
-    assert problems == []
+    assert page.problems() == []
     assert "cancelled" in [r["event"] for r in daemon.journal()]
 
 
-def test_the_page_fits_a_tablet(stack, browser):
+def _check_tablet_layout(page: BrowserPage, width: int, height: int, shots: Path) -> dict:
+    page.set_viewport(width, height)
+    # the plots follow the window (their resize handler), then the layout is measured
+    page.wait_for("[...document.querySelectorAll('.plot canvas')].every((c) => "
+                  "c.getBoundingClientRect().width >= 0.9 * c.closest('.plot').clientWidth)",
+                  10)
+    layout = page.evaluate(LAYOUT)
+    assert (layout["width"], layout["height"]) == (width, height)
+    page_width = layout["client"]  # the viewport less a vertical scroll bar, where drawn
+    assert width - 20 <= page_width <= width
+    assert layout["scrollX"] <= page_width, "the page scrolls sideways"
+    assert {b["name"] for b in layout["buttons"]} >= {"stop", "cancel", "resume", "submit",
+                                                        "logout"}
+    for button in layout["buttons"]:
+        assert button["reached"], f"{button['name']} is covered at {width}x{height}"
+        assert button["left"] >= 0 and button["right"] <= page_width, button
+        assert button["height"] >= FINGER and button["width"] >= FINGER, button
+    for plot in layout["plots"]:
+        canvas, container = plot["canvas"], plot["container"]
+        assert canvas["width"] >= 0.9 * container["width"] and canvas["height"] >= 150, plot
+        assert canvas["left"] >= 0 and canvas["right"] <= page_width, plot
+    # the screenshot of the whole page is the page's width and height: nothing drawn beyond
+    # the right edge
+    shot = page.screenshot(shots / f"{page.name}-{width}x{height}.png")
+    assert png_size(shot) == (page_width, layout["scrollY"])
+    return layout
+
+
+def test_the_page_fits_a_tablet_upright_and_turned(stack, page, tmp_path):
     _, hmi = stack
-    page = browser.new_page()
-    page.set_viewport_size({"width": 800, "height": 1280})
-    page.goto(hmi.url)
-    page.wait_for_selector("#link[data-connected=true]", timeout=30_000)
-    wait_until(lambda: _number(page, "#plot-velocity", "data-points") > 5, 30, "ticks")
-    assert page.evaluate("document.documentElement.scrollWidth") <= 800
-    stop = page.query_selector("#stop").bounding_box()
-    assert stop["height"] >= 44 and stop["width"] >= 44  # a finger's target
+    _log_in(page, hmi.url)
+    wait_until(lambda: page.number("#plot-velocity", "points") > 5, 30, "ticks")
+    (w1, h1), (w2, h2) = TABLET
+    upright = _check_tablet_layout(page, w1, h1, tmp_path)
+    page.click("#stop")  # a real tap, upright: idle, the queue is held
+    page.wait_for("document.querySelector('#state').dataset.state === 'held'")
+    turned = _check_tablet_layout(page, w2, h2, tmp_path)
+    assert turned["plots"][0]["canvas"]["width"] > upright["plots"][0]["canvas"]["width"]
+    page.click("#resume")  # turned: the confirmation must be reachable too
+    page.click("#confirm-yes")
+    page.wait_for("document.querySelector('#state').dataset.state === 'idle'")
+    assert page.problems() == []
 
 
-def test_without_chromium_the_tests_skip_saying_why_or_fail_where_required(monkeypatch):
+@pytest.mark.parametrize("browser", BROWSERS)
+def test_without_the_browser_the_tests_skip_saying_why_or_fail_where_required(
+        browser, monkeypatch, tmp_path):
     monkeypatch.setattr(hmi_support, "CHROMIUM", "/nonexistent/chromium")
+    monkeypatch.setattr(browser_support, "FIREFOX", "/nonexistent/firefox-esr")
     monkeypatch.delenv("CFSTREAM_REQUIRE_BROWSER", raising=False)
-    with pytest.raises(pytest.skip.Exception, match="is not installed"):
-        launch_chromium(None)
+    with pytest.raises(pytest.skip.Exception, match="is not installed"), \
+            open_page(browser, tmp_path / "log"):
+        pass
     monkeypatch.setenv("CFSTREAM_REQUIRE_BROWSER", "1")
-    with pytest.raises(pytest.fail.Exception, match="browser tests required"):
-        launch_chromium(None)
+    with pytest.raises(pytest.fail.Exception, match="browser tests required"), \
+            open_page(browser, tmp_path / "log"):
+        pass
