@@ -34,23 +34,24 @@ MARKUP_JOB = f'axis: "{MARKUP_AXIS}"\ndistance: 1.0\n'
 TABLET = [(768, 1024), (1024, 768)]
 #: a finger's target, in CSS pixels
 FINGER = 44
-#: the page's layout as the browser computes it: what scrolls, every visible button's box and
-#: whether a tap at its centre reaches it (scrolled into view first), each plot's canvas
+#: the page's layout as the browser computes it: what scrolls, the box of every visible
+#: control (button, field, file chooser) and whether a tap at its centre reaches it (scrolled
+#: into view first), each plot's canvas
 LAYOUT = """(() => {
   const box = (e) => { const r = e.getBoundingClientRect();
     return { left: r.left, right: r.right, width: r.width, height: r.height }; };
-  const buttons = [...document.querySelectorAll("button")]
+  const controls = [...document.querySelectorAll("button, input")]
     .filter((b) => b.getClientRects().length > 0)
     .map((b) => { b.scrollIntoView({ block: "center", inline: "center" });
       const r = b.getBoundingClientRect();
       const hit = document.elementFromPoint(r.left + r.width / 2, r.top + r.height / 2);
-      return { name: b.id || b.textContent, reached: b.contains(hit), ...box(b) }; });
+      return { name: b.id || b.textContent.trim(), reached: b.contains(hit), ...box(b) }; });
   window.scrollTo(0, 0);
   const plots = [...document.querySelectorAll(".plot")].map((p) => ({ name: p.id,
     container: box(p), canvas: box(p.querySelector("canvas")) }));
   const root = document.documentElement;
   return { width: innerWidth, height: innerHeight, client: root.clientWidth,
-    scrollX: root.scrollWidth, scrollY: root.scrollHeight, buttons, plots };
+    scrollX: root.scrollWidth, scrollY: root.scrollHeight, controls, plots };
 })()"""
 
 
@@ -67,13 +68,6 @@ def stack(tmp_path):
 def page(request, tmp_path):
     with open_page(request.param, tmp_path / f"{request.param}.log") as opened:
         yield opened
-
-
-def _log_in(page: BrowserPage, url: str) -> None:
-    page.goto(url)
-    page.wait_for("document.querySelector('#link').dataset.connected === 'true'")
-    page.type_enter("#password", PASSWORD)
-    page.wait_for("!document.querySelector('#stop').disabled")
 
 
 def _progress(page: BrowserPage) -> float:
@@ -139,7 +133,11 @@ def test_operate_a_move_from_the_page(stack, page, tmp_path):
     assert "cancelled" in [r["event"] for r in daemon.journal()]
 
 
-def _check_tablet_layout(page: BrowserPage, width: int, height: int, shots: Path) -> dict:
+def _check_tablet_layout(page: BrowserPage, width: int, height: int, controls: set[str],
+                         shot: Path) -> dict:
+    """Size the viewport, then check the page's layout (LAYOUT) in it: no sideways scrolling,
+    the ``controls`` (and any other) within reach and a finger's size, the plots the panel's
+    width; and a screenshot of the whole page (written to ``shot``) of the page's size."""
     page.set_viewport(width, height)
     # the plots follow the window (their resize handler), then the layout is measured
     page.wait_for("[...document.querySelectorAll('.plot canvas')].every((c) => "
@@ -150,32 +148,35 @@ def _check_tablet_layout(page: BrowserPage, width: int, height: int, shots: Path
     page_width = layout["client"]  # the viewport less a vertical scroll bar, where drawn
     assert width - 20 <= page_width <= width
     assert layout["scrollX"] <= page_width, "the page scrolls sideways"
-    assert {b["name"] for b in layout["buttons"]} >= {"stop", "cancel", "resume", "submit",
-                                                        "logout"}
-    for button in layout["buttons"]:
-        assert button["reached"], f"{button['name']} is covered at {width}x{height}"
-        assert button["left"] >= 0 and button["right"] <= page_width, button
-        assert button["height"] >= FINGER and button["width"] >= FINGER, button
+    assert {c["name"] for c in layout["controls"]} >= controls
+    for control in layout["controls"]:
+        assert control["reached"], f"{control['name']} is covered at {width}x{height}"
+        assert control["left"] >= 0 and control["right"] <= page_width, control
+        assert control["height"] >= FINGER and control["width"] >= FINGER, control
     for plot in layout["plots"]:
         canvas, container = plot["canvas"], plot["container"]
         assert canvas["width"] >= 0.9 * container["width"] and canvas["height"] >= 150, plot
         assert canvas["left"] >= 0 and canvas["right"] <= page_width, plot
     # the screenshot of the whole page is the page's width and height: nothing drawn beyond
     # the right edge
-    shot = page.screenshot(shots / f"{page.name}-{width}x{height}.png")
-    assert png_size(shot) == (page_width, layout["scrollY"])
+    assert png_size(page.screenshot(shot)) == (page_width, layout["scrollY"])
     return layout
 
 
 def test_the_page_fits_a_tablet_upright_and_turned(stack, page, tmp_path):
     _, hmi = stack
-    _log_in(page, hmi.url)
+    page.goto(hmi.url)
+    page.wait_for("document.querySelector('#link').dataset.connected === 'true'")
     wait_until(lambda: page.number("#plot-velocity", "points") > 5, 30, "ticks")
     (w1, h1), (w2, h2) = TABLET
-    upright = _check_tablet_layout(page, w1, h1, tmp_path)
+    _check_tablet_layout(page, w1, h1, {"password", "log in"}, tmp_path / "login.png")
+    page.type_enter("#password", PASSWORD)  # real keys, upright
+    page.wait_for("!document.querySelector('#stop').disabled")
+    operator = {"stop", "cancel", "resume", "job-file", "submit", "logout"}
+    upright = _check_tablet_layout(page, w1, h1, operator, tmp_path / f"{w1}x{h1}.png")
     page.click("#stop")  # a real tap, upright: idle, the queue is held
     page.wait_for("document.querySelector('#state').dataset.state === 'held'")
-    turned = _check_tablet_layout(page, w2, h2, tmp_path)
+    turned = _check_tablet_layout(page, w2, h2, operator, tmp_path / f"{w2}x{h2}.png")
     assert turned["plots"][0]["canvas"]["width"] > upright["plots"][0]["canvas"]["width"]
     page.click("#resume")  # turned: the confirmation must be reachable too
     page.click("#confirm-yes")
