@@ -90,6 +90,10 @@ NOT_RUN: dict[str, str] = {
     "systemctl enable --now cfstream-hmi": "needs systemd as init and root",
     ".venv/bin/python bench/hmi_load.py --rounds 6 --pages 5 --rates 20,10":
         "a benchmark, not a test: minutes of real-time moves, figures of this machine",
+    "apt-get install chromium firefox-esr": "installs system packages (root); .ci/run does",
+    ".venv/bin/python -m pytest tests/streamer/hmi/test_browser.py": "tests: the suite runs them",
+    ".venv/bin/python -m pytest tests/streamer/hmi/test_browser.py -k firefox":
+        "tests: the suite runs them",
 }
 #: First words of commands that cannot run in a test; such a command must be in NOT_RUN.
 UNRUNNABLE_WORDS = ("sudo", "systemctl", "journalctl", "systemd-sysusers", "install", "usermod",
