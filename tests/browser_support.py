@@ -269,15 +269,24 @@ def _firefox(log: Path) -> Iterator[BrowserPage]:
         client.start_session()
     except Exception as exc:  # a browser that does not start: skipped (or failed in CI)
         if client is not None:
-            client.cleanup()
+            _close(client)
         shutil.rmtree(downloads, ignore_errors=True)
         unavailable(f"firefox does not start: {str(exc).splitlines()[0]}")
         raise
     try:
         yield MarionettePage(client, downloads)
     finally:
-        client.cleanup()
+        _close(client)
         shutil.rmtree(downloads, ignore_errors=True)
+
+
+def _close(client: Any) -> None:
+    """End Firefox and remove its profile."""
+    client.cleanup()
+    # cleanup() leaves the instance holding a new, empty temporary profile (its profile setter
+    # makes one), removed when the instance is freed: freed now, not at the interpreter's exit
+    # (where its removal fails and prints a traceback)
+    client.instance = None
 
 
 @contextmanager

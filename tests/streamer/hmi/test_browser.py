@@ -139,9 +139,11 @@ def _check_tablet_layout(page: BrowserPage, width: int, height: int, controls: s
     the ``controls`` (and any other) within reach and a finger's size, the plots the panel's
     width; and a screenshot of the whole page (written to ``shot``) of the page's size."""
     page.set_viewport(width, height)
-    # the plots follow the window (their resize handler), then the layout is measured
-    page.wait_for("[...document.querySelectorAll('.plot canvas')].every((c) => "
-                  "c.getBoundingClientRect().width >= 0.9 * c.closest('.plot').clientWidth)",
+    # the plots follow the window (their resize handler, run after the browser's next
+    # layout), then the layout is measured
+    page.wait_for("[...document.querySelectorAll('.plot canvas')].every((c) => {"
+                  " const [w, room] = [c.getBoundingClientRect().width,"
+                  " c.closest('.plot').clientWidth]; return 0.9 * room <= w && w <= room; })",
                   10)
     layout = page.evaluate(LAYOUT)
     assert (layout["width"], layout["height"]) == (width, height)
