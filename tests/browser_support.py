@@ -24,6 +24,7 @@ import os
 import shutil
 import struct
 import tempfile
+import urllib.parse
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -179,11 +180,12 @@ class MarionettePage(BrowserPage):
         from marionette_driver.keys import Keys
         self.client = client
         self.downloads = downloads
-        self.url = ""
+        self.origin = ""  # of the page last opened
         self._by, self._enter = By.CSS_SELECTOR, Keys.ENTER
 
     def goto(self, url: str) -> None:
-        self.url = url
+        parts = urllib.parse.urlsplit(url)
+        self.origin = f"{parts.scheme}://{parts.netloc}/"
         self.client.navigate(url)
 
     def evaluate(self, expression: str) -> Any:
@@ -237,7 +239,7 @@ class MarionettePage(BrowserPage):
                   .filter((m) => m instanceof Ci.nsIScriptError
                     && m.sourceName.startsWith(origin)
                     && (m.category.startsWith("CSP") || !(m.flags & Ci.nsIScriptError.warningFlag)))
-                  .map((m) => m.errorMessage);""", script_args=[self.url]))
+                  .map((m) => m.errorMessage);""", script_args=[self.origin]))
 
 
 @contextmanager

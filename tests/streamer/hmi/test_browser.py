@@ -7,14 +7,18 @@ One session walks what an operator does: load the page, log in, submit a job fil
 quoting markup is shown as text), confirm, watch the progress and the plot move, stop mid-move
 and see the state become held with the reason, then read the move's figures and download its cycle
 log. A tablet, upright then turned, lays the page out without horizontal scrolling, with every
-button within reach and the plots the panel's width. Without a browser or its driver the tests
-skip, saying why; .ci/run sets CFSTREAM_REQUIRE_BROWSER=1, which makes that a failure
-(tests/hmi_support.py).
+button within reach and the plots the panel's width. Neither may raise a script error or a
+Content-Security-Policy violation, which a broken page shows each browser reports. Without a
+browser or its driver the tests skip, saying why; .ci/run sets CFSTREAM_REQUIRE_BROWSER=1,
+which makes that a failure (tests/hmi_support.py).
 """
 
 from __future__ import annotations
 
 import csv
+import functools
+import http.server
+import threading
 from pathlib import Path
 
 import browser_support
@@ -184,6 +188,26 @@ def test_the_page_fits_a_tablet_upright_and_turned(stack, page, tmp_path):
     page.click("#confirm-yes")
     page.wait_for("document.querySelector('#state').dataset.state === 'idle'")
     assert page.problems() == []
+
+
+def test_a_script_error_and_a_csp_violation_are_caught(page, tmp_path):
+    """What the tests' ``page.problems() == []`` rests on: both browsers report them."""
+    (tmp_path / "index.html").write_text(
+        "<!doctype html><meta http-equiv='Content-Security-Policy' content=\"script-src 'self'\">"
+        "<script>document.title = 'inline ran';</script><script src='broken.js'></script>")
+    (tmp_path / "broken.js").write_text("throw new Error('broken on purpose');\n")
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(tmp_path))
+    with http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler) as server:
+        threading.Thread(target=server.serve_forever, daemon=True).start()
+        try:
+            page.goto(f"http://127.0.0.1:{server.server_port}/")
+            wait_until(lambda: len(page.problems()) >= 2, 10, "the page's two problems")
+        finally:
+            server.shutdown()
+    problems = page.problems()
+    assert any("broken on purpose" in p for p in problems), problems
+    assert any("script-src" in p for p in problems), problems
+    assert page.evaluate("document.title") != "inline ran"
 
 
 @pytest.mark.parametrize("browser", BROWSERS)
