@@ -5,10 +5,19 @@ For impulses A_i >= 0 (sum 1) on a time grid t_i = i dt, the condition
 
     sum_k c_sk |S(w_sk)| <= tol   for every plant s,   S(w) = sum_i A_i exp(j w t_i)
 
-is convex in A. Each |S| is bounded by an auxiliary s_m >= Re(exp(-j theta_q) S) over Q
-directions theta_q (then |S| cos(pi / Q) <= s_m), which makes it a linear program (solved by
-scipy's HiGHS). The shortest shaper is found by bisection on the number of impulses: the best
-reachable residual falls as the grid grows (a shorter shaper is a longer one with zeros).
+is convex in A. Each |S| is bounded by an auxiliary s_m >= Re(exp(-j theta) S) for some
+directions theta, which makes it a linear program (HiGHS, through highspy). Only the
+constraints that bind are ever in it (constraint generation, the cutting-plane method): the
+program starts from a few plants with four directions each, and while its solution leaves a
+plant of the design set above the tolerance, that plant joins with its modes' tangent
+directions (theta = arg S(w), the cut that is exact at the current S). The program is a
+relaxation of the exact one at every step, so a minimum above the tolerance proves that no
+shaper of that length exists; a solution within it on every plant (evaluated exactly, in
+closed form) is a shaper that works. The program stays at a few dozen rows, and one HiGHS
+model serves every length, warm-started (a length is a bound change on the impulses).
+
+The shortest shaper is found by a search on the number of impulses: the best reachable
+residual falls as the grid grows (a shorter shaper is a longer one with zeros).
 
 Used with c = 1 over a band of one mode it is the specified-insensitivity (SI) shaper of
 Singhose et al.; with c the sway of each mode of each plant of an uncertainty box (alpha |g|
@@ -26,19 +35,16 @@ import numpy as np
 from cfstream.errors import PlanError
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.residual import residual
-from cfstream.profiles.shapers import Shaper, shaped
-from cfstream.profiles.uncertainty import (
-    CHECK_POINTS,
-    DESIGN_POINTS,
-    Plants,
-    Uncertainty,
-    sway_residuals,
-)
+from cfstream.profiles.shapers import Shaper
+from cfstream.profiles.uncertainty import CHECK_POINTS, DESIGN_POINTS, Plants, Uncertainty
 
-#: Directions of the polygon bounding each |S(w)| (conservative by 1 / cos(pi / Q) = 3.5 %).
-DIRECTIONS = 12
 #: Impulses below this (after the LP) are dropped and the rest renormalized.
 NEGLIGIBLE = 1e-9
+#: Plants (the most violated) joining the program per round, and rounds per length at most.
+CUTS = 4
+ROUNDS = 40
+#: The best reachable residual is taken once the program's bound is within this of it.
+CONVERGED = 1e-3
 
 
 @dataclass(frozen=True)
@@ -49,93 +55,178 @@ class Design:
     residual: float
 
 
-def _solve(w: np.ndarray, c: np.ndarray, count: int, dt: float, name: str) -> Design:
-    """The impulses on ``count`` grid times minimizing the worst weighted residual."""
-    from scipy.optimize import linprog  # half a second to import: only when designing
+class _Program:
+    """The cutting-plane program of the module docstring for the plants ``w``, ``c`` (plants x
+    modes) on impulses up to ``longest`` s on a grid of ``dt``.
 
-    plants, modes = w.shape
-    m = plants * modes
-    t = np.arange(count) * dt
-    theta = np.arange(DIRECTIONS) * (2.0 * np.pi / DIRECTIONS)
-    phase = np.multiply.outer(w.ravel(), t)[:, None, :] - theta[None, :, None]  # (m, Q, count)
-    # variables: A (count), s (m), r (1); minimize r with Re(exp(-j theta) S_m) <= s_m and
-    # sum_k c s <= r for every plant (dense: a few hundred rows of a few hundred columns)
-    bounds_rows = np.hstack((np.cos(phase).reshape(m * DIRECTIONS, count),
-                             -np.repeat(np.eye(m), DIRECTIONS, axis=0),
-                             np.zeros((m * DIRECTIONS, 1))))
-    weights = np.zeros((plants, m))
-    weights[np.repeat(np.arange(plants), modes), np.arange(m)] = c.ravel()
-    plant_rows = np.hstack((np.zeros((plants, count)), weights, -np.ones((plants, 1))))
-    upper = np.vstack((bounds_rows, plant_rows))
-    equal = np.concatenate((np.ones(count), np.zeros(m + 1)))[None, :]
-    cost = np.zeros(count + m + 1)
-    cost[-1] = 1.0
-    result = linprog(cost, A_ub=upper, b_ub=np.zeros(upper.shape[0]), A_eq=equal, b_eq=[1.0],
-                     bounds=(0, None), method="highs")
-    if result.x is None:  # every such program has a solution (one impulse); never seen
-        raise PlanError("robust", f"the design's linear program failed: {result.message}")
-    a = np.where(result.x[:count] > NEGLIGIBLE, result.x[:count], 0.0)
-    keep = np.flatnonzero(a)
-    a = a[keep] / a[keep].sum()
-    shaper = Shaper(name, tuple(float(x) for x in a), tuple(float(x) for x in t[keep] - t[keep[0]]))
-    s = np.abs(np.exp(1j * np.multiply.outer(w, shaper.times)) @ a)
-    return Design(shaper, float(np.max(np.sum(c * s, axis=-1))))
+    Variables: A (count), r, then s per plant and mode taken in; minimize r subject to
+    sum A = 1, sum_k c_sk s_sk - r <= 0 per plant taken in, and the cuts
+    cos(w t_i - theta) A_i - s <= 0."""
+
+    def __init__(self, w: np.ndarray, c: np.ndarray, dt: float, longest: float) -> None:
+        import highspy  # imported where used: only a robust or si design needs it
+
+        self._highspy = highspy
+        self.w, self.c = w, c
+        self.dt, self.count = dt, max(2, math.ceil(longest / dt) + 1)
+        self.times = np.arange(self.count) * dt
+        self.phasors = np.exp(1j * np.multiply.outer(w, self.times))  # (plants, modes, count)
+        self.columns: dict[int, int] = {}  # plant -> its first s column
+        count = self.count
+        self.highs = highspy.Highs()  # type: ignore[no-untyped-call]  # highspy's untyped
+        self.highs.setOptionValue("output_flag", False)
+        self.highs.setOptionValue("presolve", "off")  # warm solves: presolve costs more
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = count + 1, 1
+        lp.col_cost_ = np.concatenate((np.zeros(count), [1.0]))
+        lp.col_lower_ = np.zeros(count + 1)
+        lp.col_upper_ = np.full(count + 1, highspy.kHighsInf)
+        lp.row_lower_, lp.row_upper_ = np.ones(1), np.ones(1)
+        matrix = lp.a_matrix_
+        matrix.format_ = highspy.MatrixFormat.kColwise
+        matrix.start_ = np.concatenate((np.arange(count + 1), [count])).astype(np.int32)
+        matrix.index_ = np.zeros(count, dtype=np.int32)
+        matrix.value_ = np.ones(count)
+        self.highs.passModel(lp)
+        # the box's corners and centre (or a band's ends and middle), four directions each
+        plants = w.shape[0]
+        for plant in sorted({0, plants // 2, plants - 1}):
+            self._cut(plant, np.zeros(w.shape[1]), directions=4)
+
+    def extend(self, w: np.ndarray, c: np.ndarray) -> None:
+        """Add plants to the design set (they join the program when they bind)."""
+        self.w, self.c = np.vstack((self.w, w)), np.vstack((self.c, c))
+        self.phasors = np.concatenate(
+            (self.phasors, np.exp(1j * np.multiply.outer(w, self.times))))
+
+    def _take(self, plant: int) -> int:
+        """The first s column of ``plant``, taking it into the program if it is not."""
+        if plant in self.columns:
+            return self.columns[plant]
+        inf, modes = self._highspy.kHighsInf, self.w.shape[1]
+        first = self.highs.getNumCol()
+        self.highs.addCols(modes, np.zeros(modes), np.zeros(modes), np.full(modes, inf), 0,
+                           np.zeros(modes, dtype=np.int32), np.zeros(0, dtype=np.int32),
+                           np.zeros(0))
+        self.highs.addRow(-inf, 0.0, modes + 1,
+                          np.append(first + np.arange(modes), self.count).astype(np.int32),
+                          np.append(self.c[plant], -1.0))
+        self.columns[plant] = first
+        return first
+
+    def _cut(self, plant: int, theta: np.ndarray, directions: int = 1) -> None:
+        """Rows Re(exp(-j (theta_k + 2 pi q / directions)) S(w_k)) <= s_k for each mode k."""
+        first = self._take(plant)
+        modes = self.w.shape[1]
+        angles = (theta[:, None] + np.arange(directions) * (2.0 * math.pi / directions))
+        rows = (self.phasors[plant][:, None, :] * np.exp(-1j * angles)[:, :, None]).real
+        count, total = self.count, modes * directions
+        index = np.hstack((np.broadcast_to(np.arange(count), (total, count)),
+                           np.repeat(first + np.arange(modes), directions)[:, None]))
+        value = np.hstack((rows.reshape(total, count), -np.ones((total, 1))))
+        self.highs.addRows(total, np.full(total, -self._highspy.kHighsInf), np.zeros(total),
+                           index.size, np.arange(0, index.size, count + 1, dtype=np.int32),
+                           index.ravel().astype(np.int32), value.ravel())
+
+    def _solve(self, count: int) -> tuple[np.ndarray, float]:
+        """The program's minimum with impulses on the first ``count`` grid times only."""
+        columns = np.arange(self.count, dtype=np.int32)
+        upper = np.where(columns < count, self._highspy.kHighsInf, 0.0)
+        self.highs.changeColsBounds(self.count, columns, np.zeros(self.count), upper)
+        self.highs.run()
+        status = self.highs.getModelStatus()
+        if status != self._highspy.HighsModelStatus.kOptimal:
+            # every such program has a solution (one impulse); never seen
+            raise PlanError("robust", "the design's linear program failed: "
+                                      f"{self.highs.modelStatusToString(status)}")
+        x = np.asarray(self.highs.getSolution().col_value, dtype=float)
+        return np.where(x[:count] > NEGLIGIBLE, x[:count], 0.0), float(x[self.count])
+
+    def design(self, count: int, tolerance: float, name: str) -> tuple[Design | None, float]:
+        """The best shaper of ``count`` impulses if it is within ``tolerance`` on every
+        plant, with its residual; else None and a residual above the tolerance that some
+        shaper of that length cannot avoid, or (``tolerance`` 0: the best reachable) the
+        last shaper's, once the program's bound is within CONVERGED of it."""
+        for _ in range(ROUNDS):
+            a, bound = self._solve(count)
+            if bound > tolerance > 0.0:
+                return None, bound  # a relaxation: no shaper of this length does better
+            transform = self.phasors[:, :, :count] @ a[:count] / a.sum()
+            sway = np.sum(self.c * np.abs(transform), axis=-1)
+            worst = float(np.max(sway))
+            if worst <= tolerance or (tolerance == 0.0 and worst <= bound * (1 + CONVERGED)):
+                return self._design(a, worst, name), worst
+            for plant in np.argsort(sway)[::-1][:CUTS]:
+                if sway[plant] > max(tolerance, bound):
+                    self._cut(int(plant), np.angle(transform[plant]))
+        return None, worst  # not decided within ROUNDS: taken as too short (never seen)
+
+    def _design(self, a: np.ndarray, residual: float, name: str) -> Design:
+        keep = np.flatnonzero(a)
+        amplitudes = a[keep] / a[keep].sum()
+        times = self.times[keep] - self.times[keep[0]]
+        return Design(Shaper(name, tuple(float(v) for v in amplitudes),
+                             tuple(float(v) for v in times)), residual)
 
 
-def shortest(w: np.ndarray, c: np.ndarray, tolerance: float, dt: float, longest: float,
-             name: str, guess: float | None = None) -> Design | None:
-    """The shortest shaper on the grid ``dt`` (s) with every plant's weighted residual
-    sum_k c |S(w)| <= ``tolerance``, up to ``longest`` s; None if even that one exceeds it
-    (the best reachable is then :func:`best_reachable`).
+def shortest(program: _Program, tolerance: float, name: str, guess: float | None = None,
+             low: int = 1) -> Design | None:
+    """The shortest shaper on ``program``'s grid with every plant's weighted residual
+    sum_k c |S(w)| <= ``tolerance``, up to the program's longest; None if even that one
+    exceeds it (the best reachable is then :func:`best_reachable`).
 
     ``guess`` (s) is a duration likely to be feasible (a classical shaper's that meets the
     tolerance): tried first, it brackets the search. Within the bracket the next count is
     interpolated on log r (r(N), the best residual of N impulses, falls steadily with N),
-    every other step bisected, so a search takes 4-6 linear programs instead of 8-10."""
-    top = max(2, math.ceil(longest / dt) + 1)
-    high = top if guess is None else min(top, max(2, math.ceil(guess / dt) + 1))
-    best = _solve(w, c, high, dt, name)
-    if best.residual > tolerance and high < top:
-        high, best = top, _solve(w, c, top, dt, name)
-    if best.residual > tolerance:
+    every other step bisected, so a search takes 4-6 lengths instead of 8-10. ``low`` is a
+    count known to be too few (one impulse, the unshaped reference, always is)."""
+    top = program.count
+    high = top if guess is None else min(top, max(2, math.ceil(guess / program.dt) + 1))
+    best, r_high = program.design(high, tolerance, name)
+    if best is None and high < top:
+        high = top
+        best, r_high = program.design(top, tolerance, name)
+    if best is None:
         return None
     # one impulse is the unshaped reference (r = sum c): never within a tolerance worth asking
-    low, r_low = 1, float(np.max(np.sum(c, axis=-1)))
+    r_low = float(np.max(np.sum(program.c, axis=-1)))
     step = 0
     while high - low > 1:
-        if step % 2 == 0 and r_low > tolerance > best.residual > 0.0:
-            fraction = math.log(r_low / tolerance) / math.log(r_low / best.residual)
+        if step % 2 == 0 and r_low > tolerance > r_high > 0.0:
+            fraction = math.log(r_low / tolerance) / math.log(r_low / r_high)
             middle = min(high - 1, max(low + 1, round(low + fraction * (high - low))))
         else:
             middle = (low + high) // 2
         step += 1
-        trial = _solve(w, c, middle, dt, name)
-        if trial.residual <= tolerance:
-            high, best = middle, trial
+        trial, r = program.design(middle, tolerance, name)
+        if trial is not None:
+            high, best, r_high = middle, trial, r
         else:
-            low, r_low = middle, trial.residual
+            low, r_low = middle, r
     return best
 
 
-def best_reachable(w: np.ndarray, c: np.ndarray, dt: float, longest: float) -> float:
-    """The smallest worst weighted residual a shaper up to ``longest`` s reaches."""
-    return _solve(w, c, max(2, math.ceil(longest / dt) + 1), dt, "best").residual
+def best_reachable(program: _Program) -> float:
+    """The smallest worst weighted residual a shaper up to the program's longest reaches
+    (within CONVERGED)."""
+    return program.design(program.count, 0.0, "best")[1]
 
 
 #: Frequencies per band a specified-insensitivity shaper is designed on.
 SI_POINTS = 25
-#: Redesigns at most, and plants of the finer grid added to the design set for each.
-EXCHANGES = 5
-EXCHANGED = 6
+#: The SI design keeps V within the level times this: a margin for the band's frequencies
+#: between the design points (the 12-sided polygon's cos(pi / 12) that bounded |S| in the
+#: first design, kept so that the stored shaper is what the design gives).
+SI_MARGIN = math.cos(math.pi / 12)
 
 
 #: unit_specified_insensitivity(0.4, 0.05), the si profile's, as designed (its test designs
 #: it again and compares): the profile then plans without a linear program, in microseconds.
 SI_UNIT_BAND_04 = Shaper(
-    "si", (0.24312869124536182, 0.0442238880049026, 0.18939214216117528, 0.1476924312956074,
-           0.14136363502116012, 0.2341992122717927),
-    (0.0, 2.356194490192345, 2.617993877991494, 3.665191429188092, 3.926990816987241,
-     6.544984694978735))
+    "si",
+    (0.2400043430563526, 0.20731448672425973, 0.06896112743268229, 0.2477299068519184,
+     0.23599013593478696),
+    (0.0, 2.617993877991494, 2.8797932657906435, 3.926990816987241, 6.544984694978735))
 
 
 def specified_insensitivity(w: float, band: float, level: float = 0.05) -> Shaper:
@@ -153,8 +244,8 @@ def unit_specified_insensitivity(band: float, level: float) -> Shaper:
     ws = np.linspace(1.0 - band / 2.0, 1.0 + band / 2.0, SI_POINTS)[:, None]
     period = 2.0 * math.pi
     # EI's 1 period is the guess: an SI as insensitive as EI is at most as long.
-    design = shortest(ws, np.ones_like(ws), level * math.cos(math.pi / DIRECTIONS),
-                      period / 24.0, 2.0 * period, "si", guess=period)
+    program = _Program(ws, np.ones_like(ws), period / 24.0, 2.0 * period)
+    design = shortest(program, level * SI_MARGIN, "si", guess=period)
     if design is None:  # two periods hold EI2, whose band is wider than any asked here
         raise PlanError("si", f"no shaper within two periods keeps V <= {level:g} over a "
                               f"band of {band:g}")
@@ -176,29 +267,30 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     worst residual reachable within the longest shaper tried (twice the sum of the slowest
     periods of every mode: longer than a two-hump EI on each).
 
-    Designed on the coarse grid; where the finer check finds a plant above the tolerance, the
-    worst such plants join the design set and it is designed again (an exchange method: the
-    set grows only where the coarse grid missed a peak). The first guess of the search is
-    ZVD's duration on the nominal modes; each redesign starts from the last design's."""
+    Designed on the coarse grid (the program takes in only the plants that bind), then checked
+    on the finer one in closed form (the shaped residual is V_ref |S|: the convolution's
+    transform is the product); where the check finds a plant above the tolerance, the finer
+    grid's plants join the design set and the search goes on from the last design's length.
+    The first guess of the search is ZVD's duration on the nominal modes."""
     tolerance = uncertainty.tolerance
     assert tolerance is not None
     w, _ = plants = uncertainty.grid(DESIGN_POINTS)
-    c = _weights(reference, plants)
     fine_w, _ = fine = uncertainty.grid(CHECK_POINTS)
     fine_c = _weights(reference, fine)
     dt = 2.0 * math.pi / float(np.max(w)) / 24.0
     longest = 2.0 * float(np.sum(2.0 * math.pi / np.min(w, axis=0)))
-    guess = float(np.sum(2.0 * math.pi / uncertainty.nominal[0]))
-    worst = math.inf
-    for _ in range(EXCHANGES):
-        design = shortest(w, c, tolerance, dt, longest, "robust", guess)
-        if design is None:
-            return None, best_reachable(w, c, dt, longest)
-        sway = sway_residuals(shaped(reference, design.shaper), fine)
-        worst = float(np.max(sway))
-        if worst <= tolerance:
-            return design.shaper, worst
-        added = np.argsort(sway)[::-1][:EXCHANGED]
-        w, c = np.vstack((w, fine_w[added])), np.vstack((c, fine_c[added]))
-        guess = design.shaper.duration + 2.0 * dt
-    return None, worst
+    program = _Program(w, _weights(reference, plants), dt, longest)
+    design = shortest(program, tolerance, "robust",
+                      float(np.sum(2.0 * math.pi / uncertainty.nominal[0])))
+    if design is None:
+        return None, best_reachable(program)
+    sway = np.sum(fine_c * design.shaper.residual(fine_w), axis=-1)
+    if float(np.max(sway)) <= tolerance:
+        return design.shaper, float(np.max(sway))
+    program.extend(fine_w, fine_c)
+    found = round(design.shaper.duration / dt) + 1  # its count: too few only if not found
+    design = shortest(program, tolerance, "robust", design.shaper.duration + 2.0 * dt,
+                      low=found - 1)
+    if design is None:
+        return None, best_reachable(program)
+    return design.shaper, design.residual  # the finer grid is in the design set now

@@ -27,7 +27,7 @@ from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.residual import residual
 
 #: Grid points per uncertain parameter a design is made on, and the (finer) check's.
-DESIGN_POINTS = 5
+DESIGN_POINTS = 9
 CHECK_POINTS = 25
 
 #: (w, g): arrays (plants x modes) of mode frequencies (rad/s) and sway gains (m).
