@@ -46,6 +46,28 @@ def residual(command: OnOffCommand, w: np.ndarray | float) -> np.ndarray:
     return _magnitudes(*command.steps(), np.asarray(w, dtype=float))
 
 
+#: How far a shaped trapezoid's deceleration steps may differ from its acceleration steps
+#: negated, for :func:`residual_many` (levels are cumulative sums of the shaper's impulses).
+SHAPED_ROUNDING = 1e-12
+
+
+def residual_many(command: OnOffCommand, w: np.ndarray) -> np.ndarray:
+    """:func:`residual` at many frequencies, for the worst case over an uncertainty grid: a
+    command that decelerates with its acceleration phase negated d later (every profile
+    here, shaped or not) has V(w) = |S(w)| |1 - exp(j w d)| = 2 |S(w)| |sin(w d / 2)|, S over
+    the acceleration phase's steps alone, which halves the phases to evaluate. The same
+    values to rounding (tested); any other command is evaluated directly."""
+    envelope = _acceleration_envelope(command, SHAPED_ROUNDING)
+    if envelope is None:
+        return residual(command, w)
+    w = np.asarray(w, dtype=float)
+    _, times = command.steps()
+    shift = float(times[len(times) // 2] - times[0])
+    half = envelope.scale * _magnitudes(envelope.amplitudes, envelope.times, w)
+    result: np.ndarray = half * np.abs(np.sin(0.5 * w * shift))
+    return result
+
+
 def damped_residual(command: OnOffCommand, w: float, zeta: float) -> float:
     """V of a mode w (rad/s, undamped) with damping ratio ``zeta``, at the command's end: the
     shaper literature's residual vibration,
@@ -136,17 +158,18 @@ class _Magnitude:
         return min(0.01 * w0, 0.25 / max(span, 1e-9))
 
 
-def _acceleration_envelope(command: OnOffCommand) -> _Magnitude | None:
+def _acceleration_envelope(command: OnOffCommand, rounding: float = 0.0) -> _Magnitude | None:
     """2 |S(w)|, S the acceleration phase's step transform, when the command is that phase
-    followed by its negative t9 later (every pulse-train closed form and bang-coast-bang):
-    then V(w) = |S(w)| |1 - exp(j w t9)| <= 2 |S(w)|, and V reaches the bound within every
-    2 pi / t9 in w. None for a command of another shape."""
+    followed by its negative t9 later (every pulse-train closed form and bang-coast-bang;
+    a shaped trapezoid's steps to ``rounding``, their levels being sums): then V(w) = |S(w)|
+    |1 - exp(j w t9)| <= 2 |S(w)|, and V reaches the bound within every 2 pi / t9 in w. None
+    for a command of another shape."""
     amplitudes, times = command.steps()
     half = len(times) // 2
     if len(times) != 2 * half or half == 0:
         return None
     shift = times[half:] - times[:half]
-    if (not np.array_equal(amplitudes[half:], -amplitudes[:half])
+    if (np.max(np.abs(amplitudes[half:] + amplitudes[:half])) > rounding
             or np.ptp(shift) > 1e-12 * command.duration or shift[0] <= times[half - 1]):
         return None
     return _Magnitude(amplitudes[:half], times[:half], 2.0)

@@ -41,7 +41,7 @@ from cfstream.profiles.uncertainty import CHECK_POINTS, DESIGN_POINTS, Plants, U
 #: Impulses below this (after the LP) are dropped and the rest renormalized.
 NEGLIGIBLE = 1e-9
 #: Plants (the most violated) joining the program per round, and rounds per length at most.
-CUTS = 4
+CUTS = 8
 ROUNDS = 40
 #: The best reachable residual is taken once the program's bound is within this of it.
 CONVERGED = 1e-3
@@ -57,9 +57,11 @@ class Design:
 
 class _Program:
     """The cutting-plane program of the module docstring for the plants ``w``, ``c`` (plants x
-    modes) on impulses up to ``longest`` s on a grid of ``dt``.
+    modes) on impulses on a grid of ``dt``, up to ``longest`` s (its ``top`` count). The
+    impulses' columns are added as far as a trial needs (a search that starts from a good
+    guess never carries the longest's columns, which every solve would price).
 
-    Variables: A (count), r, then s per plant and mode taken in; minimize r subject to
+    Variables: the impulses A, r, and s per plant and mode taken in; minimize r subject to
     sum A = 1, sum_k c_sk s_sk - r <= 0 per plant taken in, and the cuts
     cos(w t_i - theta) A_i - s <= 0."""
 
@@ -67,31 +69,28 @@ class _Program:
         import highspy  # imported where used: only a robust or si design needs it
 
         self._highspy = highspy
-        self.w, self.c = w, c
-        self.dt, self.count = dt, max(2, math.ceil(longest / dt) + 1)
-        self.times = np.arange(self.count) * dt
-        self.phasors = np.exp(1j * np.multiply.outer(w, self.times))  # (plants, modes, count)
-        self.columns: dict[int, int] = {}  # plant -> its first s column
-        count = self.count
+        self.w, self.c, self.dt = w, c, dt
+        self.top = max(2, math.ceil(longest / dt - 1e-9) + 1)
+        self.count = 0
+        self.times = np.zeros(0)
+        self.phasors = np.zeros((*w.shape, 0), dtype=complex)  # (plants, modes, count)
+        self.impulse_columns = np.zeros(0, dtype=np.int32)
+        self.s_columns: dict[int, int] = {}  # plant -> its first s column
+        self.cuts: list[tuple[int, int, float]] = []  # (plant, mode, theta) of each cut
+        self.cut_rows: list[int] = []  # and its row
         self.highs = highspy.Highs()  # type: ignore[no-untyped-call]  # highspy's untyped
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("presolve", "off")  # warm solves: presolve costs more
-        lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = count + 1, 1
-        lp.col_cost_ = np.concatenate((np.zeros(count), [1.0]))
-        lp.col_lower_ = np.zeros(count + 1)
-        lp.col_upper_ = np.full(count + 1, highspy.kHighsInf)
-        lp.row_lower_, lp.row_upper_ = np.ones(1), np.ones(1)
-        matrix = lp.a_matrix_
-        matrix.format_ = highspy.MatrixFormat.kColwise
-        matrix.start_ = np.concatenate((np.arange(count + 1), [count])).astype(np.int32)
-        matrix.index_ = np.zeros(count, dtype=np.int32)
-        matrix.value_ = np.ones(count)
-        self.highs.passModel(lp)
-        # the box's corners and centre (or a band's ends and middle), four directions each
-        plants = w.shape[0]
-        for plant in sorted({0, plants // 2, plants - 1}):
-            self._cut(plant, np.zeros(w.shape[1]), directions=4)
+        self.highs.setOptionValue("threads", 1)
+        inf = highspy.kHighsInf
+        # r (column 0) and sum A = 1 (row 0, its impulses come with them)
+        self.highs.addCol(1.0, 0.0, inf, 0, np.zeros(0, dtype=np.int32), np.zeros(0))
+        self.highs.addRow(1.0, 1.0, 0, np.zeros(0, dtype=np.int32), np.zeros(0))
+        self.r_column = 0
+
+    def impulses(self, duration: float) -> int:
+        """The grid times a shaper of ``duration`` (s) spans, within the longest."""
+        return min(self.top, max(2, math.ceil(duration / self.dt - 1e-9) + 1))
 
     def extend(self, w: np.ndarray, c: np.ndarray) -> None:
         """Add plants to the design set (they join the program when they bind)."""
@@ -99,19 +98,42 @@ class _Program:
         self.phasors = np.concatenate(
             (self.phasors, np.exp(1j * np.multiply.outer(w, self.times))))
 
+    def _grow(self, count: int) -> None:
+        """Impulse columns up to ``count``: 1 in sum A = 1, cos(w t_i - theta) in each cut."""
+        new = np.arange(self.count, count) * self.dt
+        phasors = np.exp(1j * np.multiply.outer(self.w, new))
+        self.times = np.concatenate((self.times, new))
+        self.phasors = np.concatenate((self.phasors, phasors), axis=-1)
+        first = self.highs.getNumCol()
+        added = count - self.count
+        if self.cuts:
+            plant, mode, theta = (np.array(x) for x in zip(*self.cuts, strict=True))
+            cut_values = (phasors[plant, mode] * np.exp(-1j * theta)[:, None]).real.T
+        else:
+            cut_values = np.zeros((added, 0))
+        rows = 1 + len(self.cuts)
+        index = np.broadcast_to(np.array([0, *self.cut_rows], dtype=np.int32), (added, rows))
+        values = np.hstack((np.ones((added, 1)), cut_values))
+        self.highs.addCols(added, np.zeros(added), np.zeros(added), np.zeros(added),
+                           index.size, np.arange(0, index.size, rows, dtype=np.int32),
+                           index.ravel(), values.ravel())
+        self.impulse_columns = np.concatenate(
+            (self.impulse_columns, first + np.arange(added, dtype=np.int32)))
+        self.count = count
+
     def _take(self, plant: int) -> int:
         """The first s column of ``plant``, taking it into the program if it is not."""
-        if plant in self.columns:
-            return self.columns[plant]
+        if plant in self.s_columns:
+            return self.s_columns[plant]
         inf, modes = self._highspy.kHighsInf, self.w.shape[1]
         first = self.highs.getNumCol()
         self.highs.addCols(modes, np.zeros(modes), np.zeros(modes), np.full(modes, inf), 0,
                            np.zeros(modes, dtype=np.int32), np.zeros(0, dtype=np.int32),
                            np.zeros(0))
         self.highs.addRow(-inf, 0.0, modes + 1,
-                          np.append(first + np.arange(modes), self.count).astype(np.int32),
+                          np.append(first + np.arange(modes), self.r_column).astype(np.int32),
                           np.append(self.c[plant], -1.0))
-        self.columns[plant] = first
+        self.s_columns[plant] = first
         return first
 
     def _cut(self, plant: int, theta: np.ndarray, directions: int = 1) -> None:
@@ -121,18 +143,21 @@ class _Program:
         angles = (theta[:, None] + np.arange(directions) * (2.0 * math.pi / directions))
         rows = (self.phasors[plant][:, None, :] * np.exp(-1j * angles)[:, :, None]).real
         count, total = self.count, modes * directions
-        index = np.hstack((np.broadcast_to(np.arange(count), (total, count)),
+        self.cut_rows.extend(range(self.highs.getNumRow(), self.highs.getNumRow() + total))
+        index = np.hstack((np.broadcast_to(self.impulse_columns, (total, count)),
                            np.repeat(first + np.arange(modes), directions)[:, None]))
         value = np.hstack((rows.reshape(total, count), -np.ones((total, 1))))
         self.highs.addRows(total, np.full(total, -self._highspy.kHighsInf), np.zeros(total),
                            index.size, np.arange(0, index.size, count + 1, dtype=np.int32),
                            index.ravel().astype(np.int32), value.ravel())
+        self.cuts.extend((plant, k, float(angles[k, q])) for k in range(modes)
+                         for q in range(directions))
 
     def _solve(self, count: int) -> tuple[np.ndarray, float]:
         """The program's minimum with impulses on the first ``count`` grid times only."""
-        columns = np.arange(self.count, dtype=np.int32)
-        upper = np.where(columns < count, self._highspy.kHighsInf, 0.0)
-        self.highs.changeColsBounds(self.count, columns, np.zeros(self.count), upper)
+        upper = np.where(np.arange(self.count) < count, self._highspy.kHighsInf, 0.0)
+        self.highs.changeColsBounds(self.count, self.impulse_columns, np.zeros(self.count),
+                                    upper)
         self.highs.run()
         status = self.highs.getModelStatus()
         if status != self._highspy.HighsModelStatus.kOptimal:
@@ -140,18 +165,26 @@ class _Program:
             raise PlanError("robust", "the design's linear program failed: "
                                       f"{self.highs.modelStatusToString(status)}")
         x = np.asarray(self.highs.getSolution().col_value, dtype=float)
-        return np.where(x[:count] > NEGLIGIBLE, x[:count], 0.0), float(x[self.count])
+        a = x[self.impulse_columns[:count]]
+        return np.where(a > NEGLIGIBLE, a, 0.0), float(x[self.r_column])
 
     def design(self, count: int, tolerance: float, name: str) -> tuple[Design | None, float]:
         """The best shaper of ``count`` impulses if it is within ``tolerance`` on every
         plant, with its residual; else None and a residual above the tolerance that some
         shaper of that length cannot avoid, or (``tolerance`` 0: the best reachable) the
         last shaper's, once the program's bound is within CONVERGED of it."""
+        if count > self.count:
+            self._grow(count)
+            if not self.s_columns:  # the box's corners and centre (a band's ends and
+                # middle), four directions each, to start from
+                for plant in sorted({0, self.w.shape[0] // 2, self.w.shape[0] - 1}):
+                    self._cut(plant, np.zeros(self.w.shape[1]), directions=4)
+        worst = math.inf
         for _ in range(ROUNDS):
             a, bound = self._solve(count)
             if bound > tolerance > 0.0:
                 return None, bound  # a relaxation: no shaper of this length does better
-            transform = self.phasors[:, :, :count] @ a[:count] / a.sum()
+            transform = self.phasors[:, :, :count] @ a / a.sum()
             sway = np.sum(self.c * np.abs(transform), axis=-1)
             worst = float(np.max(sway))
             if worst <= tolerance or (tolerance == 0.0 and worst <= bound * (1 + CONVERGED)):
@@ -176,12 +209,14 @@ def shortest(program: _Program, tolerance: float, name: str, guess: float | None
     exceeds it (the best reachable is then :func:`best_reachable`).
 
     ``guess`` (s) is a duration likely to be feasible (a classical shaper's that meets the
-    tolerance): tried first, it brackets the search. Within the bracket the next count is
-    interpolated on log r (r(N), the best residual of N impulses, falls steadily with N),
-    every other step bisected, so a search takes 4-6 lengths instead of 8-10. ``low`` is a
+    tolerance, or a design's before plants joined): tried first, it brackets the search.
+    Within the bracket the next count is interpolated on log r (r(N), the best residual of N
+    impulses, falls steadily with N, flattening near the optimum) and drawn a quarter of the
+    way toward the middle (pure interpolation creeps down one count at a time from the
+    feasible side), so a search takes 5-7 lengths where bisection takes 7-9. ``low`` is a
     count known to be too few (one impulse, the unshaped reference, always is)."""
-    top = program.count
-    high = top if guess is None else min(top, max(2, math.ceil(guess / program.dt) + 1))
+    top = program.top
+    high = top if guess is None else program.impulses(guess)
     best, r_high = program.design(high, tolerance, name)
     if best is None and high < top:
         high = top
@@ -190,14 +225,12 @@ def shortest(program: _Program, tolerance: float, name: str, guess: float | None
         return None
     # one impulse is the unshaped reference (r = sum c): never within a tolerance worth asking
     r_low = float(np.max(np.sum(program.c, axis=-1)))
-    step = 0
     while high - low > 1:
-        if step % 2 == 0 and r_low > tolerance > r_high > 0.0:
+        middle = (low + high) / 2.0
+        if r_low > tolerance > r_high > 0.0:
             fraction = math.log(r_low / tolerance) / math.log(r_low / r_high)
-            middle = min(high - 1, max(low + 1, round(low + fraction * (high - low))))
-        else:
-            middle = (low + high) // 2
-        step += 1
+            middle = 0.75 * (low + fraction * (high - low)) + 0.25 * middle
+        middle = min(high - 1, max(low + 1, round(middle)))
         trial, r = program.design(middle, tolerance, name)
         if trial is not None:
             high, best, r_high = middle, trial, r
@@ -209,7 +242,7 @@ def shortest(program: _Program, tolerance: float, name: str, guess: float | None
 def best_reachable(program: _Program) -> float:
     """The smallest worst weighted residual a shaper up to the program's longest reaches
     (within CONVERGED)."""
-    return program.design(program.count, 0.0, "best")[1]
+    return program.design(program.top, 0.0, "best")[1]
 
 
 #: Frequencies per band a specified-insensitivity shaper is designed on.
@@ -218,6 +251,11 @@ SI_POINTS = 25
 #: between the design points (the 12-sided polygon's cos(pi / 12) that bounded |S| in the
 #: first design, kept so that the stored shaper is what the design gives).
 SI_MARGIN = math.cos(math.pi / 12)
+#: Finer-grid plants within this fraction of the tolerance join the design set with those above.
+NEAR = 0.9
+#: Rounds of the box design's exchange (finer-grid plants above the tolerance joining the
+#: design set) before the whole finer grid joins.
+EXCHANGES = 4
 
 
 #: unit_specified_insensitivity(0.4, 0.05), the si profile's, as designed (its test designs
@@ -270,8 +308,8 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     Designed on the coarse grid (the program takes in only the plants that bind), then checked
     on the finer one in closed form (the shaped residual is V_ref |S|: the convolution's
     transform is the product); where the check finds a plant above the tolerance, the finer
-    grid's plants join the design set and the search goes on from the last design's length.
-    The first guess of the search is ZVD's duration on the nominal modes."""
+    grid's plants above it join the design set and the search goes on from the last design's
+    length. The first guess of the search is ZVD's duration on the nominal modes."""
     tolerance = uncertainty.tolerance
     assert tolerance is not None
     w, _ = plants = uncertainty.grid(DESIGN_POINTS)
@@ -280,17 +318,22 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     dt = 2.0 * math.pi / float(np.max(w)) / 24.0
     longest = 2.0 * float(np.sum(2.0 * math.pi / np.min(w, axis=0)))
     program = _Program(w, _weights(reference, plants), dt, longest)
-    design = shortest(program, tolerance, "robust",
-                      float(np.sum(2.0 * math.pi / uncertainty.nominal[0])))
+    guess, low = float(np.sum(2.0 * math.pi / uncertainty.nominal[0])), 1
+    for _ in range(EXCHANGES):
+        design = shortest(program, tolerance, "robust", guess, low)
+        if design is None:
+            return None, best_reachable(program)
+        sway = np.sum(fine_c * design.shaper.residual(fine_w), axis=-1)
+        if float(np.max(sway)) <= tolerance:
+            return design.shaper, float(np.max(sway))
+        # the plants the coarse grid missed join the design set, and those close to the
+        # tolerance (they join the program only if they bind); a shorter shaper than this
+        # one's was too few before, so it still is: the search retries this length first
+        program.extend(fine_w[sway > NEAR * tolerance], fine_c[sway > NEAR * tolerance])
+        guess = design.shaper.duration
+        low = program.impulses(guess) - 1
+    program.extend(fine_w, fine_c)  # never seen: then the whole finer grid
+    design = shortest(program, tolerance, "robust", guess, low)
     if design is None:
         return None, best_reachable(program)
-    sway = np.sum(fine_c * design.shaper.residual(fine_w), axis=-1)
-    if float(np.max(sway)) <= tolerance:
-        return design.shaper, float(np.max(sway))
-    program.extend(fine_w, fine_c)
-    found = round(design.shaper.duration / dt) + 1  # its count: too few only if not found
-    design = shortest(program, tolerance, "robust", design.shaper.duration + 2.0 * dt,
-                      low=found - 1)
-    if design is None:
-        return None, best_reachable(program)
-    return design.shaper, design.residual  # the finer grid is in the design set now
+    return design.shaper, design.residual

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cfstream.profiles.onoff import OnOffCommand
-from cfstream.profiles.residual import residual
+from cfstream.profiles.residual import residual_many
 
 #: Grid points per uncertain parameter a design is made on, and the (finer) check's.
 DESIGN_POINTS = 9
@@ -51,7 +51,7 @@ class Uncertainty:
 def sway_residuals(command: OnOffCommand, plants: Plants) -> np.ndarray:
     """R (m) of ``command`` on each plant (module docstring)."""
     w, g = plants
-    v = residual(command, w.ravel()).reshape(w.shape)
+    v = residual_many(command, w.ravel()).reshape(w.shape)
     sway: np.ndarray = np.sum(np.abs(g) * command.alpha * v / (w * w), axis=-1)
     return sway
 

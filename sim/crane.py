@@ -27,12 +27,13 @@ duplicates the first).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from cfstream.errors import ModelError
-from cfstream.sim.modal import ModalModel, generalized_eigh
+from cfstream.sim.modal import ModalModel, generalized_eigh, generalized_eigh_stack
 
 
 @dataclass(frozen=True)
@@ -104,17 +105,37 @@ def crane_matrices(params: CraneParams) -> tuple[np.ndarray, np.ndarray, np.ndar
     if params.single:
         return (np.array([[total * l1 * l1]]), np.array([[total * g * l1]]),
                 -np.array([total * l1]))
-    mass = np.array([[total * l1 * l1, m2 * l1 * l2], [m2 * l1 * l2, m2 * l2 * l2]])
-    stiffness = np.diag([total * g * l1, m2 * g * l2])
-    return mass, stiffness, -np.array([total * l1, m2 * l2])
+    return _double_matrices(np.asarray(l1), np.asarray(l2), np.asarray(params.hook_mass),
+                            np.asarray(m2), np.asarray(g))
+
+
+def _double_matrices(l1: np.ndarray, l2: np.ndarray, m1: np.ndarray, m2: np.ndarray,
+                     g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Ms, K, f) of the double pendulum for arrays of the parameters (one crane per
+    element, broadcast): shapes (..., 2, 2), (..., 2, 2), (..., 2)."""
+    total = m1 + m2
+    coupling = m2 * l1 * l2
+    mass = np.stack((np.stack((total * l1 * l1, coupling), -1),
+                     np.stack((coupling, m2 * l2 * l2), -1)), -2)
+    zero = np.zeros_like(coupling)
+    stiffness = np.stack((np.stack((total * g * l1, zero), -1),
+                          np.stack((zero, m2 * g * l2), -1)), -2)
+    return mass, stiffness, -np.stack((total * l1, m2 * l2), -1)
+
+
+def _unit_gain_shapes(lam: np.ndarray, phi: np.ndarray,
+                      force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(w, S) from mass-normalized modes (one problem or a stack): each column of phi scaled
+    by its input gain phi_j^T f, so that mode j has input gain 1 (S is sign-free)."""
+    gains = np.einsum("...ij,...i->...j", phi, force)
+    return np.sqrt(lam), phi * gains[..., None, :]
 
 
 def crane_mode_shapes(params: CraneParams) -> tuple[np.ndarray, np.ndarray]:
     """(w, S): frequencies and the matrix S with q = S eta, eta in unit-input-gain modes."""
     mass, stiffness, force = crane_matrices(params)
     lam, phi = generalized_eigh(stiffness, mass)  # phi^T Ms phi = I
-    gains = phi.T @ force
-    return np.sqrt(lam), phi * gains  # column j scaled so that mode j has input gain 1
+    return _unit_gain_shapes(lam, phi, force)
 
 
 def crane_linear_model(params: CraneParams) -> ModalModel:
@@ -122,6 +143,27 @@ def crane_linear_model(params: CraneParams) -> ModalModel:
     w, shapes = crane_mode_shapes(params)
     hook = tuple(float(g) for g in params.cable_length * shapes[0])
     return ModalModel(tuple(float(x) for x in w), params.damping_ratio, hook, hook)
+
+
+def crane_linear_plants(params: CraneParams, changes: Mapping[str, np.ndarray]
+                        ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The modes and hook gains of :func:`crane_linear_model` (arrays plants x modes) for
+    ``params`` with each field named in ``changes`` set to its array's values, one plant per
+    element: one stacked eigensolve for a whole uncertainty grid, where scipy's takes one
+    problem per call (a 25 x 25 box: 35-100 ms one by one, about 1 ms stacked). The values
+    must be valid for the parameters (a box's are: its corners are checked). None when a
+    plant is a single pendulum (a payload or rigging of 0): then build them one by one."""
+    fields = {name: np.asarray(changes.get(name, getattr(params, name)), dtype=float)
+              for name in ("cable_length", "rigging_length", "hook_mass", "payload_mass",
+                           "gravity")}
+    arrays = np.broadcast_arrays(*fields.values())
+    l1, l2, m1, m2, g = (a.ravel() for a in arrays)
+    if np.any(m2 == 0.0) or np.any(l2 == 0.0):
+        return None
+    mass, stiffness, force = _double_matrices(l1, l2, m1, m2, g)
+    lam, phi = generalized_eigh_stack(stiffness, mass)
+    w, shapes = _unit_gain_shapes(lam, phi, force)
+    return w, l1[:, None] * shapes[:, 0, :]
 
 
 def crane_damping_matrix(params: CraneParams) -> np.ndarray:

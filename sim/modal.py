@@ -150,3 +150,15 @@ def generalized_eigh(stiffness: np.ndarray, mass: np.ndarray) -> tuple[np.ndarra
     from scipy.linalg import eigh
 
     return eigh(stiffness, mass)
+
+
+def generalized_eigh_stack(stiffness: np.ndarray, mass: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`generalized_eigh` of a stack of problems (..., n, n) at once, with numpy: M = L
+    L^T (Cholesky), the standard symmetric problem L^-1 K L^-T y = lambda y, phi = L^-T y,
+    which is how LAPACK's sygv (behind scipy's eigh(K, M)) solves one. Eigenvalues ascending,
+    phi^T M phi = I; a vector's sign may differ from scipy's."""
+    lower_inverse = np.linalg.inv(np.linalg.cholesky(mass))
+    upper_inverse = np.swapaxes(lower_inverse, -1, -2)
+    lam, y = np.linalg.eigh(lower_inverse @ stiffness @ upper_inverse)
+    return lam, upper_inverse @ y

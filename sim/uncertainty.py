@@ -51,15 +51,27 @@ def _plants(models: list[ModalModel]) -> Plants:
     return w, g
 
 
+#: The plants of a grid: ``params`` with each field of the mapping set to its array's values.
+Batch = Callable[[Any, Mapping[str, np.ndarray]], "Plants | None"]
+
+
 def box_uncertainty(params: Any, box: Mapping[str, tuple[float, float]],
-                    model: Callable[[Any], ModalModel], tolerance: float | None) -> Uncertainty:
-    """The plants of ``box`` around ``params`` (nominal) through ``model``."""
+                    model: Callable[[Any], ModalModel], tolerance: float | None,
+                    batch: Batch | None = None) -> Uncertainty:
+    """The plants of ``box`` around ``params`` (nominal) through ``model``; a grid through
+    ``batch`` where given (the same model's modes and gains for a whole grid at once, as
+    ``crane_linear_plants`` is ``crane_linear_model``'s; it may decline with None)."""
     check_box(params, box)
     names = tuple(box)
 
     @functools.lru_cache(maxsize=4)  # a design and its check ask for the same grids again
     def grid(points: int) -> Plants:
         axes = [np.linspace(*box[n], points) for n in names]
+        if batch is not None:
+            mesh = np.meshgrid(*axes, indexing="ij")  # the order of itertools.product
+            plants = batch(params, {n: m.ravel() for n, m in zip(names, mesh, strict=True)})
+            if plants is not None:
+                return plants
         return _plants([model(dataclasses.replace(params, **dict(zip(names, map(float, p),
                                                                      strict=True))))
                         for p in itertools.product(*axes)])

@@ -23,7 +23,7 @@ from pydantic import Field, model_validator
 from cfstream.errors import ModelError
 from cfstream.profiles.uncertainty import DESIGN_POINTS, Plants, Uncertainty, percent_grid
 from cfstream.schema import NOT_NULL, Section, problem, setting
-from cfstream.sim.crane import CraneParams, crane_linear_model
+from cfstream.sim.crane import CraneParams, crane_linear_model, crane_linear_plants
 from cfstream.sim.uncertainty import box_uncertainty
 
 Range = Annotated[list[float], Field(min_length=2, max_length=2)]
@@ -83,7 +83,8 @@ def build_uncertainty(section: UncertaintySection, crane: CraneParams | None,
             raise problem("ranges of the crane need the axis's modes given as {crane: ...}",
                           *at)
         try:
-            result = box_uncertainty(crane, section.ranges(), crane_linear_model, tolerance)
+            result = box_uncertainty(crane, section.ranges(), crane_linear_model, tolerance,
+                                     crane_linear_plants)
         except ModelError as exc:
             raise problem(str(exc), *at) from None
     top = float(result.grid(DESIGN_POINTS)[0].max())

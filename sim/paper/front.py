@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from cfstream.errors import PlanError
 from cfstream.profiles.planner import AUTO_FAMILIES, MoveRequest, plan
 from cfstream.profiles.uncertainty import Uncertainty, worst_residual
-from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
+from cfstream.sim.crane import CraneParams, crane_linear_model, crane_linear_plants, crane_modes
 from cfstream.sim.plotting import pyplot
 from cfstream.sim.uncertainty import box_uncertainty
 
@@ -85,7 +85,8 @@ class Front:
 
 def request(case: Case) -> MoveRequest:
     """The case's move with its box as the uncertainty (a fresh box: no cached grid)."""
-    u = box_uncertainty(case.crane, case.box, crane_linear_model, case.tolerance)
+    u = box_uncertainty(case.crane, case.box, crane_linear_model, case.tolerance,
+                        crane_linear_plants)
     return MoveRequest(case.distance, case.a_max, crane_modes(case.crane),
                        velocity_limit=case.v_max, uncertainty=u)
 

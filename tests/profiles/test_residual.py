@@ -16,10 +16,12 @@ from cfstream.profiles.bang_coast_bang import bang_coast_bang
 from cfstream.profiles.closed_form import closed_form_single_mode, closed_form_two_mode
 from cfstream.profiles.multimode import multi_mode
 from cfstream.profiles.onoff import OnOffCommand
+from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.residual import (
     TOLERANCE,
     insensitivity,
     residual,
+    residual_many,
     residual_on_grid,
     sensitivity_curve,
 )
@@ -236,3 +238,16 @@ def test_a_band_reaching_zero_under_the_envelope_has_no_low_edge():
     low, high = dense_band(c, 1.0)
     assert low == 0.0 and 1.2 < high < 1.4
     assert insensitivity(c, 1.0) == pytest.approx(high, abs=2e-5)
+
+
+def test_residual_many_is_the_residual_through_the_acceleration_phase():
+    """residual_many (V = 2 |S_acc| |sin(w d / 2)|) equals residual for the profiles'
+    commands, shaped ones included, and falls back to it for a command of another shape."""
+    request = MoveRequest(4.0, 0.678, (1.4515, 2.6065), velocity_limit=0.339)
+    w = np.linspace(0.5, 4.0, 701)
+    for profile in ("closed-form", "bang-coast-bang", "zvd", "ei2", "si"):
+        command = plan(profile, request).command
+        np.testing.assert_allclose(residual_many(command, w), residual(command, w),
+                                   rtol=1e-9, atol=1e-13)
+    odd = OnOffCommand((0.0, 1.0, 2.5), (1, -1, 0), 1.0)  # one pulse: no deceleration phase
+    np.testing.assert_array_equal(residual_many(odd, w), residual(odd, w))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,7 +13,13 @@ from numpy.testing import assert_allclose
 
 from cfstream.errors import ModelError
 from cfstream.profiles.planner import MoveRequest, plan
-from cfstream.sim.crane import CraneParams, crane_linear_model, crane_matrices, crane_modes
+from cfstream.sim.crane import (
+    CraneParams,
+    crane_linear_model,
+    crane_linear_plants,
+    crane_matrices,
+    crane_modes,
+)
 from cfstream.sim.drive_model import DriveLoop, DriveModel
 from cfstream.sim.nonlinear import MAX_STEP, CraneDynamics
 from cfstream.sim.stepper import CraneStepper
@@ -185,3 +192,19 @@ def test_rk4_error_is_bounded_against_a_16x_finer_reference():
             fine = dynamics.integrate(fine, seg.duration, seg.accel, max_step=MAX_STEP / 16)
         worst = max(worst, 3.8 * abs(math.sin(coarse[0]) - math.sin(fine[0])))
     assert worst < 1e-9  # m of hook offset, against swings of ~0.25 m
+
+
+def test_a_grid_of_cranes_in_one_eigensolve_is_each_crane_s_model():
+    """crane_linear_plants (stacked numpy eigh) gives crane_linear_model's modes and hook
+    gains (scipy, one crane at a time) for every crane of a grid, and declines a single
+    pendulum."""
+    base = CraneParams(hook_mass=40.0, rigging_length=1.7)
+    lengths, masses = np.meshgrid(np.linspace(2.0, 6.0, 7), np.linspace(3.0, 90.0, 5))
+    w, gains = crane_linear_plants(base, {"cable_length": lengths.ravel(),
+                                          "payload_mass": masses.ravel()})
+    for k, (length, mass) in enumerate(zip(lengths.ravel(), masses.ravel(), strict=True)):
+        model = crane_linear_model(dataclasses.replace(base, cable_length=float(length),
+                                                       payload_mass=float(mass)))
+        np.testing.assert_allclose(w[k], model.frequencies, rtol=1e-12)
+        np.testing.assert_allclose(gains[k], model.deflection_gains, rtol=1e-10, atol=1e-14)
+    assert crane_linear_plants(base, {"payload_mass": np.array([0.0, 5.0])}) is None
