@@ -106,10 +106,10 @@ def residual_on_grid(command: OnOffCommand, w_first: float, w_step: float,
     matrix product. Each term is one product of two directly computed exponentials, so the
     rounding is that of the direct evaluation (no recurrence accumulates error).
     """
-    return _magnitudes_on_grid(*command.steps(), w_first, w_step, count)
+    return magnitudes_on_grid(*command.steps(), w_first, w_step, count)
 
 
-def _magnitudes_on_grid(amplitudes: np.ndarray, times: np.ndarray, w_first: float,
+def magnitudes_on_grid(amplitudes: np.ndarray, times: np.ndarray, w_first: float,
                         w_step: float, count: int) -> NDArray[np.float64]:
     """|sum_i A_i exp(j w t_i)| on the grid of :func:`residual_on_grid`."""
     block = max(1, math.isqrt(count))
@@ -149,7 +149,7 @@ class _Magnitude:
         return self.scale * float(_magnitudes(self.amplitudes, self.times, w))
 
     def on_grid(self, w_first: float, w_step: float, count: int) -> np.ndarray:
-        return self.scale * _magnitudes_on_grid(self.amplitudes, self.times, w_first, w_step,
+        return self.scale * magnitudes_on_grid(self.amplitudes, self.times, w_first, w_step,
                                                 count)
 
     def grid_step(self, w0: float) -> float:

@@ -30,6 +30,7 @@ import numpy as np
 
 from cfstream.errors import PlanError
 from cfstream.profiles.onoff import MERGE_TOLERANCE, OnOffCommand
+from cfstream.profiles.residual import magnitudes_on_grid
 from cfstream.profiles.validate import positive
 
 #: The tolerable vibration of EI and two-hump EI (fraction of the unshaped response).
@@ -155,10 +156,13 @@ def shaped(reference: OnOffCommand, shaper: Shaper) -> ShapedCommand:
 
 def insensitivity(shaper: Shaper, w0: float, level: float = EI_TOLERANCE) -> float:
     """Width of the band around ``w0`` where V_s <= ``level``, over ``w0``: the standard
-    scale (0 when V_s(w0) > level). Scanned on a grid of 1e-5 w0 over (0, 3 w0)."""
+    scale (0 when V_s(w0) > level). Scanned on a grid of 1e-5 w0 over (0, 3 w0), evaluated
+    blockwise (residual.magnitudes_on_grid: 2 sqrt(n) exponentials per impulse, not n)."""
     ratios = np.arange(1, 300_001) * 1e-5
     # A design's own level (EI's V(w0) = 5 %) counts as within it, rounding aside.
-    above = shaper.residual(ratios * w0) > level * (1.0 + 1e-9)
+    v = magnitudes_on_grid(np.asarray(shaper.amplitudes), np.asarray(shaper.times),
+                           1e-5 * w0, 1e-5 * w0, ratios.size)
+    above = v > level * (1.0 + 1e-9)
     centre = 100_000 - 1
     if above[centre]:
         return 0.0
