@@ -418,7 +418,8 @@ def design_mode(w: float, modes: Sequence[float]) -> int:
     return matches[0]
 
 
-def _robust_indices(modes: tuple[float, ...], robust: Sequence[float]) -> set[int]:
+def robust_indices(modes: tuple[float, ...], robust: Sequence[float]) -> set[int]:
+    """The indices in ``modes`` of the modes named in ``robust`` (:func:`design_mode`)."""
     return {design_mode(w, modes) for w in robust}
 
 
@@ -472,7 +473,7 @@ def multi_mode(
     modes = sorted_modes(modes)
     fuel, alpha = positive("fuel", fuel), positive("alpha", alpha)
     distance = nonzero("distance", distance)
-    robust_set = _robust_indices(modes, robust)
+    robust_set = robust_indices(modes, robust)
     needs = tuple(2 if i in robust_set else 1 for i in range(len(modes)))
     if sum(needs) > MAX_FACTORS:
         raise PlanError("modes", f"multi-mode takes at most {MAX_FACTORS} factors (modes plus "

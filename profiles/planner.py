@@ -27,7 +27,7 @@ from cfstream.profiles.closed_form import (
     closed_form_two_mode,
     fastest_two_mode,
 )
-from cfstream.profiles.multimode import design_mode, multi_mode
+from cfstream.profiles.multimode import multi_mode, robust_indices
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.pulse_train import Factor
 from cfstream.profiles.residual import damped_residual, insensitivity, residual
@@ -211,11 +211,13 @@ class Plan:
 
 
 def _refuse_robust(request: MoveRequest, profile: str) -> None:
-    """Robust modes need a second factor per mode, which only multi-mode builds; the paper's
-    closed form and bang-coast-bang refuse them rather than silently ignore them."""
+    """Robust modes are the robust design's (ROBUST_ROUTES); a profile of a fixed shape (the
+    paper's closed form, bang-coast-bang, a classical shaper) refuses them rather than
+    silently ignore them."""
     if request.robust_modes:
-        raise PlanError("robust", f"the {profile} profile has no robust option; "
-                                    "use the multi-mode profile")
+        raise PlanError("robust", f"the {profile} profile has no robust option; robust modes "
+                                    "are the robust design's (profile robust, auto or "
+                                    "multi-mode)")
 
 
 def _closed_form_factors(cf: ClosedFormCommand) -> tuple[Factor, ...]:
@@ -304,23 +306,38 @@ def _robust_notes(robust: Plan, plain: Plan) -> tuple[str, ...]:
 
 
 def plan_multi_mode(request: MoveRequest) -> Plan:
-    """Any number of modes, the shortest choice of odd multiples (profiles.multimode); modes
-    in ``robust_modes`` get a second factor. A robust plan carries the plain one as
-    ``without_robust`` for comparison."""
+    """Any number of modes, the shortest choice of odd multiples (profiles.multimode). Robust
+    modes are routed to the robust design before this (:func:`plan`)."""
     fuel, policy = request.fuel_and_policy()
     mm = multi_mode(request.modes, fuel, request.alpha, request.distance,
-                    robust=request.robust_modes, budget=policy == "budget")
-    result = _cancels_its_modes(Plan("multi-mode", mm.command, mm.fuel, policy, mm.modes,
-                                     mm.factors, _shared_factor_notes(mm.factors),
-                                     mm.robust_modes))
-    if not mm.robust_modes:
-        return result
-    try:
-        plain = plan_multi_mode(replace(request, robust_modes=()))
-    except PlanError as exc:
-        return replace(result, notes=(*result.notes, f"without robust modes: {exc}"))
-    return replace(result, notes=(*result.notes, *_robust_notes(result, plain)),
-                   without_robust=plain)
+                    budget=policy == "budget")
+    return _cancels_its_modes(Plan("multi-mode", mm.command, mm.fuel, policy, mm.modes,
+                                   mm.factors, _shared_factor_notes(mm.factors)))
+
+
+#: The profiles whose robust modes are routed to the robust design: multi-mode's, whose
+#: second on-off factor per robust mode the shapers dominated (the issue's box: 27.01 s for
+#: 1.10 cm against ZVD x ZVD's 19.04 s for 0.44 cm), auto's (the default) and robust's own.
+ROBUST_ROUTES = frozenset({"multi-mode", "auto", "robust"})
+
+
+def _plan_robust_modes(request: MoveRequest) -> Plan:
+    """``--robust W ...``: the robust design over the move's uncertainty (the shortest
+    positive shaper within its residual_tolerance), the named modes matched to the design
+    modes by relative tolerance; with the same move planned by the default without them as
+    ``without_robust`` (what robustness costs in duration and buys in insensitivity)."""
+    modes = tuple(request.modes)
+    named = tuple(modes[i] for i in sorted(robust_indices(modes, request.robust_modes)))
+    unc = request.uncertainty
+    if unc is None or unc.tolerance is None:
+        raise PlanError("robust", "robust modes are designed over an uncertainty: give the "
+                                  "move an uncertainty (job or axis; or --modes-percent P) "
+                                  "and a residual_tolerance")
+    plain_request = replace(request, robust_modes=())
+    robust = plan("robust", plain_request)
+    plain = plan("auto", replace(plain_request, uncertainty=None))
+    return replace(robust, robust_modes=named, without_robust=plain,
+                   notes=(*robust.notes, *_robust_notes(robust, plain)))
 
 
 def _trapezoid(request: MoveRequest) -> Plan:
@@ -481,6 +498,8 @@ def plan(profile: str, request: MoveRequest) -> Plan:
     except KeyError:
         raise PlanError("profile", f"unknown profile {profile!r}; known: "
                                    f"{', '.join(PROFILES)}") from None
+    if request.robust_modes and profile in ROBUST_ROUTES:
+        return _plan_robust_modes(request)
     result = _damped(profile, builder, request)
     if request.uncertainty is not None and result.uncertainty is None:
         return replace(result, uncertainty=request.uncertainty)
@@ -496,22 +515,10 @@ def _damped(profile: str, builder: Callable[[MoveRequest], Plan], request: MoveR
         result = builder(replace(request, modes=modes, damping=damping))
         return replace(result, damping_ratios=damping if result.modes else ())
     damped = {w: w * math.sqrt(1.0 - z * z) for w, z in zip(modes, damping, strict=True)}
-    result = builder(replace(request, modes=tuple(damped.values()), damping=(),
-                             robust_modes=tuple(_damped_robust(w, modes, damped)
-                                                for w in request.robust_modes)))
+    # (robust modes never get here: they are routed to the robust design or refused)
+    result = builder(replace(request, modes=tuple(damped.values()), damping=()))
     return replace(result, modes=modes if result.modes else (),
-                   damping_ratios=damping if result.modes else (),
-                   robust_modes=tuple(w for w in modes if damped[w] in result.robust_modes))
-
-
-def _damped_robust(w: float, modes: tuple[float, ...], damped: dict[float, float]) -> float:
-    """The damped design mode a robust mode names, matched to the undamped design modes as
-    multi_mode matches them (to a relative tolerance: 1.4515 names 1.45152761 however much
-    the damping lowers it); ``w`` itself when it names none (the builder refuses it)."""
-    try:
-        return damped[modes[design_mode(w, modes)]]
-    except PlanError:
-        return w
+                   damping_ratios=damping if result.modes else ())
 
 
 def _damped_modes(request: MoveRequest) -> tuple[tuple[float, ...], tuple[float, ...]]:

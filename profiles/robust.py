@@ -36,7 +36,7 @@ from cfstream.errors import PlanError
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.residual import residual
 from cfstream.profiles.shapers import Shaper
-from cfstream.profiles.uncertainty import CHECK_POINTS, DESIGN_POINTS, Plants, Uncertainty
+from cfstream.profiles.uncertainty import DESIGN_POINTS, EXCHANGE_POINTS, Plants, Uncertainty
 
 #: Impulses below this (after the LP) are dropped and the rest renormalized.
 NEGLIGIBLE = 1e-9
@@ -209,22 +209,26 @@ def shortest(program: _Program, tolerance: float, name: str, guess: float | None
     exceeds it (the best reachable is then :func:`best_reachable`).
 
     ``guess`` (s) is a duration likely to be feasible (a classical shaper's that meets the
-    tolerance, or a design's before plants joined): tried first, it brackets the search.
-    Within the bracket the next count is interpolated on log r (r(N), the best residual of N
-    impulses, falls steadily with N, flattening near the optimum) and drawn a quarter of the
-    way toward the middle (pure interpolation creeps down one count at a time from the
-    feasible side), so a search takes 5-7 lengths where bisection takes 7-9. ``low`` is a
-    count known to be too few (one impulse, the unshaped reference, always is)."""
+    tolerance, or a design's before plants joined): tried first, it brackets the search (a
+    guess too short is followed by galloping up). Within the bracket the next count is
+    interpolated on log r (r(N), the best residual of N impulses, falls steadily with N,
+    flattening near the optimum) and drawn a quarter of the way toward the middle (pure
+    interpolation creeps down one count at a time from the feasible side), so a search takes
+    5-7 lengths where bisection takes 7-9. ``low`` is a count known to be too few (one
+    impulse, the unshaped reference, always is)."""
     top = program.top
     high = top if guess is None else program.impulses(guess)
-    best, r_high = program.design(high, tolerance, name)
-    if best is None and high < top:
-        high = top
-        best, r_high = program.design(top, tolerance, name)
-    if best is None:
-        return None
     # one impulse is the unshaped reference (r = sum c): never within a tolerance worth asking
     r_low = float(np.max(np.sum(program.c, axis=-1)))
+    best, r_high = program.design(high, tolerance, name)
+    step = 1
+    while best is None:  # the guess was too short: gallop up (1, 2, 4, ... more)
+        if high >= top:
+            return None
+        low, r_low = high, r_high
+        high = min(top, high + step)
+        step *= 2
+        best, r_high = program.design(high, tolerance, name)
     while high - low > 1:
         middle = (low + high) / 2.0
         if r_low > tolerance > r_high > 0.0:
@@ -251,6 +255,10 @@ SI_POINTS = 25
 #: between the design points (the 12-sided polygon's cos(pi / 12) that bounded |S| in the
 #: first design, kept so that the stored shaper is what the design gives).
 SI_MARGIN = math.cos(math.pi / 12)
+#: A box design aims this fraction below the tolerance: the worst residual between the points
+#: of its finest grid is up to a few 0.1 % above theirs (the issue's box and the bench's
+#: second: 0.15 % from 49 to 161 points).
+MARGIN = 0.01
 #: Finer-grid plants within this fraction of the tolerance join the design set with those above.
 NEAR = 0.9
 #: Rounds of the box design's exchange (finer-grid plants above the tolerance joining the
@@ -310,10 +318,11 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     transform is the product); where the check finds a plant above the tolerance, the finer
     grid's plants above it join the design set and the search goes on from the last design's
     length. The first guess of the search is ZVD's duration on the nominal modes."""
-    tolerance = uncertainty.tolerance
-    assert tolerance is not None
+    assert uncertainty.tolerance is not None
+    # the design keeps a margin for the plants between the grid points
+    tolerance = uncertainty.tolerance * (1.0 - MARGIN)
     w, _ = plants = uncertainty.grid(DESIGN_POINTS)
-    fine_w, _ = fine = uncertainty.grid(CHECK_POINTS)
+    fine_w, _ = fine = uncertainty.grid(EXCHANGE_POINTS)
     fine_c = _weights(reference, fine)
     dt = 2.0 * math.pi / float(np.max(w)) / 24.0
     longest = 2.0 * float(np.sum(2.0 * math.pi / np.min(w, axis=0)))

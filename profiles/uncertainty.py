@@ -26,9 +26,14 @@ import numpy as np
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.residual import residual_many
 
-#: Grid points per uncertain parameter a design is made on, and the (finer) check's.
+#: Grid points per uncertain parameter a design is made on, the (finer) check's of every
+#: plan (``worst_residual``), and the finer still a design is checked and exchanged on (so
+#: that the plan's check and a finer one find it within the tolerance, not only its own
+#: grid: the worst residual rises a little between grid points, about 1 % from 25 to 161
+#: points on the issue's box). Each grid holds the coarser ones' points.
 DESIGN_POINTS = 9
 CHECK_POINTS = 25
+EXCHANGE_POINTS = 49
 
 #: (w, g): arrays (plants x modes) of mode frequencies (rad/s) and sway gains (m).
 Plants = tuple[np.ndarray, np.ndarray]
