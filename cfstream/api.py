@@ -100,13 +100,16 @@ def plan(*, distance: float, accel: float, modes: Sequence[float] = (),
     fuel, velocity_limit : float, optional
         Exactly one: the on-time U (s), or a velocity cap V (m/s, U <= 2 V / accel).
     profile : str
-        ``closed-form`` (the paper's, one or two modes), ``bang-coast-bang`` or
-        ``multi-mode``.
+        ``auto`` (the default: ``closed-form`` here, where no uncertainty is given;
+        ``multi-mode`` beyond two modes), ``closed-form`` (the paper's, one or two modes),
+        ``bang-coast-bang``, ``multi-mode`` or a shaper (docs/shaping.md).
     policy : {"exact", "budget"}, optional
         ``exact`` uses U as given, ``budget`` the fastest command with U' <= U (default:
         exact for a fuel, budget for a velocity limit).
     robust_modes : sequence of float
-        Design modes to make robust (``multi-mode`` only).
+        Design modes to make robust: the robust design over an uncertainty, which this
+        call cannot give, so it refuses them (PlanError); plan a job's move with
+        :func:`plan_move`, whose uncertainty comes from the job and its axis.
 
     Returns
     -------

@@ -7,12 +7,12 @@ a dwell; every key is listed in docs/reference/jobs.md, generated from the schem
     name: trolley-4m              # optional; default: derived from the file's stem
     axis: trolley                 # an axis of the config
     distance: 4.0                 # m, relative; or `target: 4.0`, an absolute position
-    profile: closed-form          # default; any name in cfstream.profiles.planner.PROFILES
+    profile: auto                 # default (closed-form without an uncertainty); any PROFILES name
     velocity_limit: 0.339         # m/s cap; or `fuel: 1.0` (s of on-time); default: v_max
     fuel_policy: budget           # optional: exact | budget (planner default otherwise)
     accel: 0.678                  # optional, m/s^2; default: the axis's a_max
     modes: [1.45, 2.61]           # optional override of the axis's modes (same forms)
-    robust: [2.61]                # optional: design modes to make robust
+    robust: [2.61]                # optional: modes to make robust (the robust design)
     cable_length: 4.5             # optional, m: the hoist for this move (a {crane} axis)
     payload_mass: 0               # optional, kg: this move's load (0: the empty hook)
     uncertainty: {cable_length: [3.42, 4.18], payload_mass: [5, 30]}  # or {modes_percent: 10}
@@ -91,7 +91,7 @@ from cfstream.streamer.uncertainty import UncertaintySection, build_uncertainty
 from cfstream.textfile import read_text
 from cfstream.yamlfile import join, parse_yaml
 
-DEFAULT_PROFILE = "closed-form"
+DEFAULT_PROFILE = "auto"
 #: A job name is shown in logs and used by the daemon in file names: keep it plain.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 #: Runs of characters that may not appear in a name (or in a spool file name).
@@ -267,7 +267,8 @@ class MoveSection(Section):
     modes: Annotated[Modes | None, NOT_NULL] = setting(
         f"design modes: {MODES_HELP}", None, unit="rad/s", derived="the axis's modes")
     robust: Annotated[Modes | None, NOT_NULL] = setting(
-        "design modes to make robust (same forms as modes)", None, unit="rad/s")
+        "design modes to make robust: the robust design over the uncertainty (same forms as "
+        "modes)", None, unit="rad/s")
     cable_length: Annotated[float | None, NOT_NULL] = setting(
         "the hoist's cable (trolley to hook) for this move: the axis's crane modes and its "
         "simulated plant follow (the axis's modes must be {crane: ...}); within its hoist range",

@@ -7,6 +7,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import doctest
+import inspect
 import json
 import subprocess
 import sys
@@ -76,9 +77,20 @@ def test_import_cfstream_loads_no_library_and_no_api(tmp_path):
 
 def test_plan_is_what_cfstream_plan_prints(capsys):
     assert cfstream.plan(**CRANE).summary() == cli_json(capsys, "plan", *CRANE_FLAGS)
-    robust = cfstream.plan(**CRANE, profile="multi-mode", robust_modes=CRANE["modes"][:1])
-    assert robust.summary() == cli_json(capsys, "plan", *CRANE_FLAGS, "--profile",
-                                        "multi-mode", "--robust", "1.4515276115850166")
+    # robust modes are the robust design's, over an uncertainty this call cannot give: the
+    # API refuses them as the command line does without one
+    with pytest.raises(PlanError, match="uncertainty") as refused:
+        cfstream.plan(**CRANE, profile="multi-mode", robust_modes=CRANE["modes"][:1])
+    assert main(["plan", *CRANE_FLAGS, "--profile", "multi-mode", "--robust",
+                 "1.4515276115850166"]) == 2
+    assert capsys.readouterr().err.strip() == f"cfstream plan: robust: {refused.value.reason}"
+
+
+def test_auto_is_the_default_profile_and_without_an_uncertainty_is_closed_form(capsys):
+    assert inspect.signature(cfstream.plan).parameters["profile"].default == "auto"
+    default = cli_json(capsys, "plan", *CRANE_FLAGS)
+    assert default == cli_json(capsys, "plan", *CRANE_FLAGS, "--profile", "closed-form")
+    assert default["profile"] == "closed-form"
 
 
 def test_plan_move_plans_a_jobs_move_from_its_start(crane_config):

@@ -56,7 +56,8 @@ def add_command_arguments(parser: argparse.ArgumentParser, *, job_required: bool
     parser.add_argument("--fuel-policy", choices=POLICIES,
                         help="exact: use U; budget: fastest with U' <= U")
     parser.add_argument("--robust", type=float, nargs="+", metavar="W", default=(),
-                        help="design modes (rad/s, among --modes) to make robust (ZVD-like)")
+                        help="design modes (rad/s, among --modes) to make robust: the robust "
+                             "design over the uncertainty")
     parser.add_argument("--damping", type=float, nargs="+", metavar="Z",
                         help="design damping ratio: one for every mode, or one per mode "
                              "(default: the axis's damping)")

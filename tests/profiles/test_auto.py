@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from profiles_support import moves
 
 from cfstream.errors import PlanError
 from cfstream.profiles.planner import MoveRequest, plan
@@ -62,6 +65,28 @@ def test_auto_is_on_the_front(auto_plan):
 def test_auto_without_uncertainty_is_the_default():
     request = MoveRequest(4.0, 0.678, (1.4515, 2.6065), velocity_limit=0.339)
     assert plan("auto", request).command == plan("closed-form", request).command
+
+
+@settings(max_examples=60, deadline=None)
+@given(moves((1, 2)), st.sampled_from([None, "exact", "budget"]), st.booleans(), st.data())
+def test_auto_without_uncertainty_plans_exactly_what_closed_form_plans(move, policy, damped,
+                                                                      data):
+    """auto is the default profile: with no uncertainty it gives closed-form's plan, bit for
+    bit (summary included), or closed-form's refusal, whatever the move, policy or damping
+    (closed-form being the default before it)."""
+    modes, fuel, alpha, distance = move
+    damping = tuple(data.draw(st.floats(0.0, 0.3)) for _ in modes) if damped else ()
+    request = MoveRequest(distance, alpha, modes, fuel=fuel, policy=policy, damping=damping)
+    try:
+        expected = plan("closed-form", request)
+    except PlanError as exc:
+        with pytest.raises(PlanError) as refused:
+            plan("auto", request)
+        assert (refused.value.key, refused.value.reason) == (exc.key, exc.reason)
+        return
+    chosen = plan("auto", request)
+    assert chosen.command == expected.command
+    assert chosen.summary() == expected.summary()
 
 
 def test_a_tolerance_nobody_meets_is_refused_naming_the_best():

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from cfstream.errors import PlanError
 from cfstream.profiles.planner import PROFILES, MoveRequest, plan
+from cfstream.profiles.uncertainty import Uncertainty, percent_grid
 
 W1 = math.sqrt(2.0)
 W2 = 4.4 * W1
@@ -32,21 +34,37 @@ def test_a_velocity_limit_defaults_to_budget_and_caps_the_fuel():
     assert p.command.duration <= plan("multi-mode", request()).command.duration
 
 
-@pytest.mark.parametrize("profile", ["closed-form", "bang-coast-bang"])
-def test_profiles_without_robust_modes_refuse_them_and_point_to_multi_mode(profile):
-    with pytest.raises(PlanError, match="multi-mode") as refused:
+@pytest.mark.parametrize("profile", ["closed-form", "bang-coast-bang", "zvd"])
+def test_profiles_of_a_fixed_shape_refuse_robust_modes_pointing_to_the_robust_design(profile):
+    with pytest.raises(PlanError, match="robust design") as refused:
         plan(profile, request(robust_modes=(W1,)))
     assert refused.value.key == "robust"
 
 
-def test_a_robust_plan_reports_what_robustness_buys():
-    p = plan("multi-mode", request(fuel=3.0, robust_modes=(W1,)))
+def _percent(tolerance, percent=10.0):
+    modes = (W1, W2)
+    return Uncertainty(percent_grid(modes, (1.0, 1.0), percent),
+                       (np.array([modes]), np.array([[1.0, 1.0]])), tolerance,
+                       f"modes +-{percent:g} %")
+
+
+@pytest.mark.parametrize("profile", ["multi-mode", "auto", "robust"])
+def test_robust_modes_are_the_robust_design_and_it_beats_zvd(profile):
+    """--robust W (the former second on-off factor of multi-mode) plans the robust design
+    over the move's uncertainty: shorter than ZVD x ZVD at ZVD's worst residual, with the
+    default's plan of the same move as what robustness costs."""
+    zvd = plan("zvd", request(uncertainty=_percent(1.0)))
+    tolerance = zvd.worst_residual
+    p = plan(profile, request(robust_modes=(float(f"{W1:.5g}"),),
+                              uncertainty=_percent(tolerance)))
+    assert p.profile == "robust" and p.robust_modes == (W1,)
+    assert p.worst_residual <= tolerance
+    assert p.command.duration < zvd.command.duration
     plain = p.without_robust
     assert plain is not None and not plain.robust_modes
-    assert p.insensitivities[0] > plain.insensitivities[0]
+    assert plain.command == plan("closed-form", request()).command
     summary = p.summary()
     assert summary["robust_modes"] == [W1]
-    assert summary["insensitivity"] == pytest.approx(list(p.insensitivities))
     assert summary["insensitivity_without_robust"] == pytest.approx(list(plain.insensitivities))
     assert summary["duration_without_robust"] == plain.command.duration
     assert any("insensitivity" in note for note in p.notes)
@@ -54,17 +72,28 @@ def test_a_robust_plan_reports_what_robustness_buys():
 
 @pytest.mark.parametrize("zeta", [0.0, 0.05, 0.2])
 def test_a_robust_mode_is_named_to_a_relative_tolerance_with_or_without_damping(zeta):
-    """W1 quoted to 4 digits names the design mode W1, also when the damping moves the
-    frequency the delays are placed at (sqrt(1 - 0.2^2) = 0.98: 2 % below W1): the plan
-    is the one of W1 given exactly."""
+    """W1 quoted to 4 digits names the design mode W1, also with a damping that moves the
+    damped frequency 2 % below W1 (sqrt(1 - 0.2^2) = 0.98): the plan is the one of W1 given
+    exactly."""
     damping = (zeta, zeta) if zeta else ()
-    exact = plan("multi-mode", request(fuel=3.0, robust_modes=(W1,), damping=damping))
-    quoted = plan("multi-mode", request(fuel=3.0, robust_modes=(round(W1, 4),),
-                                        damping=damping))
+    box = _percent(plan("zvd", request(uncertainty=_percent(1.0))).worst_residual)
+    exact = plan("multi-mode", request(robust_modes=(W1,), damping=damping, uncertainty=box))
+    quoted = plan("multi-mode", request(robust_modes=(round(W1, 4),), damping=damping,
+                                        uncertainty=box))
     assert quoted.robust_modes == exact.robust_modes == (W1,)
     assert quoted.command.switch_times == exact.command.switch_times
     with pytest.raises(PlanError, match="not one of the design modes") as refused:
-        plan("multi-mode", request(fuel=3.0, robust_modes=(W1 * 1.01,), damping=damping))
+        plan("multi-mode", request(robust_modes=(W1 * 1.01,), damping=damping,
+                                   uncertainty=box))
+    assert refused.value.key == "robust"
+
+
+def test_robust_modes_without_an_uncertainty_are_refused_naming_robust():
+    with pytest.raises(PlanError, match="uncertainty") as refused:
+        plan("multi-mode", request(robust_modes=(W1,)))
+    assert refused.value.key == "robust"
+    with pytest.raises(PlanError, match="not one of the design modes") as refused:
+        plan("multi-mode", request(robust_modes=(2.0,), uncertainty=_percent(1.0)))
     assert refused.value.key == "robust"
 
 

@@ -91,13 +91,16 @@ def test_multi_mode_json_carries_factors_and_insensitivity(capsys):
 
 
 def test_robust_shows_insensitivity_with_and_without(capsys):
+    box = ("--modes-percent", "10", "--residual-tolerance", "0.05")
     code, out, _ = run(capsys, "plan", *PAPER, "--fuel", "3", "--profile", "multi-mode",
-                       "--robust", "1.4142135623730951")
+                       "--robust", "1.4142", *box)
     assert code == 0
-    assert "without robust" in out and "(robust)" in out and "k1'" in out
+    assert "profile        robust" in out
+    assert "without robust" in out and "(robust)" in out
     code, out, _ = run(capsys, "plan", *PAPER, "--fuel", "3", "--profile", "multi-mode",
-                       "--robust", "1.4142135623730951", "--json")
+                       "--robust", "1.4142135623730951", "--json", *box)
     data = json.loads(out)
+    assert data["profile"] == "robust" and data["worst_residual"] <= 0.05
     assert data["insensitivity"][0] > data["insensitivity_without_robust"][0]
     assert data["duration"] > data["duration_without_robust"]
 
