@@ -81,7 +81,6 @@ class _Program:
         self.highs = highspy.Highs()  # type: ignore[no-untyped-call]  # highspy's untyped
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("presolve", "off")  # warm solves: presolve costs more
-        self.highs.setOptionValue("threads", 1)
         inf = highspy.kHighsInf
         # r (column 0) and sum A = 1 (row 0, its impulses come with them)
         self.highs.addCol(1.0, 0.0, inf, 0, np.zeros(0, dtype=np.int32), np.zeros(0))

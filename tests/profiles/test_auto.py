@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import highspy
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -112,3 +113,15 @@ def test_robust_streamed_to_the_box_corners_stays_within_the_tolerance(corner):
         for v in setpoints(p.command, 0.035):
             crane.advance(float(v), 0.035)
         assert crane.residual_sway() <= 0.0044 * 1.1
+
+
+def test_robust_plans_after_another_highs_model_ran():
+    """HiGHS's scheduler is global: a model that set its own thread count after another had
+    run (the shaped stop's LP, say) would fail to solve. The robust design leaves the
+    options that are global alone."""
+    other = highspy.Highs()
+    other.setOptionValue("output_flag", False)
+    other.addCol(1.0, 0.0, 1.0, 0, np.zeros(0, dtype=np.int32), np.zeros(0))
+    other.run()
+    p = plan("robust", _request(0.0044))
+    assert p.worst_residual <= 0.0044
