@@ -42,7 +42,7 @@ from cfstream.profiles.stop import (
     stop_sequence,
 )
 from cfstream.profiles.validate import positive
-from cfstream.sim.crane import CraneParams, crane_linear_model
+from cfstream.sim.crane import CraneParams, crane_linear_model, hung
 from cfstream.sim.drive_model import DriveModel
 from cfstream.sim.metrics import evaluate, residual_vibration
 from cfstream.sim.modal import ModalModel
@@ -360,12 +360,16 @@ def _plot(path: str, plant: str, model: ModalModel, inputs: PiecewiseInput, plan
 @dataclass(frozen=True)
 class StepSetpoints:
     """One step of a job of steps, for one axis: its ``setpoints`` (zeros where the axis
-    rests: a dwell, a step moving other axes) and the position it is planned to end at (m)."""
+    rests: a dwell, a step moving other axes), the position it is planned to end at (m), and
+    the ``hoist`` (cable_length, payload_mass; None each: as configured) its move hangs the
+    crane at, None where the axis rests and keeps the crane it carries (as ``run`` re-hangs a
+    simulated plant)."""
 
     key: str
     kind: str
     setpoints: np.ndarray
     target: float
+    hoist: tuple[float | None, float | None] | None = None
 
 
 @dataclass(frozen=True)
@@ -418,7 +422,8 @@ def simulate_steps(steps: Sequence[StepSetpoints], *, config: Config, axis: str,
     ``stop_at`` (s of the job's command time, every step counted until it settled, as ``run``
     counts it) stops the step running then as the streamer does (:func:`_stopped`'s stop,
     planned from the sway the steps before left in the axis's modes); the later steps are
-    ``not-run``, and each step has a ``status``."""
+    ``not-run``, and each step has a ``status``. Each step's ``hoist`` re-hangs the crane (at
+    rest) as ``run`` re-hangs the plant drive, ``payload_mass`` given overriding the steps'."""
     name = _spelled(names)
     chosen = _axis(config, axis, name)
     if stop_at is not None:
@@ -433,6 +438,10 @@ def simulate_steps(steps: Sequence[StepSetpoints], *, config: Config, axis: str,
     summaries: list[dict[str, Any]] = []
     peak, moved, elapsed, stopped = 0.0, None, 0.0, None
     for i, step in enumerate(steps):
+        if step.hoist is not None:
+            cable_length, load = step.hoist
+            stepper.rehang(hung(params, cable_length,
+                                load if payload_mass is None else payload_mass))
         began, before = stepper.time, copy.deepcopy(stepper) if stop_at is not None else None
         moved = step_setpoints(stepper, step.setpoints, config.period)
         status = None if stop_at is None else "done"
@@ -446,6 +455,7 @@ def simulate_steps(steps: Sequence[StepSetpoints], *, config: Config, axis: str,
             moved = step_setpoints(stepper, stopped.setpoints, config.period)
         peak = max(peak, moved.max_deflection)
         summaries.append({"step": i + 1, "key": step.key, "kind": step.kind,
+                          "plant_modes": list(crane_linear_model(stepper.params).frequencies),
                           "duration": moved.duration - began,
                           "max_deflection": moved.max_deflection,
                           "residual_vibration": moved.residual_sway,

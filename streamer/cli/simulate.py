@@ -112,7 +112,7 @@ def _simulate_steps(args: argparse.Namespace, config: Config, job: Job, axis: st
         if getattr(args, parameter) != default:
             raise PlanError(FLAGS[parameter], "a job of steps is simulated on the crane, "
                                               "sampled at the config's period as run streams it")
-    result = simulate_steps([s.setpoints_for() for s in axis_steps(job, config, axis)],
+    result = simulate_steps([s.setpoints_for(axis) for s in axis_steps(job, config, axis)],
                             config=config, axis=axis, payload_mass=args.payload_mass,
                             nonlinear=args.nonlinear, stop_at=args.stop_at, names=FLAGS)
     summary = result.summary()

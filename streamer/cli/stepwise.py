@@ -34,9 +34,12 @@ class AxisStep:
             return "dwell"
         return "move" if len(self.step.moves) == 1 else "moves"
 
-    def setpoints_for(self) -> StepSetpoints:
-        """The step as the stepped simulation takes it."""
-        return StepSetpoints(self.step.key, self.kind, self.setpoints, self.target)
+    def setpoints_for(self, axis: str) -> StepSetpoints:
+        """The step as the stepped simulation of ``axis`` takes it: a move of the axis
+        carries its hoist, a step it rests in (a dwell, another axis's move) none."""
+        mine = next((m for m in self.step.moves if m.axis == axis), None)
+        hoist = None if mine is None else (mine.cable_length, mine.payload_mass)
+        return StepSetpoints(self.step.key, self.kind, self.setpoints, self.target, hoist)
 
 
 def axis_steps(job: Job, config: Config, axis: str) -> list[AxisStep]:

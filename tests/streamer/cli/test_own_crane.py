@@ -97,3 +97,25 @@ def test_damping_is_planned_for_and_its_residual_reported(capsys):
     assert all(0.01 < v < 0.2 for v in data["residual"])
     code, out, _ = run(capsys, "plan", OUT, "--config", MY_CRANE, "--json")
     assert max(json.loads(out)["residual"]) < 1e-9
+
+
+def test_simulate_a_job_of_steps_hangs_each_steps_hoist(capsys, tmp_path):
+    """plan, simulate and run agree per step: each step's cable_length and payload_mass
+    re-hang the simulated crane, as run re-hangs the plant drive."""
+    job = tmp_path / "day.yaml"
+    job.write_text("name: day\nsteps:\n  - {axis: trolley, distance: 6.0}\n"
+                   "  - {dwell: 1.0}\n"
+                   "  - {axis: trolley, target: 0.0, payload_mass: 0, cable_length: 4.0}\n")
+    code, out, err = run(capsys, "simulate", job, "--config", MY_CRANE, "--json")
+    assert code == 0 and err == ""
+    steps = json.loads(out)["steps"]
+    hung = [crane_modes(OWN)] * 2 + [crane_modes(CraneParams(4.0, 1.5, 200.0, 0.0))]
+    for step, modes in zip(steps, hung, strict=True):
+        assert step["plant_modes"] == pytest.approx(modes)
+    # each step planned for the crane it moves: the empty hook's one-mode plan leaves nothing
+    # (on the loaded 6 m crane it would leave centimetres)
+    assert all(s["residual_vibration"] < 1e-4 for s in steps), steps
+    code, out, _ = run(capsys, "run", job, "--config", MY_CRANE, "--speed", "fast", "--json")
+    assert code == 0
+    assert json.loads(out)["residual_vibration"] == pytest.approx(steps[-1]["residual_vibration"],
+                                                                   abs=2e-5)
