@@ -109,8 +109,9 @@ def cycle_log_text(runs: Sequence[tuple[str, CycleRecord]], axes: Sequence[str])
 def write_cycle_csv(stream: TextIO, runs: Sequence[tuple[str, CycleRecord]],
                     axes: Sequence[str]) -> None:
     """Write ``runs`` to ``stream`` as :func:`write_cycle_log` does for one: columns for each
-    of ``axes`` (empty in a run without the axis), k and t counted on from the first run's
-    start, the times from its start, and with several runs a last column ``step``: each
+    of ``axes`` (empty in a run without the axis), k and t counted from the first run's
+    start on the one clock (t = k period, each run's ticks from its own start), the times
+    from its start, and with several runs a last column ``step``: each
     run's label."""
     names = [field if len(axes) == 1 else f"{axis}.{field}"
              for axis in axes for field in _FIELDS]
@@ -119,14 +120,21 @@ def write_cycle_csv(stream: TextIO, runs: Sequence[tuple[str, CycleRecord]],
     writer = csv.writer(stream)
     writer.writerow(["k", "t", "planned_send", "actual_send", *names,
                      *(["step"] if labelled else [])])
-    k0 = 0
-    for label, record in runs:
+    starts = [_start_tick(record, t0_ns) for _, record in runs]
+    for n, (label, record) in enumerate(runs):
         schedule = record.schedule
         period_s = schedule.period_ns / 1e9
         columns = [getattr(record, field) for field in _FIELDS]
         where = [record.axes.index(axis) if axis in record.axes else None for axis in axes]
+        k0 = starts[n]
+        # A run's last cycle (its final feedback, nothing sent) falls on the next run's first
+        # tick when that one starts at once: the next run observes the same instant again, with
+        # its own setpoint, so the instant is written once and t stays the time of the sample.
+        end = starts[n + 1] if n + 1 < len(runs) else None
         for c in range(record.cycles):
             k = int(schedule.tick[c])
+            if end is not None and k0 + k >= end:
+                break
             row: list[object] = [
                 k0 + k, repr((k0 + k) * period_s),
                 repr((schedule.deadline_ns(k) - t0_ns) / 1e9),
@@ -135,8 +143,12 @@ def write_cycle_csv(stream: TextIO, runs: Sequence[tuple[str, CycleRecord]],
                 row += (["" for _ in columns] if i is None
                         else [_cell(column[c, i]) for column in columns])
             writer.writerow([*row, *([label] if labelled else [])])
-        if record.cycles:
-            k0 += int(schedule.tick[record.cycles - 1]) + 1
+
+
+def _start_tick(record: CycleRecord, t0_ns: int) -> int:
+    """The tick, counted from ``t0_ns`` in the record's period, at which ``record`` starts."""
+    schedule = record.schedule
+    return round((schedule.t0_ns - t0_ns) / schedule.period_ns)
 
 
 def _cell(value: float) -> str:

@@ -169,5 +169,10 @@ def test_the_log_of_a_job_of_steps_holds_every_run(crane_config, tmp_path):
     assert [r["step"] for r in rows[:1]] == ["1"] and rows[-1]["step"] == "3"
     k = np.array([int(r["k"]) for r in rows])
     assert np.all(np.diff(k) > 0)  # counted on across the runs
-    assert len(rows) == result.timing["cycles"]
+    # each instant once, t its time on the one clock (virtual: exactly the schedule's); a
+    # run's final feedback is the next run's first sample, written once
+    planned = np.array([float(r["planned_send"]) for r in rows])
+    assert np.all(np.diff(planned) > 0)
+    np.testing.assert_allclose([float(r["t"]) for r in rows], planned, atol=1e-9)
+    assert len(rows) == result.timing["cycles"] - (len(result.runs) - 1)
     assert float(rows[-1]["position"]) == pytest.approx(result.axes["trolley"].position)
