@@ -103,4 +103,7 @@ def test_a_job_of_steps_plans_each_step_at_its_start_and_logs_every_run(crane_co
     totals = Totals()
     totals.last_result = ("000001", result)
     rows = list(csv.DictReader(io.StringIO(views.cycle_log(totals, {})["csv"])))
-    assert len(rows) == result.timing["cycles"] and rows[-1]["step"] == "3"
+    # every run logged, a run's final feedback once: it is the next run's first sample
+    assert len(rows) == result.timing["cycles"] - (len(result.runs) - 1)
+    assert [r["step"] for r in rows[::len(rows) - 1]] == ["1", "3"]
+    assert sorted({r["step"] for r in rows}) == ["1", "2", "3"]
