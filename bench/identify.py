@@ -4,14 +4,20 @@
    0.5 m/s) with 2 % modal damping on the nonlinear plant, a 0.5 m bang-coast-bang test move and
    60 s of record at 35 ms, 1 mm rms of white sensor noise added to the sway: the error of each
    frequency (target: within 0.5 %) and damping ratio (target: within 25 %), median and worst
-   over ``--seeds`` noise draws; peer: the peaks of the sway's spectrum alone (what a resonance
-   test without a model reads).
+   over ``--seeds`` noise draws, the one-sigma uncertainty identify reports (median: the
+   Cramér-Rao bound at the fit, what no unbiased method beats with this record) and the worst
+   |error| / sigma (does the uncertainty cover the error?); peer: the peaks of the sway's
+   spectrum alone (what a resonance test without a model reads). 1b: the same move capped at
+   a_max pi / w_2 (its acceleration half mode 2's period), what identify advises.
 2. The same crane through ``--excite`` on the CAN drive emulator (python-can's virtual bus,
    virtual time), the record's sway given the same noise.
 3. The paper's crane (3.8 m, 2.3 m, 50 kg, 15 kg) and the empty hook (6 m, one mode), as in 1.
-4. Time to identify one 60 s record (median of ``--repeats``; target < 1 s).
-5. Planning the 12 m move with the identified modes and damping, then running it on the plant:
-   the residual sway against planning with the true ones (target: within 2x).
+4. Time to identify one 60 s record (modes found, not given; median of ``--repeats``; target
+   < 1 s); peer, in turns with it in the same run: the textbook output-error fit of the same
+   model, scipy.optimize.least_squares over every parameter with finite-difference Jacobians
+   and each mode's response by scipy.signal.lfilter of its zero-order-hold discretisation.
+5. Planning the 12 m move with the worst-identified modes and damping of 1, then running it on
+   the plant: the residual sway against planning with the true ones (target: within 2x).
 
     .venv/bin/python bench/identify.py [--seeds 10] [--repeats 5]
 """
@@ -19,6 +25,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import time
 
@@ -27,6 +34,8 @@ import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfst
 # isort: split
 
 import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import cont2discrete, lfilter, ss2tf
 
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.sampler import setpoints
@@ -43,10 +52,11 @@ PAPER = CraneParams(damping_ratio=DAMPING)
 EMPTY = CraneParams(6.0, 1.5, 200.0, 0.0, damping_ratio=DAMPING)
 
 
-def test_move(params: CraneParams, distance: float = 0.5) -> tuple[np.ndarray, ...]:
+def test_move(params: CraneParams, distance: float = 0.5,
+              velocity_limit: float = VMAX) -> tuple[np.ndarray, ...]:
     """(t, position, velocity, sway) of the bang-coast-bang test move on the nonlinear plant,
     stepped as the plant drive steps it, RECORD s long."""
-    p = plan("bang-coast-bang", MoveRequest(distance, ACCEL, (), velocity_limit=VMAX))
+    p = plan("bang-coast-bang", MoveRequest(distance, ACCEL, (), velocity_limit=velocity_limit))
     held = setpoints(p.command, PERIOD)
     count = round(RECORD / PERIOD)
     held = np.concatenate([held, np.zeros(count - held.size)])
@@ -59,13 +69,19 @@ def test_move(params: CraneParams, distance: float = 0.5) -> tuple[np.ndarray, .
     return np.arange(count) * PERIOD, position, velocity, sway
 
 
-def errors(fit: ModalFit, params: CraneParams) -> tuple[list[float], list[float]]:
-    """Relative errors (%) of the frequencies and of the damping ratios."""
+def errors(fit: ModalFit, params: CraneParams) -> tuple[list[float], ...]:
+    """Relative errors (%) of the frequencies and damping ratios, and |error| / sigma of each
+    (frequencies, then damping ratios)."""
     true = crane_modes(params)
     if len(fit.modes) != len(true):
-        return [float("inf")] * len(true), [float("inf")] * len(true)
+        inf = [float("inf")] * len(true)
+        return inf, inf, inf + inf
+    sigma = fit.uncertainty
     return ([100 * (w / t - 1) for w, t in zip(fit.modes, true, strict=True)],
-            [100 * (z / params.damping_ratio - 1) for z in fit.damping_ratios])
+            [100 * (z / params.damping_ratio - 1) for z in fit.damping_ratios],
+            [abs(w - t) / s for w, t, s in zip(fit.modes, true, sigma["modes"], strict=True)]
+            + [abs(z - params.damping_ratio) / s
+               for z, s in zip(fit.damping_ratios, sigma["damping_ratios"], strict=True)])
 
 
 def peaks_only(t: np.ndarray, sway: np.ndarray, params: CraneParams) -> list[float]:
@@ -78,30 +94,43 @@ def peaks_only(t: np.ndarray, sway: np.ndarray, params: CraneParams) -> list[flo
     return out
 
 
-def line(name: str, values: list[list[float]]) -> str:
-    """Median and worst |error| per mode over the seeds."""
+def line(name: str, values: list[list[float]], unit: str = " %") -> str:
+    """Median and worst |value| per mode over the seeds."""
     cols = list(zip(*values, strict=True))
     return name + "; ".join(f"mode {j + 1} median {statistics.median(abs(v) for v in c):.3f} "
-                            f"worst {max(abs(v) for v in c):.3f} %" for j, c in enumerate(cols))
+                            f"worst {max(abs(v) for v in c):.3f}{unit}"
+                            for j, c in enumerate(cols))
 
 
-def case(title: str, params: CraneParams, seeds: int) -> ModalFit:
-    t, x, v, y = test_move(params)
-    freq, damp, peer = [], [], []
-    fit = None
+def report(fits: list[ModalFit], params: CraneParams) -> None:
+    """The lines of one case: errors, the uncertainty reported, its coverage."""
+    found = [errors(fit, params) for fit in fits]
+    n = len(crane_modes(params))
+    print(line("  frequency error  ", [f for f, _, _ in found]))
+    print(line("  damping error    ", [d for _, d, _ in found]))
+    print(line("  1 sigma, freq.   ", [[100 * s / w for s, w in zip(
+        fit.uncertainty["modes"], fit.modes, strict=True)] for fit in fits]))
+    print(line("  1 sigma, damping ", [[100 * s / params.damping_ratio
+                                        for s in fit.uncertainty["damping_ratios"]]
+                                       for fit in fits]))
+    print(line("  |error| / sigma, freq.   ", [c[:n] for _, _, c in found], " sigma"))
+    print(line("  |error| / sigma, damping ", [c[n:] for _, _, c in found], " sigma"))
+    print(f"  assumed: {sorted({a for fit in fits for a in fit.assumed}) or 'nothing'}; "
+          f"notes on {sum(bool(fit.notes) for fit in fits)} of {len(fits)} fits")
+
+
+def case(title: str, params: CraneParams, seeds: int,
+         velocity_limit: float = VMAX) -> list[ModalFit]:
+    t, x, v, y = test_move(params, velocity_limit=velocity_limit)
+    fits, peer = [], []
     for seed in range(seeds):
         noisy = y + np.random.default_rng(seed).normal(0.0, NOISE, y.size)
-        fit = identify_modes(t, x, noisy, len(crane_modes(params)), velocity=v)
-        f, d = errors(fit, params)
-        freq.append(f)
-        damp.append(d)
+        fits.append(identify_modes(t, x, noisy, len(crane_modes(params)), velocity=v))
         peer.append(peaks_only(t, noisy, params))
     print(title)
-    print(line("  frequency error  ", freq))
-    print(line("  damping error    ", damp))
+    report(fits, params)
     print(line("  peer, peaks only ", peer))
-    assert fit is not None
-    return fit
+    return fits
 
 
 CAN_CONFIG = {
@@ -121,29 +150,69 @@ CAN_CONFIG = {
 def excited(seeds: int) -> None:
     config = parse_config(CAN_CONFIG, "bench")
     record = excite(config, "trolley", 0.5, RECORD, speed="fast")
-    freq, damp = [], []
-    for seed in range(seeds):
-        noisy = record.sway + np.random.default_rng(seed).normal(0.0, NOISE, record.sway.size)
-        fit = identify_modes(record.t, record.position, noisy, 2, velocity=record.velocity)
-        f, d = errors(fit, OWN)
-        freq.append(f)
-        damp.append(d)
+    fits = [identify_modes(record.t, record.position, record.sway + np.random.default_rng(
+        seed).normal(0.0, NOISE, record.sway.size), 2, velocity=record.velocity)
+        for seed in range(seeds)]
     print("2. the own crane via --excite, CAN emulator (nonlinear plant, 2 % damping, 1 mm noise)")
-    print(line("  frequency error  ", freq))
-    print(line("  damping error    ", damp))
+    report(fits, OWN)
+
+
+def textbook_fit(t: np.ndarray, x: np.ndarray, v: np.ndarray, sway: np.ndarray,
+                 peaks: tuple[float, ...]) -> np.ndarray:
+    """The timing peer: the modal model of sim.identify (forced response, free swing,
+    offset) fitted over all its parameters by scipy.optimize.least_squares with
+    finite-difference Jacobians, each mode's forced response by scipy.signal.lfilter of the
+    mode's zero-order-hold discretisation (scipy.signal.cont2discrete), from the same
+    spectral peaks; the fitted frequencies."""
+    accel = np.append(np.diff(v) / PERIOD, 0.0)
+    n = len(peaks)
+
+    def response(p: np.ndarray) -> np.ndarray:
+        w, zeta, gains = p[:n], p[n:2 * n], p[2 * n:3 * n]
+        c, s, y0 = p[3 * n:4 * n], p[4 * n:5 * n], p[-1]
+        out = np.full_like(t, y0)
+        for j in range(n):
+            a = np.array([[0.0, 1.0], [-w[j] ** 2, -2.0 * zeta[j] * w[j]]])
+            ad, bd, cd, dd, _ = cont2discrete((a, np.array([[0.0], [1.0]]),
+                                               np.array([[1.0, 0.0]]), np.zeros((1, 1))),
+                                              PERIOD, method="zoh")
+            num, den = ss2tf(ad, bd, cd, dd)
+            wd = w[j] * np.sqrt(1.0 - zeta[j] ** 2)
+            decay = np.exp(-zeta[j] * w[j] * t)
+            out += gains[j] * lfilter(num[0], den, accel) + decay * (
+                c[j] * np.cos(wd * t) + s[j] * np.sin(wd * t))
+        return out
+
+    start = np.array([*peaks, *[0.01] * n, *[-0.5] * n, *[0.0] * (2 * n + 1)])
+    low = np.concatenate([0.8 * np.array(peaks), np.zeros(n), np.full(3 * n + 1, -np.inf)])
+    high = np.concatenate([1.2 * np.array(peaks), np.full(n, 0.3), np.full(3 * n + 1, np.inf)])
+    fitted = least_squares(lambda p: response(p) - sway, start, bounds=(low, high),
+                           x_scale="jac").x
+    return np.sort(fitted[:n])
 
 
 def timing(repeats: int) -> None:
     t, x, v, y = test_move(PAPER)
     noisy = y + np.random.default_rng(0).normal(0.0, NOISE, y.size)
-    times = []
-    for _ in range(repeats):
+    peaks = identify_modes(t, x, noisy, velocity=v).peaks
+    assert len(peaks) == len(crane_modes(PAPER)), peaks
+    ours, peer, peer_modes = [], [], np.zeros(0)
+    for _ in range(repeats):  # in turns: a change in the machine's load hits both
         start = time.perf_counter()
         identify_modes(t, x, noisy, velocity=v)
-        times.append(time.perf_counter() - start)
+        ours.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        peer_modes = textbook_fit(t, x, v, noisy, peaks)
+        peer.append(time.perf_counter() - start)
+    error = max(abs(100 * (w / true - 1)) for w, true in zip(peer_modes, crane_modes(PAPER),
+                                                             strict=True))
     print(f"4. time to identify a {RECORD:g} s record at {PERIOD * 1e3:g} ms ({t.size} samples, "
-          f"modes found, not given): median {statistics.median(times) * 1e3:.0f} ms, "
-          f"min {min(times) * 1e3:.0f} ms (target < 1000 ms)")
+          f"the paper's crane, modes found, not given): median {statistics.median(ours) * 1e3:.0f}"
+          f" ms, min {min(ours) * 1e3:.0f} ms (target < 1000 ms); peer, the textbook fit "
+          f"(least_squares over all parameters, lfilter, modes given): median "
+          f"{statistics.median(peer) * 1e3:.0f} ms, min {min(peer) * 1e3:.0f} ms (ratio "
+          f"{statistics.median(peer) / statistics.median(ours):.1f}x; its worst frequency error "
+          f"{error:.3f} %)")
 
 
 def residual_with(modes: tuple[float, ...], damping: tuple[float, ...]) -> float:
@@ -155,14 +224,18 @@ def residual_with(modes: tuple[float, ...], damping: tuple[float, ...]) -> float
     return step_setpoints(stepper, setpoints(p.command, PERIOD), PERIOD).residual_sway
 
 
-def planned(fit: ModalFit) -> None:
-    true = residual_with(crane_modes(OWN), (DAMPING, DAMPING))
+def planned(fits: list[ModalFit]) -> None:
+    true_modes = crane_modes(OWN)
+    fit = max(fits, key=lambda f: max(abs(w / t - 1) for w, t in zip(f.modes, true_modes,
+                                                                      strict=True)))
+    true = residual_with(true_modes, (DAMPING, DAMPING))
     measured = residual_with(fit.modes, fit.damping_ratios)
-    undamped = residual_with(crane_modes(OWN), ())
-    print(f"5. the 12 m move on the plant (2 % damping): planned with the identified modes and "
-          f"damping {measured * 1e3:.3f} mm, with the true ones {true * 1e3:.3f} mm "
-          f"(ratio {measured / true:.2f}, target <= 2); true modes without damping "
-          f"{undamped * 1e3:.3f} mm")
+    undamped = residual_with(true_modes, ())
+    print(f"5. the 12 m move on the plant (2 % damping): planned with the worst-identified modes "
+          f"and damping of 1 ({', '.join(f'{w:.5g}' for w in fit.modes)} rad/s, "
+          f"{', '.join(f'{z:.3g}' for z in fit.damping_ratios)}) {measured * 1e3:.3f} mm, with "
+          f"the true ones {true * 1e3:.3f} mm (ratio {measured / true:.2f}, target <= 2); true "
+          f"modes without damping {undamped * 1e3:.3f} mm")
 
 
 def main() -> None:
@@ -170,13 +243,15 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    fit = case("1. the own crane, 0.5 m bang-coast-bang (nonlinear plant, 2 % damping, 1 mm "
-               "noise)", OWN, args.seeds)
+    fits = case("1. the own crane, 0.5 m bang-coast-bang (nonlinear plant, 2 % damping, 1 mm "
+                "noise)", OWN, args.seeds)
+    cap = ACCEL * math.pi / crane_modes(OWN)[1]
+    case(f"1b. the same, capped at a_max pi / w_2 = {cap:.3f} m/s", OWN, args.seeds, cap)
     excited(args.seeds)
     case("3a. the paper's crane", PAPER, args.seeds)
     case("3b. the empty hook (one mode)", EMPTY, args.seeds)
     timing(args.repeats)
-    planned(fit)
+    planned(fits)
 
 
 if __name__ == "__main__":

@@ -153,6 +153,9 @@ def _table(fit: ModalFit, record: Record, written: str | None) -> str:
                      f"{w / math.tau:9.6g}  {z:8.4f}  {sigma['damping_ratios'][i]:6.4f}")
     lines.append(f"fit        rms {fit.fit_rms * 1e3:.4g} mm ({fit.fit_percent:.2f} % of the "
                  "sway explained)")
+    if fit.assumed:
+        lines.append(f"assumed    {'; '.join(fit.assumed)}")
+    lines += [f"note       {note}" for note in fit.notes]
     if written is not None:
         lines.append(f"written    {written}")
     return "\n".join(lines)
