@@ -158,17 +158,18 @@ def identify_modes(t: np.ndarray, motion: np.ndarray, sway: np.ndarray,
         raise InputError("record", "the sway's spectrum shows no mode above the noise: the "
                                    "record holds no swing (a livelier excitation)")
     fit = _fit(tau, accel, dt, sway, peaks)
-    while len(peaks) < wanted:
+    candidates = _candidates(tau, accel, dt) if len(peaks) < wanted else None
+    while candidates is not None and len(peaks) < wanted:
         # A weak, damped mode hides under a strong one's leakage and fades before the
         # spectrum's window ends: search instead for the frequency at which one more mode
         # explains most of what the fit leaves, and keep it if the fit finds it excited.
-        candidate = _best_added_mode(tau, accel, dt, sway, fit)
-        found: ModalFit | None = None
+        candidate = _best_added_mode(sway, fit, candidates)
+        found: _Solution | None = None
         if candidate is not None:
             with contextlib.suppress(InputError):  # the candidate is not excited
                 found = _fit(tau, accel, dt, sway, sorted([*peaks, candidate]))
             if (mode_count is None and found is not None
-                    and max(found.damping_ratios) > FOUND_DAMPING):
+                    and max(found.q[found.model.n:]) > FOUND_DAMPING):
                 found = None  # what the linear model leaves of the plant, not a sway mode
         if found is None or candidate is None:
             if mode_count is None:
@@ -177,8 +178,9 @@ def identify_modes(t: np.ndarray, motion: np.ndarray, sway: np.ndarray,
                                        "mode is not excited (a longer or livelier excitation, "
                                        "or fewer modes)")
         fit, peaks = found, sorted([*peaks, candidate])
-    _check_separated(fit.modes, length)
-    return replace(fit, notes=_notes(fit, float(np.max(np.abs(accel)))))
+    result = _constrained(fit, sway, peaks).result(sway, peaks, (freqs, amplitude))
+    _check_separated(result.modes, length)
+    return replace(result, notes=_notes(result, float(np.max(np.abs(accel)))))
 
 
 def _notes(fit: ModalFit, accel: float) -> tuple[str, ...]:
@@ -203,26 +205,35 @@ def _notes(fit: ModalFit, accel: float) -> tuple[str, ...]:
     return tuple(notes)
 
 
-def _best_added_mode(tau: np.ndarray, accel: np.ndarray, dt: float, sway: np.ndarray,
-                     fit: ModalFit) -> float | None:
-    """The frequency (rad/s), on a grid GRID_STEP apart up to half the Nyquist frequency and
-    SEPARATION resolutions from the modes of ``fit``, at which a further mode (START_DAMPING;
-    the fitted ones as fitted) leaves the least residual with the linear parameters solved;
-    None if there is no room."""
-    known = list(fit.modes)
+def _candidates(tau: np.ndarray, accel: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The frequencies a further mode is searched at (rad/s, a grid GRID_STEP apart from two
+    spectral resolutions up to half the Nyquist frequency) and the three columns of each at
+    START_DAMPING, (candidates, samples, 3): made once for every search of a record."""
     resolution = math.tau / (tau[-1] + dt)
-    top = 0.5 * math.pi / dt
-    grid = [float(w) for w in np.exp(np.arange(math.log(2.0 * resolution), math.log(top),
-                                               math.log1p(GRID_STEP)))
-            if all(abs(w - k) >= SEPARATION * resolution for k in known)]
-    if not grid:
+    grid = np.exp(np.arange(math.log(2.0 * resolution), math.log(0.5 * math.pi / dt),
+                            math.log1p(GRID_STEP)))
+    return grid, _Model(tau, accel, dt, 0).batch_basis(grid, START_DAMPING)
+
+
+def _best_added_mode(sway: np.ndarray, fit: _Solution,
+                     candidates: tuple[np.ndarray, np.ndarray]) -> float | None:
+    """The frequency (rad/s) of the ``candidates`` (:func:`_candidates`), SEPARATION
+    resolutions from the modes of ``fit``, at which a further mode (the fitted ones as
+    fitted) leaves the least residual with the linear parameters solved; None if there is no
+    room."""
+    model = fit.model
+    known = fit.q[:model.n]
+    resolution = math.tau / (model.tau[-1] + model.dt)
+    grid, columns = candidates
+    room = np.all(np.abs(grid[:, None] - known[None, :]) >= SEPARATION * resolution, axis=1)
+    if not room.any():
         return None
-    model = _Model(tau, accel, dt, len(known))
-    q, _ = np.linalg.qr(model.columns(np.array(known), np.array(fit.damping_ratios)))
+    q, _ = np.linalg.qr(_Model(model.tau, model.accel, model.dt, model.n).columns(
+        known, fit.q[model.n:]))
     left = sway - q @ (q.T @ sway)  # what the fit's modes, as fitted, cannot explain
     # Every candidate at once (its three columns, made orthogonal to the fitted ones): the
     # cost drop of each is left^T N (N^T N)^-1 N^T left, a 3 x 3 solve per candidate.
-    columns = model.batch_basis(np.array(grid), START_DAMPING)  # (candidates, samples, 3)
+    columns = columns[room]
     columns = columns - q @ (q.T @ columns)
     transposed = np.swapaxes(columns, 1, 2)
     gram = transposed @ columns
@@ -230,43 +241,52 @@ def _best_added_mode(tau: np.ndarray, accel: np.ndarray, dt: float, sway: np.nda
     drop = np.sum(projection * np.linalg.solve(
         gram + 1e-12 * np.trace(gram, axis1=1, axis2=2)[:, None, None] * np.eye(3),
         projection[..., None])[..., 0], axis=1)
-    return grid[int(np.argmax(drop))]
+    return float(grid[room][int(np.argmax(drop))])
 
 
 def _fit(tau: np.ndarray, accel: np.ndarray, dt: float, sway: np.ndarray,
-         peaks: list[float]) -> ModalFit:
-    """The least-squares fit of the modal model started at ``peaks``; InputError when a
-    mode comes out not excited.
-
-    By variable projection (:class:`_Projection`): the frequencies and damping ratios (within
-    20 % of each peak, a damping ratio of at most MAX_DAMPING) fitted with the linear
-    parameters solved for at each step. Then the two physical constraints the record may
-    carry (:data:`CONSTRAINTS`) are each kept where the fit with it is not significantly
-    worse (a likelihood-ratio test at SIGNIFICANCE): a record that starts at rest has no
-    swing of its own (c_j = s_j = 0), and the hook's offset from the trolley starts, under a
-    step of trolley acceleration a, with acceleration -a (the hook does not yet follow), so
-    its gains sum to -1 (+1 for a sensor of the other sign). Each ties a mode's free swing to
-    the move that caused it: a weakly excited mode's frequency is then read from its forced
-    response and from how much of it the move left, not only from a faint free swing."""
+         peaks: list[float]) -> _Solution:
+    """The least-squares fit of the modal model started at ``peaks``, by variable projection
+    (:class:`_Projection`): the frequencies and damping ratios, within 20 % of each peak and a
+    damping ratio of at most MAX_DAMPING, with the linear parameters solved for at each step.
+    InputError when a mode comes out not excited."""
     low = np.array([*(0.8 * w for w in peaks), *([0.0] * len(peaks))])
     high = np.array([*(1.2 * w for w in peaks), *([MAX_DAMPING] * len(peaks))])
     start = np.array([*peaks, *([START_DAMPING] * len(peaks))])
-    from scipy.special import chdtri  # imported with scipy.optimize: no further cost
+    solution = _Projection(_Model(tau, accel, dt, len(peaks)), sway, None).solve(start, low,
+                                                                                 high)
+    solution.check_excited(sway)
+    return solution
 
-    best = _Projection(_Model(tau, accel, dt, len(peaks)), sway, None).solve(start, low, high)
-    noise = best.cost / max(1, sway.size - best.parameters)  # the unconstrained fit's
+
+def _constrained(free: _Solution, sway: np.ndarray, peaks: list[float]) -> _Solution:
+    """``free`` refitted under the physical constraints the record bears out
+    (:data:`CONSTRAINTS`), each kept where the fit with it is not significantly worse (a
+    likelihood-ratio test at SIGNIFICANCE): a record that starts at rest has no swing of its
+    own (c_j = s_j = 0), and the hook's offset from the trolley starts, under a step of
+    trolley acceleration a, with acceleration -a (the hook does not yet follow), so its gains
+    sum to -1 (+1 for a sensor of the other sign). Each ties a mode's free swing to the move
+    that caused it: a weakly excited mode's frequency is then read from its forced response
+    and from how much of it the move left, not only from a faint free swing."""
+    from scipy.special import chdtri  # imported with scipy.optimize's import: no further cost
+
+    n, model = len(peaks), free.model
+    low = np.array([*(0.8 * w for w in peaks), *([0.0] * n)])
+    high = np.array([*(1.2 * w for w in peaks), *([MAX_DAMPING] * n)])
+    noise = free.cost / max(1, sway.size - free.parameters)  # the unconstrained fit's
+    best = free
     for constraint in CONSTRAINTS:
         rest = best.model.rest or constraint == "rest"
         total = (float(np.copysign(1.0, np.sum(best.gains))) if constraint == "gain_sum"
                  else best.gain_sum)
-        tried = _Projection(_Model(tau, accel, dt, len(peaks), rest=rest), sway,
+        tried = _Projection(_Model(model.tau, model.accel, model.dt, n, rest=rest), sway,
                             total).solve(best.q, low, high)
         # Kept when the cost it adds is what noise alone would add with that many fewer
         # parameters (chi-square with their count as degrees of freedom).
-        if (tried.cost - best.cost) / noise < chdtri(best.parameters - tried.parameters,
+        if (tried.cost - free.cost) / noise < chdtri(free.parameters - tried.parameters,
                                                      SIGNIFICANCE):
             best = tried
-    return best.result(sway, peaks, spectrum(tau, sway, _free_start(accel)))
+    return best
 
 
 def _acceleration(velocity: np.ndarray, dt: float) -> np.ndarray:
@@ -368,8 +388,8 @@ class _Model:
                     0.99)[:, None]
         w = np.maximum(w, 1e-9)[:, None]
         wd = w * np.sqrt(1.0 - z * z)
-        decay = np.exp(-z * w * self.tau)
-        cos, sin = decay * np.cos(wd * self.tau), decay * np.sin(wd * self.tau)
+        swing = np.exp((-z * w + 1j * wd) * self.tau)  # one complex exp: cos and sin decaying
+        cos, sin = swing.real, swing.imag
         step = (1.0 - cos - z * w / wd * sin) / (w * w)  # at the samples k T
         pulse = np.diff(step, axis=1, prepend=0.0)  # h(kT) - h((k-1)T): 0 at k = 0
         size = self._size
@@ -437,17 +457,15 @@ class _Solution:
         """The modes' gains g_j."""
         return self.x[:self.model.n]
 
-    def result(self, sway: np.ndarray, peaks: list[float],
-               spectrum: tuple[np.ndarray, np.ndarray]) -> ModalFit:
-        """The fit as ModalFit; InputError for a mode not excited."""
+    def check_excited(self, sway: np.ndarray) -> None:
+        """InputError for a mode not excited: its gain within EXCITED_SIGMAS of 0, or its
+        swing under MIN_SHARE of the largest sway."""
         model, n = self.model, self.model.n
-        w, zeta, g = self.q[:n], self.q[n:], self.gains
+        w, zeta, g, sg = self.q[:n], self.q[n:], self.gains, self.sigma_gains
         free = (np.zeros((2, n)) if model.rest
                 else np.stack([self.x[n:2 * n], self.x[2 * n:3 * n]]))
-        sg = self.sigma_gains
-        order = np.argsort(w)
         largest = float(np.max(np.abs(sway - np.median(sway))))
-        for j in order:
+        for j in np.argsort(w):
             forced, cos, sin = model.basis(float(w[j]), float(zeta[j]))
             share = float(np.max(np.abs(g[j] * forced + free[0, j] * cos + free[1, j] * sin)))
             if not (abs(g[j]) >= EXCITED_SIGMAS * sg[j] and share >= MIN_SHARE * largest):
@@ -456,6 +474,15 @@ class _Solution:
                                            f"{share * 1e3:.3g} mm at most (at least "
                                            f"{EXCITED_SIGMAS:g} standard deviations and "
                                            f"{MIN_SHARE:.1%} of the largest sway needed)")
+
+    def result(self, sway: np.ndarray, peaks: list[float],
+               spectrum: tuple[np.ndarray, np.ndarray]) -> ModalFit:
+        """The fit as ModalFit."""
+        model, n = self.model, self.model.n
+        w, zeta, g = self.q[:n], self.q[n:], self.gains
+        sg = self.sigma_gains
+        order = np.argsort(w)
+        largest = float(np.max(np.abs(sway - np.median(sway))))
         # The uncertainty adds the model's own error: a pendulum swinging by theta runs
         # theta^2 / 16 slower than its small-swing frequency (what the plant's modes are),
         # theta here the largest swing over the lowest mode's equivalent length g / w^2.
