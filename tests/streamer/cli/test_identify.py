@@ -7,7 +7,10 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
+from identify_support import OWN as DAMPED
+from identify_support import record
 
 from cfstream.sim.crane import CraneParams, crane_modes
 from cfstream.streamer.cli.main import main
@@ -111,3 +114,24 @@ def test_a_log_with_no_sway_sensor_is_refused(capsys, tmp_path, bcb_log):
     log.write_text("\n".join(blank) + "\n")
     code, _, err = run(capsys, "identify", log)
     assert code == 2 and "deflection" in err and "sway sensor" in err
+
+
+def test_a_mode_the_record_holds_too_little_of_is_said(capsys, tmp_path):
+    """Any CSV (its own column names): the own crane's plain 0.5 m test move with 1 mm of
+    sensor noise; identify names the weakly swung mode and the test move that would carry
+    it, in the table and in --json."""
+    t, x, v, y = record(DAMPED, 60.0, nonlinear=True)
+    y = y + np.random.default_rng(0).normal(0.0, 1e-3, y.size)
+    log = tmp_path / "camera.csv"
+    log.write_text("time,trolley,speed,hook\n" + "".join(
+        f"{a:.17g},{b:.17g},{c:.17g},{d:.17g}\n" for a, b, c, d in zip(t, x, v, y, strict=True)))
+    columns = ("--time-column", "time", "--motion-column", "trolley", "--sway-column", "hook",
+               "--velocity-column", "speed", "--mode-count", "2")
+    code, out, err = run(capsys, "identify", log, *columns)
+    assert code == 0, err
+    notes = [line for line in out.splitlines() if line.startswith("note")]
+    assert len(notes) == 1 and "mode 2" in notes[0] and "0.24 m/s" in notes[0]
+    assert "assumed    at rest at the start" in out
+    code, out, _ = run(capsys, "identify", log, *columns, "--json")
+    data = json.loads(out)
+    assert code == 0 and len(data["notes"]) == 1 and "at rest at the start" in data["assumed"]
