@@ -12,10 +12,14 @@
 2. The same crane through ``--excite`` on the CAN drive emulator (python-can's virtual bus,
    virtual time), the record's sway given the same noise.
 3. The paper's crane (3.8 m, 2.3 m, 50 kg, 15 kg) and the empty hook (6 m, one mode), as in 1.
-4. Time to identify one 60 s record (modes found, not given; median of ``--repeats``; target
-   < 1 s); peer, in turns with it in the same run: the textbook output-error fit of the same
-   model, scipy.optimize.least_squares over every parameter with finite-difference Jacobians
-   and each mode's response by scipy.signal.lfilter of its zero-order-hold discretisation.
+4. Time to identify one 60 s record (modes found, and two modes given; median of
+   ``--repeats``, wall and CPU; target < 1 s); peer, in turns with it in the same run: the
+   textbook output-error fit of the same model, scipy.optimize.least_squares over every
+   parameter with finite-difference Jacobians and each mode's response by scipy.signal.lfilter
+   of its zero-order-hold discretisation: one unconstrained fit, where identify with the modes
+   given makes three (free, at rest, gains summed) and checks each mode's excitation. Neither
+   counts its imports (scipy.signal's, which identify avoids, costs about as much again as
+   scipy.optimize's).
 5. Planning the 12 m move with the worst-identified modes and damping of 1, then running it on
    the plant: the residual sway against planning with the true ones (target: within 2x).
 
@@ -28,6 +32,7 @@ import argparse
 import math
 import statistics
 import time
+from collections.abc import Callable
 
 import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
 
@@ -196,23 +201,29 @@ def timing(repeats: int) -> None:
     noisy = y + np.random.default_rng(0).normal(0.0, NOISE, y.size)
     peaks = identify_modes(t, x, noisy, velocity=v).peaks
     assert len(peaks) == len(crane_modes(PAPER)), peaks
-    ours, peer, peer_modes = [], [], np.zeros(0)
-    for _ in range(repeats):  # in turns: a change in the machine's load hits both
-        start = time.perf_counter()
-        identify_modes(t, x, noisy, velocity=v)
-        ours.append(time.perf_counter() - start)
-        start = time.perf_counter()
-        peer_modes = textbook_fit(t, x, v, noisy, peaks)
-        peer.append(time.perf_counter() - start)
-    error = max(abs(100 * (w / true - 1)) for w, true in zip(peer_modes, crane_modes(PAPER),
+    runs: dict[str, Callable[[], object]] = {
+        "identify, modes found": lambda: identify_modes(t, x, noisy, velocity=v),
+        "identify, 2 modes given": lambda: identify_modes(t, x, noisy, 2, velocity=v),
+        "peer, textbook fit, 2 modes": lambda: textbook_fit(t, x, v, noisy, peaks)}
+    wall: dict[str, list[float]] = {name: [] for name in runs}
+    cpu: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(repeats):  # in turns: a change in the machine's load hits all alike
+        for name, call in runs.items():
+            start, start_cpu = time.perf_counter(), time.process_time()
+            call()
+            wall[name].append(time.perf_counter() - start)
+            cpu[name].append(time.process_time() - start_cpu)
+    modes = textbook_fit(t, x, v, noisy, peaks)
+    error = max(abs(100 * (w / true - 1)) for w, true in zip(modes, crane_modes(PAPER),
                                                              strict=True))
     print(f"4. time to identify a {RECORD:g} s record at {PERIOD * 1e3:g} ms ({t.size} samples, "
-          f"the paper's crane, modes found, not given): median {statistics.median(ours) * 1e3:.0f}"
-          f" ms, min {min(ours) * 1e3:.0f} ms (target < 1000 ms); peer, the textbook fit "
-          f"(least_squares over all parameters, lfilter, modes given): median "
-          f"{statistics.median(peer) * 1e3:.0f} ms, min {min(peer) * 1e3:.0f} ms (ratio "
-          f"{statistics.median(peer) / statistics.median(ours):.1f}x; its worst frequency error "
-          f"{error:.3f} %)")
+          f"the paper's crane; target < 1000 ms), median of {repeats} in turns, wall (CPU):")
+    for name in runs:
+        print(f"  {name:<28} {statistics.median(wall[name]) * 1e3:6.0f} ms "
+              f"({statistics.median(cpu[name]) * 1e3:4.0f} ms CPU)")
+    given, peer = (statistics.median(wall[k]) for k in list(runs)[1:])
+    print(f"  peer / identify with the modes given: {peer / given:.1f}x; the peer's worst "
+          f"frequency error {error:.3f} %")
 
 
 def residual_with(modes: tuple[float, ...], damping: tuple[float, ...]) -> float:
