@@ -82,7 +82,7 @@ START_DAMPING = 0.01
 FREQUENCY_NEED = 0.005
 DAMPING_NEED = 0.25
 DAMPING_FLOOR = 0.002
-#: The physical constraints tried, in this order (:func:`_fit`).
+#: The physical constraints tried, in this order (:func:`_constrained`).
 CONSTRAINTS = ("rest", "gain_sum")
 #: A constraint is kept unless the fit with it is worse than noise makes it with this
 #: probability (a likelihood-ratio test).
@@ -110,7 +110,7 @@ class ModalFit:
     sway: np.ndarray = field(repr=False)
     fitted: np.ndarray = field(repr=False)
     spectrum: tuple[np.ndarray, np.ndarray] = field(repr=False)
-    #: the physical constraints the record bore out and the fit kept (sim.identify._fit)
+    #: the physical constraints the record bore out and the fit kept (:func:`_constrained`)
     assumed: tuple[str, ...] = ()
     #: what the user should know: a mode the record carries too little of (:func:`_notes`)
     notes: tuple[str, ...] = ()
