@@ -18,7 +18,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -119,6 +119,23 @@ def wait_until(predicate: Callable[[], Any], timeout: float = 20.0, what: str = 
             return value
         time.sleep(0.02)
     raise AssertionError(f"timed out waiting for {what or predicate}")
+
+
+def resources(pid: int) -> tuple[int, int, int]:
+    """(open file descriptors, threads, resident memory in KiB) of process ``pid``: what a
+    flood of connections must not leave behind."""
+    with open(f"/proc/{pid}/status") as status:
+        rss = next(int(line.split()[1]) for line in status if line.startswith("VmRSS:"))
+    return len(os.listdir(f"/proc/{pid}/fd")), len(os.listdir(f"/proc/{pid}/task")), rss
+
+
+def settled(pids: Mapping[str, int]) -> dict[str, tuple[int, int]] | None:
+    """The (descriptors, threads) of each process in ``pids`` once two readings 0.5 s apart
+    agree (None while they change): the counts a flood must come back to."""
+    first = {name: resources(pid)[:2] for name, pid in pids.items()}
+    time.sleep(0.5)
+    second = {name: resources(pid)[:2] for name, pid in pids.items()}
+    return first if first == second else None
 
 
 def realtime_config_text() -> str:

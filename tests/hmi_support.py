@@ -103,6 +103,24 @@ class HmiProcess:
         end_process(self.process, 10)
 
 
+def flood(port: int, streams: int = 200, bare: int = 200) -> None:
+    """``streams`` pages that open the event stream, read its first event and drop it, then
+    ``bare`` connections dropped before their request: what must leave nothing behind."""
+    request = (f"GET /api/events HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+               "Accept: text/event-stream\r\n\r\n").encode()
+    for _ in range(streams):
+        with socket.create_connection(("127.0.0.1", port), timeout=30) as page:
+            page.sendall(request)
+            seen = b""
+            while b"\n\n" not in seen.partition(b"\r\n\r\n")[2]:  # the first event
+                chunk = page.recv(65536)
+                if not chunk:
+                    break
+                seen += chunk
+    for _ in range(bare):
+        socket.create_connection(("127.0.0.1", port), timeout=30).close()
+
+
 def unavailable(reason: str) -> None:
     """Skip the calling test saying why, or fail it where CFSTREAM_REQUIRE_BROWSER=1."""
     if os.environ.get("CFSTREAM_REQUIRE_BROWSER") == "1":

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import os
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from asyncua import Client, ua
 from asyncua.crypto.cert_gen import setup_self_signed_certificate
 from cryptography.x509.oid import ExtendedKeyUsageOID
 from daemon_support import REPO, end_process, wait_until
@@ -103,3 +105,40 @@ class GatewayProcess:
 
     def close(self) -> None:
         end_process(self.process, 15)
+
+
+async def operator_session(gateway: GatewayProcess, keys: tuple[Path, Path],
+                           timeout: float = 30) -> tuple[Client, int]:
+    """A connected Basic256Sha256 SignAndEncrypt session of ``operator1`` and the index of
+    namespace urn:cfstream."""
+    c = Client(gateway.endpoint, timeout=timeout)
+    c.application_uri = "urn:cfstream:test-client"
+    await c.set_security_string(f"Basic256Sha256,SignAndEncrypt,{keys[0]},{keys[1]}")
+    c.set_user("operator1")
+    c.set_password(USERS["operator1"][1])
+    await c.connect()
+    return c, await c.get_namespace_index("urn:cfstream")
+
+
+async def flood(gateway: GatewayProcess, keys: tuple[Path, Path], connections: int = 200,
+                sessions: int = 30) -> int:
+    """``connections`` TCP connections dropped after the OPC UA hello, then ``sessions``
+    encrypted sessions dropped without closing them; how many sessions were refused (at the
+    gateway's max_sessions while the flood's connections are closing)."""
+    host, port = gateway.endpoint.split("//")[1].split("/")[0].rsplit(":", 1)
+    hello = ua.Hello()
+    hello.EndpointUrl = gateway.endpoint
+    body = ua.ua_binary.struct_to_binary(hello)
+    message = b"HELF" + struct.pack("<I", 8 + len(body)) + body
+    refused = 0
+    for _ in range(connections):
+        with socket.create_connection((host, int(port)), timeout=5) as s:
+            s.sendall(message)
+    for _ in range(sessions):
+        try:
+            c, _ = await operator_session(gateway, keys)
+        except (OSError, ua.UaError, TimeoutError):
+            refused += 1
+            continue
+        c.uaclient.protocol.transport.abort()
+    return refused

@@ -158,7 +158,9 @@ class Daemon:
         while not (self.state.stopping and self.state.current is None):
             self.pinger.heartbeat()
             for key, mask in self.selector.select(self._select_timeout()):
+                self.worker.ticks.wait_clear()  # never hold the GIL when a tick is due
                 key.data(mask)
+            self.worker.ticks.wait_clear()
             self.server.expire()
             self.handoff.take_outcome()
             now = time.monotonic()

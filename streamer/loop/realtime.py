@@ -57,6 +57,23 @@ def realtime_section(options: RealtimeOptions) -> Iterator[list[str]]:
 
 
 @contextlib.contextmanager
+def partner_section(options: RealtimeOptions) -> Iterator[list[str]]:
+    """While a move streams, the calling thread (the daemon's supervisor, which shares Python's
+    GIL with the streaming thread) under SCHED_FIFO one priority below the loop's, when the
+    config asks for SCHED_FIFO; undone after. Yields the warnings, as :func:`realtime_section`.
+
+    Why: a thread of normal priority that holds the GIL when the loop's tick is due holds up
+    the loop for as long as other processes keep it off the CPU (the lock is not priority
+    inheriting). Measured with bench/loop_disturbance.py: see docs/timing.md.
+    """
+    warnings: list[str] = []
+    with contextlib.ExitStack() as undo:
+        if options.sched_fifo:
+            _sched_fifo(max(1, options.priority - 1), undo, warnings)
+        yield warnings
+
+
+@contextlib.contextmanager
 def cpu_latency_held(microseconds: int) -> Iterator[None]:
     """Hold the PM QoS CPU latency at ``microseconds`` until the block ends (OSError when
     the file cannot be opened or written: it needs root or a udev rule, see deploy/).

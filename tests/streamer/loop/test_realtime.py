@@ -13,7 +13,11 @@ import pytest
 
 from cfstream.streamer.config import RealtimeOptions
 from cfstream.streamer.loop import realtime as realtime_module
-from cfstream.streamer.loop.realtime import STREAMING_TIMER_SLACK_NS, realtime_section
+from cfstream.streamer.loop.realtime import (
+    STREAMING_TIMER_SLACK_NS,
+    partner_section,
+    realtime_section,
+)
 
 
 def test_refused_real_time_measures_warn_and_the_move_goes_on(monkeypatch, caplog):
@@ -31,6 +35,53 @@ def test_refused_real_time_measures_warn_and_the_move_goes_on(monkeypatch, caplo
                and "Operation not permitted" in w for w in warnings)
     assert any(w.startswith("realtime.cpu_affinity:") for w in warnings)
     assert [r.getMessage() for r in caplog.records] == warnings
+
+
+class Policies:
+    """os.sched_* of one thread, recorded: SCHED_OTHER at first."""
+
+    def __init__(self) -> None:
+        self.policy, self.priority, self.calls = os.SCHED_OTHER, 0, []
+
+    def install(self, monkeypatch) -> None:
+        monkeypatch.setattr(os, "sched_getscheduler", lambda pid: self.policy)
+        monkeypatch.setattr(os, "sched_getparam", lambda pid: os.sched_param(self.priority))
+        monkeypatch.setattr(os, "sched_setscheduler", self.set)
+
+    def set(self, pid, policy, param) -> None:
+        self.calls.append((pid, policy, param.sched_priority))
+        self.policy, self.priority = policy, param.sched_priority
+
+
+@pytest.mark.parametrize(("priority", "partner"), [(50, 49), (1, 1)])
+def test_the_loops_partner_runs_one_priority_below_it_during_the_section(monkeypatch, priority,
+                                                                          partner):
+    thread = Policies()
+    thread.install(monkeypatch)
+    with partner_section(RealtimeOptions(sched_fifo=True, priority=priority)) as warnings:
+        assert (thread.policy, thread.priority) == (os.SCHED_FIFO, partner)
+    assert warnings == []
+    assert (thread.policy, thread.priority) == (os.SCHED_OTHER, 0)
+    assert [pid for pid, _, _ in thread.calls] == [0, 0]  # the calling thread, not another
+
+
+def test_without_sched_fifo_the_partner_keeps_its_priority(monkeypatch):
+    thread = Policies()
+    thread.install(monkeypatch)
+    with partner_section(RealtimeOptions(sched_fifo=False)) as warnings:
+        pass
+    assert warnings == [] and thread.calls == []
+
+
+def test_a_refused_partner_priority_warns(monkeypatch):
+    def refuse(*_):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    with partner_section(RealtimeOptions(sched_fifo=True, priority=50)) as warnings:
+        pass
+    assert len(warnings) == 1
+    assert warnings[0].startswith("realtime.sched_fifo: the OS refused SCHED_FIFO priority 49")
 
 
 def test_mlockall_refusal_warns(monkeypatch):
