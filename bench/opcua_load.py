@@ -24,10 +24,10 @@ The turns alternate for ``--rounds`` rounds (default 3), the one going first alt
 rounds). Printed: the loop's lateness p99 of each move (from the daemon's result file) with
 the load average, the medians of the p99 alone and loaded and their ratio (target <= 1.2),
 the updates the subscribers received and the calls made. Then a connection flood against the
-gateway (200 TCP connections dropped after the OPC UA hello, 30 encrypted sessions dropped
-without closing them): the open file descriptors, threads and resident memory of the gateway
-and of the daemon before and after (target: back to the counts before; memory within a few
-MiB).
+gateway, twice (200 TCP connections dropped after the OPC UA hello, 30 encrypted sessions
+dropped without closing them): the open file descriptors, threads and resident memory of the
+gateway and of the daemon before and after each (target: back to the counts before; memory
+that grows again with the second flood would be a leak).
 
     .venv/bin/python bench/opcua_load.py [--seconds 60] [--clients 20] [--rounds 3]
         [--call-period 0.1] [--busy-loops 2] [--realtime off] [--gateway-nice N]
@@ -196,20 +196,21 @@ def flooded(daemon: DaemonProcess, gateway: GatewayProcess, keys) -> None:
     pids = {"gateway": gateway.process.pid, "daemon": daemon.process.pid}
     time.sleep(2.0)
     before = {name: resources(pid) for name, pid in pids.items()}
-    refused = asyncio.run(flood(gateway, keys))
-    after = before
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        time.sleep(1.0)
-        after = {name: resources(pid) for name, pid in pids.items()}
-        if all(after[n][:2] <= before[n][:2] for n in pids):
-            break
-    wait_until(lambda: daemon.request("telemetry")["ok"], 10)
-    print(f"after a flood of 200 connections and 30 dropped sessions ({refused} of them "
-          "refused at the gateway's limit): " + "; ".join(
-              f"{name} fds {before[name][0]} -> {after[name][0]}, threads {before[name][1]} -> "
-              f"{after[name][1]}, memory {before[name][2] / 1024:.1f} -> "
-              f"{after[name][2] / 1024:.1f} MiB" for name in pids))
+    for n in (1, 2):  # twice: memory that grows again with the second one is a leak
+        refused = asyncio.run(flood(gateway, keys))
+        after = before
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            time.sleep(1.0)
+            after = {name: resources(pid) for name, pid in pids.items()}
+            if all(after[name][:2] <= before[name][:2] for name in pids):
+                break
+        wait_until(lambda: daemon.request("telemetry")["ok"], 10)
+        print(f"after flood {n} of 200 connections and 30 dropped sessions ({refused} of them "
+              "refused at the gateway's limit): " + "; ".join(
+                  f"{name} fds {before[name][0]} -> {after[name][0]}, threads "
+                  f"{before[name][1]} -> {after[name][1]}, memory {before[name][2] / 1024:.1f}"
+                  f" -> {after[name][2] / 1024:.1f} MiB" for name in pids), flush=True)
 
 
 if __name__ == "__main__":

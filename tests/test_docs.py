@@ -57,7 +57,7 @@ NOT_RUN: dict[str, str] = {
     "bus.log": "needs vcan0 and the emulator above",
     "python3 -m venv /opt/cfstream/.venv": "a system install under /opt (root)",
     "/opt/cfstream/.venv/bin/pip install /path/to/cfstream": "a system install under /opt",
-    "install -D -m 0644 config.yaml /etc/cfstream/config.yaml": "writes /etc (root)",
+    "install -D -m 0644 deploy/config.yaml /etc/cfstream/config.yaml": "writes /etc (root)",
     "install -D -m 0644 deploy/cfstream.sysusers /usr/lib/sysusers.d/cfstream.conf":
         "writes /usr/lib (root)",
     "systemd-sysusers": "creates a system user (root)",

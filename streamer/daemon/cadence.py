@@ -5,9 +5,11 @@ interpreter, so one GIL. When a tick is due and the supervisor holds the lock, t
 thread wakes on time (SCHED_FIFO gives it a CPU at once) and then waits for the lock: for the
 rest of the supervisor's request (a ``telemetry`` answer holds it for about 0.25 ms), or up to
 the interpreter's switch interval, or, when other processes deschedule the supervisor while it
-holds the lock, for as long as they run. Measured (bench/loop_disturbance.py, SCHED_FIFO): a
-process asking ``telemetry`` 200 times a second raised the 35 ms loop's lateness p99 from 112
-to 288 us, and with two busy loops beside it the worst cycle from 2.9 to 10 ms.
+holds the lock, for as long as they run. Measured (bench/loop_disturbance.py, SCHED_FIFO,
+median p99 of 3 moves, docs/timing.md): a process asking ``telemetry`` 200 times a second
+raised the 35 ms loop's lateness p99 from 180 to 608 us; with this window, 117 us (116 quiet).
+The other half, a supervisor descheduled while it holds the lock, is met by running it under
+SCHED_FIFO below the loop while a move streams (streamer.loop.realtime.partner_section).
 
 :class:`TickWindow` removes the overlap instead of shortening it: the motion thread notes the
 time of every wake-up (one clock read per tick), and before each piece of work the supervisor

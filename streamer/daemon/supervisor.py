@@ -17,7 +17,10 @@ I/O; it wires the daemon's parts together and runs them from one loop:
 
 The motion thread (:mod:`~cfstream.streamer.daemon.motion`) runs one job at a time and feeds
 the systemd watchdog from the control loop. They meet at three points only: a job handed over,
-a cancel event, and an outcome (plus a read-only progress snapshot).
+a cancel event, and an outcome (plus a read-only progress snapshot). They share Python's GIL:
+while a move streams in real time the supervisor waits clear of the loop's ticks before each
+piece of work (:mod:`~cfstream.streamer.daemon.cadence`), and with ``realtime.sched_fifo``
+runs SCHED_FIFO one priority below the loop.
 
 Safety rules, which the journal makes survive a restart:
 

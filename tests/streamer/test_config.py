@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import copy
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +14,7 @@ import yaml
 
 from cfstream.errors import ConfigError
 from cfstream.streamer.cli.main import main
-from cfstream.streamer.config import parse_config
+from cfstream.streamer.config import load_config, parse_config
 from cfstream.streamer.jobs import parse_job_text
 from cfstream.textfile import MAX_FILE_BYTES
 from cfstream.yamlfile import parse_yaml
@@ -44,6 +46,22 @@ def test_default_config_has_the_papers_crane(crane_config):
     np.testing.assert_allclose(trolley.modes, (1.45, 2.61), atol=0.005)
     assert trolley.drive["kind"] == "plant"
     assert not any(vars(crane_config.realtime)[k] for k in ("sched_fifo", "mlockall", "hold_gc"))
+
+
+def test_the_deployed_config_is_config_yaml_with_sched_fifo_the_unit_grants():
+    """deploy/config.yaml (what docs/daemon.md installs) differs from config.yaml in its
+    ``realtime:`` only, asks for SCHED_FIFO, and deploy/cfstream.service's LimitRTPRIO
+    grants that priority to the daemon's user."""
+    repo = Path(__file__).resolve().parents[2]
+    deployed = yaml.safe_load((repo / "deploy" / "config.yaml").read_text())
+    default = yaml.safe_load((repo / "config.yaml").read_text())
+    assert {k: v for k, v in deployed.items() if k != "realtime"} == {
+        k: v for k, v in default.items() if k != "realtime"}
+    realtime = load_config(repo / "deploy" / "config.yaml").realtime
+    assert realtime.sched_fifo
+    unit = (repo / "deploy" / "cfstream.service").read_text()
+    granted = re.search(r"^LimitRTPRIO=(\d+)$", unit, re.MULTILINE)
+    assert granted is not None and int(granted.group(1)) >= realtime.priority
 
 
 @pytest.mark.parametrize(
