@@ -296,8 +296,9 @@ class RealtimeSection(Section):
     """OS real-time measures for the streaming loop: each is off unless configured, and logs a
     warning when the OS refuses it."""
 
-    sched_fifo: bool = setting("SCHED_FIFO at `priority` while streaming (needs CAP_SYS_NICE "
-                               "or an rtprio limit)", RealtimeOptions.sched_fifo)
+    sched_fifo: bool = setting("SCHED_FIFO at `priority` while streaming, the daemon's "
+                               "supervisor thread at `priority` - 1 (needs CAP_SYS_NICE or an "
+                               "rtprio limit)", RealtimeOptions.sched_fifo)
     priority: int = setting("the SCHED_FIFO priority", RealtimeOptions.priority, ge=1, le=99)
     cpu_affinity: list[Annotated[int, Field(ge=0, le=MAX_WHOLE)]] = setting(
         "CPUs to pin the streaming thread to; [] leaves it free",
