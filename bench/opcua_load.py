@@ -61,6 +61,8 @@ from opcua_support import (
 )
 
 V_MAX = 0.339  # m/s, config.yaml's trolley
+#: how long the gateway may take to start (s): at nice 19 on a busy machine, minutes
+START_S = 300.0
 
 
 def move(daemon: DaemonProcess, seconds: float, direction: float) -> dict:
@@ -166,7 +168,7 @@ def main() -> int:
                         result = move(daemon, args.seconds, direction)
                         report(r, "alone ", result, "no gateway")
                     else:
-                        gateway.start()
+                        gateway.start(timeout=START_S)
                         result, updates, calls = asyncio.run(loaded(
                             daemon, gateway, keys, args.clients, args.seconds, args.call_period,
                             direction))
@@ -191,7 +193,7 @@ def main() -> int:
 
 def flooded(daemon: DaemonProcess, gateway: GatewayProcess, keys) -> None:
     """The connection flood, and what the gateway and the daemon hold before and after."""
-    gateway.start()
+    gateway.start(timeout=START_S)
     assert gateway.process is not None and daemon.process is not None
     pids = {"gateway": gateway.process.pid, "daemon": daemon.process.pid}
     time.sleep(2.0)

@@ -79,7 +79,9 @@ class GatewayProcess:
         self.log_path = settings.parent / f"opcua-{time.monotonic_ns()}.log"
         self.process: subprocess.Popen[bytes] | None = None
 
-    def start(self) -> GatewayProcess:
+    def start(self, timeout: float = 60.0) -> GatewayProcess:
+        """Start it and wait up to ``timeout`` s for its port (a bench at nice 19 on a busy
+        machine gives it longer)."""
         port = int(self.endpoint.rsplit(":", 1)[1].split("/")[0])
         with open(self.log_path, "wb") as log:
             self.process = subprocess.Popen(
@@ -88,7 +90,7 @@ class GatewayProcess:
                 cwd=REPO, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
                 preexec_fn=(lambda: os.nice(self.nice)) if self.nice else None)
-        wait_until(lambda: self._listening(port) or self._died(), 60, "the gateway's port")
+        wait_until(lambda: self._listening(port) or self._died(), timeout, "the gateway's port")
         return self
 
     def _listening(self, port: int) -> bool:
