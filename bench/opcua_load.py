@@ -61,7 +61,7 @@ from opcua_support import (
 )
 
 V_MAX = 0.339  # m/s, config.yaml's trolley
-#: how long the gateway may take to start (s): at nice 19 on a busy machine, minutes
+#: how long the gateway may take to start (s): at a low priority on a busy machine, minutes
 START_S = 300.0
 
 

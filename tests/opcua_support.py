@@ -80,7 +80,7 @@ class GatewayProcess:
         self.process: subprocess.Popen[bytes] | None = None
 
     def start(self, timeout: float = 60.0) -> GatewayProcess:
-        """Start it and wait up to ``timeout`` s for its port (a bench at nice 19 on a busy
+        """Start it and wait up to ``timeout`` s for its port (a bench at a low priority on a busy
         machine gives it longer)."""
         port = int(self.endpoint.rsplit(":", 1)[1].split("/")[0])
         with open(self.log_path, "wb") as log:
