@@ -10,6 +10,7 @@ back). Holds no tests itself (the name makes it importable next to them).
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import signal
 import socket
@@ -138,14 +139,39 @@ def settled(pids: Mapping[str, int]) -> dict[str, tuple[int, int]] | None:
     return first if first == second else None
 
 
+@functools.cache
+def may_use_sched_fifo() -> bool:
+    """Whether this process may set SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit),
+    tried on a thread of its own and given back."""
+    allowed: list[bool] = []
+
+    def attempt() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except (OSError, AttributeError):
+            allowed.append(False)
+            return
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        allowed.append(True)
+
+    thread = threading.Thread(target=attempt)
+    thread.start()
+    thread.join()
+    return allowed == [True]
+
+
 def realtime_config_text() -> str:
     """config.yaml for a daemon streaming in real time, which the tests do to have a move
     lasting long enough to interrupt: with the missed-deadline limit out of the way (999 of
     1000 ticks), since a loaded machine may stall the daemon for more ticks than the default
     accepts, and those tests are about signals, kills and requests mid-move, not about that
-    limit (tests/streamer/loop has its own)."""
+    limit (tests/streamer/loop has its own). Where this process may grant it, the loop runs
+    under SCHED_FIFO, as deploy/config.yaml runs it: with both CPUs busy, a loop at normal
+    priority skipped ticks enough to stretch a shaped stop (tests/streamer/daemon/
+    test_stops.py) past its bound; elsewhere (no privilege) it stays off, warning nothing."""
     tree = yaml.safe_load((REPO / "config.yaml").read_text())
     tree["watchdog"].update(missed_limit=999, missed_window=1000)
+    tree["realtime"]["sched_fifo"] = may_use_sched_fifo()
     return yaml.safe_dump(tree)
 
 

@@ -6,33 +6,12 @@ in a real daemon process."""
 from __future__ import annotations
 
 import os
-import threading
 
 import pytest
 import yaml
-from daemon_support import DaemonProcess, realtime_config_text, wait_until
+from daemon_support import DaemonProcess, may_use_sched_fifo, realtime_config_text, wait_until
 
 pytestmark = pytest.mark.slow
-
-
-def _may_use_sched_fifo() -> bool:
-    """Whether this process may set SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit),
-    tried on a thread of its own and given back."""
-    allowed: list[bool] = []
-
-    def attempt() -> None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-        except (OSError, AttributeError):
-            allowed.append(False)
-            return
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        allowed.append(True)
-
-    thread = threading.Thread(target=attempt)
-    thread.start()
-    thread.join()
-    return allowed == [True]
 
 
 def _policies(pid: int) -> dict[str, set[tuple[int, int]]]:
@@ -48,7 +27,7 @@ def _policies(pid: int) -> dict[str, set[tuple[int, int]]]:
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_getscheduler") or not os.path.isdir("/proc/self/task")
-                    or not _may_use_sched_fifo(),
+                    or not may_use_sched_fifo(),
                     reason="needs Linux and the right to use SCHED_FIFO (root, CAP_SYS_NICE or "
                            "an rtprio limit, as deploy/cfstream.service's LimitRTPRIO=50)")
 def test_the_loop_and_the_supervisor_run_sched_fifo_only_while_a_move_streams(tmp_path):
