@@ -1,6 +1,6 @@
 """What the benches of the loop under load share: the deployment's own settings, read from
 the files a plant installs (deploy/config.yaml's ``realtime:``, the units' ``Nice=``), busy
-loops on every CPU, and the load average.
+loops on every CPU, the load average and the CPU time the hypervisor took.
 
 Not a benchmark itself (no ``bench_`` name, nothing to run).
 """
@@ -48,3 +48,11 @@ def busy_loops(n: int) -> Iterator[list[int]]:
 def load() -> str:
     """The 1-minute load average, as uptime shows it."""
     return f"load {os.getloadavg()[0]:.1f}"
+
+
+def steal_s() -> float:
+    """CPU seconds the hypervisor has taken from this machine's CPUs so far (all of them,
+    /proc/stat): what no setting inside a virtual machine can give back to its loop."""
+    with open("/proc/stat") as stat:
+        fields = stat.readline().split()
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK")

@@ -51,7 +51,7 @@ from daemon_support import (  # noqa: E402  (tests/, added above)
     resources,
     wait_until,
 )
-from deployed import busy_loops, deployed_realtime, load, unit_nice  # noqa: E402
+from deployed import busy_loops, deployed_realtime, load, steal_s, unit_nice  # noqa: E402
 from hmi_support import HmiProcess, flood  # noqa: E402
 
 OUT_AND_BACK = ("axis: trolley\ndistance: 4.0\n", "axis: trolley\ndistance: -4.0\n")
@@ -109,6 +109,7 @@ def one_move(daemon: DaemonProcess, hmi: HmiProcess, text: str, pages: int
         page.start()
     for page in opened:
         page.ready.wait(30)
+    stolen = steal_s()
     job = daemon.submit(text)["job"]
     end = daemon.wait_terminal(job, 120)
     started = daemon.wait_event(job, "started")
@@ -127,7 +128,8 @@ def one_move(daemon: DaemonProcess, hmi: HmiProcess, text: str, pages: int
                 delays.append(at - _stamp(record))
     print(f"{pages} pages: job {job} lateness p50 {move['timing']['late_p50_us']:.0f} us, "
           f"p99 {move['timing']['late_p99_us']:.0f} us, max {move['timing']['late_max_us']:.0f}"
-          f" us, missed {move['timing']['missed']} ({load()})", flush=True)
+          f" us, missed {move['timing']['missed']} ({load()}, {steal_s() - stolen:.1f} s "
+          "stolen)", flush=True)
     return late, delays, move["timing"]["late_p99_us"]
 
 

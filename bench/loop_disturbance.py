@@ -50,7 +50,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from daemon_support import DaemonProcess, realtime_config_text
-from deployed import busy_loops
+from deployed import busy_loops, steal_s
 
 from cfstream.streamer.daemon.control import call
 
@@ -96,13 +96,6 @@ def policies_of(pid: int, found: list[str]) -> None:
                 f"{os.sched_getparam(tid).sched_priority}")
     others = sorted({policy(int(t)) for t in os.listdir(f"/proc/{pid}/task") if int(t) != pid})
     found.append(f"supervisor {policy(pid)}, others {'+'.join(others)}")
-
-
-def steal_s() -> float:
-    """CPU seconds the hypervisor has taken from this machine's CPUs (all of them)."""
-    with open("/proc/stat") as stat:
-        fields = stat.readline().split()
-    return int(fields[8]) / os.sysconf("SC_CLK_TCK")
 
 
 def move(daemon: DaemonProcess, seconds: float, direction: float) -> tuple[dict, str]:

@@ -51,7 +51,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from asyncua import ua
 from daemon_support import DaemonProcess, realtime_config_text, resources, wait_until
-from deployed import busy_loops, deployed_realtime, load, unit_nice
+from deployed import busy_loops, deployed_realtime, load, steal_s, unit_nice
 from opcua_support import (
     GatewayProcess,
     certificate,
@@ -66,14 +66,16 @@ START_S = 300.0
 
 
 def move(daemon: DaemonProcess, seconds: float, direction: float) -> dict:
-    """One real-time move of about ``seconds``; its result file's summary."""
+    """One real-time move of about ``seconds``; its result file's summary, with the CPU
+    seconds the hypervisor took meanwhile (``steal_s``)."""
+    stolen = steal_s()
     reply = daemon.submit(f"axis: trolley\ndistance: {direction * V_MAX * (seconds - 3):.3f}\n",
                           name="bench.yaml")
     job = reply["job"]
     end = daemon.wait_terminal(job, timeout=seconds * 3 + 60)
     assert end["event"] == "done", end
     [path] = (daemon.state_dir / "done").glob(f"{job}-*.result.json")
-    return json.loads(path.read_text())
+    return {**json.loads(path.read_text()), "steal_s": steal_s() - stolen}
 
 
 class Counter:
@@ -130,7 +132,7 @@ def report(r: int, label: str, result: dict, note: str) -> None:
     timing = result["timing"]
     print(f"round {r + 1} {label}: {result['duration']:.1f} s, lateness p99 "
           f"{timing['late_p99_us']:.0f} us, max {timing['late_max_us']:.0f} us, missed "
-          f"{timing['missed']} ({note}; {load()})", flush=True)
+          f"{timing['missed']} ({note}; {load()}, {result['steal_s']:.1f} s stolen)", flush=True)
 
 
 def main() -> int:
