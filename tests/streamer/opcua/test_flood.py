@@ -1,7 +1,7 @@
 """A flood of clients against ``cfstream opcua`` (its own process, beside a real daemon): TCP
 connections dropped after the OPC UA hello, encrypted sessions dropped without closing them.
-Afterwards the gateway and the daemon hold the descriptors and threads they held before (read
-from /proc), and the gateway still serves a session."""
+Afterwards the gateway and the daemon hold the descriptors and threads they held after a
+first, small flood (read from /proc), and the gateway still serves a session."""
 
 from __future__ import annotations
 
@@ -34,8 +34,11 @@ def test_a_flood_of_clients_leaves_no_descriptor_nor_thread_behind(tmp_path):
         keys = certificate(tmp_path, "client", "urn:cfstream:test-client")
         assert gateway.process is not None and daemon.process is not None
         pids = {"gateway": gateway.process.pid, "daemon": daemon.process.pid}
-        assert asyncio.run(_reads_state(gateway, keys)) == "idle"  # its threads under way
-        before = wait_until(lambda: settled(pids), 30, "the processes at rest")
+        assert asyncio.run(_reads_state(gateway, keys)) == "idle"
+        # a first, small flood: what serving clients at all takes is held from then on; a
+        # leak grows with every flood
+        asyncio.run(flood(gateway, keys, connections=10, sessions=2))
+        before = wait_until(lambda: settled(pids), 60, "the processes at rest")
         asyncio.run(flood(gateway, keys, connections=100, sessions=10))
         wait_until(lambda: all(resources(pid)[:2] <= before[name] for name, pid in pids.items()),
                    60, f"the descriptors and threads of before the flood, {before}")
