@@ -98,6 +98,15 @@ class StopModes:
         object.__setattr__(self, "rotation", np.exp(poles * self.period))
         object.__setattr__(self, "step_gain", -1j / wd)
 
+    @classmethod
+    def of_design(cls, design: tuple[float, ...], configured: tuple[float, ...],
+                  damping_ratio: float, period: float) -> StopModes:
+        """The modes a stop of a move designed for ``design`` shapes: damped by the axis's
+        configured ``damping_ratio`` only where they are the axis's ``configured`` modes (a
+        job's own modes, or those of another hoist, carry no measured damping)."""
+        same = tuple(design) == tuple(configured)
+        return cls(tuple(design), damping_ratio if same else 0.0, period)
+
 
 class SwayState:
     """The modal phasors the setpoints sent so far have put into the load, tick by tick.

@@ -218,14 +218,14 @@ def _stopped(held: np.ndarray, stop_at: float, plan: Plan, period: float,
     limits (the plan's acceleration and peak velocity without a config) and by its operator
     stop (shaped without a config)."""
     tick = min(len(held) - 1, math.ceil(stop_at / period - 1e-9))
-    v_max, a_max, damping, shaped = plan.command.peak_velocity, plan.command.alpha, 0.0, True
+    v_max, a_max, shaped = plan.command.peak_velocity, plan.command.alpha, True
+    modes = StopModes(plan.modes, 0.0, period)
     if config is not None:
         chosen = _axis(config, axis, name)
         v_max, a_max = chosen.v_max, chosen.a_max
-        damping = chosen.damping_ratio if plan.modes == chosen.modes else 0.0
+        modes = StopModes.of_design(plan.modes, chosen.modes, chosen.damping_ratio, period)
         shaped = config.stops.operator == "shaped"
-    return stop_sequence(held, tick, StopModes(plan.modes, damping, period), v_max, a_max,
-                         shaped=shaped)
+    return stop_sequence(held, tick, modes, v_max, a_max, shaped=shaped)
 
 
 def _spelled(names: Mapping[str, str]) -> Callable[[str], str]:
@@ -362,14 +362,15 @@ class StepSetpoints:
     """One step of a job of steps, for one axis: its ``setpoints`` (zeros where the axis
     rests: a dwell, a step moving other axes), the position it is planned to end at (m), and
     the ``hoist`` (cable_length, payload_mass; None each: as configured) its move hangs the
-    crane at, None where the axis rests and keeps the crane it carries (as ``run`` re-hangs a
-    simulated plant)."""
+    crane at and the ``modes`` its move is planned for (rad/s), each None where the axis rests
+    and keeps the crane it carries (as ``run`` re-hangs a simulated plant)."""
 
     key: str
     kind: str
     setpoints: np.ndarray
     target: float
     hoist: tuple[float | None, float | None] | None = None
+    modes: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -440,8 +441,14 @@ def simulate_steps(steps: Sequence[StepSetpoints], *, config: Config, axis: str,
     for i, step in enumerate(steps):
         if step.hoist is not None:
             cable_length, load = step.hoist
-            stepper.rehang(hung(params, cable_length,
-                                load if payload_mass is None else payload_mass))
+            crane = hung(params, cable_length, load if payload_mass is None else payload_mass)
+            if crane != stepper.params:
+                # re-hung at rest: the sway so far is gone, and a stop shapes the modes the
+                # step's move is planned for (as run's stop does)
+                stepper.rehang(crane)
+                modes = StopModes.of_design(step.modes or chosen.modes, chosen.modes,
+                                            chosen.damping_ratio, config.period)
+                sway = SwayState(modes)
         began, before = stepper.time, copy.deepcopy(stepper) if stop_at is not None else None
         moved = step_setpoints(stepper, step.setpoints, config.period)
         status = None if stop_at is None else "done"

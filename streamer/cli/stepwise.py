@@ -36,10 +36,13 @@ class AxisStep:
 
     def setpoints_for(self, axis: str) -> StepSetpoints:
         """The step as the stepped simulation of ``axis`` takes it: a move of the axis
-        carries its hoist, a step it rests in (a dwell, another axis's move) none."""
+        carries its hoist and its design modes, a step it rests in (a dwell, another axis's
+        move) neither."""
         mine = next((m for m in self.step.moves if m.axis == axis), None)
-        hoist = None if mine is None else (mine.cable_length, mine.payload_mass)
-        return StepSetpoints(self.step.key, self.kind, self.setpoints, self.target, hoist)
+        if mine is None:
+            return StepSetpoints(self.step.key, self.kind, self.setpoints, self.target)
+        return StepSetpoints(self.step.key, self.kind, self.setpoints, self.target,
+                             (mine.cable_length, mine.payload_mass), mine.modes)
 
 
 def axis_steps(job: Job, config: Config, axis: str) -> list[AxisStep]:

@@ -429,8 +429,8 @@ def stop_modes(prepared: PreparedJob, config: Config) -> list[StopModes]:
         configured = config.axes[axis.name]
         move = moves.get(axis.name)
         design = configured.modes if move is None else move.modes
-        damping = configured.damping_ratio if design == configured.modes else 0.0
-        modes.append(StopModes(design, damping, prepared.period))
+        modes.append(StopModes.of_design(design, configured.modes, configured.damping_ratio,
+                                         prepared.period))
     return modes
 
 

@@ -119,3 +119,24 @@ def test_simulate_a_job_of_steps_hangs_each_steps_hoist(capsys, tmp_path):
     assert code == 0
     assert json.loads(out)["residual_vibration"] == pytest.approx(steps[-1]["residual_vibration"],
                                                                    abs=2e-5)
+
+
+def test_a_stop_in_a_step_of_another_hoist_shapes_that_cranes_modes(capsys, tmp_path):
+    """simulate --stop-at in a step that re-hangs the crane (here the empty hook at 4 m)
+    stops shaped for the modes that step is planned for, as run does: it leaves what run
+    leaves (the loaded 6 m crane's two modes left 24 cm of sway on the one-mode hook)."""
+    job = tmp_path / "day.yaml"
+    job.write_text("name: day\nsteps:\n  - {axis: trolley, distance: 6.0}\n"
+                   "  - {dwell: 1.0}\n"
+                   "  - {axis: trolley, target: 0.0, payload_mass: 0, cable_length: 4.0}\n")
+    code, out, err = run(capsys, "simulate", job, "--config", MY_CRANE, "--json",
+                         "--stop-at", 30)
+    simulated = json.loads(out)
+    assert code == 130 and err == "" and simulated["stop"]["kind"] == "shaped"
+    assert simulated["stop"]["step"] == 3
+    assert simulated["residual_vibration"] < 1e-3
+    code, out, _ = run(capsys, "run", job, "--config", MY_CRANE, "--speed", "fast", "--json",
+                       "--stop-at", 30)
+    assert code == 130
+    assert json.loads(out)["residual_vibration"] == pytest.approx(
+        simulated["residual_vibration"], abs=2e-5)
