@@ -79,7 +79,7 @@ NOT_RUN: dict[str, str] = {
     ".venv/bin/python bench/bench_profiles.py": "a benchmark, not a test (minutes)",
     ".venv/bin/python bench/stop_shaped.py": "a benchmark, not a test (minutes, real-time "
                                               "runs included)",
-    ".venv/bin/python bench/kill_invariant.py --cycles 500 --seed 2026":
+    ".venv/bin/python bench/kill_invariant.py --cycles 500 --seed 2027":
         "a benchmark, not a test: 500 kill cycles, about half an hour",
     ".venv/bin/python -m pytest tests/streamer/daemon/test_no_move_without_request.py "
     "tests/streamer/daemon/test_disk.py": "tests: the suite runs them",
