@@ -1,4 +1,4 @@
-"""N-mode zero-vibration on-off commands, optionally robust per mode (beyond the paper).
+"""N-mode zero-vibration on-off commands (beyond the paper).
 
 The accelerating impulse train is the convolution of two-impulse factors {0, d_j}, one per mode,
 d_j = (2k_j+1) T_j/2 (cfstream.profiles.pulse_train): 2**F pulses of width U / 2**(F+1) start at the
@@ -12,16 +12,12 @@ the seed's Eq. (6); touching is allowed at a ``budget`` branch top). The paper's
 is the special case F = 2 that always puts mode 2's delay inside (t3 < t5); the search also
 tries the other order, which can be much shorter.
 
-Two refinements:
-
-* Shared factors. A delay that is also an odd multiple of another mode's half period cancels
-  that mode too, so fewer factors suffice (e.g. w2 = 3 w1: d = T1/2 = 3 T2/2 cancels both).
-  Fewer factors means wider pulses and a shorter command. A factor counts as cancelling mode w
-  when 2 |cos(w d / 2)| <= SHARED_FACTOR_TOLERANCE; V(w) is that times the other factors
-  (each at most 2 in magnitude), so V stays below 2**(F+1) * 1e-12 < 1e-9.
-* Robust modes. A second factor with a different odd multiple of the same mode makes the
-  transform's zero at that mode double: V and dV/dw both vanish there (ZVD-like), widening the
-  5 % insensitivity at the cost of one more delay.
+Shared factors. A delay that is also an odd multiple of another mode's half period cancels
+that mode too, so fewer factors suffice (e.g. w2 = 3 w1: d = T1/2 = 3 T2/2 cancels both).
+Fewer factors means wider pulses and a shorter command. A factor counts as cancelling mode w
+when 2 |cos(w d / 2)| <= SHARED_FACTOR_TOLERANCE; V(w) is that times the other factors (each
+at most 2 in magnitude), so V stays below 2**(F+1) * 1e-12 < 1e-9. (Robust modes are not this
+module's: the planner routes them to the robust design, cfstream.profiles.robust.)
 
 The search is a branch and bound over the odd multiples, mode by mode (slowest first, whose
 candidates are fewest). Each candidate is closed form; a partial choice is cut as soon as its
@@ -72,7 +68,8 @@ from cfstream.profiles.validate import (
 #: A factor cancels a mode w when |1 + exp(j w d)| = 2 |cos(w d / 2)| is at most this.
 SHARED_FACTOR_TOLERANCE = 1e-12
 
-#: At most this many factors (2**(F+1) pulses; the search's difference sets grow as 3**F).
+#: At most this many factors, one per mode (2**(F+1) pulses; the search's difference sets grow
+#: as 3**F).
 MAX_FACTORS = 6
 
 #: Shared factors are anticipated (for bounding the search) up to this odd multiple.
@@ -93,14 +90,13 @@ class MultiModeCommand:
     """A multi-mode command with the choices behind it.
 
     ``factors`` are the two-impulse factors (ascending delay); ``modes`` the design modes
-    (rad/s, ascending); ``robust_modes`` those given a second factor.
+    (rad/s, ascending).
     """
 
     command: OnOffCommand
     fuel: float
     modes: tuple[float, ...]
     factors: tuple[Factor, ...]
-    robust_modes: tuple[float, ...]
 
 
 def pulse_width(factor_count: int) -> float:
@@ -282,16 +278,16 @@ class _Tries:
 
 
 class _Search:
-    """Branch and bound over the odd multiples; ``needs[i]`` factors must cancel mode i.
+    """Branch and bound over the odd multiples; a factor must cancel every mode.
 
     Modes are visited slowest first. A node is cut when the delay sum so far plus a lower bound
     on the delays still needed (``_rest``) cannot beat the best complete choice, or when its
     smallest subset-sum gap is already too small (gaps only shrink as factors are added).
     """
 
-    def __init__(self, modes: tuple[float, ...], needs: tuple[int, ...],
-                 objective: _Exact | _Budget, tries: _Tries) -> None:
-        self.modes, self.needs, self.objective, self.tries = modes, needs, objective, tries
+    def __init__(self, modes: tuple[float, ...], objective: _Exact | _Budget,
+                 tries: _Tries) -> None:
+        self.modes, self.objective, self.tries = modes, objective, tries
         self.halves = [math.pi / w for w in modes]
         self.order = sorted(range(len(modes)), key=lambda i: -self.halves[i])
         self.groups = _sharing_groups(modes)
@@ -299,20 +295,20 @@ class _Search:
         self.best: _Result | None = None
 
     def run(self) -> _Result | None:
-        self._visit((), 0.0, math.inf, [], (0,) * len(self.modes))
+        self._visit((), 0.0, math.inf, [], frozenset())
         return self.best
 
     def _best_score(self) -> float:
         return self.best.score if self.best is not None else math.inf
 
-    def _rest(self, cover: tuple[int, ...]) -> float:
-        """Lower bound on the sum of the delays still to add. Mode j short of r_j factors needs
-        r_j new odd multiples of T_j/2, summing to at least r_j**2 T_j/2; one factor serves
-        several modes only within a sharing group, unless its multiple exceeds SHARE_HORIZON."""
-        short = {j: self.needs[j] - n for j, n in enumerate(cover) if n < self.needs[j]}
+    def _rest(self, covered: frozenset[int]) -> float:
+        """Lower bound on the sum of the delays still to add. A mode j not yet cancelled needs
+        an odd multiple of T_j/2, at least T_j/2; one factor serves several modes only within
+        a sharing group, unless its multiple exceeds SHARE_HORIZON."""
+        short = [j for j in range(len(self.modes)) if j not in covered]
         if not short:
             return 0.0
-        per_mode = {j: r * r * self.halves[j] for j, r in short.items()}
+        per_mode = {j: self.halves[j] for j in short}
         per_group: dict[int, float] = {}
         for j, value in per_mode.items():
             per_group[self.groups[j]] = max(per_group.get(self.groups[j], 0.0), value)
@@ -320,32 +316,29 @@ class _Search:
         return max(max(per_mode.values()), min(sum(per_group.values()), beyond_horizon))
 
     def _visit(self, chosen: tuple[tuple[int, int, float], ...], c: float, gap: float,
-               differences: list[float], cover: tuple[int, ...]) -> None:
+               differences: list[float], covered: frozenset[int]) -> None:
         objective = self.objective
-        short = [i for i in self.order if cover[i] < self.needs[i]]
+        short = [i for i in self.order if i not in covered]
         if not short:
             score, choice = objective.score(c, gap, len(chosen))
             if score < self._best_score():
                 self.best = _Result(score, choice, chosen)
             return
         i = short[0]
-        f_max = len(chosen) + sum(self.needs[j] - cover[j] for j in short)
-        own = [k for owner, k, _ in chosen if owner == i]
-        start = max(own) + 1 if own else 0  # a robust mode's second multiple: a larger one
+        f_max = len(chosen) + len(short)
         needed = max(objective.required_gap(c, f_max, self._best_score()), self.collision)
-        for k, d, nearest in _allowed_delays(self.halves[i], differences, needed, start):
+        for k, d, nearest in _allowed_delays(self.halves[i], differences, needed, 0):
             if objective.bound(c + d, f_max) >= self._best_score():
                 break
             self.tries.spend(self.modes)
             new_gap = min(gap, nearest)
             if new_gap < objective.required_gap(c + d, f_max, self._best_score()):
                 continue
-            hits = cancelled_modes(d, self.modes, i)
-            new_cover = tuple(n + (j in hits) for j, n in enumerate(cover))
-            if objective.bound(c + d + self._rest(new_cover), f_max) >= self._best_score():
+            new_covered = covered | set(cancelled_modes(d, self.modes, i))
+            if objective.bound(c + d + self._rest(new_covered), f_max) >= self._best_score():
                 continue
             self._visit((*chosen, (i, k, d)), c + d, new_gap, _with_delay(differences, d),
-                        new_cover)
+                        new_covered)
 
 
 #: Halvings of a refused fuel before giving up on finding one that works (2**-1100 is below
@@ -353,8 +346,8 @@ class _Search:
 _HALVINGS = 1100
 
 
-def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float,
-                  distance: float, refused: float, tries: _Tries) -> FuelChoice:
+def _largest_fuel(modes: tuple[float, ...], alpha: float, distance: float, refused: float,
+                  tries: _Tries) -> FuelChoice:
     """The largest fuel the exact policy accepts.
 
     A choice of delays works for every fuel below its own limit min(g / w, feasibility limit),
@@ -362,7 +355,7 @@ def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float
     then bisect: the lower end jumps to the limit of the choice found there, the upper end is
     the smallest fuel found not to work, until they are 1e-12 apart."""
     def shortest(fuel: float) -> _Result | None:
-        result = _Search(modes, needs, _Exact(fuel, alpha, distance), tries).run()
+        result = _Search(modes, _Exact(fuel, alpha, distance), tries).run()
         return result if result is not None and math.isfinite(result.score) else None
 
     def limit_of(result: _Result) -> FuelChoice:
@@ -396,48 +389,16 @@ def _largest_fuel(modes: tuple[float, ...], needs: tuple[int, ...], alpha: float
 # -- public builder ---------------------------------------------------------------------------
 
 
-#: A robust mode matches a design mode within this relative difference, 0.1 %: a mode is
-#: named by the digits an engineer quotes (1.4515 for the crane's 1.45152761), not only by the
-#: 6 the plan table prints; two design modes that close are refused as ambiguous unless exact.
-ROBUST_MATCH = 1e-3
-
-
-def design_mode(w: float, modes: Sequence[float]) -> int:
-    """The index of the design mode the robust mode ``w`` names: the equal one, else the one
-    within :data:`ROBUST_MATCH` (PlanError naming ``robust`` when none or several)."""
-    w = positive("robust", w)
-    matches = [i for i, m in enumerate(modes) if m == w] or [
-        i for i, m in enumerate(modes) if math.isclose(w, m, rel_tol=ROBUST_MATCH)]
-    if len(matches) > 1:
-        raise PlanError("robust", f"{w:.10g} rad/s matches {len(matches)} design modes "
-                                    f"({', '.join(f'{modes[i]:.10g}' for i in matches)}); "
-                                    f"give it exactly")
-    if not matches:
-        raise PlanError("robust", f"{w:g} rad/s is not one of the design modes "
-                                    f"({', '.join(f'{m:.6g}' for m in modes)})")
-    return matches[0]
-
-
-def robust_indices(modes: tuple[float, ...], robust: Sequence[float]) -> set[int]:
-    """The indices in ``modes`` of the modes named in ``robust`` (:func:`design_mode`)."""
-    return {design_mode(w, modes) for w in robust}
-
-
 def _factor_names(modes: tuple[float, ...], picks: tuple[tuple[int, int, float], ...]
                   ) -> tuple[Factor, ...]:
-    """Factors named k1, k2, ... after their mode's position; a robust second one k1', ..."""
-    factors, seen = [], set()
-    for owner, k, d in sorted(picks, key=lambda p: p[2]):
-        name = f"k{owner + 1}" + ("'" if owner in seen else "")
-        seen.add(owner)
-        cancels = tuple(modes[j] for j in cancelled_modes(d, modes, owner))
-        factors.append(Factor(name, modes[owner], k, d, cancels))
-    return tuple(factors)
+    """Factors named k1, k2, ... after their mode's position, in ascending delay."""
+    return tuple(Factor(f"k{owner + 1}", modes[owner], k, d,
+                        tuple(modes[j] for j in cancelled_modes(d, modes, owner)))
+                 for owner, k, d in sorted(picks, key=lambda p: p[2]))
 
 
 def multi_mode(
-    modes: Sequence[float], fuel: float, alpha: float, distance: float, *,
-    robust: Sequence[float] = (), budget: bool = False,
+    modes: Sequence[float], fuel: float, alpha: float, distance: float, *, budget: bool = False,
 ) -> MultiModeCommand:
     """The shortest zero-vibration on-off command for any number of modes.
 
@@ -449,17 +410,15 @@ def multi_mode(
         On-time U (s): used exactly, or as a cap when ``budget``.
     alpha, distance : float
         Acceleration magnitude and move distance (negative: the mirrored move).
-    robust : sequence of float
-        Design modes to give a second factor (V and dV/dw zero there).
     budget : bool
         Return the fastest command with fuel at most ``fuel``.
 
     Raises
     ------
     PlanError
-        Fuel too large for the distance (the message states the largest that works), a robust
-        mode that is not a design mode, more than MAX_FACTORS factors, or a search that tries
-        more than MAX_CANDIDATES odd multiples (modes many decades apart).
+        Fuel too large for the distance (the message states the largest that works), more than
+        MAX_FACTORS modes, or a search that tries more than MAX_CANDIDATES odd multiples (modes
+        many decades apart).
 
     Examples
     --------
@@ -473,21 +432,19 @@ def multi_mode(
     modes = sorted_modes(modes)
     fuel, alpha = positive("fuel", fuel), positive("alpha", alpha)
     distance = nonzero("distance", distance)
-    robust_set = robust_indices(modes, robust)
-    needs = tuple(2 if i in robust_set else 1 for i in range(len(modes)))
-    if sum(needs) > MAX_FACTORS:
-        raise PlanError("modes", f"multi-mode takes at most {MAX_FACTORS} factors (modes plus "
-                                 f"robust modes), got {sum(needs)}")
+    if len(modes) > MAX_FACTORS:
+        raise PlanError("modes", f"multi-mode takes at most {MAX_FACTORS} modes (a factor "
+                                 f"each), got {len(modes)}")
     span = abs(distance)
     finite_duration(coast_start(fuel, alpha, span))  # a budget's own fuel only lengthens t9
     objective = _Budget(fuel, alpha, span) if budget else _Exact(fuel, alpha, span)
     tries = _Tries()
     # No rest-to-rest on-off command uses more than 2 sqrt(x_d / alpha) (bang-coast-bang's).
     too_much = not budget and fuel >= max_fuel(alpha, span)
-    result = None if too_much else _Search(modes, needs, objective, tries).run()
+    result = None if too_much else _Search(modes, objective, tries).run()
     if result is None or not math.isfinite(result.score):
         try:
-            largest = _largest_fuel(modes, needs, alpha, span, fuel, tries)
+            largest = _largest_fuel(modes, alpha, span, fuel, tries)
         except _SearchExhausted:
             raise PlanError("fuel", f"{fuel:g} s is too much for a move of {span:g}; the "
                                     f"largest fuel that works was not found within "
@@ -498,5 +455,4 @@ def multi_mode(
     delays = tuple(f.delay for f in factors)
     used = result.choice.fuel
     command = assemble(delays, pulse_width(len(delays)), used, alpha, distance)
-    return MultiModeCommand(command, used, modes, factors,
-                            tuple(modes[i] for i in sorted(robust_set)))
+    return MultiModeCommand(command, used, modes, factors)

@@ -27,14 +27,14 @@ from cfstream.profiles.closed_form import (
     closed_form_two_mode,
     fastest_two_mode,
 )
-from cfstream.profiles.multimode import multi_mode, robust_indices
+from cfstream.profiles.multimode import multi_mode
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.pulse_train import Factor
 from cfstream.profiles.residual import damped_residual, insensitivity, residual
 from cfstream.profiles.shapers import CLASSICAL, Shaper, convolve, shaped
 from cfstream.profiles.shapers import insensitivity as standard_insensitivity
 from cfstream.profiles.uncertainty import Uncertainty, nominal_residual, worst_residual
-from cfstream.profiles.validate import nonzero, positive, sorted_modes
+from cfstream.profiles.validate import nonzero, positive, robust_indices, sorted_modes
 
 POLICIES = ("exact", "budget")
 
@@ -467,7 +467,7 @@ PROFILES: dict[str, tuple[Callable[[MoveRequest], Plan], str]] = {
     "closed-form": (plan_closed_form, "the paper's closed form, one or two modes (Eqs. 3-14)"),
     "bang-coast-bang": (plan_bang_coast_bang, "baseline: accelerate, coast, decelerate (Eq. 15)"),
     "multi-mode": (plan_multi_mode, "any number of modes, shortest odd multiples, shared "
-                                    "factors, optional robust modes (--robust)"),
+                                    "factors (--robust: the robust design)"),
     "zv": (_classical("zv"), "ZV shaper of every mode, convolved, on the fastest trapezoid"),
     "zvd": (_classical("zvd"), "ZVD shaper of every mode on the fastest trapezoid"),
     "ei": (_classical("ei"), "EI shaper (5 %) of every mode on the fastest trapezoid"),

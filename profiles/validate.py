@@ -82,3 +82,30 @@ def resolvable(width: float, end: float) -> None:
         raise PlanError("fuel", f"pulses of {width:.3g} s cannot be placed in a {end:.3g} s "
                                 f"command (shorter than {MIN_PULSE_FRACTION:g} of it); give "
                                 f"more fuel, more acceleration or a shorter distance")
+
+
+#: A robust mode matches a design mode within this relative difference, 0.1 %: a mode is
+#: named by the digits an engineer quotes (1.4515 for the crane's 1.45152761), not only by the
+#: 6 the plan table prints; two design modes that close are refused as ambiguous unless exact.
+ROBUST_MATCH = 1e-3
+
+
+def design_mode(w: float, modes: Sequence[float]) -> int:
+    """The index of the design mode the robust mode ``w`` names: the equal one, else the one
+    within :data:`ROBUST_MATCH` (PlanError naming ``robust`` when none or several)."""
+    w = positive("robust", w)
+    matches = [i for i, m in enumerate(modes) if m == w] or [
+        i for i, m in enumerate(modes) if math.isclose(w, m, rel_tol=ROBUST_MATCH)]
+    if len(matches) > 1:
+        raise PlanError("robust", f"{w:.10g} rad/s matches {len(matches)} design modes "
+                                    f"({', '.join(f'{modes[i]:.10g}' for i in matches)}); "
+                                    f"give it exactly")
+    if not matches:
+        raise PlanError("robust", f"{w:g} rad/s is not one of the design modes "
+                                    f"({', '.join(f'{m:.6g}' for m in modes)})")
+    return matches[0]
+
+
+def robust_indices(modes: tuple[float, ...], robust: Sequence[float]) -> set[int]:
+    """The indices in ``modes`` of the modes named in ``robust`` (:func:`design_mode`)."""
+    return {design_mode(w, modes) for w in robust}

@@ -14,7 +14,6 @@ from scipy.integrate import solve_ivp
 
 from cfstream.profiles.bang_coast_bang import bang_coast_bang
 from cfstream.profiles.closed_form import closed_form_single_mode, closed_form_two_mode
-from cfstream.profiles.multimode import multi_mode
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.residual import (
@@ -100,9 +99,10 @@ def brute_force_insensitivity(c: OnOffCommand, w0: float) -> float:
     return ratios[high] - ratios[low]
 
 
-@pytest.mark.parametrize("robust", [(), (W1,), (W1, W2)])
-def test_insensitivity_matches_a_dense_scan(robust):
-    c = multi_mode([W1, W2], 3.0, 0.5, 20.0, robust=robust).command
+@pytest.mark.parametrize("profile", ["multi-mode", "zvd", "ei"])
+def test_insensitivity_matches_a_dense_scan(profile):
+    # A simple zero at each mode (multi-mode), a double one (ZVD x ZVD) and EI's wide band.
+    c = plan(profile, MoveRequest(20.0, 0.5, (W1, W2), fuel=3.0)).command
     for w0 in (W1, W2):
         assert insensitivity(c, w0) == pytest.approx(brute_force_insensitivity(c, w0), abs=2e-5)
 
