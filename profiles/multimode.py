@@ -196,13 +196,12 @@ def _odd_multiple_at_least(half: float, bound: float, above: int) -> int:
     return max(above + 1, math.ceil((half_periods(bound, half) - 1.0) / 2.0))
 
 
-def _allowed_delays(
-    half: float, differences: list[float], gap: float, start: int
-) -> Iterator[tuple[int, float, float]]:
-    """Odd multiples (k, d) of ``half``, k >= start, ascending, whose new subset sums stay at
-    least ``gap`` from the old ones: |d - D| >= gap for D = 0 and every positive difference D
-    of the current subset sums. Also yields the distance to the nearest such D."""
-    k = _odd_multiple_at_least(half, gap, start - 1)
+def _allowed_delays(half: float, differences: list[float], gap: float
+                    ) -> Iterator[tuple[int, float, float]]:
+    """Odd multiples (k, d) of ``half``, ascending, whose new subset sums stay at least
+    ``gap`` from the old ones: |d - D| >= gap for D = 0 and every positive difference D of the
+    current subset sums. Also yields the distance to the nearest such D."""
+    k = _odd_multiple_at_least(half, gap, -1)
     while True:
         d = (2 * k + 1) * half
         if math.ulp(d) > 1e-6 * half:  # w d is off by more than 3e-6 rad: it cancels nothing
@@ -327,7 +326,7 @@ class _Search:
         i = short[0]
         f_max = len(chosen) + len(short)
         needed = max(objective.required_gap(c, f_max, self._best_score()), self.collision)
-        for k, d, nearest in _allowed_delays(self.halves[i], differences, needed, 0):
+        for k, d, nearest in _allowed_delays(self.halves[i], differences, needed):
             if objective.bound(c + d, f_max) >= self._best_score():
                 break
             self.tries.spend(self.modes)
