@@ -110,8 +110,6 @@ NOT_NULL = _NotNull()
 
 #: Non-empty text.
 Text = Annotated[str, Field(min_length=1)]
-#: A non-empty list of positive numbers (frequencies, in the unit the key states).
-Frequencies = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=1)]
 
 
 def problem(message: str, *at: str | int) -> PydanticCustomError:

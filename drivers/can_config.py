@@ -19,6 +19,7 @@ from typing import Annotated, Any, TypeVar
 import can
 from pydantic import AfterValidator, BeforeValidator, Field, ValidationInfo, model_validator
 
+from cfstream.bounds import TIMEOUT
 from cfstream.drivers.cia402 import MODES
 from cfstream.drivers.plant_settings import PlantSection
 from cfstream.errors import DriveError
@@ -137,13 +138,15 @@ class ScaleSection(Section):
 
     counts_per_metre: Annotated[float | None, NOT_NULL] = setting(
         "position (0x6064) counts per metre; velocity (0x60FF, 0x606C) in counts/s", None,
-        unit="counts/m", gt=0)
+        unit="counts/m", gt=0, le=1e9)
     gear_ratio: Annotated[float | None, NOT_NULL] = setting(
-        "motor revolutions per wheel revolution", None, gt=0)
+        "motor revolutions per wheel revolution", None, gt=0, le=1e4)
     wheel_diameter: Annotated[float | None, NOT_NULL] = setting(
-        "diameter of the wheel that drives the axis", None, unit="m", gt=0)
+        "diameter of the wheel that drives the axis", None, unit="m", gt=0,
+        le=100)
     counts_per_rev: Annotated[float | None, NOT_NULL] = setting(
-        "encoder counts per motor revolution", None, unit="counts", gt=0)
+        "encoder counts per motor revolution", None, unit="counts", gt=0,
+        le=2**31)
 
     @model_validator(mode="after")
     def _one_form(self) -> ScaleSection:
@@ -219,20 +222,20 @@ class CanSection(Section):
                                       unit="s", ge=0.001, le=65.535)
     heartbeat_timeout: DerivedSeconds = setting(
         "without a heartbeat for this long: a drive fault; with --speed fast also the longest "
-        "a tick waits for the drive's TPDOs", None, unit="s", gt=0,
+        "a tick waits for the drive's TPDOs", None, unit="s", **TIMEOUT.field(),
         derived="3 heartbeat_period")
     feedback_wait: DerivedSeconds = setting(
         "in real time, the longest a tick waits for the drive's TPDOs (< period)", None,
-        unit="s", gt=0, derived="period / 2")
+        unit="s", **TIMEOUT.field(), derived="period / 2")
     feedback_timeout: DerivedSeconds = setting(
         "ticks in a row without TPDOs for this long: a fault (>= period)", None, unit="s",
-        gt=0, derived="5 period")
-    sdo_timeout: float = setting("per SDO response", 0.3, unit="s", gt=0)
+        **TIMEOUT.field(), derived="5 period")
+    sdo_timeout: float = setting("per SDO response", 0.3, unit="s", **TIMEOUT.field())
     state_timeout: float = setting("per state-machine step at enable and disable", 0.5,
-                                   unit="s", gt=0)
+                                   unit="s", **TIMEOUT.field())
     tx_retry_time: DerivedSeconds = setting(
         "a full transmit queue is retried within a tick for this long (< period)", None,
-        unit="s", gt=0, derived="period / 4")
+        unit="s", **TIMEOUT.field(), derived="period / 4")
     tx_drop_limit: int = setting("ticks in a row whose frames could not be sent: a fault",
                                    3, ge=1, le=1000)
     fault_reset: bool = setting("reset a drive found in FAULT at enable", False)

@@ -15,6 +15,7 @@ from typing import Any
 
 from pydantic import model_validator
 
+from cfstream.bounds import ACCEL, DELAY, GRAVITY, LENGTH, MASS, PAYLOAD, POSITION, RIGGING
 from cfstream.errors import ModelError
 from cfstream.schema import Section, problem, setting
 from cfstream.sim.crane import CraneParams, crane_modes
@@ -26,17 +27,29 @@ class CraneSection(Section):
     """The double pendulum under the trolley: geometry and masses; the paper's by default."""
 
     cable_length: float = setting("trolley pivot to hook (l1)", CraneParams.cable_length,
-                                  unit="m", gt=0)
+                                  unit="m", **LENGTH.field())
     rigging_length: float = setting("hook to payload (l2); 0: the load hangs at the hook "
-                                    "(a single pendulum)", CraneParams.rigging_length,
-                                    unit="m", ge=0)
-    hook_mass: float = setting("hook mass (m1)", CraneParams.hook_mass, unit="kg", gt=0)
+                                    "(a single pendulum), else at least 1 cm",
+                                    CraneParams.rigging_length, unit="m", **RIGGING.field())
+    hook_mass: float = setting("hook mass (m1)", CraneParams.hook_mass, unit="kg",
+                               **MASS.field())
     payload_mass: float = setting("payload mass (m2); 0: an empty hook (a single pendulum, "
-                                  "one mode)", CraneParams.payload_mass, unit="kg", ge=0)
+                                  "one mode), else at least 1 g", CraneParams.payload_mass,
+                                  unit="kg", **PAYLOAD.field())
     gravity: float = setting("gravitational acceleration", CraneParams.gravity, unit="m/s^2",
-                             gt=0)
+                             **GRAVITY.field())
     damping_ratio: float = setting("modal damping of every mode", CraneParams.damping_ratio,
                                    ge=0, lt=1)
+
+    @model_validator(mode="after")
+    def _crane_accepts(self) -> CraneSection:
+        """What the schema's bounds cannot state, CraneParams refuses (a payload between 0
+        and 1 g: ill-conditioned, cfstream.bounds), reported at its key."""
+        try:
+            self.params()
+        except ModelError as exc:
+            raise problem(exc.reason, exc.key) from None
+        return self
 
     def params(self) -> CraneParams:
         """The crane as the simulation takes it."""
@@ -54,13 +67,13 @@ class PlantSection(Section):
     crane: CraneSection = setting("the crane carried (any subset of its keys)",
                                   CraneSection())
     accel_limit: float = setting("the drive's acceleration limit: a skipped tick is caught up "
-                                 "at this rate", unit="m/s^2", gt=0)
+                                 "at this rate", unit="m/s^2", **ACCEL.field())
     lag: float = setting("velocity-loop time constant (0: an ideal rate-limited follower)",
-                         DriveModel.lag, unit="s", ge=0)
+                         DriveModel.lag, unit="s", **DELAY.field())
     dead_time: float = setting("transport delay of the setpoint", DriveModel.dead_time,
-                               unit="s", ge=0)
+                               unit="s", **DELAY.field())
     nonlinear: bool = setting("simulate the full nonlinear pendulum (RK4; slower)", False)
-    position: float = setting("where the trolley starts", 0.0, unit="m")
+    position: float = setting("where the trolley starts", 0.0, unit="m", **POSITION.field())
 
     @model_validator(mode="after")
     def _drive_model_accepts(self) -> PlantSection:

@@ -32,8 +32,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from cfstream.bounds import GRAVITY, LENGTH, MASS, PAYLOAD, RIGGING
 from cfstream.errors import ModelError
 from cfstream.sim.modal import ModalModel, generalized_eigh, generalized_eigh_stack
+
+#: The sane range of each of the crane's quantities (cfstream.bounds): the eigensolver and the
+#: closed-form modes stay finite inside them (payload 1e100 kg broke the former); rigging and
+#: payload may be 0 (a single pendulum).
+CRANE_BOUNDS = {"cable_length": LENGTH, "rigging_length": RIGGING, "hook_mass": MASS,
+                "payload_mass": PAYLOAD, "gravity": GRAVITY}
 
 
 @dataclass(frozen=True)
@@ -48,14 +55,10 @@ class CraneParams:
     damping_ratio: float = 0.0  # optional modal damping (both modes)
 
     def __post_init__(self) -> None:
-        for name in ("cable_length", "hook_mass", "gravity"):
+        for name, bounds in CRANE_BOUNDS.items():  # rigging, payload 0: a single pendulum
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ModelError(name, f"must be a positive finite number, got {value!r}")
-        for name in ("rigging_length", "payload_mass"):  # 0: a single pendulum
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ModelError(name, f"must be a finite number >= 0, got {value!r}")
+            if (reason := bounds.reason(value)) is not None:
+                raise ModelError(name, reason)
         if not (math.isfinite(self.damping_ratio) and 0.0 <= self.damping_ratio < 1.0):
             raise ModelError("damping_ratio", f"must be in [0, 1), got {self.damping_ratio!r}")
 

@@ -54,6 +54,7 @@ from pydantic import (
     model_validator,
 )
 
+from cfstream.bounds import ACCEL, FOLLOWING_ERROR, MAX_STOP_TICKS, MODE, MODE_HZ, SPEED
 from cfstream.drivers.plant_settings import CraneSection, plant_settings, with_crane
 from cfstream.drivers.registry import drive_kinds, is_drive_kind
 from cfstream.errors import ConfigError
@@ -62,7 +63,6 @@ from cfstream.schema import (
     CHECK,
     MAX_WHOLE,
     NOT_NULL,
-    Frequencies,
     OneOf,
     Section,
     mapping,
@@ -393,17 +393,22 @@ class LimitsSection(Section):
     """An axis's limits: the planned setpoints are checked against them, the watchdog trips
     on them while moving."""
 
-    v_max: float = setting("velocity limit", unit="m/s", gt=0)
+    v_max: float = setting("velocity limit", unit="m/s", **SPEED.field())
     a_max: float = setting("acceleration limit; also a job's default acceleration",
-                           unit="m/s^2", gt=0)
+                           unit="m/s^2", **ACCEL.field())
     following_error: float = setting("|position - commanded position| that trips the "
-                                     "watchdog", 0.05, unit="m", gt=0)
+                                     "watchdog", 0.05, unit="m", **FOLLOWING_ERROR.field())
+
+
+#: Mode frequencies: non-empty lists within their sane ranges (cfstream.bounds), in rad/s and Hz.
+RadList = Annotated[list[Annotated[float, Field(**MODE.field())]], Field(min_length=1)]
+HzList = Annotated[list[Annotated[float, Field(**MODE_HZ.field())]], Field(min_length=1)]
 
 
 class HzModes(Section):
     """Design modes given in Hz."""
 
-    hz: Frequencies = setting("the mode frequencies", unit="Hz")
+    hz: HzList = setting("the mode frequencies", unit="Hz")
 
 
 class CraneModes(Section):
@@ -418,7 +423,7 @@ def _modes_form(value: Any) -> str | None:
 
 #: Design modes: a list in rad/s, ``{hz: [...]}``, or ``{crane: {...}}``.
 Modes = Annotated[
-    Annotated[Frequencies, Tag("rad/s")] | Annotated[HzModes, Tag("hz")]
+    Annotated[RadList, Tag("rad/s")] | Annotated[HzModes, Tag("hz")]
     | Annotated[CraneModes, Tag("crane")],
     Discriminator(_modes_form, custom_error_type=CHECK,
                   custom_error_message="give a list in rad/s, or exactly one of hz, crane"),
@@ -593,6 +598,21 @@ class ConfigFile(Section):
     def _modes_below_nyquist(self) -> ConfigFile:
         for name, axis in self.axes.items():
             check_modes(axis.modes, self.period, "axes", name, "modes")
+        return self
+
+    @model_validator(mode="after")
+    def _stop_fits(self) -> ConfigFile:
+        """A controlled stop from v_max at a_max, one a_max period step a tick, takes
+        ceil(v_max / (a_max period)) ticks, for which the loop allocates its records before
+        the move: refuse a stop longer than MAX_STOP_TICKS (v_max: 1e7 once sized 19.8 GB)."""
+        for name, axis in self.axes.items():
+            limits = axis.limits
+            ticks = math.ceil(limits.v_max / (limits.a_max * self.period))
+            if ticks > MAX_STOP_TICKS:
+                raise problem(f"a stop from {limits.v_max:g} m/s at a_max {limits.a_max:g} "
+                              f"m/s^2 takes {ticks} ticks of {self.period:g} s, more than "
+                              f"{MAX_STOP_TICKS}: lower v_max or raise a_max",
+                              "axes", name, "limits", "v_max")
         return self
 
     @model_validator(mode="after")

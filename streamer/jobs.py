@@ -63,6 +63,7 @@ from pydantic import (
     model_validator,
 )
 
+from cfstream.bounds import ACCEL, FUEL, POSITION, SPEED
 from cfstream.errors import ConfigError
 from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
 from cfstream.profiles.uncertainty import Uncertainty
@@ -251,19 +252,21 @@ class MoveSection(Section):
 
     axis: Text = setting("the axis to move: a name under the config's axes")
     distance: Annotated[float | None, NOT_NULL, AfterValidator(_nonzero)] = setting(
-        "how far to move, relative, either sign (or give target)", None, unit="m")
+        "how far to move, relative, either sign (or give target)", None, unit="m",
+        **POSITION.field())
     target: Annotated[float | None, NOT_NULL] = setting(
-        "where to move, absolute (or give distance)", None, unit="m")
+        "where to move, absolute (or give distance)", None, unit="m", **POSITION.field())
     profile: Annotated[str, OneOf(PROFILES)] = setting("the command's shape", DEFAULT_PROFILE)
     fuel: Annotated[float | None, NOT_NULL] = setting(
-        "the command's on-time (or give velocity_limit)", None, unit="s", gt=0)
+        "the command's on-time (or give velocity_limit)", None, unit="s", **FUEL.field())
     velocity_limit: Annotated[float | None, NOT_NULL] = setting(
-        "the command's velocity cap (or give fuel)", None, unit="m/s", gt=0,
+        "the command's velocity cap (or give fuel)", None, unit="m/s", **SPEED.field(),
         derived="the axis's v_max, unless fuel is given")
     fuel_policy: Annotated[str | None, NOT_NULL, OneOf(POLICIES)] = setting(
         "how the fuel is spent: exactly, or within a budget", None, derived="the planner's")
     accel: Annotated[float | None, NOT_NULL] = setting(
-        "the command's acceleration", None, unit="m/s^2", gt=0, derived="the axis's a_max")
+        "the command's acceleration", None, unit="m/s^2", **ACCEL.field(),
+        derived="the axis's a_max")
     modes: Annotated[Modes | None, NOT_NULL] = setting(
         f"design modes: {MODES_HELP}", None, unit="rad/s", derived="the axis's modes")
     robust: Annotated[Modes | None, NOT_NULL] = setting(

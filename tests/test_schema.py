@@ -84,7 +84,7 @@ def test_every_error_is_carried_and_a_typo_comes_first(config):
                           "(job.yaml)")
     assert [str(other) for other in error.others] == [
         "distance: must not be zero, got 0.0 (job.yaml)",
-        "fuel: must be > 0, got -1 (job.yaml)"]
+        "fuel: must be >= 1e-09, got -1 (job.yaml)"]
 
 
 def test_a_key_left_out_is_not_a_key_given_as_null(config):

@@ -67,14 +67,14 @@ def test_the_deployed_config_is_config_yaml_with_sched_fifo_the_unit_grants():
 @pytest.mark.parametrize(
     ("path", "value", "key", "words"),
     [
-        ("axes.trolley.limits.v_max", 0, "axes.trolley.limits.v_max", "must be > 0"),
+        ("axes.trolley.limits.v_max", 0, "axes.trolley.limits.v_max", "must be >= 1e-06"),
         ("axes.trolley.limits.a_max", "fast", "axes.trolley.limits.a_max", "number"),
         ("axes.trolley.limits.v_max", True, "axes.trolley.limits.v_max", "number"),
         ("axes.trolley.limits.v_maxx", 1.0, "axes.trolley.limits.v_maxx", "unknown key"),
-        ("axes.trolley.modes", [1.45, -2], "axes.trolley.modes[1]", "must be > 0"),
+        ("axes.trolley.modes", [1.45, -2], "axes.trolley.modes[1]", "must be >= 0.001"),
         ("axes.trolley.modes", {"hz": [0.2], "crane": {}}, "axes.trolley.modes", "exactly one"),
         ("axes.trolley.modes", {"crane": {"cable_length": -1}},
-         "axes.trolley.modes.crane.cable_length", "must be > 0, got -1"),
+         "axes.trolley.modes.crane.cable_length", "must be >= 0.01, got -1"),
         ("axes.trolley.modes", {"crane": {"hook": 5}}, "axes.trolley.modes.crane.hook",
          "unknown key"),
         ("axes.trolley.drive.kind", "teleport", "axes.trolley.drive.kind", "one of"),
@@ -92,6 +92,18 @@ def test_the_deployed_config_is_config_yaml_with_sched_fifo_the_unit_grants():
         ("realtime.cpu_dma_latency", False, "realtime.cpu_dma_latency", "whole number"),
         ("watchdog.missed_limit", 60, "watchdog.missed_limit", "< missed_window"),
         ("extra", 1, "extra", "unknown key"),
+        # B7: an unbounded v_max sized the stop buffers (1e7: 19.8 GB, 1e20: OverflowError)
+        ("axes.trolley.limits.v_max", 1e7, "axes.trolley.limits.v_max", "must be <= 20"),
+        ("axes.trolley.limits.v_max", 1e20, "axes.trolley.limits.v_max", "must be <= 20"),
+        ("axes.trolley.limits.following_error", 1e9, "axes.trolley.limits.following_error",
+         "<= 100"),
+        # B11: crane values the eigensolver could not take
+        ("axes.trolley.modes", {"crane": {"payload_mass": 1e100}},
+         "axes.trolley.modes.crane.payload_mass", "must be <= 1e+07"),
+        ("axes.trolley.modes", {"crane": {"cable_length": 1e-300}},
+         "axes.trolley.modes.crane.cable_length", "must be >= 0.01"),
+        ("axes.trolley.modes", {"hz": [1e-300]}, "axes.trolley.modes.hz[0]", ">= 0.0001"),
+        ("axes.trolley.modes", [5e-324, 2.61], "axes.trolley.modes[0]", ">= 0.001"),
     ],
 )
 def test_config_errors_name_the_key_path(path, value, key, words):
@@ -100,6 +112,18 @@ def test_config_errors_name_the_key_path(path, value, key, words):
     assert info.value.key == key
     assert words in str(info.value)
     assert "test.yaml" in str(info.value)
+
+
+def test_a_stop_longer_than_its_bound_is_refused_before_anything_is_allocated():
+    # each in its range, together a 5.4e6-tick stop: the loop would size its records for it
+    tree = with_change("axes.trolley.limits.v_max", 19.0)
+    tree["axes"]["trolley"]["limits"]["a_max"] = 1e-4
+    with pytest.raises(ConfigError) as info:
+        parse_config(tree, "test.yaml")
+    assert info.value.key == "axes.trolley.limits.v_max"
+    assert "takes 5428572 ticks of 0.035 s, more than 100000" in str(info.value)
+    tree["axes"]["trolley"]["limits"]["a_max"] = 1.0  # 543 ticks
+    assert parse_config(tree, "test.yaml").axes["trolley"].v_max == 19.0
 
 
 @pytest.mark.parametrize(("value", "expected"), [(None, None), (0, 0), (20, 20)])
@@ -138,7 +162,7 @@ def config():
         ("axis: trolley\ndistance: 1\nprofile: zigzag\n", "profile", "one of"),
         ("axis: trolley\ndistance: 1\nfuel: 1\nvelocity_limit: 0.3\n", "velocity_limit",
          "at most one"),
-        ("axis: trolley\ndistance: 1\nfuel: -1\n", "fuel", "must be > 0"),
+        ("axis: trolley\ndistance: 1\nfuel: -1\n", "fuel", "must be >= 1e-09"),
         ("axis: trolley\ndistance: 1\nmodes: [1.0, .nan]\n", "modes[1]", "finite"),
         ("axis: trolley\ndistance: 1\nspeed: 3\n", "speed", "unknown key"),
         ("name: ../../etc\naxis: trolley\ndistance: 1\n", "name", "letters"),
@@ -155,6 +179,12 @@ def config():
         ("moves:\n  - {axis: trolley, distance: 1, distance: 2}\n", "job.yaml",
          "duplicate key 'distance'"),
         ("axis: trolley\ndistance: 1\nmodes: [1.45, 1e3]\n", "modes[1]", "Nyquist"),
+        ("axis: trolley\ndistance: 1e9\n", "distance", "<= 100000"),
+        ("axis: trolley\ntarget: -1e300\n", "target", ">= -100000"),
+        ("axis: trolley\ndistance: 1\nvelocity_limit: 1e12\n", "velocity_limit", "<= 20"),
+        ("axis: trolley\ndistance: 1\naccel: 1e-300\n", "accel", ">= 0.0001"),
+        ("axis: trolley\ndistance: 1\nfuel: 1e300\n", "fuel", "<= 100000"),
+        ("axis: trolley\ndistance: 1\nmodes: [5e-324, 2.61]\n", "modes[0]", ">= 0.001"),
         ("axis: trolley\ndistance: 1\naccel: 1e-3x\n", "accel", "got text"),
         ("axis: trolley\ndistance: " + "[" * 5000 + "]" * 5000 + "\n", "job.yaml",
          "nested too deeply"),
@@ -204,7 +234,7 @@ def test_cli_reports_a_config_error_in_one_line_and_moves_nothing(tmp_path, caps
     assert code == 2
     assert out.out == ""
     assert len(out.err.strip().splitlines()) == 1
-    assert "axes.trolley.limits.v_max: must be > 0" in out.err
+    assert "axes.trolley.limits.v_max: must be >= 1e-06" in out.err
     assert not log.exists()
 
 

@@ -55,12 +55,27 @@ def test_every_key_is_described_and_every_whole_number_bounded(name):
                     f"{section}.{key} is an unbounded whole number")
 
 
+@pytest.mark.parametrize("name", ["config.schema.json", "job.schema.json"])
+def test_every_number_has_a_sane_range_on_both_sides(name):
+    """The class of B7/B11: a physical parameter without an upper bound reached the
+    arithmetic (v_max 1e7 sized a 19.8 GB buffer). Every number key states both bounds."""
+    schema = json.loads(documents()[name])
+    numbers = 0
+    for section, key, prop in properties(schema):
+        for kind in [prop, prop.get("items", {}), *prop.get("anyOf", [])]:
+            if kind.get("type") == "number":
+                numbers += 1
+                assert {"minimum", "exclusiveMinimum"} & set(kind), f"{section}.{key}: no low"
+                assert {"maximum", "exclusiveMaximum"} & set(kind), f"{section}.{key}: no high"
+    assert numbers >= 10
+
+
 def test_units_and_derived_defaults_reach_the_reference():
     config = documents()["config.md"]
-    assert ("| `v_max` | number | m/s | required | > 0 | velocity limit |" in config)
-    assert "| `feedback_wait` | number | s | period / 2 | > 0 |" in config
+    assert ("| `v_max` | number | m/s | required | >= 1e-06, <= 20.0 | velocity limit |" in config)
+    assert "| `feedback_wait` | number | s | period / 2 | > 0.0, <= 60.0 |" in config
     jobs = documents()["jobs.md"]
-    assert "| `accel` | number | m/s^2 | the axis's a_max | > 0 |" in jobs
+    assert "| `accel` | number | m/s^2 | the axis's a_max | >= 0.0001, <= 100.0 |" in jobs
 
 
 def validator(name):
