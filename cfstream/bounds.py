@@ -51,6 +51,8 @@ class Bounds:
         return f"must be {either}in {low}{self.low:g}, {self.high:g}]{unit}, got {value!r}"
 
 
+#: Tick and sampling periods (s): Python's loop takes tens of microseconds per cycle.
+PERIOD = Bounds(1e-4, 1.0, "s")
 #: Velocity limits, velocity caps (m/s): the fastest trolleys run about 4 m/s.
 SPEED = Bounds(1e-6, 20.0, "m/s")
 #: Acceleration levels and limits (m/s^2): a crane's are below 1 g.

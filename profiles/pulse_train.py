@@ -75,7 +75,7 @@ def assemble(
     starts = sorted(subset_sums(delays))
     t9 = float(coast_start(fuel, alpha, abs(distance)))
     tau = float(width * fuel)
-    resolvable(tau, t9 + starts[-1] + tau)
+    resolvable(tau, t9 + starts[-1] + tau, starts[-1])
     all_starts = starts + [t9 + s for s in starts]
     sign = 1 if distance > 0 else -1  # the mirrored move: every level negated
     signs = [sign] * len(starts) + [-sign] * len(starts)

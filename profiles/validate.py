@@ -7,6 +7,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from cfstream.bounds import Bounds
 from cfstream.errors import PlanError
 
 
@@ -27,6 +28,14 @@ def positive(name: str, value: float) -> float:
     value = float(value)
     if not math.isfinite(value) or value <= 0.0:
         raise PlanError(name, f"must be a positive finite number, got {value!r}")
+    return value
+
+
+def within(name: str, value: float, bounds: Bounds) -> float:
+    """``value`` if within its sane range (cfstream.bounds), as a config's or job's key must
+    be; else the PlanError naming ``name`` (a command-line option)."""
+    if (reason := bounds.reason(value)) is not None:
+        raise PlanError(name, reason)
     return value
 
 
@@ -53,6 +62,9 @@ def sorted_modes(modes: Sequence[float], name: str = "modes") -> tuple[float, ..
     if len(modes) == 0:
         raise PlanError(name, "at least one mode is needed")
     values = sorted([positive(name, w) for w in modes])
+    if not math.isfinite(values[-1] / values[0]):  # 5e-324 and 2.61 once overflowed the search
+        raise PlanError(name, f"{values[0]:g} and {values[-1]:g} rad/s are too far apart: their "
+                              "ratio overflows")
     for low, high in itertools.pairwise(values):
         if math.isclose(low, high, rel_tol=1e-9):
             raise PlanError(name, f"modes must be distinct, got {low:g} twice")
@@ -74,14 +86,24 @@ def finite_duration(end: float) -> float:
     return end
 
 
-def resolvable(width: float, end: float) -> None:
+def resolvable(width: float, end: float, delays: float = 0.0) -> None:
     """Refuse a command whose last switch ``end`` (s) overflows, or whose pulses of ``width``
     (s) are too short to place within it (MIN_PULSE_FRACTION), naming the parameter to
-    change: t9 = 2 x_d / (alpha U) is what grows."""
-    if width < MIN_PULSE_FRACTION * finite_duration(end):
-        raise PlanError("fuel", f"pulses of {width:.3g} s cannot be placed in a {end:.3g} s "
-                                f"command (shorter than {MIN_PULSE_FRACTION:g} of it); give "
-                                f"more fuel, more acceleration or a shorter distance")
+    change and the remedies that help. Where t9 = 2 x_d / (alpha U) makes the command long,
+    more fuel, more acceleration or a shorter distance shorten it. Where the modes' delays
+    (``delays``, s, the accelerating train's last start) make it long instead (t9 at its
+    least, ``delays``: the decelerating train follows at once), the distance is too short:
+    such a move uses at most 2 sqrt(x_d / alpha) of fuel, so a longer distance or less
+    acceleration widens the pulses (more fuel cannot be used, and the remedies above made a
+    1e-9 m move worse)."""
+    if width >= MIN_PULSE_FRACTION * finite_duration(end):
+        return
+    t9 = end - delays - width  # the decelerating train starts right after the accelerating one
+    remedy = ("give a longer distance or less acceleration (the modes' delays set its length)"
+              if delays > 0.0 and t9 <= delays * (1.0 + 1e-6)
+              else "give more fuel, more acceleration or a shorter distance")
+    raise PlanError("fuel", f"pulses of {width:.3g} s cannot be placed in a {end:.3g} s "
+                            f"command (shorter than {MIN_PULSE_FRACTION:g} of it); {remedy}")
 
 
 #: A robust mode matches a design mode within this relative difference, 0.1 %: a mode is

@@ -54,7 +54,15 @@ from pydantic import (
     model_validator,
 )
 
-from cfstream.bounds import ACCEL, FOLLOWING_ERROR, MAX_STOP_TICKS, MODE, MODE_HZ, SPEED
+from cfstream.bounds import (
+    ACCEL,
+    FOLLOWING_ERROR,
+    MAX_STOP_TICKS,
+    MODE,
+    MODE_HZ,
+    PERIOD,
+    SPEED,
+)
 from cfstream.drivers.plant_settings import CraneSection, plant_settings, with_crane
 from cfstream.drivers.registry import drive_kinds, is_drive_kind
 from cfstream.errors import ConfigError
@@ -80,7 +88,7 @@ from cfstream.yamlfile import join, parse_yaml
 DEFAULT_CONFIG = "config.yaml"
 #: Shortest tick period accepted (s). Python's loop takes tens of microseconds per cycle; a
 #: shorter period would miss every deadline and trip at the start of each move.
-MIN_PERIOD = 1e-4
+MIN_PERIOD = PERIOD.low
 #: The sway (m) an axis may carry at the start and the end of a move: 0.5 cm. The paper's
 #: 4 m move, sampled at 35 ms, leaves 0.00065 cm on the linear and on the nonlinear crane
 #: (measured), so a shaped move is never reported swaying; a load stopped by an a_max ramp
@@ -584,7 +592,7 @@ class ConfigFile(Section):
     _uncertainties: dict[str, Uncertainty] = PrivateAttr(default_factory=dict)
 
     period: float = setting("the tick period: one setpoint per axis per period", unit="s",
-                            ge=MIN_PERIOD, le=1.0)
+                            **PERIOD.field())
     realtime: RealtimeSection = setting("OS real-time measures", RealtimeSection())
     watchdog: WatchdogSection = setting("when the watchdog trips", WatchdogSection())
     stops: StopsSection = setting("which stop each cause of a stop gets", StopsSection())

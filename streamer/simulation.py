@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from cfstream.bounds import MODE, PERIOD
 from cfstream.drivers.plant import PlantDrive
 from cfstream.drivers.plant_settings import plant_settings
 from cfstream.errors import ConfigError, InputError, ModelError, PlanError
@@ -41,7 +42,7 @@ from cfstream.profiles.stop import (
     check_stop_at,
     stop_sequence,
 )
-from cfstream.profiles.validate import positive
+from cfstream.profiles.validate import positive, within
 from cfstream.sim.crane import CraneParams, crane_linear_model, hung
 from cfstream.sim.drive_model import DriveModel
 from cfstream.sim.metrics import evaluate, residual_vibration
@@ -302,7 +303,7 @@ def _three_mass(plan: Plan, plant_modes: Sequence[float] | None,
         raise PlanError(name("modes"), "the three-mass plant has two modes; give two "
                                        f"(or {name('plant_modes')} W1 W2)")
     key = name("plant_modes") if plant_modes else name("modes")
-    w1, w2 = sorted(positive(key, w) for w in modes)
+    w1, w2 = sorted(within(key, positive(key, w), MODE) for w in modes)
     try:
         return three_mass_linear_model(ThreeMassParams.from_modes(w1, w2 / w1))
     except ModelError as exc:  # its keys (w1, r) are the model's, not the caller's
@@ -312,6 +313,9 @@ def _three_mass(plan: Plan, plant_modes: Sequence[float] | None,
 def _sample_period(plan: Plan, period: float, key: str) -> float:
     """The sampling period, checked: positive, and few enough setpoints for the command."""
     period = positive(key, period)
+    if period > PERIOD.high:
+        raise PlanError(key, f"must be <= {PERIOD.high:g} s (a config's period is), got "
+                             f"{period!r}")
     duration = plan.command.duration
     count = duration / period + 1.0
     if count > MAX_SETPOINTS:

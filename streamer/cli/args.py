@@ -10,9 +10,10 @@ from typing import Any
 
 from pydantic_core import PydanticCustomError
 
+from cfstream.bounds import ACCEL, FUEL, MODE, POSITION, SPEED
 from cfstream.errors import ConfigError, PlanError
 from cfstream.profiles.planner import POLICIES, PROFILES, Plan, plan
-from cfstream.profiles.validate import nonzero, positive, sorted_modes
+from cfstream.profiles.validate import nonzero, positive, sorted_modes, within
 from cfstream.streamer.config import DEFAULT_CONFIG, Config, check_below_nyquist, load_config
 from cfstream.streamer.jobs import (
     DEFAULT_PROFILE,
@@ -269,13 +270,16 @@ def _check_flag_values(args: argparse.Namespace) -> None:
     """Refuse a bad number given on the command line naming its flag (the planner would name
     its own parameter, ``fuel`` for ``--fuel``, and a job's key path for a job's value)."""
     if args.distance is not None:
-        nonzero("--distance", args.distance)
-    for flag in ("fuel", "velocity_limit", "accel"):
+        within("--distance", nonzero("--distance", args.distance), POSITION)
+    for flag, bounds in (("fuel", FUEL), ("velocity_limit", SPEED), ("accel", ACCEL)):
         if getattr(args, flag) is not None:
-            positive(f"--{flag.replace('_', '-')}", getattr(args, flag))
+            option = f"--{flag.replace('_', '-')}"
+            within(option, positive(option, getattr(args, flag)), bounds)
     if args.modes:
+        for w in args.modes:
+            within("--modes", positive("--modes", w), MODE)
         sorted_modes(args.modes, "--modes")
-    for w in args.robust or ():
+    for w in args.robust or ():  # must be among the design modes, so within their range
         positive("--robust", w)
     for z in args.damping or ():
         if not (math.isfinite(z) and 0.0 <= z < 1.0):

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from cfstream.errors import PlanError
+from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.streamer.cli.main import main
 
 
@@ -134,12 +136,17 @@ def test_a_reader_that_goes_away_is_no_traceback():
 @pytest.mark.parametrize("profile", ["closed-form", "multi-mode", "bang-coast-bang"])
 def test_accel_times_fuel_underflowing_to_zero_is_refused_naming_the_distance(capsys, profile):
     # 1e-200 * 1e-200 is 0 in double precision: t9 = 2 x_d / (accel U) is infinite, a
-    # refusal with exit 2, not a ZeroDivisionError
+    # refusal (PlanError, exit 2), not a ZeroDivisionError. The CLI refuses such numbers by
+    # their range first; the planner, which the API calls with any numbers, still must.
+    request = MoveRequest(distance=4.0, alpha=1e-200, modes=(1.45, 2.61), fuel=1e-200)
+    with pytest.raises(PlanError) as info:
+        plan(profile, request)
+    assert info.value.key == "distance"
+    assert "too long" in str(info.value) and "overflows" in str(info.value)
     code, out, err = run(capsys, "plan", "--modes", "1.45", "2.61", "--fuel", "1e-200",
                          "--accel", "1e-200", "--distance", "4", "--profile", profile)
-    assert (code, out) == (2, "")
-    assert len(err.strip().splitlines()) == 1
-    assert "distance: too long" in err and "overflows" in err
+    assert (code, out) == (2, "") and len(err.strip().splitlines()) == 1
+    assert err.startswith("cfstream plan: --fuel: must be in")
 
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -183,3 +190,35 @@ def test_a_daemon_client_starts_without_importing_scipy(tmp_path):
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                           cwd=ROOT, check=False)
     assert done.stdout.strip() == "[]", done.stderr
+
+
+@pytest.mark.parametrize(("flags", "words"), [
+    # B12: a mode of 5e-324 rad/s overflowed the multi-mode search (OverflowError)
+    (("--profile", "multi-mode", "--modes", "5e-324", "2.61", "--distance", "2", "--accel",
+      "0.678", "--fuel", "1"), "--modes: must be in [0.001, 1e+06] rad/s, got 5e-324"),
+    (("--modes", "1.45", "--accel", "0.678", "--fuel", "1", "--distance", "1e30"),
+     "--distance: must be in [-100000, 100000] m"),
+    (("--modes", "1.45", "--accel", "1e300", "--fuel", "1", "--distance", "1"),
+     "--accel: must be in [0.0001, 100] m/s^2"),
+    (("--modes", "1.45", "--accel", "1", "--velocity-limit", "1e9", "--distance", "1"),
+     "--velocity-limit: must be in [1e-06, 20] m/s"),
+    (("--modes", "1.45", "--accel", "1", "--fuel", "1e-300", "--distance", "1"),
+     "--fuel: must be in [1e-09, 100000] s"),
+])
+def test_numbers_out_of_their_sane_range_are_refused_naming_the_flag(capsys, flags, words):
+    code, out, err = run(capsys, "plan", *flags)
+    assert (code, out) == (2, "")
+    assert err == f"cfstream plan: {words}\n" or (err.startswith(f"cfstream plan: {words}")
+                                                  and len(err.splitlines()) == 1)
+
+
+def test_a_too_short_move_is_told_to_lengthen_not_to_shorten(capsys):
+    # The refusal of a 1e-9 m move once advised "more fuel, more acceleration or a shorter
+    # distance", each of which makes it worse; the advice given must make it plannable.
+    job = ("plan", JOB, *CONFIG, "--distance", "1e-9")
+    code, _, err = run(capsys, *job)
+    assert code == 2 and "give a longer distance or less acceleration" in err
+    assert run(capsys, *job[:-1], "1e-7")[0] == 0  # a longer distance
+    assert run(capsys, *job, "--accel", "1e-4")[0] == 0  # less acceleration
+    for worse in (("--accel", "5"), ("--fuel", "1")):  # what the old advice said
+        assert run(capsys, *job, *worse)[0] == 2

@@ -181,3 +181,27 @@ def test_a_bad_drive_setting_names_its_key_path_and_the_config_file(capsys, tmp_
     assert code == 2 and out == ""
     (line,) = err.strip().splitlines()
     assert "axes.trolley.drive.lag:" in line and line.endswith(f"({config})")
+
+
+@pytest.mark.parametrize(("argv", "words"), [
+    # B11: LinAlgError from the eigensolver (payload 1e100 kg), ValueError (1e-300)
+    ((*CRANE, "--payload-mass", "1e100"), "--payload-mass: must be in [0.001, 1e+07] kg"),
+    ((*CRANE, "--payload-mass", "1e-300"), "--payload-mass: must be in [0.001, 1e+07] kg"),
+    ((*CRANE, "--period", "1e300"), "--period: must be <= 1 s"),
+    ((*BENCHMARK, "--plant-modes", "5e-324", "3"), "--plant-modes: must be in [0.001"),
+])
+def test_numbers_out_of_their_sane_range_are_one_line(capsys, argv, words):
+    code, out, err = run(capsys, "simulate", *argv)
+    assert (code, out) == (2, "")
+    assert err.startswith(f"cfstream simulate: {words}") and len(err.splitlines()) == 1
+
+
+def test_a_job_with_a_hostile_payload_is_refused_in_one_line(capsys, tmp_path):
+    config = tmp_path / "config.yaml"
+    config.write_text((ROOT / "config.yaml").read_text().replace("payload_mass: 15.0",
+                                                                  "payload_mass: 1e300"))
+    code, out, err = run(capsys, "simulate", str(ROOT / "examples/jobs/trolley-4m.yaml"),
+                         "--config", str(config))
+    assert (code, out) == (2, "")
+    assert "crane.payload_mass: must be <= 1e+07, got 1e+300" in err
+    assert len(err.splitlines()) == 1
