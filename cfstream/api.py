@@ -40,6 +40,7 @@ from cfstream.errors import (
     PlanError,
     WatchdogTrip,
 )
+from cfstream.outfile import check_writable
 from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.planner import MoveRequest, Plan
 from cfstream.profiles.planner import plan as _plan
@@ -48,7 +49,6 @@ from cfstream.profiles.stop import check_stop_at
 from cfstream.streamer import config as _config
 from cfstream.streamer import jobs as _jobs
 from cfstream.streamer.config import Config
-from cfstream.streamer.durable import check_writable
 from cfstream.streamer.jobs import DEFAULT_PROFILE, Job, Move
 from cfstream.streamer.loop import sequence as _sequence
 from cfstream.streamer.loop.runner import JobResult, Progress, start_positions

@@ -47,12 +47,12 @@ def read_text(path: str | Path, what: str, *, follow_symlinks: bool = True,
         raise ConfigError(str(path), f"{what} is not UTF-8 text (byte {exc.start})") from None
 
 
-_FILE_KINDS = {stat.S_IFIFO: "a FIFO", stat.S_IFDIR: "a directory", stat.S_IFSOCK: "a socket",
+FILE_KINDS = {stat.S_IFIFO: "a FIFO", stat.S_IFDIR: "a directory", stat.S_IFSOCK: "a socket",
                stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device",
                stat.S_IFLNK: "a symbolic link"}
 
 
 def _require_regular(mode: int, path: str | Path, what: str) -> None:
     if not stat.S_ISREG(mode):
-        kind = _FILE_KINDS.get(stat.S_IFMT(mode), "a special file")
+        kind = FILE_KINDS.get(stat.S_IFMT(mode), "a special file")
         raise ConfigError(str(path), f"{what} is {kind}, not a regular file")

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cfstream.errors import InputError
+from cfstream.outfile import open_output
 
 if TYPE_CHECKING:
     from cfstream.sim.identify import ModalFit
@@ -46,6 +47,15 @@ def check_plot_format(path: str, option: str) -> None:
                                  f"{suffix!r}; use one of {', '.join(sorted(formats))}")
 
 
+def save(fig: Any, path: str) -> None:
+    """Write ``fig`` to ``path`` in the format its suffix names, through
+    :func:`cfstream.outfile.open_output`: a FIFO there cannot block the writer, and a kill
+    midway leaves no half-written figure."""
+    suffix = os.path.splitext(path)[1].lstrip(".").lower() or None
+    with open_output(path, "figure") as stream:
+        fig.savefig(stream, format=suffix, dpi=120)
+
+
 def plot_response(path: str, t: np.ndarray, rows: dict[str, np.ndarray], title: str,
                   setpoints: tuple[np.ndarray, np.ndarray] | None = None) -> None:
     """Stacked panels sharing the time axis, one per entry of ``rows`` (label -> values);
@@ -63,7 +73,7 @@ def plot_response(path: str, t: np.ndarray, rows: dict[str, np.ndarray], title: 
     np.atleast_1d(axes)[-1].set_xlabel("t (s)")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save(fig, path)
     plt.close(fig)
 
 
@@ -89,7 +99,7 @@ def plot_lines(path: str, x: np.ndarray, series: dict[str, np.ndarray], xlabel: 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save(fig, path)
     plt.close(fig)
 
 

@@ -1,25 +1,11 @@
-"""Writes that survive a power loss: fsync'd files and directory entries; and the check, before
-any work, that a file given on the command line can be written once the work is done."""
+"""Writes that survive a power loss: fsync'd files and directory entries. (Whether a file given
+on the command line can be written once the work is done is :mod:`cfstream.outfile`'s
+question.)"""
 
 from __future__ import annotations
 
 import contextlib
 import os
-
-from cfstream.errors import ConfigError
-
-
-def check_writable(path: str, option: str) -> None:
-    """Refuse (ConfigError naming ``option``) a file that could not be written after the work
-    (a move's log, a simulation's figure), without creating it."""
-    directory = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise ConfigError(option, f"{path} is a directory")
-    if not os.path.isdir(directory):
-        raise ConfigError(option, f"cannot write {path}: no directory {directory}")
-    if not (os.access(path, os.W_OK) if os.path.exists(path)
-            else os.access(directory, os.W_OK | os.X_OK)):
-        raise ConfigError(option, f"cannot write {path}")
 
 
 def write_all(fd: int, data: bytes) -> None:

@@ -33,6 +33,7 @@ from cfstream.bounds import MODE, PERIOD
 from cfstream.drivers.plant import PlantDrive
 from cfstream.drivers.plant_settings import plant_settings
 from cfstream.errors import ConfigError, InputError, ModelError, PlanError
+from cfstream.outfile import check_writable
 from cfstream.profiles.planner import Plan
 from cfstream.profiles.sampler import RULES, SAMPLER_RULE, setpoints
 from cfstream.profiles.stop import (
@@ -52,7 +53,6 @@ from cfstream.sim.simulate import PiecewiseInput, command_input, setpoint_input,
 from cfstream.sim.stepper import CraneStepper, step_setpoints
 from cfstream.sim.three_mass import ThreeMassParams, three_mass_linear_model
 from cfstream.streamer.config import AxisConfig, Config
-from cfstream.streamer.durable import check_writable
 
 PLANTS = ("crane", "three-mass")
 #: The paper's sampling time, used for the crane when no config gives a period.
@@ -205,6 +205,8 @@ def simulate_plan(plan: Plan, *, plant: str = "crane", config: Config | None = N
         except OSError as exc:
             raise InputError(name("plot"), f"cannot write {exc.filename}: {exc.strerror}"
                              ) from None
+        except ConfigError as exc:  # no longer a file to write (a FIFO swapped in)
+            raise InputError(name("plot"), exc.reason) from None
     return Simulation(
         plant=plant, plan=plan, plant_modes=tuple(model.frequencies), sampling=sampling,
         residual_vibration_continuous=(None if sampling is None else float(

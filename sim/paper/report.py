@@ -12,6 +12,7 @@ import functools
 from collections.abc import Callable
 from pathlib import Path
 
+from cfstream.outfile import open_output
 from cfstream.sim.metrics import Sampler
 from cfstream.sim.paper import benchmark, crane
 from cfstream.sim.paper import front as fronts
@@ -25,13 +26,14 @@ FULL_POINTS = 200
 def write_report(out: str | Path, sampler: Sampler, rule: str, *, points: int = FULL_POINTS,
                  progress: Callable[[str], None] = lambda _: None) -> list[Entry]:
     """Draw every figure into ``out`` and write ``out/summary.md``; returns the entries.
+    ``out`` is made if missing, its parent must exist (FileNotFoundError otherwise).
 
     ``sampler`` and ``rule`` turn the crane's commands into 35 ms setpoints (the streamer's);
     ``points`` is the resolution of each sweep.
     """
     pyplot()  # fail early, before any work, when matplotlib is missing
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(exist_ok=True)  # as mkdir(1) without -p: a typo in a parent is not created
     ctx = Context(str(out), points, progress)
     steps: list[tuple[str, Callable[[], Entry | list[Entry]]]] = [
         (f.__name__, functools.partial(f, ctx)) for f in benchmark.FIGURES]
@@ -45,7 +47,8 @@ def write_report(out: str | Path, sampler: Sampler, rule: str, *, points: int = 
     progress(f"[{total}/{total}] front")
     found = [fronts.front(case) for case in fronts.CASES]
     fronts.draw([(f, []) for f in found], str(out / "front.png"))
-    (out / "summary.md").write_text(summary(entries, rule, points, found))
+    with open_output(str(out / "summary.md"), "summary.md") as stream:
+        stream.write(summary(entries, rule, points, found).encode())
     return entries
 
 

@@ -22,8 +22,8 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING
 
 from cfstream.errors import ConfigError
+from cfstream.outfile import check_writable
 from cfstream.streamer.config import DEFAULT_CONFIG, load_config
-from cfstream.streamer.durable import check_writable
 from cfstream.streamer.records import Columns, Record, read_record
 
 if TYPE_CHECKING:

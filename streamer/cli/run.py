@@ -1,6 +1,7 @@
 """Run a move job on the configured drives, in real time (or fast, on virtual time).
 
-Exit codes: 0 done, 2 invalid input (nothing moved), 3 tripped (controlled stop carried out),
+Exit codes: 0 done, 1 done but the --log could not be written (the summary is printed, then the
+reason in one line), 2 invalid input (nothing moved), 3 tripped (controlled stop carried out),
 130 cancelled by Ctrl-C, SIGTERM, SIGHUP or ``--stop-at`` (controlled stop carried out: the
 config's ``stops.operator``, shaped by default; a second Ctrl-C, SIGTERM or SIGHUP during a
 shaped stop turns it into the a_max ramp from there). Nothing is powered
@@ -19,16 +20,19 @@ import threading
 from collections.abc import Iterator, Mapping
 from typing import Any
 
+from cfstream.outfile import check_writable
 from cfstream.profiles.stop import check_stop_at
 from cfstream.streamer.cli.args import add_command_arguments, add_stop_at, job_from_args
 from cfstream.streamer.cli.progress import progress_line
-from cfstream.streamer.durable import check_writable
 from cfstream.streamer.loop.runner import SPEEDS, JobResult
 from cfstream.streamer.loop.sequence import PreparedSequence, run_sequence
 from cfstream.streamer.loop.session import ready_job
 from cfstream.streamer.loop.stopping import StopReport
 
 EXIT_DONE, EXIT_TRIPPED, EXIT_CANCELLED = 0, 3, 130
+#: The move was done but its --log could not be written: an error (1), not invalid input (2,
+#: which says nothing moved); a trip or a cancel keeps its own code, being the graver news.
+EXIT_LOG_FAILED = 1
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -62,10 +66,14 @@ def execute(args: argparse.Namespace) -> int:
         result = run_sequence(prepared, config, drives, speed=args.speed, progress=progress,
                               cancel=cancel, log_path=args.log, stop_at=stop_at, hurry=hurry)
     print(result.to_json() if args.json else format_summary(result))
+    if result.log_error is not None:  # after the move: the summary above, then one line
+        print(f"cfstream run: error: --log: {result.log_error}", file=sys.stderr)
     if result.status == "tripped":
         print(f"cfstream run: tripped: {result.reason}", file=sys.stderr)
         return EXIT_TRIPPED
-    return EXIT_CANCELLED if result.status == "cancelled" else EXIT_DONE
+    if result.status == "cancelled":
+        return EXIT_CANCELLED
+    return EXIT_LOG_FAILED if result.log_error is not None else EXIT_DONE
 
 
 def format_summary(result: JobResult) -> str:

@@ -9,8 +9,8 @@ from collections.abc import Iterator, Sequence
 from cfstream.drivers.base import Drive, SupportsTrafficLog
 from cfstream.drivers.registry import create_drive
 from cfstream.errors import ConfigError
+from cfstream.outfile import check_writable
 from cfstream.streamer.config import Config
-from cfstream.streamer.durable import check_writable
 
 
 @contextlib.contextmanager

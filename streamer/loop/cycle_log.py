@@ -19,6 +19,7 @@ from typing import TextIO
 import numpy as np
 
 from cfstream.drivers.base import Feedback
+from cfstream.outfile import open_output
 from cfstream.streamer.loop.scheduler import Schedule
 
 _FIELDS = ("v_cmd", "position", "velocity", "deflection")
@@ -91,11 +92,18 @@ def write_cycle_log(path: str, record: CycleRecord) -> None:
 
 
 def write_cycle_logs(path: str, runs: Sequence[tuple[str, CycleRecord]],
-                     axes: Sequence[str]) -> None:
+                     axes: Sequence[str], option: str = "log_path") -> None:
     """Write several runs of the loop on one clock (a job's steps, a cancelling motion) as
-    one CSV file (see :func:`write_cycle_csv`)."""
-    with open(path, "w", newline="", encoding="utf-8") as stream:
+    one CSV file (see :func:`write_cycle_csv`).
+
+    Opened by :func:`cfstream.outfile.open_output` (never blocks, never left half-written):
+    ConfigError naming ``option`` when ``path`` is no file to write, OSError when writing
+    fails."""
+    with open_output(path, option) as raw:
+        stream = io.TextIOWrapper(raw, newline="", encoding="utf-8")
         write_cycle_csv(stream, runs, axes)
+        stream.flush()
+        stream.detach()  # open_output closes the file, once it is in place
 
 
 def cycle_log_text(runs: Sequence[tuple[str, CycleRecord]], axes: Sequence[str]) -> str:

@@ -35,7 +35,7 @@ from cfstream.drivers.base import (
     SupportsResidual,
     SupportsVirtualTime,
 )
-from cfstream.errors import DriveError, PlanError
+from cfstream.errors import ConfigError, DriveError, PlanError
 from cfstream.profiles.observer import SwayObserver
 from cfstream.profiles.planner import Plan, plan
 from cfstream.profiles.sampler import align, setpoints
@@ -192,6 +192,8 @@ class JobResult:
     sway_exceeded: bool = False
     sway_cancel: Mapping[str, Any] | None = None
     steps: tuple[Mapping[str, Any], ...] = ()
+    #: Why the cycle log asked for was not written after the move (also among ``warnings``).
+    log_error: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (keys fixed by DESIGN.md's run contract, plus per-axis detail)."""
@@ -397,8 +399,22 @@ def run_prepared(prepared: PreparedJob, config: Config, drives: Mapping[str, Dri
     if result.stop is not None and result.stop.kind != result.stop.asked:
         log.warning("%s: the %s stop was a ramp instead: %s", prepared.job.name,
                     result.stop.asked, result.stop.reason)
-    if log_path is not None:
-        write_cycle_log(log_path, stream.record)
+    if log_path is None:
+        return result
+    return with_cycle_log(result, log_path, lambda: write_cycle_log(log_path, stream.record))
+
+
+def with_cycle_log(result: JobResult, path: str, write: Callable[[], None]) -> JobResult:
+    """``result`` once ``write`` has written its cycle log to ``path``; when that fails (a
+    full disk, a FIFO swapped in for the file), the result saying why in ``log_error`` and a
+    warning: the move has happened, its figures are not to be lost to a traceback."""
+    try:
+        write()
+    except (OSError, ConfigError) as exc:
+        reason = (exc.reason if isinstance(exc, ConfigError)
+                  else f"cannot write {path}: {exc.strerror or exc}")
+        return replace(result, log_error=reason,
+                       warnings=(*result.warnings, f"the cycle log was not written: {reason}"))
     return result
 
 

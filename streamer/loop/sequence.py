@@ -49,6 +49,7 @@ from cfstream.streamer.loop.runner import (
     run_prepared,
     start_positions,
     started_at,
+    with_cycle_log,
 )
 from cfstream.streamer.loop.scheduler import timing_of
 from cfstream.streamer.loop.sway import SwayTracker
@@ -138,9 +139,11 @@ def run_sequence(sequence: PreparedSequence, config: Config, drives: Mapping[str
                        stop_at, hurry)
     runner.run(progress, cancel, on_cycle)
     runs = tuple((label, r.record) for label, r in runner.runs if r.record is not None)
-    if log_path is not None:
-        write_cycle_logs(log_path, runs, sequence.job.axes)
-    return replace(runner.result(), runs=runs)
+    result = replace(runner.result(), runs=runs)
+    if log_path is None:
+        return result
+    return with_cycle_log(result, log_path,
+                          lambda: write_cycle_logs(log_path, runs, sequence.job.axes))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,136 @@
+"""Writing a file the user named (a cycle log, a CAN log, a figure, a report): checked before
+any work, opened so that it can neither block nor be left half-written.
+
+What may be written: a regular file (created if missing, replaced if there), or a character
+device such as /dev/null (written in place). A FIFO, a socket, a block device or a directory is
+refused: opening a FIFO for writing blocks until a reader comes (``run --log fifo`` once hung
+after the move, the drives still enabled, deaf to SIGTERM), a block device would be
+overwritten.
+
+:func:`check_writable` asks before the work (nothing enabled yet): a refusal is a ConfigError
+naming the option, exit code 2. :func:`open_output` opens when the work is done: non-blocking
+(``O_NONBLOCK``: a FIFO swapped in meanwhile fails at once instead of blocking) and checked
+again on the open file (``fstat``). A regular file is written as a hidden temporary beside
+it and renamed into place once complete, so that it is never seen half-written; a temporary
+that a kill -9 left behind (``.NAME.cfstream-PID.tmp``, its process gone) is removed by the
+next write of NAME. (``O_TMPFILE`` would leave none at all, but linking it needs /proc and a
+kernel that allows it, and the sandboxes CI runs in refuse the link with EXDEV.) Symbolic
+links are followed (a user's ``--log`` may be one; the file written is its target's): these
+are files the user asked for by name, unlike the daemon's own, which
+:func:`cfstream.textfile.read_text` reads without following.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import stat
+from collections.abc import Iterator
+from typing import BinaryIO
+
+from cfstream.errors import ConfigError
+from cfstream.textfile import FILE_KINDS
+
+#: A temporary of NAME is ``.NAME.cfstream-PID.tmp``, beside it: PID tells whether its writer
+#: is still there.
+_MARK = ".cfstream-"
+
+
+def check_writable(path: str, option: str) -> None:
+    """Refuse (ConfigError naming ``option``) a file that could not be written after the work
+    (a move's log, a simulation's figure), without creating it: its directory missing or not
+    writable, or the path something else than a regular file or a character device."""
+    directory = os.path.dirname(os.path.abspath(path))
+    try:
+        mode: int | None = os.stat(path).st_mode
+    except FileNotFoundError:
+        mode = None
+    except OSError as exc:
+        raise ConfigError(option, f"cannot write {path}: {exc.strerror}") from None
+    if mode is not None and stat.S_ISDIR(mode):
+        raise ConfigError(option, f"{path} is a directory")
+    if mode is not None:
+        _require_writable_kind(mode, path, option)
+    if not os.path.isdir(directory):
+        raise ConfigError(option, f"cannot write {path}: no directory {directory}")
+    if not (os.access(path, os.W_OK) if mode is not None
+            else os.access(directory, os.W_OK | os.X_OK)):
+        raise ConfigError(option, f"cannot write {path}")
+
+
+@contextlib.contextmanager
+def open_output(path: str, option: str) -> Iterator[BinaryIO]:
+    """``path`` open for writing (binary), put in place when the block ends without an error
+    (module docstring). ConfigError naming ``option`` when it is no longer a file that may be
+    written; OSError when writing fails (a full disk): the caller words it."""
+    target = os.path.realpath(path)
+    if _is_character_device(target):
+        with _opened(target, os.O_WRONLY | os.O_NONBLOCK, path, option) as stream:
+            yield stream
+        return
+    directory, name = os.path.split(target)
+    _remove_strays(directory, name)
+    temporary = os.path.join(directory, f".{name}{_MARK}{os.getpid()}.tmp")
+    try:
+        with _opened(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NONBLOCK
+                     | os.O_NOFOLLOW, path,
+                     option) as stream:
+            yield stream
+        os.replace(temporary, target)  # a rename opens nothing: whatever is there, no block
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temporary)
+        raise
+
+
+def _remove_strays(directory: str, name: str) -> None:
+    """Remove the temporaries of ``name`` that a writer killed midway left (its process is
+    gone): each write of a file clears what an earlier one could not."""
+    prefix = f".{name}{_MARK}"
+    with contextlib.suppress(OSError), os.scandir(directory) as entries:
+        for entry in entries:
+            pid = entry.name[len(prefix):-len(".tmp")]
+            if (entry.name.startswith(prefix) and entry.name.endswith(".tmp")
+                    and pid.isdigit() and not _alive(int(pid))):
+                with contextlib.suppress(OSError):
+                    os.unlink(entry.path)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def _is_character_device(path: str) -> bool:
+    try:
+        return stat.S_ISCHR(os.stat(path).st_mode)
+    except FileNotFoundError:
+        return False
+
+
+@contextlib.contextmanager
+def _opened(target: str, flags: int, path: str, option: str) -> Iterator[BinaryIO]:
+    """``target`` opened with ``flags`` (non-blocking, not following a link), refused unless
+    regular or a character device once open, then set back to blocking writes."""
+    try:
+        fd = os.open(target, flags | os.O_CLOEXEC, 0o666)
+    except OSError as exc:
+        if exc.errno == errno.ENXIO:  # a FIFO without a reader, opened non-blocking
+            raise ConfigError(option, f"{path} is a FIFO, not a regular file") from None
+        raise
+    with os.fdopen(fd, "wb") as stream:
+        _require_writable_kind(os.fstat(fd).st_mode, path, option)
+        os.set_blocking(fd, True)  # a full device reports ENOSPC, not EAGAIN
+        yield stream
+
+
+def _require_writable_kind(mode: int, path: str, option: str) -> None:
+    if not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):
+        kind = FILE_KINDS.get(stat.S_IFMT(mode), "a special file")
+        raise ConfigError(option, f"{path} is {kind}, not a regular file")
