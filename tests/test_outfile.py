@@ -1,0 +1,133 @@
+"""Files written for the user (cfstream.outfile): refused before the work unless a regular file
+or a character device, never blocking on a FIFO, never left half-written, no stray temporary
+kept after a kill."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from cfstream.errors import ConfigError
+from cfstream.outfile import check_writable, open_output
+
+
+def test_a_regular_file_a_new_one_and_dev_null_may_be_written(tmp_path):
+    existing = tmp_path / "old.csv"
+    existing.write_text("old")
+    for path in (existing, tmp_path / "new.csv", "/dev/null"):
+        check_writable(str(path), "--log")
+        with open_output(str(path), "--log") as stream:
+            stream.write(b"new")
+    assert existing.read_text() == "new" and (tmp_path / "new.csv").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new.csv", "old.csv"]  # no temporary
+
+
+@pytest.mark.parametrize("kind", ["fifo", "socket", "directory"])
+def test_anything_else_is_refused_before_the_work(tmp_path, kind):
+    path = tmp_path / "log.csv"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "socket":
+        server = socket.socket(socket.AF_UNIX)
+        server.bind(str(path))
+        server.close()
+    else:
+        path.mkdir()
+    with pytest.raises(ConfigError) as info:
+        check_writable(str(path), "--log")
+    assert info.value.key == "--log" and str(path) in str(info.value)
+
+
+def _in_time(work, timeout=10.0):
+    """Run ``work`` in a thread; fail (instead of hanging the suite) if it blocks."""
+    outcome = []
+    thread = threading.Thread(target=lambda: outcome.append(_capture(work)), daemon=True)
+    thread.start()
+    thread.join(timeout)
+    assert not thread.is_alive(), "blocked"
+    return outcome[0]
+
+
+def _capture(work):
+    try:
+        work()
+    except Exception as exc:  # handed to the test to judge
+        return exc
+    return None
+
+
+@pytest.mark.parametrize("reader", [False, True])
+def test_a_fifo_swapped_in_after_the_check_neither_blocks_nor_is_written(tmp_path, reader):
+    # B8: open() of a FIFO blocked after the move with the drives still enabled
+    path = tmp_path / "log.csv"
+    check_writable(str(path), "--log")  # nothing there yet: fine
+    os.mkfifo(path)
+    held = os.open(path, os.O_RDONLY | os.O_NONBLOCK) if reader else None
+    try:
+        def write():
+            with open_output(str(path), "--log") as stream:
+                stream.write(b"x")
+        error = _in_time(write)
+    finally:
+        if held is not None:
+            os.close(held)
+    # written beside it and renamed onto its name, which opens nothing: the FIFO is replaced
+    assert error is None
+    assert not path.is_fifo() and path.read_bytes() == b"x"
+
+
+def test_a_character_device_is_written_in_place_and_its_failure_is_an_oserror():
+    with pytest.raises(OSError) as info, open_output("/dev/full", "--log") as stream:
+        stream.write(b"x" * 10)
+        stream.flush()
+    assert info.value.strerror == os.strerror(28)  # ENOSPC
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
+    path = tmp_path / "log.csv"
+    path.write_text("old")
+    with pytest.raises(RuntimeError), open_output(str(path), "--log") as stream:
+        stream.write(b"half")
+        raise RuntimeError("the disk filled")
+    assert path.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["log.csv"]
+
+
+KILLED_MIDWAY = """
+import os, signal, sys
+from cfstream.outfile import open_output
+with open_output(sys.argv[1], "--log") as stream:
+    stream.write(b"half")
+    stream.flush()
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_kill_midway_leaves_the_old_file_and_its_temporary_goes_with_the_next_write(tmp_path):
+    path = tmp_path / "log.csv"
+    path.write_text("old")
+    child = subprocess.run([sys.executable, "-c", KILLED_MIDWAY, str(path)], timeout=60,
+                           check=False)
+    assert child.returncode == -signal.SIGKILL
+    assert path.read_text() == "old"
+    strays = [p.name for p in tmp_path.iterdir() if p.name != "log.csv"]
+    assert len(strays) == 1 and strays[0].endswith(".tmp")  # what SIGKILL cannot clean up
+    with open_output(str(path), "--log") as stream:
+        stream.write(b"new")
+    assert [p.name for p in tmp_path.iterdir()] == ["log.csv"]
+    assert path.read_text() == "new"
+
+
+def test_a_temporary_of_a_live_writer_is_left_alone(tmp_path):
+    path = tmp_path / "log.csv"
+    live = tmp_path / f".log.csv.cfstream-{os.getppid()}.tmp"
+    live.write_text("someone is writing")
+    with open_output(str(path), "--log") as stream:
+        stream.write(b"new")
+    assert live.exists()
