@@ -25,13 +25,20 @@ MAX_NODES = 20_000
 #: Longest integer accepted by the parser (digits). Far beyond any float (309 digits), so the
 #: key's own check still names a too-large number; below Python's int-conversion limit (4300).
 MAX_INT_DIGITS = 1000
+#: Deepest nesting of flow lists and mappings (``[...]``, ``{...}``) accepted (a config's
+#: deepest key is 7 levels down).
+MAX_DEPTH = 64
 
 
 def join(path: str, key: str | int) -> str:
     """The key path of ``key`` inside ``path``: ``a.b`` for names, ``a[0]`` for indices (the
-    dotted paths every error about a file's content names)."""
+    dotted paths every error about a file's content names). A name holding a character that
+    does not print (a newline, a form feed, an escape sequence) is shown quoted with it
+    escaped: the error stays one line, and a file cannot write to the terminal through it."""
     if isinstance(key, int):
         return f"{path}[{key}]"
+    if not key.isprintable():
+        key = repr(key)
     return f"{path}.{key}" if path else key
 
 
@@ -116,6 +123,7 @@ def parse_yaml(text: str, source: str) -> Any:
     if len(text.encode("utf-8")) > MAX_FILE_BYTES:
         raise ConfigError(source, f"larger than {MAX_FILE_BYTES} bytes")
     try:
+        _check_depth(text, source)
         tree = yaml.load(text, Loader=StrictLoader)  # a SafeLoader: no arbitrary objects
         size = _tree_size(tree, {})
     except yaml.YAMLError as exc:
@@ -128,6 +136,42 @@ def parse_yaml(text: str, source: str) -> Any:
     if size > MAX_NODES:
         raise ConfigError(source, f"expands to more than {MAX_NODES} YAML nodes")
     return tree
+
+
+_OPENS = (yaml.FlowSequenceStartToken, yaml.FlowMappingStartToken)
+_CLOSES = (yaml.FlowSequenceEndToken, yaml.FlowMappingEndToken)
+
+
+def _check_depth(text: str, source: str) -> None:
+    """Refuse text whose flow collections (``[...]``, ``{...}``) nest deeper than MAX_DEPTH,
+    found by scanning its tokens and stopping there: PyYAML's scanner slows with the square
+    of the flow depth (a 6 KB job of 3000 ``[`` took 14 s to refuse), so it is bounded before
+    the text is parsed. Block nesting needs indentation, so the size limit bounds it (to
+    about 360 levels). Text whose brackets, quoted ones too, nest at most MAX_DEPTH deep
+    needs no scan."""
+    if _bracket_depth(_BRACKETS.sub("", text)) <= MAX_DEPTH:
+        return
+    depth = 0
+    for token in yaml.scan(text, Loader=StrictLoader):
+        if isinstance(token, _OPENS):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ConfigError(source, f"nested too deeply (more than {MAX_DEPTH} levels, "
+                                          f"at line {token.start_mark.line + 1})")
+        elif isinstance(token, _CLOSES):
+            depth -= 1
+
+
+_BRACKETS = re.compile(r"[^\[\]{}]+")
+
+
+def _bracket_depth(brackets: str) -> int:
+    """How deep ``brackets`` (only ``[]{}``) nest, at most."""
+    depth = deepest = 0
+    for char in brackets:
+        depth = depth + 1 if char in "[{" else max(0, depth - 1)
+        deepest = max(deepest, depth)
+    return deepest
 
 
 def _tree_size(node: Any, seen: dict[int, int]) -> int:

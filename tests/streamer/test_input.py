@@ -320,3 +320,24 @@ def test_run_requires_its_job_in_the_usage_and_in_one_line(capsys):
 ])
 def test_an_empty_collection_is_called_empty(config, text, words):
     assert words in str(refusal(lambda: parse_job_text(text, config, "job.yaml")))
+
+
+def test_nesting_is_bounded_before_the_quadratic_scanner_runs():
+    # Found by the fuzzer: a 6 KB job of 3000 nested lists took PyYAML 14 s to refuse (its
+    # scanner slows with the square of the flow depth); now counted and refused first.
+    with pytest.raises(ConfigError) as info:
+        parse_yaml("axis: trolley\ndistance: " + "[" * 3000 + "]" * 3000 + "\n", "job.yaml")
+    assert str(info.value) == "job.yaml: nested too deeply (more than 64 levels, at line 2)"
+    assert parse_yaml("a: " + "[" * 64 + "]" * 64, "j")["a"] is not None
+    with pytest.raises(ConfigError):
+        parse_yaml("a: " + "[" * 65 + "]" * 65, "j")
+    assert parse_yaml("name: '" + "[" * 100 + "'\n", "j") == {"name": "[" * 100}  # quoted
+
+
+def test_a_key_that_does_not_print_is_shown_escaped_in_one_line(config):
+    # Found by the fuzzer: a key holding a form feed split the one-line refusal in two; an
+    # escape sequence would have written to the terminal.
+    with pytest.raises(ConfigError) as info:
+        parse_job_text("axis: trolley\ndistance: 1\n\"\\e[2J\\fx\": 1\n", config, "job.yaml")
+    assert str(info.value).startswith("'\\x1b[2J\\x0cx': unknown key")
+    assert str(info.value).isprintable()

@@ -1,0 +1,82 @@
+"""Input fuzzing, the long run: hostile config and job files, command-line numbers and crane
+parameters (the fuzzers of tests/fuzz_support.py, whose short run is tests/test_fuzz_inputs.py)
+through the CLI in-process and the plan-time checks. Prints, per fuzzer and in total, the cases
+run, the exit-code histogram (an exception's name where one escaped), the slowest case and the
+findings: tracebacks, refusals in more than one line, cases slower than 30 s. The address space
+is capped (``--memory``, GB) so that an allocation blow-up is a MemoryError found, not a
+machine brought down. Exits 1 when anything was found.
+
+    .venv/bin/python bench/fuzz_inputs.py [--cases 100000] [--only config job ...] [--seed N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from fuzz_support import FUZZERS, Tally, scratch, timed
+from hypothesis import HealthCheck, Phase, given, seed, settings
+
+import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
+
+#: Share of the cases per fuzzer (the file fuzzers run whole commands; numbers are cheap).
+WEIGHTS = {"config": 0.3, "job": 0.25, "cli-numbers": 0.3, "crane": 0.15}
+
+
+def run(name: str, cases: int, random_seed: int) -> Tally:
+    """``cases`` cases of the fuzzer ``name``, judged and counted (nothing is shrunk)."""
+    tally = Tally()
+    with scratch() as directory:
+        @seed(random_seed)
+        @settings(max_examples=cases, deadline=None, database=None, phases=[Phase.generate],
+                  suppress_health_check=list(HealthCheck))
+        @given(FUZZERS[name](directory))
+        def case(work):
+            timed(tally, work)
+
+        case()
+    return tally
+
+
+def report(name: str, tally: Tally, seconds: float) -> None:
+    exits = ", ".join(f"{code}: {count}" for code, count in sorted(tally.exits.items()))
+    print(f"{name:<12} {tally.cases:>7} cases in {seconds:7.1f} s  exits {{{exits}}}  "
+          f"slowest {tally.slowest:.2f} s  findings {len(tally.findings)}", flush=True)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cases", type=int, default=100_000, help="cases in all")
+    parser.add_argument("--only", nargs="+", choices=sorted(FUZZERS), help="these fuzzers")
+    parser.add_argument("--seed", type=int, default=0, help="hypothesis seed (default 0)")
+    parser.add_argument("--memory", type=float, default=4.0, help="address space cap, GB")
+    args = parser.parse_args()
+    limit = int(args.memory * 2**30)
+    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    names = args.only or list(WEIGHTS)
+    total = Tally()
+    weight = sum(WEIGHTS[n] for n in names)
+    for name in names:
+        start = time.perf_counter()
+        tally = run(name, max(1, round(args.cases * WEIGHTS[name] / weight)), args.seed)
+        report(name, tally, time.perf_counter() - start)
+        total.cases += tally.cases
+        total.exits.update(tally.exits)
+        total.findings += tally.findings
+        total.slowest = max(total.slowest, tally.slowest)
+    exits = ", ".join(f"{code}: {count}" for code, count in sorted(total.exits.items()))
+    tracebacks = sum(1 for f in total.findings if "escaped" in f or "traceback" in f)
+    print(f"total: {total.cases} cases, exits {{{exits}}}, tracebacks found {tracebacks}, "
+          f"other findings {len(total.findings) - tracebacks}, slowest {total.slowest:.2f} s")
+    for finding in total.findings[:20]:
+        print("---", finding, sep="\n")
+    return 1 if total.findings else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
