@@ -169,6 +169,8 @@ def round_down(value: float, digits: int = 6) -> float:
     if value <= 0.0 or not math.isfinite(value):
         return value
     quantum = 10.0 ** (math.floor(math.log10(value)) - digits + 1)
+    if quantum == 0.0:  # a subnormal value: its quantum underflows (found by the fuzzer)
+        return value
     return math.floor(value / quantum) * quantum
 
 

@@ -270,15 +270,17 @@ def _config_case(directory: Path, base: Path, data: st.DataObject) -> Callable[[
 
 
 def job_plans(directory: Path) -> st.SearchStrategy[Callable[[], Outcome]]:
-    """A hostile job against the paper's config: ``cfstream plan`` of the file, and the
-    loader with ``prepare`` (what ``run`` checks before enabling) on the same text."""
+    """A hostile job against the paper's config: the loader with ``prepare`` (what ``run``
+    checks before enabling), and ``cfstream plan`` of the file where that accepts it."""
     config = PAPER_CONFIG.read_text()
 
     def case(text: str) -> Callable[[], Outcome]:
         def run() -> Outcome:
-            planned = cli(["plan", written(directory, "job.yaml", text), "--config",
-                           os.fspath(PAPER_CONFIG)])
-            return planned if planned.finding else loaded(config, text)
+            checked = loaded(config, text)
+            if checked.exit != "0":  # the CLI adds its name to the one line: nothing more
+                return checked
+            return cli(["plan", written(directory, "job.yaml", text), "--config",
+                        os.fspath(PAPER_CONFIG)])
         return run
     return st.one_of(*(texts(job) for job in JOBS)).map(case)
 

@@ -90,3 +90,12 @@ def test_the_budget_walk_stops_at_the_first_infeasible_branch(monkeypatch):
     best = fastest_two_mode(1.0, 1e4, 5.0, 0.5, 0.001)
     assert 0.0 < best.fuel < 0.09
     assert best.command.distance == pytest.approx(0.001, rel=1e-9)
+
+
+def test_a_subnormal_distance_is_refused_not_divided_by_zero():
+    # Found by the fuzzer (plan --distance 5e-324): the refusal's stated fuel was rounded
+    # down by a quantum that underflowed to 0: ZeroDivisionError
+    with pytest.raises(PlanError) as info:
+        plan("closed-form", MoveRequest(distance=5e-324, alpha=0.678, modes=(1.45, 2.61),
+                                        fuel=1.0))
+    assert info.value.key == "fuel" and "the largest fuel that works is" in str(info.value)
