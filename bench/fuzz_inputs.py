@@ -28,9 +28,15 @@ import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfst
 WEIGHTS = {"config": 0.3, "job": 0.25, "cli-numbers": 0.3, "crane": 0.15}
 
 
+#: Cases between two progress lines (a run cut short still tells what it did).
+EVERY = 1000
+
+
 def run(name: str, cases: int, random_seed: int) -> Tally:
-    """``cases`` cases of the fuzzer ``name``, judged and counted (nothing is shrunk)."""
+    """``cases`` cases of the fuzzer ``name``, judged and counted (nothing is shrunk); a
+    progress line every EVERY cases."""
     tally = Tally()
+    start = time.perf_counter()
     with scratch() as directory:
         @seed(random_seed)
         @settings(max_examples=cases, deadline=None, database=None, phases=[Phase.generate],
@@ -38,6 +44,8 @@ def run(name: str, cases: int, random_seed: int) -> Tally:
         @given(FUZZERS[name](directory))
         def case(work):
             timed(tally, work)
+            if tally.cases % EVERY == 0:
+                report(f"{name} ...", tally, time.perf_counter() - start)
 
         case()
     return tally

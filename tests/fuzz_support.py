@@ -85,7 +85,8 @@ def hostile_values() -> st.SearchStrategy[Any]:
                           | st.dictionaries(st.text(max_size=8), inner, max_size=3),
                           max_leaves=8)
     deep = st.integers(1, 3000).map(lambda n: f"{_DEEP}{n}{_DEEP}")  # made by dump()
-    return st.one_of(leaf, leaf, nested, deep)
+    # deep nesting is refused first, but costs its scan (about 0.5 s): one value in ten
+    return st.one_of(*[leaf] * 7, nested, nested, deep)
 
 
 #: Marks a value :func:`dump` writes as that many nested flow lists (too deep to build as a
