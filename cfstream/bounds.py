@@ -77,6 +77,10 @@ PAYLOAD = Bounds(MASS.low, MASS.high, "kg", zero=True)
 GRAVITY = Bounds(0.1, 100.0, "m/s^2")
 #: Following-error limits (m).
 FOLLOWING_ERROR = Bounds(0.0, 100.0, "m", low_open=True)
+#: Sway tolerances (m): how far a load may swing at the start and the end of a move.
+SWAY = Bounds(0.0, 10.0, "m", low_open=True)
+#: Dwells at rest between a job's steps (s): a day (the tick count is bounded too).
+DWELL = Bounds(0.0, 86_400.0, "s", low_open=True)
 #: Time constants and delays of a drive model (s).
 DELAY = Bounds(0.0, 10.0, "s")
 #: Timeouts and waits of a drive's protocol (s).

@@ -62,6 +62,7 @@ from cfstream.bounds import (
     MODE_HZ,
     PERIOD,
     SPEED,
+    SWAY,
 )
 from cfstream.drivers.plant_settings import CraneSection, plant_settings, with_crane
 from cfstream.drivers.registry import drive_kinds, is_drive_kind
@@ -543,7 +544,7 @@ class AxisSection(Section):
         "the sway a move may start and end with: above it a move first cancels it, and a "
         "move ending above it is reported swaying (sway_exceeded); with an uncertainty, also "
         "the worst case over it that profile auto and robust plan to",
-        DEFAULT_RESIDUAL_TOLERANCE, unit="m", gt=0)
+        DEFAULT_RESIDUAL_TOLERANCE, unit="m", **SWAY.field())
     uncertainty: Annotated[UncertaintySection | None, NOT_NULL] = setting(
         "what the crane may really be: ranges of its parameters or modes_percent; "
         "residual_tolerance is then the worst case over it (profile auto, robust)", None)

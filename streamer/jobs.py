@@ -63,7 +63,7 @@ from pydantic import (
     model_validator,
 )
 
-from cfstream.bounds import ACCEL, FUEL, POSITION, SPEED
+from cfstream.bounds import ACCEL, DWELL, FUEL, POSITION, SPEED
 from cfstream.errors import ConfigError
 from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
 from cfstream.profiles.uncertainty import Uncertainty
@@ -480,7 +480,7 @@ class MovesStep(MovesGroup):
 class DwellStep(Section):
     """A step at rest: every axis of the job is held at zero velocity for ``dwell``."""
 
-    dwell: float = setting("how long to wait at rest", unit="s", gt=0)
+    dwell: float = setting("how long to wait at rest", unit="s", **DWELL.field())
 
     def step(self, config: Config, key: str) -> Step:
         return Step(dwell=self.dwell, key=key)

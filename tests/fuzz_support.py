@@ -185,6 +185,7 @@ class Outcome:
 
     exit: str
     finding: str | None
+    case: str = ""  #: what was run, for a finding the outcome does not word itself (slowness)
 
 
 def cli(argv: list[str]) -> Outcome:
@@ -195,7 +196,7 @@ def cli(argv: list[str]) -> Outcome:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             code = main(argv)
     except BaseException as exc:  # the finding itself: anything main let escape
-        return Outcome(type(exc).__name__, _escaped(argv, exc))
+        return Outcome(type(exc).__name__, _escaped(argv, exc), str(argv))
     lines = err.getvalue().splitlines()
     if "Traceback" in err.getvalue():
         return Outcome(str(code), f"{argv}: traceback printed:\n{err.getvalue()[-2000:]}")
@@ -203,7 +204,7 @@ def cli(argv: list[str]) -> Outcome:
         return Outcome(str(code), f"{argv}: exit {code}: {err.getvalue()[-500:]}")
     if code != 0 and len(lines) != 1:
         return Outcome(str(code), f"{argv}: exit {code} with {len(lines)} lines: {lines[:3]}")
-    return Outcome(str(code), None)
+    return Outcome(str(code), None, str(argv))
 
 
 def _escaped(argv: Any, exc: BaseException) -> str:
@@ -223,10 +224,10 @@ def loaded(config_text: str, job_text: str | None = None) -> Outcome:
     except CfstreamError as exc:
         if "\n" in str(exc):
             return Outcome("2", f"refusal in several lines: {str(exc)[:300]!r}")
-        return Outcome("2", None)
+        return Outcome("2", None, config_text[:200] + (job_text or "")[:200])
     except BaseException as exc:
         return Outcome(type(exc).__name__, _escaped((config_text[:300], job_text), exc))
-    return Outcome("0", None)
+    return Outcome("0", None, config_text[:200] + (job_text or "")[:200])
 
 
 def timed(tally: Tally, case: Callable[[], Outcome]) -> Outcome:
@@ -236,7 +237,7 @@ def timed(tally: Tally, case: Callable[[], Outcome]) -> Outcome:
     seconds = time.perf_counter() - start
     finding = outcome.finding
     if finding is None and seconds > SLOW:
-        finding = f"slow case: {seconds:.1f} s"
+        finding = f"slow case: {seconds:.1f} s: {outcome.case[:500]}"
     tally.add(outcome.exit, finding, seconds)
     return outcome
 
