@@ -3,6 +3,8 @@ verb that loads it (run, simulate, daemon start), before any drive is opened."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -45,8 +47,12 @@ def test_a_hostile_config_is_one_line_in_every_verb(tmp_path, capsys, verb, base
             "simulate": ["simulate", JOB, "--config", str(config)],
             "daemon": ["daemon", "--config", str(config), "--state-dir", str(tmp_path / "s"),
                        "--speed", "fast"]}[verb]
-    assert main(argv) == 2
-    out = capsys.readouterr()
-    assert out.out == ""
-    assert out.err.splitlines() == [f"cfstream {verb}: {words}"] or (
-        out.err.startswith(f"cfstream {verb}: {words}") and len(out.err.splitlines()) == 1)
+    if verb == "daemon":  # its own process: the daemon sets up logging for the process
+        done = subprocess.run([sys.executable, "-m", "cfstream", *argv], capture_output=True,
+                              text=True, timeout=120, check=False)
+        code, out, err = done.returncode, done.stdout, done.stderr
+    else:
+        code = main(argv)
+        out, err = capsys.readouterr()
+    assert (code, out) == (2, "")
+    assert err.startswith(f"cfstream {verb}: {words}") and len(err.splitlines()) == 1
