@@ -43,7 +43,10 @@ def run(name: str, cases: int, random_seed: int) -> Tally:
                   suppress_health_check=list(HealthCheck))
         @given(FUZZERS[name](directory))
         def case(work):
+            found = len(tally.findings)
             timed(tally, work)
+            for finding in tally.findings[found:]:  # at once: a run cut short still shows it
+                print("--- finding", finding, sep="\n", flush=True)
             if tally.cases % EVERY == 0:
                 report(f"{name} ...", tally, time.perf_counter() - start)
 

@@ -1,8 +1,9 @@
 """Fuzzers of cfstream's outside input: hostile config and job files, command-line numbers,
 crane parameters. Each case runs what a user would run (the CLI in-process, or the loader and
 the plan-time checks that ``run`` passes before it enables a drive) and is judged by one rule:
-exit 0, or a refusal in ONE line (exit 2; 3 for a trip; 1 for a drive's own failure), never an
-exception escaping, never a traceback printed, never minutes or gigabytes.
+exit 0, or a refusal in ONE line (exit 2; 1 for a drive's own failure; a trip, exit 3, may
+print warnings before its line), never an exception escaping, never a traceback printed,
+never minutes or gigabytes.
 
 Used by tests/test_fuzz_inputs.py (a short run in CI, asserting) and bench/fuzz_inputs.py
 (the long run: cases, exit-code histogram, tracebacks found). The strategies are hypothesis's;
@@ -202,7 +203,10 @@ def cli(argv: list[str]) -> Outcome:
         return Outcome(str(code), f"{argv}: traceback printed:\n{err.getvalue()[-2000:]}")
     if code not in (0, 1, 2, 3):
         return Outcome(str(code), f"{argv}: exit {code}: {err.getvalue()[-500:]}")
-    if code != 0 and len(lines) != 1:
+    if code == 3:  # a trip: the summary, warnings, then the reason as the last line
+        if not (lines and lines[-1].startswith(f"cfstream {argv[0]}: tripped: ")):
+            return Outcome("3", f"{argv}: a trip not told last: {lines[-3:]}", str(argv))
+    elif code != 0 and len(lines) != 1:
         return Outcome(str(code), f"{argv}: exit {code} with {len(lines)} lines: {lines[:3]}")
     return Outcome(str(code), None, str(argv))
 
