@@ -36,7 +36,7 @@ def check_plot_format(path: str, option: str) -> None:
     """Refuse (InputError naming ``option``, exit 2) before any work a figure path whose
     suffix matplotlib has no format for (a bare ``move`` it would write as ``move.png``, not
     where it was asked to); matplotlib missing is the install hint. Whether the file can be
-    written is cfstream.streamer.durable.check_writable's question."""
+    written is cfstream.outfile.check_writable's question."""
     pyplot()  # matplotlib is there (else the install hint, exit 2)
     from matplotlib.backend_bases import FigureCanvasBase
 
