@@ -81,6 +81,9 @@ FOLLOWING_ERROR = Bounds(0.0, 100.0, "m", low_open=True)
 SWAY = Bounds(0.0, 10.0, "m", low_open=True)
 #: Dwells at rest between a job's steps (s): a day (the tick count is bounded too).
 DWELL = Bounds(0.0, 86_400.0, "s", low_open=True)
+#: How long ``identify --excite`` records (s): an hour holds 57 swings of the longest cable
+#: in range (1 km, 63 s a swing); the record is allocated for it before the move.
+RECORD = Bounds(0.0, 3_600.0, "s", low_open=True)
 #: Time constants and delays of a drive model (s).
 DELAY = Bounds(0.0, 10.0, "s")
 #: Timeouts and waits of a drive's protocol (s).

@@ -57,9 +57,11 @@ from pydantic import (
 from cfstream.bounds import (
     ACCEL,
     FOLLOWING_ERROR,
+    LENGTH,
     MAX_STOP_TICKS,
     MODE,
     MODE_HZ,
+    PAYLOAD,
     PERIOD,
     SPEED,
     SWAY,
@@ -504,11 +506,14 @@ class HoistSection(Section):
     """The hoist's range: a job's ``cable_length`` and ``payload_mass`` are refused outside it."""
 
     min_length: Annotated[float | None, NOT_NULL] = setting(
-        "the shortest cable the hoist reaches", None, unit="m", gt=0, derived="no bound")
+        "the shortest cable the hoist reaches", None, unit="m", **LENGTH.field(),
+        derived="no bound")
     max_length: Annotated[float | None, NOT_NULL] = setting(
-        "the longest cable the hoist pays out", None, unit="m", gt=0, derived="no bound")
+        "the longest cable the hoist pays out", None, unit="m", **LENGTH.field(),
+        derived="no bound")
     max_payload: Annotated[float | None, NOT_NULL] = setting(
-        "the heaviest payload the crane lifts", None, unit="kg", ge=0, derived="no bound")
+        "the heaviest payload the crane lifts (0: only the empty hook)", None, unit="kg",
+        **PAYLOAD.field(), derived="no bound")
 
     @model_validator(mode="after")
     def _ordered(self) -> HoistSection:

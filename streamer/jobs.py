@@ -63,7 +63,7 @@ from pydantic import (
     model_validator,
 )
 
-from cfstream.bounds import ACCEL, DWELL, FUEL, POSITION, SPEED
+from cfstream.bounds import ACCEL, DWELL, FUEL, LENGTH, PAYLOAD, POSITION, SPEED, SWAY
 from cfstream.errors import ConfigError
 from cfstream.profiles.planner import POLICIES, PROFILES, MoveRequest
 from cfstream.profiles.uncertainty import Uncertainty
@@ -275,17 +275,17 @@ class MoveSection(Section):
     cable_length: Annotated[float | None, NOT_NULL] = setting(
         "the hoist's cable (trolley to hook) for this move: the axis's crane modes and its "
         "simulated plant follow (the axis's modes must be {crane: ...}); within its hoist range",
-        None, unit="m", gt=0, derived="the configured crane's")
+        None, unit="m", **LENGTH.field(), derived="the configured crane's")
     payload_mass: Annotated[float | None, NOT_NULL] = setting(
         "the load for this move (0: the empty hook, one mode); as cable_length", None,
-        unit="kg", ge=0, derived="the configured crane's")
+        unit="kg", **PAYLOAD.field(), derived="the configured crane's")
     uncertainty: Annotated[UncertaintySection | None, NOT_NULL] = setting(
         "what the crane may really be for this move (the axis's keys)", None,
         derived="the axis's uncertainty")
     residual_tolerance: Annotated[float | None, NOT_NULL] = setting(
         "the worst residual sway this move may end with over the uncertainty (planning: "
         "profile auto and robust); the same meaning as the axis's key, for this move", None,
-        unit="m", gt=0, derived="the axis's residual_tolerance")
+        unit="m", **SWAY.field(), derived="the axis's residual_tolerance")
 
     @field_validator("axis")
     @classmethod

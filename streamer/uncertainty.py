@@ -20,25 +20,31 @@ from typing import Annotated
 import numpy as np
 from pydantic import Field, model_validator
 
+from cfstream.bounds import LENGTH, MASS
 from cfstream.errors import ModelError
 from cfstream.profiles.uncertainty import DESIGN_POINTS, Plants, Uncertainty, percent_grid
 from cfstream.schema import NOT_NULL, Section, problem, setting
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_linear_plants
 from cfstream.sim.uncertainty import box_uncertainty
 
-Range = Annotated[list[float], Field(min_length=2, max_length=2)]
+#: A range [lo, hi] of a crane parameter, each end within the parameter's sane range
+#: (cfstream.bounds; not 0: a box must not straddle the single pendulum).
+LengthRange = Annotated[list[Annotated[float, Field(**LENGTH.field())]],
+                        Field(min_length=2, max_length=2)]
+MassRange = Annotated[list[Annotated[float, Field(**MASS.field())]],
+                      Field(min_length=2, max_length=2)]
 
 
 class UncertaintySection(Section):
     """What the crane may really be: ranges of its parameters, or a percentage of the modes."""
 
-    cable_length: Annotated[Range | None, NOT_NULL] = setting(
+    cable_length: Annotated[LengthRange | None, NOT_NULL] = setting(
         "range [lo, hi] of the trolley-to-hook cable", None, unit="m")
-    rigging_length: Annotated[Range | None, NOT_NULL] = setting(
+    rigging_length: Annotated[LengthRange | None, NOT_NULL] = setting(
         "range [lo, hi] of the hook-to-payload rigging", None, unit="m")
-    hook_mass: Annotated[Range | None, NOT_NULL] = setting(
+    hook_mass: Annotated[MassRange | None, NOT_NULL] = setting(
         "range [lo, hi] of the hook mass", None, unit="kg")
-    payload_mass: Annotated[Range | None, NOT_NULL] = setting(
+    payload_mass: Annotated[MassRange | None, NOT_NULL] = setting(
         "range [lo, hi] of the payload mass", None, unit="kg")
     modes_percent: Annotated[float | None, NOT_NULL] = setting(
         "every design mode off by up to this much (instead of ranges)", None, unit="%",

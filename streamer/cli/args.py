@@ -10,7 +10,7 @@ from typing import Any
 
 from pydantic_core import PydanticCustomError
 
-from cfstream.bounds import ACCEL, FUEL, MODE, POSITION, SPEED
+from cfstream.bounds import ACCEL, FUEL, LENGTH, MODE, PAYLOAD, POSITION, SPEED, SWAY
 from cfstream.errors import ConfigError, PlanError
 from cfstream.profiles.planner import POLICIES, PROFILES, Plan, plan
 from cfstream.profiles.validate import nonzero, positive, sorted_modes, within
@@ -201,9 +201,9 @@ def _hung(move: Move, config: Config, cable_length: float | None,
         raise ConfigError(given, f"moves the modes of a crane, but axis {axis.name!r} gives "
                                  "its modes as frequencies: give them as {crane: ...}")
     if cable_length is not None:
-        positive("--cable-length", cable_length)
-    if payload_mass is not None and not (math.isfinite(payload_mass) and payload_mass >= 0):
-        raise PlanError("--payload-mass", f"must be a finite number >= 0, got {payload_mass:g}")
+        within("--cable-length", cable_length, LENGTH)
+    if payload_mass is not None:
+        within("--payload-mass", payload_mass, PAYLOAD)
     cable_length = move.cable_length if cable_length is None else cable_length
     payload_mass = move.payload_mass if payload_mass is None else payload_mass
     if (problem := hoist_problem(axis, cable_length, payload_mass)) is not None:
@@ -331,7 +331,7 @@ def _uncertainty(move: Move, args: argparse.Namespace, config: Config | None) ->
         tolerance = move.uncertainty.tolerance if move.uncertainty is not None else (
             axis.residual_tolerance if axis is not None else None)
     else:
-        positive("--residual-tolerance", tolerance)
+        within("--residual-tolerance", tolerance, SWAY)
     if args.modes_percent is None:
         if move.uncertainty is None:
             raise PlanError("--residual-tolerance", "needs an uncertainty (--modes-percent, "

@@ -17,8 +17,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from cfstream.errors import ConfigError, PlanError, WatchdogTrip
+from cfstream.bounds import POSITION, RECORD
+from cfstream.errors import ConfigError, WatchdogTrip
 from cfstream.profiles.planner import MoveRequest, plan
+from cfstream.profiles.validate import nonzero, within
 from cfstream.streamer.config import Config
 from cfstream.streamer.jobs import Job, Move
 from cfstream.streamer.loop.axes import open_drives
@@ -34,8 +36,7 @@ def excitation(config: Config, axis: str, travel: float) -> Move:
     if axis not in config.axes:
         raise ConfigError("--axis", f"unknown axis {axis!r}; configured: "
                                     f"{', '.join(config.axes)}")
-    if not (np.isfinite(travel) and travel != 0.0):
-        raise PlanError("--travel", f"must be a non-zero distance in m, got {travel:g}")
+    within("--travel", nonzero("--travel", travel), POSITION)
     a = config.axes[axis]
     top = min(a.v_max, float(np.sqrt(abs(travel) * a.a_max)))  # the triangle's peak
     best, cap = -1.0, top
@@ -52,8 +53,7 @@ def excite(config: Config, axis: str, travel: float, record_seconds: float, *,
            speed: str = "realtime", cancel: threading.Event | None = None) -> Record:
     """Run the test move on the configured drive of ``axis`` and record ``record_seconds``
     of sway from its start; the record of trolley position, velocity and sway."""
-    if not (np.isfinite(record_seconds) and record_seconds > 0.0):
-        raise PlanError("--record", f"must be a positive duration in s, got {record_seconds:g}")
+    within("--record", record_seconds, RECORD)
     job = Job(name="identify", moves=(excitation(config, axis, travel),), source="--excite")
     prepared = prepare(job, config)
     hold = max(0, round(record_seconds / config.period) - prepared.ticks)

@@ -14,7 +14,13 @@ import yaml
 from cfstream.drivers.registry import DRIVERS
 from cfstream.schema import MAX_WHOLE, validate
 from cfstream.streamer.opcua_config import GatewayFile
-from cfstream.streamer.reference import DRIVE_SETTINGS, documents, main, stale
+from cfstream.streamer.reference import (
+    DRIVE_SETTINGS,
+    documents,
+    main,
+    settings_schema,
+    stale,
+)
 
 
 def test_the_committed_reference_is_what_the_schema_gives(repo_root):
@@ -55,19 +61,27 @@ def test_every_key_is_described_and_every_whole_number_bounded(name):
                     f"{section}.{key} is an unbounded whole number")
 
 
-@pytest.mark.parametrize("name", ["config.schema.json", "job.schema.json"])
+#: Every schema of a file cfstream reads, and how many number keys it has at least.
+SCHEMAS = {"config.schema.json": 10, "job.schema.json": 10, "opcua": 3}
+
+
+def schema_of(name):
+    """The JSON Schema ``name`` (a generated file, or the OPC UA gateway's settings)."""
+    return settings_schema(GatewayFile) if name == "opcua" else json.loads(documents()[name])
+
+
+@pytest.mark.parametrize("name", SCHEMAS)
 def test_every_number_has_a_sane_range_on_both_sides(name):
     """The class of B7/B11: a physical parameter without an upper bound reached the
     arithmetic (v_max 1e7 sized a 19.8 GB buffer). Every number key states both bounds."""
-    schema = json.loads(documents()[name])
     numbers = 0
-    for section, key, prop in properties(schema):
+    for section, key, prop in properties(schema_of(name)):
         for kind in [prop, prop.get("items", {}), *prop.get("anyOf", [])]:
             if kind.get("type") == "number":
                 numbers += 1
                 assert {"minimum", "exclusiveMinimum"} & set(kind), f"{section}.{key}: no low"
                 assert {"maximum", "exclusiveMaximum"} & set(kind), f"{section}.{key}: no high"
-    assert numbers >= 10
+    assert numbers >= SCHEMAS[name]
 
 
 def test_units_and_derived_defaults_reach_the_reference():

@@ -96,6 +96,10 @@ def test_excite_refuses_a_drive_without_sway_feedback(capsys, tmp_path):
 
 @pytest.mark.parametrize(("argv", "words"), [
     (["--excite", "--axis", "trolley"], "--travel: is required"),
+    (["--excite", "--config", MY_CRANE, "--axis", "trolley", "--travel", "1e300"],
+     "--travel: must be in [-100000, 100000] m"),
+    (["--excite", "--config", MY_CRANE, "--axis", "trolley", "--travel", "0.5", "--record",
+      "1e12"], "--record: must be in (0, 3600] s"),
     ([], "LOG.csv"),
     (["log.csv", "--write-config", "c.yaml"], "--axis"),
 ])

@@ -204,6 +204,11 @@ def test_a_daemon_client_starts_without_importing_scipy(tmp_path):
      "--velocity-limit: must be in [1e-06, 20] m/s"),
     (("--modes", "1.45", "--accel", "1", "--fuel", "1e-300", "--distance", "1"),
      "--fuel: must be in [1e-09, 100000] s"),
+    ((JOB, *CONFIG, "--cable-length", "1e300"), "--cable-length: must be in [0.01, 1000] m"),
+    ((JOB, *CONFIG, "--payload-mass", "1e-300"),
+     "--payload-mass: must be 0 or in [0.001, 1e+07] kg"),
+    ((JOB, *CONFIG, "--modes-percent", "10", "--residual-tolerance", "1e300"),
+     "--residual-tolerance: must be in (0, 10] m"),
 ])
 def test_numbers_out_of_their_sane_range_are_refused_naming_the_flag(capsys, flags, words):
     code, out, err = run(capsys, "plan", *flags)

@@ -21,7 +21,7 @@ HOSTILE = [
     (PAPER, "      crane: *paper_crane\n", "      crane: {payload_mass: 1e300}\n",
      "axes.trolley.drive.crane.payload_mass: must be <= 1e+07, got 1e+300"),
     (PAPER, "payload_mass: 15.0", "payload_mass: 1e-300",
-     "axes.trolley.modes.crane.payload_mass: must be >= 0.001, got 1e-300"),
+     "axes.trolley.modes.crane.payload_mass: must be 0 or in [0.001, 1e+07] kg, got 1e-300"),
     (PAPER, "cable_length: 3.8", "cable_length: 1e300",
      "axes.trolley.modes.crane.cable_length: must be <= 1000, got 1e+300"),
     (PAPER, "v_max: 0.339", "v_max: 1e7", "axes.trolley.limits.v_max: must be <= 20"),

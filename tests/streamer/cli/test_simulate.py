@@ -185,8 +185,8 @@ def test_a_bad_drive_setting_names_its_key_path_and_the_config_file(capsys, tmp_
 
 @pytest.mark.parametrize(("argv", "words"), [
     # B11: LinAlgError from the eigensolver (payload 1e100 kg), ValueError (1e-300)
-    ((*CRANE, "--payload-mass", "1e100"), "--payload-mass: must be in [0.001, 1e+07] kg"),
-    ((*CRANE, "--payload-mass", "1e-300"), "--payload-mass: must be in [0.001, 1e+07] kg"),
+    ((*CRANE, "--payload-mass", "1e100"), "--payload-mass: must be 0 or in [0.001, 1e+07] kg"),
+    ((*CRANE, "--payload-mass", "1e-300"), "--payload-mass: must be 0 or in [0.001, 1e+07] kg"),
     ((*CRANE, "--period", "1e300"), "--period: must be <= 1 s"),
     ((*BENCHMARK, "--plant-modes", "5e-324", "3"), "--plant-modes: must be in [0.001"),
 ])
