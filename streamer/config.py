@@ -225,10 +225,11 @@ class AxisConfig:
         cable length and payload; None for a real drive (or a plant whose crane the driver
         will refuse when it is opened)."""
         plant = plant_settings(self.drive)
-        if plant is None:
+        crane = {} if plant is None else plant.get("crane") or {}
+        if plant is None or not isinstance(crane, Mapping):  # the driver refuses the latter
             return None
         try:
-            return hung(plant.get("crane") or {}, cable_length, payload_mass).modes()
+            return hung(crane, cable_length, payload_mass).modes()
         except ConfigError:
             return None
 

@@ -20,6 +20,9 @@ HOSTILE = [
     # (base config, text replaced, by, the key path named)
     (PAPER, "      crane: *paper_crane\n", "      crane: {payload_mass: 1e300}\n",
      "axes.trolley.drive.crane.payload_mass: must be <= 1e+07, got 1e+300"),
+    # the fuzzer's: a plant crane that is no mapping reached the mismatch check (TypeError)
+    (PAPER, "      crane: *paper_crane\n", "      crane: heavy\n",
+     "axes.trolley.drive.crane: must be a mapping, got text 'heavy'"),
     (PAPER, "payload_mass: 15.0", "payload_mass: 1e-300",
      "axes.trolley.modes.crane.payload_mass: must be 0 or in [0.001, 1e+07] kg, got 1e-300"),
     (PAPER, "cable_length: 3.8", "cable_length: 1e300",
