@@ -1,5 +1,6 @@
-"""Writing a file the user named (a cycle log, a CAN log, a figure, a report): checked before
-any work, opened so that it can neither block nor be left half-written.
+"""Writing a file the user named (a cycle log, a CAN log, a figure, a report, identify's
+config, the HMI's password file): checked before any work, opened so that it can neither
+block nor be left half-written.
 
 What may be written: a regular file (created if missing, replaced if there), or a character
 device such as /dev/null (written in place). A FIFO, a socket, a block device or a directory is
@@ -8,10 +9,12 @@ after the move, the drives still enabled, deaf to SIGTERM), a block device would
 overwritten.
 
 :func:`check_writable` asks before the work (nothing enabled yet): a refusal is a ConfigError
-naming the option, exit code 2. :func:`open_output` opens when the work is done: non-blocking
-(``O_NONBLOCK``: a FIFO swapped in meanwhile fails at once instead of blocking) and checked
-again on the open file (``fstat``). A regular file is written as a hidden temporary beside
-it and renamed into place once complete, so that it is never seen half-written; a temporary
+naming the option, exit code 2. :func:`open_output` opens when the work is done, checked again
+on the open file (``fstat``). A character device is opened non-blocking (``O_NONBLOCK``: a
+FIFO swapped in meanwhile fails at once instead of blocking). A regular file is written as a
+hidden temporary beside it, made new (``O_EXCL``: it opens nothing that was there), and
+renamed into place once complete, so that it is never seen half-written (:func:`replacing`,
+which the daemon's fsync'd writes share: ``durable.write_atomically``); a temporary
 that a kill -9 left behind (``.NAME.cfstream-PID.tmp``, its process gone) is removed by the
 next write of NAME. (``O_TMPFILE`` would leave none at all, but linking it needs /proc and a
 kernel that allows it, and the sandboxes CI runs in refuse the link with EXDEV.) Symbolic
@@ -60,26 +63,59 @@ def check_writable(path: str, option: str) -> None:
 
 
 @contextlib.contextmanager
-def open_output(path: str, option: str) -> Iterator[BinaryIO]:
+def open_output(path: str, option: str, *, mode: int | None = None,
+                sync: bool = False) -> Iterator[BinaryIO]:
     """``path`` open for writing (binary), put in place when the block ends without an error
-    (module docstring). ConfigError naming ``option`` when it is no longer a file that may be
-    written; OSError when writing fails (a full disk): the caller words it."""
+    (module docstring); a new file gets exactly ``mode`` (None: 0666 less the umask), and is
+    fsync'd before the rename with ``sync``. ConfigError naming ``option`` when it is no longer
+    a file that may be written; OSError when writing fails (a full disk): the caller words
+    it."""
     target = os.path.realpath(path)
     if _is_character_device(target):
-        with _opened(target, os.O_WRONLY | os.O_NONBLOCK, path, option) as stream:
+        try:
+            fd = os.open(target, os.O_WRONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        except OSError as exc:
+            if exc.errno == errno.ENXIO:  # a FIFO without a reader, opened non-blocking
+                raise ConfigError(option, f"{path} is a FIFO, not a regular file") from None
+            raise
+        with _checked(fd, path, option, closefd=True) as stream:
             yield stream
         return
     directory, name = os.path.split(target)
     _remove_strays(directory, name)
     temporary = os.path.join(directory, f".{name}{_MARK}{os.getpid()}.tmp")
+    with replacing(target, temporary, mode, sync=sync) as fd, \
+            _checked(fd, path, option, closefd=False) as stream:
+        yield stream
+
+
+@contextlib.contextmanager
+def replacing(target: str, temporary: str, mode: int | None = None, *,
+              sync: bool = False) -> Iterator[int]:
+    """The one write-a-temporary-then-rename of cfstream, shared by the user's files
+    (:func:`open_output`) and the daemon's state (``durable.write_atomically``, which also
+    makes the directory entry durable): ``temporary``, beside ``target``, made new (whatever
+    a crash left under its name removed first: a FIFO there would block, a link lead
+    elsewhere), with exactly ``mode`` (None: 0666 less the umask), as a file descriptor; when
+    the block ends without an error, fsync'd if ``sync``, closed and renamed onto ``target``
+    (a rename opens nothing: whatever is there, no block). On any error it is removed and
+    ``target`` left as it was."""
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(temporary)
+    fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC,
+                 0o666 if mode is None else mode)
     try:
-        with _opened(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NONBLOCK
-                     | os.O_NOFOLLOW, path,
-                     option) as stream:
-            yield stream
-        os.replace(temporary, target)  # a rename opens nothing: whatever is there, no block
+        try:
+            if mode is not None:
+                os.fchmod(fd, mode)  # exactly ``mode``, whatever the umask or an older file
+            yield fd
+            if sync:
+                os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(temporary, target)
     except BaseException:
-        with contextlib.suppress(OSError):
+        with contextlib.suppress(OSError):  # a full disk must not keep half a file
             os.unlink(temporary)
         raise
 
@@ -115,16 +151,10 @@ def _is_character_device(path: str) -> bool:
 
 
 @contextlib.contextmanager
-def _opened(target: str, flags: int, path: str, option: str) -> Iterator[BinaryIO]:
-    """``target`` opened with ``flags`` (non-blocking, not following a link), refused unless
-    regular or a character device once open, then set back to blocking writes."""
-    try:
-        fd = os.open(target, flags | os.O_CLOEXEC, 0o666)
-    except OSError as exc:
-        if exc.errno == errno.ENXIO:  # a FIFO without a reader, opened non-blocking
-            raise ConfigError(option, f"{path} is a FIFO, not a regular file") from None
-        raise
-    with os.fdopen(fd, "wb") as stream:
+def _checked(fd: int, path: str, option: str, *, closefd: bool) -> Iterator[BinaryIO]:
+    """``fd`` as a binary stream, refused unless a regular file or a character device once
+    open (``fstat``), then set back to blocking writes."""
+    with os.fdopen(fd, "wb", closefd=closefd) as stream:
         _require_writable_kind(os.fstat(fd).st_mode, path, option)
         os.set_blocking(fd, True)  # a full device reports ENOSPC, not EAGAIN
         yield stream

@@ -4,8 +4,9 @@ question.)"""
 
 from __future__ import annotations
 
-import contextlib
 import os
+
+from cfstream.outfile import replacing
 
 
 def write_all(fd: int, data: bytes) -> None:
@@ -39,21 +40,10 @@ def probe_space(directory: str, size: int) -> None:
 
 
 def write_atomically(path: str, data: bytes, mode: int = 0o640) -> None:
-    """Replace ``path`` by ``data`` all at once: write a hidden temporary, fsync, rename. The
-    file is new (its owner the writer, its mode ``mode``); a failed write leaves no
-    temporary behind."""
+    """Replace ``path`` by ``data`` all at once: write a hidden temporary (``.NAME.tmp``),
+    fsync, rename, fsync the directory (:func:`cfstream.outfile.replacing`). The file is new
+    (its owner the writer, its mode ``mode``); a failed write leaves no temporary behind."""
     directory, name = os.path.split(path)
-    temporary = os.path.join(directory, f".{name}.tmp")
-    fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, mode)
-    try:
-        os.fchmod(fd, mode)  # exactly ``mode``, whatever the umask or an older temporary
+    with replacing(path, os.path.join(directory, f".{name}.tmp"), mode, sync=True) as fd:
         write_all(fd, data)
-        os.fsync(fd)
-    except OSError:
-        os.close(fd)
-        with contextlib.suppress(OSError):  # a full disk must not keep half a file
-            os.unlink(temporary)
-        raise
-    os.close(fd)
-    os.rename(temporary, path)
     fsync_directory(directory)

@@ -6,7 +6,8 @@ ratios, with a comment saying where they came from. Where the modes were ``{cran
 the axis's simulated plant carried that crane (it named none of its own), the crane moves into
 the plant's section, so that the plant still simulates it. The written text must still load
 with cfstream's strict YAML 1.2 loader and validate as a config, or nothing is written; it
-replaces the file atomically.
+replaces the file atomically, through :func:`cfstream.outfile.open_output` (a FIFO or a device
+swapped in is refused, never blocks), fsync'd, with the file's own permissions.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from typing import Any
 
 from cfstream.drivers.plant_settings import plant_path
 from cfstream.errors import ConfigError
+from cfstream.outfile import open_output
 from cfstream.streamer.config import parse_config
-from cfstream.streamer.durable import write_atomically
+from cfstream.streamer.durable import fsync_directory
 from cfstream.textfile import read_text
 from cfstream.yamlfile import parse_yaml
 
@@ -60,8 +62,10 @@ def write_measured(path: str, axis: str, modes: Sequence[float], damping: Sequen
     yaml.dump(tree, out)
     text = out.getvalue()
     parse_config(parse_yaml(text, path), path)  # what cfstream will load, or nothing written
-    write_atomically(os.path.abspath(path), text.encode("utf-8"),
-                     mode=os.stat(path).st_mode & 0o777)
+    with open_output(path, "--write-config", mode=os.stat(path).st_mode & 0o777,
+                     sync=True) as stream:  # the user's config: it must survive a power loss
+        stream.write(text.encode("utf-8"))
+    fsync_directory(os.path.dirname(os.path.realpath(path)))
     return text
 
 

@@ -27,6 +27,7 @@ from pydantic.json_schema import models_json_schema
 
 from cfstream.drivers.can_config import CanSection
 from cfstream.drivers.plant_settings import PlantSection
+from cfstream.outfile import open_output
 from cfstream.schema import Section
 from cfstream.streamer.config import ConfigFile
 from cfstream.streamer.jobs import JobFile
@@ -268,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1 if names else 0
     args.output.mkdir(parents=True, exist_ok=True)
     for name, text in documents().items():
-        (args.output / name).write_text(text)
+        with open_output(str(args.output / name), "--output") as stream:
+            stream.write(text.encode("utf-8"))
     return 0
 
 

@@ -131,3 +131,33 @@ def test_a_temporary_of_a_live_writer_is_left_alone(tmp_path):
     with open_output(str(path), "--log") as stream:
         stream.write(b"new")
     assert live.exists()
+
+
+def test_a_mode_given_is_exact_whatever_the_umask_and_the_file_replaced(tmp_path):
+    # a password file or the user's own config keeps who may read it (identify --write-config)
+    path = tmp_path / "secret"
+    path.write_text("old")
+    path.chmod(0o644)
+    previous = os.umask(0)
+    try:
+        with open_output(str(path), "--set-password", mode=0o600) as stream:
+            stream.write(b"new")
+    finally:
+        os.umask(previous)
+    assert path.read_bytes() == b"new" and path.stat().st_mode & 0o777 == 0o600
+    assert os.listdir(tmp_path) == ["secret"]
+
+
+def test_the_daemons_durable_write_shares_the_temporary_and_its_cleanup(tmp_path):
+    # durable.write_atomically goes through the same replacing(): a failed write leaves the
+    # old file and no temporary, a written one has exactly its mode
+    from cfstream.streamer.durable import write_atomically
+
+    path = tmp_path / "state.json"
+    write_atomically(str(path), b"{}", mode=0o640)
+    assert path.stat().st_mode & 0o777 == 0o640
+    with pytest.raises(OSError):
+        write_atomically(str(tmp_path / "missing" / "state.json"), b"{}")
+    os.mkfifo(tmp_path / ".state.json.tmp")  # a crash's leftover: removed, never opened
+    write_atomically(str(path), b"[]")
+    assert path.read_bytes() == b"[]" and sorted(os.listdir(tmp_path)) == ["state.json"]

@@ -80,6 +80,8 @@ def execute(args: argparse.Namespace) -> int:
     if args.plot is not None:
         check_writable(args.plot, "--plot")
         check_plot_format(args.plot, "--plot")
+    if args.write_config is not None:  # before the fit, and before --excite moves anything
+        check_writable(args.write_config, "--write-config")
     record, count = _record(args)
     fit = identify_modes(record.t, record.position, record.sway, count,
                          velocity=record.velocity)

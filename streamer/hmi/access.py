@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 
 from cfstream.errors import ConfigError
+from cfstream.outfile import check_writable, open_output
 from cfstream.streamer.passwords import HASH_FORMAT, check_password, hash_password
 
 #: how long a session lasts after its last POST or refresh (s): about a shift
@@ -59,14 +60,14 @@ def read_password_file(path: str) -> str:
 
 
 def write_password_file(path: str, password: str) -> None:
-    """Write ``password``'s hash to ``path``, created with mode 0600 (replacing any)."""
+    """Write ``password``'s hash to ``path``, created with mode 0600 (replacing any), through
+    :func:`cfstream.outfile.open_output` (a FIFO there is refused, never blocks)."""
     if not password:
         raise ConfigError("--set-password", "the password is empty")
-    temporary = f"{path}.tmp{os.getpid()}"
-    fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
-    with os.fdopen(fd, "w", encoding="utf-8") as stream:
-        stream.write(f"# cfstream hmi password (scrypt)\n{hash_password(password)}\n")
-    os.replace(temporary, path)
+    check_writable(path, "--set-password")  # a directory, a socket: refused naming the flag
+    text = f"# cfstream hmi password (scrypt)\n{hash_password(password)}\n"
+    with open_output(path, "--set-password", mode=0o600) as stream:
+        stream.write(text.encode("utf-8"))
 
 
 @dataclass

@@ -4,7 +4,9 @@ emulator, --json, --plot, --write-config, and what is refused (exit 2, one line)
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,9 @@ import pytest
 from identify_support import OWN as DAMPED
 from identify_support import record
 
+from cfstream.outfile import check_writable
 from cfstream.sim.crane import CraneParams, crane_modes
+from cfstream.streamer.cli import identify as identify_cli
 from cfstream.streamer.cli.main import main
 from cfstream.streamer.config import load_config
 
@@ -64,6 +68,52 @@ def test_plot_and_write_config_keep_the_comments(capsys, bcb_log, tmp_path):
     assert axis.modes == pytest.approx(crane_modes(CraneParams()), rel=1e-4)
     assert axis.plant_modes() == pytest.approx(crane_modes(CraneParams()))  # crane kept
     assert "measured by cfstream identify" in after
+
+
+def test_write_config_keeps_the_files_permissions_and_leaves_no_temporary(capsys, bcb_log,
+                                                                          tmp_path):
+    config = tmp_path / "c.yaml"
+    shutil.copy(ROOT / "config.yaml", config)
+    config.chmod(0o600)  # whoever may not read it before may not after
+    code, _, err = run(capsys, "identify", bcb_log, "--write-config", config, "--axis",
+                       "trolley")
+    assert code == 0, err
+    assert config.stat().st_mode & 0o777 == 0o600
+    assert os.listdir(tmp_path) == ["c.yaml"]
+
+
+def test_a_figure_swapped_for_a_fifo_after_the_check_is_replaced_not_blocked(
+        capsys, bcb_log, tmp_path, monkeypatch):
+    # B8's class: plot_identification opened the path itself (a FIFO blocked it)
+    figure = tmp_path / "id.png"
+
+    def check_then_swap(path, option):
+        check_writable(path, option)
+        os.mkfifo(path)
+
+    monkeypatch.setattr(identify_cli, "check_writable", check_then_swap)
+    outcome = []
+    worker = threading.Thread(daemon=True, target=lambda: outcome.append(
+        run(capsys, "identify", bcb_log, "--plot", figure)))
+    worker.start()
+    worker.join(120)
+    assert not worker.is_alive(), "blocked on the FIFO"
+    assert outcome[0][0] == 0
+    assert figure.is_file() and figure.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_write_config_into_a_fifo_is_refused_before_the_test_move(capsys, tmp_path,
+                                                                   monkeypatch):
+    fifo = tmp_path / "c.yaml"
+    os.mkfifo(fifo)
+    moved = []
+    monkeypatch.setattr("cfstream.streamer.loop.excite.excite",
+                        lambda *a, **k: moved.append(a))
+    code, out, err = run(capsys, "identify", "--excite", "--config", MY_CRANE, "--axis",
+                         "trolley", "--travel", "0.5", "--speed", "fast", "--write-config",
+                         fifo)
+    assert (code, out, moved) == (2, "", [])
+    assert len(err.splitlines()) == 1 and f"{fifo}" in err and "is a FIFO" in err
 
 
 def test_excite_on_the_plant(capsys):

@@ -45,6 +45,25 @@ def test_the_password_file_is_written_0600_and_refused_when_others_may_read_it(t
         write_password_file(path, "")
 
 
+def test_a_password_file_is_written_through_outfile(tmp_path):
+    # checked first (a FIFO or a directory refused naming the flag: a FIFO would block),
+    # then a hidden temporary renamed onto it: an old file readable by others is replaced by
+    # one that is not, and no temporary is left beside it
+    path = tmp_path / "pw"
+    path.write_text("old")
+    path.chmod(0o644)
+    write_password_file(str(path), "s3cret")
+    assert os.stat(path).st_mode & 0o777 == 0o600
+    assert check_password("s3cret", read_password_file(str(path)))
+    assert os.listdir(tmp_path) == ["pw"]
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "folder").mkdir()
+    for name, kind in (("fifo", "is a FIFO"), ("folder", "is a directory")):
+        with pytest.raises(ConfigError) as refused:
+            write_password_file(str(tmp_path / name), "s3cret")
+        assert refused.value.key == "--set-password" and kind in str(refused.value)
+
+
 def test_set_password_from_stdin_and_a_bad_file_is_one_line_exit_2(tmp_path):
     path = tmp_path / "pw"
     done = subprocess.run([sys.executable, "-m", "cfstream", "hmi", "--set-password",
