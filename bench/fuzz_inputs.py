@@ -1,10 +1,11 @@
-"""Input fuzzing, the long run: hostile config and job files, command-line numbers and crane
-parameters (the fuzzers of tests/fuzz_support.py, whose short run is tests/test_fuzz_inputs.py)
-through the CLI in-process and the plan-time checks. Prints, per fuzzer and in total, the cases
-run, the exit-code histogram (an exception's name where one escaped), the slowest case and the
-findings: tracebacks, refusals in more than one line, cases slower than 30 s. The address space
-is capped (``--memory``, GB) so that an allocation blow-up is a MemoryError found, not a
-machine brought down. Exits 1 when anything was found.
+"""Input fuzzing, the long run: hostile config and job files, command-line numbers, crane
+parameters, the own crane's hoist and uncertainty (the fuzzers of tests/fuzz_support.py, whose
+short run is tests/test_fuzz_inputs.py) through the CLI in-process and the plan-time checks.
+Prints, per fuzzer and in total, the cases run, the exit-code histogram (an exception's name
+where one escaped), the slowest case and the findings: tracebacks, refusals in more than one
+line, cases slower than 30 s. The address space is capped (``--memory``, GB) so that an
+allocation blow-up is a MemoryError found, not a machine brought down. Exits 1 when anything was
+found.
 
     .venv/bin/python bench/fuzz_inputs.py [--cases 100000] [--only config job ...] [--seed N]
 """
@@ -25,7 +26,7 @@ from hypothesis import HealthCheck, Phase, given, seed, settings
 import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
 
 #: Share of the cases per fuzzer (the file fuzzers run whole commands; numbers are cheap).
-WEIGHTS = {"config": 0.3, "job": 0.25, "cli-numbers": 0.3, "crane": 0.15}
+WEIGHTS = {"config": 0.3, "job": 0.2, "cli-numbers": 0.3, "crane": 0.1, "hoist": 0.1}
 
 
 #: Cases between two progress lines (a run cut short still tells what it did).

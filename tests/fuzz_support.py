@@ -1,9 +1,9 @@
 """Fuzzers of cfstream's outside input: hostile config and job files, command-line numbers,
-crane parameters. Each case runs what a user would run (the CLI in-process, or the loader and
-the plan-time checks that ``run`` passes before it enables a drive) and is judged by one rule:
-exit 0, or a refusal in ONE line (exit 2; 1 for a drive's own failure; a trip, exit 3, may
-print warnings before its line), never an exception escaping, never a traceback printed,
-never minutes or gigabytes.
+crane parameters, the own crane's hoist and uncertainty. Each case runs what a user would run
+(the CLI in-process, or the loader and the plan-time checks that ``run`` passes before it
+enables a drive) and is judged by one rule: exit 0, or a refusal in ONE line (exit 2; 1 for a
+drive's own failure; a trip, exit 3, may print warnings before its line), never an exception
+escaping, never a traceback printed, never minutes or gigabytes.
 
 Used by tests/test_fuzz_inputs.py (a short run in CI, asserting) and bench/fuzz_inputs.py
 (the long run: cases, exit-code histogram, tracebacks found). The strategies are hypothesis's;
@@ -43,6 +43,15 @@ CAN_CONFIG = ROOT / "examples/config-can-virtual.yaml"
 TWO_AXIS_CONFIG = ROOT / "examples/config-two-axis.yaml"
 JOBS = [ROOT / "examples/jobs/trolley-4m.yaml", ROOT / "examples/jobs/trolley-4m-bcb.yaml",
         ROOT / "examples/jobs/trolley-home.yaml"]
+#: The own crane: {crane: ...} modes and a hoist range, to which an uncertainty is added.
+MY_CRANE_CONFIG = ROOT / "examples/config-my-crane.yaml"
+MY_CRANE_JOB = ROOT / "examples/jobs/my-crane-out.yaml"
+#: What an own-crane axis and its jobs may add: an uncertainty (crane ranges, or a percentage of
+#: the modes), the hoist of a move (the empty hook), a tolerance.
+CRANE_UNCERTAINTY = {"cable_length": [5.4, 6.6], "payload_mass": [300.0, 700.0]}
+HOIST_JOBS = [{"cable_length": 4.0, "payload_mass": 0.0},
+              {"payload_mass": 800.0, "residual_tolerance": 0.01,
+               "uncertainty": {"modes_percent": 10}}]
 #: A case taking longer than this (s) is a finding: an input must not buy minutes of work.
 SLOW = 30.0
 
@@ -347,9 +356,34 @@ def crane_params(directory: Path) -> st.SearchStrategy[Callable[[], Outcome]]:
     return st.one_of(st.builds(case, crane, st.sampled_from(["modes", "drive"])), payload)
 
 
+def hoist_plans(directory: Path) -> st.SearchStrategy[Callable[[], Outcome]]:
+    """The own crane with an uncertainty, and its job with a hoist, an uncertainty or a
+    tolerance (HOIST_JOBS), one of the two files mutated: the loader with ``prepare``, and
+    ``cfstream plan`` of the files where that accepts them."""
+    config = yaml.safe_load(MY_CRANE_CONFIG.read_text())
+    config["axes"]["trolley"]["uncertainty"] = CRANE_UNCERTAINTY
+    jobs = [{**yaml.safe_load(MY_CRANE_JOB.read_text()), **extra} for extra in HOIST_JOBS]
+
+    def case(texts: tuple[str, str]) -> Callable[[], Outcome]:
+        config_text, job_text = texts
+
+        def run() -> Outcome:
+            checked = loaded(config_text, job_text)
+            if checked.exit != "0":
+                return checked
+            return cli(["plan", written(directory, "job.yaml", job_text), "--config",
+                        written(directory, "config.yaml", config_text)])
+        return run
+    config_mutated = st.tuples(mutated(config).map(dump), st.sampled_from(jobs).map(dump))
+    job_mutated = st.tuples(st.just(dump(config)), st.sampled_from(jobs).flatmap(mutated)
+                            .map(dump))
+    return st.one_of(config_mutated, job_mutated).map(case)
+
+
 FUZZERS: dict[str, Callable[[Path], st.SearchStrategy[Callable[[], Outcome]]]] = {
     "config": config_runs,
     "job": job_plans,
     "cli-numbers": lambda _: cli_numbers(),
     "crane": crane_params,
+    "hoist": hoist_plans,
 }
