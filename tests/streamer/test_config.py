@@ -131,6 +131,14 @@ def test_config_errors_name_the_key_path(path, value, key, words):
     assert "test.yaml" in str(info.value)
 
 
+@pytest.mark.parametrize("key", ["payload_mass", "rigging_length"])
+def test_zero_is_the_single_pendulum_below_the_sane_range(key):
+    # 0 is an empty hook or a load at the hook (one mode); the range's low bound is for the
+    # rest: 1e-300 was ill-conditioned for the eigensolver (B11)
+    config = parse_config(with_change("axes.trolley.modes", {"crane": {key: 0}}), "test.yaml")
+    assert len(config.axes["trolley"].modes) == 1
+
+
 def test_a_stop_longer_than_its_bound_is_refused_before_anything_is_allocated():
     # each in its range, together a 5.4e6-tick stop: the loop would size its records for it
     tree = with_change("axes.trolley.limits.v_max", 19.0)
