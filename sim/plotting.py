@@ -47,13 +47,13 @@ def check_plot_format(path: str, option: str) -> None:
                                  f"{suffix!r}; use one of {', '.join(sorted(formats))}")
 
 
-def save(fig: Any, path: str) -> None:
+def save(fig: Any, path: str, dpi: int = 120) -> None:
     """Write ``fig`` to ``path`` in the format its suffix names, through
     :func:`cfstream.outfile.open_output`: a FIFO there cannot block the writer, and a kill
     midway leaves no half-written figure."""
     suffix = os.path.splitext(path)[1].lstrip(".").lower() or None
     with open_output(path, "figure") as stream:
-        fig.savefig(stream, format=suffix, dpi=120)
+        fig.savefig(stream, format=suffix, dpi=dpi)
 
 
 def plot_response(path: str, t: np.ndarray, rows: dict[str, np.ndarray], title: str,

@@ -19,7 +19,7 @@ from cfstream.errors import PlanError
 from cfstream.profiles.planner import AUTO_FAMILIES, MoveRequest, plan
 from cfstream.profiles.uncertainty import Uncertainty, worst_residual
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_linear_plants, crane_modes
-from cfstream.sim.plotting import pyplot
+from cfstream.sim.plotting import pyplot, save
 from cfstream.sim.uncertainty import box_uncertainty
 
 #: Grid points per parameter of the finer check.
@@ -165,5 +165,5 @@ def draw(fronts: Sequence[tuple[Front, list[tuple[float, float]]]], path: str) -
         ax.set_ylabel(f"worst-case residual hook sway (cm, {FINE} x {FINE} grid)")
         ax.set_title(f"{f.case.name}\n{f.case.label}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save(fig, path, dpi=110)
     plt.close(fig)
