@@ -31,8 +31,10 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfstream runs
 
@@ -51,27 +53,14 @@ from cfstream.sim.stepper import CraneStepper, step_setpoints
 from cfstream.streamer.config import parse_config
 from cfstream.streamer.loop.excite import excite
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from identify_support import record  # the tests' test move, found through the path just set
+
 PERIOD, ACCEL, VMAX, RECORD, NOISE, DAMPING = 0.035, 0.4, 0.5, 60.0, 1e-3, 0.02
 OWN = CraneParams(6.0, 1.5, 200.0, 500.0, damping_ratio=DAMPING)
 PAPER = CraneParams(damping_ratio=DAMPING)
 EMPTY = CraneParams(6.0, 1.5, 200.0, 0.0, damping_ratio=DAMPING)
-
-
-def test_move(params: CraneParams, distance: float = 0.5,
-              velocity_limit: float = VMAX) -> tuple[np.ndarray, ...]:
-    """(t, position, velocity, sway) of the bang-coast-bang test move on the nonlinear plant,
-    stepped as the plant drive steps it, RECORD s long."""
-    p = plan("bang-coast-bang", MoveRequest(distance, ACCEL, (), velocity_limit=velocity_limit))
-    held = setpoints(p.command, PERIOD)
-    count = round(RECORD / PERIOD)
-    held = np.concatenate([held, np.zeros(count - held.size)])
-    stepper = CraneStepper(params, DriveModel(accel_limit=ACCEL), nonlinear=True)
-    rows = []
-    for v in held:
-        rows.append(stepper.state())
-        stepper.advance(float(v), PERIOD)
-    position, velocity, sway = (np.array(c) for c in zip(*rows, strict=True))
-    return np.arange(count) * PERIOD, position, velocity, sway
 
 
 def errors(fit: ModalFit, params: CraneParams) -> tuple[list[float], ...]:
@@ -126,7 +115,7 @@ def report(fits: list[ModalFit], params: CraneParams) -> None:
 
 def case(title: str, params: CraneParams, seeds: int,
          velocity_limit: float = VMAX) -> list[ModalFit]:
-    t, x, v, y = test_move(params, velocity_limit=velocity_limit)
+    t, x, v, y = record(params, RECORD, nonlinear=True, velocity_limit=velocity_limit)
     fits, peer = [], []
     for seed in range(seeds):
         noisy = y + np.random.default_rng(seed).normal(0.0, NOISE, y.size)
@@ -197,7 +186,7 @@ def textbook_fit(t: np.ndarray, x: np.ndarray, v: np.ndarray, sway: np.ndarray,
 
 
 def timing(repeats: int) -> None:
-    t, x, v, y = test_move(PAPER)
+    t, x, v, y = record(PAPER, RECORD, nonlinear=True)
     noisy = y + np.random.default_rng(0).normal(0.0, NOISE, y.size)
     peaks = identify_modes(t, x, noisy, velocity=v).peaks
     assert len(peaks) == len(crane_modes(PAPER)), peaks
