@@ -83,12 +83,15 @@ def test_set_password_from_stdin_and_a_bad_file_is_one_line_exit_2(tmp_path):
 
 
 def test_sessions_lapse_and_are_bounded(monkeypatch):
+    # every session on the test's clock: one made on the machine's monotonic clock lapses
+    # after the test's sessions or before them depending on the machine's uptime (it failed
+    # past 8.3 h of uptime)
+    clock = [1000.0]
+    monkeypatch.setattr(access.time, "monotonic", lambda: clock[0])
     gate = Access(hash_password("pw"))
     assert gate.login("nope") is None
     token, session = gate.login("pw")
     assert gate.session(token) is session and gate.session("other") is None
-    clock = [1000.0]
-    monkeypatch.setattr(access.time, "monotonic", lambda: clock[0])
     token, _ = gate.login("pw")
     clock[0] += access.SESSION_S + 1
     assert gate.session(token) is None
