@@ -48,6 +48,7 @@ import yaml  # noqa: E402
 from daemon_support import (  # noqa: E402  (tests/, added above)
     DaemonProcess,
     realtime_config_text,
+    recovered,
     resources,
     wait_until,
 )
@@ -141,13 +142,7 @@ def flooded(daemon: DaemonProcess, hmi: HmiProcess) -> None:
     time.sleep(2.0)
     before = {name: resources(pid) for name, pid in pids.items()}
     flood(hmi.port)
-    after = before
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        time.sleep(1.0)
-        after = {name: resources(pid) for name, pid in pids.items()}
-        if all(after[n][:2] <= before[n][:2] for n in pids):
-            break
+    after = recovered(pids, before)
     print("after 200 event streams and 200 bare connections dropped: " + "; ".join(
         f"{name} fds {before[name][0]} -> {after[name][0]}, threads {before[name][1]} -> "
         f"{after[name][1]}, memory {before[name][2] / 1024:.1f} -> "

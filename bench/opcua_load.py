@@ -50,7 +50,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from asyncua import ua
-from daemon_support import DaemonProcess, realtime_config_text, resources, wait_until
+from daemon_support import DaemonProcess, realtime_config_text, recovered, resources, wait_until
 from deployed import busy_loops, deployed_realtime, load, steal_s, unit_nice
 from opcua_support import (
     GatewayProcess,
@@ -202,13 +202,7 @@ def flooded(daemon: DaemonProcess, gateway: GatewayProcess, keys) -> None:
     before = {name: resources(pid) for name, pid in pids.items()}
     for n in (1, 2):  # twice: memory that grows again with the second one is a leak
         refused = asyncio.run(flood(gateway, keys))
-        after = before
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            time.sleep(1.0)
-            after = {name: resources(pid) for name, pid in pids.items()}
-            if all(after[name][:2] <= before[name][:2] for name in pids):
-                break
+        after = recovered(pids, before)
         wait_until(lambda: daemon.request("telemetry")["ok"], 10)
         print(f"after flood {n} of 200 connections and 30 dropped sessions ({refused} of them "
               "refused at the gateway's limit): " + "; ".join(

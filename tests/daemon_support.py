@@ -139,6 +139,20 @@ def settled(pids: Mapping[str, int]) -> dict[str, tuple[int, int]] | None:
     return first if first == second else None
 
 
+def recovered(pids: Mapping[str, int], before: Mapping[str, tuple[int, int, int]],
+              timeout: float = 30.0) -> dict[str, tuple[int, int, int]]:
+    """The resources of each process in ``pids`` once its descriptors and threads are back
+    to ``before`` (read each second), or as they are at ``timeout``: after a flood."""
+    after = dict(before)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        time.sleep(1.0)
+        after = {name: resources(pid) for name, pid in pids.items()}
+        if all(after[name][:2] <= before[name][:2] for name in pids):
+            break
+    return after
+
+
 @functools.cache
 def may_use_sched_fifo() -> bool:
     """Whether this process may set SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit),
