@@ -1,20 +1,26 @@
 """Shapers designed numerically: the shortest positive-impulse shaper whose weighted residual
 stays within a tolerance on a set of plants (specified insensitivity, and the box design).
 
-For impulses A_i >= 0 (sum 1) on a time grid t_i = i dt, the condition
+For impulses A_i >= 0 (sum 1) at t_i = i dt, i < N, the condition
 
     sum_k c_sk |S(w_sk)| <= tol   for every plant s,   S(w) = sum_i A_i exp(j w t_i)
 
-is convex in A. Each |S| is bounded by an auxiliary s_m >= Re(exp(-j theta) S) for some
-directions theta, which makes it a linear program (HiGHS, through highspy). Only the
-constraints that bind are ever in it (constraint generation, the cutting-plane method): the
-program starts from a few plants with four directions each, and while its solution leaves a
-plant of the design set above the tolerance, that plant joins with its modes' tangent
-directions (theta = arg S(w), the cut that is exact at the current S). The program is a
-relaxation of the exact one at every step, so a minimum above the tolerance proves that no
-shaper of that length exists; a solution within it on every plant (evaluated exactly, in
-closed form) is a shaper that works. The program stays at a few dozen rows, and one HiGHS
-model serves every length, warm-started (a length is a bound change on the impulses).
+is convex in A, and reversing the shaper in time (A_i -> A_(N-1-i)) leaves every |S(w)| as it
+is (S becomes exp(j w T) conj(S), T = (N - 1) dt). The average of a shaper and its reverse is
+then at least as good, |S| being convex: the best shaper of N impulses may be taken symmetric,
+A_i = A_(N-1-i), with no loss. A symmetric shaper's transform is S(w) = exp(j w T / 2) R(w),
+
+    R(w) = sum_i A_i cos(w (t_i - T / 2)),
+
+real and linear in A, so |S| <= s is exactly the two rows R <= s and -R <= s: the design is a
+linear program in the ceil(N / 2) distinct impulses (HiGHS, through highspy), with no
+polygon or tangent approximation of |S|. Only the plants that bind are ever in it (constraint
+generation): the program starts from a few plants, and while its solution leaves a plant of
+the design set above the tolerance, the most violated join. Each plant's rows being exact, the
+program's minimum is that of the plants taken in, a lower bound of the whole set's: above the
+tolerance it proves that no shaper of N impulses exists; a solution within it on every plant
+(evaluated in closed form) is a shaper that works. A length moves the centre T / 2, so every
+coefficient: each length is a fresh model, holding the plants taken in so far.
 
 The shortest shaper is found by a search on the number of impulses: the best reachable
 residual falls as the grid grows (a shorter shaper is a longer one with zeros).
@@ -56,14 +62,13 @@ class Design:
 
 
 class _Program:
-    """The cutting-plane program of the module docstring for the plants ``w``, ``c`` (plants x
-    modes) on impulses on a grid of ``dt``, up to ``longest`` s (its ``top`` count). The
-    impulses' columns are added as far as a trial needs (a search that starts from a good
-    guess never carries the longest's columns, which every solve would price).
+    """The linear program of the module docstring for the plants ``w``, ``c`` (plants x
+    modes) on impulses on a grid of ``dt``, up to ``longest`` s (its ``top`` count), for one
+    length at a time.
 
-    Variables: the impulses A, r, and s per plant and mode taken in; minimize r subject to
-    sum A = 1, sum_k c_sk s_sk - r <= 0 per plant taken in, and the cuts
-    cos(w t_i - theta) A_i - s <= 0."""
+    Variables: r, the distinct impulses B_p (p < ceil(N / 2): A_p = A_(N-1-p) = B_p), and
+    s per plant and mode taken in; minimize r subject to sum A = 1, sum_k c_sk s_sk - r <= 0
+    per plant taken in, and +-R(w_sk) - s_sk <= 0 per mode of it."""
 
     def __init__(self, w: np.ndarray, c: np.ndarray, dt: float, longest: float) -> None:
         import highspy  # imported where used: only a robust or si design needs it
@@ -71,21 +76,11 @@ class _Program:
         self._highspy = highspy
         self.w, self.c, self.dt = w, c, dt
         self.top = max(2, math.ceil(longest / dt - 1e-9) + 1)
-        self.count = 0
-        self.times = np.zeros(0)
-        self.phasors = np.zeros((*w.shape, 0), dtype=complex)  # (plants, modes, count)
-        self.impulse_columns = np.zeros(0, dtype=np.int32)
-        self.s_columns: dict[int, int] = {}  # plant -> its first s column
-        self.cuts: list[tuple[int, int, float]] = []  # (plant, mode, theta) of each cut
-        self.cut_rows: list[int] = []  # and its row
+        self.taken: list[int] = []  # the plants in the program, kept from length to length
+        self.count = 0  # the length the model is built for (0: none yet)
         self.highs = highspy.Highs()  # type: ignore[no-untyped-call]  # highspy's untyped
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("presolve", "off")  # warm solves: presolve costs more
-        inf = highspy.kHighsInf
-        # r (column 0) and sum A = 1 (row 0, its impulses come with them)
-        self.highs.addCol(1.0, 0.0, inf, 0, np.zeros(0, dtype=np.int32), np.zeros(0))
-        self.highs.addRow(1.0, 1.0, 0, np.zeros(0, dtype=np.int32), np.zeros(0))
-        self.r_column = 0
 
     def impulses(self, duration: float) -> int:
         """The grid times a shaper of ``duration`` (s) spans, within the longest."""
@@ -94,69 +89,61 @@ class _Program:
     def extend(self, w: np.ndarray, c: np.ndarray) -> None:
         """Add plants to the design set (they join the program when they bind)."""
         self.w, self.c = np.vstack((self.w, w)), np.vstack((self.c, c))
-        self.phasors = np.concatenate(
-            (self.phasors, np.exp(1j * np.multiply.outer(w, self.times))))
+        if self.count:
+            self.cosines = np.vstack((self.cosines, self._cosines(w)))
 
-    def _grow(self, count: int) -> None:
-        """Impulse columns up to ``count``: 1 in sum A = 1, cos(w t_i - theta) in each cut."""
-        new = np.arange(self.count, count) * self.dt
-        phasors = np.exp(1j * np.multiply.outer(self.w, new))
-        self.times = np.concatenate((self.times, new))
-        self.phasors = np.concatenate((self.phasors, phasors), axis=-1)
-        first = self.highs.getNumCol()
-        added = count - self.count
-        if self.cuts:
-            plant, mode, theta = (np.array(x) for x in zip(*self.cuts, strict=True))
-            cut_values = (phasors[plant, mode] * np.exp(-1j * theta)[:, None]).real.T
-        else:
-            cut_values = np.zeros((added, 0))
-        rows = 1 + len(self.cuts)
-        index = np.broadcast_to(np.array([0, *self.cut_rows], dtype=np.int32), (added, rows))
-        values = np.hstack((np.ones((added, 1)), cut_values))
-        self.highs.addCols(added, np.zeros(added), np.zeros(added), np.zeros(added),
-                           index.size, np.arange(0, index.size, rows, dtype=np.int32),
-                           index.ravel(), values.ravel())
-        self.impulse_columns = np.concatenate(
-            (self.impulse_columns, first + np.arange(added, dtype=np.int32)))
+    def _cosines(self, w: np.ndarray) -> np.ndarray:
+        """R's coefficients at ``w`` (plants x modes x distinct impulses): each distinct
+        impulse's cosine, twice for a pair (once for the middle of an odd count)."""
+        cosines: np.ndarray = self.weights * np.cos(np.multiply.outer(w, self.offsets))
+        return cosines
+
+    def _build(self, count: int) -> None:
+        """A fresh model for ``count`` impulses, with the plants taken in so far (the box's
+        corners and centre, or a band's ends and middle, to start from)."""
+        pairs = (count + 1) // 2
+        self.offsets = (np.arange(pairs) - (count - 1) / 2.0) * self.dt
+        self.weights = np.where(2 * np.arange(pairs) == count - 1, 1.0, 2.0)
+        self.cosines = self._cosines(self.w)
         self.count = count
+        h, inf = self.highs, self._highspy.kHighsInf
+        h.clearModel()
+        h.addCol(1.0, 0.0, inf, 0, np.zeros(0, dtype=np.int32), np.zeros(0))  # r: column 0
+        h.addCols(pairs, np.zeros(pairs), np.zeros(pairs), np.full(pairs, inf), 0,
+                  np.zeros(pairs, dtype=np.int32), np.zeros(0, dtype=np.int32), np.zeros(0))
+        h.addRow(1.0, 1.0, pairs, np.arange(1, pairs + 1, dtype=np.int32), self.weights)
+        taken = self.taken or sorted({0, self.w.shape[0] // 2, self.w.shape[0] - 1})
+        self.taken = []
+        self._take(np.asarray(taken))
 
-    def _take(self, plant: int) -> int:
-        """The first s column of ``plant``, taking it into the program if it is not."""
-        if plant in self.s_columns:
-            return self.s_columns[plant]
-        inf, modes = self._highspy.kHighsInf, self.w.shape[1]
-        first = self.highs.getNumCol()
-        self.highs.addCols(modes, np.zeros(modes), np.zeros(modes), np.full(modes, inf), 0,
-                           np.zeros(modes, dtype=np.int32), np.zeros(0, dtype=np.int32),
-                           np.zeros(0))
-        self.highs.addRow(-inf, 0.0, modes + 1,
-                          np.append(first + np.arange(modes), self.r_column).astype(np.int32),
-                          np.append(self.c[plant], -1.0))
-        self.s_columns[plant] = first
-        return first
+    def _take(self, plants: np.ndarray) -> None:
+        """Take ``plants`` into the program: their s columns, plant rows and mode rows."""
+        if not plants.size:
+            return
+        h, inf = self.highs, self._highspy.kHighsInf
+        modes, pairs = self.w.shape[1], self.offsets.size
+        n = plants.size * modes
+        first = h.getNumCol()
+        h.addCols(n, np.zeros(n), np.zeros(n), np.full(n, inf), 0, np.zeros(n, dtype=np.int32),
+                  np.zeros(0, dtype=np.int32), np.zeros(0))
+        s = (first + np.arange(n)).reshape(plants.size, modes)
+        self._rows(np.hstack((s, np.zeros((plants.size, 1), dtype=int))),
+                   np.hstack((self.c[plants], -np.ones((plants.size, 1)))))
+        r = self.cosines[plants].reshape(n, pairs)
+        impulses = np.broadcast_to(np.arange(1, pairs + 1), (2 * n, pairs))
+        self._rows(np.hstack((impulses, np.tile(s.reshape(n, 1), (2, 1)))),
+                   np.hstack((np.vstack((r, -r)), -np.ones((2 * n, 1)))))
+        self.taken.extend(int(p) for p in plants)
 
-    def _cut(self, plant: int, theta: np.ndarray, directions: int = 1) -> None:
-        """Rows Re(exp(-j (theta_k + 2 pi q / directions)) S(w_k)) <= s_k for each mode k."""
-        first = self._take(plant)
-        modes = self.w.shape[1]
-        angles = (theta[:, None] + np.arange(directions) * (2.0 * math.pi / directions))
-        rows = (self.phasors[plant][:, None, :] * np.exp(-1j * angles)[:, :, None]).real
-        count, total = self.count, modes * directions
-        self.cut_rows.extend(range(self.highs.getNumRow(), self.highs.getNumRow() + total))
-        index = np.hstack((np.broadcast_to(self.impulse_columns, (total, count)),
-                           np.repeat(first + np.arange(modes), directions)[:, None]))
-        value = np.hstack((rows.reshape(total, count), -np.ones((total, 1))))
-        self.highs.addRows(total, np.full(total, -self._highspy.kHighsInf), np.zeros(total),
-                           index.size, np.arange(0, index.size, count + 1, dtype=np.int32),
+    def _rows(self, index: np.ndarray, value: np.ndarray) -> None:
+        """Rows ``value`` . x[``index``] <= 0, one per row of the (rows x entries) arrays."""
+        rows, entries = index.shape
+        self.highs.addRows(rows, np.full(rows, -self._highspy.kHighsInf), np.zeros(rows),
+                           index.size, np.arange(0, index.size, entries, dtype=np.int32),
                            index.ravel().astype(np.int32), value.ravel())
-        self.cuts.extend((plant, k, float(angles[k, q])) for k in range(modes)
-                         for q in range(directions))
 
-    def _solve(self, count: int) -> tuple[np.ndarray, float]:
-        """The program's minimum with impulses on the first ``count`` grid times only."""
-        upper = np.where(np.arange(self.count) < count, self._highspy.kHighsInf, 0.0)
-        self.highs.changeColsBounds(self.count, self.impulse_columns, np.zeros(self.count),
-                                    upper)
+    def _solve(self) -> tuple[np.ndarray, float]:
+        """The distinct impulses and r at the program's minimum."""
         self.highs.run()
         status = self.highs.getModelStatus()
         if status != self._highspy.HighsModelStatus.kOptimal:
@@ -164,39 +151,34 @@ class _Program:
             raise PlanError("robust", "the design's linear program failed: "
                                       f"{self.highs.modelStatusToString(status)}")
         x = np.asarray(self.highs.getSolution().col_value, dtype=float)
-        a = x[self.impulse_columns[:count]]
-        return np.where(a > NEGLIGIBLE, a, 0.0), float(x[self.r_column])
+        b = x[1:self.offsets.size + 1]
+        return np.where(b > NEGLIGIBLE, b, 0.0), float(x[0])
 
     def design(self, count: int, tolerance: float, name: str) -> tuple[Design | None, float]:
         """The best shaper of ``count`` impulses if it is within ``tolerance`` on every
         plant, with its residual; else None and a residual above the tolerance that some
         shaper of that length cannot avoid, or (``tolerance`` 0: the best reachable) the
         last shaper's, once the program's bound is within CONVERGED of it."""
-        if count > self.count:
-            self._grow(count)
-            if not self.s_columns:  # the box's corners and centre (a band's ends and
-                # middle), four directions each, to start from
-                for plant in sorted({0, self.w.shape[0] // 2, self.w.shape[0] - 1}):
-                    self._cut(plant, np.zeros(self.w.shape[1]), directions=4)
+        if count != self.count:
+            self._build(count)
         worst = math.inf
         for _ in range(ROUNDS):
-            a, bound = self._solve(count)
+            b, bound = self._solve()
             if bound > tolerance > 0.0:
                 return None, bound  # a relaxation: no shaper of this length does better
-            transform = self.phasors[:, :, :count] @ a / a.sum()
-            sway = np.sum(self.c * np.abs(transform), axis=-1)
+            sway = np.sum(self.c * np.abs(self.cosines @ b), axis=-1) / float(self.weights @ b)
             worst = float(np.max(sway))
             if worst <= tolerance or (tolerance == 0.0 and worst <= bound * (1 + CONVERGED)):
-                return self._design(a, worst, name), worst
-            for plant in np.argsort(sway)[::-1][:CUTS]:
-                if sway[plant] > max(tolerance, bound):
-                    self._cut(int(plant), np.angle(transform[plant]))
+                return self._design(b, worst, name), worst
+            most = np.argsort(sway)[::-1][:CUTS]
+            self._take(most[sway[most] > max(tolerance, bound)])
         return None, worst  # not decided within ROUNDS: taken as too short (never seen)
 
-    def _design(self, a: np.ndarray, residual: float, name: str) -> Design:
+    def _design(self, b: np.ndarray, residual: float, name: str) -> Design:
+        a = np.concatenate((b, b[::-1][self.count % 2:]))  # the middle once in an odd count
         keep = np.flatnonzero(a)
         amplitudes = a[keep] / a[keep].sum()
-        times = self.times[keep] - self.times[keep[0]]
+        times = (keep - keep[0]) * self.dt
         return Design(Shaper(name, tuple(float(v) for v in amplitudes),
                              tuple(float(v) for v in times)), residual)
 
@@ -250,9 +232,9 @@ def best_reachable(program: _Program) -> float:
 
 #: Frequencies per band a specified-insensitivity shaper is designed on.
 SI_POINTS = 25
-#: The SI design keeps V within the level times this: a margin for the band's frequencies
-#: between the design points (the 12-sided polygon's cos(pi / 12) that bounded |S| in the
-#: first design, kept so that the stored shaper is what the design gives).
+#: The SI design keeps V within the level times this, 3.4 % below it: a margin for the band's
+#: frequencies between its design points (the value is the first design's, whose 12-sided
+#: polygon bounded |S| by cos(pi / 12); the stored shaper's V is 4.72 % at most over the band).
 SI_MARGIN = math.cos(math.pi / 12)
 #: A box design aims this fraction below the tolerance: the worst residual between the points
 #: of its finest grid is up to a few 0.1 % above theirs (the issue's box and the bench's
@@ -269,9 +251,10 @@ EXCHANGES = 4
 #: it again and compares): the profile then plans without a linear program, in microseconds.
 SI_UNIT_BAND_04 = Shaper(
     "si",
-    (0.2400043430563526, 0.20731448672425973, 0.06896112743268229, 0.2477299068519184,
-     0.23599013593478696),
-    (0.0, 2.617993877991494, 2.8797932657906435, 3.926990816987241, 6.544984694978735))
+    (0.2382363156498994, 0.22394646155041392, 0.037817222799686655, 0.037817222799686655,
+     0.22394646155041392, 0.2382363156498994),
+    (0.0, 2.617993877991494, 2.8797932657906435, 3.665191429188092, 3.926990816987241,
+     6.544984694978735))
 
 
 def specified_insensitivity(w: float, band: float, level: float = 0.05) -> Shaper:
@@ -295,6 +278,18 @@ def unit_specified_insensitivity(band: float, level: float) -> Shaper:
         raise PlanError("si", f"no shaper within two periods keeps V <= {level:g} over a "
                               f"band of {band:g}")
     return design.shaper
+
+
+def symmetric_residual(shaper: Shaper, w: np.ndarray) -> np.ndarray:
+    """V_s(w) = |R(w)| of a shaper symmetric in time (every design here): one cosine per pair
+    of impulses, where Shaper.residual takes a cosine and a sine per impulse."""
+    count = len(shaper.times)
+    half = (count + 1) // 2
+    offsets = np.asarray(shaper.times[:half]) - 0.5 * shaper.duration
+    twice = np.arange(half) < count // 2  # each of a pair; the middle of an odd count once
+    amplitudes = np.asarray(shaper.amplitudes[:half]) * np.where(twice, 2.0, 1.0)
+    result: np.ndarray = np.abs(np.cos(np.multiply.outer(w, offsets)) @ amplitudes)
+    return result
 
 
 def _weights(reference: OnOffCommand, plants: Plants) -> np.ndarray:
@@ -331,7 +326,7 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
         design = shortest(program, tolerance, "robust", guess, low)
         if design is None:
             return None, best_reachable(program)
-        sway = np.sum(fine_c * design.shaper.residual(fine_w), axis=-1)
+        sway = np.sum(fine_c * symmetric_residual(design.shaper, fine_w), axis=-1)
         if float(np.max(sway)) <= tolerance:
             return design.shaper, float(np.max(sway))
         # the plants the coarse grid missed join the design set, and those close to the

@@ -1,0 +1,86 @@
+"""The numerical shaper design (profiles/robust.py): why a symmetric shaper loses nothing, that
+the designs are symmetric, and that the shortest one found is the shortest, checked against a
+program that does not assume the symmetry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+from cfstream.profiles.planner import MoveRequest, _trapezoid
+from cfstream.profiles.robust import (
+    SI_MARGIN,
+    SI_POINTS,
+    design_for,
+    symmetric_residual,
+    unit_specified_insensitivity,
+)
+from cfstream.profiles.shapers import Shaper
+from cfstream.sim.crane import CraneParams, crane_linear_model, crane_linear_plants, crane_modes
+from cfstream.sim.uncertainty import box_uncertainty
+
+
+def _transform(amplitudes: np.ndarray, dt: float, w: np.ndarray) -> np.ndarray:
+    return np.exp(1j * np.multiply.outer(w, np.arange(amplitudes.size) * dt)) @ amplitudes
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.0, 1.0), min_size=2, max_size=40).filter(lambda a: sum(a) > 0.01),
+       st.lists(st.floats(0.1, 20.0), min_size=1, max_size=20))
+def test_a_shaper_reversed_keeps_its_residual_and_the_average_of_both_is_no_worse(a, w):
+    """The module docstring's reason the design may take its shapers symmetric."""
+    a, w = np.asarray(a) / math.fsum(a), np.asarray(w)
+    forward = np.abs(_transform(a, 0.1, w))
+    assert np.abs(_transform(a[::-1], 0.1, w)) == pytest.approx(forward, abs=1e-12)
+    average = np.abs(_transform(0.5 * (a + a[::-1]), 0.1, w))
+    assert np.all(average <= forward + 1e-12)
+
+
+def _second_box_design() -> Shaper:
+    params = CraneParams(cable_length=2.0, rigging_length=1.0, hook_mass=30.0, payload_mass=50.0)
+    box = {"cable_length": (1.6, 2.4), "payload_mass": (20.0, 80.0)}
+    unc = box_uncertainty(params, box, crane_linear_model, 0.002, crane_linear_plants)
+    request = MoveRequest(2.0, 0.5, crane_modes(params), velocity_limit=0.25, uncertainty=unc)
+    shaper, worst = design_for(_trapezoid(request).command, unc)
+    assert shaper is not None and worst <= 0.002  # on the grid it was checked on
+    return shaper
+
+
+@pytest.mark.parametrize("shaper", [unit_specified_insensitivity(0.3, 0.05),
+                                    _second_box_design()], ids=["si", "box"])
+def test_designs_are_symmetric_and_their_residual_is_the_general_one(shaper):
+    assert shaper.amplitudes == pytest.approx(shaper.amplitudes[::-1], abs=1e-12)
+    times = np.asarray(shaper.times)
+    assert times == pytest.approx(shaper.duration - times[::-1], abs=1e-12)
+    assert min(shaper.amplitudes) > 0.0 and math.fsum(shaper.amplitudes) == pytest.approx(1.0)
+    w = np.linspace(0.2, 12.0, 997)
+    assert symmetric_residual(shaper, w) == pytest.approx(shaper.residual(w), abs=1e-12)
+
+
+def test_the_shortest_si_shaper_is_the_shortest_of_any_shape():
+    """One impulse fewer, no positive shaper (symmetric or not) keeps V within the level on
+    the design's frequencies: a relaxation (|S| bounded below by 64 of its projections)
+    solved without the symmetry already exceeds it."""
+    band, level = 0.3, 0.05
+    shaper = unit_specified_insensitivity(band, level)
+    dt = 2.0 * math.pi / 24.0
+    count = round(shaper.duration / dt)  # one impulse fewer than the design's
+    w = np.linspace(1.0 - band / 2.0, 1.0 + band / 2.0, SI_POINTS)
+    phasors = np.exp(1j * np.multiply.outer(w, np.arange(count) * dt))
+    angles = np.arange(64) * (2.0 * math.pi / 64)
+    rows = (phasors[:, None, :] * np.exp(-1j * angles)[None, :, None]).real.reshape(-1, count)
+    # variables: the impulses, then r; minimize r with each projection <= r and sum A = 1
+    result = linprog(np.append(np.zeros(count), 1.0),
+                     A_ub=np.hstack((rows, -np.ones((rows.shape[0], 1)))),
+                     b_ub=np.zeros(rows.shape[0]),
+                     A_eq=np.append(np.ones(count), 0.0)[None, :], b_eq=[1.0],
+                     bounds=[(0.0, None)] * count + [(None, None)], method="highs")
+    assert result.status == 0
+    assert result.fun > level * SI_MARGIN
+    # and the design itself is within it on those frequencies
+    assert float(np.max(shaper.residual(w))) <= level * SI_MARGIN * (1 + 1e-9)
