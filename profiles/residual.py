@@ -63,7 +63,7 @@ def residual_many(command: OnOffCommand, w: np.ndarray) -> np.ndarray:
     w = np.asarray(w, dtype=float)
     _, times = command.steps()
     shift = float(times[len(times) // 2] - times[0])
-    half = envelope.scale * _magnitudes(envelope.amplitudes, envelope.times, w)
+    half = envelope.scale * magnitudes(envelope.amplitudes, envelope.times, w)
     result: np.ndarray = half * np.abs(np.sin(0.5 * w * shift))
     return result
 
@@ -94,6 +94,49 @@ def _magnitudes(amplitudes: np.ndarray, times: np.ndarray, w: np.ndarray | float
     phase = np.multiply.outer(w, times)
     magnitudes: np.ndarray = np.hypot(np.cos(phase) @ amplitudes, np.sin(phase) @ amplitudes)
     return magnitudes
+
+
+#: How far steps may be from mirror symmetry (amplitudes, relative to the largest; times,
+#: relative to the span) for :func:`magnitudes` to take them as mirrored: rounding only.
+MIRROR_ROUNDING = 1e-13
+
+
+def magnitudes(amplitudes: np.ndarray, times: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """|sum_i A_i exp(j w t_i)| at each frequency of ``w``, with half the phases, and real
+    ones, when the steps mirror about their centre c (t_(n-1-i) = 2 c - t_i and A_(n-1-i) =
+    +-A_i, as a symmetric shaper and a shaped trapezoid's acceleration phase do): the sum is
+    then exp(j w c) times 2 sum_(i < n/2) A_i cos(w (t_i - c)) (plus the middle step) or
+    2 j sum_(i < n/2) A_i sin(w (t_i - c)): one cosine or sine per pair of steps where the
+    direct sum takes both for each step. Other steps are summed directly; the same values to
+    rounding (tested)."""
+    sign = _mirror(amplitudes, times)
+    if sign is None:
+        return _magnitudes(amplitudes, times, w)
+    half = len(times) // 2
+    phase = np.multiply.outer(w, times[:half] - 0.5 * (times[0] + times[-1]))
+    if sign > 0.0:
+        total = np.cos(phase) @ (2.0 * amplitudes[:half])
+        if len(times) % 2:
+            total = total + amplitudes[half]
+    else:  # the middle step of an odd count is its own negative: 0
+        total = np.sin(phase) @ (2.0 * amplitudes[:half])
+    result: np.ndarray = np.abs(total)
+    return result
+
+
+def _mirror(amplitudes: np.ndarray, times: np.ndarray) -> float | None:
+    """+1 (-1) when the steps mirror about their centre with equal (opposite) amplitudes,
+    to MIRROR_ROUNDING; None otherwise."""
+    if len(times) < 2:
+        return None
+    span = float(times[-1] - times[0])
+    if np.max(np.abs(times + times[::-1] - (times[0] + times[-1]))) > MIRROR_ROUNDING * span:
+        return None
+    largest = float(np.max(np.abs(amplitudes)))
+    for sign in (1.0, -1.0):
+        if np.max(np.abs(amplitudes - sign * amplitudes[::-1])) <= MIRROR_ROUNDING * largest:
+            return sign
+    return None
 
 
 def residual_on_grid(command: OnOffCommand, w_first: float, w_step: float,

@@ -280,18 +280,6 @@ def unit_specified_insensitivity(band: float, level: float) -> Shaper:
     return design.shaper
 
 
-def symmetric_residual(shaper: Shaper, w: np.ndarray) -> np.ndarray:
-    """V_s(w) = |R(w)| of a shaper symmetric in time (every design here): one cosine per pair
-    of impulses, where Shaper.residual takes a cosine and a sine per impulse."""
-    count = len(shaper.times)
-    half = (count + 1) // 2
-    offsets = np.asarray(shaper.times[:half]) - 0.5 * shaper.duration
-    twice = np.arange(half) < count // 2  # each of a pair; the middle of an odd count once
-    amplitudes = np.asarray(shaper.amplitudes[:half]) * np.where(twice, 2.0, 1.0)
-    result: np.ndarray = np.abs(np.cos(np.multiply.outer(w, offsets)) @ amplitudes)
-    return result
-
-
 def _weights(reference: OnOffCommand, plants: Plants) -> np.ndarray:
     """c = |g| alpha V_ref(w) / w^2 per plant and mode: the sway per unit shaper residual."""
     w, g = plants
@@ -326,7 +314,7 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
         design = shortest(program, tolerance, "robust", guess, low)
         if design is None:
             return None, best_reachable(program)
-        sway = np.sum(fine_c * symmetric_residual(design.shaper, fine_w), axis=-1)
+        sway = np.sum(fine_c * design.shaper.residual(fine_w), axis=-1)
         if float(np.max(sway)) <= tolerance:
             return design.shaper, float(np.max(sway))
         # the plants the coarse grid missed join the design set, and those close to the

@@ -30,7 +30,7 @@ import numpy as np
 
 from cfstream.errors import PlanError
 from cfstream.profiles.onoff import MERGE_TOLERANCE, OnOffCommand
-from cfstream.profiles.residual import magnitudes_on_grid
+from cfstream.profiles.residual import magnitudes, magnitudes_on_grid
 from cfstream.profiles.validate import positive
 
 #: The tolerable vibration of EI and two-hump EI (fraction of the unshaped response).
@@ -61,11 +61,10 @@ class Shaper:
         return self.times[-1]
 
     def residual(self, w: np.ndarray | float) -> np.ndarray:
-        """V_s(w), undamped: the shaped residual as a fraction of the unshaped one."""
-        phase = np.multiply.outer(np.asarray(w, dtype=float), np.asarray(self.times))
-        a = np.asarray(self.amplitudes)
-        result: np.ndarray = np.hypot(np.cos(phase) @ a, np.sin(phase) @ a)
-        return result
+        """V_s(w), undamped: the shaped residual as a fraction of the unshaped one (half the
+        phases for a shaper symmetric in time, as every undamped one here is)."""
+        return magnitudes(np.asarray(self.amplitudes), np.asarray(self.times),
+                          np.asarray(w, dtype=float))
 
 
 def _damped(name: str, weights: Sequence[float], halves: Sequence[float], w: float,

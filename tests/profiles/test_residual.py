@@ -18,7 +18,9 @@ from cfstream.profiles.onoff import OnOffCommand
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.residual import (
     TOLERANCE,
+    _mirror,
     insensitivity,
+    magnitudes,
     residual,
     residual_many,
     residual_on_grid,
@@ -251,3 +253,30 @@ def test_residual_many_is_the_residual_through_the_acceleration_phase():
                                    rtol=1e-9, atol=1e-13)
     odd = OnOffCommand((0.0, 1.0, 2.5), (1, -1, 0), 1.0)  # one pulse: no deceleration phase
     np.testing.assert_array_equal(residual_many(odd, w), residual(odd, w))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=30),
+       st.lists(st.floats(0.01, 3.0), min_size=1, max_size=30),
+       st.sampled_from(["mirrored", "opposite", "as drawn"]), st.booleans(),
+       st.floats(0.0, 50.0))
+def test_magnitudes_of_mirrored_steps_are_the_direct_sum(a, gaps, shape, odd, start):
+    """magnitudes' half-phase sums (steps mirrored with equal or opposite amplitudes) and its
+    fallback give |sum_i A_i exp(j w t_i)| to rounding."""
+    gaps = (gaps * len(a))[:len(a)]
+    left = start + np.cumsum([0.0, *gaps[:-1]])
+    centre = left[-1] + gaps[-1]
+    a = np.asarray(a)
+    if shape == "as drawn":
+        amplitudes, times = a, left
+    else:
+        sign = 1.0 if shape == "mirrored" else -1.0
+        middle = [a[0]] if odd and sign > 0.0 else [0.0] if odd else []
+        amplitudes = np.array([*a, *middle, *(sign * a[::-1])])
+        times = np.array([*left, *([centre] if odd else []), *(2.0 * centre - left[::-1])])
+        if np.any(a != 0.0):  # the half-phase sum is the one taken
+            assert _mirror(amplitudes, times) == sign
+    w = np.linspace(0.0, 40.0, 257)
+    direct = np.abs(np.exp(1j * np.multiply.outer(w, times)) @ amplitudes)
+    np.testing.assert_allclose(magnitudes(amplitudes, times, w), direct,
+                               atol=1e-11 * (1.0 + np.sum(np.abs(amplitudes))))

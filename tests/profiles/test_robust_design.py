@@ -17,7 +17,6 @@ from cfstream.profiles.robust import (
     SI_MARGIN,
     SI_POINTS,
     design_for,
-    symmetric_residual,
     unit_specified_insensitivity,
 )
 from cfstream.profiles.shapers import Shaper
@@ -53,13 +52,14 @@ def _second_box_design() -> Shaper:
 
 @pytest.mark.parametrize("shaper", [unit_specified_insensitivity(0.3, 0.05),
                                     _second_box_design()], ids=["si", "box"])
-def test_designs_are_symmetric_and_their_residual_is_the_general_one(shaper):
+def test_designs_are_symmetric_and_their_residual_is_the_direct_sum(shaper):
     assert shaper.amplitudes == pytest.approx(shaper.amplitudes[::-1], abs=1e-12)
     times = np.asarray(shaper.times)
     assert times == pytest.approx(shaper.duration - times[::-1], abs=1e-12)
     assert min(shaper.amplitudes) > 0.0 and math.fsum(shaper.amplitudes) == pytest.approx(1.0)
     w = np.linspace(0.2, 12.0, 997)
-    assert symmetric_residual(shaper, w) == pytest.approx(shaper.residual(w), abs=1e-12)
+    direct = np.abs(np.exp(1j * np.multiply.outer(w, times)) @ np.asarray(shaper.amplitudes))
+    assert shaper.residual(w) == pytest.approx(direct, abs=1e-12)
 
 
 def test_the_shortest_si_shaper_is_the_shortest_of_any_shape():
