@@ -447,17 +447,23 @@ def plan_auto(request: MoveRequest) -> Plan:
 
 def _peak_sway(p: Plan, unc: Uncertainty) -> float:
     """Largest sway (m) during the move on the nominal plant, the modes superposed: sampled
-    on a grid of a twentieth of the fastest mode's period."""
+    on a grid of a twentieth of the fastest mode's period.
+
+    Each mode's response to the steps A_i at t_i is alpha/w^2 sum_(t_i < t) A_i (1 - cos w
+    (t - t_i)) = alpha/w^2 (P(t) - Re(exp(j w t) Q(t))), P and Q the running sums of A_i and
+    A_i exp(-j w t_i) over the steps before t: one pass over the steps and one over the
+    samples, where summing every step at every sample takes their product."""
     w, g = unc.nominal
     c = p.command
     step = 2.0 * math.pi / float(np.max(w)) / 20.0
     t = np.arange(0.0, c.duration + step, step)
     a_steps, t_steps = c.steps()
-    # each mode's response to the steps: alpha A_i (1 - cos w (t - t_i)) / w^2 after t_i
-    lag = np.subtract.outer(t, t_steps)
+    before = np.searchsorted(t_steps, t, side="left")  # the steps with t_i < t
+    running = np.concatenate(([0.0], np.cumsum(a_steps)))[before]
     sway = np.zeros_like(t)
     for wk, gk in zip(w[0], g[0], strict=True):
-        resp = np.where(lag > 0.0, 1.0 - np.cos(wk * lag), 0.0) @ a_steps
+        turning = np.concatenate(([0.0], np.cumsum(a_steps * np.exp(-1j * wk * t_steps))))
+        resp = running - (np.exp(1j * wk * t) * turning[before]).real
         sway += gk * c.alpha * resp / (wk * wk)
     return float(np.max(np.abs(sway)))
 

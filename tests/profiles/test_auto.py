@@ -15,7 +15,7 @@ from cfstream.profiles.sampler import setpoints
 from cfstream.profiles.uncertainty import sway_residuals, worst_residual
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
 from cfstream.sim.drive_model import DriveModel
-from cfstream.sim.metrics import residual_vibration
+from cfstream.sim.metrics import max_deflection, residual_vibration
 from cfstream.sim.simulate import command_input
 from cfstream.sim.stepper import CraneStepper
 from cfstream.sim.uncertainty import box_uncertainty
@@ -125,3 +125,14 @@ def test_robust_plans_after_another_highs_model_ran():
     other.run()
     p = plan("robust", _request(0.0044))
     assert p.worst_residual <= 0.0044
+
+
+def test_each_candidates_peak_sway_is_the_simulated_one(auto_plan):
+    """The candidates' peak sway (running sums over the steps) is the largest hook offset of
+    the linear crane simulated through the move, to its sampling (a twentieth of a period
+    leaves the peak up to 1.3 % lower)."""
+    nominal = crane_linear_model(CraneParams())
+    for c in auto_plan.candidates:
+        simulated = float(max_deflection(nominal, command_input(plan(c.profile,
+                                                                      _request(0.0044)).command))[0])
+        assert c.peak_sway == pytest.approx(simulated, rel=0.013), c.profile
