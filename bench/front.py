@@ -27,6 +27,8 @@ from cfstream.sim.paper.front import CASES, Case, Front, draw, front, request, r
 
 #: Grid points per parameter of the finest check, finer than any grid the design uses.
 FINEST = 97
+#: The issue's target for one plan of auto with its worst case (s, two modes).
+TARGET = 0.050
 
 
 def timed(case: Case, profile: str, repeat: int) -> tuple[float, float]:
@@ -77,9 +79,11 @@ def report(f: Front, repeat: int) -> None:
     assert chosen_worst <= case.tolerance, f"{case.name}: auto leaves {chosen_worst:.3g} m"
     assert matched_duration < zvd.duration and matched_worst <= zvd.worst
     (wall, cpu), (peer_wall, peer_cpu) = timed(case, "auto", repeat), timed(case, "zvd", repeat)
+    verdict = "met" if cpu < TARGET else "missed"
     print(f"plan --profile auto: median {wall * 1000:.0f} ms wall, {cpu * 1000:.0f} ms CPU over "
-          f"{repeat} (target 50 ms); zvd {peer_wall * 1000:.0f} ms wall, {peer_cpu * 1000:.0f} "
-          f"ms CPU; auto / zvd {wall / peer_wall:.1f} (wall), {cpu / peer_cpu:.1f} (CPU)")
+          f"{repeat} (target {TARGET * 1000:.0f} ms CPU: {verdict}); zvd {peer_wall * 1000:.0f} "
+          f"ms wall, {peer_cpu * 1000:.0f} ms CPU; auto / zvd {wall / peer_wall:.1f} (wall), "
+          f"{cpu / peer_cpu:.1f} (CPU)")
 
 
 def main(args: argparse.Namespace) -> None:

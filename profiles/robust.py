@@ -47,7 +47,7 @@ from cfstream.profiles.uncertainty import DESIGN_POINTS, EXCHANGE_POINTS, Plants
 #: Impulses below this (after the LP) are dropped and the rest renormalized.
 NEGLIGIBLE = 1e-9
 #: Plants (the most violated) joining the program per round, and rounds per length at most.
-CUTS = 8
+JOINING = 8
 ROUNDS = 40
 #: The best reachable residual is taken once the program's bound is within this of it.
 CONVERGED = 1e-3
@@ -78,6 +78,10 @@ class _Program:
         self.top = max(2, math.ceil(longest / dt - 1e-9) + 1)
         self.taken: list[int] = []  # the plants in the program, kept from length to length
         self.count = 0  # the length the model is built for (0: none yet)
+        # the distinct impulses' offsets from the centre, their multiplicities, and R's
+        # coefficients at every plant of the design set, for that length
+        self.offsets, self.weights = np.zeros(0), np.zeros(0)
+        self.cosines = np.zeros((*w.shape, 0))
         self.highs = highspy.Highs()  # type: ignore[no-untyped-call]  # highspy's untyped
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("presolve", "off")  # warm solves: presolve costs more
@@ -170,7 +174,7 @@ class _Program:
             worst = float(np.max(sway))
             if worst <= tolerance or (tolerance == 0.0 and worst <= bound * (1 + CONVERGED)):
                 return self._design(b, worst, name), worst
-            most = np.argsort(sway)[::-1][:CUTS]
+            most = np.argsort(sway)[::-1][:JOINING]
             self._take(most[sway[most] > max(tolerance, bound)])
         return None, worst  # not decided within ROUNDS: taken as too short (never seen)
 
