@@ -21,6 +21,11 @@ kernel that allows it, and the sandboxes CI runs in refuse the link with EXDEV.)
 links are followed (a user's ``--log`` may be one; the file written is its target's): these
 are files the user asked for by name, unlike the daemon's own, which
 :func:`cfstream.textfile.read_text` reads without following.
+
+A file written while the work runs (the CAN traffic log, which grows for as long as the bus is
+open, and which a crash midway should leave holding the frames up to then) is opened by
+:func:`open_in_place` instead: in place, non-blocking and checked on the open file as above,
+and emptied only once known to be a regular file.
 """
 
 from __future__ import annotations
@@ -72,13 +77,8 @@ def open_output(path: str, option: str, *, mode: int | None = None,
     it."""
     target = os.path.realpath(path)
     if _is_character_device(target):
-        try:
-            fd = os.open(target, os.O_WRONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-        except OSError as exc:
-            if exc.errno == errno.ENXIO:  # a FIFO without a reader, opened non-blocking
-                raise ConfigError(option, f"{path} is a FIFO, not a regular file") from None
-            raise
-        with _checked(fd, path, option, closefd=True) as stream:
+        with _checked(_open_nonblocking(target, path, option, 0), path, option,
+                      closefd=True) as stream:
             yield stream
         return
     directory, name = os.path.split(target)
@@ -87,6 +87,26 @@ def open_output(path: str, option: str, *, mode: int | None = None,
     with replacing(target, temporary, mode, sync=sync) as fd, \
             _checked(fd, path, option, closefd=False) as stream:
         yield stream
+
+
+def open_in_place(path: str, option: str, *, new: bool = False) -> BinaryIO:
+    """``path`` open for writing (binary) from its start, in place: for a file written while
+    the work runs (module docstring), which the caller closes. Made if missing (with ``new``,
+    made new: ``O_EXCL``, FileExistsError if anything is there, which it leaves as it was).
+    ConfigError naming ``option`` when it is not a file that may be written (a FIFO or a
+    socket swapped in after :func:`check_writable` fails at once, never blocks), checked on
+    the open file before a regular file is emptied (a device is written as it is); OSError
+    when it cannot be opened: the caller words it."""
+    flags = os.O_CREAT | (os.O_EXCL if new else 0)  # no O_TRUNC: empty it once it is checked
+    stream = _checked(_open_nonblocking(path, path, option, flags), path, option,
+                      closefd=True)
+    try:
+        if stat.S_ISREG(os.fstat(stream.fileno()).st_mode):
+            os.ftruncate(stream.fileno(), 0)
+    except OSError:
+        stream.close()
+        raise
+    return stream
 
 
 @contextlib.contextmanager
@@ -150,14 +170,34 @@ def _is_character_device(path: str) -> bool:
         return False
 
 
-@contextlib.contextmanager
-def _checked(fd: int, path: str, option: str, *, closefd: bool) -> Iterator[BinaryIO]:
-    """``fd`` as a binary stream, refused unless a regular file or a character device once
-    open (``fstat``), then set back to blocking writes."""
-    with os.fdopen(fd, "wb", closefd=closefd) as stream:
+def _open_nonblocking(target: str, path: str, option: str, flags: int) -> int:
+    """``target`` (the file at ``path``) opened write-only with ``flags`` and ``O_NONBLOCK``,
+    so that a FIFO there never blocks: without a reader it fails at once, as a socket or a
+    directory does (ConfigError naming ``option``); with one, it is opened, and refused by
+    :func:`_checked`."""
+    try:
+        return os.open(target, os.O_WRONLY | os.O_NONBLOCK | os.O_CLOEXEC | flags, 0o666)
+    except OSError as exc:
+        if exc.errno in (errno.ENXIO, errno.EISDIR):  # a FIFO without a reader, a socket
+            with contextlib.suppress(OSError):  # (gone again meanwhile: the OSError below)
+                _require_writable_kind(os.stat(target).st_mode, path, option)
+        raise
+
+
+def _checked(fd: int, path: str, option: str, *, closefd: bool) -> BinaryIO:
+    """``fd`` as a binary stream, refused (closed again) unless a regular file or a character
+    device once open (``fstat``), then set back to blocking writes: on a regular file
+    ``O_NONBLOCK`` changes nothing, but on a character device (a terminal, a serial line) a
+    full buffer would fail a write with EAGAIN, half-written, where a blocking one waits (and
+    /dev/null never does; a full one, /dev/full, reports ENOSPC either way)."""
+    stream = os.fdopen(fd, "wb", closefd=closefd)
+    try:
         _require_writable_kind(os.fstat(fd).st_mode, path, option)
-        os.set_blocking(fd, True)  # a full device reports ENOSPC, not EAGAIN
-        yield stream
+    except ConfigError:
+        stream.close()
+        raise
+    os.set_blocking(fd, True)
+    return stream
 
 
 def _require_writable_kind(mode: int, path: str, option: str) -> None:

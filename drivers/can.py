@@ -30,18 +30,22 @@ over python-can's virtual bus and by tests/vcan/ over SocketCAN.
 from __future__ import annotations
 
 import copy
+import gzip
+import io
 import logging
 import os
+import pathlib
 import queue
 import struct
 import tempfile
 import threading
 import time
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, BinaryIO
 
 import can
 import canopen
+from can.io.generic import BinaryIOMessageWriter, FileIOMessageWriter, TextIOMessageWriter
 from canopen.emcy import EmcyError
 from canopen.pdo import PdoMap
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
@@ -77,6 +81,7 @@ from cfstream.drivers.cia402 import (
 from cfstream.drivers.emulator import DriveEmulator, emulator_for
 from cfstream.drivers.sdo import read_integer, write_integer
 from cfstream.errors import ConfigError, DriveError
+from cfstream.outfile import open_in_place
 from cfstream.sim.crane import hung
 from cfstream.sim.stepper import CraneStepper
 
@@ -94,6 +99,11 @@ _LOG_FLUSH_TIMEOUT = 0.5
 _LOG_FLUSH_POLL = 0.002
 #: most state-machine steps an enable may take (FAULT -> ... -> OPERATION ENABLED is 4)
 _MAX_STEPS = 8
+#: python-can's Logger writes a name ending so through gzip, in the format of the suffix before
+_GZIP_SUFFIX = ".gz"
+#: the writers that take an open file, in text or in binary: a writer that opens the file
+#: itself (SqliteWriter, .db) could block on a FIFO put there after the check
+_FILE_WRITERS = (TextIOMessageWriter, BinaryIOMessageWriter)
 
 
 class _Recorder(can.Listener):
@@ -102,7 +112,11 @@ class _Recorder(can.Listener):
 
     Frames are heard from the moment the bus opens, but the file is opened (created or
     truncated) only by :meth:`start`: until then they wait in the queue, and a recorder
-    stopped without being started writes nothing.
+    stopped without being started writes nothing. The file is opened here, as every file
+    cfstream writes for the user is (:func:`cfstream.outfile.open_in_place`: non-blocking,
+    refused unless a regular file or a character device), and handed to python-can's writer
+    ``writer`` open: python-can's own open would block on a FIFO put at the path after the
+    check, with the drive thread in :meth:`start` at enable.
 
     BLF stores the channel as a 16-bit number that python-can takes from the channel name's
     trailing digits ("bus-1234567" does not fit); a recording holds one bus, so BLF frames are
@@ -110,9 +124,11 @@ class _Recorder(can.Listener):
     counted and reported when the log closes, instead of silently ending the recording.
     """
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, path: str, writer: type[FileIOMessageWriter[Any]]) -> None:
         self.path = path
-        self._logger: can.Listener | None = None  # python-can's writer, once started
+        self._writer = writer
+        self._file: BinaryIO | None = None  # the file under the writer, once started
+        self._logger: FileIOMessageWriter[Any] | None = None  # the writer, once started
         self._without_channel = False
         self._unwritten = 0
         self._own_heard = 0  # our own frames handed over by the bus reader (its one writer)
@@ -124,24 +140,41 @@ class _Recorder(can.Listener):
     def started(self) -> bool:
         return self._logger is not None
 
-    def start(self) -> None:
-        """Open the file with python-can's logger for its suffix and write what was heard so
-        far, then every frame as it comes (once: later calls find it open). OSError if the
-        file cannot be opened."""
+    def start(self, *, new: bool = False) -> None:
+        """Open the file for python-can's writer and write what was heard so far, then every
+        frame as it comes (once: later calls find it open); with ``new``, only a file made
+        here (FileExistsError otherwise). ConfigError naming ``--log-can`` if the path is no
+        longer a file that may be written (a FIFO, a socket, a directory), OSError if it
+        cannot be opened."""
         if self._logger is not None:
             return
-        self._logger = can.Logger(self.path)
+        file = open_in_place(self.path, "--log-can", new=new)
+        try:
+            self._logger = self._writer(file=self._format(file))
+        except BaseException:
+            file.close()
+            raise
+        self._file = file
         self._without_channel = isinstance(self._logger, can.BLFWriter)
         self._thread.start()
+
+    def _format(self, file: BinaryIO) -> BinaryIO | gzip.GzipFile | io.TextIOWrapper:
+        """``file`` as the writer takes it, as python-can's Logger would have opened it: text
+        (UTF-8, whatever the locale: the frames are ASCII) or binary, through gzip for a name
+        ending in .gz."""
+        binary: BinaryIO | gzip.GzipFile = file
+        if pathlib.PurePath(self.path).suffix.lower() == _GZIP_SUFFIX:
+            binary = gzip.GzipFile(fileobj=file, mode="wb")  # (never closes ``file``: stop)
+        if issubclass(self._writer, TextIOMessageWriter):
+            return io.TextIOWrapper(binary, encoding="utf-8")
+        return binary
 
     def start_if_new(self) -> None:
         """:meth:`start` if the file does not exist yet (created here exclusively, so that
         one made meanwhile is not truncated either); an existing file is left as it was. Only
         at close: a file that cannot be made is logged, not raised."""
         try:
-            os.close(os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC,
-                             0o666))
-            self.start()
+            self.start(new=True)
         except FileExistsError:
             return
         except OSError as exc:
@@ -182,24 +215,34 @@ class _Recorder(can.Listener):
         self._queue.put(None)
         self._thread.join()
         self._logger.stop()
+        if self._file is not None:  # (closed with the writer's, unless under gzip)
+            self._file.close()
         if self._unwritten:
             logger.warning("%s: %d frames could not be written to the log", self.path,
                            self._unwritten)
 
 
-def _check_log_path(path: str) -> None:
-    """Refuse (ConfigError naming ``--log-can``) a traffic log python-can has no logger for,
-    without creating or truncating it: python-can's own dispatch by suffix is asked, on a
-    file of the same name in a directory of its own. Whether ``path`` itself can be written
-    is the caller's to check (streamer.loop.axes, for every axis before any is enabled); here, a
-    file that cannot be made fails the first enable, before anything is sent to the drive."""
+def _check_log_path(path: str) -> type[FileIOMessageWriter[Any]]:
+    """python-can's writer for the traffic log's suffix, or ConfigError naming ``--log-can``
+    if it has none, or one that opens the file itself; without creating or truncating
+    ``path``: python-can's own dispatch by suffix (``can.Logger``: its table
+    ``can.io.MESSAGE_WRITERS``, the plugins, gzip) is asked, on a file of the same name in a
+    directory of its own, and the class of the writer it makes is the one for ``path``.
+    Whether ``path`` itself can be written is the caller's to check (streamer.loop.axes, for
+    every axis before any is enabled); here, a file that cannot be made fails the first
+    enable, before anything is sent to the drive."""
     with tempfile.TemporaryDirectory(prefix="cfstream-log-can-") as directory:
         try:
-            can.Logger(os.path.join(directory, os.path.basename(path))).stop()
+            probe = can.Logger(os.path.join(directory, os.path.basename(path)))
+            probe.stop()
         except (ValueError, NotImplementedError) as exc:  # unknown suffix; .mf4 sans asammdf
             raise ConfigError("--log-can", f"{exc} (use .asc, .blf or .log)") from None
         except OSError as exc:  # a name the file system refuses (too long)
             raise ConfigError("--log-can", f"cannot write {path}: {exc.strerror}") from None
+    if not isinstance(probe, _FILE_WRITERS):
+        raise ConfigError("--log-can", f"python-can's {type(probe).__name__} opens {path} "
+                                       f"itself, unchecked (use .asc, .blf or .log)")
+    return type(probe)
 
 
 class _CountingNetwork(canopen.Network):
@@ -287,8 +330,7 @@ class CanDrive(Drive):
         enabled leaves an existing file as it was, and writes what it heard to a new one."""
         if self.state is not DriveState.OPENED:
             raise DriveError("record_traffic must be called before enable")
-        _check_log_path(path)
-        self._recorder = _Recorder(path)
+        self._recorder = _Recorder(path, _check_log_path(path))
         self.connect()
 
     # -- enable ---------------------------------------------------------------------------------

@@ -1,11 +1,17 @@
 """``--log-can`` and an earlier log: a run refused before its drive is enabled (bad suffix, an
 interface that cannot hand back our frames, a target refused at plan time) leaves the file as
-it was; the file is made at enable, and then holds the traffic from the moment the bus opened."""
+it was; the file is made at enable, and then holds the traffic from the moment the bus opened.
+A FIFO, a socket or a directory put at the path after the check is refused at enable, at once,
+before anything is asked of the drive."""
 
 from __future__ import annotations
 
 import logging
+import os
+import socket
+import stat
 import struct
+import threading
 import time
 
 import can
@@ -27,6 +33,7 @@ from can_support import (
 
 from cfstream.errors import ConfigError
 from cfstream.streamer.cli.main import main
+from cfstream.streamer.loop import axes
 
 EARLIER = b"(1.0) vcan0 205#0F00000020A10700\n"  # a candump line from an earlier run
 SETPOINTS = (0.02, 0.04, 0.04) + (0.0,) * 8
@@ -143,6 +150,96 @@ def test_a_log_that_cannot_be_made_at_enable_refuses_it_before_any_sdo(tmp_path,
             drive.close()
     assert not directory.exists()
     assert "traffic log not written" in caplog.text
+
+
+def _put(path, kind):
+    """A FIFO (``fifo+reader``: with a reader, whose open works, which ``fifo`` alone blocks),
+    a socket or a directory at ``path``; the reader's descriptor, if any."""
+    if kind == "directory":
+        path.mkdir()
+    elif kind == "socket":
+        server = socket.socket(socket.AF_UNIX)
+        server.bind(str(path))
+        server.close()
+    else:
+        os.mkfifo(path)
+        return os.open(path, os.O_RDONLY | os.O_NONBLOCK) if kind == "fifo+reader" else None
+    return None
+
+
+def _unless_it_blocks(work, fifo, timeout=30.0):
+    """``work()`` in a thread, the exception it raised (None if none). If it blocks (in the
+    open of the FIFO ``fifo``, as python-can's own open did), a reader is opened to let it go
+    on, and the test fails instead of hanging the suite."""
+    outcome = []
+
+    def run():
+        try:
+            work()
+        except Exception as exc:  # handed to the test to judge
+            outcome.append(exc)
+        else:
+            outcome.append(None)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(timeout)
+    if thread.is_alive():
+        os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)  # left open: the writer may write on
+        thread.join(timeout)
+        pytest.fail(f"blocked on {fifo}")
+    return outcome[0]
+
+
+#: what _put makes: its name in the refusal, its file type
+PUT = {"fifo": ("a FIFO", stat.S_IFIFO), "fifo+reader": ("a FIFO", stat.S_IFIFO),
+       "socket": ("a socket", stat.S_IFSOCK), "directory": ("a directory", stat.S_IFDIR)}
+
+
+@pytest.mark.parametrize("kind", list(PUT))
+def test_a_fifo_put_at_the_path_after_the_check_is_refused_at_enable_without_blocking(
+        tmp_path, kind):
+    path = tmp_path / "bus.asc"
+    channel = unique_channel()
+    reader = None
+    try:
+        with sniffer(channel) as capture, build(channel) as drive:
+            drive.record_traffic(str(path))
+            reader = _put(path, kind)  # between the check and enable
+            before = len(capture.snapshot())
+            error = _unless_it_blocks(drive.enable, path)
+            time.sleep(0.05)  # the sniffer hears a frame a moment after it is sent
+            assert SDO_REQUEST not in ids(capture.snapshot()[before:])  # nothing asked of it
+            assert not drive.enabled
+        written = os.stat(path).st_mode
+    finally:
+        if reader is not None:
+            os.close(reader)
+    name, file_type = PUT[kind]
+    assert isinstance(error, ConfigError)
+    assert str(error) == f"--log-can: {path} is {name}, not a regular file"
+    assert stat.S_IFMT(written) == file_type  # closed, the drive wrote no log in its place
+
+
+def test_cfstream_run_refuses_a_fifo_put_at_the_log_after_the_check_in_one_line(
+        tmp_path, capsys, monkeypatch):
+    path = tmp_path / "bus.log"
+
+    def check_then_swap(name, option):
+        axes_check(name, option)
+        os.mkfifo(name)
+
+    axes_check = axes.check_writable
+    monkeypatch.setattr(axes, "check_writable", check_then_swap)
+    job = _job(tmp_path, "target: 1.0\nvelocity_limit: 0.2\n")
+    codes = []
+    error = _unless_it_blocks(lambda: codes.append(main([
+        "run", str(job), "--config", str(_config(tmp_path)), "--speed", "fast",
+        "--log-can", str(path)])), path)
+    out, err = capsys.readouterr()
+    assert error is None and codes == [2] and out == ""
+    assert err.splitlines() == [f"cfstream run: --log-can: {path} is a FIFO, not a regular file"]
+    assert path.is_fifo()
 
 
 def _config(tmp_path):
