@@ -77,15 +77,14 @@ def open_output(path: str, option: str, *, mode: int | None = None,
     it."""
     target = os.path.realpath(path)
     if _is_character_device(target):
-        with _checked(_open_nonblocking(target, path, option, 0), path, option,
-                      closefd=True) as stream:
+        with _opened(target, path, option, 0) as stream:
             yield stream
         return
     directory, name = os.path.split(target)
     _remove_strays(directory, name)
     temporary = os.path.join(directory, f".{name}{_MARK}{os.getpid()}.tmp")
     with replacing(target, temporary, mode, sync=sync) as fd, \
-            _checked(fd, path, option, closefd=False) as stream:
+            _checked(os.fdopen(fd, "wb", closefd=False), path, option) as stream:
         yield stream
 
 
@@ -97,9 +96,8 @@ def open_in_place(path: str, option: str, *, new: bool = False) -> BinaryIO:
     socket swapped in after :func:`check_writable` fails at once, never blocks), checked on
     the open file before a regular file is emptied (a device is written as it is); OSError
     when it cannot be opened: the caller words it."""
-    flags = os.O_CREAT | (os.O_EXCL if new else 0)  # no O_TRUNC: empty it once it is checked
-    stream = _checked(_open_nonblocking(path, path, option, flags), path, option,
-                      closefd=True)
+    # no O_TRUNC: emptied once it is known to be a regular file
+    stream = _opened(path, path, option, os.O_CREAT | (os.O_EXCL if new else 0))
     try:
         if stat.S_ISREG(os.fstat(stream.fileno()).st_mode):
             os.ftruncate(stream.fileno(), 0)
@@ -170,33 +168,34 @@ def _is_character_device(path: str) -> bool:
         return False
 
 
-def _open_nonblocking(target: str, path: str, option: str, flags: int) -> int:
-    """``target`` (the file at ``path``) opened write-only with ``flags`` and ``O_NONBLOCK``,
-    so that a FIFO there never blocks: without a reader it fails at once, as a socket or a
-    directory does (ConfigError naming ``option``); with one, it is opened, and refused by
-    :func:`_checked`."""
-    try:
-        return os.open(target, os.O_WRONLY | os.O_NONBLOCK | os.O_CLOEXEC | flags, 0o666)
-    except OSError as exc:
-        if exc.errno in (errno.ENXIO, errno.EISDIR):  # a FIFO without a reader, a socket
-            with contextlib.suppress(OSError):  # (gone again meanwhile: the OSError below)
-                _require_writable_kind(os.stat(target).st_mode, path, option)
-        raise
+def _opened(target: str, path: str, option: str, flags: int) -> BinaryIO:
+    """``target`` (the file at ``path``, the stream's name) open for writing (binary, with
+    ``flags``), :func:`_checked`. Opened with ``O_NONBLOCK``, so that a FIFO there never
+    blocks: without a reader it fails at once, as a socket or a directory does (ConfigError
+    naming ``option``); with one, it is opened, and refused once open."""
+    def nonblocking(name: str, _flags: int) -> int:  # (open's own flags would truncate)
+        try:
+            return os.open(name, os.O_WRONLY | os.O_NONBLOCK | os.O_CLOEXEC | flags, 0o666)
+        except OSError as exc:
+            if exc.errno in (errno.ENXIO, errno.EISDIR):  # a FIFO without a reader, a socket
+                with contextlib.suppress(OSError):  # (gone again meanwhile: the OSError)
+                    _require_writable_kind(os.stat(name).st_mode, path, option)
+            raise
+    return _checked(open(target, "wb", opener=nonblocking), path, option)
 
 
-def _checked(fd: int, path: str, option: str, *, closefd: bool) -> BinaryIO:
-    """``fd`` as a binary stream, refused (closed again) unless a regular file or a character
-    device once open (``fstat``), then set back to blocking writes: on a regular file
-    ``O_NONBLOCK`` changes nothing, but on a character device (a terminal, a serial line) a
-    full buffer would fail a write with EAGAIN, half-written, where a blocking one waits (and
-    /dev/null never does; a full one, /dev/full, reports ENOSPC either way)."""
-    stream = os.fdopen(fd, "wb", closefd=closefd)
+def _checked(stream: BinaryIO, path: str, option: str) -> BinaryIO:
+    """``stream``, refused (closed) unless a regular file or a character device once open
+    (``fstat``), then set back to blocking writes: on a regular file ``O_NONBLOCK`` changes
+    nothing, but on a character device (a terminal, a serial line) a full buffer would fail
+    a write with EAGAIN, half-written, where a blocking one waits (/dev/null never does; a
+    full one, /dev/full, reports ENOSPC either way)."""
     try:
-        _require_writable_kind(os.fstat(fd).st_mode, path, option)
+        _require_writable_kind(os.fstat(stream.fileno()).st_mode, path, option)
     except ConfigError:
         stream.close()
         raise
-    os.set_blocking(fd, True)
+    os.set_blocking(stream.fileno(), True)
     return stream
 
 

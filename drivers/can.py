@@ -240,8 +240,9 @@ def _check_log_path(path: str) -> type[FileIOMessageWriter[Any]]:
         except OSError as exc:  # a name the file system refuses (too long)
             raise ConfigError("--log-can", f"cannot write {path}: {exc.strerror}") from None
     if not isinstance(probe, _FILE_WRITERS):
-        raise ConfigError("--log-can", f"python-can's {type(probe).__name__} opens {path} "
-                                       f"itself, unchecked (use .asc, .blf or .log)")
+        raise ConfigError("--log-can", f"python-can's {type(probe).__name__} would open "
+                                       f"{path} itself, unchecked: a FIFO there would block "
+                                       f"it (use .asc, .blf or .log)")
     return type(probe)
 
 

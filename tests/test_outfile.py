@@ -1,6 +1,6 @@
 """Files written for the user (cfstream.outfile): refused before the work unless a regular file
 or a character device, never blocking on a FIFO, never left half-written, no stray temporary
-kept after a kill."""
+kept after a kill; one written while the work runs (open_in_place) checked the same way."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import threading
 import pytest
 
 from cfstream.errors import ConfigError
-from cfstream.outfile import check_writable, open_output
+from cfstream.outfile import check_writable, open_in_place, open_output
 
 
 def test_a_regular_file_a_new_one_and_dev_null_may_be_written(tmp_path):
@@ -161,3 +161,40 @@ def test_the_daemons_durable_write_shares_the_temporary_and_its_cleanup(tmp_path
     os.mkfifo(tmp_path / ".state.json.tmp")  # a crash's leftover: removed, never opened
     write_atomically(str(path), b"[]")
     assert path.read_bytes() == b"[]" and sorted(os.listdir(tmp_path)) == ["state.json"]
+
+
+def test_in_place_a_regular_file_is_emptied_and_written_as_it_is_and_a_device_too(tmp_path):
+    path = tmp_path / "bus.log"
+    path.write_text("an earlier, longer log")
+    inode = path.stat().st_ino
+    for target in (path, tmp_path / "new.log", os.devnull):
+        with open_in_place(str(target), "--log-can") as stream:
+            stream.write(b"new")
+            assert stream.name == str(target)  # (python-can's TRC writer prints it)
+    assert path.read_bytes() == b"new" and path.stat().st_ino == inode  # no temporary
+    assert (tmp_path / "new.log").read_bytes() == b"new"
+    assert sorted(os.listdir(tmp_path)) == ["bus.log", "new.log"]
+
+
+def test_in_place_new_leaves_whatever_is_there(tmp_path):
+    path = tmp_path / "bus.log"
+    path.write_text("old")
+    os.mkfifo(tmp_path / "fifo.log")
+    for there in (path, tmp_path / "fifo.log"):  # a FIFO is not even opened
+        error = _in_time(lambda there=there: open_in_place(str(there), "--log-can", new=True))
+        assert isinstance(error, FileExistsError)
+    assert path.read_text() == "old"
+
+
+@pytest.mark.parametrize("reader", [False, True])
+def test_in_place_a_fifo_is_refused_at_once(tmp_path, reader):
+    path = tmp_path / "bus.log"
+    os.mkfifo(path)
+    held = os.open(path, os.O_RDONLY | os.O_NONBLOCK) if reader else None
+    try:
+        error = _in_time(lambda: open_in_place(str(path), "--log-can"))
+    finally:
+        if held is not None:
+            os.close(held)
+    assert isinstance(error, ConfigError)
+    assert str(error) == f"--log-can: {path} is a FIFO, not a regular file"

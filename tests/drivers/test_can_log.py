@@ -28,7 +28,7 @@ from cfstream.streamer.cli.main import main
 SETPOINTS = (0.02, 0.04, 0.04) + (0.0,) * 8  # at rest again after 0.04 / 0.678 s
 
 
-@pytest.mark.parametrize("suffix", [".asc", ".blf", ".log"])
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".log", ".trc", ".log.gz"])
 def test_recorded_traffic_holds_both_directions(tmp_path, suffix):
     path = tmp_path / f"traffic{suffix}"
     with hand_driven(can_settings(unique_channel())) as drive:

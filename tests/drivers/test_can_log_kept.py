@@ -68,6 +68,26 @@ def test_a_format_whose_writer_is_not_installed_is_refused_and_the_file_kept(
     assert path.read_bytes() == EARLIER
 
 
+def test_a_format_whose_writer_opens_the_file_itself_is_refused_and_the_file_kept(tmp_path):
+    # python-can's SqliteWriter takes a name, not an open file: its open could not be checked
+    path = earlier_log(tmp_path, "bus.db")
+    with build() as drive, pytest.raises(ConfigError, match=r"^--log-can: .*SqliteWriter"):
+        drive.record_traffic(str(path))
+    assert path.read_bytes() == EARLIER
+
+
+def test_a_character_device_under_a_log_name_is_written_in_place(tmp_path):
+    path = tmp_path / "bus.asc"
+    path.symlink_to(os.devnull)  # a name python-can has a writer for, a device behind it
+    with build() as drive:
+        drive.record_traffic(str(path))
+        drive.enable()
+        for v in SETPOINTS:
+            drive.write(v)
+            drive.read()
+    assert path.is_symlink() and stat.S_ISCHR(os.stat(os.devnull).st_mode)
+
+
 def test_a_path_that_is_a_directory_is_refused_naming_log_can_before_any_enable(tmp_path,
                                                                                 capsys):
     directory = tmp_path / "bus.log"
