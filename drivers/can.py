@@ -21,7 +21,9 @@ The traffic log (:meth:`CanDrive.record_traffic`, ``--log-can``) records our own
 bus hands them back, so it needs an interface that can (python-can's ``receive_own_messages``);
 one that cannot (udp_multicast) is refused when the log is asked for, before any enable. The
 file is created (or truncated) only at the first enable: a job refused before that (its plan,
-another drive's settings) leaves an earlier log as it was.
+another drive's settings) leaves an earlier log as it was. cfstream opens it (checked, never
+blocking: a FIFO put there after the check is refused at that enable, before the drive is asked
+anything) and hands it to python-can's writer for the suffix.
 
 Settings: see :mod:`drivers.can_config`. Frames and timing are checked by tests/test_can_*.py
 over python-can's virtual bus and by tests/vcan/ over SocketCAN.
@@ -326,9 +328,10 @@ class CanDrive(Drive):
         (.asc, .blf, .log = candump, ...). Call before :meth:`enable`: the path is checked and
         the bus opened here, so that a log python-can cannot write, or a bus whose interface
         cannot hand back the frames we send, is refused (exit 2, naming ``--log-can``) before
-        any drive of the job is enabled. The file itself is created (or truncated) at the first
-        enable, holding the frames heard since the bus opened; a drive closed without being
-        enabled leaves an existing file as it was, and writes what it heard to a new one."""
+        any drive of the job is enabled (a suffix whose writer opens the file itself too). The
+        file itself is created (or truncated) at the first enable, holding the frames heard
+        since the bus opened; a drive closed without being enabled leaves an existing file as
+        it was, and writes what it heard to a new one."""
         if self.state is not DriveState.OPENED:
             raise DriveError("record_traffic must be called before enable")
         self._recorder = _Recorder(path, _check_log_path(path))
