@@ -75,6 +75,11 @@ class _Program:
 
         self._highspy = highspy
         self.w, self.c, self.dt = w, c, dt
+        # The rows are written in units of the worst unshaped residual of the starting plants
+        # (r of one impulse is then 1): HiGHS's feasibility tolerances are absolute (1e-7),
+        # and in metres a tolerance of 1e-7 m was lost in them (two searches of the same box
+        # found 1.07e-7 and 1.17e-7 m the best reachable on the same plants).
+        self.scale = float(np.max(np.sum(c, axis=-1)))
         self.top = max(2, math.ceil(longest / dt - 1e-9) + 1)
         self.taken: list[int] = []  # the plants in the program, kept from length to length
         self.count = 0  # the length the model is built for (0: none yet)
@@ -132,7 +137,7 @@ class _Program:
                   np.zeros(0, dtype=np.int32), np.zeros(0))
         s = (first + np.arange(n)).reshape(plants.size, modes)
         self._rows(np.hstack((s, np.zeros((plants.size, 1), dtype=int))),
-                   np.hstack((self.c[plants], -np.ones((plants.size, 1)))))
+                   np.hstack((self.c[plants] / self.scale, -np.ones((plants.size, 1)))))
         r = self.cosines[plants].reshape(n, pairs)
         impulses = np.broadcast_to(np.arange(1, pairs + 1), (2 * n, pairs))
         self._rows(np.hstack((impulses, np.tile(s.reshape(n, 1), (2, 1)))),
@@ -147,7 +152,7 @@ class _Program:
                            index.ravel().astype(np.int32), value.ravel())
 
     def _solve(self) -> tuple[np.ndarray, float]:
-        """The distinct impulses and r at the program's minimum."""
+        """The distinct impulses and r (unscaled) at the program's minimum."""
         self.highs.run()
         status = self.highs.getModelStatus()
         if status != self._highspy.HighsModelStatus.kOptimal:
@@ -156,7 +161,7 @@ class _Program:
                                       f"{self.highs.modelStatusToString(status)}")
         x = np.asarray(self.highs.getSolution().col_value, dtype=float)
         b = x[1:self.offsets.size + 1]
-        return np.where(b > NEGLIGIBLE, b, 0.0), float(x[0])
+        return np.where(b > NEGLIGIBLE, b, 0.0), float(x[0]) * self.scale
 
     def design(self, count: int, tolerance: float, name: str) -> tuple[Design | None, float]:
         """The best shaper of ``count`` impulses if it is within ``tolerance`` on every
@@ -317,7 +322,7 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     for _ in range(EXCHANGES):
         design = shortest(program, tolerance, "robust", guess, low)
         if design is None:
-            return None, best_reachable(program)
+            break
         sway = np.sum(fine_c * design.shaper.residual(fine_w), axis=-1)
         if float(np.max(sway)) <= tolerance:
             return design.shaper, float(np.max(sway))
@@ -327,8 +332,14 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
         program.extend(fine_w[sway > NEAR * tolerance], fine_c[sway > NEAR * tolerance])
         guess = design.shaper.duration
         low = program.impulses(guess) - 1
-    program.extend(fine_w, fine_c)  # never seen: then the whole finer grid
-    design = shortest(program, tolerance, "robust", guess, low)
-    if design is None:
+    else:
+        program.extend(fine_w, fine_c)  # never seen: then the whole finer grid
+        design = shortest(program, tolerance, "robust", guess, low)
+        if design is not None:
+            return design.shaper, design.residual
         return None, best_reachable(program)
-    return design.shaper, design.residual
+    # The best reachable over the finer grid as well: the design set's alone is lower (the
+    # plants between its points ask more), and a tolerance just above it was refused again
+    # (modes +-24.6 %: 1.07e-7 m named, 1.17e-7 m refused).
+    program.extend(fine_w, fine_c)
+    return None, best_reachable(program)

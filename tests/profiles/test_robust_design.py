@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from cfstream.profiles.planner import MoveRequest, _trapezoid
+from cfstream.errors import PlanError
+from cfstream.profiles.planner import MoveRequest, _trapezoid, plan
 from cfstream.profiles.robust import (
     SI_MARGIN,
     SI_POINTS,
@@ -20,6 +21,7 @@ from cfstream.profiles.robust import (
     unit_specified_insensitivity,
 )
 from cfstream.profiles.shapers import Shaper
+from cfstream.profiles.uncertainty import Uncertainty, percent_grid
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_linear_plants, crane_modes
 from cfstream.sim.uncertainty import box_uncertainty
 
@@ -84,3 +86,40 @@ def test_the_shortest_si_shaper_is_the_shortest_of_any_shape():
     assert result.fun > level * SI_MARGIN
     # and the design itself is within it on those frequencies
     assert float(np.max(shaper.residual(w))) <= level * SI_MARGIN * (1 + 1e-9)
+
+
+def _percent_request(tolerance: float, scale: float = 1.0) -> MoveRequest:
+    """A move of one mode +-24.6 % whose sway gain is ``scale`` times 0.1254 m (a case the
+    randomized attack, bench/fuzz_robust.py, found)."""
+    modes, gains = (15.13886,), (0.1254 * scale,)
+    unc = Uncertainty(percent_grid(modes, gains, 24.6), (np.asarray([modes]), np.asarray([gains])),
+                      tolerance, "modes +-24.6 %")
+    return MoveRequest(0.44426, 0.346, modes, velocity_limit=0.436, uncertainty=unc)
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1e3])
+def test_the_design_does_not_depend_on_the_unit_of_the_sway(scale):
+    """Sway gains and tolerance scaled alike give the same shaper: the program is written in
+    units of the unshaped residual, not in metres, where HiGHS's absolute feasibility
+    tolerance (1e-7) swallowed tolerances of 1e-7 m."""
+    reference = _trapezoid(_percent_request(1.2e-7)).command
+    shaper, _ = design_for(reference, _percent_request(1.2e-7).uncertainty)
+    scaled, _ = design_for(reference, _percent_request(1.2e-7 * scale, scale).uncertainty)
+    assert shaper is not None and scaled is not None
+    assert scaled.duration == pytest.approx(shaper.duration, rel=1e-9)
+
+
+def test_the_best_reachable_named_is_met_just_above_and_not_below():
+    """A tolerance below reach is refused naming the same best reachable residual however
+    far below it was asked (it was the 9-point design grid's, 8.2e-8 m, or 1.07e-7 m, where
+    1.17e-7 m was still refused), and the best named is met 2 % above it, not 2 % below."""
+    bests = []
+    for tolerance in (1e-9, 1e-7):
+        with pytest.raises(PlanError, match="best reachable") as refused:
+            plan("robust", _percent_request(tolerance))
+        bests.append(refused.value.best)
+    assert bests[0] == pytest.approx(bests[1], rel=1e-6)
+    met = plan("auto", _percent_request(bests[0] * 1.02))
+    assert met.worst_residual <= bests[0] * 1.02
+    with pytest.raises(PlanError, match="best reachable"):
+        plan("auto", _percent_request(bests[0] * 0.98))
