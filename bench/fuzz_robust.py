@@ -4,8 +4,10 @@ invariants of tests/robust_fuzz_support.py, whose short run is
 tests/profiles/test_robust_fuzz.py), each planned with ``auto`` and ``robust``.
 
 Prints the cases run, auto's choices, the largest ratio of a plan's worst residual on the finer
-grid to its tolerance (robust's and auto's), auto's CPU time per plan (median, p95, max, the
-slowest case) and every finding at once. Exits 1 when anything was found.
+grid to its tolerance (robust's and auto's; apart where the grid resolves the move's residual,
+a phase step of at most RESOLVED, and where it does not), auto's CPU time per plan (median,
+p95, max, the slowest case; per kind of box) and every finding at once. Exits 1 when anything
+was found.
 
     nice -n 10 .venv/bin/python bench/fuzz_robust.py [--cases 2000] [--seed 0] [--minutes M]
 """
@@ -23,7 +25,7 @@ import cfstream.streamer  # noqa: F401  # before numpy: one BLAS thread, as cfst
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import numpy as np
-from robust_fuzz_support import Case, Verdict, draw, judge
+from robust_fuzz_support import RESOLVED, Case, Verdict, draw, judge
 
 #: Cases between two progress lines (a run cut short still tells what it did).
 EVERY = 100
@@ -38,13 +40,17 @@ def summary(verdicts: list[tuple[Case, Verdict]], seconds: float) -> None:
     print(f"{len(verdicts)} cases in {seconds:.0f} s; auto chose {dict(choices.most_common())}"
           f"; cases with findings {found}", flush=True)
     for who in ("robust", "auto"):
-        ratios = [(v.ratios[who], c.label) for c, v in verdicts if who in v.ratios]
-        if ratios:
+        for resolved in (True, False):
+            ratios = [(v.ratios[who], c.label) for c, v in verdicts if who in v.ratios
+                      and (v.phases[who] <= RESOLVED) == resolved]
+            if not ratios:
+                continue
             worst, label = max(ratios)
             values = np.array([r for r, _ in ratios])
-            print(f"  {who}: {len(ratios)} plans, worst / tolerance on the finer grid: max "
-                  f"{worst:.6f}, median {np.median(values):.4f}, above 1: "
-                  f"{int(np.sum(values > 1.0))}; the max at {label}")
+            print(f"  {who}, phase step {'<=' if resolved else '>'} {RESOLVED} rad: "
+                  f"{len(ratios)} plans, worst / tolerance on the finer grid: max {worst:.6f}, "
+                  f"median {np.median(values):.4f}, above 1: {int(np.sum(values > 1.0))}; "
+                  f"the max at {label}")
     slowest = max(range(len(verdicts)), key=lambda i: verdicts[i][1].auto_ms)
     print(f"  auto CPU per plan: median {np.median(ms):.1f} ms, p95 "
           f"{np.percentile(ms, 95):.1f} ms, max {ms.max():.1f} ms at "

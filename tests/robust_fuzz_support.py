@@ -32,6 +32,7 @@ from cfstream.profiles.planner import MoveRequest, Plan, plan
 from cfstream.profiles.sampler import setpoints
 from cfstream.profiles.uncertainty import (
     DESIGN_POINTS,
+    EXCHANGE_POINTS,
     Uncertainty,
     percent_grid,
     worst_residual,
@@ -47,6 +48,10 @@ PERIOD = 0.035
 FINER = {1: 385, 2: 97, 3: 33}
 #: A tolerance this much above the figure a refusal names must be met; this much below, not.
 REACHABLE_SLACK = 0.05
+#: The phase step (rad, :func:`phase_step`) up to which the exchange grid resolves a plan's
+#: residual. Beyond about 0.6 rad the worst case between the grid's points is above what the
+#: design and the checks see (a known limit, reported: up to 4.4 times the tolerance).
+RESOLVED = 0.5
 #: Relative rounding allowed on the limits and the distance.
 ROUNDING = 1e-12
 
@@ -60,6 +65,8 @@ class Case:
     #: what the box is: "crane, N parameters" or "modes_percent, N modes"
     kind: str
     request: MoveRequest
+    #: the uncertain parameters (the box's ranges, or the modes off by a percentage)
+    parameters: int
     points: int
     make: object = field(repr=False, compare=False)  # () -> Uncertainty, a fresh box
 
@@ -148,8 +155,8 @@ def draw(rng: np.random.Generator) -> Case | None:
     tolerance = min(10.0, unshaped * 10.0 ** rng.uniform(-4.0, 0.3))
     label += (f"; distance {distance:.5g} m, v_max {v_max:.4g} m/s, a_max {a_max:.4g} m/s^2,"
               f" tolerance {tolerance:.4g} m")
-    case = Case(label, kind, request, FINER[parameters], make)
-    return Case(label, kind, case.fresh(tolerance), FINER[parameters], make)
+    case = Case(label, kind, request, parameters, FINER[parameters], make)
+    return Case(label, kind, case.fresh(tolerance), parameters, FINER[parameters], make)
 
 
 @dataclass
@@ -160,6 +167,8 @@ class Verdict:
     auto_ms: float = 0.0
     #: worst residual on the finer grid over the tolerance, per planned profile
     ratios: dict[str, float] = field(default_factory=dict)
+    #: :func:`phase_step` of each, the same keys
+    phases: dict[str, float] = field(default_factory=dict)
     chosen: str = "refused"
     #: the smallest multiple of a refusal's named figure found to be met (None: not refused)
     reachable: float | None = None
@@ -201,9 +210,23 @@ def _finer(who: str, p: Plan, case: Case, tolerance: float, verdict: Verdict) ->
     assert p.uncertainty is not None
     ratio = worst_residual(p.command, p.uncertainty, case.points) / tolerance
     verdict.ratios[who] = ratio
+    verdict.phases[who] = phase_step(p, case.parameters)
     if ratio > 1.0:
         verdict.findings.append(f"{who} ({p.profile}): worst residual on {case.points}^n is "
-                                f"{ratio:.6f} x the tolerance")
+                                f"{ratio:.6f} x the tolerance (phase step "
+                                f"{verdict.phases[who]:.3g} rad)")
+
+
+def phase_step(p: Plan, parameters: int) -> float:
+    """How far (rad) the phase w t of the plan's last step moves between neighbouring points
+    of the design's exchange grid, the most over the modes and parameters: where it is a good
+    part of a turn, V(w) (the move's own residual, the trapezoid's coast above all) oscillates
+    between the points the design and the checks evaluate."""
+    assert p.uncertainty is not None
+    w = p.uncertainty.grid(EXCHANGE_POINTS)[0]
+    mesh = w.reshape((EXCHANGE_POINTS,) * parameters + (w.shape[-1],))
+    step = max(float(np.max(np.abs(np.diff(mesh, axis=axis)))) for axis in range(parameters))
+    return step * p.command.duration
 
 
 def _best_named(exc: PlanError) -> float | None:
