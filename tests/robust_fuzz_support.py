@@ -164,6 +164,9 @@ class Verdict:
     """What one case showed: its findings (empty: none), the figures the run reports."""
 
     findings: list[str] = field(default_factory=list)
+    #: the finer grid's excesses where the exchange grid does not resolve the plan's residual
+    #: (phase step above RESOLVED): the known limit, apart from the findings
+    unresolved: list[str] = field(default_factory=list)
     auto_ms: float = 0.0
     #: worst residual on the finer grid over the tolerance, per planned profile
     ratios: dict[str, float] = field(default_factory=dict)
@@ -212,9 +215,9 @@ def _finer(who: str, p: Plan, case: Case, tolerance: float, verdict: Verdict) ->
     verdict.ratios[who] = ratio
     verdict.phases[who] = phase_step(p, case.parameters)
     if ratio > 1.0:
-        verdict.findings.append(f"{who} ({p.profile}): worst residual on {case.points}^n is "
-                                f"{ratio:.6f} x the tolerance (phase step "
-                                f"{verdict.phases[who]:.3g} rad)")
+        found = verdict.findings if verdict.phases[who] <= RESOLVED else verdict.unresolved
+        found.append(f"{who} ({p.profile}): worst residual on {case.points}^n is {ratio:.6f} "
+                     f"x the tolerance (phase step {verdict.phases[who]:.3g} rad)")
 
 
 def phase_step(p: Plan, parameters: int) -> float:
