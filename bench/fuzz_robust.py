@@ -10,6 +10,7 @@ p95, max, the slowest case; per kind of box) and every finding at once. Exits 1 
 was found.
 
     nice -n 10 .venv/bin/python bench/fuzz_robust.py [--cases 2000] [--seed 0] [--minutes M]
+        [--most-modes 3]
 """
 
 from __future__ import annotations
@@ -68,6 +69,8 @@ def main() -> int:
     parser.add_argument("--cases", type=int, default=2000, help="cases in all")
     parser.add_argument("--seed", type=int, default=0, help="numpy RNG seed (default 0)")
     parser.add_argument("--minutes", type=float, default=None, help="stop after this long")
+    parser.add_argument("--most-modes", type=int, default=3, choices=(1, 2, 3),
+                        help="modes_percent boxes of at most this many modes (three: slow)")
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     verdicts: list[tuple[Case, Verdict]] = []
@@ -77,7 +80,7 @@ def main() -> int:
         if args.minutes is not None and time.perf_counter() - start > 60.0 * args.minutes:
             print(f"stopped after {args.minutes:g} min")
             break
-        case = draw(rng)
+        case = draw(rng, args.most_modes)
         if case is None:
             skipped += 1
             continue
@@ -89,7 +92,8 @@ def main() -> int:
             print(f"--- unresolved grid: {finding}\n    case: {case.label}", flush=True)
         if len(verdicts) % EVERY == 0:
             summary(verdicts, time.perf_counter() - start)
-    print(f"seed {args.seed}; {skipped} drawn above Nyquist (refused before planning, skipped)")
+    print(f"seed {args.seed}; {skipped} drawn above Nyquist (refused before planning) or with "
+          f"more than {args.most_modes} modes, skipped")
     summary(verdicts, time.perf_counter() - start)
     return 1 if any(v.findings or v.unresolved for _, v in verdicts) else 0
 

@@ -103,9 +103,9 @@ def _range(rng: np.random.Generator, nominal: float, low: float, high: float
     return lo, max(hi, lo * 1.001)
 
 
-def draw(rng: np.random.Generator) -> Case | None:
+def draw(rng: np.random.Generator, most_modes: int = 3) -> Case | None:
     """A random case (None: drawn above the streamer's Nyquist frequency, refused before
-    planning, or below the bounds' tolerances)."""
+    planning, or a modes_percent box of more than ``most_modes`` modes, left out)."""
     distance = _log_uniform(rng, 0.05, 50.0) * (1.0 if rng.random() < 0.7 else -1.0)
     v_max, a_max = _log_uniform(rng, 0.05, 4.0), _log_uniform(rng, 0.05, 3.0)
     if rng.random() < 0.7:
@@ -130,6 +130,8 @@ def draw(rng: np.random.Generator) -> Case | None:
         kind = f"crane, {parameters} parameters"
     else:
         count = int(rng.choice([1, 2, 3], p=[0.45, 0.45, 0.1]))  # three: slow, fewer
+        if count > most_modes:
+            return None
         modes = tuple(sorted(_log_uniform(rng, 0.3, 30.0) for _ in range(count)))
         if any(b <= a * 1.02 for a, b in itertools.pairwise(modes)):
             modes = tuple(modes[0] * 1.6**i for i in range(count))

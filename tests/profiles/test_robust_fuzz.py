@@ -17,7 +17,7 @@ def _case(seed: int):
     """The first case seed ``seed`` draws that plans in well under a second: three modes are
     left to the long run (a wide three-mode box takes auto up to 80 s)."""
     rng = np.random.default_rng(seed)
-    while (case := draw(rng)) is None or case.parameters == 3:
+    while (case := draw(rng, most_modes=2)) is None:
         pass
     return case
 
