@@ -41,7 +41,9 @@ def summary(verdicts: list[tuple[Case, Verdict]], seconds: float) -> None:
     unresolved = sum(bool(v.unresolved) for _, v in verdicts)
     print(f"{len(verdicts)} cases in {seconds:.0f} s; auto chose {dict(choices.most_common())}"
           f"; cases with findings {found}, with a finer-grid excess where the grid does not "
-          f"resolve the residual {unresolved}", flush=True)
+          f"resolve the residual {unresolved}; auto's refusal judged in "
+          f"{sum('refusal' in v.checked for _, v in verdicts)}, robust held to ZVD x ZVD in "
+          f"{sum('zvd' in v.checked for _, v in verdicts)}", flush=True)
     for who in ("robust", "auto"):
         for resolved in (True, False):
             ratios = [(v.ratios[who], c.label) for c, v in verdicts if who in v.ratios

@@ -175,8 +175,9 @@ class Verdict:
     #: :func:`phase_step` of each, the same keys
     phases: dict[str, float] = field(default_factory=dict)
     chosen: str = "refused"
-    #: the smallest multiple of a refusal's named figure found to be met (None: not refused)
-    reachable: float | None = None
+    #: the invariants that applied beyond every plan's: auto's refusal judged ("refusal"),
+    #: robust held to ZVD x ZVD's duration ("zvd")
+    checked: set[str] = field(default_factory=set)
 
 
 def _attempt(case: Case, profile: str, request: MoveRequest, verdict: Verdict
@@ -257,7 +258,7 @@ def _unreachable(case: Case, exc: PlanError, tolerance: float, verdict: Verdict)
     if isinstance(below, Plan):
         verdict.findings.append(f"auto names {best:.4g} m the best reachable but meets "
                                 f"{best * (1 - REACHABLE_SLACK):.4g} m ({below.profile})")
-    verdict.reachable = 1.0 + REACHABLE_SLACK if isinstance(above, Plan) else None
+    verdict.checked.add("refusal")
 
 
 def plan_or_refusal(request: MoveRequest) -> Plan | PlanError:
@@ -290,6 +291,7 @@ def _robust_against_zvd(p: Plan, auto: Plan | PlanError | None, tolerance: float
     if zvd.duration is None or zvd.worst_residual is None or zvd.worst_residual > tolerance:
         return
     assert p.uncertainty is not None
+    verdict.checked.add("zvd")
     step = 2.0 * math.pi / float(np.max(p.uncertainty.grid(DESIGN_POINTS)[0])) / 24.0
     if p.command.duration > zvd.duration + step * (1 + 1e-9):
         verdict.findings.append(f"robust {p.command.duration:.6g} s longer than ZVD x ZVD "
