@@ -50,7 +50,7 @@ FINER = {1: 385, 2: 97, 3: 33}
 REACHABLE_SLACK = 0.05
 #: The phase step (rad, :func:`phase_step`) up to which the exchange grid resolves a plan's
 #: residual. Beyond about 0.6 rad the worst case between the grid's points is above what the
-#: design and the checks see (a known limit, reported: up to 4.4 times the tolerance).
+#: design and the checks see (a known limit, reported: up to 5.3 times the tolerance).
 RESOLVED = 0.5
 #: Relative rounding allowed on the limits and the distance.
 ROUNDING = 1e-12
