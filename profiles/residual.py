@@ -51,12 +51,26 @@ def residual(command: OnOffCommand, w: np.ndarray | float) -> np.ndarray:
 SHAPED_ROUNDING = 1e-12
 
 
-def residual_many(command: OnOffCommand, w: np.ndarray) -> np.ndarray:
+#: The phase half-width (rad) from which a grid point's coast factor is taken at its largest
+#: around it (residual_many's ``spread``): pi / 4, neighbouring points a quarter of the
+#: factor's period pi apart or more, fewer than four samples per swing.
+UNSAMPLED = 0.25 * math.pi
+
+
+def residual_many(command: OnOffCommand, w: np.ndarray,
+                  spread: np.ndarray | None = None) -> np.ndarray:
     """:func:`residual` at many frequencies, for the worst case over an uncertainty grid: a
     command that decelerates with its acceleration phase negated d later (every profile
     here, shaped or not) has V(w) = |S(w)| |1 - exp(j w d)| = 2 |S(w)| |sin(w d / 2)|, S over
     the acceleration phase's steps alone, which halves the phases to evaluate. The same
-    values to rounding (tested); any other command is evaluated directly."""
+    values to rounding (tested); any other command is evaluated directly.
+
+    With ``spread`` (rad/s, one per frequency: the frequencies are grid points standing for
+    the plants around them), a long move's coast factor |sin(w d / 2)|, which swings from 0
+    to 1 and back within 2 pi / d in w, is taken at its largest within w +- spread
+    (:func:`coast_bound`) where the grid samples that swing less than four times over
+    (UNSAMPLED): there the grid's own values say nothing of the plants between its points.
+    |S| varies on the scale of the acceleration phase alone, which the grids resolve."""
     envelope = _acceleration_envelope(command, SHAPED_ROUNDING)
     if envelope is None:
         return residual(command, w)
@@ -64,8 +78,22 @@ def residual_many(command: OnOffCommand, w: np.ndarray) -> np.ndarray:
     _, times = command.steps()
     shift = float(times[len(times) // 2] - times[0])
     half = envelope.scale * magnitudes(envelope.amplitudes, envelope.times, w)
-    result: np.ndarray = half * np.abs(np.sin(0.5 * w * shift))
+    phase = 0.5 * w * shift
+    coast = np.abs(np.sin(phase))
+    if spread is not None:
+        width = 0.5 * spread * shift
+        coast = np.where(width >= UNSAMPLED, coast_bound(phase, width), coast)
+    result: np.ndarray = half * coast
     return result
+
+
+def coast_bound(phase: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """The largest |sin x| for x within ``phase`` +- ``width`` (rad, elementwise): 1 where
+    that interval holds a crest (pi / 2 + k pi), else the larger of its ends'."""
+    crest = np.abs(np.mod(phase, math.pi) - 0.5 * math.pi) <= width
+    ends = np.maximum(np.abs(np.sin(phase - width)), np.abs(np.sin(phase + width)))
+    bound: np.ndarray = np.where(crest, 1.0, ends)
+    return bound
 
 
 def damped_residual(command: OnOffCommand, w: float, zeta: float) -> float:

@@ -40,9 +40,16 @@ import numpy as np
 
 from cfstream.errors import PlanError
 from cfstream.profiles.onoff import OnOffCommand
-from cfstream.profiles.residual import residual
+from cfstream.profiles.residual import residual_many
 from cfstream.profiles.shapers import Shaper
-from cfstream.profiles.uncertainty import DESIGN_POINTS, EXCHANGE_POINTS, Plants, Uncertainty
+from cfstream.profiles.uncertainty import (
+    CHECK_POINTS,
+    DESIGN_POINTS,
+    EXCHANGE_POINTS,
+    Plants,
+    Uncertainty,
+    grid_spread,
+)
 
 #: Impulses below this (after the LP) are dropped and the rest renormalized.
 NEGLIGIBLE = 1e-9
@@ -289,11 +296,13 @@ def unit_specified_insensitivity(band: float, level: float) -> Shaper:
     return design.shaper
 
 
-def _weights(reference: OnOffCommand, plants: Plants) -> np.ndarray:
-    """c = |g| alpha V_ref(w) / w^2 per plant and mode: the sway per unit shaper residual."""
+def _weights(reference: OnOffCommand, plants: Plants,
+             spread: np.ndarray | None = None) -> np.ndarray:
+    """c = |g| alpha V_ref(w) / w^2 per plant and mode: the sway per unit shaper residual
+    (with ``spread``, V_ref at its largest around each plant: uncertainty.grid_spread)."""
     w, g = plants
-    weights: np.ndarray = (np.abs(g) * reference.alpha
-                           * residual(reference, w.ravel()).reshape(w.shape) / (w * w))
+    v = residual_many(reference, w.ravel(), None if spread is None else spread.ravel())
+    weights: np.ndarray = np.abs(g) * reference.alpha * v.reshape(w.shape) / (w * w)
     return weights
 
 
@@ -305,16 +314,23 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     periods of every mode: longer than a two-hump EI on each).
 
     Designed on the coarse grid (the program takes in only the plants that bind), then checked
-    on the finer one in closed form (the shaped residual is V_ref |S|: the convolution's
-    transform is the product); where the check finds a plant above the tolerance, the finer
-    grid's plants above it join the design set and the search goes on from the last design's
-    length. The first guess of the search is ZVD's duration on the nominal modes."""
+    on the finer one and on the plan's check grid in closed form (the shaped residual is
+    V_ref |S|: the convolution's transform is the product); where the check finds a plant
+    above the tolerance, the checked grids' plants above it join the design set and the
+    search goes on from the last design's length. The first guess of the search is ZVD's
+    duration on the nominal modes."""
     assert uncertainty.tolerance is not None
     # the design keeps a margin for the plants between the grid points
     tolerance = uncertainty.tolerance * (1.0 - MARGIN)
     w, _ = plants = uncertainty.grid(DESIGN_POINTS)
-    fine_w, _ = fine = uncertainty.grid(EXCHANGE_POINTS)
-    fine_c = _weights(reference, fine)
+    # checked on the finer grid and on the plan's check grid, each point standing for the
+    # plants around it as the plan's check takes them (uncertainty.worst_residual): where a
+    # long move's coast factor is not sampled, the coarser grid's points stand for more
+    checked = [uncertainty.grid(points) for points in (EXCHANGE_POINTS, CHECK_POINTS)]
+    fine_w = np.vstack([grid[0] for grid in checked])
+    fine_c = np.vstack([_weights(reference, grid, grid_spread(grid[0], points))
+                        for grid, points in zip(checked, (EXCHANGE_POINTS, CHECK_POINTS),
+                                                strict=True)])
     dt = 2.0 * math.pi / float(np.max(w)) / 24.0
     longest = 2.0 * float(np.sum(2.0 * math.pi / np.min(w, axis=0)))
     program = _Program(w, _weights(reference, plants), dt, longest)

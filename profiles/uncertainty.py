@@ -18,6 +18,7 @@ this layer (cfstream.sim.uncertainty), keyed on the plant model function.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -53,18 +54,46 @@ class Uncertainty:
     label: str
 
 
-def sway_residuals(command: OnOffCommand, plants: Plants) -> np.ndarray:
-    """R (m) of ``command`` on each plant (module docstring)."""
+def sway_residuals(command: OnOffCommand, plants: Plants,
+                   spread: np.ndarray | None = None) -> np.ndarray:
+    """R (m) of ``command`` on each plant (module docstring); with ``spread`` (rad/s, per
+    plant and mode: :func:`grid_spread`), the largest over the plants around each, the
+    move's coast factor taken at its worst within the spread (residual.residual_many)."""
     w, g = plants
-    v = residual_many(command, w.ravel()).reshape(w.shape)
+    v = residual_many(command, w.ravel(),
+                      None if spread is None else spread.ravel()).reshape(w.shape)
     sway: np.ndarray = np.sum(np.abs(g) * command.alpha * v / (w * w), axis=-1)
     return sway
 
 
+def grid_spread(w: np.ndarray, points: int) -> np.ndarray:
+    """Half the largest difference of each plant's modes (plants x modes, a grid of
+    ``points`` per parameter in itertools.product order, as every ``grid`` gives) from its
+    neighbours' on the grid: the frequencies a grid point stands for, up to half way to the
+    next point on every side."""
+    plants, modes = w.shape
+    dimensions = round(math.log(plants) / math.log(points)) if points > 1 < plants else 0
+    if points ** dimensions != plants or dimensions == 0:
+        return np.zeros_like(w)
+    mesh = w.reshape((points,) * dimensions + (modes,))
+    spread = np.zeros_like(mesh)
+    for axis in range(dimensions):
+        step = np.abs(np.diff(mesh, axis=axis))
+        before = [(0, 0)] * mesh.ndim
+        after = [(0, 0)] * mesh.ndim
+        before[axis], after[axis] = (1, 0), (0, 1)
+        spread = np.maximum(spread, np.maximum(np.pad(step, before), np.pad(step, after)))
+    half: np.ndarray = 0.5 * spread.reshape(w.shape)
+    return half
+
+
 def worst_residual(command: OnOffCommand, uncertainty: Uncertainty,
                    points: int = CHECK_POINTS) -> float:
-    """The largest R (m) over ``uncertainty``'s plants on a grid of ``points``."""
-    return float(np.max(sway_residuals(command, uncertainty.grid(points))))
+    """The largest R (m) over ``uncertainty``'s plants, on a grid of ``points``, each grid
+    point standing for the plants around it (:func:`grid_spread`): a long move's residual
+    swings between the points, its largest is taken."""
+    plants = uncertainty.grid(points)
+    return float(np.max(sway_residuals(command, plants, grid_spread(plants[0], points))))
 
 
 def nominal_residual(command: OnOffCommand, uncertainty: Uncertainty) -> float:

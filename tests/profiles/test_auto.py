@@ -12,7 +12,7 @@ from profiles_support import moves
 from cfstream.errors import PlanError
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.sampler import setpoints
-from cfstream.profiles.uncertainty import sway_residuals, worst_residual
+from cfstream.profiles.uncertainty import Uncertainty, percent_grid, sway_residuals, worst_residual
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
 from cfstream.sim.drive_model import DriveModel
 from cfstream.sim.metrics import max_deflection, residual_vibration
@@ -136,3 +136,29 @@ def test_each_candidates_peak_sway_is_the_simulated_one(auto_plan):
         simulated = float(max_deflection(nominal, command_input(plan(c.profile,
                                                                       _request(0.0044)).command))[0])
         assert c.peak_sway == pytest.approx(simulated, rel=0.013), c.profile
+
+
+def _long_move(tolerance):
+    """A 19 m move at 0.21 m/s over a mode of 4.75 rad/s +-37 % (found by
+    bench/fuzz_robust.py): the coast's factor |sin(w d / 2)| of its residual turns by about
+    7 rad between neighbouring points of the 49-point grid."""
+    modes, gains = (4.75155,), (0.8297,)
+    unc = Uncertainty(percent_grid(modes, gains, 37.43),
+                      (np.asarray([modes]), np.asarray([gains])), tolerance, "modes +-37.43 %")
+    return MoveRequest(-19.039, 2.285, modes, velocity_limit=0.2105, uncertainty=unc)
+
+
+@pytest.mark.parametrize("tolerance", [1e-4, 2e-4, 1e-3])
+def test_a_long_move_over_a_wide_box_is_within_the_tolerance_between_the_grid_points(
+        tolerance):
+    for profile in ("robust", "auto"):
+        p = plan(profile, _long_move(tolerance))
+        dense = float(np.max(sway_residuals(p.command, p.uncertainty.grid(20001))))
+        assert dense <= tolerance, profile
+
+
+def test_a_long_move_refuses_what_only_the_grid_points_would_meet():
+    """6.59e-5 m was met at the grid points, with 4.4 times as much between them (the coast
+    factor's crests): now refused, naming the best reachable."""
+    with pytest.raises(PlanError, match=r"best reachable worst-case residual is 9\.4e-05 m"):
+        plan("auto", _long_move(6.59e-5))

@@ -19,6 +19,7 @@ from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.residual import (
     TOLERANCE,
     _mirror,
+    coast_bound,
     insensitivity,
     magnitudes,
     residual,
@@ -280,3 +281,27 @@ def test_magnitudes_of_mirrored_steps_are_the_direct_sum(a, gaps, shape, odd, st
     direct = np.abs(np.exp(1j * np.multiply.outer(w, times)) @ amplitudes)
     np.testing.assert_allclose(magnitudes(amplitudes, times, w), direct,
                                atol=1e-11 * (1.0 + np.sum(np.abs(amplitudes))))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-100.0, 100.0), st.floats(0.0, 4.0))
+def test_coast_bound_is_the_largest_sine_within_the_width(phase, width):
+    x = np.linspace(phase - width, phase + width, 20001)
+    dense = float(np.max(np.abs(np.sin(x))))
+    bound = float(coast_bound(np.array([phase]), np.array([width]))[0])
+    assert dense - 1e-12 <= bound <= dense + 2e-8  # the dense grid's step: 2 width / 20000
+
+
+def test_residual_many_takes_an_unsampled_coast_at_its_crest():
+    """A grid point whose neighbours are a quarter period of the coast factor away or more
+    stands for plants where that factor reaches 1: residual_many takes |S_acc| there; a
+    finely sampled one keeps its own value."""
+    command = plan("zvd", MoveRequest(19.0, 2.285, (4.75,), velocity_limit=0.21)).command
+    w = np.array([4.0, 4.5, 5.0])
+    envelope = residual_many(command, w, np.full(3, 10.0))  # half-widths far beyond pi / 4
+    _, times = command.steps()
+    shift = float(times[len(times) // 2] - times[0])
+    np.testing.assert_allclose(envelope * np.abs(np.sin(0.5 * w * shift)),
+                               residual_many(command, w), rtol=1e-9, atol=1e-15)
+    fine = np.full(3, 0.1 * math.pi / shift)  # half-widths of 0.05 pi in phase
+    np.testing.assert_array_equal(residual_many(command, w, fine), residual_many(command, w))
