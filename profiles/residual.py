@@ -52,9 +52,12 @@ SHAPED_ROUNDING = 1e-12
 
 
 #: The phase half-width (rad) from which a grid point's coast factor is taken at its largest
-#: around it (residual_many's ``spread``): pi / 4, neighbouring points a quarter of the
-#: factor's period pi apart or more, fewer than four samples per swing.
-UNSAMPLED = 0.25 * math.pi
+#: around it (residual_many's ``spread``): neighbouring points half a radian apart in phase
+#: or more. Below it a crest between two points is at most 1 - cos(0.25), 3 %, above the
+#: larger of their factors, which the robust design's margin and finer grid cover
+#: (bench/fuzz_robust.py finds none above the tolerance); above it, a long move over a wide
+#: box, the grid's own values said nothing (4.4 times the tolerance found between them).
+UNSAMPLED = 0.25
 
 
 def residual_many(command: OnOffCommand, w: np.ndarray,
@@ -68,8 +71,9 @@ def residual_many(command: OnOffCommand, w: np.ndarray,
     With ``spread`` (rad/s, one per frequency: the frequencies are grid points standing for
     the plants around them), a long move's coast factor |sin(w d / 2)|, which swings from 0
     to 1 and back within 2 pi / d in w, is taken at its largest within w +- spread
-    (:func:`coast_bound`) where the grid samples that swing less than four times over
-    (UNSAMPLED): there the grid's own values say nothing of the plants between its points.
+    (:func:`coast_bound`) where neighbouring points are half a radian or more apart in its
+    phase (half-widths of UNSAMPLED): there the grid's own values say little of the plants
+    between its points.
     |S| varies on the scale of the acceleration phase alone, which the grids resolve."""
     envelope = _acceleration_envelope(command, SHAPED_ROUNDING)
     if envelope is None:

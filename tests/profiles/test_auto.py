@@ -12,7 +12,13 @@ from profiles_support import moves
 from cfstream.errors import PlanError
 from cfstream.profiles.planner import MoveRequest, plan
 from cfstream.profiles.sampler import setpoints
-from cfstream.profiles.uncertainty import Uncertainty, percent_grid, sway_residuals, worst_residual
+from cfstream.profiles.uncertainty import (
+    Uncertainty,
+    grid_spread,
+    percent_grid,
+    sway_residuals,
+    worst_residual,
+)
 from cfstream.sim.crane import CraneParams, crane_linear_model, crane_modes
 from cfstream.sim.drive_model import DriveModel
 from cfstream.sim.metrics import max_deflection, residual_vibration
@@ -162,3 +168,11 @@ def test_a_long_move_refuses_what_only_the_grid_points_would_meet():
     factor's crests): now refused, naming the best reachable."""
     with pytest.raises(PlanError, match=r"best reachable worst-case residual is 9\.4e-05 m"):
         plan("auto", _long_move(6.59e-5))
+
+
+def test_grid_spread_is_half_the_step_to_the_neighbours():
+    """On a modes_percent grid each mode moves along its own axis only: half its step, at the
+    edges as inside; a single plant stands for itself alone."""
+    w, _ = percent_grid((2.0, 5.0), (1.0, 1.0), 10.0)(5)
+    np.testing.assert_allclose(grid_spread(w, 5), np.broadcast_to([0.05, 0.125], w.shape))
+    assert not np.any(grid_spread(np.array([[2.0, 5.0]]), 5))

@@ -293,15 +293,15 @@ def test_coast_bound_is_the_largest_sine_within_the_width(phase, width):
 
 
 def test_residual_many_takes_an_unsampled_coast_at_its_crest():
-    """A grid point whose neighbours are a quarter period of the coast factor away or more
-    stands for plants where that factor reaches 1: residual_many takes |S_acc| there; a
-    finely sampled one keeps its own value."""
+    """A grid point whose neighbours are far apart in the coast factor's phase stands for
+    plants where that factor reaches 1: residual_many takes |S_acc| there; a finely sampled
+    one (below UNSAMPLED) keeps its own value."""
     command = plan("zvd", MoveRequest(19.0, 2.285, (4.75,), velocity_limit=0.21)).command
     w = np.array([4.0, 4.5, 5.0])
-    envelope = residual_many(command, w, np.full(3, 10.0))  # half-widths far beyond pi / 4
+    envelope = residual_many(command, w, np.full(3, 10.0))  # half-widths far beyond UNSAMPLED
     _, times = command.steps()
     shift = float(times[len(times) // 2] - times[0])
     np.testing.assert_allclose(envelope * np.abs(np.sin(0.5 * w * shift)),
                                residual_many(command, w), rtol=1e-9, atol=1e-15)
-    fine = np.full(3, 0.1 * math.pi / shift)  # half-widths of 0.05 pi in phase
+    fine = np.full(3, 0.4 / shift)  # half-widths of 0.2 rad in phase
     np.testing.assert_array_equal(residual_many(command, w, fine), residual_many(command, w))
