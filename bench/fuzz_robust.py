@@ -38,10 +38,8 @@ def summary(verdicts: list[tuple[Case, Verdict]], seconds: float) -> None:
     kinds = collections.Counter(c.kind for c, _ in verdicts)
     choices = collections.Counter(v.chosen for _, v in verdicts)
     found = sum(bool(v.findings) for _, v in verdicts)
-    unresolved = sum(bool(v.unresolved) for _, v in verdicts)
     print(f"{len(verdicts)} cases in {seconds:.0f} s; auto chose {dict(choices.most_common())}"
-          f"; cases with findings {found}, with a finer-grid excess where the grid does not "
-          f"resolve the residual {unresolved}; auto's refusal judged in "
+          f"; cases with findings {found}; auto's refusal judged in "
           f"{sum('refusal' in v.checked for _, v in verdicts)}, robust held to ZVD x ZVD in "
           f"{sum('zvd' in v.checked for _, v in verdicts)}", flush=True)
     for who in ("robust", "auto"):
@@ -90,14 +88,12 @@ def main() -> int:
         verdicts.append((case, verdict))
         for finding in verdict.findings:  # at once: a run cut short still shows it
             print(f"--- finding: {finding}\n    case: {case.label}", flush=True)
-        for finding in verdict.unresolved:
-            print(f"--- unresolved grid: {finding}\n    case: {case.label}", flush=True)
         if len(verdicts) % EVERY == 0:
             summary(verdicts, time.perf_counter() - start)
     print(f"seed {args.seed}; {skipped} drawn above Nyquist (refused before planning) or with "
           f"more than {args.most_modes} modes, skipped")
     summary(verdicts, time.perf_counter() - start)
-    return 1 if any(v.findings or v.unresolved for _, v in verdicts) else 0
+    return 1 if any(v.findings for _, v in verdicts) else 0
 
 
 if __name__ == "__main__":

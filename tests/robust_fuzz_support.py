@@ -49,8 +49,9 @@ FINER = {1: 385, 2: 97, 3: 33}
 #: A tolerance this much above the figure a refusal names must be met; this much below, not.
 REACHABLE_SLACK = 0.05
 #: The phase step (rad, :func:`phase_step`) up to which the exchange grid resolves a plan's
-#: residual. Beyond about 0.6 rad the worst case between the grid's points is above what the
-#: design and the checks see (a known limit, reported: up to 5.3 times the tolerance).
+#: residual, for the report: beyond it the worst case takes the coast factor at its crest
+#: around each grid point (residual.UNSAMPLED); before that was done, the design left up to
+#: 5.3 times the tolerance between the points there.
 RESOLVED = 0.5
 #: Relative rounding allowed on the limits and the distance.
 ROUNDING = 1e-12
@@ -166,9 +167,6 @@ class Verdict:
     """What one case showed: its findings (empty: none), the figures the run reports."""
 
     findings: list[str] = field(default_factory=list)
-    #: the finer grid's excesses where the exchange grid does not resolve the plan's residual
-    #: (phase step above RESOLVED): the known limit, apart from the findings
-    unresolved: list[str] = field(default_factory=list)
     auto_ms: float = 0.0
     #: worst residual on the finer grid over the tolerance, per planned profile
     ratios: dict[str, float] = field(default_factory=dict)
@@ -218,9 +216,9 @@ def _finer(who: str, p: Plan, case: Case, tolerance: float, verdict: Verdict) ->
     verdict.ratios[who] = ratio
     verdict.phases[who] = phase_step(p, case.parameters)
     if ratio > 1.0:
-        found = verdict.findings if verdict.phases[who] <= RESOLVED else verdict.unresolved
-        found.append(f"{who} ({p.profile}): worst residual on {case.points}^n is {ratio:.6f} "
-                     f"x the tolerance (phase step {verdict.phases[who]:.3g} rad)")
+        verdict.findings.append(f"{who} ({p.profile}): worst residual on {case.points}^n is "
+                                f"{ratio:.6f} x the tolerance (phase step "
+                                f"{verdict.phases[who]:.3g} rad)")
 
 
 def phase_step(p: Plan, parameters: int) -> float:
