@@ -52,12 +52,13 @@ SHAPED_ROUNDING = 1e-12
 
 
 #: The phase half-width (rad) from which a grid point's coast factor is taken at its largest
-#: around it (residual_many's ``spread``): neighbouring points half a radian apart in phase
-#: or more. Below it a crest between two points is at most 1 - cos(0.25), 3 %, above the
-#: larger of their factors, which the robust design's margin and finer grid cover
-#: (bench/fuzz_robust.py finds none above the tolerance); above it, a long move over a wide
-#: box, the grid's own values said nothing (4.4 times the tolerance found between them).
-UNSAMPLED = 0.25
+#: around it (residual_many's ``spread``): neighbouring points 0.6 rad apart in phase or more
+#: (the randomized run, bench/fuzz_robust.py, found sway above the tolerance between points
+#: from 0.64 rad). Below it a crest between two points is at most 1 - cos(0.3), 4.5 %, above
+#: the larger of their factors, which the robust design's margin and finer grid cover (that
+#: run finds none above the tolerance there); above it, a long move over a wide box, the
+#: grid's own values said nothing (4.4 times the tolerance found between them).
+UNSAMPLED = 0.3
 
 
 def residual_many(command: OnOffCommand, w: np.ndarray,
@@ -71,8 +72,8 @@ def residual_many(command: OnOffCommand, w: np.ndarray,
     With ``spread`` (rad/s, one per frequency: the frequencies are grid points standing for
     the plants around them), a long move's coast factor |sin(w d / 2)|, which swings from 0
     to 1 and back within 2 pi / d in w, is taken at its largest within w +- spread
-    (:func:`coast_bound`) where neighbouring points are half a radian or more apart in its
-    phase (half-widths of UNSAMPLED): there the grid's own values say little of the plants
+    (:func:`coast_bound`) where neighbouring points are 0.6 rad or more apart in its phase
+    (half-widths of UNSAMPLED): there the grid's own values say little of the plants
     between its points.
     |S| varies on the scale of the acceleration phase alone, which the grids resolve."""
     envelope = _acceleration_envelope(command, SHAPED_ROUNDING)
@@ -86,7 +87,9 @@ def residual_many(command: OnOffCommand, w: np.ndarray,
     coast = np.abs(np.sin(phase))
     if spread is not None:
         width = 0.5 * spread * shift
-        coast = np.where(width >= UNSAMPLED, coast_bound(phase, width), coast)
+        unsampled = width >= UNSAMPLED
+        if np.any(unsampled):
+            coast[unsampled] = coast_bound(phase[unsampled], width[unsampled])
     result: np.ndarray = half * coast
     return result
 

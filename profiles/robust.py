@@ -111,7 +111,12 @@ class _Program:
     def _cosines(self, w: np.ndarray) -> np.ndarray:
         """R's coefficients at ``w`` (plants x modes x distinct impulses): each distinct
         impulse's cosine, twice for a pair (once for the middle of an odd count)."""
-        cosines: np.ndarray = self.weights * np.cos(np.multiply.outer(w, self.offsets))
+        # the offsets are evenly spaced (dt): the phasors by running products of one step's,
+        # a complex product each where a cosine each costs several (rounding ~ pairs * 1e-16)
+        phasors = np.empty((*w.shape, self.offsets.size), dtype=complex)
+        phasors[..., 0] = np.exp(1j * w * self.offsets[0])
+        phasors[..., 1:] = np.exp(1j * w * self.dt)[..., None]
+        cosines: np.ndarray = self.weights * np.cumprod(phasors, axis=-1).real
         return cosines
 
     def _build(self, count: int) -> None:
@@ -326,11 +331,12 @@ def design_for(reference: OnOffCommand, uncertainty: Uncertainty) -> tuple[Shape
     # checked on the finer grid and on the plan's check grid, each point standing for the
     # plants around it as the plan's check takes them (uncertainty.worst_residual): where a
     # long move's coast factor is not sampled, the coarser grid's points stand for more
-    checked = [uncertainty.grid(points) for points in (EXCHANGE_POINTS, CHECK_POINTS)]
-    fine_w = np.vstack([grid[0] for grid in checked])
-    fine_c = np.vstack([_weights(reference, grid, grid_spread(grid[0], points))
-                        for grid, points in zip(checked, (EXCHANGE_POINTS, CHECK_POINTS),
-                                                strict=True)])
+    fine_w, _ = fine = uncertainty.grid(EXCHANGE_POINTS)
+    fine_c = _weights(reference, fine, grid_spread(fine_w, EXCHANGE_POINTS))
+    check = uncertainty.grid(CHECK_POINTS)  # its points are the finer grid's, but stand for
+    check_c = _weights(reference, check, grid_spread(check[0], CHECK_POINTS))  # more plants
+    wider = np.any(check_c > _weights(reference, check), axis=-1)  # (only where unsampled)
+    fine_w, fine_c = np.vstack((fine_w, check[0][wider])), np.vstack((fine_c, check_c[wider]))
     dt = 2.0 * math.pi / float(np.max(w)) / 24.0
     longest = 2.0 * float(np.sum(2.0 * math.pi / np.min(w, axis=0)))
     program = _Program(w, _weights(reference, plants), dt, longest)
