@@ -72,7 +72,8 @@ def grid_spread(w: np.ndarray, points: int) -> np.ndarray:
     neighbours' on the grid: the frequencies a grid point stands for, up to half way to the
     next point on every side."""
     plants, modes = w.shape
-    dimensions = round(math.log(plants) / math.log(points)) if points > 1 < plants else 0
+    dimensions = (round(math.log(plants) / math.log(points)) if points > 1 and plants > 1
+                  else 0)
     if points ** dimensions != plants or dimensions == 0:
         return np.zeros_like(w)
     mesh = w.reshape((points,) * dimensions + (modes,))

@@ -34,6 +34,7 @@ from cfstream.profiles.uncertainty import (
     DESIGN_POINTS,
     EXCHANGE_POINTS,
     Uncertainty,
+    grid_spread,
     percent_grid,
     worst_residual,
 )
@@ -214,23 +215,22 @@ def _finer(who: str, p: Plan, case: Case, tolerance: float, verdict: Verdict) ->
     assert p.uncertainty is not None
     ratio = worst_residual(p.command, p.uncertainty, case.points) / tolerance
     verdict.ratios[who] = ratio
-    verdict.phases[who] = phase_step(p, case.parameters)
+    verdict.phases[who] = phase_step(p)
     if ratio > 1.0:
         verdict.findings.append(f"{who} ({p.profile}): worst residual on {case.points}^n is "
                                 f"{ratio:.6f} x the tolerance (phase step "
                                 f"{verdict.phases[who]:.3g} rad)")
 
 
-def phase_step(p: Plan, parameters: int) -> float:
+def phase_step(p: Plan) -> float:
     """How far (rad) the phase w t of the plan's last step moves between neighbouring points
     of the design's exchange grid, the most over the modes and parameters: where it is a good
     part of a turn, V(w) (the move's own residual, the trapezoid's coast above all) oscillates
     between the points the design and the checks evaluate."""
     assert p.uncertainty is not None
     w = p.uncertainty.grid(EXCHANGE_POINTS)[0]
-    mesh = w.reshape((EXCHANGE_POINTS,) * parameters + (w.shape[-1],))
-    step = max(float(np.max(np.abs(np.diff(mesh, axis=axis)))) for axis in range(parameters))
-    return step * p.command.duration
+    # grid_spread is half the largest step to a neighbour
+    return 2.0 * float(np.max(grid_spread(w, EXCHANGE_POINTS))) * p.command.duration
 
 
 def _best_named(exc: PlanError) -> float | None:

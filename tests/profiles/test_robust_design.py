@@ -22,8 +22,7 @@ from cfstream.profiles.robust import (
 )
 from cfstream.profiles.shapers import Shaper
 from cfstream.profiles.uncertainty import Uncertainty, percent_grid
-from cfstream.sim.crane import CraneParams, crane_linear_model, crane_linear_plants, crane_modes
-from cfstream.sim.uncertainty import box_uncertainty
+from cfstream.sim.paper.front import CASES, request
 
 
 def _transform(amplitudes: np.ndarray, dt: float, w: np.ndarray) -> np.ndarray:
@@ -43,12 +42,11 @@ def test_a_shaper_reversed_keeps_its_residual_and_the_average_of_both_is_no_wors
 
 
 def _second_box_design() -> Shaper:
-    params = CraneParams(cable_length=2.0, rigging_length=1.0, hook_mass=30.0, payload_mass=50.0)
-    box = {"cable_length": (1.6, 2.4), "payload_mass": (20.0, 80.0)}
-    unc = box_uncertainty(params, box, crane_linear_model, 0.002, crane_linear_plants)
-    request = MoveRequest(2.0, 0.5, crane_modes(params), velocity_limit=0.25, uncertainty=unc)
-    shaper, worst = design_for(_trapezoid(request).command, unc)
-    assert shaper is not None and worst <= 0.002  # on the grid it was checked on
+    """The robust design of the front's second case (sim.paper.front: a shorter crane)."""
+    r = request(CASES[1])
+    assert r.uncertainty is not None
+    shaper, worst = design_for(_trapezoid(r).command, r.uncertainty)
+    assert shaper is not None and worst <= CASES[1].tolerance  # on the grid it was checked on
     return shaper
 
 
